@@ -16,6 +16,8 @@ __all__ = [
     "ParameterError",
     "HoverInfeasibleError",
     "UncontrollableError",
+    "OutputPathError",
+    "WorkTooLargeError",
 ]
 
 
@@ -65,3 +67,24 @@ class UncontrollableError(IonocraftError):
     def __init__(self, message, uncontrollable_states=()):
         super().__init__(message)
         self.uncontrollable_states = list(uncontrollable_states)
+
+
+class OutputPathError(ParameterError):
+    """An output path that cannot be written: wrong extension, a file where a folder should be, no permission."""
+
+
+class WorkTooLargeError(ParameterError):
+    """A run estimated to need more memory than the machine has, or longer than allowed without consent.
+
+    Attributes
+    ----------
+    seconds : float or None
+        Estimated run time (s).
+    nbytes : float or None
+        Estimated memory (bytes).
+    """
+
+    def __init__(self, message, seconds=None, nbytes=None):
+        super().__init__(message)
+        self.seconds = seconds
+        self.nbytes = nbytes

@@ -450,7 +450,7 @@ def plot_fit(fit, path, title=""):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .cli.common import atomic_write
+    from .outputs import atomic_write
 
     ncols = 2 if fit.thrust is not None else 1
     fig = Figure(figsize=(5.5 * ncols, 4.2))

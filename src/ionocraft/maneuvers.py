@@ -923,7 +923,7 @@ def plot_sweep(sweep, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .cli.common import atomic_write
+    from .outputs import atomic_write
 
     amps_deg = np.degrees(sweep.amplitudes)
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.8))
@@ -991,7 +991,7 @@ def plot_comparison(comparison, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .cli.common import atomic_write
+    from .outputs import atomic_write
 
     cyc, lqr = comparison["cycling"], comparison["lqr"]
     fig, axes = plt.subplots(2, 2, figsize=(12, 8))
@@ -1065,7 +1065,7 @@ def write_example_figures(folder, vehicle="paper-ehdav", angled_alpha=0.3, progr
     import os
 
     from .analysis import jsonable
-    from .cli.common import atomic_write
+    from .outputs import atomic_write
     from .vehicle import load_vehicle
 
     base = load_vehicle(vehicle) if isinstance(vehicle, (str, os.PathLike)) else vehicle

@@ -1090,7 +1090,7 @@ def build_report(vehicle, out_dir, model="paper", filename="report.html", tilt_g
         os.mkdir(out_dir)
     path = os.path.join(out_dir, filename)
 
-    from .cli.common import atomic_write
+    from .outputs import atomic_write
 
     def write(tmp):
         with open(tmp, "w", encoding="utf-8") as fh:

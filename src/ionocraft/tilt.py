@@ -393,7 +393,7 @@ def plot_tilt_sweep(sweep, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .cli.common import atomic_write
+    from .outputs import atomic_write
 
     deg = np.degrees(sweep.alpha)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)

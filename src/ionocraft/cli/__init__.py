@@ -60,8 +60,11 @@ def main(argv=None):
     """Entry point of the ``ionocraft`` console script; returns the exit code."""
     from ..errors import IonocraftError
 
+    from ..outputs import set_command
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    set_command(["ionocraft", *(sys.argv[1:] if argv is None else argv)])
     if not args.command:
         parser.print_help()
         return 2

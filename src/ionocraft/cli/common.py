@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tempfile
 
 __all__ = ["add_vehicle_arguments", "add_model_argument", "add_json_argument", "load_from_args",
            "print_json", "atomic_write", "positive_float", "nonnegative_float", "positive_int"]
@@ -87,29 +86,7 @@ def print_json(obj):
 
 
 def atomic_write(path, write):
-    """Write a file through a temporary sibling and rename, so nothing is half-written.
+    """Write a file atomically (see :func:`ionocraft.outputs.atomic_write`, which this is)."""
+    from ..outputs import atomic_write as _atomic_write
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        Destination.
-    write : callable
-        ``write(tmp_path)`` creates the file content at `tmp_path`.
-    """
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise FileNotFoundError(2, "output folder does not exist", folder)
-    suffix = os.path.splitext(path)[1]
-    fd, tmp = tempfile.mkstemp(prefix=".ionocraft-", suffix=suffix, dir=folder)
-    os.close(fd)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)     # mkstemp creates 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    _atomic_write(path, write)

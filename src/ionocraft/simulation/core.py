@@ -190,7 +190,7 @@ class SimulationResult:
 
     def to_csv(self, path, vehicle=0):
         """Write one vehicle's time series (time, states, commanded and applied thrusts) as CSV."""
-        from ..cli.common import atomic_write
+        from ..outputs import atomic_write
 
         names = self.input_names
         header = ["time_s"] + [f"{n}_{u.replace('/', '_per_')}" for n, u in zip(STATE_NAMES, STATE_UNITS)] \
@@ -205,7 +205,7 @@ class SimulationResult:
 
     def to_npz(self, path):
         """Write every array (all vehicles) and the metadata to a compressed NPZ."""
-        from ..cli.common import atomic_write
+        from ..outputs import atomic_write
 
         def write(tmp):
             with open(tmp, "wb") as fh:

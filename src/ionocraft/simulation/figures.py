@@ -30,7 +30,7 @@ def _figure(**kwargs):
 
 
 def _save(fig, path):
-    from ..cli.common import atomic_write
+    from ..outputs import atomic_write
 
     if path is None:
         return
@@ -164,7 +164,7 @@ def animate(result, vehicle_model, path, vehicle=0, fps=25, max_frames=200, arm_
     """
     from matplotlib.animation import PillowWriter
 
-    from ..cli.common import atomic_write
+    from ..outputs import atomic_write
     from ..dynamics import rotation_body_to_world
 
     if not os.fspath(path).lower().endswith(".gif"):

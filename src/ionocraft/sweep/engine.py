@@ -322,7 +322,7 @@ def _arrow_table(chunk, schema):
 
 
 def _atomic(path, write):
-    from ..cli.common import atomic_write
+    from ..outputs import atomic_write
 
     atomic_write(path, write)
 

@@ -77,7 +77,7 @@ def _check_path(path):
 
 
 def _save(fig, path):
-    from ..cli.common import atomic_write
+    from ..outputs import atomic_write
 
     ext = _check_path(path)
     atomic_write(path, lambda tmp: fig.savefig(tmp, format=ext, dpi=120))
