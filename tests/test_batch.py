@@ -64,7 +64,7 @@ def _designs(name, n, seed):
     if name == "paper-ehdav":
         vals = {"alpha": rng.uniform(-1.2, 1.2, n), "arm": rng.uniform(0.002, 0.03, n),
                 "mass": rng.uniform(20e-6, 150e-6, n), "max_thrust": rng.uniform(0.1e-3, 1e-3, n),
-                "J3": rng.uniform(0.5e-9, 3e-9, n)}
+                "J3": rng.uniform(0.5e-9, 1.12e-9, n)}     # at most J1 + J2: a rigid body's inertia
         vals["alpha"][:12] = 0.0
         vals["alpha"][12:18] = [1e-6, -1e-6, 1e-8, 1e-3, -1e-3, 1e-5]
     elif name == "paper-quadcopter":
@@ -117,7 +117,7 @@ def test_batch_vehicles_and_trim_match_single_design_api(name, n, hexacopter_pat
 
 def test_batch_vehicles_invalid_designs_carry_the_single_api_message():
     v = load_vehicle("paper-ehdav")
-    vals = {"mass": np.array([67e-6, -1.0, 67e-6, 67e-6]), "J1": np.array([5e-10, 5e-10, 0.0, 5e-10]),
+    vals = {"mass": np.array([67e-6, -1.0, 67e-6, 67e-6]), "J1": np.array([6e-10, 6e-10, 0.0, 6e-10]),
             "alpha": np.array([0.3, 0.3, 0.3, 2.0])}
     bv = batch_vehicles(v, vals)
     assert bv.valid.tolist() == [True, False, False, False]
@@ -143,6 +143,85 @@ def test_batch_vehicles_checks_the_file_like_vehicle_from_spec(tmp_path):
     path.write_text('mass = 1\ninertia = [1, 1, 1]\n[[thruster]]\nposition = [0, 0, "zz"]\ndirection = [0, 0, 1]\n')
     with pytest.raises(VehicleFileError):
         load_vehicle(path)
+
+
+def test_batch_vehicles_marks_impossible_inertia_with_the_single_api_message():
+    v = load_vehicle("paper-ehdav")
+    vals = {"J3": np.array([1.1e-9, 1.12e-9, 5e-9, 1.1e-9, 1.1e-9]),
+            "J1": np.array([5.6e-10, 5.6e-10, 5.6e-10, 8e-10, 3e-9])}
+    bv = batch_vehicles(v, vals)
+    assert bv.valid.tolist() == [True, True, False, True, False]
+    for i in (2, 4):
+        with pytest.raises(IonocraftError) as info:
+            v.with_parameters({k: float(x[i]) for k, x in vals.items()})
+        assert bv.errors[i] == str(info.value)
+    assert "J_z = 5e-09 kg m^2 is more than J_x + J_y" in bv.errors[2]
+    assert "J_y = 3e-09 kg m^2 is more than J_x + J_z" in bv.errors[4]
+    assert np.array_equal(bv.inertia[2], v.inertia)      # invalid designs carry the base numbers
+    assert batch_hover_trim(bv).errors[2] == bv.errors[2]
+
+
+def _derived_file(tmp_path):
+    """Arm and inertia derived from other parameters (flat plate), max_thrust from a thrust-to-weight ratio."""
+    path = tmp_path / "derived.toml"
+    thrusters = "".join(
+        f'[[thruster]]\nposition = ["{x}*arm", "{y}*arm", 0]\n'
+        f'direction = ["{-y}*sin(alpha)", "{x}*sin(alpha)", "cos(alpha)"]\nmax_thrust = "max_thrust"\n'
+        for x, y in ((1, 0), (0, 1), (-1, 0), (0, -1)))
+    path.write_text(
+        'mass = "mass"\ninertia = ["Jxy", "Jxy", "Jz"]\n'
+        '[parameters]\n'
+        'mass = { value = 67e-6, range = [0, "inf"] }\n'
+        'half = { value = 0.005, range = [0, "inf"] }\n'
+        'arm = { value = "2*half", range = [0, 0.05] }\n'
+        'Jxy = "mass*arm**2/12"\n'
+        'Jz = "2*Jxy"\n'
+        'ratio = 3.0\n'
+        'max_thrust = { value = "ratio*mass*9.81/4", range = [0, "inf"] }\n'
+        'alpha = 0.3\n' + thrusters)
+    return path
+
+
+def test_batch_vehicles_derived_parameters_follow_the_swept_ones(tmp_path):
+    v = load_vehicle(_derived_file(tmp_path))
+    assert v.parameters["Jz"].expression == "2*Jxy" and "arm" not in v.defining_values
+    rng = np.random.default_rng(5)
+    n = 40
+    sweep = {"half": rng.uniform(0.002, 0.03, n), "mass": rng.uniform(30e-6, 100e-6, n)}
+    bv = batch_vehicles(v, sweep)
+    assert bv.swept == {"half", "mass"}
+    alloc = bv.allocation_matrix()
+    n_bad = 0
+    for i in range(n):
+        design = {k: float(x[i]) for k, x in sweep.items()}
+        try:
+            w = v.with_parameters(design)
+        except IonocraftError as exc:        # arm = 2*half above its range 0.05
+            n_bad += 1
+            assert not bv.valid[i] and bv.errors[i] == str(exc) and "parameter arm" in bv.errors[i]
+            continue
+        assert bv.valid[i], bv.errors[i]
+        for name, p in w.parameters.items():
+            assert bv.parameters[name][i] == pytest.approx(p.value, rel=1e-14), name
+        assert bv.mass[i] == pytest.approx(w.mass, rel=1e-15)
+        assert np.allclose(bv.inertia[i], w.inertia, rtol=1e-14, atol=0)
+        assert np.allclose(alloc[i], w.allocation_matrix(), rtol=1e-13, atol=1e-16)
+        assert np.allclose(bv.thrust_limits[i], w.thrust_limits, rtol=1e-14, atol=0)
+        assert bv.inertia[i, 0] != v.inertia[0] and bv.max_thrust[i, 0] != v.thrusters[0].max_thrust
+        one = bv.vehicle(i)        # the single design keeps its derived parameters derived
+        assert one.parameters["arm"].expression == "2*half" and one.defining_values == w.defining_values
+    assert 0 < n_bad < n
+    # a swept derived parameter takes the swept values; those derived from it follow them
+    jz = np.array([1.0e-9, 1.5e-9, 2.0e-9])
+    bv = batch_vehicles(v, {"Jxy": np.full(3, 1e-9), "Jz": jz})
+    assert bv.inertia.tolist() == [[1e-9, 1e-9, z] for z in jz] and bv.valid.all()
+    bv = batch_vehicles(v, {"Jxy": np.array([1e-9, 2e-9, 0.4e-9])})
+    assert np.allclose(bv.inertia[:, 2], [2e-9, 4e-9, 0.8e-9], rtol=1e-15)
+    one = bv.vehicle(1)
+    assert one.parameters["Jxy"].expression is None and one.defining_values["Jxy"] == 2e-9
+    assert one.parameters["Jz"].expression == "2*Jxy"
+    w = v.with_parameters(Jxy=2e-9)
+    assert np.array_equal(one.inertia, w.inertia) and one.defining_values == w.defining_values
 
 
 @pytest.mark.parametrize("name, n", FAMILIES)

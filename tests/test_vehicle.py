@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import math
+import pathlib
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ionocraft.errors import ParameterError, VehicleError, VehicleFileError
+from ionocraft.errors import IonocraftError, ParameterError, VehicleError, VehicleFileError
 from ionocraft.expressions import evaluate
-from ionocraft.vehicle import available_presets, load_vehicle, parse_assignments, vehicle_from_spec
+from ionocraft.vehicle import (INERTIA_RTOL, available_presets, inertia_triangle_violations, load_vehicle,
+                               parse_assignments, vehicle_from_spec)
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def minimal_spec(**extra):
@@ -63,8 +67,8 @@ def test_preset_parameters_override_and_keep_sources():
     assert w.parameters["alpha"].value == 0.1
     assert w.inertia[1] == 1e-9          # J1 is about body y (pitch)
     assert v.parameters["alpha"].value == 0.3   # original unchanged
-    q = load_vehicle("paper-quadcopter", {"C": 0, "mass": 0.05, "arm": 0.04, "J3": 3e-5})
-    assert q.mass == 0.05 and q.inertia[2] == 3e-5
+    q = load_vehicle("paper-quadcopter", {"C": 0, "mass": 0.05, "arm": 0.04, "J3": 2.8e-5})
+    assert q.mass == 0.05 and q.inertia[2] == 2.8e-5
     assert np.all(q.allocation_matrix()[5] == 0)
 
 
@@ -170,8 +174,9 @@ def vehicle_specs(draw):
         thrusters.append({"position": draw(st.lists(finite, min_size=3, max_size=3)), "direction": direction,
                           "reaction_torque": draw(finite), "min_thrust": lo,
                           "max_thrust": lo + draw(st.floats(0, 10))})
-    return {"name": "h", "mass": draw(positive), "inertia": draw(st.lists(positive, min_size=3, max_size=3)),
-            "thruster": thrusters}
+    jx, jy = draw(positive), draw(positive)
+    jz = draw(st.floats(abs(jx - jy), jx + jy))        # a rigid body's: the triangle inequalities hold
+    return {"name": "h", "mass": draw(positive), "inertia": [jx, jy, max(jz, 1e-12)], "thruster": thrusters}
 
 
 @settings(max_examples=60, deadline=None)
@@ -199,3 +204,217 @@ def test_property_override_never_crashes(value):
     except ParameterError:
         return
     assert abs(v.parameters["alpha"].value) < math.pi / 2
+
+
+# ----------------------------------------------------------------------------- derived parameters
+
+def derived_spec(**params):
+    """A one-thruster vehicle whose arm and inertia come from parameters (some derived)."""
+    base = {"b": {"value": 0.01, "unit": "m", "range": [0, "inf"]}, "a": {"value": "2*b", "unit": "m"}}
+    base.update(params)
+    return minimal_spec(inertia=[0.01, 0.01, 0.02], parameters=base,
+                        thruster=[{"position": ["a", 0, 0], "direction": [0, 0, 1], "max_thrust": 10.0}])
+
+
+def test_derived_parameter_follows_its_base():
+    v = vehicle_from_spec(derived_spec())
+    a = v.parameters["a"]
+    assert a.value == pytest.approx(0.02) and a.expression == "2*b"
+    assert v.parameters["b"].expression is None
+    assert v.thrusters[0].position[0] == pytest.approx(0.02)
+    assert "parameter a = 0.02 m (= 2*b)" in v.describe()
+    # a plain string value works the same
+    v2 = vehicle_from_spec(derived_spec(a="3*b"))
+    assert v2.parameters["a"].value == pytest.approx(0.03) and v2.parameters["a"].expression == "3*b"
+    # an expression of constants only is a plain number, not derived
+    v3 = vehicle_from_spec(derived_spec(c="pi/4"))
+    assert v3.parameters["c"].expression is None and v3.parameters["c"].value == pytest.approx(math.pi / 4)
+
+
+def test_derived_parameters_resolve_in_dependency_order():
+    # c is declared first and uses a, which uses b; d uses c and the implicit parameter mass
+    params = {"c": {"value": "a + b"}, "d": {"value": "c * mass"}}
+    params.update(derived_spec()["parameters"])
+    v = vehicle_from_spec(minimal_spec(parameters=params, mass=2.0))
+    assert list(v.parameters)[:4] == ["c", "d", "b", "a"]        # file order kept for display
+    assert v.parameters["c"].value == pytest.approx(0.03)
+    assert v.parameters["d"].value == pytest.approx(0.06)
+    w = vehicle_from_spec(minimal_spec(parameters=params, mass=2.0), {"b": 1.0, "mass": 3.0})
+    assert [w.parameters[n].value for n in "abcd"] == pytest.approx([2.0, 1.0, 3.0, 9.0])
+
+
+def test_overrides_of_base_and_derived_parameters():
+    spec = derived_spec()
+    v = vehicle_from_spec(spec, {"b": 0.05})
+    assert v.parameters["a"].value == pytest.approx(0.1) and v.thrusters[0].position[0] == pytest.approx(0.1)
+    assert v.parameters["a"].expression == "2*b"
+    v = vehicle_from_spec(spec, {"a": "0.3"})          # overriding the derived one sets it
+    assert v.parameters["a"].value == 0.3 and v.parameters["a"].expression is None
+    assert v.parameters["b"].value == 0.01
+    v = vehicle_from_spec(spec, {"a": 0.3, "b": 0.07})
+    assert v.parameters["a"].value == 0.3 and v.parameters["b"].value == 0.07
+    assert "(= 2*b)" not in v.describe()
+
+
+def test_with_parameters_does_not_freeze_derived_parameters():
+    v = vehicle_from_spec(derived_spec())
+    assert "a" not in v.defining_values and v.defining_values["b"] == 0.01
+    w = v.with_parameters(b=0.04)
+    assert w.parameters["a"].value == pytest.approx(0.08) and w.thrusters[0].position[0] == pytest.approx(0.08)
+    assert w.with_parameters(b=0.01).parameters["a"].value == pytest.approx(0.02)
+    # once set, a derived parameter keeps its value when its base changes
+    fixed = v.with_parameters(a=0.5)
+    assert fixed.defining_values["a"] == 0.5
+    again = fixed.with_parameters(b=0.2)
+    assert again.parameters["a"].value == 0.5 and again.parameters["b"].value == 0.2
+    # rebuilding from spec + defining_values gives the same vehicle (what sweep workers do)
+    for veh in (w, again):
+        rebuilt = vehicle_from_spec(dict(veh.spec), veh.defining_values)
+        assert {n: p.value for n, p in rebuilt.parameters.items()} == {n: p.value for n, p in veh.parameters.items()}
+        assert rebuilt.parameters["a"].expression == veh.parameters["a"].expression
+
+
+@pytest.mark.parametrize("params, pattern", [
+    ({"a": "b", "b": "a"}, r"cycle: a -> b -> a"),
+    ({"a": "a"}, r"cycle: a -> a"),
+    ({"a": "c + 1", "c": "2*d", "d": {"value": "a/2"}}, r"cycle: a -> c -> d -> a"),
+])
+def test_parameter_cycles_are_refused(params, pattern):
+    spec = minimal_spec(parameters=params)
+    with pytest.raises(VehicleFileError, match=pattern) as info:
+        vehicle_from_spec(spec)
+    assert "\n" not in str(info.value) and "give one of them a number" in str(info.value)
+    with pytest.raises(VehicleFileError, match="cycle"):       # an override does not make the file right
+        vehicle_from_spec(spec, {"a": 1.0})
+
+
+def test_parameter_cycle_message_from_a_file(tmp_path):
+    path = tmp_path / "cycle.toml"
+    path.write_text('mass = 1\ninertia = [1, 1, 1]\n[parameters]\nx = "y + 1"\ny = { value = "x" }\n'
+                    '[[thruster]]\nposition = [0, 0, 0]\ndirection = [0, 0, 1]\n')
+    with pytest.raises(VehicleFileError, match=r"cycle.toml.*cycle: x -> y -> x"):
+        load_vehicle(path)
+
+
+def test_unknown_name_in_a_parameter_lists_the_parameters():
+    with pytest.raises(VehicleFileError, match=r"parameter 'a': unknown name 'q' in '2\*q'; known names: .*b"):
+        vehicle_from_spec(derived_spec(a="2*q"))
+    with pytest.raises(VehicleFileError, match="parameter 'a'"):
+        vehicle_from_spec(derived_spec(a="2*"))
+
+
+def test_derived_values_are_range_checked():
+    spec = derived_spec(a={"value": "b - 0.02", "unit": "m", "range": [0, "inf"]})
+    with pytest.raises(ParameterError, match=r"parameter a = -0.01 m \(= b - 0.02\) is out of range"):
+        vehicle_from_spec(spec)
+    v = vehicle_from_spec(spec, {"b": 0.03})
+    assert v.parameters["a"].value == pytest.approx(0.01)
+    with pytest.raises(ParameterError, match="parameter a = .* is out of range: it must be > 0"):
+        v.with_parameters(b=0.015)
+    assert vehicle_from_spec(spec, {"a": 0.5}).parameters["a"].value == 0.5    # set directly: no expression
+    # a derived value that is not a number for the given base
+    with pytest.raises(IonocraftError, match="parameter 'a'"):
+        vehicle_from_spec(derived_spec(a="sqrt(b)", b=0.01), {"b": "-1"})
+
+
+def _derived_ehdav(tmp_path):
+    text = (ROOT / "src/ionocraft/presets/paper-ehdav.toml").read_text()
+    text = text.replace('arm = { value = 0.01,', 'arm = { value = "2*half_arm",')
+    text = text.replace('[parameters]\n', '[parameters]\nhalf_arm = { value = 0.005, unit = "m", symbol = "h", '
+                                          'range = [0, "inf"], description = "half the arm" }\n')
+    path = tmp_path / "derived-ehdav.toml"
+    path.write_text(text)
+    return path
+
+
+def test_symbolic_route_uses_the_derived_expression(tmp_path):
+    import sympy
+
+    from ionocraft.linearization import jacobians, symbolic_linearization
+
+    path = _derived_ehdav(tmp_path)
+    v = load_vehicle(path, {"alpha": 0.2, "half_arm": 0.007})
+    assert v.parameters["arm"].value == pytest.approx(0.014) and v.parameters["arm"].expression == "2*half_arm"
+    sv = v.symbolic()
+    assert "arm" not in sv.symbols and "half_arm" in sv.symbols
+    h = sv.symbols["half_arm"]
+    assert sympy.simplify(sv.allocation[4, 0] + 2 * h * sympy.cos(sv.symbols["alpha"])) == 0   # pitch torque -l cos
+    lin = symbolic_linearization(v)
+    assert h in lin.B.free_symbols and "arm" not in lin.symbols
+    subs = {lin.symbols[n]: p.value for n, p in v.parameters.items() if n in lin.symbols}
+    a_sym = np.array(lin.A.subs(subs).evalf(), dtype=float)
+    b_sym = np.array(lin.B.subs(subs).evalf(), dtype=float)
+    a_num, b_num = jacobians(v)
+    np.testing.assert_allclose(a_sym, a_num, rtol=1e-12, atol=1e-12 * np.abs(a_num).max())
+    np.testing.assert_allclose(b_sym, b_num, rtol=1e-12, atol=1e-12 * np.abs(b_num).max())
+    # d(B)/d(half_arm) is twice d(B)/d(arm) of the preset: the chain rule goes through the expression
+    plain = symbolic_linearization(load_vehicle("paper-ehdav"))
+    l_sym = plain.symbols["arm"]
+    ratio = sympy.simplify(lin.B[7, 0].diff(h) / plain.B[7, 0].diff(l_sym))
+    assert ratio.subs({lin.symbols["J1"]: plain.symbols["J1"], lin.symbols["alpha"]: plain.symbols["alpha"]}) == 2
+    # overridden, the derived parameter is a symbol of its own again
+    w = v.with_parameters(arm=0.02)
+    assert "arm" in w.symbolic().symbols
+    assert "arm" not in v.symbolic(keep_numeric=["half_arm"]).symbols
+
+
+def test_derived_parameter_file_through_the_cli(tmp_path, cli):
+    path = _derived_ehdav(tmp_path)
+    res = cli("analyze", path, "--set", "half_arm=0.01")
+    assert res.returncode == 0, res.stderr
+    assert "parameter arm = 0.02 m (= 2*half_arm)" in res.stdout
+    assert "position [+0.02, +0, +0] m" in res.stdout
+
+
+# ----------------------------------------------------------------------------- inertia
+
+@pytest.mark.parametrize("inertia, pattern", [
+    ([0.01, 0.01, 0.5], r"J_z = 0.5 kg m\^2 is more than J_x \+ J_y = 0.02"),
+    ([0.5, 0.01, 0.01], r"J_x = 0.5 kg m\^2 is more than J_y \+ J_z = 0.02"),
+    ([0.01, 0.3, 0.02], r"J_y = 0.3 kg m\^2 is more than J_x \+ J_z = 0.03"),
+    ([0.01, 0.01, 0.0206], r"J_z = 0.0206 kg m\^2"),       # 3 % over: more than measurement error
+])
+def test_impossible_inertia_is_refused(inertia, pattern):
+    with pytest.raises(VehicleError, match=pattern) as info:
+        vehicle_from_spec(minimal_spec(inertia=inertia))
+    message = str(info.value)
+    assert "\n" not in message and "J_z <= J_x + J_y" in message and "flat plate" in message
+
+
+@pytest.mark.parametrize("inertia", [
+    [0.01, 0.01, 0.02], [1 / 3, 2 / 3, 1.0], [0.1, 0.2, 0.30000000000000004], [0.3, 0.1, 0.2], [1.0, 1.0, 1.0],
+    [1.43e-5, 1.43e-5, 2.89e-5],     # the Crazyflie values of Landry 2015: 1.05 % over, measurement error
+])
+def test_possible_inertia_is_accepted(inertia):
+    v = vehicle_from_spec(minimal_spec(inertia=inertia))
+    np.testing.assert_array_equal(v.inertia, inertia)
+
+
+def test_inertia_triangle_tolerance_and_batched_form():
+    assert INERTIA_RTOL < 0.05
+    j = np.array([[1.0, 1.0, 2.0 * (1 + INERTIA_RTOL)], [1.0, 1.0, 2.0 * (1 + 2 * INERTIA_RTOL)],
+                  [3.0, 1.0, 1.0], [1.0, 2.0, 1.5]])
+    assert inertia_triangle_violations(j).tolist() == [[False] * 3, [False, False, True], [True, False, False],
+                                                       [False] * 3]
+
+
+def test_every_preset_and_example_has_a_possible_inertia():
+    files = list(available_presets()) + sorted(str(p) for p in (ROOT / "examples").glob("*.toml"))
+    assert len(files) >= 6
+    for name in files:
+        v = load_vehicle(name)
+        assert not inertia_triangle_violations(v.inertia).any(), name
+    # the docs' unequal roll and pitch inertia stays valid; a yaw inertia above J1 + J2 does not
+    assert load_vehicle("paper-ehdav", {"J1": 8e-10}).inertia.tolist() == [5.6e-10, 8e-10, 1.1e-9]
+    with pytest.raises(VehicleError, match=r"preset 'paper-ehdav'.*J_z = 2e-09 kg m\^2 is more than"):
+        load_vehicle("paper-ehdav", {"J3": 2e-9})
+
+
+def test_impossible_inertia_through_the_cli(tmp_path, cli):
+    path = tmp_path / "bad-inertia.toml"
+    path.write_text('name = "bad"\nmass = 1.0\ninertia = [0.01, 0.01, 0.5]\n'
+                    '[[thruster]]\nposition = [0, 0, 0]\ndirection = [0, 0, 1]\n')
+    res = cli("analyze", path)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "not a rigid body's" in lines[0] and "J_z = 0.5" in lines[0]

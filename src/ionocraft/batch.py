@@ -215,6 +215,9 @@ class BatchVehicles:
         Thruster electrics (:data:`ionocraft.thruster.ELECTRICAL_KEYS`), shape
         (n, N) each, NaN for a thruster without electrical data; None when no
         thruster has any.
+    swept : frozenset of str
+        The parameters given per design (the others are the base vehicle's,
+        or follow the swept ones when derived from them).
     """
 
     base: object
@@ -231,6 +234,7 @@ class BatchVehicles:
     valid: np.ndarray
     errors: list = field(repr=False)
     electrical: dict | None = field(default=None, repr=False)
+    swept: frozenset = frozenset()
 
     @property
     def n_designs(self):
@@ -279,7 +283,8 @@ class BatchVehicles:
             direction=self.direction[index], reaction_torque=self.reaction_torque[index],
             min_thrust=self.min_thrust[index], max_thrust=self.max_thrust[index],
             valid=self.valid[index], errors=[self.errors[i] for i in index],
-            electrical=None if self.electrical is None else {k: v[index] for k, v in self.electrical.items()})
+            electrical=None if self.electrical is None else {k: v[index] for k, v in self.electrical.items()},
+            swept=self.swept)
 
     def vehicle(self, index):
         """Design `index` as a single :class:`~ionocraft.vehicle.Vehicle` (single-design API).
@@ -302,7 +307,9 @@ class BatchVehicles:
         if not self.valid[j]:
             raise IonocraftError(self.errors[j])
         base = self.base
-        params = MappingProxyType({name: replace(p, value=float(self.parameters[name][j]))
+        # a swept derived parameter is overridden (it no longer follows its expression)
+        params = MappingProxyType({name: replace(p, value=float(self.parameters[name][j]),
+                                                 expression=None if name in self.swept else p.expression)
                                    if name in self.parameters else p for name, p in base.parameters.items()})
         thrusters = []
         for i, t in enumerate(base.thrusters):
@@ -329,7 +336,10 @@ def batch_vehicles(vehicle, values):
     ----------
     vehicle : Vehicle
         The base vehicle; its file (``vehicle.spec``) is re-evaluated, with
-        its current parameter values for the parameters not in `values`.
+        its current parameter values for the parameters not in `values`,
+        except that a derived parameter (``Parameter.expression``) not in
+        `values` follows the swept values of the parameters it is defined
+        from (as :meth:`~ionocraft.vehicle.Vehicle.with_parameters` does).
     values : mapping of str to array_like
         Parameter name to one value per design (all of the same length n).
 
@@ -344,7 +354,8 @@ def batch_vehicles(vehicle, values):
     VehicleFileError
         If an expression of the file cannot be evaluated at all.
     """
-    from .vehicle import _damping_raw, _thruster_tables, _top_field
+    from .vehicle import (_damping_raw, _dependencies, _parameter_order, _thruster_tables, _top_field,
+                          inertia_triangle_violations)
 
     params = vehicle.parameters
     unknown = [k for k in values if k not in params]
@@ -357,10 +368,19 @@ def batch_vehicles(vehicle, values):
         raise ParameterError("parameter arrays must be one-dimensional and of the same length")
     n = next(iter(lengths))[0] if lengths else 1
     names = {}
+    varying = set(arrays)       # swept, or derived from a swept parameter
     bad = np.zeros(n, dtype=bool)
-    for name, p in params.items():
+    for name in _parameter_order(params):
+        p = params[name]
         arr = arrays.get(name)
-        if arr is None:
+        if arr is None and p.expression is not None and _dependencies(p, params) & varying:
+            # derived and not swept: follows the swept values, as with_parameters does
+            varying.add(name)
+            try:
+                arr = evaluate_array(p.expression, names, size=n)
+            except ParameterError as exc:
+                raise VehicleFileError(f"parameter {name!r}: {exc}") from None
+        elif arr is None:
             arr = np.full(n, p.value)
         ok = np.isfinite(arr)
         if p.lower is not None:
@@ -369,6 +389,7 @@ def batch_vehicles(vehicle, values):
             ok &= arr < p.upper
         bad |= ~ok
         names[name] = arr
+    names = {name: names[name] for name in params}     # file order
     spec = vehicle.spec
 
     def number(raw, what):
@@ -410,6 +431,7 @@ def batch_vehicles(vehicle, values):
     norm = np.linalg.norm(direction, axis=-1)
     with np.errstate(invalid="ignore"):
         bad |= ~(mass > 0) | ~(gravity > 0) | ~np.all(inertia > 0, axis=1)
+        bad |= np.any(inertia_triangle_violations(inertia), axis=1)
         bad |= ~np.all(damping >= 0, axis=1)
         bad |= ~np.all(np.isfinite(position), axis=(1, 2)) | ~np.all(np.isfinite(reaction), axis=1)
         bad |= ~np.all(norm > 1e-12, axis=1) | ~np.all(np.isfinite(min_thrust), axis=1)
@@ -446,7 +468,7 @@ def batch_vehicles(vehicle, values):
     return BatchVehicles(base=vehicle, parameters=names, mass=mass, gravity=gravity, inertia=inertia,
                          damping=damping, position=position, direction=direction,
                          reaction_torque=reaction, min_thrust=min_thrust, max_thrust=max_thrust,
-                         valid=valid, errors=errors, electrical=electrical)
+                         valid=valid, errors=errors, electrical=electrical, swept=frozenset(arrays))
 
 
 def _electrics(vehicle, table, label, number, n):

@@ -13,6 +13,11 @@ Vehicle files are TOML; any number in them may be an expression of the
 vehicle's ``[parameters]`` (see :mod:`ionocraft.expressions`), so a preset
 can be re-evaluated with new parameter values (``--set alpha=0``) and can be
 turned into SymPy expressions of its parameters (:meth:`Vehicle.symbolic`).
+A parameter's own value may be an expression of other parameters (a derived
+parameter, such as ``arm = { value = "2*half_arm" }``): it follows them
+when they are overridden, unless it is overridden itself.  The principal
+moments of inertia must be a rigid body's (triangle inequalities, see
+:func:`inertia_triangle_violations`).
 
 >>> v = load_vehicle("paper-ehdav", {"alpha": 0.0})
 >>> v.n_thrusters, v.allocation_matrix().shape
@@ -33,7 +38,7 @@ from types import MappingProxyType
 import numpy as np
 
 from .errors import ParameterError, VehicleError, VehicleFileError
-from .expressions import evaluate
+from .expressions import CONSTANTS, evaluate, names_in
 from .states import DAMPING_NAMES
 from .thruster import DEFAULT_MOBILITY, ELECTRICAL_KEYS, LOSS_FACTORS, ThrusterElectrics, thrust_coefficient
 
@@ -48,10 +53,19 @@ __all__ = [
     "preset_path",
     "parse_assignments",
     "DEFAULT_GRAVITY",
+    "INERTIA_RTOL",
+    "inertia_triangle_violations",
 ]
 
 #: Standard gravity used when a vehicle file gives none (m/s^2).
 DEFAULT_GRAVITY = 9.81
+
+#: Relative tolerance of the triangle inequalities of the principal moments
+#: of inertia (``J_z <= (J_x + J_y) (1 + INERTIA_RTOL)`` and the two others).
+#: Flat-plate inertia sits exactly on the bound; measured inertias carry a few
+#: per cent of error (the Crazyflie values of the paper-quadcopter preset,
+#: Landry 2015, exceed it by 1.05 %), hence 2 %, not rounding only.
+INERTIA_RTOL = 0.02
 
 _TOP_KEYS_NUMERIC = ("mass", "gravity")
 _THRUSTER_KEYS = ("position", "direction", "reaction_torque", "min_thrust", "max_thrust", "name",
@@ -81,6 +95,12 @@ class Parameter:
         Open interval the value must lie in (``lower < value < upper``).
     source : str
         Where the default value comes from.
+    expression : str or None
+        For a derived parameter (its file value is an expression of other
+        parameters, such as ``"2*b"``): that expression, which it follows
+        when those parameters change.  None for a plain number and for a
+        derived parameter that was overridden (``--set``), which then keeps
+        its given value.
     """
 
     name: str
@@ -91,6 +111,7 @@ class Parameter:
     lower: float | None = None
     upper: float | None = None
     source: str = ""
+    expression: str | None = None
 
     def check(self, value):
         """Raise :class:`ParameterError` if `value` is outside the open range."""
@@ -107,7 +128,8 @@ class Parameter:
             allowed = f"< {self.upper:.6g}{unit}"
         else:
             allowed = f"strictly between {self.lower:.6g} and {self.upper:.6g}{unit}"
-        return f"parameter {self.name} = {value:.6g}{unit} is out of range: it must be {allowed}"
+        derived = f" (= {self.expression})" if self.expression is not None else ""
+        return f"parameter {self.name} = {value:.6g}{unit}{derived} is out of range: it must be {allowed}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -212,8 +234,21 @@ class Vehicle:
 
     @property
     def parameter_values(self):
-        """Dict of parameter name to current value."""
+        """Dict of parameter name to current value (every parameter, derived ones included)."""
         return {name: p.value for name, p in self.parameters.items()}
+
+    @property
+    def defining_values(self):
+        """Dict of parameter name to value for the parameters that are not derived.
+
+        These are the values that, given as overrides to
+        :func:`vehicle_from_spec` with :attr:`spec`, rebuild this vehicle:
+        every plain (or overridden) parameter, but not the derived ones that
+        follow their expression (``Parameter.expression`` not None), so that
+        they keep following it when a parameter they depend on changes
+        (:meth:`with_parameters`).
+        """
+        return {name: p.value for name, p in self.parameters.items() if p.expression is None}
 
     def allocation_matrix(self):
         """The 6 x N matrix from thrusts (N) to body wrench (N, N m).
@@ -248,13 +283,16 @@ class Vehicle:
         Returns
         -------
         Vehicle
+            Derived parameters that are not in `values` follow the new
+            values of the parameters they are defined from; one that is in
+            `values` takes that value.
 
         Raises
         ------
         ParameterError
             For an unknown name, a non-numeric value, or a value out of range.
         """
-        merged = dict(self.parameter_values)
+        merged = dict(self.defining_values)
         new = dict(values or {})
         new.update(kwargs)
         _check_names(new, self.parameters)
@@ -276,6 +314,9 @@ class Vehicle:
         Returns
         -------
         SymbolicVehicle
+            A derived parameter (``Parameter.expression`` not None) is its
+            expression in the other parameters' symbols, not a symbol of its
+            own, so derivatives through it are right.
         """
         return _symbolic_vehicle(self, set(keep_numeric))
 
@@ -291,7 +332,8 @@ class Vehicle:
         for name, p in self.parameters.items():
             unit = f" {p.unit}" if p.unit else ""
             desc = f"  ({p.description})" if p.description else ""
-            lines.append(f"  parameter {name} = {p.value:.6g}{unit}{desc}")
+            derived = f" (= {p.expression})" if p.expression is not None else ""
+            lines.append(f"  parameter {name} = {p.value:.6g}{unit}{derived}{desc}")
         for i, t in enumerate(self.thrusters):
             pos = ", ".join(f"{c:+.4g}" for c in t.position)
             dirn = ", ".join(f"{c:+.4f}" for c in t.direction)
@@ -480,9 +522,16 @@ def _require_table(spec, key, where):
 
 
 def _parse_parameters(spec):
-    """Declared [parameters] plus implicit ones (numeric top-level mass and gravity)."""
+    """Declared [parameters] plus implicit ones (numeric top-level mass and gravity).
+
+    A parameter whose value is an expression of other parameters is derived:
+    its ``expression`` is kept and its value is NaN here (resolved, in
+    dependency order, by :func:`_resolve_values`).  Unknown names and cycles
+    are refused here, whatever the overrides.
+    """
     table = _require_table(spec, "parameters", "")
     params = {}
+    raws = {}
     for name, entry in table.items():
         if not name.isidentifier():
             raise VehicleFileError(f"parameter name {name!r} is not a valid identifier")
@@ -502,11 +551,8 @@ def _parse_parameters(spec):
         else:
             raw = entry
             meta = dict(symbol=name)
-        try:
-            value = evaluate(raw, {})
-        except ParameterError as exc:
-            raise VehicleFileError(f"parameter {name!r}: {exc}") from None
-        params[name] = Parameter(name=name, value=value, **meta)
+        raws[name] = raw
+        params[name] = Parameter(name=name, value=math.nan, **meta)
     for key in _TOP_KEYS_NUMERIC:
         raw = spec.get(key, DEFAULT_GRAVITY if key == "gravity" else None)
         if not _is_number(raw):
@@ -517,7 +563,74 @@ def _parse_parameters(spec):
                 f"write {key} = \"{key}\" to use the parameter")
         params[key] = Parameter(name=key, value=float(raw), unit=_IMPLICIT_UNITS[key],
                                 symbol=_IMPLICIT_SYMBOLS[key], lower=0.0)
+    known = set(params)
+    for name, raw in raws.items():
+        try:
+            used = names_in(raw)
+        except ParameterError as exc:
+            raise VehicleFileError(f"parameter {name!r}: {exc}") from None
+        unknown = sorted(used - known - set(CONSTANTS))
+        if unknown:
+            names = ", ".join(sorted(known | set(CONSTANTS)))
+            raise VehicleFileError(f"parameter {name!r}: unknown name {unknown[0]!r} in {raw!r}; "
+                                   f"known names: {names}")
+        if used & known:          # derived: resolved in dependency order
+            params[name] = replace(params[name], expression=raw.strip())
+            continue
+        try:
+            value = evaluate(raw, {})
+        except ParameterError as exc:
+            raise VehicleFileError(f"parameter {name!r}: {exc}") from None
+        params[name] = replace(params[name], value=value)
+    _parameter_order(params)      # refuse cycles now, whatever the overrides
     return params
+
+
+def _dependencies(p, params):
+    """Names of the parameters a (derived) parameter's expression uses."""
+    return names_in(p.expression) & set(params) if p.expression is not None else set()
+
+
+def _parameter_order(params):
+    """Parameter names in dependency order: every derived parameter after those it uses.
+
+    Parameters
+    ----------
+    params : mapping of str to Parameter
+        A derived parameter (``expression`` not None) depends on the
+        parameters its expression names.
+
+    Returns
+    -------
+    list of str
+        The names, in file order where dependencies allow.
+
+    Raises
+    ------
+    VehicleFileError
+        If derived parameters refer to each other in a cycle (or one to itself).
+    """
+    order, done, path = [], set(), []
+
+    def visit(name):
+        if name in done:
+            return
+        if name in path:
+            cycle = path[path.index(name):] + [name]
+            where = "; ".join(f"{n} = {params[n].expression!r}" for n in dict.fromkeys(cycle))
+            raise VehicleFileError(
+                f"parameters defined in a cycle: {' -> '.join(cycle)} ({where}); "
+                "give one of them a number")
+        path.append(name)
+        for dep in sorted(_dependencies(params[name], params)):
+            visit(dep)
+        path.pop()
+        done.add(name)
+        order.append(name)
+
+    for name in params:
+        visit(name)
+    return order
 
 
 def _range_bound(raw, name):
@@ -547,22 +660,37 @@ def _check_names(values, params):
 
 
 def _resolve_values(params, overrides):
-    values = {n: p.value for n, p in params.items()}
+    """Parameter values with the overrides applied, in dependency order, range-checked.
+
+    A derived parameter that is not overridden is evaluated from the
+    resolved values of the parameters it uses (and keeps its expression);
+    an overridden one takes the override and loses its expression.
+    """
+    given = {}
     if overrides:
         _check_names(overrides, params)
         for name, raw in overrides.items():
             try:
-                values[name] = evaluate(raw, {})
+                given[name] = evaluate(raw, {})
             except ParameterError:
                 raise ParameterError(
                     f"parameter {name}: {raw!r} is not a number; give a number "
                     "or an arithmetic expression such as 0.3, 1e-6, pi/12 or 10*deg"
                 ) from None
-    resolved = {}
-    for name, p in params.items():
-        p.check(values[name])
-        resolved[name] = replace(p, value=values[name])
-    return resolved
+    values, resolved = {}, {}
+    for name in _parameter_order(params):
+        p = params[name]
+        if name in given:
+            p = replace(p, value=given[name], expression=None)
+        elif p.expression is not None:
+            try:
+                p = replace(p, value=evaluate(p.expression, values))
+            except ParameterError as exc:
+                raise VehicleFileError(f"parameter {name!r}: {exc}") from None
+        p.check(p.value)
+        values[name] = p.value
+        resolved[name] = p
+    return {name: resolved[name] for name in params}
 
 
 def _number(raw, names, what, symbolic=False):
@@ -649,6 +777,7 @@ def vehicle_from_spec(spec, overrides=None, source=None):
     for axis, j in zip(("roll x", "pitch y", "yaw z"), inertia):
         if not j > 0:
             raise VehicleError(f"inertia about {axis} must be > 0 kg m^2, got {j:.6g}")
+    _check_inertia_triangle(inertia)
     for k, d in zip(DAMPING_NAMES, damping):
         if d < 0:
             raise VehicleError(f"damping {k} must be >= 0, got {d:.6g}")
@@ -661,6 +790,51 @@ def vehicle_from_spec(spec, overrides=None, source=None):
         description=str(spec.get("description", "")), source=source,
         spec=MappingProxyType(dict(spec)),
     )
+
+
+_INERTIA_AXES = ("J_x", "J_y", "J_z")
+
+
+def inertia_triangle_violations(inertia):
+    """Which triangle inequality of the principal moments of inertia fails, per design.
+
+    A rigid body's principal moments satisfy ``J_x <= J_y + J_z``,
+    ``J_y <= J_x + J_z`` and ``J_z <= J_x + J_y`` (equality for a flat
+    plate); each is allowed a relative excess of :data:`INERTIA_RTOL`.
+
+    Parameters
+    ----------
+    inertia : array_like, shape (..., 3)
+        Principal moments (kg m^2) about body x (roll), y (pitch), z (yaw).
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (..., 3)
+        True where the moment about that axis exceeds the sum of the other two.
+
+    >>> inertia_triangle_violations([0.01, 0.01, 0.5]).tolist()
+    [False, False, True]
+    """
+    j = np.asarray(inertia, dtype=float)
+    others = np.stack([j[..., 1] + j[..., 2], j[..., 0] + j[..., 2], j[..., 0] + j[..., 1]], axis=-1)
+    with np.errstate(invalid="ignore"):
+        return j > others * (1.0 + INERTIA_RTOL)
+
+
+def _check_inertia_triangle(inertia):
+    """Raise :class:`VehicleError` for principal moments no rigid body has."""
+    bad = inertia_triangle_violations(inertia)
+    if not bad.any():
+        return
+    i = int(np.flatnonzero(bad)[0])
+    a, b = (k for k in range(3) if k != i)
+    ax = _INERTIA_AXES
+    raise VehicleError(
+        f"inertia [{', '.join(f'{j:.6g}' for j in inertia)}] kg m^2 (roll x, pitch y, yaw z) is not a "
+        f"rigid body's: {ax[i]} = {inertia[i]:.6g} kg m^2 is more than {ax[a]} + {ax[b]} = "
+        f"{inertia[a] + inertia[b]:.6g} kg m^2; principal moments must satisfy J_x <= J_y + J_z, "
+        f"J_y <= J_x + J_z and J_z <= J_x + J_y (equality for a flat plate; "
+        f"{INERTIA_RTOL:.0%} allowed for measurement error)")
 
 
 def _build_thruster(table, index, names, shared_electrical=None):
@@ -758,9 +932,14 @@ def _symbolic_vehicle(vehicle, keep_numeric):
 
     symbols = {}
     names = {}
-    for name, p in vehicle.parameters.items():
+    params = vehicle.parameters
+    for name in _parameter_order(params):
+        p = params[name]
         if name in keep_numeric:
             names[name] = sympy.nsimplify(p.value) if float(p.value).is_integer() else sympy.Float(p.value)
+            continue
+        if p.expression is not None:     # derived: its expression in the other parameters' symbols
+            names[name] = _number(p.expression, names, f"parameter {name!r}", symbolic=True)
             continue
         positive = p.lower is not None and p.lower >= 0
         sym = sympy.Symbol(p.symbol or name, positive=True) if positive else sympy.Symbol(p.symbol or name, real=True)
