@@ -410,16 +410,19 @@ def test_cli_authority_failures(cli):
         assert set(f) >= {"failed", "acai", "positively_controllable"}
     text = cli("authority", DU, "--failures", "1")
     assert text.returncode == 0 and "0 of 6 failure cases stay positively controllable" in text.stdout
+    flat = cli("authority", "paper-ehdav", "--set", "alpha=0")
+    assert flat.returncode == 1 and "NOT positively controllable" in flat.stdout
 
 
 def test_cli_authority_efficiency(cli):
     import json
 
     res = cli("authority", "paper-quadcopter", "--efficiency", "2=0.5", "--json")
-    assert res.returncode == 0, res.stderr
+    assert res.returncode == 1, res.stderr          # the check's answer: cannot hover, not controllable
     data = json.loads(res.stdout)
     assert data["efficiency"] == [1.0, 0.5, 1.0, 1.0]
     res0 = cli("authority", "paper-quadcopter", "--efficiency", "2=0", "--json")
+    assert res0.returncode == 1
     data0 = json.loads(res0.stdout)
     assert data0["positively_controllable"] is False and data0["hover_feasible"] is False
     assert data0["acai"] < 0

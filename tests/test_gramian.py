@@ -145,3 +145,14 @@ def test_measures_of_a_given_matrix():
 def test_bad_input(kwargs, pattern):
     with pytest.raises(ParameterError, match=pattern):
         gramian(**kwargs)
+
+
+def test_a_horizon_too_long_is_one_clear_error():
+    from ionocraft.errors import ParameterError
+    from ionocraft.linearization import jacobians
+    from ionocraft.vehicle import load_vehicle
+
+    A, B = jacobians(load_vehicle("paper-ehdav"))
+    assert np.isfinite(gramian(A, B, 1e25).min_eigenvalue)
+    with pytest.raises(ParameterError, match="horizon 1e\\+100 s is too long: the Gramian overflows"):
+        gramian(A, B, 1e100)

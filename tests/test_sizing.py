@@ -170,7 +170,8 @@ def test_size_cannot_hover_exit_1(capsys):
     (["size", "uw-2020", "--set", "gap=-1"], "out of range"),
     (["size", "uw-2020", "--set", "beta=2"], "0 < beta <= 1"),
     (["size", "berkeley-2018", "--set", "max_voltage=1000"], "must be above onset_voltage"),
-    (["size", "uw-2020", "--tilt-parameter", "theta"], "not a parameter of uw-2020"),
+    (["size", "uw-2020", "--tilt-parameter", "theta"], "vehicle uw-2020 has no parameter 'theta'"),
+    (["size", "paper-ehdav", "--tilt-parameter", "mass"], "is in kg, not a tilt angle"),
 ])
 def test_size_bad_input_one_line(capsys, args, pattern):
     code, out, err = run(capsys, *args)

@@ -19,7 +19,9 @@ from ionocraft.sweep.figures import plot_map, plot_spread, plot_sweep
     (["--sample", "mass=uniform(1, 2)"], "needs --samples N"),
     (["--grid", "alpha=0:1:3", "--metrics", "hover_feasible,wobble"], "unknown metric 'wobble'"),
     (["--grid", "alpha=0:1:3", "--set", "alpha=0.2"], "given by --set and swept"),
-    (["--grid", "alpha=0:1:3", "--plot", "f.gif"], "unsupported figure type 'gif'"),
+    (["--grid", "alpha=0:1:3", "--plot", "f.xyz"], "unsupported file type '.xyz'"),
+    ([], "nothing to sweep"),
+    (["--grid", "alpha=0:1:3", "--resume", "--overwrite"], "exclude each other"),
     (["--grid", "alpha=0:1:3", "--samples", "x"], "invalid int value"),
 ])
 def test_bad_specs_one_line(cli, tmp_path, args, pattern):
@@ -46,7 +48,11 @@ def test_sweep_csv_map_resume_and_json(cli, tmp_path):
     assert res.returncode == 0, res.stderr
     assert "44 designs" in res.stdout and "figure:" in res.stdout
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    header = out.read_text().splitlines()[0].split(",")
+    first, header = out.read_text().splitlines()[:2]
+    header = header.split(",")
+    prov = json.loads(first.removeprefix("# ionocraft provenance: "))
+    assert prov["kind"] == "sweep" and prov["vehicle"]["name"] == "paper-ehdav"
+    assert prov["command"].startswith("ionocraft sweep paper-ehdav --grid alpha=-0.5:0.5:11")
     # --plot with two grid axes adds the boundary metrics
     assert header == ["design_id", "alpha", "max_thrust", "hover_power_factor", "hover_feasible", "hover_margin",
                       "controllability_rank", "status"]
@@ -54,7 +60,7 @@ def test_sweep_csv_map_resume_and_json(cli, tmp_path):
     at_zero = (data["alpha"] == 0) & (data["hover_feasible"] == 1)
     assert np.all(data["controllability_rank"][at_zero] == 10) and at_zero.any()
     res = cli(*args)
-    assert res.returncode == 2 and "pass --resume" in res.stderr
+    assert res.returncode == 2 and "already exists; resume it" in res.stderr
     res = cli(*args, "--resume", "--json")
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
@@ -75,6 +81,37 @@ def test_sweep_parquet_monte_carlo_spread(cli, tmp_path):
     assert data["design_id"].tolist() == list(range(100))
     # hover_power_factor = 1/cos(alpha) for every draw of the mass (eq. 30)
     assert np.allclose(data["hover_power_factor"], 1 / np.cos(data["alpha"]), rtol=1e-12)
+
+
+@pytest.mark.parametrize("ext", ["csv", "parquet"])
+def test_resume_refuses_a_file_of_another_run(cli, tmp_path, ext):
+    out = tmp_path / f"r.{ext}"
+    base = ["sweep", "paper-ehdav", "--grid", "alpha=0.1:0.3:3", "--metrics", "hover_margin", "--out", out,
+            "--workers", "1"]
+    assert cli(*base).returncode == 0
+    before = out.read_bytes()
+    for extra, pattern in ((["--set", "max_thrust=0.3e-3"], "parameter max_thrust: 0.0005 there, 0.0003 here"),
+                           (["--model", "rigid_body"], "model: 'paper' there, 'rigid_body' here")):
+        res = cli(*base, *extra, "--resume")
+        assert res.returncode == 2, res.stderr
+        assert "was written by a different run" in res.stderr and pattern in res.stderr, res.stderr
+        assert len(res.stderr.strip().splitlines()) == 1
+    other = ["sweep", "berkeley-2018", *base[2:], "--resume"]
+    res = cli(*other)
+    assert res.returncode == 2 and "vehicle file: 'paper-ehdav'" in res.stderr, res.stderr
+    assert out.read_bytes() == before                  # nothing was added to the file
+    assert cli(*base, "--resume").returncode == 0      # the same run resumes
+
+
+def test_resume_refuses_a_file_without_provenance(cli, tmp_path):
+    out = tmp_path / "old.csv"
+    args = ["sweep", "paper-ehdav", "--grid", "alpha=0.1:0.3:3", "--metrics", "hover_margin", "--out", out,
+            "--workers", "1"]
+    assert cli(*args).returncode == 0
+    lines = out.read_text().splitlines()
+    out.write_text("\n".join(lines[1:]) + "\n")       # as ionocraft 0.1 wrote it
+    res = cli(*args, "--resume")
+    assert res.returncode == 2 and "no ionocraft provenance record" in res.stderr, res.stderr
 
 
 def test_list_metrics(cli):

@@ -140,8 +140,11 @@ def test_bad_sweeps_fail_before_computing(tmp_path, probe):
         run_sweep("paper-ehdav", SweepSpec.from_strings(grids=["beta=0:1:2"]), workers=1)
     with pytest.raises(SweepError, match="unsupported extension '.txt'"):
         run_sweep("paper-ehdav", spec, out=tmp_path / "x.txt", workers=1)
-    with pytest.raises(SweepError, match="does not exist"):
-        run_sweep("paper-ehdav", spec, out=tmp_path / "no" / "x.csv", workers=1)
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(SweepError, match="is a file, so the folder cannot be created"):
+        run_sweep("paper-ehdav", spec, out=tmp_path / "afile" / "x.csv", workers=1)
+    with pytest.raises(SweepError, match="exclude each other"):
+        run_sweep("paper-ehdav", spec, out=tmp_path / "y.csv", workers=1, resume=True, overwrite=True)
     with pytest.raises(SweepError, match="--workers"):
         run_sweep("paper-ehdav", spec, workers=0)
     with pytest.raises(SweepError, match="--chunk-size"):
@@ -149,6 +152,25 @@ def test_bad_sweeps_fail_before_computing(tmp_path, probe):
     probe("alpha_again", lambda v: 1.0, columns=("alpha",))
     with pytest.raises(SweepError, match="parameter's name"):
         run_sweep("paper-ehdav", spec, ["alpha_again"], workers=1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]      # nothing half-written
+
+
+def test_missing_output_folders_are_created(tmp_path):
+    out = tmp_path / "a" / "b" / "s.csv"
+    res = run_sweep("paper-ehdav", SweepSpec.from_strings(grids=["alpha=0:0.3:4"]), ["controllability_rank"], out,
+                    workers=1)
+    assert res.complete and read_results(out)["controllability_rank"].tolist() == [10, 12, 12, 12]
+
+
+def test_a_sweep_stopped_before_its_first_chunk_leaves_no_file(tmp_path, probe):
+    def interrupted(batch):
+        raise KeyboardInterrupt
+
+    probe("ctrl_c", interrupted, batched=True, columns=("c",))
+    out = tmp_path / "s.csv"
+    with pytest.raises(SweepInterrupted):
+        run_sweep("paper-ehdav", SweepSpec.from_strings(grids=["alpha=0:0.3:4"]), ["ctrl_c"], out, workers=1)
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("ext", ["csv", "parquet"])
@@ -156,7 +178,7 @@ def test_existing_output_is_protected_and_checked(tmp_path, ext):
     out = tmp_path / f"s.{ext}"
     spec = SweepSpec.from_strings(grids=["alpha=0:0.3:4"])
     run_sweep("paper-ehdav", spec, ["controllability_rank"], out, workers=1)
-    with pytest.raises(SweepError, match="already exists; pass --resume"):
+    with pytest.raises(SweepError, match=r"already exists; resume it .*--resume, resume=True in Python"):
         run_sweep("paper-ehdav", spec, ["controllability_rank"], out, workers=1)
     with pytest.raises(SweepError, match="different sweep: design 1 has alpha = 0.1 there but 0.2"):
         run_sweep("paper-ehdav", SweepSpec.from_strings(grids=["alpha=0:0.6:4"]), ["controllability_rank"], out,

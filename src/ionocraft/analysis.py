@@ -131,7 +131,8 @@ def format_matrix(matrix, row_names, col_names, width=10):
     row_names : sequence of str, length r
     col_names : sequence of str, length c
     width : int, optional
-        Column width in characters (default 10).
+        Smallest column width in characters (default 10); a column is wider
+        where a number or name needs it, so neighbours never touch.
 
     Returns
     -------
@@ -141,14 +142,18 @@ def format_matrix(matrix, row_names, col_names, width=10):
                 u     v
     a           1     0
     b           0     1
+    >>> print(format_matrix([[2.687e6, -2.687e6]], ["yaw_dot"], ["thrust_1", "thrust_2"], width=8))
+                thrust_1  thrust_2
+    yaw_dot    2.687e+06 -2.687e+06
     """
     matrix = np.asarray(matrix)
     label = max(len(str(r)) for r in row_names) + 2
-    head = " " * label + "".join(f"{str(c)[:width]:>{width}}" for c in col_names)
+    cells = [[_cell(x) for x in row] for row in matrix]
+    widths = [max([width] + [len(str(c)) + 1] + [len(r[j]) + 1 for r in cells]) for j, c in enumerate(col_names)]
+    head = " " * label + "".join(f"{str(c):>{w}}" for c, w in zip(col_names, widths))
     rows = [head]
-    for name, row in zip(row_names, matrix):
-        cells = "".join(f"{_cell(x):>{width}}" for x in row)
-        rows.append(f"{str(name):<{label}}{cells}")
+    for name, row in zip(row_names, cells):
+        rows.append(f"{str(name):<{label}}" + "".join(f"{c:>{w}}" for c, w in zip(row, widths)))
     return "\n".join(rows)
 
 

@@ -220,7 +220,7 @@ def gramian(A, B, horizon, scale=True):
     a = np.broadcast_to(a, shape + a.shape[-2:])
     b = np.broadcast_to(b, shape + b.shape[-2:])
     s = np.ones(shape + (n,))
-    w_s = _series_doubling(a, b, horizon)
+    w_s = _finite(lambda: _series_doubling(a, b, horizon), horizon)
     if scale:
         # Jacobi (unit-diagonal) scaling, refined: each pass recomputes the
         # Gramian of the scaled system, whose small diagonal entries are then
@@ -235,8 +235,8 @@ def gramian(A, B, horizon, scale=True):
             s = s * step
             a_s = s[..., :, None] * a / s[..., None, :]
             b_s = s[..., :, None] * b
-            w_s = _series_doubling(a_s, b_s, horizon)
-    w = w_s / (s[..., :, None] * s[..., None, :])
+            w_s = _finite(lambda: _series_doubling(a_s, b_s, horizon), horizon)
+    w = _finite(w_s / (s[..., :, None] * s[..., None, :]), horizon)
     diag = np.diagonal(w_s, axis1=-2, axis2=-1)
     jac = np.where(diag > 0, 2.0 ** np.round(-0.5 * np.log2(np.where(diag > 0, diag, 1.0))), 1.0)
     s = s * jac
@@ -244,6 +244,18 @@ def gramian(A, B, horizon, scale=True):
     min_eig, max_eig, trace, log_det, singular = _measures(w, w_s, s)
     return GramianResult(matrix=w, horizon=horizon, min_eigenvalue=min_eig, max_eigenvalue=max_eig,
                          trace=trace, log_det=log_det, singular=singular, state_scale=s)
+
+
+def _finite(w, horizon):
+    """`w`, or a one-line ParameterError when the horizon made the Gramian overflow float64."""
+    if callable(w):
+        with np.errstate(over="ignore", invalid="ignore"):
+            w = w()
+    if not np.all(np.isfinite(w)):
+        raise ParameterError(f"horizon {horizon:.6g} s is too long: the Gramian overflows double precision "
+                             "(its entries grow like T^(2k-1) along a chain of k integrators, T^7 for "
+                             "position from torque); use a shorter horizon")
+    return w
 
 
 def gramian_measures(W):

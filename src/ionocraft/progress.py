@@ -81,7 +81,7 @@ def _is_tty(stream):
         return False
 
 
-def progress_bar(total, desc, unit="it", show=None, expected_seconds=None, stream=None):
+def progress_bar(total, desc, unit="it", show=None, expected_seconds=None, stream=None, initial=0):
     """A progress display for `total` units of work (use as a context manager or call ``close``).
 
     Parameters
@@ -99,6 +99,8 @@ def progress_bar(total, desc, unit="it", show=None, expected_seconds=None, strea
         Estimated duration, for ``show=None``.
     stream : file, optional
         Where to draw (default ``sys.stderr``).
+    initial : int, optional
+        Units already done (a resumed run).
 
     Returns
     -------
@@ -113,10 +115,10 @@ def progress_bar(total, desc, unit="it", show=None, expected_seconds=None, strea
 
     stream = stream if stream is not None else sys.stderr
     if _is_tty(stream):
-        return tqdm(total=total, desc=desc, unit=unit, unit_scale=True, leave=True, file=stream,
-                    dynamic_ncols=True)
-    return tqdm(total=total, desc=desc, unit=unit, unit_scale=True, leave=True, file=_LineStream(stream),
-                mininterval=LOG_INTERVAL, maxinterval=LOG_INTERVAL * 6, ncols=100, ascii=True)
+        return tqdm(total=total, desc=desc, unit=unit, unit_scale=total >= 100_000, leave=True, file=stream,
+                    dynamic_ncols=True, initial=initial)
+    return tqdm(total=total, desc=desc, unit=unit, unit_scale=total >= 100_000, leave=True, file=_LineStream(stream),
+                mininterval=LOG_INTERVAL, maxinterval=LOG_INTERVAL * 6, ncols=100, ascii=True, initial=initial)
 
 
 def available_memory():

@@ -45,12 +45,17 @@ def build_parser():
     """The argument parser with every subcommand registered."""
     from .. import __version__
 
+    from .common import CONVENTIONS
+
     parser = _Parser(prog="ionocraft", description="Design, analyze, control and simulate "
-                     "electrohydrodynamic aerial vehicles (ionocrafts) and multirotors.")
+                     "electrohydrodynamic aerial vehicles (ionocrafts) and multirotors.",
+                     epilog=CONVENTIONS, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"ionocraft {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, module in commands().items():
-        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP,
+                           epilog=getattr(module, "EPILOG", None) or "exit status and conventions: ionocraft --help",
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser

@@ -6,7 +6,12 @@ COMMAND = "authority"
 HELP = "control authority under thrust limits: ACAI, positive controllability (Brammer), failures"
 ORDER = 50
 
-from .common import add_json_argument, add_model_argument, add_vehicle_arguments, load_from_args, positive_float, print_json
+EPILOG = ("exit status: 0 when the vehicle is positively controllable at hover (Brammer), 1 when it is\n"
+          "not, or cannot hover (the result is still printed), 2 for bad input; conventions of every\n"
+          "command: ionocraft --help")
+
+from .common import (EXIT_NEGATIVE, add_json_argument, add_model_argument, add_vehicle_arguments, load_from_args,
+                     positive_float, print_json)
 
 
 def add_arguments(parser):
@@ -41,7 +46,7 @@ def run(args):
         if cases is not None:
             out["failures"] = [c.to_dict() for c in cases]
         print_json(out)
-        return 0
+        return _status(result)
     print(result.text())
     if cases is not None:
         print()
@@ -55,4 +60,9 @@ def run(args):
                   f"{('yes' if c.hover_feasible else 'no'):>6} {c.controllability_rank:>4d}  {verdict}")
         ok = sum(c.positively_controllable for c in cases)
         print(f"  {ok} of {len(cases)} failure cases stay positively controllable")
-    return 0
+    return _status(result)
+
+
+def _status(result):
+    """The check's answer: positively controllable at hover (0), or not / cannot hover (1)."""
+    return 0 if result.positively_controllable and result.hover_feasible else EXIT_NEGATIVE

@@ -1,4 +1,25 @@
-"""Options and output helpers shared by the subcommands."""
+"""Options, conventions and output helpers shared by the subcommands.
+
+The conventions of every ``ionocraft`` command are written here once
+(:data:`CONVENTIONS`, shown by ``ionocraft --help``):
+
+* exit status 0 when the command did its job (for a check, the answer is
+  yes); 1 when it did its job and the answer is negative (a check that
+  fails, a vehicle that cannot hover in a command that still reports on it,
+  a sweep with designs left to compute, a report with a section that hit an
+  internal error); 2 for bad input or an infeasible request (one line on
+  stderr, nothing written); 130 when interrupted;
+* every output path is checked before any work starts (extension, folder
+  creatable and writable); missing folders are created; files are written
+  atomically and carry their provenance;
+* one progress flag, ``--progress`` / ``--no-progress`` (default: shown for
+  work expected to take more than a few seconds, on stderr; one line every
+  few seconds when stderr is not a terminal);
+* work estimated to take very long asks for ``--yes``; work that would not
+  fit in memory is refused with the estimate;
+* figures are written in the format of their extension, any that
+  matplotlib can write (``png``, ``pdf``, ``svg``, ``eps``, ...).
+"""
 
 from __future__ import annotations
 
@@ -6,8 +27,43 @@ import json
 import os
 import sys
 
-__all__ = ["add_vehicle_arguments", "add_model_argument", "add_json_argument", "load_from_args",
-           "print_json", "atomic_write", "positive_float", "nonnegative_float", "positive_int"]
+__all__ = ["add_vehicle_arguments", "add_model_argument", "add_json_argument", "add_progress_arguments",
+           "add_yes_argument", "add_tilt_parameter_argument", "load_from_args", "print_json", "atomic_write",
+           "check_output", "check_figure", "positive_float", "nonnegative_float", "positive_int",
+           "EXIT_OK", "EXIT_NEGATIVE", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED", "CONVENTIONS"]
+
+#: The command did its job (for a check: the answer is yes).
+EXIT_OK = 0
+#: The command did its job and the answer is negative (a failed check, a vehicle that cannot hover, ...).
+EXIT_NEGATIVE = 1
+#: Bad input or an infeasible request: one line on stderr, nothing written.
+EXIT_BAD_INPUT = 2
+#: Interrupted (Ctrl-C).
+EXIT_INTERRUPTED = 130
+
+#: The conventions of every command, printed by ``ionocraft --help``.
+CONVENTIONS = """\
+conventions of every command:
+  exit status   0  done (for a check: the answer is yes)
+                1  done, and the answer is negative: a check that fails (size: cannot
+                   hover; authority: not positively controllable; fit-iv: poor fit), a
+                   vehicle that cannot hover in a command that still reports on it
+                   (size, authority, tilt, report), a sweep with designs left to compute,
+                   a report with a section that hit an internal error
+                2  bad input or an infeasible request (unknown vehicle or parameter, a
+                   value out of range, a missing or malformed file, an output that cannot
+                   be written, a vehicle that cannot hover where the command needs its
+                   hover trim: analyze, simulate, lie), work too large: one line on
+                   stderr, nothing written
+              130  interrupted
+  outputs       checked before any work; missing folders are created; written
+                atomically; every file says what produced it (command, vehicle file
+                hash, overrides, model, seed, version); figures in the format of their
+                extension (png, pdf, svg, eps, ... any that matplotlib writes)
+  progress      --progress / --no-progress (default: shown on stderr for work expected
+                to take more than a few seconds)
+  long work     estimated first: over 15 min needs --yes; more memory than available
+                is refused with the estimate"""
 
 
 def _number(text, what, accept):
@@ -63,6 +119,53 @@ def add_model_argument(parser):
 
     parser.add_argument("--model", choices=MODELS, default="paper",
                         help="dynamic model (default: paper)")
+
+
+def add_progress_arguments(parser):
+    """``--progress`` / ``--no-progress`` (dest ``progress``: True, False or None = automatic).
+
+    ``--quiet`` is kept as a hidden synonym of ``--no-progress``.
+    """
+    import argparse
+
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--progress", dest="progress", action="store_true", default=None,
+                       help="always show progress on stderr")
+    group.add_argument("--no-progress", dest="progress", action="store_false",
+                       help="never show progress (default: shown for work expected to take more than a "
+                            "few seconds)")
+    group.add_argument("--quiet", dest="progress", action="store_false", help=argparse.SUPPRESS)
+
+
+def add_yes_argument(parser):
+    """``--yes``: run work estimated to take very long without asking."""
+    parser.add_argument("--yes", action="store_true",
+                        help="run even if the work is estimated to take longer than 15 minutes")
+
+
+def add_tilt_parameter_argument(parser, default=None):
+    """``--tilt-parameter NAME`` (the same option in every command that varies a tilt)."""
+    parser.add_argument("--tilt-parameter", default=default, metavar="NAME",
+                        help="the vehicle parameter that is the thrusters' tilt angle, in rad "
+                             f"(default: {default or 'alpha'})")
+
+
+def check_output(path, option, formats=None, directory=False):
+    """Check an output path before any work (see :func:`ionocraft.outputs.check_output_path`)."""
+    from ..outputs import check_output_path
+
+    if path is None:
+        return None
+    return check_output_path(path, option, formats, directory=directory)
+
+
+def check_figure(path, option="--plot"):
+    """Check a figure path: any extension matplotlib can write, folder creatable and writable."""
+    if path is None:
+        return None
+    from ..outputs import figure_formats
+
+    return check_output(path, option, figure_formats())
 
 
 def add_json_argument(parser):

@@ -8,7 +8,8 @@ ORDER = 70
 
 import sys
 
-from .common import add_json_argument, add_model_argument, add_vehicle_arguments, load_from_args, print_json
+from .common import (EXIT_INTERRUPTED, EXIT_NEGATIVE, add_json_argument, add_model_argument, add_progress_arguments,
+                     add_vehicle_arguments, add_yes_argument, check_figure, load_from_args, print_json)
 
 
 def add_arguments(parser):
@@ -27,9 +28,12 @@ def add_arguments(parser):
     parser.add_argument("--metrics", default=",".join(DEFAULT_METRICS), metavar="A,B,...",
                         help=f"metrics to compute (default {','.join(DEFAULT_METRICS)}; "
                              "see --list-metrics)")
-    parser.add_argument("--out", metavar="FILE", help="output file, .csv or .parquet (one row per design)")
+    parser.add_argument("--out", metavar="FILE",
+                        help="output file, .csv or .parquet (one row per design; its first line or metadata "
+                             "records what produced it)")
     parser.add_argument("--resume", action="store_true",
-                        help="complete an interrupted sweep in FILE: compute only the missing designs")
+                        help="complete an interrupted sweep in FILE: compute only the missing designs (refused "
+                             "if FILE comes from a different run)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing FILE")
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="run on a Dask cluster (scheduler address, e.g. tcp://host:8786)")
@@ -38,11 +42,12 @@ def add_arguments(parser):
     parser.add_argument("--chunk-size", type=int, default=None, metavar="K",
                         help="designs per chunk (default: about 8 chunks per worker, at most 10000)")
     parser.add_argument("--plot", metavar="FILE",
-                        help="figure (.png/.pdf/.svg): a map over the first two grid axes with the "
+                        help="figure (.png, .pdf, .svg, ...): a map over the first two grid axes with the "
                              "controllability and hover boundaries, else the metric against one "
                              "parameter with its Monte Carlo spread")
     parser.add_argument("--plot-metric", metavar="NAME", help="metric column shown by --plot")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_progress_arguments(parser)
+    add_yes_argument(parser)
     parser.add_argument("--list-metrics", action="store_true", help="list the metrics and exit")
     add_json_argument(parser)
 
@@ -68,16 +73,22 @@ def run(args):
     if args.list_metrics:
         return _list_metrics(args)
     from ..sweep.engine import SweepInterrupted, output_format, run_sweep
-    from ..sweep.figures import _check_path, plot_sweep
+    from ..sweep.figures import plot_sweep
     from ..sweep.metrics import resolve_metrics
     from ..sweep.spec import SweepSpec
     from ..vehicle import parse_assignments
 
     if not args.out:
         raise ParameterError("--out FILE is required (.csv or .parquet)")
+    if args.resume and args.overwrite:
+        raise ParameterError("--resume and --overwrite exclude each other: --resume completes FILE, "
+                             "--overwrite replaces it")
     output_format(args.out)
-    if args.plot:
-        _check_path(args.plot)
+    check_figure(args.plot)
+    if not args.grid and not args.sample:
+        raise ParameterError("nothing to sweep: give at least one --grid NAME=START:STOP:COUNT or "
+                             "--sample NAME=DIST(...) with --samples N (one vehicle's numbers: ionocraft "
+                             "analyze, authority, size)")
     base = parse_assignments(args.overrides)
     spec = SweepSpec.from_strings(grids=args.grid, samples=args.sample, n_samples=args.samples, seed=args.seed)
     clash = [n for n in spec.parameter_names if n in base]
@@ -104,28 +115,47 @@ def run(args):
     try:
         result = run_sweep(vehicle, spec, metrics, args.out, resume=args.resume, overwrite=args.overwrite,
                            workers=args.workers, scheduler=args.scheduler, chunk_size=args.chunk_size,
-                           model=args.model, progress=not args.quiet)
+                           model=args.model, progress=args.progress, allow_long=args.yes)
     except SweepInterrupted as exc:
         print(f"ionocraft sweep: interrupted: {exc.n_saved} of {exc.n_designs} designs are saved in "
               f"{args.out}; run the same command with --resume to compute only the rest", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     summary = result.to_dict()
     figure = None
     if args.plot and result.complete:
-        kind = plot_sweep(result.data(), args.plot, spec, metric=args.plot_metric)
+        kind = plot_sweep(result.data(), args.plot, spec, metric=args.plot_metric,
+                          **_plot_options(plot_sweep, result))
         figure = {"path": args.plot, "kind": kind}
     summary["figure"] = figure
     summary["spec"] = spec.to_dict()
     if args.json:
         print_json(summary)
     else:
-        print(f"wrote {result.path}: {result.n_designs} designs ({result.n_computed} computed now, "
-              f"{result.n_resumed} already there, {result.n_failed} failed) in {result.elapsed:.2f} s "
-              f"({result.rate:,.0f} designs/s, {result.backend})")
+        held = result.n_designs - result.n_missing
+        of = "" if result.complete else f" of {result.n_designs}"
+        print(f"wrote {result.path}: {held}{of} designs ({result.n_computed} computed now, "
+              f"{result.n_resumed} already there, {result.n_failed} failed"
+              + ("" if result.complete else f", {result.n_missing} missing")
+              + f") in {result.elapsed:.2f} s ({result.rate:,.0f} designs/s, {result.backend})")
         if figure:
             print(f"figure: {args.plot} ({kind})")
+        elif args.plot and not result.complete:
+            print(f"figure: not drawn ({result.n_missing} designs missing)")
     if not result.complete:
         print(f"ionocraft sweep: {result.n_missing} designs were not computed ({'; '.join(result.errors[:1])}); "
               "run the same command with --resume to compute them", file=sys.stderr)
-        return 1
+        return EXIT_NEGATIVE
     return 0
+
+
+def _plot_options(plot, result):
+    """Units and provenance for the figure, where the plotting function takes them."""
+    import inspect
+
+    accepted = inspect.signature(plot).parameters
+    options = {}
+    if "units" in accepted:
+        options["units"] = result.provenance.get("settings", {}).get("units", {})
+    if "provenance" in accepted:
+        options["provenance"] = result.provenance
+    return options

@@ -19,19 +19,36 @@ design, its stable ``design_id`` and its ``status`` (``ok`` or
 * ``.parquet``: each chunk is a small Parquet file in ``OUT.parts/``,
   written atomically (a Parquet file is only readable once closed).
 
+Every output carries its provenance (:mod:`ionocraft.outputs`): the CSV
+starts with a ``# ionocraft provenance: {...}`` comment line (read it with
+``pandas.read_csv(path, comment="#")``), Parquet files hold it in their
+schema metadata (key ``ionocraft_provenance``); :func:`read_provenance`
+returns it.  It names the version, command, vehicle (file hash, every
+parameter value, overrides), model, seed, grid and samples, metrics and
+column units.
+
 When every design is done the output is rewritten sorted by
 ``design_id`` with each design exactly once (atomically) and the parts are
 removed.  An interrupted sweep (Ctrl-C, a killed process or worker) leaves
 what was done on disk; ``resume=True`` checks that the file belongs to the
-same sweep (columns, and the parameter values of every design id it holds)
-and computes only the missing designs.  A torn last CSV line (a process
-killed while writing) is dropped and recomputed.
+same sweep -- same columns, the same parameter values for every design id
+it holds, and the same provenance (vehicle file, every parameter value,
+model, seed, spec, metrics, ionocraft version) -- and computes only the
+missing designs; a file of another run is refused with the first
+difference.  A torn last CSV line (a process killed while writing) is
+dropped and recomputed.
+
+Worker processes are started with the ``forkserver`` method (``spawn``
+where it is unavailable), never by forking this process: after the first
+chunks have run here, this process holds OpenMP threads (numba's parallel
+kernels), and forking a process that uses OpenMP is unsafe.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import os
 import shutil
@@ -45,8 +62,8 @@ import numpy as np
 
 from ..errors import IonocraftError, ParameterError
 
-__all__ = ["run_sweep", "SweepResult", "SweepError", "SweepInterrupted", "evaluate_chunk", "read_results", "output_format",
-           "default_chunk_size", "DEFAULT_METRICS", "RESERVED_COLUMNS"]
+__all__ = ["run_sweep", "sweep_provenance", "SweepResult", "SweepError", "SweepInterrupted", "evaluate_chunk", "read_results",
+           "read_provenance", "output_format", "default_chunk_size", "DEFAULT_METRICS", "RESERVED_COLUMNS"]
 
 #: Metrics computed when none are named.
 DEFAULT_METRICS = ("hover_feasible", "controllability_rank", "hover_power_factor")
@@ -103,6 +120,8 @@ class SweepResult:
         ``'serial'``, ``'processes (N)'`` or ``'dask (ADDRESS)'``.
     errors : list of str
         Why chunks were lost (empty when complete).
+    provenance : dict
+        What produced the output (see :mod:`ionocraft.outputs`).
     """
 
     path: str | None
@@ -115,6 +134,7 @@ class SweepResult:
     columns: list
     backend: str
     errors: list = field(default_factory=list)
+    provenance: dict = field(default_factory=dict, repr=False)
     _data: dict | None = field(default=None, repr=False)
 
     @property
@@ -138,7 +158,8 @@ class SweepResult:
         return {"path": self.path, "n_designs": self.n_designs, "n_computed": self.n_computed,
                 "n_resumed": self.n_resumed, "n_failed": self.n_failed, "n_missing": self.n_missing,
                 "complete": self.complete, "elapsed_s": self.elapsed, "designs_per_s": self.rate,
-                "columns": list(self.columns), "backend": self.backend, "errors": list(self.errors)}
+                "columns": list(self.columns), "backend": self.backend, "errors": list(self.errors),
+                "provenance": self.provenance}
 
 
 # --------------------------------------------------------------------------- evaluation (worker side)
@@ -150,7 +171,7 @@ def _pack(vehicle, spec, metrics, model):
     import cloudpickle
 
     token = uuid.uuid4().hex
-    blob = cloudpickle.dumps({"spec_file": _plain(vehicle.spec), "values": vehicle.parameter_values,
+    blob = cloudpickle.dumps({"spec_file": _plain(vehicle.spec), "values": vehicle.defining_values,
                               "source": vehicle.source, "sweep": spec, "metrics": list(metrics),
                               "model": model})
     return (token, blob)
@@ -321,6 +342,16 @@ def _arrow_table(chunk, schema):
     return pa.Table.from_arrays(arrays, names=names)
 
 
+def _with_provenance(table, record):
+    from ..outputs import PROVENANCE_KEY, provenance_json
+
+    if record is None:
+        return table
+    meta = dict(table.schema.metadata or {})
+    meta[PROVENANCE_KEY.encode()] = provenance_json(record).encode()
+    return table.replace_schema_metadata(meta)
+
+
 def _atomic(path, write):
     from ..outputs import atomic_write
 
@@ -328,37 +359,58 @@ def _atomic(path, write):
 
 
 class _Store:
-    """Streaming output with resume (CSV appended in place; Parquet as parts)."""
+    """Streaming output with resume (CSV appended in place; Parquet as parts), with provenance.
 
-    def __init__(self, path, schema, spec, resume, overwrite):
+    Nothing is created on disk before the first chunk is written, so a sweep
+    that fails before computing anything leaves no file behind.
+    """
+
+    def __init__(self, path, schema, spec, resume, overwrite, record=None):
         self.path = os.fspath(path)
         self.format = output_format(self.path)
         self.schema = schema
         self.names = [s[0] for s in schema]
         self.spec = spec
+        self.record = record
         self.parts = self.path + ".parts"
-        folder = os.path.dirname(os.path.abspath(self.path))
-        if not os.path.isdir(folder):
-            raise SweepError(f"--out {self.path!r}: folder {folder!r} does not exist")
+        if resume and overwrite:
+            raise SweepError("resume and overwrite exclude each other: resume completes the existing output, "
+                             "overwrite replaces it")
+        from ..outputs import check_output_path
+
+        try:
+            check_output_path(self.path, "--out")
+        except ParameterError as exc:
+            raise SweepError(str(exc)) from None
         exists = os.path.exists(self.path) or os.path.isdir(self.parts)
         if exists and not resume and not overwrite:
-            raise SweepError(f"{self.path} already exists; pass --resume to complete it (only missing designs "
-                             "are computed) or --overwrite to start again")
-        if exists and overwrite and not resume:
-            if os.path.exists(self.path):
-                os.unlink(self.path)
-            shutil.rmtree(self.parts, ignore_errors=True)
+            raise SweepError(f"{self.path} already exists; resume it to compute only the missing designs "
+                             "(--resume, resume=True in Python) or replace it (--overwrite, overwrite=True)")
+        self._replace = bool(exists and overwrite)
         self.done = self._existing() if (resume and exists) else np.zeros(0, dtype=np.int64)
+        self.resumed = bool(resume and exists)
         self._fh = None
-        if self.format == "csv":
-            if not os.path.exists(self.path):
-                with open(self.path, "w", newline="") as fh:
-                    csv.writer(fh, lineterminator="\n").writerow(self.names)
-                    fh.flush()
-                    os.fsync(fh.fileno())
-            self._fh = open(self.path, "a", newline="")
-        else:
-            os.makedirs(self.parts, exist_ok=True)
+        self.n_written = 0
+
+    # ----- provenance
+    def _check_provenance(self, old, where):
+        from ..outputs import provenance_difference
+
+        if self.record is None:
+            return
+        diff = provenance_difference(old, self.record)
+        if diff is not None:
+            raise SweepError(f"{where} was written by a different run: {diff}; use another --out, or "
+                             "--overwrite to replace it")
+
+    def _resumed_record(self, old):
+        """The record to keep in the file: the first run's, with this run appended to ``resumed``."""
+        if old is None:
+            return self.record
+        rec = dict(old)
+        rec["resumed"] = list(old.get("resumed", [])) + [
+            {k: self.record.get(k) for k in ("command", "created_utc")}]
+        return rec
 
     # ----- reading what is there
     def _check_header(self, names, where):
@@ -389,6 +441,8 @@ class _Store:
         return self._existing_parquet(params)
 
     def _existing_csv(self, params):
+        from ..outputs import read_csv_provenance
+
         with open(self.path, "rb") as fh:
             data = fh.read()
         if not data.endswith(b"\n"):          # a torn last line: drop it
@@ -397,13 +451,16 @@ class _Store:
                 fh.truncate(cut)
             data = data[:cut]
         text = data.decode("utf-8")
-        reader = csv.reader(io.StringIO(text))
+        lines = text.splitlines(keepends=True)
+        comments = 0
+        while comments < len(lines) and lines[comments].startswith("#"):
+            comments += 1
+        reader = csv.reader(io.StringIO("".join(lines[comments:])))
         try:
             header = next(reader)
         except StopIteration:
-            with open(self.path, "w", newline="") as fh:
-                csv.writer(fh, lineterminator="\n").writerow(self.names)
-            return np.zeros(0, dtype=np.int64)
+            raise SweepError(f"{self.path} is empty or has no header: it is not a sweep output; use "
+                             "--overwrite to replace it") from None
         self._check_header(header, self.path)
         ids, values = [], []
         k = len(params)
@@ -416,7 +473,10 @@ class _Store:
             except ValueError:
                 raise SweepError(f"{self.path}: row {row[:1]} is not a sweep result row") from None
         ids = np.asarray(ids, dtype=np.int64)
-        self._check_values(ids, np.asarray(values, dtype=float).reshape(-1, k), self.path)
+        self._check_values(ids, np.asarray(values, dtype=float).reshape(len(ids), k), self.path)
+        old = read_csv_provenance(self.path)
+        self._check_provenance(old, self.path)
+        self.record = self._resumed_record(old)
         return np.unique(ids)
 
     def _parquet_files(self):
@@ -432,6 +492,7 @@ class _Store:
         import pyarrow.parquet as pq
 
         ids_all = []
+        old = None
         for f in self._parquet_files():
             try:
                 schema = pq.read_schema(f)
@@ -446,11 +507,39 @@ class _Store:
             values = np.stack([table.column(p).to_numpy() for p in params], axis=1) if params \
                 else np.zeros((ids.size, 0))
             self._check_values(ids, values, f)
+            rec = _parquet_provenance(schema)
+            self._check_provenance(rec, f)
+            old = old or rec
             ids_all.append(ids)
+        self.record = self._resumed_record(old)
         return np.unique(np.concatenate(ids_all)) if ids_all else np.zeros(0, dtype=np.int64)
 
     # ----- writing
+    def _open(self):
+        """Create the output on the first write (replacing an old one with overwrite)."""
+        from ..outputs import csv_provenance_lines
+
+        if self._replace:
+            if os.path.exists(self.path):
+                os.unlink(self.path)
+            shutil.rmtree(self.parts, ignore_errors=True)
+            self._replace = False
+        os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
+        if self.format == "csv":
+            if not os.path.exists(self.path):
+                with open(self.path, "w", newline="") as fh:
+                    if self.record is not None:
+                        fh.write(csv_provenance_lines(self.record))
+                    csv.writer(fh, lineterminator="\n").writerow(self.names)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+            self._fh = open(self.path, "a", newline="")
+        else:
+            os.makedirs(self.parts, exist_ok=True)
+
     def write(self, chunk):
+        if self._fh is None and (self.format == "csv" or not os.path.isdir(self.parts) or self._replace):
+            self._open()
         if self.format == "csv":
             buf = io.StringIO()
             csv.writer(buf, lineterminator="\n").writerows(_chunk_rows(chunk, self.schema))
@@ -460,12 +549,13 @@ class _Store:
         else:
             import pyarrow.parquet as pq
 
-            table = _arrow_table(chunk, self.schema)
+            table = _with_provenance(_arrow_table(chunk, self.schema), self.record)
             first = int(chunk["design_id"][0]) if len(chunk["design_id"]) else 0
             final = os.path.join(self.parts, f"part-{first:012d}-{uuid.uuid4().hex[:8]}.parquet")
             tmp = os.path.join(self.parts, "." + os.path.basename(final))
             pq.write_table(table, tmp)
             os.replace(tmp, final)
+        self.n_written += len(chunk["design_id"])
 
     def close(self):
         if self._fh is not None:
@@ -475,22 +565,31 @@ class _Store:
     def finalize(self):
         """Rewrite the output sorted by design id, each design once; return the number failed."""
         self.close()
+        if self._replace or not (os.path.exists(self.path) or os.path.isdir(self.parts)):
+            self.write(_empty_chunk(self.schema))        # a sweep of zero designs still gets its file
+            self.close()
         if self.format == "csv":
             return self._finalize_csv()
         return self._finalize_parquet()
 
     def _finalize_csv(self):
+        from ..outputs import csv_provenance_lines
+
         with open(self.path, newline="") as fh:
-            reader = csv.reader(fh)
-            header = next(reader)
-            rows = {}
-            for row in reader:
-                rows.setdefault(int(row[0]), row)
+            lines = fh.readlines()
+        body = [line for line in lines if not line.startswith("#")]
+        reader = csv.reader(io.StringIO("".join(body)))
+        header = next(reader)
+        rows = {}
+        for row in reader:
+            rows.setdefault(int(row[0]), row)
         order = sorted(rows)
         status_at = header.index("status")
 
         def write(tmp):
             with open(tmp, "w", newline="") as fh:
+                if self.record is not None:
+                    fh.write(csv_provenance_lines(self.record))
                 w = csv.writer(fh, lineterminator="\n")
                 w.writerow(header)
                 w.writerows(rows[i] for i in order)
@@ -507,11 +606,45 @@ class _Store:
         table = pa.concat_tables(tables) if tables else _arrow_table(_empty_chunk(self.schema), self.schema)
         ids = table.column("design_id").to_numpy()
         _, first = np.unique(ids, return_index=True)     # sorted ids, first occurrence of each
-        table = table.take(pa.array(first))
+        table = _with_provenance(table.take(pa.array(first)).replace_schema_metadata(None), self.record)
         _atomic(self.path, lambda tmp: pq.write_table(table, tmp))
         shutil.rmtree(self.parts, ignore_errors=True)
         status = table.column("status").to_pylist()
         return sum(1 for s in status if s != "ok")
+
+
+def _parquet_provenance(schema):
+    from ..outputs import PROVENANCE_KEY
+
+    raw = (schema.metadata or {}).get(PROVENANCE_KEY.encode())
+    if raw is None:
+        return None
+    try:
+        return json.loads(raw.decode())
+    except ValueError:
+        return None
+
+
+def read_provenance(path):
+    """The provenance record of a sweep output (CSV or Parquet), or None if it has none.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    dict or None
+        See :func:`ionocraft.outputs.provenance`.
+    """
+    path = os.fspath(path)
+    if output_format(path) == "parquet":
+        import pyarrow.parquet as pq
+
+        return _parquet_provenance(pq.read_schema(path))
+    from ..outputs import read_csv_provenance
+
+    return read_csv_provenance(path)
 
 
 def _empty_chunk(schema):
@@ -552,7 +685,7 @@ def read_results(path):
                 out[name] = np.array([np.nan if v is None else float(v) for v in vals], dtype=float)
         return out
     with open(path, newline="") as fh:
-        reader = csv.reader(fh)
+        reader = csv.reader(line for line in fh if not line.startswith("#"))
         header = next(reader)
         rows = list(reader)
     out = {}
@@ -576,68 +709,6 @@ def _csv_number(cell):
     if cell == "False":
         return 0.0
     return float(cell)
-
-
-# --------------------------------------------------------------------------- progress
-
-class _Progress:
-    """Designs done, rate and time left on stderr (redrawn in place on a terminal)."""
-
-    def __init__(self, total, done, enabled, stream=None):
-        self.total, self.done0, self.done = total, done, done
-        self.stream = stream or sys.stderr
-        self.enabled = enabled
-        self.tty = enabled and hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.start = time.perf_counter()
-        self.last = self.start
-        self.drawn = False
-        self.shown = -1
-
-    def update(self, n):
-        self.done += n
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        # first drawn after a second (quick sweeps stay silent), then every 0.2 s (terminal) or 10 s (log)
-        interval = (0.2 if self.tty else 10.0) if self.drawn else 1.0
-        if now - self.last < interval:
-            return
-        self.last = now
-        self._draw(now)
-        self.shown = self.done
-
-    def _draw(self, now):
-        elapsed = now - self.start
-        computed = self.done - self.done0
-        rate = computed / elapsed if elapsed > 0 else 0.0
-        left = (self.total - self.done) / rate if rate > 0 else float("nan")
-        frac = self.done / self.total if self.total else 1.0
-        width = 24
-        bar = "#" * int(round(frac * width))
-        eta = _hms(left) if math.isfinite(left) else "?"
-        line = (f"sweep [{bar:<{width}}] {self.done}/{self.total} designs {100 * frac:5.1f}% "
-                f"{rate:,.0f}/s, {_hms(elapsed)} elapsed, {eta} left")
-        if self.tty:
-            self.stream.write("\r" + line)
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
-        self.drawn = True
-
-    def close(self):
-        if self.enabled and self.drawn and self.shown != self.done:
-            self._draw(time.perf_counter())
-            if self.tty:
-                self.stream.write("\n")
-            self.stream.flush()
-        self.enabled = False
-
-
-def _hms(seconds):
-    seconds = int(round(seconds))
-    h, rest = divmod(seconds, 3600)
-    m, s = divmod(rest, 60)
-    return f"{h}:{m:02d}:{s:02d}"
 
 
 # --------------------------------------------------------------------------- driver
@@ -691,8 +762,41 @@ def _chunks(missing, size):
     return [missing[i:i + size] for i in range(0, missing.size, size)]
 
 
+def sweep_provenance(vehicle, spec, metrics, model, call=None):
+    """The provenance record of a sweep (see :mod:`ionocraft.outputs`).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    spec : SweepSpec
+    metrics : sequence of Metric
+    model : str
+    call : str, optional
+
+    Returns
+    -------
+    dict
+    """
+    from ..outputs import provenance
+
+    units = {}
+    for name in spec.parameter_names:
+        p = vehicle.parameters.get(name)
+        units[name] = p.unit if p is not None else ""
+    for m in metrics:
+        units.update(dict(getattr(m, "units", None) or {}))
+    spec_dict = spec.to_dict()
+    return provenance("sweep", vehicle=vehicle, model=model, seed=spec.seed, call=call,
+                      settings={"spec": spec_dict, "metrics": [m.name for m in metrics], "units": units})
+
+
+#: Designs in each of the two probe chunks that time a sweep before it is committed to.
+_PROBE = 16
+
+
 def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False, overwrite=False,
-              workers=None, client=None, scheduler=None, chunk_size=None, model="paper", progress=False):
+              workers=None, client=None, scheduler=None, chunk_size=None, model="paper", progress=False,
+              allow_long=False):
     """Evaluate metrics over every design of a sweep.
 
     Parameters
@@ -706,14 +810,16 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
         names, see :mod:`ionocraft.sweep.metrics`) or :class:`Metric`
         objects.  Default :data:`DEFAULT_METRICS`.
     out : str or os.PathLike, optional
-        Output file, ``.csv`` or ``.parquet``.  Without it the results are
-        kept in memory (``result.data()``).
+        Output file, ``.csv`` or ``.parquet`` (missing folders are created).
+        Without it the results are kept in memory (``result.data()``).
     resume : bool, optional
         Complete an existing output of the same sweep: only missing designs
-        are computed.
+        are computed.  A file of another run (other vehicle file, parameter
+        values, model, seed, spec, metrics or version) is refused.
     overwrite : bool, optional
         Replace an existing output.  Without `resume` or `overwrite` an
-        existing output is an error (nothing is lost by accident).
+        existing output is an error (nothing is lost by accident); both
+        together are an error.
     workers : int, optional
         Local worker processes; default every core.  1 runs in this process.
     client : dask.distributed.Client, optional
@@ -724,8 +830,13 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
         Designs per chunk (default :func:`default_chunk_size`).
     model : {'paper', 'rigid_body'}, optional
         Dynamic model of the linearization-based metrics.
-    progress : bool, optional
-        Show a progress bar on stderr (default False).
+    progress : bool or None, optional
+        Show a progress bar on stderr: True, False (default), or None to
+        show it when the sweep is expected to take more than a few seconds.
+    allow_long : bool, optional
+        Run a sweep estimated (from two small timed probe chunks) to take
+        longer than :data:`ionocraft.progress.LONG_SECONDS`; without it such
+        a sweep stops after the probes (which are saved) with the estimate.
 
     Returns
     -------
@@ -734,11 +845,13 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
     Raises
     ------
     IonocraftError
-        Bad metrics, parameters, output path, or an output from another sweep.
+        Bad metrics, parameters, output path, an output from another run,
+        or a sweep too large (:class:`~ionocraft.errors.WorkTooLargeError`).
     KeyboardInterrupt
         On Ctrl-C, after what was computed has been saved.
     """
     from ..dynamics import check_model
+    from ..progress import check_work, progress_bar
     from ..vehicle import Vehicle, load_vehicle
     from .metrics import resolve_metrics
 
@@ -758,62 +871,92 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
         raise SweepError("--workers is for the local process pool; a Dask cluster brings its own workers")
     if client is not None and scheduler is not None:
         raise SweepError("give a Dask client or a scheduler address, not both")
+    record = sweep_provenance(vehicle, spec, metric_list, model, call="ionocraft.sweep.run_sweep")
+    if out is None:     # everything stays in memory: about three copies of every value
+        check_work(f"a sweep of {spec.n_designs:,} designs kept in memory",
+                   nbytes=3 * 8.0 * spec.n_designs * len(schema), hint="give an output file (out=...)")
     start = time.perf_counter()
     own_client = None
-    if client is None and scheduler is not None:     # connect before touching the output
+    store = _Store(out, schema, spec, resume, overwrite, record) if out is not None else None
+    if store is not None:
+        record = store.record
+    if client is None and scheduler is not None:     # connect after the output is checked
         from distributed import Client
 
         try:
             own_client = client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError) as exc:
             raise SweepError(f"cannot connect to the Dask scheduler at {scheduler!r}: {exc}") from None
-    try:
-        store = _Store(out, schema, spec, resume, overwrite) if out is not None else None
-    except BaseException:
-        if own_client is not None:
-            own_client.close()
-        raise
     done = store.done if store is not None else np.zeros(0, dtype=np.int64)
     all_ids = np.arange(spec.n_designs, dtype=np.int64)
     missing = np.setdiff1d(all_ids, done, assume_unique=True) if done.size else all_ids
-    n_workers = (workers or os.cpu_count() or 1) if client is None and scheduler is None else None
+    n_workers = (workers or os.cpu_count() or 1) if client is None else None
     memory = []
+    state = {"bar": None, "done": int(done.size)}
 
     def handle(chunk):
         if store is not None:
             store.write(chunk)
         else:
             memory.append(chunk)
-        bar.update(len(chunk["design_id"]))
+        state["done"] += len(chunk["design_id"])
+        if state["bar"] is not None:
+            state["bar"].update(len(chunk["design_id"]))
+
+    def open_bar(expected_seconds):
+        if state["bar"] is None and missing.size:
+            state["bar"] = progress_bar(spec.n_designs, "sweep", unit="design", show=progress,
+                                        expected_seconds=expected_seconds, initial=state["done"])
 
     payload = _pack(vehicle, spec, metric_list, model)
-    bar = _Progress(spec.n_designs, int(done.size), progress and missing.size > 0)
     lost, errors = [], []
     backend = "serial"
     try:
-        if missing.size:
+        queue = missing
+        # Two small probe chunks here: the second one times the sweep (the first pays the warm-up),
+        # so a sweep far too long is refused before it is committed to, and the bar appears only
+        # for sweeps that take a while.
+        probe_rate = None
+        for _ in range(2):
+            if queue.size <= _PROBE or (chunk_size is not None and chunk_size <= _PROBE):
+                break
+            t0 = time.perf_counter()
+            handle(evaluate_chunk(payload, queue[:_PROBE]))
+            probe_rate = (time.perf_counter() - t0) / _PROBE
+            queue = queue[_PROBE:]
+        if probe_rate is not None:
+            parallel = max(1, n_workers or 1) if client is None else 1
+            estimate = probe_rate * queue.size / min(parallel, max(1, os.cpu_count() or 1))
+            check_work(f"the rest of this sweep ({queue.size:,} designs at {1e3 * probe_rate:.3g} ms each)",
+                       seconds=estimate, allow_long=allow_long,
+                       hint="use fewer designs or a Dask cluster; the designs done so far are saved"
+                            + (" (--resume continues)" if store is not None else ""))
+            open_bar(estimate)
+        else:
+            open_bar(None)
+        if queue.size:
             if client is not None:
                 nw = max(1, len(client.scheduler_info().get("workers", {})))
-                size = chunk_size or default_chunk_size(missing.size, nw)
+                size = chunk_size or default_chunk_size(queue.size, nw)
                 backend = f"dask ({client.scheduler.address})"
-                lost, errors = _run_dask(client, payload, _chunks(missing, size), handle, nw)
+                lost, errors = _run_dask(client, payload, _chunks(queue, size), handle, nw)
             else:
-                size = chunk_size or default_chunk_size(missing.size, n_workers)
-                chunks = _chunks(missing, size)
+                size = chunk_size or default_chunk_size(queue.size, n_workers)
+                chunks = _chunks(queue, size)
                 if workers is None and n_workers > 1 and len(chunks) > 1:
                     # Automatic: chunks run here while the rest would take less time than starting
-                    # worker processes (the first chunk's time includes warm-up, so a quick first
-                    # chunk is followed by a second before judging).
-                    first = True
+                    # worker processes.
+                    rate = probe_rate
                     while chunks:
+                        if rate is not None and rate * sum(len(c) for c in chunks) <= _SERIAL_SECONDS:
+                            n_workers = 1
+                            break
+                        if rate is not None:
+                            break
                         t0 = time.perf_counter()
                         handle(evaluate_chunk(payload, chunks[0]))
-                        took = time.perf_counter() - t0
-                        estimate = took / len(chunks[0]) * sum(len(c) for c in chunks[1:])
+                        rate = (time.perf_counter() - t0) / len(chunks[0])
                         chunks = chunks[1:]
-                        if estimate > _SERIAL_SECONDS and not (first and took < 5.0):
-                            break
-                        first = False
                     if len(chunks) <= 1:
                         n_workers = 1
                 if n_workers == 1 or len(chunks) <= 1:
@@ -826,14 +969,16 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
     except KeyboardInterrupt:
         if store is not None:
             store.close()
-        bar.close()
-        raise SweepInterrupted(bar.done, spec.n_designs, store.path if store is not None else None) from None
+        if state["bar"] is not None:
+            state["bar"].close()
+        raise SweepInterrupted(state["done"], spec.n_designs, store.path if store is not None else None) from None
     finally:
         if own_client is not None:
             own_client.close()
         if store is not None:
             store.close()
-    bar.close()
+    if state["bar"] is not None:
+        state["bar"].close()
     n_lost = int(sum(len(c) for c in lost))
     n_computed = int(missing.size) - n_lost
     if store is not None:
@@ -846,7 +991,8 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
         n_failed = int(sum(1 for s in data["status"] if s != "ok"))
     return SweepResult(path=path, n_designs=spec.n_designs, n_computed=n_computed, n_resumed=int(done.size),
                        n_failed=n_failed, n_missing=n_lost, elapsed=time.perf_counter() - start,
-                       columns=[s[0] for s in schema], backend=backend, errors=errors, _data=data)
+                       columns=[s[0] for s in schema], backend=backend, errors=errors, provenance=record,
+                       _data=data)
 
 
 def _count_failed_partial(store):
@@ -881,6 +1027,23 @@ def _assemble(chunks, schema):
     return out
 
 
+def _pool_context():
+    """A multiprocessing context that never forks this process (it may hold OpenMP threads).
+
+    ``forkserver`` starts one clean server process (by exec) and forks the
+    workers from it; it imports only this module in advance.  ``spawn``
+    where forkserver is not available.
+    """
+    import multiprocessing as mp
+
+    try:
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload([__name__])
+    except ValueError:          # pragma: no cover - platforms without forkserver
+        ctx = mp.get_context("spawn")
+    return ctx
+
+
 def _run_pool(payload, chunks, handle, nproc, retries=2):
     """Run chunks on a process pool; a lost pool is restarted for the unfinished chunks."""
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -894,7 +1057,8 @@ def _run_pool(payload, chunks, handle, nproc, retries=2):
         failed = []
         queue = list(pending)
         threads = max(1, (os.cpu_count() or 1) // nproc)
-        pool = ProcessPoolExecutor(max_workers=nproc, initializer=_init_worker, initargs=(payload, threads))
+        pool = ProcessPoolExecutor(max_workers=nproc, mp_context=_pool_context(), initializer=_init_worker,
+                                   initargs=(payload, threads))
         futures = {}
         broken = False
         try:
