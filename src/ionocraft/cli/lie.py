@@ -6,7 +6,8 @@ COMMAND = "lie"
 HELP = "nonlinear accessibility: Lie-bracket rank, directions never reached, conserved quantities"
 ORDER = 60
 
-from .common import add_json_argument, add_model_argument, add_vehicle_arguments, load_from_args, print_json
+from .common import (add_json_argument, add_model_argument, add_progress_arguments, add_vehicle_arguments,
+                     load_from_args, print_json)
 
 _MAX_DEPTH = 5          # = ionocraft.lie.MAX_DEPTH (not imported here: keep the parser cheap)
 _DEFAULT_DEPTH = 4      # = ionocraft.lie.DEFAULT_DEPTH
@@ -27,6 +28,7 @@ def add_arguments(parser):
                         help="relative rank tolerance (default 1e-9)")
     parser.add_argument("--strong", action="store_true",
                         help="strong accessibility: leave the drift f itself out of the distribution")
+    add_progress_arguments(parser)
 
 
 def _state_from_args(items):
@@ -53,23 +55,23 @@ def _state_from_args(items):
 
 
 class _Progress:
-    """Bracket count on stderr for long runs (thousands of brackets), one line rewritten in place."""
+    """Brackets evaluated, on stderr (:func:`ionocraft.progress.progress_bar`); automatic: 5000 brackets or more."""
 
-    def __init__(self):
-        self.shown = False
+    def __init__(self, show=None):
+        self.show = show
+        self.bar = None
 
     def __call__(self, done, total):
-        import sys
+        if self.bar is None:
+            from ..progress import progress_bar
 
-        if total >= 5000:
-            print(f"\r  brackets {done}/{total}", end="", file=sys.stderr, flush=True)
-            self.shown = True
+            self.bar = progress_bar(total, "Lie brackets", unit="bracket",
+                                    show=self.show if self.show is not None else total >= 5000)
+        self.bar.update(done - self.bar.n)
 
     def close(self):
-        import sys
-
-        if self.shown:
-            print(file=sys.stderr, flush=True)
+        if self.bar is not None:
+            self.bar.close()
 
 
 def run(args):
@@ -83,7 +85,7 @@ def run(args):
         raise ParameterError(f"--rtol must be between 0 and 1, got {args.rtol}")
     vehicle = load_from_args(args)
     state = _state_from_args(args.state)
-    progress = _Progress()
+    progress = _Progress(args.progress)
     try:
         result = accessibility(vehicle, model=args.model, depth=args.depth, state=state, rtol=args.rtol,
                                strong=args.strong, progress=progress)
