@@ -304,15 +304,32 @@ def test_cli_exit_code_on_internal_error(tmp_path, monkeypatch, capsys):
 
 
 @pytest.mark.parametrize("make_out, message", [
-    (lambda p: p / "missing" / "deeper", "its parent"),
-    (lambda p: (p / "file.txt").write_text("x") and p / "file.txt", "exists and is not a folder"),
+    (lambda p: (p / "file.txt").write_text("x") and p / "file.txt" / "deeper", "is a file, so the folder"),
+    (lambda p: (p / "file.txt").write_text("x") and p / "file.txt", "is a file, not a folder"),
 ])
 def test_bad_output_folder_one_line(cli, tmp_path, make_out, message):
     out = make_out(tmp_path)
     res = cli("report", "paper-ehdav", "--out", out)
     assert res.returncode == 2
     assert len(res.stderr.strip().splitlines()) == 1 and message in res.stderr, res.stderr
-    assert not (tmp_path / "missing").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt"]
+
+
+def test_missing_output_folders_are_created_and_the_page_says_what_made_it(tmp_path, monkeypatch):
+    import ionocraft.report as report
+    from ionocraft.cli import main
+
+    monkeypatch.setattr(report, "_SECTION_FUNCS", {sid: (lambda ctx, sec: None) for sid, _ in SECTIONS})
+    out = tmp_path / "out" / "deeper"
+    assert main(["report", "paper-ehdav", "--set", "alpha=0.2", "--out", str(out), "--no-progress"]) == 0
+    page = (out / "report.html").read_text()
+    meta = re.search(r'<meta name="ionocraft-provenance" content="([^"]*)">', page)
+    prov = json.loads(html.unescape(meta.group(1)))
+    assert prov["kind"] == "report" and prov["vehicle"]["overrides"] == {"alpha": 0.2}
+    assert prov["command"].startswith("ionocraft report paper-ehdav --set alpha=0.2")
+    # a vehicle that cannot hover still gets its page, and the command says no
+    assert main(["report", "paper-ehdav", "--set", "max_thrust=1e-4", "--out", str(out), "--no-progress"]) == 1
+    assert (out / "report.html").exists()
 
 
 def test_bad_input_one_line(cli, tmp_path):

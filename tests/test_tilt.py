@@ -120,6 +120,13 @@ def test_cli_tilt_json(cli, tmp_path):
     assert None in data["hover_power_factor"]          # infeasible tilts are null, not NaN
 
 
+def test_cli_tilt_exit_status_says_whether_any_tilt_hovers(cli):
+    assert cli("tilt", "paper-ehdav", "--range", "0:60*deg:4").returncode == 0
+    res = cli("tilt", "paper-ehdav", "--set", "max_thrust=1e-4", "--range", "0:60*deg:4")
+    assert res.returncode == 1 and "hover infeasible" in res.stdout
+    assert cli("tilt", "paper-ehdav", "--parameter", "alpha", "--range", "0:60*deg:4").returncode == 0  # 0.1 name
+
+
 def test_cli_tilt_text(cli):
     res = cli("tilt", "paper-ehdav", "--range", "0:60*deg:7")
     assert res.returncode == 0, res.stderr
@@ -130,11 +137,14 @@ def test_cli_tilt_text(cli):
     (["tilt", "paper-quadcopter"], "no parameter 'alpha'"),
     (["tilt", "paper-ehdav", "--range", "0:1"], "START:STOP:COUNT"),
     (["tilt", "paper-ehdav", "--range", "0:2:5"], "out of range"),
-    (["tilt", "paper-ehdav", "--range", "0:1:3", "--plot", "/nonexistent/dir/x.png"], "does not exist"),
+    (["tilt", "paper-ehdav", "--range", "0:1:3", "--plot", "{tmp}/afile/x.png"], "is a file, so the folder"),
+    (["tilt", "paper-ehdav", "--range", "0:1:3", "--plot", "{tmp}/t.xyz"], "unsupported file type '.xyz'"),
+    (["tilt", "paper-ehdav", "--tilt-parameter", "arm"], "is in m, not a tilt angle"),
     (["tilt", "examples/hexacopter.toml"], "no parameter 'alpha'"),
 ])
-def test_cli_tilt_bad_input(cli, args, pattern):
-    res = cli(*args)
+def test_cli_tilt_bad_input(cli, tmp_path, args, pattern):
+    (tmp_path / "afile").write_text("")
+    res = cli(*[a.format(tmp=tmp_path) for a in args])
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr

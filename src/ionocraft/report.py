@@ -81,7 +81,8 @@ SECTIONS = (
 DEFAULT_TILT_GRID = (0.0, math.radians(80.0), 41)
 
 _CLOSED_LOOP = ("hover-recovery", "position-step", "yaw-step")
-_DPI = 80
+#: Resolution of the report's figures (about 1100 px across for a 10-inch figure: legible legends).
+_DPI = 110
 
 
 # --------------------------------------------------------------------------- HTML helpers
@@ -187,10 +188,24 @@ def png_data_uri(png):
 
 
 def _figure_png(fig, dpi=_DPI):
-    """PNG bytes of a matplotlib figure (no metadata: no software URL inside)."""
+    """PNG bytes of a matplotlib figure, as a 256-colour palette PNG (no metadata: no software URL inside).
+
+    A plot has few colours: the palette (Pillow's median-cut quantizer, no
+    dithering; it keeps white white and light panes grey) looks the same at
+    about a third of the bytes, which keeps the self-contained page small at
+    a legible resolution.
+    """
+    from PIL import Image
+
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
-    return buf.getvalue()
+    buf.seek(0)
+    with Image.open(buf) as im:
+        palette = im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT,
+                                             dither=Image.Dither.NONE)
+    out = io.BytesIO()
+    palette.save(out, format="PNG")
+    return out.getvalue()
 
 
 def _png_size(png):
@@ -255,6 +270,12 @@ class Report:
         Wall time of the whole build.
     vehicle_name : str
     model : str
+    hover_feasible : bool
+        Whether the vehicle can hover within its thrust limits (the command
+        exits 1 when it cannot: the page is written and says why).
+    provenance : dict
+        What produced the page (also in the page: ``<meta
+        name="ionocraft-provenance">`` and its footer).
     """
 
     path: str
@@ -263,6 +284,8 @@ class Report:
     seconds: float
     vehicle_name: str
     model: str
+    hover_feasible: bool = True
+    provenance: dict = field(default_factory=dict)
 
     @property
     def ok(self):
@@ -273,7 +296,7 @@ class Report:
         """JSON-ready dictionary (the ``report --json`` output)."""
         return {"report": self.path, "vehicle": self.vehicle_name, "model": self.model,
                 "sections": [s.to_dict() for s in self.sections], "figures": self.n_figures,
-                "seconds": self.seconds}
+                "seconds": self.seconds, "hover_feasible": self.hover_feasible, "provenance": self.provenance}
 
 
 class _Progress:
@@ -668,10 +691,8 @@ def _tilt_grid(vehicle, grid):
 
 
 def _section_tilt(ctx, sec):
-    import tempfile
-
     from .authority import acai
-    from .tilt import plot_tilt_sweep, tilt_sweep
+    from .tilt import tilt_sweep, tilt_sweep_figure
 
     v = ctx.vehicle
     if "alpha" not in v.parameters:
@@ -683,10 +704,7 @@ def _section_tilt(ctx, sec):
         return
     grid = _tilt_grid(v, ctx.tilt_grid)
     sweep = tilt_sweep(v, grid, parameter="alpha", model=ctx.model, horizon=1.0)
-    with tempfile.TemporaryDirectory(prefix="ionocraft-report-") as tmp:
-        path = plot_tilt_sweep(sweep, os.path.join(tmp, "tilt.png"))
-        with open(path, "rb") as fh:
-            png = fh.read()
+    png = _figure_png(tilt_sweep_figure(sweep), ctx.dpi)
     current = v.parameters["alpha"].value
     now = acai(v).value
     sec.add(_p(f"Sweep of alpha over {grid.size} values from {_deg(grid[0], 3)} to {_deg(grid[-1], 3)} "
@@ -954,8 +972,9 @@ def _command_line(vehicle, model):
                     + ([f"--model {model}"] if model != "paper" else []) + ["--out DIR"])
 
 
-def _document(ctx, sections, seconds):
+def _document(ctx, sections, seconds, record=None):
     from . import __version__
+    from .outputs import provenance_json
 
     v = ctx.vehicle
     title = f"ionocraft report: {v.name}"
@@ -976,6 +995,7 @@ def _document(ctx, sections, seconds):
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">",
         f'<meta http-equiv="Content-Security-Policy" content="{_CSP}">',
         '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        (f'<meta name="ionocraft-provenance" content="{_e(provenance_json(record))}">' if record else ""),
         f"<title>{_e(title)}</title><style>{_CSS}</style><script>{_SCRIPT}</script></head>",
         f'<body data-figures-expected="{ctx.n_figures}">',
         f"<h1>{_e(title)}</h1>",
@@ -985,7 +1005,9 @@ def _document(ctx, sections, seconds):
         f"<nav><ol>{nav}</ol></nav>",
         *body,
         f"<footer>{_e(f'Generated {stamp} in {seconds:.1f} s by ionocraft {__version__}: ' + _command_line(v, ctx.model))}"
-        "</footer></body></html>\n",
+        + (f"<br>{_e('Command: ' + record['command'] + '; vehicle file sha256 ' + record['vehicle']['spec_sha256'])}"
+           if record and record.get("vehicle") else "")
+        + "</footer></body></html>\n",
     ])
 
 
@@ -1001,20 +1023,16 @@ _SECTION_FUNCS = {
 
 
 def _check_out_dir(out_dir, filename):
+    """The report folder, checked before any work: a folder (created later, with its parents) we can write."""
+    from .outputs import check_output_path
+
     out_dir = os.fspath(out_dir)
     if not isinstance(filename, str) or not filename.endswith(".html") or os.path.basename(filename) != filename:
         raise ParameterError(f"report file name must be a plain name ending in .html, got {filename!r}")
-    if os.path.exists(out_dir):
-        if not os.path.isdir(out_dir):
-            raise ParameterError(f"output {out_dir!r} exists and is not a folder")
-        if not os.access(out_dir, os.W_OK):
-            raise ParameterError(f"output folder {out_dir!r} is not writable")
-    else:
-        parent = os.path.dirname(os.path.abspath(out_dir))
-        if not os.path.isdir(parent):
-            raise ParameterError(f"cannot create the output folder {out_dir!r}: its parent {parent!r} does not exist")
-        if not os.access(parent, os.W_OK):
-            raise ParameterError(f"cannot create the output folder {out_dir!r}: {parent!r} is not writable")
+    check_output_path(out_dir, "--out", directory=True)
+    page = os.path.join(out_dir, filename)
+    if os.path.isdir(page):
+        raise ParameterError(f"--out {out_dir!r}: {page!r} is a folder, so the page cannot be written")
     return out_dir
 
 
@@ -1027,7 +1045,7 @@ def build_report(vehicle, out_dir, model="paper", filename="report.html", tilt_g
     vehicle : Vehicle
         The vehicle (with any parameter overrides already applied).
     out_dir : str or os.PathLike
-        Folder of the report; created if missing (its parent must exist).
+        Folder of the report; created (with missing parents) if missing.
     model : {'paper', 'rigid_body'}, optional
         Dynamic model of the analysis, authority, tilt, accessibility and
         closed-loop simulations (default ``'paper'``); ``bracket-yaw`` always
@@ -1042,10 +1060,11 @@ def build_report(vehicle, out_dir, model="paper", filename="report.html", tilt_g
     symbolic : bool, optional
         Include the symbolic A, B and rank condition (SymPy, about 1.5 s;
         default True).
-    progress : bool, optional
-        Print one line per section with its time on stderr (default False).
+    progress : bool or None, optional
+        Print one line per section with its time on stderr (default False;
+        None: the same as True, a report takes several seconds).
     dpi : int, optional
-        Resolution of the simulation figures (default 80).
+        Resolution of the figures (default 110).
 
     Returns
     -------
@@ -1066,7 +1085,7 @@ def build_report(vehicle, out_dir, model="paper", filename="report.html", tilt_g
         raise ParameterError(f"tilt_grid must be (start, stop, count) with count >= 2, got {tilt_grid!r}")
     start_all = time.perf_counter()
     ctx = _Context(vehicle, model, grid, lie_depth, bool(symbolic), int(dpi))
-    bar = _Progress(progress, vehicle.name)
+    bar = _Progress(progress is None or progress, vehicle.name)
     sections = []
     for k, (sid, title) in enumerate(SECTIONS, start=1):
         sec = ReportSection(sid, title)
@@ -1085,9 +1104,11 @@ def build_report(vehicle, out_dir, model="paper", filename="report.html", tilt_g
         bar.done(sec.seconds, sec.status)
         sections.append(sec)
     seconds = time.perf_counter() - start_all
-    text = _document(ctx, sections, seconds)
-    if not os.path.isdir(out_dir):
-        os.mkdir(out_dir)
+    from .outputs import provenance
+
+    record = provenance("report", vehicle=vehicle, model=model, call="ionocraft.report.build_report",
+                        settings={"tilt_grid": list(grid), "lie_depth": lie_depth, "symbolic": bool(symbolic)})
+    text = _document(ctx, sections, seconds, record)
     path = os.path.join(out_dir, filename)
 
     from .outputs import atomic_write
@@ -1098,4 +1119,15 @@ def build_report(vehicle, out_dir, model="paper", filename="report.html", tilt_g
 
     atomic_write(path, write)
     return Report(path=path, sections=sections, n_figures=ctx.n_figures, seconds=time.perf_counter() - start_all,
-                  vehicle_name=vehicle.name, model=model)
+                  vehicle_name=vehicle.name, model=model, hover_feasible=_hovers(vehicle), provenance=record)
+
+
+def _hovers(vehicle):
+    from .errors import HoverInfeasibleError
+    from .trim import hover_trim
+
+    try:
+        hover_trim(vehicle)
+    except HoverInfeasibleError:
+        return False
+    return True

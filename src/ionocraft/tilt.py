@@ -34,7 +34,7 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["TiltSweep", "tilt_sweep", "plot_tilt_sweep", "parse_range", "DEFAULT_RANGE"]
+__all__ = ["TiltSweep", "tilt_sweep", "plot_tilt_sweep", "parse_range", "check_tilt_parameter", "DEFAULT_RANGE"]
 
 #: Default sweep: 0 to 80 degrees in 1-degree steps.
 DEFAULT_RANGE = (0.0, math.radians(80.0), 81)
@@ -124,6 +124,9 @@ class TiltSweep:
         L (m) of the normalized ACAI.
     thrust_to_weight : float
         Sum of max_thrust over weight (at the first grid point).
+    provenance : dict
+        What produced the sweep (:func:`ionocraft.outputs.provenance`); the
+        figure embeds it.
     """
 
     vehicle_name: str
@@ -150,6 +153,7 @@ class TiltSweep:
     horizon: float | None
     reference_length: float
     thrust_to_weight: float
+    provenance: dict = None
 
     def to_dict(self):
         """JSON-ready dictionary (NaN becomes null through :func:`ionocraft.analysis.jsonable`)."""
@@ -216,11 +220,45 @@ class TiltSweep:
         return "\n".join(lines)
 
 
-def _check_parameter(vehicle, parameter):
-    if parameter not in vehicle.parameters:
-        names = ", ".join(vehicle.parameters) or "none"
-        raise ParameterError(f"vehicle {vehicle.name} has no parameter {parameter!r} to sweep "
-                             f"(its parameters: {names}); a tilt sweep needs a tilt parameter such as alpha")
+#: Units a tilt parameter may carry (an angle in radians; no unit is accepted for hand-written files).
+TILT_UNITS = ("rad", "radian", "radians", "")
+
+
+def check_tilt_parameter(vehicle, parameter):
+    """Check that `parameter` is a tilt angle of `vehicle` (a parameter in rad); return it.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    parameter : str
+
+    Raises
+    ------
+    ParameterError
+        No such parameter, or one whose unit is not an angle in rad.
+
+    >>> from ionocraft.vehicle import load_vehicle
+    >>> check_tilt_parameter(load_vehicle("paper-ehdav"), "mass")
+    Traceback (most recent call last):
+    ...
+    ionocraft.errors.ParameterError: parameter 'mass' of paper-ehdav is in kg, not a tilt angle: the tilt parameter must be an angle in rad (this vehicle's angles: alpha)
+    """
+    params = vehicle.parameters
+    angles = [n for n, p in params.items() if p.unit.strip().lower() in TILT_UNITS[:3]]
+    shown = ", ".join(angles) or "none"
+    if parameter not in params:
+        raise ParameterError(f"vehicle {vehicle.name} has no parameter {parameter!r} (its angles in rad: {shown}; "
+                             f"all parameters: {', '.join(params) or 'none'}); a tilt sweep needs a tilt "
+                             "parameter such as alpha")
+    unit = params[parameter].unit.strip()
+    if unit.lower() not in TILT_UNITS:
+        raise ParameterError(f"parameter {parameter!r} of {vehicle.name} is in {unit}, not a tilt angle: the "
+                             f"tilt parameter must be an angle in rad (this vehicle's angles: {shown})")
+    return parameter
+
+
+#: Rough cost of one tilt-grid point (s) on a 2-core machine: LPs, Jacobians, Brammer's test.
+_SECONDS_PER_POINT = 6e-3
 
 
 def _acai_of(vehicle, parameter, value, normalized, length):
@@ -250,7 +288,7 @@ def _golden_max(f, lo, hi, tol=1e-7):
 
 
 def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1.0, reference_length=None,
-               refine=True):
+               refine=True, progress=False, allow_long=False):
     """Control authority against the tilt angle; see the module docstring.
 
     Parameters
@@ -270,6 +308,12 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
         L (m) of the normalized ACAI (default: the largest thruster distance).
     refine : bool, optional
         Refine the optimum between grid points (default True).
+    progress : bool or None, optional
+        Show progress on stderr: True, False (default), or None for grids
+        expected to take more than a few seconds.
+    allow_long : bool, optional
+        Run a grid estimated to take longer than
+        :data:`ionocraft.progress.LONG_SECONDS` (about 6 ms per point).
 
     Returns
     -------
@@ -278,15 +322,20 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
     Raises
     ------
     ParameterError
-        No such parameter, or a grid value outside the parameter's range.
+        No such parameter, a parameter that is not an angle in rad, a grid
+        value outside the parameter's range, or a grid too long without
+        `allow_long` (:class:`~ionocraft.errors.WorkTooLargeError`).
     """
+    from .outputs import provenance
+    from .progress import check_work, progress_bar
+
     from .authority import (_hover_thrust, acai_from_allocation, positive_controllability,
                             reference_length as default_length, yaw_torque_authority, RTOL)
     from .gramian import gramian
     from .linearization import jacobians
     from .wrench_set import cleaned_allocation
 
-    _check_parameter(vehicle, parameter)
+    check_tilt_parameter(vehicle, parameter)
     grid = np.linspace(*DEFAULT_RANGE) if alphas is None else np.asarray(alphas, dtype=float).reshape(-1)
     if grid.size == 0:
         raise ParameterError("the tilt grid is empty")
@@ -296,6 +345,9 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
             spec.check(float(a))
         except ParameterError as exc:
             raise ParameterError(f"tilt grid value {a:.6g} rad: {exc}") from None
+    expected = _SECONDS_PER_POINT * grid.size
+    check_work(f"a tilt sweep of {grid.size:,} points", seconds=expected, allow_long=allow_long,
+               hint="use a coarser --range")
     vehicles = [vehicle.with_parameters({parameter: float(a)}) for a in grid]
     length = default_length(vehicles[0]) if reference_length is None else float(reference_length)
     if not (np.isfinite(length) and length > 0):
@@ -316,7 +368,9 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
     yaw_lo = np.full(n, np.nan)
     yaw_hi = np.full(n, np.nan)
     a_stack, b_stack, idx = [], [], []
+    bar = progress_bar(n, f"tilt sweep ({parameter})", unit="point", show=progress, expected_seconds=expected)
     for i, v in enumerate(vehicles):
+        bar.update(1)
         ok, thrust, _ = _hover_thrust(v)
         a, b = jacobians(v, thrust=thrust, model=model)
         if not ok:
@@ -334,6 +388,7 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
         a_stack.append(a)
         b_stack.append(b)
         idx.append(i)
+    bar.close()
     g_min = np.full(n, np.nan)
     g_tr = np.full(n, np.nan)
     g_ld = np.full(n, np.nan)
@@ -365,21 +420,134 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
         yaw_torque_authority=authority_yaw, hover_power_factor=power, best_alpha=best, best_acai=best_val,
         best_alpha_grid=best_grid, best_alpha_normalized=best_n, horizon=horizon, reference_length=length,
         thrust_to_weight=float(limits[0, :, 1].sum() / mg[0]),
+        provenance=provenance("tilt", vehicle=vehicle, model=model, call="ionocraft.tilt.tilt_sweep",
+                              settings={"parameter": parameter, "grid": grid.tolist(), "horizon": horizon,
+                                        "reference_length": reference_length, "refine": bool(refine)}),
     )
 
 
-def plot_tilt_sweep(sweep, path):
-    """Save a four-panel PNG of a :class:`TiltSweep` (matplotlib, Agg backend).
+def _tilt_record(sweep):
+    """Provenance record of a tilt sweep (with its vehicle when the sweep object carries one)."""
+    from .outputs import provenance
+
+    grid = np.asarray(sweep.alpha, dtype=float)
+    uniform = grid.size >= 2 and np.allclose(grid, np.linspace(grid[0], grid[-1], grid.size), rtol=0, atol=1e-12)
+    settings = {"parameter": sweep.parameter,
+                "grid": ({"start": float(grid[0]), "stop": float(grid[-1]), "count": int(grid.size)} if uniform
+                         else grid.tolist()),
+                "horizon": sweep.horizon, "reference_length": float(sweep.reference_length)}
+    vehicle = getattr(sweep, "vehicle", None)
+    if vehicle is None:
+        settings["vehicle_name"] = sweep.vehicle_name
+    return provenance("tilt", vehicle=vehicle, model=sweep.model, settings=settings)
+
+
+def tilt_sweep_figure(sweep):
+    """The four-panel figure of a :class:`TiltSweep` (see :func:`plot_tilt_sweep`).
+
+    Parameters
+    ----------
+    sweep : TiltSweep
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Lines hold SI values (N, N m); tick labels are SI-prefixed.
+    """
+    from matplotlib.figure import Figure
+
+    from .sweep.figures import _display_unit, _label, _scale_axis
+
+    deg = np.degrees(sweep.alpha)
+    fig = Figure(figsize=(11, 7.6), layout="constrained")
+    axes = fig.subplots(2, 2, sharex=True)
+    bad = ~np.asarray(sweep.hover_feasible, dtype=bool)
+    ax = axes[0, 0]
+    f_si, u_si = _display_unit("N, N m", sweep.acai[sweep.acai > 0] if np.any(sweep.acai > 0) else sweep.acai)
+    f_n, u_n = _display_unit("N", sweep.acai_normalized[sweep.acai_normalized > 0]
+                             if np.any(sweep.acai_normalized > 0) else sweep.acai_normalized)
+    f_l, u_l = _display_unit("m", [sweep.reference_length])
+    ax.plot(deg, sweep.acai, color="C0", label=f"ACAI, SI ({u_si})")
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    ax2 = ax.twinx()
+    ax2.plot(deg, sweep.acai_normalized, color="C1", ls="--",
+             label=f"ACAI normalized ({u_n}; torques / {sweep.reference_length * f_l:.3g} {u_l})")
+    ax.set_ylabel(_label("ACAI, SI", u_si))
+    ax2.set_ylabel(_label("ACAI normalized", u_n))
+    _scale_axis(ax.yaxis, f_si)
+    _scale_axis(ax2.yaxis, f_n)
+    for axis, values in ((ax, sweep.acai), (ax2, sweep.acai_normalized)):
+        top = float(np.nanmax(values)) if np.any(np.isfinite(values)) else 0.0
+        if top > 0:                 # keep the useful (positive) part in view; negatives run off-chart
+            axis.set_ylim(-0.12 * top, 1.12 * top)
+    if sweep.best_alpha is not None:
+        ax.axvline(np.degrees(sweep.best_alpha), color="C3", lw=1.0,
+                   label=f"best {np.degrees(sweep.best_alpha):.1f} deg, ACAI {sweep.best_acai * f_si:.3g} {u_si}")
+    for a in axes.flat:
+        if np.any(bad):
+            a.fill_between(deg, 0, 1, where=bad, color="0.85", transform=a.get_xaxis_transform(),
+                           label="hover infeasible" if a is ax else None)
+        a.grid(True, alpha=0.3)
+    lines = ax.get_legend_handles_labels()
+    lines2 = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=9, loc="lower center", framealpha=0.9)
+    ax.set_title("available control authority index")
+    ax = axes[0, 1]
+    f_y, u_y = _display_unit("N m", sweep.yaw_torque_authority)
+    ax.plot(deg, sweep.yaw_torque_authority, color="C2")
+    ax.set_ylabel(_label("yaw torque authority", u_y))
+    _scale_axis(ax.yaxis, f_y)
+    ax.set_title("yaw torque attainable both ways at hover")
+    ax = axes[1, 0]
+    ok = np.isfinite(sweep.gramian_min_eigenvalue) & (sweep.gramian_min_eigenvalue > 0)
+    gram_unit = "state² s/N², mixed SI"
+    if np.any(ok):
+        ax.semilogy(deg[ok], sweep.gramian_min_eigenvalue[ok], color="C4", label="smallest eigenvalue (left)")
+        ax3 = ax.twinx()
+        fin = np.isfinite(sweep.gramian_log_det)
+        ax3.plot(deg[fin], sweep.gramian_log_det[fin], color="C5", ls="--", label="log det W (right)")
+        ax3.set_ylabel("log det W (ln of mixed SI)")
+        h1, l1 = ax.get_legend_handles_labels()
+        h3, l3 = ax3.get_legend_handles_labels()
+        ax.legend(h1 + h3, l1 + l3, fontsize=9, loc="lower left", framealpha=0.9)
+    ax.set_ylabel(f"lambda_min W(T) ({gram_unit})")
+    ax.set_title(f"controllability Gramian, T = {sweep.horizon:g} s" if sweep.horizon else "Gramian (not computed)")
+    ax.set_xlabel(f"{sweep.parameter} (deg)")
+    ax = axes[1, 1]
+    ax.plot(deg, sweep.hover_power_factor, color="C6", label="total hover thrust / m g")
+    ax.plot(deg, 1 / np.cos(sweep.alpha), color="0.4", ls=":", label="1 / cos alpha")
+    feasible = sweep.hover_power_factor[np.isfinite(sweep.hover_power_factor)]
+    if feasible.size:               # the region that can hover, not 1/cos up to 80 deg
+        ax.set_ylim(min(0.95, float(feasible.min()) - 0.05), 1.25 * float(feasible.max()))
+    ax.set_ylabel("hover power factor (x m g, dimensionless)")
+    ax.set_xlabel(f"{sweep.parameter} (deg)")
+    ax.legend(fontsize=9, loc="upper left")
+    ax.set_title("hover power (ion thrust ~ power)")
+    fig.suptitle(f"{sweep.vehicle_name}: tilt sweep of {sweep.parameter} ({sweep.model} model, thrust-to-weight "
+                 f"{sweep.thrust_to_weight:.3g}); grey: hover infeasible")
+    return fig
+
+
+def plot_tilt_sweep(sweep, path, provenance=None, dpi=110):
+    """Save the four-panel figure of a :class:`TiltSweep`, in the format of the extension.
 
     Panels: ACAI (SI and normalized) with the optimum and the infeasible
     region; yaw-torque authority; Gramian smallest eigenvalue and
-    log-determinant; hover power factor.
+    log-determinant; hover power factor.  Every axis has its unit.
 
     Parameters
     ----------
     sweep : TiltSweep
     path : str or os.PathLike
-        Output file (written through a temporary file and renamed).
+        Output file: any extension matplotlib writes (``.png``, ``.pdf``,
+        ``.svg``, ...); checked before drawing (an unknown one raises
+        :class:`~ionocraft.errors.OutputPathError`), written atomically.
+    provenance : dict, optional
+        Record embedded in the file; default the sweep's ``provenance`` when
+        it has one, else one of kind ``"tilt"`` with the sweep's settings
+        (and its vehicle when the sweep carries one).
+    dpi : float, optional
+        Resolution of raster formats (default 110).
 
     Returns
     -------
@@ -388,68 +556,9 @@ def plot_tilt_sweep(sweep, path):
     """
     import os
 
-    import matplotlib
+    from .outputs import check_output_path, figure_formats, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .outputs import atomic_write
-
-    deg = np.degrees(sweep.alpha)
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
-    ax = axes[0, 0]
-    ax.plot(deg, sweep.acai, color="C0", label="ACAI, SI (N, N m)")
-    ax.axhline(0.0, color="0.5", lw=0.8)
-    ax2 = ax.twinx()
-    ax2.plot(deg, sweep.acai_normalized, color="C1", ls="--",
-             label=f"ACAI normalized (N, torques / {sweep.reference_length:.3g} m)")
-    ax.set_ylabel("ACAI, SI")
-    ax2.set_ylabel("ACAI normalized (N)")
-    for axis, values in ((ax, sweep.acai), (ax2, sweep.acai_normalized)):
-        top = float(np.nanmax(values)) if np.any(np.isfinite(values)) else 0.0
-        if top > 0:                 # keep the useful (positive) part in view; negatives run off-chart
-            axis.set_ylim(-0.12 * top, 1.12 * top)
-    if sweep.best_alpha is not None:
-        ax.axvline(np.degrees(sweep.best_alpha), color="C3", lw=1.0,
-                   label=f"best {np.degrees(sweep.best_alpha):.1f} deg")
-    bad = ~sweep.hover_feasible
-    for a in axes.flat:
-        if np.any(bad):
-            a.fill_between(deg, 0, 1, where=bad, color="0.85", transform=a.get_xaxis_transform(),
-                           label="hover infeasible" if a is ax else None)
-        a.grid(True, alpha=0.3)
-    lines = ax.get_legend_handles_labels()
-    lines2 = ax2.get_legend_handles_labels()
-    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=8, loc="best")
-    ax.set_title("available control authority index")
-    ax = axes[0, 1]
-    ax.plot(deg, sweep.yaw_torque_authority, color="C2")
-    ax.set_ylabel("yaw torque authority (N m)")
-    ax.set_title("yaw torque attainable both ways at hover")
-    ax = axes[1, 0]
-    ok = np.isfinite(sweep.gramian_min_eigenvalue) & (sweep.gramian_min_eigenvalue > 0)
-    if np.any(ok):
-        ax.semilogy(deg[ok], sweep.gramian_min_eigenvalue[ok], color="C4", label="smallest eigenvalue")
-        ax3 = ax.twinx()
-        fin = np.isfinite(sweep.gramian_log_det)
-        ax3.plot(deg[fin], sweep.gramian_log_det[fin], color="C5", ls="--", label="log det")
-        ax3.set_ylabel("log det W")
-        ax.legend(fontsize=8, loc="lower right")
-    ax.set_ylabel("lambda_min W(T)")
-    ax.set_title(f"controllability Gramian, T = {sweep.horizon} s" if sweep.horizon else "Gramian (not computed)")
-    ax.set_xlabel(f"{sweep.parameter} (deg)")
-    ax = axes[1, 1]
-    ax.plot(deg, sweep.hover_power_factor, color="C6", label="total hover thrust / m g")
-    ax.plot(deg, 1 / np.cos(sweep.alpha), color="0.4", ls=":", label="1 / cos alpha")
-    ax.set_ylabel("hover power factor")
-    ax.set_xlabel(f"{sweep.parameter} (deg)")
-    ax.legend(fontsize=8)
-    ax.set_title("hover power (ion thrust ~ power)")
-    fig.suptitle(f"{sweep.vehicle_name}: tilt sweep (thrust-to-weight {sweep.thrust_to_weight:.3g})")
-    fig.tight_layout()
-    path = os.fspath(path)
-    try:
-        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    finally:
-        plt.close(fig)
-    return path
+    path = check_output_path(os.fspath(path), "--plot", figure_formats())
+    fig = tilt_sweep_figure(sweep)
+    record = provenance if provenance is not None else (getattr(sweep, "provenance", None) or _tilt_record(sweep))
+    return save_figure(fig, path, record, dpi=dpi)

@@ -124,7 +124,7 @@ def run(args):
     figure = None
     if args.plot and result.complete:
         kind = plot_sweep(result.data(), args.plot, spec, metric=args.plot_metric,
-                          **_plot_options(plot_sweep, result))
+                          units=result.provenance.get("settings", {}).get("units"), provenance=result.provenance)
         figure = {"path": args.plot, "kind": kind}
     summary["figure"] = figure
     summary["spec"] = spec.to_dict()
@@ -146,16 +146,3 @@ def run(args):
               "run the same command with --resume to compute them", file=sys.stderr)
         return EXIT_NEGATIVE
     return 0
-
-
-def _plot_options(plot, result):
-    """Units and provenance for the figure, where the plotting function takes them."""
-    import inspect
-
-    accepted = inspect.signature(plot).parameters
-    options = {}
-    if "units" in accepted:
-        options["units"] = result.provenance.get("settings", {}).get("units", {})
-    if "provenance" in accepted:
-        options["provenance"] = result.provenance
-    return options

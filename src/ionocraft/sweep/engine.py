@@ -778,13 +778,11 @@ def sweep_provenance(vehicle, spec, metrics, model, call=None):
     dict
     """
     from ..outputs import provenance
+    from .metrics import column_units
 
-    units = {}
-    for name in spec.parameter_names:
-        p = vehicle.parameters.get(name)
-        units[name] = p.unit if p is not None else ""
-    for m in metrics:
-        units.update(dict(getattr(m, "units", None) or {}))
+    every = column_units(vehicle, metrics)
+    columns = set(spec.parameter_names) | {c for m in metrics for c in m.column_names}
+    units = {name: unit for name, unit in every.items() if name in columns}
     spec_dict = spec.to_dict()
     return provenance("sweep", vehicle=vehicle, model=model, seed=spec.seed, call=call,
                       settings={"spec": spec_dict, "metrics": [m.name for m in metrics], "units": units})

@@ -9,30 +9,181 @@ solid black contour) drawn where the results hold ``controllability_rank``
 and ``hover_feasible``.  Cells are judged by the fraction of their designs
 that are controllable (feasible); the boundary is where it crosses 1/2.
 
+The colour scale comes from the **feasible** designs only (hover feasible
+and, for the authority metrics such as the ACAI or the Gramian, of full
+Kalman rank): the infeasible cells are drawn grey and their values (an ACAI
+of -3e-4 next to feasible values of 3e-6) do not stretch the scale.  The best
+feasible design (largest metric; smallest for costs such as hover power or
+settling time) is marked with a star and its value.
+
 :func:`plot_spread` draws a metric against one parameter: the median and a
 percentile band (default 5-95 %) of the designs at each value (grid values,
 or bins of a sampled parameter), i.e. the Monte Carlo spread.
 
+Axes carry units: metric units from the metric registry
+(:func:`~ionocraft.sweep.metrics.metric_units`), parameter units from the
+`units` argument (or the ``settings.units`` of the provenance record written
+by the sweep), shown with an SI prefix that fits the values (``mN``,
+``µN, µN m``, ``mg``) and angles in degrees.  The data of the drawn artists
+stay in SI units: only the tick labels are scaled.
+
 Both take the dict of arrays of :func:`ionocraft.sweep.engine.read_results`
-(or a path) and use matplotlib's object API (no pyplot, no display).
+(or a path), use matplotlib's object API (no pyplot, no display) and write
+through :func:`ionocraft.outputs.save_figure` (any format matplotlib writes,
+atomically, with the provenance record embedded).
 """
 
 from __future__ import annotations
 
+import math
 import os
+import re
 
 import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["plot_map", "plot_spread", "plot_sweep", "FIGURE_FORMATS"]
+__all__ = ["plot_map", "plot_spread", "plot_sweep", "column_units", "FIGURE_FORMATS"]
 
-#: File extensions a figure may be written as.
+from .metrics import column_units  # noqa: E402  (re-exported: the units the figures use)
+
+#: Common figure formats (any extension of :func:`ionocraft.outputs.figure_formats` is accepted).
 FIGURE_FORMATS = ("png", "pdf", "svg")
 
 _MAX_LEVELS = 60
 _N_STATES = 12
 
+#: Metrics that only mean something for a controllable hover: their uncontrollable designs are infeasible.
+_AUTHORITY_METRICS = frozenset({"acai", "acai_relative", "gramian_min_eig", "gramian_trace", "gramian_log_det",
+                                "settling_time", "saturation_fraction", "max_attitude"})
+#: Columns defined for every design (feasible or not): never masked.
+_EVERY_DESIGN = frozenset({"hover_feasible", "hover_margin", "controllability_rank", "thrust_to_weight"})
+#: Costs: the best design has the smallest value.
+_SMALLER_IS_BETTER = frozenset({"hover_power", "hover_current", "hover_voltage", "hover_power_factor",
+                                "settling_time", "saturation_fraction", "max_attitude"})
+
+_PREFIXES = {-15: "f", -12: "p", -9: "n", -6: "µ", -3: "m", 0: "", 3: "k", 6: "M", 9: "G"}
+_PREFIXABLE = frozenset({"N", "W", "A", "V", "s", "m", "J", "Hz", "g", "Pa", "C", "F", "Wh"})
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+_INFEASIBLE_COLOUR = "0.62"
+
+
+# --------------------------------------------------------------------------- units (shared by the figures)
+
+def _finite_max(values):
+    if values is None:
+        return 0.0
+    arr = np.abs(np.asarray(values, dtype=float).ravel())
+    arr = arr[np.isfinite(arr)]
+    return float(arr.max()) if arr.size else 0.0
+
+
+def _display_unit(unit, values=None):
+    """How to show values of `unit`: ``(factor, shown unit)``, shown value = factor * SI value.
+
+    Radians are shown in degrees; ``kg`` in grams with a prefix; a unit whose
+    (comma-separated) parts start with a base SI unit gets the prefix that
+    puts the largest magnitude of `values` in [0.1, 100); another unit, when
+    the values are far from 1, a power of ten (``10⁻⁶ kg m^2``).  ``None``
+    (no declared unit) and ``""`` (dimensionless) are returned unchanged.
+
+    Parameters
+    ----------
+    unit : str or None
+    values : array_like, optional
+        The SI values to be shown (NaN ignored).
+
+    Returns
+    -------
+    factor : float
+    shown : str or None
+
+    >>> _display_unit("N", [1e-4, 6e-4])
+    (1000.0, 'mN')
+    >>> _display_unit("N, N m (SI ACAI)", [3e-6])
+    (1000000.0, 'µN, µN m (SI ACAI)')
+    >>> _display_unit("kg", [67e-6])[1], _display_unit("rad")[1]
+    ('mg', 'deg')
+    """
+    if unit is None or unit == "":
+        return 1.0, unit
+    unit = str(unit).strip()
+    if unit == "rad":
+        return 180.0 / math.pi, "deg"
+    top = _finite_max(values)
+    match = re.match(r"^(.*?)\s*(\(.*\))?$", unit)
+    main, note = match.group(1).strip(), match.group(2)
+    parts = [p.strip() for p in main.split(",")]
+    base_factor = 1.0
+    if parts == ["kg"]:
+        parts, base_factor = ["g"], 1e3
+    heads = [p.split(" ", 1)[0] for p in parts]
+    if top == 0.0:
+        exponent = 0
+    else:
+        exponent = 3 * math.floor((math.log10(top * base_factor) + 1.0) / 3.0)
+    if all(h in _PREFIXABLE for h in heads) and all(p for p in parts):
+        exponent = min(max(exponent, min(_PREFIXES)), max(_PREFIXES))
+        prefix = _PREFIXES[exponent]
+        shown = ", ".join(prefix + p for p in parts)
+        return base_factor * 10.0 ** -exponent, shown + (f" {note}" if note else "")
+    if top == 0.0 or 1e-2 <= top < 1e4:
+        return 1.0, unit
+    exponent = math.floor(math.log10(top))
+    return 10.0 ** -exponent, f"10{str(exponent).translate(_SUPERSCRIPT)} {unit}"
+
+
+def _label(name, shown, extra=""):
+    """Axis label ``name (unit)``; ``(dimensionless)`` for ``""``, bare name for None."""
+    if shown is None:
+        return name + extra
+    match = re.match(r"^(.+?)\s*\((.*)\)$", shown)
+    if match:                       # "µN, µN m (SI ACAI)" -> "name (µN, µN m; SI ACAI)"
+        shown = f"{match.group(1)}; {match.group(2)}"
+    return f"{name} ({shown or 'dimensionless'})" + extra
+
+
+def _scale_axis(axis, factor):
+    """Show an axis (x, y or a colour bar's) in units `factor` times its data's, with round ticks."""
+    if factor == 1.0:
+        return
+    from matplotlib.ticker import FuncFormatter, Locator, MaxNLocator
+
+    class _Scaled(Locator):
+        def __init__(self):
+            self._inner = MaxNLocator(nbins="auto", steps=[1, 2, 2.5, 5, 10])
+
+        def set_axis(self, ax):
+            super().set_axis(ax)
+            self._inner.set_axis(ax)
+
+        def __call__(self):
+            lo, hi = self.axis.get_view_interval()
+            return self.tick_values(lo, hi)
+
+        def tick_values(self, vmin, vmax):
+            return np.asarray(self._inner.tick_values(vmin * factor, vmax * factor)) / factor
+
+    def fmt(value, _pos=None):
+        text = f"{value * factor:.6g}"
+        return "0" if text == "-0" else text.replace("-", "\u2212")
+
+    axis.set_major_locator(_Scaled())
+    axis.set_major_formatter(FuncFormatter(fmt))
+
+
+def _units_for(units, provenance):
+    """Column -> unit: the metric registry, then the provenance record's ``settings.units``, then `units`."""
+    from .metrics import metric_units
+
+    out = dict(metric_units())
+    if isinstance(provenance, dict):
+        out.update((provenance.get("settings") or {}).get("units") or {})
+    out.update(units or {})
+    return out
+
+
+# --------------------------------------------------------------------------- data
 
 def _data(data):
     if isinstance(data, (str, os.PathLike)):
@@ -68,29 +219,59 @@ def _levels(values, bins):
     return centres, index
 
 
+def _feasible(data, metric, n_states):
+    """Per design: whether its value of `metric` counts (feasible), and the reasons a design may not."""
+    n = np.asarray(data[metric]).shape[0]
+    ok = np.ones(n, dtype=bool)
+    why = []
+    if metric in _EVERY_DESIGN:
+        return ok, why
+    if "hover_feasible" in data:
+        ok &= _column(data, "hover_feasible", "metric") == 1
+        why.append("no hover")
+    if metric in _AUTHORITY_METRICS and "controllability_rank" in data:
+        ok &= _column(data, "controllability_rank", "metric") >= n_states
+        why.append(f"rank < {n_states}")
+    return ok, why
+
+
 def _check_path(path):
-    ext = os.path.splitext(os.fspath(path))[1].lower().lstrip(".")
-    if ext not in FIGURE_FORMATS:
-        raise ParameterError(f"--plot {os.fspath(path)!r}: unsupported figure type {ext or '(none)'!r}; "
-                             f"use {', '.join('.' + f for f in FIGURE_FORMATS)}")
+    """Check a figure path before any work: a format matplotlib writes, a writable folder."""
+    from ..outputs import check_output_path, figure_formats
+
+    text = os.fspath(path)
+    ext = os.path.splitext(text)[1].lower().lstrip(".")
+    formats = figure_formats()
+    if ext not in formats:
+        raise ParameterError(f"--plot {text!r}: unsupported figure type {ext or '(none)'!r}; "
+                             f"use {', '.join('.' + f for f in formats)}")
+    check_output_path(text, "--plot", formats)
     return ext
 
 
-def _save(fig, path):
-    from ..outputs import atomic_write
+def _save(fig, path, provenance=None):
+    from ..outputs import save_figure
 
-    ext = _check_path(path)
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format=ext, dpi=120))
+    _check_path(path)
+    save_figure(fig, path, provenance, dpi=120)
 
 
-def _new_figure():
+def _new_figure(figsize=(7.6, 6.0)):
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(7.2, 5.4), layout="constrained")
+    fig = Figure(figsize=figsize, layout="constrained")
     return fig, fig.add_subplot()
 
 
-def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30):
+def _fmt_value(value, factor, shown):
+    text = f"{value * factor:.3g}"
+    return text + (f" {shown}" if shown else "")
+
+
+# --------------------------------------------------------------------------- figures
+
+def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30, units=None, provenance=None, best="auto",
+             log=None):
     """Heat map of a metric over two parameters, with controllability and hover boundaries.
 
     Parameters
@@ -101,53 +282,102 @@ def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30):
     x, y : str
         Parameters on the horizontal and vertical axes.
     metric : str
-        Column shown in colour (median per cell).
+        Column shown in colour (median per cell of its feasible designs).
     path : str or os.PathLike, optional
-        Write the figure there (``.png``, ``.pdf`` or ``.svg``, atomically).
+        Write the figure there (any format matplotlib writes, from the
+        extension; atomically, with `provenance` embedded).
     n_states : int, optional
         Full rank (default 12): a design is controllable when
         ``controllability_rank >= n_states``.
     bins : int, optional
         Bins per axis when a parameter has more than 60 distinct values
         (sampled parameters).
+    units : mapping of str to str, optional
+        Unit of each column (``""`` dimensionless), e.g. the vehicle's
+        parameter units (:func:`column_units`); metric units default to the
+        metric registry's, then to ``provenance["settings"]["units"]``.
+    provenance : dict, optional
+        Provenance record embedded in the file (see
+        :func:`ionocraft.outputs.save_figure`).
+    best : {'auto', 'max', 'min'} or None, optional
+        Mark the best feasible cell: its largest value (``'max'``), smallest
+        (``'min'``), or ``'auto'`` (smallest for costs such as
+        ``hover_power``, ``settling_time``; largest otherwise); None: no mark.
+    log : bool, optional
+        Logarithmic colour scale; default when the feasible values are
+        positive and span more than three decades.
 
     Returns
     -------
     matplotlib.figure.Figure
+        ``fig.axes[0].collections[0]`` is the colour mesh (feasible cells;
+        its colour limits span their values), ``collections[1]`` the grey
+        mesh of the infeasible cells.
     """
+    from matplotlib.colors import ListedColormap, LogNorm, Normalize
     from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     if path is not None:
         _check_path(path)
+    if best not in ("auto", "max", "min", None):
+        raise ParameterError(f"best must be 'auto', 'max', 'min' or None, got {best!r}")
     data = _data(data)
     xv, yv, mv = _column(data, x, "parameter"), _column(data, y, "parameter"), _column(data, metric, "metric")
     if x == y:
         raise ParameterError("a map needs two different parameters")
+    all_units = _units_for(units, provenance)
     xc, xi = _levels(xv, bins)
     yc, yi = _levels(yv, bins)
     shape = (yc.size, xc.size)
     ok = (xi >= 0) & (yi >= 0)
     cell = yi[ok] * xc.size + xi[ok]
 
-    def per_cell(values, stat):
+    def per_cell(values, stat, where=None):
         out = np.full(shape[0] * shape[1], np.nan)
         vals = values[ok]
+        keep = np.ones(vals.size, dtype=bool) if where is None else where[ok]
         order = np.argsort(cell, kind="stable")
-        cs, vs = cell[order], vals[order]
+        cs, vs, ks = cell[order], vals[order], keep[order]
         starts = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]]) if cs.size else np.zeros(0, dtype=int)
         for s, e in zip(starts, np.r_[starts[1:], cs.size]):
-            chunk = vs[s:e]
+            chunk = vs[s:e][ks[s:e]]
             chunk = chunk[np.isfinite(chunk)]
             if chunk.size:
                 out[cs[s]] = stat(chunk)
         return out.reshape(shape)
 
-    fig, ax = _new_figure()
-    grid = per_cell(mv, np.median)
+    feasible, why = _feasible(data, metric, n_states)
+    feasible_frac = per_cell(feasible.astype(float), np.mean)
+    good_cell = feasible_frac >= 0.5
+    grid = np.where(good_cell, per_cell(mv, np.median, where=feasible), np.nan)
+    bad_cell = (feasible_frac < 0.5) & np.isfinite(feasible_frac)
     counts = np.bincount(cell, minlength=shape[0] * shape[1]) if cell.size else np.zeros(1)
-    mesh = ax.pcolormesh(xc, yc, np.ma.masked_invalid(grid), shading="nearest", cmap="viridis")
-    ax.set_facecolor("0.85")
-    fig.colorbar(mesh, ax=ax, label=metric + (" (median per cell)" if counts.max() > 1 else ""))
+    shown_values = grid[np.isfinite(grid)]
+
+    if log is None:
+        log = bool(shown_values.size and shown_values.min() > 0 and shown_values.max() > 1e3 * shown_values.min())
+    if log and not (shown_values.size and shown_values.min() > 0):
+        log = False
+    if shown_values.size:
+        lo, hi = float(shown_values.min()), float(shown_values.max())
+        norm = LogNorm(lo, hi) if log else Normalize(lo, hi)
+    else:
+        norm = Normalize()
+    factor_m, unit_m = _display_unit(all_units.get(metric), shown_values)
+    if log:
+        factor_m, unit_m = 1.0, all_units.get(metric)
+    factor_x, unit_x = _display_unit(all_units.get(x), xc)
+    factor_y, unit_y = _display_unit(all_units.get(y), yc)
+
+    fig, ax = _new_figure()
+    mesh = ax.pcolormesh(xc, yc, np.ma.masked_invalid(grid), shading="nearest", cmap="viridis", norm=norm)
+    ax.pcolormesh(xc, yc, np.ma.masked_where(~bad_cell, np.zeros(shape)), shading="nearest",
+                  cmap=ListedColormap([_INFEASIBLE_COLOUR]), vmin=0, vmax=1)
+    ax.set_facecolor("white")
+    per_cell_note = " (median per cell)" if counts.max() > 1 else ""
+    bar = fig.colorbar(mesh, ax=ax, label=_label(metric, unit_m, per_cell_note))
+    _scale_axis(bar.ax.yaxis, factor_m)
     handles = []
     can_contour = xc.size >= 2 and yc.size >= 2
     if "controllability_rank" in data and can_contour:
@@ -167,16 +397,48 @@ def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30):
         handles.append(Line2D([], [], color="black", label="hover infeasible (hatched \\\\)"))
     if handles:
         ax.legend(handles=handles, loc="upper right", fontsize="small", framealpha=0.85)
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
+
+    notes = []
+    if bad_cell.any():
+        notes.append(Patch(facecolor=_INFEASIBLE_COLOUR, edgecolor="0.3",
+                           label=f"infeasible ({' or '.join(why)}): value not in the colour scale"))
+    if (~np.isfinite(feasible_frac) | (good_cell & ~np.isfinite(grid))).any():
+        notes.append(Patch(facecolor="white", edgecolor="0.3", label="no value"))
+    direction = best
+    if best == "auto":
+        direction = "min" if metric in _SMALLER_IS_BETTER else "max"
+    if direction is not None and shown_values.size:
+        flat = np.where(np.isfinite(grid), grid, np.inf if direction == "min" else -np.inf).ravel()
+        k = int(np.argmin(flat) if direction == "min" else np.argmax(flat))
+        by, bx = divmod(k, xc.size)
+        ax.plot([xc[bx]], [yc[by]], marker="*", markersize=16, color="white", markeredgecolor="black",
+                markeredgewidth=1.2, linestyle="none", zorder=5)
+        what = "best design" if counts.max() <= 1 else "best cell (median)"
+        value = grid[by, bx]
+        ties = int(np.sum(np.abs(grid[np.isfinite(grid)] - value) <= 1e-9 * max(abs(value), 1e-300))) - 1
+        notes.append(Line2D([], [], marker="*", markersize=12, color="white", markeredgecolor="black",
+                            linestyle="none",
+                            label=f"{what}: {metric} = {_fmt_value(grid[by, bx], factor_m, unit_m)} at "
+                                  f"{x} = {_fmt_value(xc[bx], factor_x, unit_x)}, "
+                                  f"{y} = {_fmt_value(yc[by], factor_y, unit_y)}"
+                                  + (f" (and {ties} more cells as good)" if ties > 0 else "")))
+    if notes:
+        fig.legend(handles=notes, loc="outside lower center", fontsize="small", frameon=False, ncol=1)
+    ax.set_xlabel(_label(x, unit_x))
+    ax.set_ylabel(_label(y, unit_y))
+    _scale_axis(ax.xaxis, factor_x)
+    _scale_axis(ax.yaxis, factor_y)
     n = int(ok.sum())
-    ax.set_title(f"{metric} over {x} and {y} ({n} designs; grey: no value)", fontsize="medium")
+    scale = "log colour scale, " if log else ""
+    ax.set_title(f"{metric} over {x} and {y} ({n} designs; {scale}colours from the "
+                 f"{int(np.sum(feasible & ok))} feasible)", fontsize="medium")
     if path is not None:
-        _save(fig, path)
+        _save(fig, path, provenance)
     return fig
 
 
-def plot_spread(data, x, metric, path=None, percentiles=(5.0, 95.0), bins=20):
+def plot_spread(data, x, metric, path=None, percentiles=(5.0, 95.0), bins=20, units=None, provenance=None,
+                feasible_only=True, n_states=_N_STATES):
     """A metric against one parameter: median and percentile band of the designs at each value.
 
     Parameters
@@ -188,15 +450,28 @@ def plot_spread(data, x, metric, path=None, percentiles=(5.0, 95.0), bins=20):
     metric : str
         Column on the vertical axis.
     path : str or os.PathLike, optional
-        Write the figure there (``.png``, ``.pdf`` or ``.svg``, atomically).
+        Write the figure there (any format matplotlib writes, atomically,
+        with `provenance` embedded).
     percentiles : tuple of float, optional
         Lower and upper percentile of the band (default 5 and 95).
     bins : int, optional
         Quantile bins when `x` has more than 60 distinct values.
+    units : mapping of str to str, optional
+        Unit of each column (see :func:`plot_map`).
+    provenance : dict, optional
+        Provenance record embedded in the file.
+    feasible_only : bool, optional
+        Leave out the infeasible designs (no hover or, for the authority
+        metrics, rank below `n_states`; see :func:`plot_map`), whose values
+        would stretch the scale (default True).  Columns defined for every
+        design (``hover_margin``, ``controllability_rank``, ...) keep all.
+    n_states : int, optional
+        Full Kalman rank (default 12).
 
     Returns
     -------
     matplotlib.figure.Figure
+        The lines and band hold SI values; the tick labels are scaled.
     """
     if path is not None:
         _check_path(path)
@@ -205,6 +480,13 @@ def plot_spread(data, x, metric, path=None, percentiles=(5.0, 95.0), bins=20):
         raise ParameterError(f"percentiles must satisfy 0 <= low < high <= 100, got {percentiles}")
     data = _data(data)
     xv, mv = _column(data, x, "parameter"), _column(data, metric, "metric")
+    all_units = _units_for(units, provenance)
+    n_missing = int(np.sum(~np.isfinite(mv)))
+    n_infeasible = 0
+    if feasible_only:
+        feasible, why = _feasible(data, metric, n_states)
+        n_infeasible = int(np.sum(~feasible & np.isfinite(mv)))
+        mv = np.where(feasible, mv, np.nan)
     xc, xi = _levels(xv, bins)
     med = np.full(xc.size, np.nan)
     lo = np.full(xc.size, np.nan)
@@ -216,26 +498,34 @@ def plot_spread(data, x, metric, path=None, percentiles=(5.0, 95.0), bins=20):
         if vals.size:
             med[k] = np.median(vals)
             lo[k], hi[k] = np.percentile(vals, [lo_p, hi_p])
-    fig, ax = _new_figure()
+    fig, ax = _new_figure((7.6, 5.4))
     per = int(np.median(count[count > 0])) if np.any(count > 0) else 0
     ax.fill_between(xc, lo, hi, alpha=0.3, color="C0", linewidth=0,
                     label=f"{lo_p:g}-{hi_p:g} percentile band")
     ax.plot(xc, med, "o-", color="C0", markersize=3, label=f"median ({per} designs per point)")
-    n_missing = int(np.sum(~np.isfinite(mv)))
-    ax.set_xlabel(x)
-    ax.set_ylabel(metric)
+    factor_x, unit_x = _display_unit(all_units.get(x), xc)
+    factor_m, unit_m = _display_unit(all_units.get(metric), np.r_[lo, hi])
+    ax.set_xlabel(_label(x, unit_x))
+    ax.set_ylabel(_label(metric, unit_m))
+    _scale_axis(ax.xaxis, factor_x)
+    _scale_axis(ax.yaxis, factor_m)
     title = f"{metric} against {x}"
+    left_out = []
+    if n_infeasible:
+        left_out.append(f"{n_infeasible} infeasible ({' or '.join(why)})")
     if n_missing:
-        title += f" ({n_missing} designs without a value not shown)"
+        left_out.append(f"{n_missing} without a value")
+    if left_out:
+        title += f"\n(not shown: {', '.join(left_out)})"
     ax.set_title(title, fontsize="medium")
     ax.legend(fontsize="small")
     ax.grid(alpha=0.3)
     if path is not None:
-        _save(fig, path)
+        _save(fig, path, provenance)
     return fig
 
 
-def plot_sweep(data, path, spec, metric=None):
+def plot_sweep(data, path, spec, metric=None, units=None, provenance=None):
     """The default figure of a sweep: a map over the first two grid axes, else the spread over one.
 
     Parameters
@@ -250,6 +540,10 @@ def plot_sweep(data, path, spec, metric=None):
         Column to show; default the first metric column other than
         ``hover_feasible`` and ``controllability_rank`` (which a map draws as
         boundaries), else ``controllability_rank``.
+    units : mapping of str to str, optional
+        Unit of each column (parameters and metrics), see :func:`plot_map`.
+    provenance : dict, optional
+        Provenance record embedded in the figure file.
 
     Returns
     -------
@@ -268,10 +562,10 @@ def plot_sweep(data, path, spec, metric=None):
             raise ParameterError("nothing to plot: the results have no numeric metric column")
     grids = [g.name for g in spec.grids if len(g.values) > 1]
     if len(grids) >= 2:
-        plot_map(data, grids[0], grids[1], metric, path)
+        plot_map(data, grids[0], grids[1], metric, path, units=units, provenance=provenance)
         return "map"
     axes = grids or [s.name for s in spec.samples]
     if not axes:
         raise ParameterError("nothing to plot: the sweep varies no parameter")
-    plot_spread(data, axes[0], metric, path)
+    plot_spread(data, axes[0], metric, path, units=units, provenance=provenance)
     return "spread"

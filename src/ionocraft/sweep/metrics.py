@@ -39,7 +39,7 @@ import numpy as np
 from ..errors import IonocraftError, ParameterError
 
 __all__ = ["Metric", "MetricValues", "DesignBatch", "register_metric", "unregister_metric", "get_metric",
-           "metric_names", "list_metrics", "resolve_metrics", "compute_metrics", "DTYPES"]
+           "metric_names", "list_metrics", "resolve_metrics", "compute_metrics", "metric_units", "column_units", "DTYPES"]
 
 #: Column types a metric may declare.
 DTYPES = ("float", "int", "bool", "str")
@@ -62,6 +62,9 @@ class Metric:
     requires : tuple of str
         Modules that must be importable for the metric to be available.
     description : str
+    units : dict of str to str
+        Unit of each output column (``""``: dimensionless; a column missing
+        from it has no declared unit), for axis labels and file metadata.
     """
 
     name: str
@@ -70,11 +73,21 @@ class Metric:
     batched: bool = False
     requires: tuple = ()
     description: str = ""
+    units: dict = field(default_factory=dict)
 
     @property
     def column_names(self):
         """Names of the output columns."""
         return [c for c, _ in self.columns]
+
+    def unit(self, column):
+        """Unit of output `column` (``""`` when dimensionless), or None if it declares none.
+
+        Parameters
+        ----------
+        column : str
+        """
+        return self.units.get(column)
 
     def unavailable(self):
         """None if the metric can run here, else one line saying why not."""
@@ -124,7 +137,7 @@ def _normalize_columns(name, columns, dtypes):
 
 
 def register_metric(name, columns=None, *, batched=False, requires=(), description="", dtypes=None,
-                    replace=False):
+                    replace=False, units=None):
     """Register a sweep metric (use as a decorator).
 
     Parameters
@@ -145,6 +158,10 @@ def register_metric(name, columns=None, *, batched=False, requires=(), descripti
         Column types when `columns` is a sequence (default ``'float'``).
     replace : bool, optional
         Allow replacing a metric of the same name (default False).
+    units : str or mapping of str to str, optional
+        Unit of each output column (``""`` for dimensionless), e.g.
+        ``{"hover_power": "W"}``; a string gives the unit of a one-column
+        metric.  Used to label figure axes.
 
     Returns
     -------
@@ -163,6 +180,7 @@ def register_metric(name, columns=None, *, batched=False, requires=(), descripti
     if not isinstance(name, str) or not name.isidentifier():
         raise ParameterError(f"metric name {name!r} is not an identifier")
     cols = _normalize_columns(name, columns, dtypes)
+    column_units = _normalize_units(name, cols, units)
 
     def decorator(fn):
         if not callable(fn):
@@ -170,10 +188,73 @@ def register_metric(name, columns=None, *, batched=False, requires=(), descripti
         if name in _REGISTRY and not replace:
             raise ParameterError(f"a metric named {name!r} is already registered (pass replace=True)")
         _REGISTRY[name] = Metric(name=name, columns=cols, function=fn, batched=bool(batched),
-                                 requires=tuple(requires), description=description)
+                                 requires=tuple(requires), description=description, units=column_units)
         return fn
 
     return decorator
+
+
+def _normalize_units(name, cols, units):
+    if units is None:
+        return {}
+    names = [c for c, _ in cols]
+    if isinstance(units, str):
+        if len(names) != 1:
+            raise ParameterError(f"metric {name!r} has {len(names)} columns: give units as a mapping column -> unit")
+        return {names[0]: units}
+    out = {}
+    for col, unit in dict(units).items():
+        if col not in names:
+            raise ParameterError(f"metric {name!r}: units given for {col!r}, which is not one of its columns "
+                                 f"({', '.join(names)})")
+        if not isinstance(unit, str):
+            raise ParameterError(f"metric {name!r}: the unit of {col!r} must be a string, got {unit!r}")
+        out[col] = unit
+    return out
+
+
+def column_units(vehicle, metrics=None):
+    """Units of a sweep's columns: the vehicle's parameter units and the metrics' column units.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        Its ``parameters[name].unit`` label the parameter axes.
+    metrics : sequence of (str or Metric), optional
+        Metrics whose units to add (default: every registered metric).
+
+    Returns
+    -------
+    dict of str to str
+        For the `units` argument of :func:`plot_map`, :func:`plot_spread`
+        and :func:`plot_sweep`.
+    """
+    out = {name: p.unit for name, p in vehicle.parameters.items() if getattr(p, "unit", None) is not None}
+    if metrics is None:
+        out.update(metric_units())
+    else:
+        for m in resolve_metrics(metrics):
+            out.update(m.units)
+    return out
+
+
+def metric_units():
+    """Unit of every column of every registered metric (``""``: dimensionless).
+
+    Returns
+    -------
+    dict of str to str
+        Column name to unit, for the columns whose metric declares one.
+
+    >>> metric_units()["controllability_rank"], metric_units()["hover_margin"]
+    ('', 'N')
+    """
+    out = {}
+    for m in _REGISTRY.values():
+        for col in m.column_names:
+            if col in m.units and col not in out:
+                out[col] = m.units[col]
+    return out
 
 
 def unregister_metric(name):
@@ -214,7 +295,8 @@ def list_metrics():
     for m in _REGISTRY.values():
         reason = m.unavailable()
         out.append({"name": m.name, "columns": m.column_names, "batched": m.batched,
-                    "available": reason is None, "reason": reason, "description": m.description})
+                    "available": reason is None, "reason": reason, "description": m.description,
+                    "units": dict(m.units)})
     return out
 
 
@@ -523,6 +605,7 @@ def _status(reasons):
 # --------------------------------------------------------------------------- built-in metrics
 
 @register_metric("hover_feasible", columns={"hover_feasible": "bool", "hover_margin": "float"}, batched=True,
+                 units={"hover_feasible": "", "hover_margin": "N"},
                  description="level hover within every thruster's limits; margin (N) of the tightest "
                              "thruster, negative = violation")
 def _hover_feasible(batch):
@@ -530,14 +613,14 @@ def _hover_feasible(batch):
     return {"hover_feasible": trim.feasible.astype(float), "hover_margin": trim.margin}
 
 
-@register_metric("thrust_to_weight", batched=True,
+@register_metric("thrust_to_weight", batched=True, units="",
                  description="sum of every thruster's max_thrust over the weight m g")
 def _thrust_to_weight(batch):
     bv = batch.vehicles
     return {"thrust_to_weight": bv.max_thrust.sum(axis=1) / bv.weight}
 
 
-@register_metric("hover_power_factor", batched=True,
+@register_metric("hover_power_factor", batched=True, units="",
                  description="sum of hover thrusts over the weight (1/cos(alpha) for the EHDAV); "
                              "thrust, hence ion current, paid for tilt")
 def _hover_power_factor(batch):
@@ -546,7 +629,7 @@ def _hover_power_factor(batch):
     return MetricValues({"hover_power_factor": trim.thrust.sum(axis=1) / bv.weight}, batch.hover_errors())
 
 
-@register_metric("controllability_rank", columns={"controllability_rank": "int"}, batched=True,
+@register_metric("controllability_rank", columns={"controllability_rank": "int"}, batched=True, units="",
                  description="Kalman rank of the hover linearization (scaled staircase of "
                              "ionocraft.linear_controllability)")
 def _controllability_rank(batch):
@@ -562,6 +645,7 @@ def _controllability_rank(batch):
 # Registered with `requires`: listed always, usable once their module is installed.
 
 @register_metric("acai", columns=("acai", "acai_relative"), batched=True, requires=("ionocraft.authority",),
+                 units={"acai": "N, N m (SI ACAI)", "acai_relative": ""},
                  description="available control authority index (Du et al. 2015), SI: signed distance (N, N m "
                              "mixed) of the hover wrench to the attainable [thrust, roll, pitch, yaw torque] set; "
                              "acai_relative: its dimensionless margin (> 1e-9: positively controllable)")
@@ -579,6 +663,8 @@ GRAMIAN_HORIZON = 1.0
 
 @register_metric("gramian", columns=("gramian_min_eig", "gramian_trace", "gramian_log_det"), batched=True,
                  requires=("ionocraft.gramian",),
+                 units={"gramian_min_eig": "state² s/N² (mixed SI)", "gramian_trace": "state² s/N² (mixed SI)",
+                        "gramian_log_det": "ln of mixed SI"},
                  description=f"finite-horizon ({GRAMIAN_HORIZON:g} s) controllability Gramian of the hover "
                              "linearization: smallest eigenvalue, trace, log-determinant (-inf: singular)")
 def _gramian(batch):
@@ -598,6 +684,7 @@ def _gramian(batch):
 
 @register_metric("hover_power", columns=("hover_power", "hover_current", "hover_voltage"), batched=True,
                  requires=("ionocraft.thruster",),
+                 units={"hover_power": "W", "hover_current": "A", "hover_voltage": "V"},
                  description="electrical hover power (W) and total ion current (A) of all thrusters, highest "
                              "thruster voltage (V), from each thruster's [electrical] data (I = F mu/(beta d), "
                              "Townsend voltage)")
@@ -633,6 +720,7 @@ _SIM_BATCH = 1000
 
 @register_metric("closed_loop", columns=("settling_time", "saturation_fraction", "max_attitude"), batched=True,
                  requires=("ionocraft.simulation",),
+                 units={"settling_time": "s", "saturation_fraction": "", "max_attitude": "rad"},
                  description=f"hover LQR, {CLOSED_LOOP_DURATION:g} s of the '{CLOSED_LOOP_SCENARIO}' scenario "
                              "(ionocraft.simulation): settling time (s, empty if not settled), fraction of the "
                              "time a thruster saturates, largest |pitch| or |roll| (rad); a diverging run fails")
