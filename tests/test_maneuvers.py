@@ -180,3 +180,55 @@ def test_scenario_schedule_for_the_simulator(flat):
     assert u.shape == (4, 4)
     np.testing.assert_allclose(u, plan(t))
     np.testing.assert_allclose(u[0], u[-1])                    # hover before and after
+
+
+def test_tilted_vehicle_allocation_realizes_the_loop_torques():
+    """Issue 10 item 4: a 6 x N pseudo-inverse in mixed units traded the roll/pitch torques for horizontal
+    force (0.1 % of the requested torque at alpha = 0.3); the loop allocates thrust and torques only."""
+    tilted = load_vehicle("paper-ehdav", {"alpha": 0.3})
+    sch = m.cycling_schedule(tilted, 0.05, 5.0)
+    t = np.linspace(0, sch.period, 301)
+    realized = sch(t) @ tilted.allocation_matrix().T
+    want = sch.wrench(t)
+    torque_scale = np.abs(want[:, 3:5]).max()
+    np.testing.assert_allclose(realized[:, 3:6], want[:, 3:6], rtol=0, atol=1e-9 * torque_scale)
+    np.testing.assert_allclose(realized[:, 2], want[:, 2], rtol=1e-12)
+    assert sch.peak_horizontal_force > 0                          # the by-product of tilted thrusters
+    assert m.cycling_schedule(load_vehicle("paper-ehdav", {"alpha": 0}), 0.05, 5.0).peak_horizontal_force == 0
+    # four thrusters with yaw authority: the exact inverse of the rows force_z, roll, pitch, yaw
+    rows = tilted.allocation_matrix()[2:]
+    np.testing.assert_allclose(m.loop_allocation(tilted)[:, 2:] @ rows, np.eye(4), atol=1e-9)
+    # the tilted vehicle flies the same loop as the flat one: same yaw per cycle, same saturation edge
+    run = m.simulate_cycling(sch, samples_per_cycle=200)
+    assert run.yaw_per_cycle[0] == pytest.approx(m.geometric_phase(0.05), rel=1e-6)
+    nu = m.max_cycling_frequency(tilted, 0.1)
+    assert 1 < nu < 100 and nu == pytest.approx(m.max_cycling_frequency(load_vehicle("paper-ehdav",
+                                                                                     {"alpha": 0}), 0.1), rel=0.05)
+
+
+def test_vehicle_that_cannot_make_the_loop_torques_is_refused():
+    from ionocraft.vehicle import vehicle_from_spec
+
+    spec = dict(load_vehicle("paper-ehdav", {"alpha": 0}).spec)
+    spec["thruster"] = [dict(t) for t in spec["thruster"]]
+    spec["thruster"][1]["position"] = ["arm/2", 0.0, 0.0]          # every thruster on the x axis: no roll torque
+    spec["thruster"][3]["position"] = ["-arm/2", 0.0, 0.0]
+    inline = vehicle_from_spec(spec, {"alpha": 0}, source="test")
+    with pytest.raises(ParameterError, match="roll torque") as err:
+        m.cycling_schedule(inline, 0.05, 5.0)
+    assert "\n" not in str(err.value) and "rank 2 of 3" in str(err.value)
+
+
+def test_example_figures_check_the_folder_before_computing(tmp_path):
+    import time
+
+    from ionocraft.errors import OutputPathError
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    start = time.perf_counter()
+    with pytest.raises(OutputPathError, match="is a file"):
+        m.write_example_figures(blocker)
+    with pytest.raises(OutputPathError, match="cannot be created"):
+        m.write_example_figures(blocker / "out")
+    assert time.perf_counter() - start < 2

@@ -28,13 +28,76 @@ def test_yaw_step_alpha_zero_refused_then_subsystem(cli):
 
 
 def test_files_written(cli, tmp_path):
+    import numpy as np
+
+    from ionocraft.outputs import read_csv_provenance
+
     res = cli("simulate", "paper-ehdav", "--scenario", "position-step", "--duration", "0.5",
               "--plot", tmp_path / "ts.png", "--path-plot", tmp_path / "p.png", "--animate", tmp_path / "a.gif",
-              "--csv", tmp_path / "r.csv", "--npz", tmp_path / "r.npz", "--n", "3", "--thrust-gain-std", "0.02")
+              "--csv", tmp_path / "r.csv", "--npz", tmp_path / "r.npz", "--summary-csv", tmp_path / "new" / "v.csv",
+              "--n", "3", "--thrust-gain-std", "0.02", "--record-every", "10")
     assert res.returncode == 0, res.stderr
-    for name in ("ts.png", "p.png", "a.gif", "r.csv", "r.npz"):
+    for name in ("ts.png", "p.png", "a.gif", "r.csv", "r.npz", "new/v.csv"):
         assert (tmp_path / name).stat().st_size > 0
     assert "Monte Carlo: 3 of 3 completed" in res.stdout
+    prov = read_csv_provenance(tmp_path / "r.csv")
+    assert prov["command"].startswith("ionocraft simulate paper-ehdav") and prov["settings"]["record_every"] == 10
+    rows = np.loadtxt(tmp_path / "r.csv", delimiter=",", skiprows=2)
+    assert rows.shape == (3 * 51, 1 + 1 + 12 + 8)                   # every vehicle, 0.5 s / (10 x 1 ms) + 1
+    assert read_csv_provenance(tmp_path / "new" / "v.csv")["kind"] == "simulation"
+    with np.load(tmp_path / "r.npz") as z:
+        assert json.loads(str(z["provenance"]))["command"] == prov["command"]
+        assert z["states"].shape == (3, 51, 12) and z["plant_thrust_gain"].shape == (3, 4)
+
+
+def test_monte_carlo_json(cli):
+    res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--duration", "1", "--n", "20",
+              "--mass-std", "0.05", "--json")
+    assert res.returncode == 0, res.stderr
+    mc = json.loads(res.stdout)["monte_carlo"]
+    for key in ("final_position_error_m", "max_abs_yaw_error_rad", "settling_time_s", "saturated_fraction"):
+        assert set(mc[key]) >= {"median", "p5", "p95", "max"}
+    assert mc["n_vehicles"] == 20 and mc["completed"] == 20
+
+
+def test_target_not_reached_warns(cli):
+    res = cli("simulate", "paper-ehdav", "--scenario", "yaw-step", "--set", "alpha=0", "--controllable-subsystem",
+              "--duration", "1")
+    assert res.returncode == 0
+    assert res.stderr.strip().splitlines() == ["warning: yaw target not reached: final error 90.0 deg (band 1.8 deg)"]
+    assert "target reached: NO" in res.stdout
+    res = cli("simulate", "paper-ehdav", "--scenario", "yaw-step", "--set", "alpha=0", "--controllable-subsystem",
+              "--duration", "1", "--json")
+    data = json.loads(res.stdout)
+    assert data["target_reached"] is False and data["warnings"] == ["yaw target not reached: final error 90.0 deg "
+                                                                    "(band 1.8 deg)"]
+    assert data["settling_time"] is None and "1.8 deg" in data["settling_definition"]
+    assert data["provenance"]["settings"]["controllable_subsystem"] is True
+
+
+def test_bracket_yaw_tilted_vehicle_turns(cli):
+    """Issue 10 item 4: at alpha = 0.3 the default bracket-yaw turns 90 deg (it turned 1.8e-6 rad)."""
+    res = cli("simulate", "paper-ehdav", "--scenario", "bracket-yaw", "--model", "rigid_body", "--json")
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    assert abs(data["final_state"]["yaw"] - 1.5707963) < 1e-5 and data["target_reached"]
+    assert data["hold"] == "none" and 1e-4 < data["dt"] < 1e-3 and res.stderr == ""
+
+
+def test_work_too_large_refused_at_once(cli):
+    res = cli("simulate", "paper-ehdav", "--scenario", "yaw-step", "--dt", "1e-12", "--duration", "1", timeout=60)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    assert "is estimated to take" in res.stderr and "--yes" in res.stderr
+    res = cli("simulate", "paper-ehdav", "--scenario", "yaw-step", "--n", "1000000000", timeout=60)
+    assert res.returncode == 2 and "of memory" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_progress_is_readable_in_a_log(cli):
+    res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--duration", "0.5", "--progress")
+    assert res.returncode == 0
+    assert "\r" not in res.stderr
+    lines = [line for line in res.stderr.splitlines() if line.startswith("simulating")]
+    assert lines and "500/500" in lines[-1]
 
 
 @pytest.mark.parametrize("args, pattern", [
@@ -44,8 +107,11 @@ def test_files_written(cli, tmp_path):
     (["--scenario", "yaw-step", "--n", "0"], "must be >= 1"),
     (["--scenario", "yaw-step", "--q", "heading=1"], "unknown state 'heading'"),
     (["--scenario", "yaw-step", "--sensor-noise", "yaw=abc"], "not a number"),
-    (["--scenario", "yaw-step", "--plot", "/nonexistent-dir/x.png"], "does not exist"),
-    (["--scenario", "yaw-step", "--animate", "x.mp4"], "must end in .gif"),
+    (["--scenario", "yaw-step", "--plot", "x.docx"], "unsupported file type '.docx'"),
+    (["--scenario", "yaw-step", "--animate", "x.mp4"], "unsupported file type '.mp4'; use .gif"),
+    (["--scenario", "yaw-step", "--npz", "x.csv"], "--npz 'x.csv': unsupported file type '.csv'; use .npz"),
+    (["--scenario", "yaw-step", "--summary-csv", "x.npz"], "use .csv"),
+    (["--scenario", "yaw-step", "--csv", "tests/conftest.py/x.csv"], "is a file, so the folder cannot be created"),
     (["--scenario", "bracket-yaw"], "needs --model rigid_body"),
     (["--scenario", "yaw-step", "--actuation", "voltage"], "electrical data"),
 ])

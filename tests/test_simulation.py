@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -143,12 +144,205 @@ def test_plant_damping_option():
 def test_bracket_yaw_turns_a_flat_vehicle_open_loop():
     flat = load_vehicle("paper-ehdav", {"alpha": 0})
     res = simulate(flat, "bracket-yaw", model="rigid_body")
-    assert res.stop_reason[0] == "completed"
-    assert res.final_state()["yaw"] > math.radians(80)
+    assert res.stop_reason[0] == "completed" and res.hold == "none"      # open loop: schedule at the stage times
+    assert res.final_state()["yaw"] == pytest.approx(math.pi / 2, abs=1e-6)
     ref = simulate(flat, "bracket-yaw", model="rigid_body", method="adaptive")
-    assert abs(ref.final_state()["yaw"] - res.final_state()["yaw"]) < 1e-4
+    assert abs(ref.final_state()["yaw"] - res.final_state()["yaw"]) < 1e-6
     with pytest.raises(ParameterError, match="needs --model rigid_body"):
         simulate(flat, "bracket-yaw", model="paper")
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.3])
+def test_bracket_yaw_turns_90_degrees_and_ends_at_rest(alpha):
+    """Issue 10 items 4, 5: the tilted vehicle really turns, and both integrators end at level rest.
+
+    Tolerances: RK4 (default step, 1/500 of a cycle, schedule at the stage times) within 1e-6 rad of
+    90 deg, pitch and roll within 1e-7 rad, their rates within 1e-6 rad/s; the adaptive reference within
+    1e-9 rad and 1e-8 rad/s.
+    """
+    v = load_vehicle("paper-ehdav", {"alpha": alpha})
+    from ionocraft.maneuvers import plan_yaw_turn
+
+    plan = plan_yaw_turn(v)
+    assert 5 < plan.frequency < 20                      # a sensible frequency (the bug gave 312 Hz at alpha 0.3)
+    for method, angle_tol, rate_tol in (("rk4", 1e-7, 1e-6), ("adaptive", 1e-9, 1e-8)):
+        res = simulate(v, "bracket-yaw", model="rigid_body", method=method)
+        fin = res.final_state()
+        assert fin["yaw"] == pytest.approx(math.pi / 2, abs=10 * angle_tol), method
+        assert max(abs(fin["pitch"]), abs(fin["roll"])) < angle_tol, (method, fin)
+        assert max(abs(fin["pitch_dot"]), abs(fin["roll_dot"]), abs(fin["yaw_dot"])) < rate_tol, (method, fin)
+        s = res.summary()
+        assert s["target_reached"] and s["warnings"] == []
+        assert s["settling_time"] == pytest.approx(plan.duration, abs=0.02)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.3])
+def test_bracket_yaw_rk4_converges_to_adaptive_at_fourth_order(alpha):
+    """RK4 with the schedule at the stage times against solve_ivp (rtol 1e-12): error / 16 per halving."""
+    from ionocraft.maneuvers import plan_yaw_turn
+
+    v = load_vehicle("paper-ehdav", {"alpha": alpha})
+    plan = plan_yaw_turn(v)
+    duration = (4 * 125 + 64) * plan.period / 125          # the turn and hover after it, steps on the cycles
+    ref = simulate(v, "bracket-yaw", model="rigid_body", method="adaptive", dt=plan.period / 125,
+                   duration=duration, rtol=1e-12, atol=1e-14)
+    errors = []
+    for k in (125, 250, 500):
+        res = simulate(v, "bracket-yaw", model="rigid_body", dt=plan.period / k, duration=duration,
+                       record_every=k // 125)
+        assert res.time.shape == ref.time.shape
+        errors.append(np.abs(res.states - ref.states).max())
+    rates = [errors[i] / errors[i + 1] for i in range(2)]
+    assert all(14 < r < 18 for r in rates), (errors, rates)
+    assert errors[-1] < 1e-6
+
+
+def test_bracket_yaw_hold_step_is_the_digital_sampling_and_says_so():
+    """Holding the open-loop schedule over each step (hold='step') leaves the vehicle tilted: a warning."""
+    flat = load_vehicle("paper-ehdav", {"alpha": 0})
+    held = simulate(flat, "bracket-yaw", model="rigid_body", hold="step")
+    fin = held.final_state()
+    assert max(abs(fin["pitch"]), abs(fin["roll"])) > math.radians(1)
+    s = held.summary()
+    assert s["hold"] == "step" and not s["target_reached"]
+    assert any(w.startswith("level attitude target not reached: final") for w in s["warnings"])
+    # the adaptive method does not sample the schedule: not the same numbers
+    adaptive = simulate(flat, "bracket-yaw", model="rigid_body", method="adaptive")
+    assert abs(adaptive.final_state()["roll"] - fin["roll"]) > math.radians(1)
+
+
+def test_feedback_scenarios_hold_the_control_by_default():
+    assert simulate(EHDAV, "yaw-step", duration=0.1).hold == "step"
+    assert simulate(EHDAV, "yaw-step", duration=0.1, method="adaptive").hold == "continuous"
+
+
+def _settle_by_hand(time, error, band):
+    """First time after which |error| <= band until the end (an independent implementation)."""
+    ok = np.all(np.abs(error) <= band, axis=-1) if error.ndim > 1 else np.abs(error) <= band
+    if not ok[-1]:
+        return None
+    bad = [i for i in range(len(ok)) if not ok[i]]
+    return float(time[bad[-1] + 1]) if bad else 0.0
+
+
+def test_settling_time_follows_the_scenario_definition():
+    """yaw-step: yaw error within 2 % of the 90 deg step (the altitude transient does not count)."""
+    v = load_vehicle("paper-ehdav", {"alpha": 0.3})
+    res = simulate(v, "yaw-step", model="rigid_body")
+    s = res.summary()
+    by_hand = _settle_by_hand(res.time, res.yaw_error(0), 0.02 * math.pi / 2)
+    assert s["settling_time"] == pytest.approx(by_hand)
+    assert 0.04 < s["settling_time"] < 0.08                 # docs/nonlinear.md: 0.059 s
+    assert "2 % of the initial yaw error" in s["settling_definition"] and "1.8 deg" in s["settling_definition"]
+    assert s["target_reached"] and s["warnings"] == []
+    # position-step: the position error (norm) within 2 % of the step size
+    res = simulate(v, "position-step")
+    step = np.linalg.norm(res.reference[0, [0, 2, 4]])
+    err = np.linalg.norm(res.states[0][:, [0, 2, 4]] - res.reference[0, [0, 2, 4]], axis=1)
+    assert res.settling_time() == pytest.approx(_settle_by_hand(res.time, err, 0.02 * step))
+    # hover-recovery: each of x, y, z and pitch, roll, yaw within 2 % of its offset (floors 1 mm, 1 mrad)
+    res = simulate(v, "hover-recovery", duration=3.0)
+    x0 = res.initial_state[0]
+    idx = [0, 2, 4, 6, 8, 10]
+    bands = np.maximum(0.02 * np.abs(x0[idx]), [1e-3] * 6)
+    assert res.settling_time() == pytest.approx(_settle_by_hand(res.time, res.states[0][:, idx], bands))
+    assert res.settling_time(tolerance=0.1) < res.settling_time()
+
+
+def test_target_not_reached_is_flagged_with_a_warning():
+    flat = simulate(load_vehicle("paper-ehdav", {"alpha": 0.0}), "yaw-step", duration=1.0,
+                    controllable_subsystem=True)
+    s = flat.summary()
+    assert s["stop_reason"] == "completed" and s["target_reached"] is False and s["settling_time"] is None
+    assert s["warnings"] == ["yaw target not reached: final error 90.0 deg (band 1.8 deg)"]
+    diverged = simulate(EHDAV, "hover-recovery", duration=3.0, thrust_gain=[0.2, 1.0, 1.0, 1.0]).summary()
+    assert not diverged["target_reached"] and diverged["warnings"][0].startswith("run stopped early: diverged")
+
+
+def test_plant_parameters_are_kept_per_vehicle_and_reproduce_each_run():
+    """Re-simulating vehicle k alone with its recorded plant gives its time series (independent route)."""
+    unc = Uncertainty(thrust_gain_std=0.05, mass_std=0.05, inertia_std=0.1)
+    noise = np.full(12, 1e-4)
+    res = simulate(EHDAV, "hover-recovery", duration=0.5, n_vehicles=40, uncertainty=unc, seed=3,
+                   sensor_noise_std=noise, damping=[1e-5, 0, 0, 0, 0, 0])
+    plant = res.plant
+    assert plant["mass"].shape == (40,) and plant["inertia"].shape == (40, 3)
+    assert plant["thrust_gain"].shape == (40, 4) and plant["damping"].shape == (40, 6)
+    np.testing.assert_array_equal(plant["sensor_noise_std"], np.broadcast_to(noise, (40, 12)))
+    assert 0.02 < np.std(plant["mass"] / EHDAV.mass) < 0.09
+    k = 17
+    # the noise stream depends on the vehicle index, so compare with the noise-free twin batch (same draws)
+    twin = simulate(EHDAV, "hover-recovery", duration=0.5, n_vehicles=40, uncertainty=unc, seed=3,
+                    damping=[1e-5, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(twin.plant["mass"], plant["mass"])
+    alone = simulate(EHDAV, "hover-recovery", duration=0.5, mass_scale=plant["mass"][k] / EHDAV.mass,
+                     inertia_scale=plant["inertia"][k] / np.asarray(EHDAV.inertia),
+                     thrust_gain=plant["thrust_gain"][k], damping=plant["damping"][k], seed=3)
+    np.testing.assert_allclose(alone.states[0], twin.states[k], rtol=1e-12, atol=1e-15)
+
+
+def test_monte_carlo_metrics_and_statistics():
+    unc = Uncertainty(thrust_gain_std=0.05, mass_std=0.05)
+    res = simulate(EHDAV, "hover-recovery", duration=2.0, n_vehicles=30, uncertainty=unc, seed=1)
+    metrics = res.vehicle_metrics()
+    for k in range(res.n_vehicles):
+        s = res.summary(k)
+        assert metrics["final_position_error_m"][k] == pytest.approx(s["final_position_error"])
+        assert metrics["max_abs_yaw_error_rad"][k] == pytest.approx(s["max_abs_yaw_error"])
+        assert metrics["saturated_fraction"][k] == pytest.approx(s["saturated_fraction"])
+        assert metrics["target_reached"][k] == s["target_reached"]
+        settle = s["settling_time"]
+        assert (np.isnan(metrics["settling_time_s"][k]) if settle is None
+                else metrics["settling_time_s"][k] == pytest.approx(settle))
+    mc = res.monte_carlo_summary()
+    pos = metrics["final_position_error_m"]
+    assert mc["final_position_error_m"]["median"] == pytest.approx(np.median(pos))
+    assert mc["final_position_error_m"]["p5"] == pytest.approx(np.percentile(pos, 5))
+    assert mc["final_position_error_m"]["p95"] == pytest.approx(np.percentile(pos, 95))
+    assert mc["final_position_error_m"]["max"] == pytest.approx(pos.max())
+    assert mc["completed"] == 30 and mc["target_reached"] == int(metrics["target_reached"].sum())
+
+
+def test_work_is_estimated_before_anything_is_allocated(monkeypatch):
+    import time
+
+    from ionocraft import progress
+    from ionocraft.errors import WorkTooLargeError
+
+    start = time.perf_counter()
+    with pytest.raises(WorkTooLargeError, match="estimated to take"):
+        simulate(EHDAV, "yaw-step", dt=1e-12, duration=1.0)
+    with pytest.raises(WorkTooLargeError, match="of memory"):
+        simulate(EHDAV, "yaw-step", n_vehicles=10 ** 9)
+    assert time.perf_counter() - start < 5
+    monkeypatch.setattr(progress, "LONG_SECONDS", 1e-3)
+    with pytest.raises(WorkTooLargeError, match="pass --yes"):
+        simulate(EHDAV, "hover-recovery", duration=0.1)
+    assert simulate(EHDAV, "hover-recovery", duration=0.1, allow_long=True).stop_reason == ["completed"]
+
+
+def test_closed_loop_runs_allocate_nothing_per_step():
+    import tracemalloc
+
+    simulate(EHDAV, "yaw-step", duration=0.01)            # compiled
+    tracemalloc.start()
+    res = simulate(EHDAV, "yaw-step", duration=1.0, dt=1e-6, record_every=100_000)   # 1e6 steps
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert res.time.size == 11
+    assert peak < 2e6, peak                                 # a per-step array of times alone is 8 MB
+
+
+def test_provenance_of_the_run():
+    res = simulate(EHDAV, "yaw-step", duration=0.2, n_vehicles=3, uncertainty=Uncertainty(mass_std=0.01), seed=7,
+                   Q={"yaw": 10.0})
+    p = res.provenance
+    assert p["kind"] == "simulation" and p["seed"] == 7 and p["model"] == "paper"
+    assert p["vehicle"]["name"] == "paper-ehdav"
+    st = p["settings"]
+    assert st["scenario"] == "yaw-step" and st["dt"] == 1e-3 and st["hold"] == "step" and st["n_vehicles"] == 3
+    assert st["uncertainty"]["mass_std"] == 0.01 and st["Q"] == {"yaw": 10.0} and st["method"] == "rk4"
+    assert "yaw error within 2 %" in st["settling"]
 
 
 def test_voltage_actuation_matches_thrust_actuation_within_limits():
@@ -163,17 +357,61 @@ def test_voltage_actuation_matches_thrust_actuation_within_limits():
 
 
 def test_exports(tmp_path):
-    res = simulate(EHDAV, "yaw-step", duration=0.5, n_vehicles=2)
+    from ionocraft.outputs import read_csv_provenance
+
+    unc = Uncertainty(thrust_gain_std=0.05, mass_std=0.05)
+    res = simulate(EHDAV, "yaw-step", duration=0.5, n_vehicles=3, uncertainty=unc)
+    # every vehicle, long format; the provenance comment first (loadtxt skips it)
     res.to_csv(tmp_path / "run.csv")
-    data = np.genfromtxt(tmp_path / "run.csv", delimiter=",", names=True)
-    assert data.shape == (res.time.size,)
-    assert "yaw_rad" in data.dtype.names and "thrust_1_applied_N" in data.dtype.names
-    np.testing.assert_allclose(data["yaw_rad"], res.state("yaw")[0], rtol=1e-9)
+    assert read_csv_provenance(tmp_path / "run.csv")["settings"]["scenario"] == "yaw-step"
+    data = np.genfromtxt(tmp_path / "run.csv", delimiter=",", names=True, skip_header=1)
+    assert data.shape == (3 * res.time.size,)
+    assert data.dtype.names[:2] == ("vehicle", "time_s") and "thrust_1_applied_N" in data.dtype.names
+    np.testing.assert_array_equal(np.unique(data["vehicle"]), [0, 1, 2])
+    np.testing.assert_allclose(data["yaw_rad"][data["vehicle"] == 2], res.state("yaw")[2], rtol=1e-9)
+    plain = np.loadtxt(tmp_path / "run.csv", delimiter=",", skiprows=2)
+    assert plain.shape == (3 * res.time.size, 1 + 1 + 12 + 8)
+    res.to_csv(tmp_path / "one.csv", vehicle=1)
+    one = np.genfromtxt(tmp_path / "one.csv", delimiter=",", names=True, skip_header=1)
+    assert one.dtype.names[0] == "time_s" and one.shape == (res.time.size,)
+    np.testing.assert_allclose(one["yaw_rad"], res.state("yaw")[1], rtol=1e-9)
+    # the per-vehicle summary: sampled parameters and metrics, one row each
+    res.to_summary_csv(tmp_path / "vehicles.csv")
+    table = np.genfromtxt(tmp_path / "vehicles.csv", delimiter=",", names=True, skip_header=1, dtype=None,
+                          encoding="utf-8")
+    assert table.shape == (3,)
+    np.testing.assert_allclose(table["mass_kg"], res.plant["mass"], rtol=1e-9)
+    np.testing.assert_allclose(table["thrust_2_gain"], res.plant["thrust_gain"][:, 1], rtol=1e-9)
+    np.testing.assert_allclose(table["final_position_error_m"], res.vehicle_metrics()["final_position_error_m"],
+                               rtol=1e-9)
+    # NPZ: arrays, plant, metrics, statistics, provenance; no pickles needed
     res.to_npz(tmp_path / "run.npz")
-    with np.load(tmp_path / "run.npz") as z:
+    with np.load(tmp_path / "run.npz", allow_pickle=False) as z:
         np.testing.assert_array_equal(z["states"], res.states)
         assert list(z["state_names"])[10] == "yaw"
+        np.testing.assert_array_equal(z["plant_mass"], res.plant["mass"])
+        np.testing.assert_array_equal(z["plant_thrust_gain"], res.plant["thrust_gain"])
+        assert z["plant_inertia"].shape == (3, 3) and z["plant_sensor_noise_std"].shape == (3, 12)
+        np.testing.assert_array_equal(z["metric_settling_time_s"], res.vehicle_metrics()["settling_time_s"])
+        assert list(z["statistics_columns"]) == ["median", "p5", "p95", "max"]
+        row = list(z["statistics_metrics"]).index("final_position_error_m")
+        assert z["statistics"][row, 0] == pytest.approx(np.median(z["metric_final_position_error_m"]))
+        assert json.loads(str(z["provenance"]))["settings"]["n_vehicles"] == 3
+        assert json.loads(str(z["monte_carlo"]))["n_vehicles"] == 3
+        assert list(z["stop_reason"]) == ["completed"] * 3
     assert not list(tmp_path.glob(".ionocraft-*"))     # no temporary leftovers
+
+
+def test_npz_stores_incompressible_members_raw_and_loads_them(tmp_path):
+    import zipfile
+
+    noisy = simulate(EHDAV, "hover-recovery", duration=2.0, n_vehicles=20, sensor_noise_std=np.full(12, 1e-4))
+    noisy.to_npz(tmp_path / "noisy.npz")
+    info = {i.filename: i for i in zipfile.ZipFile(tmp_path / "noisy.npz").infolist()}
+    assert info["states.npy"].compress_type == zipfile.ZIP_STORED       # noise does not compress
+    assert info["provenance.npy"].compress_type == zipfile.ZIP_DEFLATED
+    with np.load(tmp_path / "noisy.npz") as z:
+        np.testing.assert_array_equal(z["states"], noisy.states)
 
 
 def test_figures(tmp_path):

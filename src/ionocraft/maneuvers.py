@@ -29,9 +29,17 @@ signed area ``oint roll d pitch = 2 pi a^2``: yaw turns by about
 of the ``rigid_body`` model: body rates ``w_x, w_y`` of the loop with
 ``w_z = 0``, torques ``J w' + w x J w + D w``, collective thrust
 ``m g / (cos roll cos pitch)`` so the vertical force stays ``m g``, then the
-least-squares thrusts of the allocation, clipped to the thrust limits (a
-schedule that clips is reported as saturated).  It is open loop: horizontal
-position drifts (reported), attitude and altitude do not.
+thrusts that realize exactly this collective thrust and the roll and pitch
+torques (the yaw torque too where the thrusters can make it), clipped to the
+thrust limits (a schedule that clips is reported as saturated).  Only these
+four axes are allocated: the rotation does not depend on the horizontal
+force, so tilted thrusters (alpha != 0) fly the same loop and their
+horizontal force is a by-product (``peak_horizontal_force``; the drift it
+causes is reported by the simulation).  A vehicle whose thrusters cannot
+make collective thrust, roll and pitch torque independently is refused.  It
+is open loop: horizontal position drifts (reported), attitude and altitude
+do not.  A tilted vehicle can also turn directly with its yaw torque (the
+``yaw-step`` scenario); the loop works for both.
 
 **Prediction from the bracket** (second-order averaging).  With
 ``xi_i(t) = int_0^t (t - s) tau_i(s) ds`` the doubly integrated roll and
@@ -74,6 +82,7 @@ __all__ = [
     "geometric_phase",
     "CyclingSchedule",
     "cycling_schedule",
+    "loop_allocation",
     "max_cycling_frequency",
     "plan_yaw_turn",
     "bracket_yaw_schedule",
@@ -214,7 +223,11 @@ class CyclingSchedule:
         Largest amount (N) by which an unclipped thrust leaves its limits.
     yaw_torque_residual : float
         Largest yaw torque (N m) the exact inverse dynamics asks for and the
-        allocation cannot give (nonzero when ``J_roll != J_pitch``).
+        allocation cannot give (nonzero for a flat vehicle with
+        ``J_roll != J_pitch``).
+    peak_horizontal_force : float
+        Largest horizontal body force (N) the unclipped thrusts make as a
+        by-product (tilted thrusters); 0 for a flat vehicle.
     """
 
     vehicle: object
@@ -227,6 +240,7 @@ class CyclingSchedule:
     saturation_fraction: float
     worst_excess: float
     yaw_torque_residual: float
+    peak_horizontal_force: float = 0.0
     _pinv: np.ndarray = field(repr=False, default=None)
     _hover: np.ndarray = field(repr=False, default=None)
 
@@ -258,7 +272,7 @@ class CyclingSchedule:
         return np.where(active[..., None], out, hover)
 
     def unclipped(self, t):
-        """Least-squares thrusts (N) for the requested wrench, before clipping.
+        """Thrusts (N) that realize the requested collective thrust and torques, before clipping.
 
         Parameters
         ----------
@@ -289,8 +303,10 @@ def cycling_schedule(vehicle, amplitude, frequency, n_cycles=1):
     Parameters
     ----------
     vehicle : Vehicle
-        Usually flat (alpha = 0); any vehicle works (the allocation is
-        inverted in least squares).
+        Usually flat (alpha = 0); any vehicle whose thrusters make collective
+        thrust, roll torque and pitch torque independently works (those three
+        are realized exactly, the yaw torque where the thrusters can, the
+        horizontal force is left free: see :func:`loop_allocation`).
     amplitude : float
         Loop amplitude a (rad), at most :data:`MAX_AMPLITUDE`.
     frequency : float
@@ -305,7 +321,9 @@ def cycling_schedule(vehicle, amplitude, frequency, n_cycles=1):
     Raises
     ------
     ParameterError
-        For an amplitude, frequency or cycle count out of range.
+        For an amplitude, frequency or cycle count out of range, or a vehicle
+        whose thrusters cannot realize the loop's collective thrust and roll
+        and pitch torques.
     HoverInfeasibleError
         If the vehicle cannot hover.
     """
@@ -318,21 +336,109 @@ def cycling_schedule(vehicle, amplitude, frequency, n_cycles=1):
     n_cycles = int(n_cycles)
     hover = hover_trim(vehicle).thrust
     alloc = vehicle.allocation_matrix()
-    pinv = np.linalg.pinv(alloc)
+    pinv = loop_allocation(vehicle)
     period = 1.0 / nu
     probe = CyclingSchedule(vehicle, a, nu, n_cycles, period, n_cycles * period, False, 0.0, 0.0, 0.0,
-                            pinv, hover)
+                            _pinv=pinv, _hover=hover)
     t = np.linspace(0.0, period, 1441)
     u = probe.unclipped(t)
+    w = probe.wrench(t)
+    realized = u @ alloc.T
+    _check_loop_realized(vehicle, w, realized)
     lo, hi = vehicle.thrust_limits.T
     excess = np.maximum(np.maximum(u - hi, lo - u), 0.0)
     tol = 1e-9 * max(float(np.max(np.abs(hover))), 1e-300)
     clipped = np.any(excess > tol, axis=-1)
-    w = probe.wrench(t)
-    residual = w - u @ alloc.T
+    residual = w - realized
     return CyclingSchedule(vehicle, a, nu, n_cycles, period, n_cycles * period, bool(clipped.any()),
                            float(clipped.mean()), float(excess.max()), float(np.abs(residual[:, 5]).max()),
-                           pinv, hover)
+                           peak_horizontal_force=float(np.hypot(realized[:, 0], realized[:, 1]).max()),
+                           _pinv=pinv, _hover=hover)
+
+
+#: Largest relative error accepted in the realized collective thrust and roll/pitch torques of the loop.
+LOOP_RESIDUAL_TOLERANCE = 1e-6
+_LOOP_AXES = ("collective thrust (force_z)", "roll torque", "pitch torque")
+
+
+def loop_allocation(vehicle):
+    """Thrusts from the loop's wrench: collective thrust, roll and pitch torque exactly, then yaw torque.
+
+    The cycling loop needs four axes of the body wrench: the collective
+    thrust ``force_z`` and the roll and pitch torques (exactly: they fly the
+    loop), and the yaw torque (to keep ``w_z = 0``; zero for
+    ``J_roll = J_pitch``).  The horizontal forces do not change the rotation
+    and are left free (a by-product of tilted thrusters).  The map is the
+    minimum-norm solution for the first three axes and, in their null space,
+    the least-squares yaw torque (priority allocation): for four thrusters
+    with yaw authority it is the exact inverse of those four rows of the
+    allocation.  Mixing units (N against N m) in one pseudo-inverse of all
+    six rows is what this avoids: for tilted thrusters it trades the roll
+    and pitch torques for smaller horizontal forces.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 6)
+        ``thrust = M @ wrench``; the columns of the horizontal forces are 0.
+
+    Raises
+    ------
+    ParameterError
+        If the thrusters cannot make collective thrust, roll torque and
+        pitch torque independently (rank of those rows < 3).
+
+    >>> from ionocraft.vehicle import load_vehicle
+    >>> v = load_vehicle("paper-ehdav")                    # alpha = 0.3: tilted
+    >>> M = loop_allocation(v)
+    >>> w = np.array([0.0, 0.0, 6e-4, 1e-7, -2e-7, 0.0])
+    >>> np.allclose(v.allocation_matrix()[2:] @ (M @ w), w[2:], rtol=1e-12, atol=1e-20)
+    True
+    """
+    alloc = np.asarray(vehicle.allocation_matrix(), dtype=float)
+    n = alloc.shape[1]
+    primary = alloc[2:5]
+    scale = np.max(np.abs(primary), axis=1)
+    scale = np.where(scale > 0, scale, 1.0)
+    scaled = primary / scale[:, None]
+    sv = np.linalg.svd(scaled, compute_uv=False)
+    rank = int(np.sum(sv > 1e-9 * max(sv.max(), 1e-300)))
+    if rank < 3:
+        missing = [name for name, row in zip(_LOOP_AXES, primary) if not np.any(row)]
+        why = f" (no thruster makes {', '.join(missing)})" if missing else ""
+        raise ParameterError(
+            f"{vehicle.name}: the roll/pitch cycling loop needs collective thrust, roll torque and pitch torque "
+            f"made independently by the thrusters; this vehicle's allocation gives them rank {rank} of 3{why}")
+    p3 = np.linalg.pinv(scaled) / scale[None, :]            # N x 3, exact: primary @ p3 = I
+    null = np.eye(n) - p3 @ primary
+    yaw = alloc[5] @ null
+    out = np.zeros((n, 6))
+    out[:, 2:5] = p3
+    yaw_norm = float(yaw @ yaw)
+    yaw_scale = float(np.max(np.abs(alloc[5]))) if np.any(alloc[5]) else 0.0
+    if yaw_scale > 0 and yaw_norm > (1e-9 * yaw_scale) ** 2:
+        gain = null @ yaw / yaw_norm                        # N: yaw torque in the null space
+        out[:, 5] = gain
+        out[:, 2:5] -= np.outer(gain, alloc[5] @ p3)
+    return out
+
+
+def _check_loop_realized(vehicle, wrench, realized):
+    """Refuse a schedule whose thrusts do not give the loop's collective thrust and roll/pitch torques."""
+    for k, name in zip((2, 3, 4), _LOOP_AXES):
+        want = wrench[:, k]
+        scale = float(np.max(np.abs(want)))
+        if k > 2:       # torques: relative to the larger torque of the loop
+            scale = max(float(np.max(np.abs(wrench[:, 3:5]))), 1e-300)
+        err = float(np.max(np.abs(realized[:, k] - want)))
+        if err > LOOP_RESIDUAL_TOLERANCE * scale:
+            raise ParameterError(
+                f"{vehicle.name}: the thrusters realize the loop's {name} only to {err / scale:.2g} of its scale "
+                f"(allowed: {LOOP_RESIDUAL_TOLERANCE:g}); the loop needs collective thrust, roll and pitch torque "
+                "made independently")
 
 
 def max_cycling_frequency(vehicle, amplitude, margin=1.0):
@@ -423,7 +529,7 @@ def plan_yaw_turn(vehicle, target_yaw=math.pi / 2, n_cycles=4, frequency=None, m
     return cycling_schedule(vehicle, a, frequency, n)
 
 
-@lru_cache(maxsize=32)
+@lru_cache(maxsize=1024)
 def _planned(vehicle, target_yaw, n_cycles, margin):
     return plan_yaw_turn(vehicle, target_yaw, n_cycles, margin=margin)
 
@@ -904,14 +1010,19 @@ def compare_yaw_turns(flat, angled, target_yaw=math.pi / 2, cycles=(1, 2, 3, 4, 
             "cycling": cycling, "lqr": lqr, "table": [cycling.metrics(), lqr.metrics()]}
 
 
-def plot_sweep(sweep, path):
+def plot_sweep(sweep, path, provenance=None, dpi=120):
     """Figure of a :class:`YawSweep`: yaw per cycle against amplitude, and time to 90 deg.
 
     Parameters
     ----------
     sweep : YawSweep
     path : str or os.PathLike
-        Output image (written through a temporary file).
+        Output image: any extension matplotlib writes (checked before
+        drawing), written atomically.
+    provenance : dict, optional
+        Provenance record embedded in the file.
+    dpi : float, optional
+        Resolution of raster formats (default 120).
 
     Returns
     -------
@@ -919,15 +1030,16 @@ def plot_sweep(sweep, path):
         The path written.
     """
     import matplotlib
+    from matplotlib.colors import LogNorm
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .outputs import check_output_path, figure_formats, save_figure
 
-    from .outputs import atomic_write
-
+    path = check_output_path(str(path), "figure", figure_formats())
     amps_deg = np.degrees(sweep.amplitudes)
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.8))
-    colors = plt.cm.viridis(np.linspace(0, 0.9, sweep.frequencies.size))
+    fig = Figure(figsize=(12.5, 5.2), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    colors = matplotlib.colormaps["viridis"](np.linspace(0, 0.9, sweep.frequencies.size))
     for j, nu in enumerate(sweep.frequencies):
         y = np.degrees(sweep.yaw_per_cycle[:, j])
         ok = ~sweep.saturated[:, j]
@@ -941,27 +1053,29 @@ def plot_sweep(sweep, path):
     ax1.set_yscale("symlog", linthresh=1e-3)
     ax1.set_xlabel("loop amplitude a (deg); peak roll 2a")
     ax1.set_ylabel("yaw per cycle (deg)")
-    ax1.set_title(f"{sweep.vehicle_name}: yaw gained per roll/pitch cycle (x = saturated)")
+    ax1.set_title(f"{sweep.vehicle_name}: yaw gained per roll/pitch cycle (x = saturated)", fontsize=11)
     ax1.grid(True, which="both", alpha=0.3)
-    ax1.legend(fontsize=7)
-    t90 = np.where(sweep.saturated | ~np.isfinite(sweep.time_to_90), np.nan, sweep.time_to_90)
+    ax1.legend(fontsize=8)
+    t90 = np.where(sweep.saturated | ~np.isfinite(sweep.time_to_90) | (sweep.time_to_90 <= 0), np.nan,
+                   sweep.time_to_90)
+    finite = t90[np.isfinite(t90)]
+    norm = LogNorm(float(finite.min()), float(finite.max())) if finite.size and finite.max() > finite.min() else None
     im = ax2.pcolormesh(np.arange(sweep.frequencies.size + 1), np.arange(sweep.amplitudes.size + 1),
-                        np.log10(t90), cmap="magma_r", shading="flat")
+                        np.ma.masked_invalid(t90), cmap="magma_r", shading="flat", norm=norm)
+    ax2.set_facecolor("0.85")
     for i in range(sweep.amplitudes.size):
         for j in range(sweep.frequencies.size):
             text = "sat" if sweep.saturated[i, j] else f"{sweep.time_to_90[i, j]:.2g}"
-            ax2.text(j + 0.5, i + 0.5, text, ha="center", va="center", fontsize=7,
-                     color="gray" if sweep.saturated[i, j] else "white")
+            dark = np.isfinite(t90[i, j]) and norm is not None and norm(t90[i, j]) > 0.45
+            ax2.text(j + 0.5, i + 0.5, text, ha="center", va="center", fontsize=8,
+                     color="0.35" if sweep.saturated[i, j] else ("white" if dark else "black"))
     ax2.set_xticks(np.arange(sweep.frequencies.size) + 0.5, [f"{f:g}" for f in sweep.frequencies])
     ax2.set_yticks(np.arange(sweep.amplitudes.size) + 0.5, [f"{a:.2g}" for a in amps_deg])
     ax2.set_xlabel("cycle frequency (Hz)")
     ax2.set_ylabel("amplitude a (deg)")
-    ax2.set_title("time to turn 90 deg by repeating the cycle (s)")
-    fig.colorbar(im, ax=ax2, label="log10 time (s)")
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format=_format_of(path)))
-    plt.close(fig)
-    return str(path)
+    ax2.set_title("time to turn 90 deg by repeating the cycle (s); grey: saturated", fontsize=11)
+    fig.colorbar(im, ax=ax2, label="time to turn 90 deg (s, log scale)")
+    return str(save_figure(fig, path, provenance, dpi=dpi, option="figure"))
 
 
 def _format_of(path):
@@ -971,7 +1085,7 @@ def _format_of(path):
     return ext or "png"
 
 
-def plot_comparison(comparison, path):
+def plot_comparison(comparison, path, provenance=None, dpi=120):
     """Figure of :func:`compare_yaw_turns`: yaw, roll/pitch and thrust against time, and the loop.
 
     Parameters
@@ -979,37 +1093,45 @@ def plot_comparison(comparison, path):
     comparison : dict
         The result of :func:`compare_yaw_turns`.
     path : str or os.PathLike
-        Output image.
+        Output image: any extension matplotlib writes (checked before
+        drawing), written atomically.
+    provenance : dict, optional
+        Provenance record embedded in the file.
+    dpi : float, optional
+        Resolution of raster formats (default 120).
 
     Returns
     -------
     str
         The path written.
     """
-    import matplotlib
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .outputs import check_output_path, figure_formats, save_figure
 
-    from .outputs import atomic_write
-
+    path = check_output_path(str(path), "figure", figure_formats())
     cyc, lqr = comparison["cycling"], comparison["lqr"]
-    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    fig = Figure(figsize=(12.5, 8.4), layout="constrained")
+    axes = fig.subplots(2, 2)
     ax = axes[0, 0]
     for run, style in ((cyc, "C0-"), (lqr, "C3-")):
         ax.plot(run.t * 1e3, np.degrees(run.yaw), style, label=run.label)
-    ax.axhline(math.degrees(cyc.target_yaw), color="k", lw=0.8, ls=":")
+    ax.axhline(math.degrees(cyc.target_yaw), color="k", lw=0.8, ls=":", label="target")
     ax.set_xlabel("time (ms)")
     ax.set_ylabel("yaw (deg)")
-    ax.legend(fontsize=8)
-    ax.set_title("yaw turn: flat vehicle cycling roll/pitch vs angled thrusters + LQR")
+    ax.legend(fontsize=9)
+    ax.set_title("yaw turn: flat vehicle cycling roll/pitch vs angled thrusters + LQR", fontsize=11)
     ax = axes[0, 1]
     for run, c in ((cyc, "C0"), (lqr, "C3")):
-        ax.plot(run.t * 1e3, np.degrees(run.states[:, _ROLL]), c + "-", lw=1, label=f"roll ({run.label[:18]}...)")
-        ax.plot(run.t * 1e3, np.degrees(run.states[:, _PITCH]), c + "--", lw=1, label="pitch")
+        ax.plot(run.t * 1e3, np.degrees(run.states[:, _ROLL]), c + "-", lw=1)
+        ax.plot(run.t * 1e3, np.degrees(run.states[:, _PITCH]), c + "--", lw=1)
+    ax.legend(handles=[Line2D([], [], color="C0", label=cyc.label), Line2D([], [], color="C3", label=lqr.label),
+                       Line2D([], [], color="0.3", ls="-", label="roll"),
+                       Line2D([], [], color="0.3", ls="--", label="pitch")], fontsize=9)
     ax.set_xlabel("time (ms)")
-    ax.set_ylabel("angle (deg)")
-    ax.legend(fontsize=7)
+    ax.set_ylabel("roll, pitch (deg)")
+    ax.set_title("attitude during the turn", fontsize=11)
     ax = axes[1, 0]
     for run, c in ((cyc, "C0"), (lqr, "C3")):
         hi = run.vehicle.thrust_limits[:, 1]
@@ -1018,21 +1140,20 @@ def plot_comparison(comparison, path):
         ax.axhline(hi.max() * 1e3, color="k", lw=0.8, ls=":")
     ax.set_xlabel("time (ms)")
     ax.set_ylabel("thrust per thruster (mN)")
-    ax.set_title("thrusts (blue: cycling, red: LQR; dotted: max)")
+    ax.set_title("thrusts (blue: cycling, red: LQR; dotted: max)", fontsize=11)
     settled = [e for e in (cyc.settling_time(), lqr.settling_time()) if np.isfinite(e)]
     horizon = max([1.6 * e for e in settled] + [float(cyc.t[-1])])
     for a in (axes[0, 0], axes[0, 1], axes[1, 0]):
         a.set_xlim(0, horizon * 1e3)
+        a.grid(True, alpha=0.3)
     ax = axes[1, 1]
     ax.plot(np.degrees(cyc.states[:, _PITCH]), np.degrees(cyc.states[:, _ROLL]), "C0-")
     ax.set_xlabel("pitch (deg)")
     ax.set_ylabel("roll (deg)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title("the (pitch, roll) loop flown each cycle")
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=120, format=_format_of(path)))
-    plt.close(fig)
-    return str(path)
+    ax.grid(True, alpha=0.3)
+    ax.set_title("the (pitch, roll) loop flown each cycle", fontsize=11)
+    return str(save_figure(fig, path, provenance, dpi=dpi, option="figure"))
 
 
 def write_example_figures(folder, vehicle="paper-ehdav", angled_alpha=0.3, progress=None):
@@ -1041,15 +1162,18 @@ def write_example_figures(folder, vehicle="paper-ehdav", angled_alpha=0.3, progr
     Parameters
     ----------
     folder : str or os.PathLike
-        Existing output folder.
+        Output folder (created if missing; checked before any work).
     vehicle : str or Vehicle, optional
         Preset name, path or Vehicle; its flat version (alpha = 0 when it has
         that parameter) cycles, its angled version (``alpha = angled_alpha``)
         runs the LQR step.
     angled_alpha : float, optional
         Tilt of the comparison vehicle (rad), default 0.3.
-    progress : callable, optional
-        ``progress(text)`` for progress messages.
+    progress : bool or callable, optional
+        True / False: show / hide the progress display on stderr
+        (:func:`ionocraft.progress.progress_bar`; default: shown, the work
+        takes 1-2 minutes); a callable ``progress(text)`` also receives a
+        message per phase.
 
     Returns
     -------
@@ -1057,30 +1181,55 @@ def write_example_figures(folder, vehicle="paper-ehdav", angled_alpha=0.3, progr
         Paths written (``<vehicle>_bracket_yaw_sweep.png``, ``..._vs_lqr.png``,
         ``<vehicle>_bracket_yaw.json``) and the comparison table.
 
+    Raises
+    ------
+    OutputPathError
+        (a ParameterError) Before any work, when the folder cannot be
+        created or written.
+
     Examples
     --------
-    ``python -c "from ionocraft.maneuvers import write_example_figures as w; w('out', progress=print)"``
+    ``python -c "from ionocraft.maneuvers import write_example_figures as w; w('out')"``
     """
     import json
     import os
 
     from .analysis import jsonable
-    from .outputs import atomic_write
+    from .outputs import atomic_write, check_output_path, provenance
+    from .progress import progress_bar
     from .vehicle import load_vehicle
 
+    check_output_path(folder, "folder", directory=True)
     base = load_vehicle(vehicle) if isinstance(vehicle, (str, os.PathLike)) else vehicle
     has_alpha = "alpha" in base.parameters
     flat = base.with_parameters({"alpha": 0.0}) if has_alpha else base
     angled = base.with_parameters({"alpha": angled_alpha}) if has_alpha else base
-    say = progress or (lambda text: None)
-    say("sweep: simulating one cycle per amplitude and frequency")
-    sweep = yaw_sweep(flat, progress=lambda d, n: say(f"  sweep {d}/{n}"))
-    stem = os.path.join(folder, f"{flat.name}_bracket_yaw")
+    say = progress if callable(progress) else (lambda text: None)
+    show = True if progress is None or callable(progress) else bool(progress)
+    stem = os.path.join(os.fspath(folder), f"{flat.name}_bracket_yaw")
     paths = {"sweep": stem + "_sweep.png", "comparison": stem + "_vs_lqr.png", "numbers": stem + ".json"}
-    plot_sweep(sweep, paths["sweep"])
-    say("comparison: planning the fastest unsaturated 90 deg turn and the LQR step")
-    comparison = compare_yaw_turns(flat, angled)
-    plot_comparison(comparison, paths["comparison"])
-    numbers = {"sweep": sweep.to_dict(), "plans": comparison["plans"], "table": comparison["table"]}
+    for key in ("sweep", "comparison"):
+        check_output_path(paths[key], "folder", formats=("png",))
+    record = provenance("bracket-yaw figures", vehicle=flat, model="rigid_body",
+                        settings={"angled_alpha": float(angled_alpha), "sweep": "8 amplitudes 0.01-0.4 rad x "
+                                  "1, 2, 5, 10, 20, 40 Hz", "cycles": [1, 2, 3, 4, 6, 8], "margin": 0.9},
+                        call="ionocraft.maneuvers.write_example_figures")
+    n_sweep = 8 * 6
+    with progress_bar(n_sweep + 2, "bracket-yaw figures", unit="run", show=show) as bar:
+        say("sweep: simulating one cycle per amplitude and frequency")
+
+        def step(done, total):
+            bar.update(1)
+            say(f"  sweep {done}/{total}")
+
+        sweep = yaw_sweep(flat, progress=step)
+        plot_sweep(sweep, paths["sweep"], provenance=record)
+        say("comparison: planning the fastest unsaturated 90 deg turn and the LQR step")
+        comparison = compare_yaw_turns(flat, angled)
+        bar.update(1)
+        plot_comparison(comparison, paths["comparison"], provenance=record)
+        bar.update(1)
+    numbers = {"provenance": record, "sweep": sweep.to_dict(), "plans": comparison["plans"],
+               "table": comparison["table"]}
     atomic_write(paths["numbers"], lambda tmp: open(tmp, "w").write(json.dumps(jsonable(numbers), indent=2)))
     return {"paths": paths, "table": comparison["table"], "plans": comparison["plans"]}

@@ -21,11 +21,15 @@ def add_arguments(parser):
     add_model_argument(parser)
     parser.add_argument("--duration", type=positive_float, help="simulated time (s); default: the scenario's")
     parser.add_argument("--dt", type=positive_float, default=None,
-                        help="RK4 step and control period (s); default the scenario's (1e-3; bracket-yaw: 1/500 of a cycle)")
+                        help="RK4 step and control period (s); default the scenario's (1e-3; bracket-yaw: at most "
+                             "1/500 of a cycle)")
     parser.add_argument("--method", choices=("rk4", "adaptive"), default="rk4",
-                        help="fixed-step compiled RK4 (default) or SciPy solve_ivp (DOP853, continuous control)")
-    parser.add_argument("--hold", choices=("step", "none"), default="step",
-                        help="RK4: control held over each step (default) or evaluated at every stage")
+                        help="fixed-step compiled RK4 (default) or SciPy solve_ivp (DOP853, control and schedule "
+                             "evaluated continuously: the reference)")
+    parser.add_argument("--hold", choices=("step", "none"), default=None,
+                        help="RK4: 'step' computes the control once per step and holds it (a digital controller at "
+                             "1/dt; default for feedback scenarios), 'none' evaluates it at every RK4 stage and an "
+                             "open-loop schedule at the stage times (default for bracket-yaw)")
     parser.add_argument("--n", dest="n_vehicles", type=positive_int, default=1,
                         help="number of vehicles (Monte Carlo with the error options below)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random errors and sensor noise")
@@ -47,16 +51,24 @@ def add_arguments(parser):
     parser.add_argument("--q", action="append", default=[], metavar="STATE=WEIGHT",
                         help="LQR state weight (overrides Bryson's default), repeatable")
     parser.add_argument("--r", type=positive_float, help="LQR thrust weight (1/N^2) for every thruster")
-    parser.add_argument("--plot", metavar="FILE", help="states and thrusts against time (.png/.pdf/.svg)")
-    parser.add_argument("--path-plot", metavar="FILE", help="3D path (.png/.pdf/.svg)")
+    parser.add_argument("--record-every", type=positive_int, default=None, metavar="K",
+                        help="record every K-th step (default 1, or what keeps the records under ~480 MB)")
+    parser.add_argument("--plot", metavar="FILE", help="states and thrusts against time (.png, .pdf, .svg, ...)")
+    parser.add_argument("--path-plot", metavar="FILE", help="3D path (.png, .pdf, .svg, ...)")
     parser.add_argument("--animate", metavar="FILE.gif", help="animation of the vehicle (GIF)")
-    parser.add_argument("--csv", metavar="FILE", help="time series of vehicle 1 as CSV")
-    parser.add_argument("--npz", metavar="FILE", help="every array of every vehicle as NPZ")
+    parser.add_argument("--csv", metavar="FILE",
+                        help="time series as CSV (several vehicles: long format, first column 'vehicle')")
+    parser.add_argument("--summary-csv", metavar="FILE",
+                        help="one CSV row per vehicle: its sampled plant parameters and metrics")
+    parser.add_argument("--npz", metavar="FILE",
+                        help="every array of every vehicle, plant parameters, metrics and statistics as NPZ")
+    parser.add_argument("--yes", action="store_true",
+                        help="run even when the run is estimated to take very long (> 15 min)")
     progress = parser.add_mutually_exclusive_group()
     progress.add_argument("--progress", dest="progress", action="store_true", default=None,
-                          help="always show a progress bar")
+                          help="always show progress on stderr")
     progress.add_argument("--no-progress", dest="progress", action="store_false",
-                          help="never show a progress bar")
+                          help="never show progress")
     add_json_argument(parser)
 
 
@@ -95,21 +107,15 @@ def _noise(items):
 
 
 def _check_outputs(args):
-    import os
+    """Check every output path before computing (extension, folder can be created and written)."""
+    from ..outputs import check_output_path, figure_formats
 
-    from ..errors import ParameterError
-
-    for option, path, exts in (("--plot", args.plot, (".png", ".pdf", ".svg")),
-                               ("--path-plot", args.path_plot, (".png", ".pdf", ".svg")),
-                               ("--animate", args.animate, (".gif",)), ("--csv", args.csv, (".csv",)),
-                               ("--npz", args.npz, (".npz",))):
-        if path is None:
-            continue
-        if not path.lower().endswith(exts):
-            raise ParameterError(f"{option} file must end in {' or '.join(exts)}, got {path!r}")
-        folder = os.path.dirname(os.path.abspath(path))
-        if not os.path.isdir(folder):
-            raise ParameterError(f"{option}: folder {folder!r} does not exist")
+    outputs = (("--plot", args.plot, None), ("--path-plot", args.path_plot, None),
+               ("--animate", args.animate, ("gif",)), ("--csv", args.csv, ("csv",)),
+               ("--summary-csv", args.summary_csv, ("csv",)), ("--npz", args.npz, ("npz",)))
+    for option, path, formats in outputs:
+        if path is not None:
+            check_output_path(path, option, formats if formats is not None else figure_formats())
 
 
 def run(args):
@@ -137,11 +143,15 @@ def run(args):
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,
                       sensor_noise_std=_noise(args.sensor_noise), uncertainty=uncertainty, seed=args.seed,
-                      actuation=args.actuation, progress=args.progress)
+                      actuation=args.actuation, record_every=args.record_every, progress=args.progress,
+                      allow_long=args.yes)
     written = []
     if args.csv:
-        result.to_csv(args.csv)
+        result.to_csv(args.csv, progress=args.progress)
         written.append(args.csv)
+    if args.summary_csv:
+        result.to_summary_csv(args.summary_csv)
+        written.append(args.summary_csv)
     if args.npz:
         result.to_npz(args.npz)
         written.append(args.npz)
@@ -159,8 +169,15 @@ def run(args):
             written.append(args.animate)
     summary = result.summary(0)
     if result.n_vehicles > 1:
-        summary["monte_carlo"] = _monte_carlo(result)
+        summary["monte_carlo"] = result.monte_carlo_summary()
     summary["files"] = written
+    summary["provenance"] = result.provenance
+    warnings = list(summary["warnings"])
+    if result.n_vehicles > 1:
+        warnings = [f"vehicle 1: {w}" for w in warnings] + summary["monte_carlo"]["warnings"]
+    for warning in warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    sys.stderr.flush()
     if args.json:
         print_json(summary)
     else:
@@ -168,50 +185,36 @@ def run(args):
     return 0
 
 
-def _monte_carlo(result):
-    import numpy as np
-
-    from ..states import STATE_NAMES
-
-    final = np.array([[result.final_state(i)[n] for n in STATE_NAMES] for i in range(result.n_vehicles)])
-    pos_err = np.linalg.norm(final[:, [0, 2, 4]] - result.reference[:, [0, 2, 4]], axis=1)
-    yaw_err = np.abs(result.yaw_error())
-    completed = [r == "completed" for r in result.stop_reason]
-    reasons = {}
-    for r in result.stop_reason:
-        key = r.split(" at t")[0]
-        reasons[key] = reasons.get(key, 0) + 1
-    return {
-        "n_vehicles": result.n_vehicles,
-        "completed": int(sum(completed)),
-        "stop_reasons": reasons,
-        "final_position_error_m": {"median": float(np.nanmedian(pos_err)), "p95": float(np.nanpercentile(pos_err, 95)),
-                                   "max": float(np.nanmax(pos_err))},
-        "max_abs_yaw_error_p95": float(np.nanpercentile(np.nanmax(yaw_err, axis=1), 95)),
-        "saturated_fraction_mean": float(np.mean(result.saturated_any_time / np.maximum(result.run_time, 1e-300))),
-    }
+def _g(value):
+    return "-" if value is None else f"{value:.3g}"
 
 
 def _print_text(result, s):
     import math
 
     fin = s["final_state"]
-    lines = [f"{s['vehicle']}: scenario {s['scenario']} ({s['model']} model, {s['method']}, dt {s['dt']:g} s, "
+    hold = "" if s["method"] != "rk4" else (", control held over each step" if s["hold"] == "step"
+                                             else ", control at every stage")
+    lines = [f"{s['vehicle']}: scenario {s['scenario']} ({s['model']} model, {s['method']}{hold}, dt {s['dt']:g} s, "
              f"{s['duration']:g} s)",
              f"  stop reason: {s['stop_reason']}",
              "  final state: " + ", ".join(f"{k} {v:+.4g}" for k, v in fin.items()),
              f"  max |yaw error| {math.degrees(s['max_abs_yaw_error'] or 0):.2f} deg, final "
              f"{math.degrees(s['final_abs_yaw_error'] or 0):.2f} deg; max |pitch|, |roll| "
              f"{math.degrees(s['max_abs_attitude'] or 0):.2f} deg",
-             f"  settling time: {s['settling_time'] if s['settling_time'] is not None else 'not settled'}"
-             + (" s" if s["settling_time"] is not None else ""),
+             f"  target reached: {'yes' if s['target_reached'] else 'NO'}; settling time: "
+             + (f"{s['settling_time']:.4g} s" if s["settling_time"] is not None else "not settled"),
+             f"  ({s['settling_definition']})",
              f"  time at a thrust limit: {100 * s['saturated_fraction']:.2f} % (per thruster: "
              + ", ".join(f"{100 * f:.2f} %" for f in s["saturated_fraction_per_thruster"]) + ")"]
     if "monte_carlo" in s:
         mc = s["monte_carlo"]
-        lines.append(f"  Monte Carlo: {mc['completed']} of {mc['n_vehicles']} completed; final position error "
-                     f"median {mc['final_position_error_m']['median']:.3g} m, p95 "
-                     f"{mc['final_position_error_m']['p95']:.3g} m")
+        pos = mc["final_position_error_m"]
+        settle = mc["settling_time_s"]
+        lines.append(f"  Monte Carlo: {mc['completed']} of {mc['n_vehicles']} completed, {mc['target_reached']} "
+                     f"reached the target; final position error median {_g(pos['median'])} m, p95 "
+                     f"{_g(pos['p95'])} m, max {_g(pos['max'])} m; settling time median {_g(settle['median'])} s, "
+                     f"p95 {_g(settle['p95'])} s ({mc['settled']} settled)")
     for path in s["files"]:
         lines.append(f"  wrote {path}")
     print("\n".join(lines))

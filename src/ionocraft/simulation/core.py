@@ -6,22 +6,42 @@ and sensor noise, or a list of different designs); N = 1 is the ordinary
 case.  Two integrators share one API and one closed-loop law:
 
 ``method='rk4'``
-    fixed-step RK4 in a compiled kernel (:mod:`ionocraft.simulation.kernel`),
-    control held over each step (``hold='step'``, a digital controller at
-    1/dt) or re-evaluated at every RK stage (``hold='none'``).
+    fixed-step RK4 in a compiled kernel (:mod:`ionocraft.simulation.kernel`).
+    ``hold='step'``: the control is computed once per step and held over it
+    (a digital controller at 1/dt; the default for feedback scenarios).
+    ``hold='none'``: the control is re-evaluated at every RK4 stage, and an
+    open-loop schedule is evaluated at the stage times ``t, t + dt/2,
+    t + dt`` (a continuous control law; the default for open-loop
+    scenarios such as ``bracket-yaw``, whose schedule is a continuous
+    function of time).  Both keep sensor noise constant over each step.
 ``method='adaptive'``
-    SciPy ``solve_ivp`` (DOP853 by default) over the whole horizon, control
-    evaluated continuously (the same compiled law, called from the
-    right-hand side); sensor noise and schedules are piecewise constant over
-    each ``dt``.  The reference against which the fast path is tested.
+    SciPy ``solve_ivp`` (DOP853) over the whole horizon, control evaluated
+    continuously at the solver's states and times (the same compiled law
+    called from the right-hand side; an open-loop schedule is called at the
+    solver's time); sensor noise is piecewise constant over each ``dt``.
+    The reference against which the fast path is tested: RK4 with
+    ``hold='none'`` converges to it at fourth order.
+
+Before anything large is allocated the work is estimated (memory of the
+setup, the records and the schedule tables; run time from a conservative
+rate of vehicle-steps per second) and refused by
+:func:`ionocraft.progress.check_work` when it would not fit in memory, or
+would take longer than :data:`ionocraft.progress.LONG_SECONDS` without
+``allow_long=True``.
 
 The result (:class:`SimulationResult`) carries named time series of the
 states and of the commanded and applied thrusts, saturation time per
-thruster, and a stop reason per vehicle ("completed", or "diverged: ...").
+thruster, a stop reason per vehicle ("completed", or "diverged: ..."), each
+vehicle's plant parameters (mass, inertia, thrust gains, damping, sensor
+noise), per-vehicle metrics and their Monte Carlo statistics, whether the
+scenario's target was reached (with warnings when not), and the provenance
+record of the run.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from dataclasses import dataclass, field
 
@@ -29,15 +49,41 @@ import numpy as np
 
 from ..dynamics import check_model
 from ..errors import ParameterError
-from ..states import N_STATES, STATE_NAMES, STATE_UNITS, input_names
-from .scenarios import get_scenario
+from ..states import DAMPING_NAMES, DAMPING_UNITS, N_STATES, STATE_NAMES, STATE_UNITS, input_names
+from .scenarios import DEFAULT_SETTLING, get_scenario
 
-__all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS"]
+__all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS", "estimate_work",
+           "VEHICLE_METRICS"]
 
 METHODS = ("rk4", "adaptive")
 ACTUATIONS = ("thrust", "voltage", "current")
 _HOLDS = {"step": 0, "none": 1}
 _MAX_RECORD_VALUES = 60_000_000      # float64 values kept in memory for the records (~480 MB)
+_SCHEDULE_BYTES = 64e6               # largest open-loop schedule table of one kernel chunk (bytes)
+
+# Conservative run-time model (measured on 2 shared cores: one vehicle 0.8 M steps/s, 1000 vehicles
+# 1.7-2.8 M vehicle-steps/s; adaptive without noise ~0.075 s per simulated second and vehicle, with
+# sensor noise ~8 ms per vehicle and noise step).  Estimates take about half those rates.
+_RK4_RATE = 4e5                      # vehicle-steps/s, control held
+_RK4_STAGE_RATE = 2.5e5              # vehicle-steps/s, control at every stage or with sensor noise
+_RK4_OVERHEAD = 0.05                 # s per call
+_SCHEDULE_ROW_SECONDS = 5e-6         # s per open-loop schedule row and distinct vehicle
+_ADAPTIVE_PER_SIM_SECOND = 0.2       # s per vehicle and simulated second, no noise
+_ADAPTIVE_PER_NOISE_STEP = 0.02      # s per vehicle and noise step (the solver restarts at each)
+_ADAPTIVE_SCHEDULE_CALL = 3e-4       # s per open-loop schedule call (one per right-hand side)
+_ADAPTIVE_CALLS_PER_SIM_SECOND = 4e4  # right-hand sides per simulated second of an open-loop maneuver
+
+#: Per-vehicle metrics (:meth:`SimulationResult.vehicle_metrics`), name -> definition (units in the name).
+VEHICLE_METRICS = {
+    "final_position_error_m": "distance (m) from the reference position at the last recorded sample",
+    "max_abs_yaw_error_rad": "largest |yaw - reference yaw| (rad, wrapped to [0, pi]) over the recorded samples",
+    "final_abs_yaw_error_rad": "|yaw - reference yaw| (rad, wrapped) at the last recorded sample",
+    "max_abs_attitude_rad": "largest |pitch| or |roll| (rad) over the recorded samples",
+    "settling_time_s": "first time (s) after which every settling band of the scenario holds to the end "
+                       "(NaN: not settled or stopped)",
+    "saturated_fraction": "fraction of the simulated steps with at least one thruster command limited",
+}
+_STAT_COLUMNS = ("median", "p5", "p95", "max")
 
 
 @dataclass(frozen=True)
@@ -61,6 +107,17 @@ class Uncertainty:
     mass_std: float = 0.0
     inertia_std: float = 0.0
     sensor_noise_std: object = 0.0
+
+
+def _wrap(angle):
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _format_error(value, angle):
+    if angle:
+        deg = math.degrees(value)
+        return f"{deg:.1f} deg" if deg >= 10 else f"{deg:.3g} deg"
+    return f"{value * 1e3:.3g} mm"
 
 
 @dataclass(eq=False)
@@ -89,6 +146,20 @@ class SimulationResult:
     dt : float
     vehicle_names : list of str
     yaw_target : float or None
+    initial_state : numpy.ndarray, shape (N, 12)
+    hold : str
+        ``'step'`` or ``'none'`` (RK4), ``'continuous'`` (adaptive).
+    record_every : int
+        Steps between records.
+    settling : tuple of SettlingBand
+        The scenario's settling rule (see :meth:`settling_time`).
+    plant : dict of numpy.ndarray
+        Each vehicle's simulated plant: ``mass`` (N,) kg, ``inertia`` (N, 3)
+        kg m^2 about x, y, z, ``thrust_gain`` (N, M), ``damping`` (N, 6) in
+        the order of :data:`ionocraft.states.DAMPING_NAMES`,
+        ``sensor_noise_std`` (N, 12) SI, in the state order.
+    provenance : dict
+        What produced the result (:func:`ionocraft.outputs.provenance`).
     """
 
     time: np.ndarray
@@ -108,6 +179,12 @@ class SimulationResult:
     vehicle_names: list
     yaw_target: float | None = None
     state_names: list = field(default_factory=lambda: list(STATE_NAMES))
+    initial_state: np.ndarray | None = None
+    hold: str = "step"
+    record_every: int = 1
+    settling: tuple = DEFAULT_SETTLING
+    plant: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
 
     @property
     def n_vehicles(self):
@@ -135,106 +212,509 @@ class SimulationResult:
             err = self.states[:, :, j] - self.reference[:, None, j]
         else:
             err = self.states[vehicle, :, j] - self.reference[vehicle, j]
-        return (err + np.pi) % (2 * np.pi) - np.pi
+        return _wrap(err)
+
+    def _last_row(self, vehicle):
+        rows = self.states[vehicle]
+        ok = np.where(np.all(np.isfinite(rows), axis=1))[0]
+        return int(ok[-1]) if ok.size else None
 
     def final_state(self, vehicle=0):
         """Last finite recorded state of a vehicle as {state name: value}."""
-        rows = self.states[vehicle]
-        ok = np.where(np.all(np.isfinite(rows), axis=1))[0]
-        last = rows[ok[-1]] if ok.size else np.full(N_STATES, np.nan)
+        i = self._last_row(vehicle)
+        last = self.states[vehicle, i] if i is not None else np.full(N_STATES, np.nan)
         return {n: float(v) for n, v in zip(STATE_NAMES, last)}
 
+    # ------------------------------------------------------------------ settling
+
+    def _errors(self, vehicle):
+        """State errors (R, 12) and initial error (12,) of a vehicle, yaw wrapped."""
+        yaw = STATE_NAMES.index("yaw")
+        err = self.states[vehicle] - self.reference[vehicle]
+        err[:, yaw] = _wrap(err[:, yaw])
+        x0 = self.initial_state[vehicle] if self.initial_state is not None else self.states[vehicle, 0]
+        e0 = np.asarray(x0, dtype=float) - self.reference[vehicle]
+        e0[yaw] = _wrap(e0[yaw])
+        return err, e0
+
+    def _bands(self, vehicle, tolerance=None):
+        """Per band: its definition, the band (SI) per column, and the error series (R, k)."""
+        err, e0 = self._errors(vehicle)
+        out = []
+        for band in self.settling:
+            idx = [STATE_NAMES.index(s) for s in band.states]
+            rel = band.relative if tolerance is None or band.relative == 0 else float(tolerance)
+            if band.combine == "norm":
+                series = np.linalg.norm(err[:, idx], axis=1)[:, None]
+                size = np.array([np.linalg.norm(e0[idx])])
+            else:
+                series = np.abs(err[:, idx])
+                size = np.abs(e0[idx])
+            limit = np.maximum(rel * size, band.floor)
+            out.append((band, limit, series))
+        return out
+
+    def settling_definition(self, vehicle=0):
+        """The settling rule of the run in words, with the band values of this vehicle."""
+        parts = []
+        for band, limit, _ in self._bands(vehicle):
+            angle = all(s in ("pitch", "roll", "yaw") for s in band.states)
+            values = ", ".join(_format_error(v, angle) for v in limit)
+            if band.combine == "each" and len(band.states) > 1:
+                values = ", ".join(f"{s} {_format_error(v, angle)}" for s, v in zip(band.states, limit))
+            parts.append(f"{band.text()}: {values}")
+        return ("settled when every band holds until the end: " + "; ".join(parts)
+                + "; target reached when the run completed and every band holds at its last sample")
+
+    def settling_time(self, vehicle=0, tolerance=None):
+        """Time (s) after which every settling band of the scenario holds until the end, or None.
+
+        The bands are the scenario's (:attr:`settling`, see
+        :class:`~ionocraft.simulation.scenarios.SettlingBand`): each is
+        ``max(relative * |initial error|, floor)`` on the named states, for
+        example ``yaw-step``: the yaw error within 2 % of the 90 deg step;
+        ``position-step``: the position error (norm) within 2 % of the step
+        size; ``hover-recovery``: each of x, y, z and pitch, roll, yaw
+        within 2 % of its initial offset (floors 1 mm and 1 mrad).  Measured
+        on the recorded samples.
+
+        Parameters
+        ----------
+        vehicle : int, optional
+        tolerance : float, optional
+            Replace the bands' relative size (default: the scenario's, 0.02).
+
+        Returns
+        -------
+        float or None
+            Seconds; None if the run stopped or a band does not hold at the end.
+        """
+        if self.stop_reason[vehicle] != "completed":
+            return None
+        inside = np.ones(self.time.size, dtype=bool)
+        for _, limit, series in self._bands(vehicle, tolerance):
+            inside &= np.all(series <= limit, axis=1)
+        if not inside[-1]:
+            return None
+        idx = np.flatnonzero(~inside)
+        return float(self.time[idx[-1] + 1]) if idx.size else 0.0
+
+    def target_check(self, vehicle=0):
+        """Whether the scenario's target was reached, and warnings when not.
+
+        Reached: the run completed and every settling band holds at the last
+        recorded sample.
+
+        Returns
+        -------
+        tuple of (bool, list of str)
+        """
+        warnings = []
+        if self.stop_reason[vehicle] != "completed":
+            warnings.append(f"run stopped early: {self.stop_reason[vehicle]}")
+        last = self._last_row(vehicle)
+        for band, limit, series in self._bands(vehicle):
+            if last is None:
+                break
+            final = series[last]
+            ratio = final / limit
+            if np.all(final <= limit):
+                continue
+            k = int(np.argmax(ratio))
+            angle = all(s in ("pitch", "roll", "yaw") for s in band.states)
+            what = band.label or ", ".join(band.states)
+            which = f" {band.states[k]}" if band.combine == "each" and len(band.states) > 1 else ""
+            warnings.append(f"{what} target not reached: final{which} error {_format_error(final[k], angle)} "
+                            f"(band {_format_error(limit[k], angle)})")
+        return (not warnings), warnings
+
+    # ------------------------------------------------------------------ summaries
+
     def summary(self, vehicle=0):
-        """JSON-ready summary of one vehicle's run."""
-        yaw_err = self.yaw_error(vehicle)
+        """JSON-ready summary of one vehicle's run.
+
+        Keys (units SI): ``final_state``, ``reference`` (by state name);
+        ``target_reached`` and ``warnings`` (see :meth:`target_check`);
+        ``settling_time`` (s or None, see :meth:`settling_time`) and
+        ``settling_definition`` (its rule in words, with the band values);
+        ``settling_bands`` (per band: states, how combined, band and final
+        error); the derived figures of :data:`VEHICLE_METRICS`
+        (``final_position_error``, ``max_abs_yaw_error``,
+        ``final_abs_yaw_error``, ``max_abs_attitude``,
+        ``saturated_fraction``), per-thruster saturation, and the run's
+        settings.
+        """
+        yaw_err = np.abs(self.yaw_error(vehicle))
         fin = np.isfinite(yaw_err)
         att = np.abs(self.states[vehicle][:, [STATE_NAMES.index("pitch"), STATE_NAMES.index("roll")]])
+        reached, warnings = self.target_check(vehicle)
+        last = self._last_row(vehicle)
+        bands = []
+        for band, limit, series in self._bands(vehicle):
+            final = series[last] if last is not None else np.full(limit.shape, np.nan)
+            bands.append({"label": band.label, "states": list(band.states), "combine": band.combine,
+                          "relative": band.relative, "floor": band.floor, "band": limit.tolist(),
+                          "final_error": final.tolist()})
+        pos = [STATE_NAMES.index(s) for s in ("x", "y", "z")]
+        pos_err = (float(np.linalg.norm(self.states[vehicle, last, pos] - self.reference[vehicle, pos]))
+                   if last is not None else None)
         return {
             "vehicle": self.vehicle_names[vehicle],
             "scenario": self.scenario,
             "model": self.model,
             "method": self.method,
+            "hold": self.hold,
             "dt": self.dt,
+            "record_every": self.record_every,
             "duration": float(self.time[-1]),
             "stop_reason": self.stop_reason[vehicle],
             "run_time": float(self.run_time[vehicle]),
+            "target_reached": reached,
+            "warnings": warnings,
             "final_state": self.final_state(vehicle),
             "reference": {n: float(v) for n, v in zip(STATE_NAMES, self.reference[vehicle])},
-            "max_abs_yaw_error": float(np.abs(yaw_err[fin]).max()) if fin.any() else None,
-            "final_abs_yaw_error": float(abs(yaw_err[fin][-1])) if fin.any() else None,
+            "final_position_error": pos_err,
+            "max_abs_yaw_error": float(yaw_err[fin].max()) if fin.any() else None,
+            "final_abs_yaw_error": float(yaw_err[fin][-1]) if fin.any() else None,
             "max_abs_attitude": float(np.nanmax(att)) if np.isfinite(att).any() else None,
             "saturated_fraction": float(self.saturated_any_time[vehicle] / max(self.run_time[vehicle], 1e-300)),
             "saturated_fraction_per_thruster": self.saturated_fraction[vehicle].tolist(),
             "saturated_time_per_thruster": self.saturated_time[vehicle].tolist(),
             "settling_time": self.settling_time(vehicle),
+            "settling_definition": self.settling_definition(vehicle),
+            "settling_bands": bands,
         }
 
-    def settling_time(self, vehicle=0, tolerance=0.02):
-        """Time (s) after which every state stays within `tolerance` of its final error band.
+    def vehicle_metrics(self):
+        """Per-vehicle derived figures (:data:`VEHICLE_METRICS`) as arrays of shape (N,).
 
-        Uses a 2 % band of the largest initial error per state group (position,
-        velocity, angle, rate), or absolute floors (1 mm, 1 mm/s, 1 mrad,
-        1 mrad/s); None if the run did not settle or stopped.
+        Returns
+        -------
+        dict
+            The metrics of :data:`VEHICLE_METRICS` (float arrays, NaN where
+            undefined), ``target_reached`` (bool) and ``stop_reason`` (str).
         """
-        if self.stop_reason[vehicle] != "completed":
-            return None
-        err = self.states[vehicle] - self.reference[vehicle]
-        err[:, STATE_NAMES.index("yaw")] = self.yaw_error(vehicle)
-        floors = np.array([1e-3, 1e-3] * 3 + [1e-3, 1e-3] * 3)
-        band = np.maximum(tolerance * np.abs(err).max(axis=0), floors)
-        outside = np.any(np.abs(err) > band, axis=1)
-        if outside[-1]:
-            return None
-        idx = np.where(outside)[0]
-        return float(self.time[idx[-1] + 1]) if idx.size else 0.0
+        n = self.n_vehicles
+        out = {k: np.full(n, np.nan) for k in VEHICLE_METRICS}
+        reached = np.zeros(n, dtype=bool)
+        pos = [STATE_NAMES.index(s) for s in ("x", "y", "z")]
+        pa = [STATE_NAMES.index("pitch"), STATE_NAMES.index("roll")]
+        yaw_err = np.abs(self.yaw_error())
+        for i in range(n):
+            last = self._last_row(i)
+            if last is None:
+                continue
+            out["final_position_error_m"][i] = np.linalg.norm(self.states[i, last, pos] - self.reference[i, pos])
+            out["max_abs_yaw_error_rad"][i] = np.nanmax(yaw_err[i])
+            out["final_abs_yaw_error_rad"][i] = yaw_err[i, last]
+            out["max_abs_attitude_rad"][i] = np.nanmax(np.abs(self.states[i][:, pa]))
+            settle = self.settling_time(i)
+            out["settling_time_s"][i] = np.nan if settle is None else settle
+            reached[i] = self.target_check(i)[0]
+        out["saturated_fraction"] = self.saturated_any_time / np.maximum(self.run_time, 1e-300)
+        out["target_reached"] = reached
+        out["stop_reason"] = np.array(self.stop_reason)
+        return out
 
-    def to_csv(self, path, vehicle=0):
-        """Write one vehicle's time series (time, states, commanded and applied thrusts) as CSV."""
-        from ..outputs import atomic_write
+    def monte_carlo_summary(self, metrics=None):
+        """Statistics over the vehicles: counts, and median, p5, p95, max of each metric.
+
+        Statistics ignore undefined values (NaN: a vehicle that stopped, or
+        one that did not settle for ``settling_time_s``); ``n`` is the number
+        of vehicles each is taken over.
+
+        Returns
+        -------
+        dict
+            ``n_vehicles``, ``completed``, ``target_reached``, ``settled``,
+            ``stop_reasons`` (count per reason), one ``{median, p5, p95, max,
+            n}`` per metric of :data:`VEHICLE_METRICS`,
+            ``max_abs_yaw_error_p95``, ``saturated_fraction_mean`` (kept
+            from earlier versions) and ``warnings`` (vehicles that stopped or
+            missed the target, one line each).
+        """
+        metrics = self.vehicle_metrics() if metrics is None else metrics
+        reasons = {}
+        for r in self.stop_reason:
+            key = r.split(" at t")[0]
+            reasons[key] = reasons.get(key, 0) + 1
+        out = {
+            "n_vehicles": self.n_vehicles,
+            "completed": int(sum(r == "completed" for r in self.stop_reason)),
+            "target_reached": int(np.sum(metrics["target_reached"])),
+            "settled": int(np.sum(np.isfinite(metrics["settling_time_s"]))),
+            "stop_reasons": reasons,
+        }
+        for name in VEHICLE_METRICS:
+            out[name] = _statistics(metrics[name])
+        out["max_abs_yaw_error_p95"] = out["max_abs_yaw_error_rad"]["p95"]
+        sat = metrics["saturated_fraction"]
+        out["saturated_fraction_mean"] = float(np.mean(sat)) if sat.size else None
+        warnings = []
+        if out["completed"] < out["n_vehicles"]:
+            warnings.append(f"{out['n_vehicles'] - out['completed']} of {out['n_vehicles']} vehicles stopped early")
+        if out["target_reached"] < out["n_vehicles"]:
+            warnings.append(f"{out['n_vehicles'] - out['target_reached']} of {out['n_vehicles']} vehicles did not "
+                            "reach the target (see metric target_reached per vehicle)")
+        out["warnings"] = warnings
+        return out
+
+    # ------------------------------------------------------------------ files
+
+    def _record(self):
+        return self.provenance or None
+
+    def to_csv(self, path, vehicle=None, progress=None):
+        """Write the time series (time, states, commanded and applied thrusts) as CSV.
+
+        The first line is the provenance comment (``# ionocraft provenance:
+        {...}``; ``numpy.loadtxt`` skips it, pandas reads the file with
+        ``read_csv(path, comment="#")``), the second the column names.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+        vehicle : int, optional
+            Write only this vehicle (0-based).  Default: every vehicle; with
+            more than one, in long format with a first column ``vehicle``
+            (0-based index), one block of rows per vehicle.
+        progress : bool, optional
+            Show progress (default: for files that take more than a few seconds).
+        """
+        from ..outputs import atomic_write, csv_provenance_lines
+        from ..progress import progress_bar
 
         names = self.input_names
         header = ["time_s"] + [f"{n}_{u.replace('/', '_per_')}" for n, u in zip(STATE_NAMES, STATE_UNITS)] \
             + [f"{n}_commanded_N" for n in names] + [f"{n}_applied_N" for n in names]
-        data = np.column_stack([self.time, self.states[vehicle], self.thrust_commanded[vehicle],
-                                self.thrust_applied[vehicle]])
+        if vehicle is not None:
+            if not 0 <= int(vehicle) < self.n_vehicles:
+                raise ParameterError(f"vehicle index {vehicle} out of range (0..{self.n_vehicles - 1})")
+            which = [int(vehicle)]
+        else:
+            which = list(range(self.n_vehicles))
+        long = len(which) > 1
+        if long:
+            header = ["vehicle"] + header
+        rows = len(which) * self.time.size
+        expected = rows * len(header) * 6e-7
 
         def write(tmp):
-            np.savetxt(tmp, data, delimiter=",", header=",".join(header), comments="", fmt="%.10g")
+            with open(tmp, "w", encoding="utf-8", newline="") as fh:
+                fh.write(csv_provenance_lines(self._record() or {}))
+                fh.write(",".join(header) + "\n")
+                with progress_bar(len(which), "writing CSV", unit="vehicle", show=progress,
+                                  expected_seconds=expected) as bar:
+                    for i in which:
+                        cols = [self.time, self.states[i], self.thrust_commanded[i], self.thrust_applied[i]]
+                        data = np.column_stack(cols)
+                        if long:
+                            fmt = ["%d"] + ["%.10g"] * data.shape[1]
+                            data = np.column_stack([np.full(self.time.size, i), data])
+                        else:
+                            fmt = "%.10g"
+                        np.savetxt(fh, data, delimiter=",", fmt=fmt)
+                        bar.update(1)
 
         atomic_write(path, write)
 
-    def to_npz(self, path):
-        """Write every array (all vehicles) and the metadata to a compressed NPZ."""
+    def summary_table(self, metrics=None):
+        """One row per vehicle: its sampled plant parameters and its metrics, as named columns.
+
+        Returns
+        -------
+        dict
+            Column name (with units) -> array of shape (N,), in CSV order.
+        """
+        metrics = self.vehicle_metrics() if metrics is None else metrics
+        n = self.n_vehicles
+        cols = {"vehicle": np.arange(n), "vehicle_name": np.array(self.vehicle_names)}
+        plant = self.plant
+        if plant:
+            cols["mass_kg"] = plant["mass"]
+            for k, axis in enumerate("xyz"):
+                cols[f"inertia_{axis}_kg_m2"] = plant["inertia"][:, k]
+            for k, name in enumerate(self.input_names):
+                cols[f"{name}_gain"] = plant["thrust_gain"][:, k]
+            for k, (name, unit) in enumerate(zip(DAMPING_NAMES, DAMPING_UNITS)):
+                cols[f"damping_{name}_{unit.replace(' ', '_').replace('/', '_per_')}"] = plant["damping"][:, k]
+            for k, (name, unit) in enumerate(zip(STATE_NAMES, STATE_UNITS)):
+                cols[f"sensor_noise_std_{name}_{unit.replace('/', '_per_')}"] = plant["sensor_noise_std"][:, k]
+        for name in VEHICLE_METRICS:
+            cols[name] = metrics[name]
+        cols["target_reached"] = metrics["target_reached"]
+        cols["stop_reason"] = metrics["stop_reason"]
+        return cols
+
+    def to_summary_csv(self, path):
+        """Write one row per vehicle (sampled plant parameters and metrics) as CSV, provenance first.
+
+        Columns: ``vehicle`` (0-based), ``vehicle_name``, ``mass_kg``,
+        ``inertia_x_kg_m2`` ... , ``thrust_1_gain`` ..., ``damping_*``,
+        ``sensor_noise_std_*``, the metrics of :data:`VEHICLE_METRICS`,
+        ``target_reached`` (0/1) and ``stop_reason``.  Load it with
+        ``pandas.read_csv(path, comment="#")``.
+        """
+        import csv
+
+        from ..outputs import atomic_write, csv_provenance_lines
+
+        cols = self.summary_table()
+        names = list(cols)
+
+        def cell(v):
+            if isinstance(v, (bool, np.bool_)):
+                return "1" if v else "0"
+            if isinstance(v, (float, np.floating)):
+                return "" if not np.isfinite(v) else f"{float(v):.10g}"
+            return str(v)
+
+        def write(tmp):
+            with open(tmp, "w", encoding="utf-8", newline="") as fh:
+                fh.write(csv_provenance_lines(self._record() or {}))
+                w = csv.writer(fh, lineterminator="\n")
+                w.writerow(names)
+                for i in range(self.n_vehicles):
+                    w.writerow([cell(cols[c][i]) for c in names])
+
+        atomic_write(path, write)
+
+    def npz_members(self):
+        """The arrays :meth:`to_npz` writes, name -> array (see there)."""
+        metrics = self.vehicle_metrics()
+        mc = self.monte_carlo_summary(metrics)
+        members = {
+            "time": self.time, "states": self.states, "thrust_commanded": self.thrust_commanded,
+            "thrust_applied": self.thrust_applied, "reference": self.reference,
+            "initial_state": self.initial_state if self.initial_state is not None else self.states[:, 0],
+            "thrust_limits": self.thrust_limits, "saturated_time": self.saturated_time,
+            "saturated_any_time": self.saturated_any_time, "run_time": self.run_time,
+            "stop_reason": np.array(self.stop_reason), "vehicle_names": np.array(self.vehicle_names),
+            "state_names": np.array(STATE_NAMES), "input_names": np.array(self.input_names),
+            "damping_names": np.array(DAMPING_NAMES), "scenario": np.array(self.scenario),
+            "model": np.array(self.model), "method": np.array(self.method), "hold": np.array(self.hold),
+            "dt": np.array(self.dt), "record_every": np.array(self.record_every),
+        }
+        for name, arr in self.plant.items():
+            members[f"plant_{name}"] = arr
+        for name in VEHICLE_METRICS:
+            members[f"metric_{name}"] = metrics[name]
+        members["metric_target_reached"] = metrics["target_reached"]
+        members["statistics"] = np.array([[mc[name][c] if mc[name][c] is not None else np.nan
+                                           for c in _STAT_COLUMNS] for name in VEHICLE_METRICS], dtype=float)
+        members["statistics_metrics"] = np.array(list(VEHICLE_METRICS))
+        members["statistics_columns"] = np.array(_STAT_COLUMNS)
+        members["monte_carlo"] = np.array(json.dumps(_jsonable(mc), sort_keys=True))
+        members["settling_definition"] = np.array(self.settling_definition(0))
+        from ..outputs import provenance_json
+
+        members["provenance"] = np.array(provenance_json(self._record() or {}))
+        return members
+
+    def to_npz(self, path, compresslevel=1):
+        """Write every array of every vehicle, the plant parameters, metrics, statistics and provenance.
+
+        Members: ``time``, ``states`` (N, R, 12), ``thrust_commanded``,
+        ``thrust_applied`` (N, R, M), ``reference``, ``initial_state``,
+        ``thrust_limits``, ``saturated_time``, ``saturated_any_time``,
+        ``run_time``, ``stop_reason``, names (``state_names``,
+        ``input_names``, ``damping_names``, ``vehicle_names``), settings
+        (``scenario``, ``model``, ``method``, ``hold``, ``dt``,
+        ``record_every``); the plant of each vehicle (``plant_mass``,
+        ``plant_inertia``, ``plant_thrust_gain``, ``plant_damping``,
+        ``plant_sensor_noise_std``); the per-vehicle metrics
+        (``metric_<name>`` for :data:`VEHICLE_METRICS`,
+        ``metric_target_reached``); ``statistics`` (metrics x [median, p5,
+        p95, max], rows ``statistics_metrics``, columns
+        ``statistics_columns``), ``monte_carlo`` (the JSON of
+        :meth:`monte_carlo_summary`), ``settling_definition`` and
+        ``provenance`` (JSON strings).  Loadable with ``numpy.load`` (no
+        pickles).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+        compresslevel : int, optional
+            zlib level 0-9 (default 1: nearly the size of level 6 at a
+            fraction of the time; noisy float data hardly compresses).
+        """
         from ..outputs import atomic_write
 
-        def write(tmp):
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(
-                    fh, time=self.time, states=self.states, thrust_commanded=self.thrust_commanded,
-                    thrust_applied=self.thrust_applied, reference=self.reference,
-                    thrust_limits=self.thrust_limits, saturated_time=self.saturated_time,
-                    run_time=self.run_time, stop_reason=np.array(self.stop_reason),
-                    state_names=np.array(STATE_NAMES), input_names=np.array(self.input_names),
-                    scenario=self.scenario, model=self.model, method=self.method, dt=self.dt)
+        members = self.npz_members()
+        atomic_write(path, lambda tmp: _write_npz(tmp, members, compresslevel))
 
-        atomic_write(path, write)
+
+def _jsonable(obj):
+    from ..analysis import jsonable
+
+    return jsonable(obj)
+
+
+def _statistics(values):
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return {"median": None, "p5": None, "p95": None, "max": None, "n": 0}
+    p5, med, p95 = np.percentile(v, [5, 50, 95])
+    return {"median": float(med), "p5": float(p5), "p95": float(p95), "max": float(v.max()), "n": int(v.size)}
+
+
+#: Members larger than this (bytes) are compressed only when a sample of them shrinks by 10 % or more.
+_NPZ_SAMPLE_BYTES = 1 << 20
+
+
+def _compressible(arr, compresslevel):
+    """Whether deflating a large array is worth its time: noisy float64 data hardly shrinks."""
+    import zlib
+
+    if arr.nbytes <= _NPZ_SAMPLE_BYTES or compresslevel == 0:
+        return compresslevel > 0
+    flat = arr.reshape(-1)
+    step = max(1, flat.size // 8)
+    chunk = _NPZ_SAMPLE_BYTES // (8 * arr.itemsize)
+    sample = b"".join(np.ascontiguousarray(flat[i:i + chunk]).tobytes() for i in range(0, flat.size, step))
+    return len(zlib.compress(sample, max(1, int(compresslevel)))) < 0.9 * len(sample)
+
+
+def _write_npz(path, members, compresslevel=1):
+    """An NPZ (a zip of .npy members, read by ``numpy.load``) with a chosen zlib level, member by member.
+
+    Large members whose samples do not shrink by 10 % at that level are
+    stored uncompressed (deflating noisy float64 data costs seconds per 100 MB
+    and saves a few per cent).
+    """
+    import time
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=max(1, int(compresslevel)),
+                         allowZip64=True) as zf:
+        for name, value in members.items():
+            arr = np.asanyarray(value)
+            if _compressible(arr, compresslevel):
+                target = name + ".npy"          # the archive's compression and level
+            else:
+                target = zipfile.ZipInfo(name + ".npy", date_time=time.localtime(time.time())[:6])
+                target.compress_type = zipfile.ZIP_STORED
+            with zf.open(target, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, arr, allow_pickle=False)
 
 
 # --------------------------------------------------------------------------- setup
 
-def _as_vehicles(vehicle, n_vehicles):
+def _vehicle_count(vehicle, n_vehicles):
+    """(first vehicle, number of simulated vehicles, vehicles or None), without building a list of copies."""
     from ..vehicle import Vehicle
 
     if isinstance(vehicle, Vehicle):
-        if int(n_vehicles) < 1:
+        if isinstance(n_vehicles, bool) or int(n_vehicles) != n_vehicles or int(n_vehicles) < 1:
             raise ParameterError(f"n_vehicles must be >= 1, got {n_vehicles}")
-        return [vehicle] * int(n_vehicles), False
+        return vehicle, int(n_vehicles), None
     vehicles = list(vehicle)
     if not vehicles or not all(isinstance(v, Vehicle) for v in vehicles):
         raise ParameterError("vehicle must be a Vehicle or a non-empty list of Vehicles")
     if n_vehicles not in (1, len(vehicles)):
         raise ParameterError("with a list of vehicles, n_vehicles must be 1 or the list's length")
-    return vehicles, True
+    return vehicles[0], len(vehicles), vehicles
 
 
 def _per_vehicle(value, n, shape, name):
@@ -258,12 +738,16 @@ def _electrics(vehicles, actuation, m):
         return act
     from ..thruster import electrics_arrays
 
+    cache = {}
     for i, v in enumerate(vehicles):
-        e = electrics_arrays(v)
-        if not np.all(e.defined):
-            raise ParameterError(
-                f"{v.name}: actuation {actuation!r} needs electrical data (gap, onset_voltage, townsend_C, "
-                "max_voltage) for every thruster; add an [electrical] table to the vehicle file")
+        if id(v) not in cache:
+            e = electrics_arrays(v)
+            if not np.all(e.defined):
+                raise ParameterError(
+                    f"{v.name}: actuation {actuation!r} needs electrical data (gap, onset_voltage, townsend_C, "
+                    "max_voltage) for every thruster; add an [electrical] table to the vehicle file")
+            cache[id(v)] = e
+        e = cache[id(v)]
         cols = slice(0, v.n_thrusters)
         act[i, 0, cols] = e.thrust_per_current
         act[i, 1, cols] = e.townsend_C
@@ -273,9 +757,41 @@ def _electrics(vehicles, actuation, m):
     return act
 
 
+class _Schedule:
+    """An open-loop scenario's thrust schedule for the simulated vehicles: ``table(times) -> (T, M, V)``.
+
+    V = 1 when every vehicle is the same design, else N (one column per vehicle).
+    """
+
+    def __init__(self, scenario, vehicles, m):
+        self.scenario = scenario
+        self.m = m
+        self.vehicles = vehicles
+        index = {}
+        self.column_design = []
+        self.designs = []
+        for v in vehicles:
+            if id(v) not in index:
+                index[id(v)] = len(self.designs)
+                self.designs.append(v)
+            self.column_design.append(index[id(v)])
+        self.width = 1 if len(self.designs) == 1 else len(vehicles)
+        self.breaks = sorted({t for v in self.designs for t in scenario.breaks(v)})
+
+    def table(self, times):
+        times = np.atleast_1d(np.asarray(times, dtype=float))
+        out = np.zeros((times.size, self.m, self.width))
+        per = [np.asarray(self.scenario.schedule(v, times), dtype=float) for v in self.designs]
+        if self.width == 1:
+            out[:, : self.designs[0].n_thrusters, 0] = per[0]
+        else:
+            for i, d in enumerate(self.column_design):
+                out[:, : self.vehicles[i].n_thrusters, i] = per[d]
+        return out
+
+
 def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem, initial_state, reference,
-           thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed, actuation,
-           times_s):
+           thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed, actuation):
     """Per-vehicle arrays for the kernel."""
     from ..lqr import hover_lqr
 
@@ -316,11 +832,13 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
     noise = _per_vehicle(unc.sensor_noise_std, n, (N_STATES,), "sensor_noise_std")
     if sensor_noise_std is not None:
         noise = _per_vehicle(sensor_noise_std, n, (N_STATES,), "sensor_noise_std")
+    if np.any(noise < 0) or not np.all(np.isfinite(noise)):
+        raise ParameterError("sensor noise std must be finite and >= 0")
     x0 = _per_vehicle(scenario.x0() if initial_state is None else initial_state, n, (N_STATES,), "initial_state")
     x_ref = _per_vehicle(scenario.x_ref() if reference is None else reference, n, (N_STATES,), "reference")
     K = np.zeros((n, m, N_STATES))
     u_ff = np.zeros((n, m))
-    sched = np.zeros((1, 0, m))
+    schedule = None
     if scenario.controller == "lqr":
         cache = {}
         for i, v in enumerate(vehicles):
@@ -334,17 +852,13 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
             K[i, : v.n_thrusters] = ctrl.K
             u_ff[i, : v.n_thrusters] = ctrl.hover_thrust
     else:
-        tables = {}
-        sched = np.zeros((n, len(times_s), m))
-        for i, v in enumerate(vehicles):
-            if id(v) not in tables:
-                tables[id(v)] = np.asarray(scenario.schedule(v, times_s), dtype=float)
-            sched[i, :, : v.n_thrusters] = tables[id(v)]
-        if len({id(v) for v in vehicles}) == 1:
-            sched = sched[:1]
+        schedule = _Schedule(scenario, vehicles, m)
+        schedule.table([0.0])          # plan (and refuse a vehicle that cannot fly it) before the run
     act = _electrics(vehicles, actuation, m)
-    return dict(params=params, alloc=alloc, lo=lo, hi=hi, gain=gain, K=K, u_ff=u_ff, sched=sched,
-                noise=noise, x0=x0, x_ref=x_ref, act=act, m=m)
+    plant = {"mass": params[:, 0].copy(), "inertia": params[:, 1:4].copy(), "thrust_gain": gain.copy(),
+             "damping": params[:, 4:10].copy(), "sensor_noise_std": noise.copy()}
+    return dict(params=params, alloc=alloc, lo=lo, hi=hi, gain=gain, K=K, u_ff=u_ff, schedule=schedule,
+                noise=noise, x0=x0, x_ref=x_ref, act=act, m=m, plant=plant)
 
 
 def _stop_text(code, t, limit):
@@ -357,13 +871,98 @@ def _stop_text(code, t, limit):
     return "completed"
 
 
+# --------------------------------------------------------------------------- work estimate
+
+def estimate_work(n, m, total, n_rec, method="rk4", hold="step", open_loop=False, schedule_width=1,
+                  noise=False, duration=None):
+    """Estimated peak memory (bytes) and run time (s) of a simulation, before anything is allocated.
+
+    Parameters
+    ----------
+    n, m : int
+        Vehicles and thrusters per vehicle.
+    total, n_rec : int
+        Steps of dt and recorded samples.
+    method, hold : str
+    open_loop : bool
+        An open-loop schedule (tables per kernel chunk, or one call per
+        right-hand side of the adaptive method).
+    schedule_width : int
+        Columns of the schedule table (1, or N for different designs).
+    noise : bool
+        Sensor noise (slower kernel; the adaptive solver restarts at every noise step).
+    duration : float, optional
+        Simulated time (s), for the adaptive method.
+
+    Returns
+    -------
+    tuple of (float, float)
+        ``(nbytes, seconds)``: conservative (about twice the measured cost).
+    """
+    n, m, total, n_rec = float(n), float(m), float(total), float(n_rec)
+    per_vehicle = 62 + 30 * m                              # setup arrays, float64 values
+    nbytes = 8 * 3 * n * per_vehicle + 8 * n               # + copies for the kernel layout; list of vehicles
+    nbytes += 8 * n * n_rec * (N_STATES + 2 * m)           # records
+    if method == "adaptive":
+        nbytes += 8 * 2 * n * n_rec * N_STATES + 8 * 16 * n * N_STATES    # solver output and stages
+    if open_loop and method == "rk4":
+        rows = (3 if hold == "none" else 1) * total + 1
+        nbytes += 2 * min(8 * rows * m * schedule_width, _SCHEDULE_BYTES) + 8 * 40 * min(rows, 2e6)
+    if method == "rk4":
+        rate = _RK4_STAGE_RATE if (hold == "none" or noise) else _RK4_RATE
+        seconds = _RK4_OVERHEAD + n * total / rate
+        if open_loop:
+            seconds += ((3 if hold == "none" else 1) * total + 1) * schedule_width * _SCHEDULE_ROW_SECONDS
+    else:
+        sim = float(duration) if duration is not None else 0.0
+        seconds = 0.5 + n * sim * _ADAPTIVE_PER_SIM_SECOND
+        if noise:
+            seconds += n * total * _ADAPTIVE_PER_NOISE_STEP
+        if open_loop:
+            seconds += sim * _ADAPTIVE_CALLS_PER_SIM_SECOND * _ADAPTIVE_SCHEDULE_CALL * schedule_width
+    return nbytes, seconds
+
+
+def _digest(value):
+    """A setting for the provenance record: small values as they are, large arrays by shape and SHA-256."""
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        return {str(k): _digest(v) for k, v in value.items()}
+    arr = np.asarray(value)
+    if arr.dtype == object:
+        return str(value)
+    if arr.size <= 64:
+        return arr.tolist()
+    data = np.ascontiguousarray(arr, dtype=float)
+    return {"shape": list(arr.shape), "sha256": hashlib.sha256(data.tobytes()).hexdigest()}
+
+
+def _provenance(first, vehicles, scen, model, seed, settings):
+    from ..outputs import provenance
+
+    if vehicles is not None:
+        designs = {}
+        for v in vehicles:
+            designs.setdefault(id(v), v)
+        if len(designs) > 1:
+            params = [{"name": v.name, "parameters": {k: float(x) for k, x in v.parameter_values.items()}}
+                      for v in designs.values()]
+            text = json.dumps(params, sort_keys=True)
+            settings["designs"] = (params if len(params) <= 20 else
+                                   {"count": len(params), "sha256": hashlib.sha256(text.encode()).hexdigest()})
+    return provenance("simulation", vehicle=first, model=model, seed=seed, settings=settings,
+                      call="ionocraft.simulation.simulate")
+
+
 # --------------------------------------------------------------------------- API
 
 def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="paper", method="rk4",
-             hold="step", n_vehicles=1, controllers=None, Q=None, R=None, controllable_subsystem=False,
+             hold=None, n_vehicles=1, controllers=None, Q=None, R=None, controllable_subsystem=False,
              initial_state=None, reference=None, thrust_gain=None, mass_scale=None, inertia_scale=None,
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
-             attitude_limit=math.pi / 2, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None):
+             attitude_limit=math.pi / 2, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
+             allow_long=False):
     """Simulate a scenario for one or many vehicles in closed loop.
 
     Parameters
@@ -377,13 +976,15 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
         Simulated time (s); default the scenario's.
     dt : float, optional
         Step of the RK4 integrator and control period (s); default the
-        scenario's (1e-3 s; ``bracket-yaw``: at most 1/500 of a cycle, since
-        its open-loop schedule is held over each step).
+        scenario's (1e-3 s; ``bracket-yaw``: at most 1/500 of a cycle).
     model : {'paper', 'rigid_body'}, optional
     method : {'rk4', 'adaptive'}, optional
     hold : {'step', 'none'}, optional
-        RK4 only: control held over each step (default) or re-evaluated at
-        every stage.  The adaptive method always evaluates it continuously.
+        RK4 only: ``'step'`` computes the control once per step and holds it
+        (a digital controller at 1/dt, default for feedback scenarios);
+        ``'none'`` re-evaluates the feedback at every RK4 stage and the
+        open-loop schedule at the stage times (default for open-loop
+        scenarios).  The adaptive method always evaluates both continuously.
     n_vehicles : int, optional
         Copies of `vehicle` to simulate (with independent random errors).
     controllers : HoverLQR or list of HoverLQR, optional
@@ -424,8 +1025,11 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
     rtol, atol : float, optional
         Tolerances of the adaptive integrator.
     progress : bool, optional
-        Show a progress bar on stderr; default: only for runs expected to take
-        more than a few seconds.
+        Show progress on stderr (:func:`ionocraft.progress.progress_bar`);
+        default: only for runs estimated to take more than a few seconds.
+    allow_long : bool, optional
+        Run even when the estimate exceeds :data:`ionocraft.progress.LONG_SECONDS`
+        (``--yes``); a run that does not fit in memory is refused anyway.
 
     Returns
     -------
@@ -435,68 +1039,114 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
     ------
     ParameterError
         Bad options.
+    WorkTooLargeError
+        (a ParameterError) The run would not fit in memory, or would take
+        very long without `allow_long`.
     UncontrollableError
         LQR refused on an uncontrollable linearization (see `controllable_subsystem`).
     HoverInfeasibleError
         The vehicle cannot hover.
     """
+    from ..progress import MEMORY_FRACTION, available_memory, check_work, format_bytes
+
     check_model(model)
     if method not in METHODS:
         raise ParameterError(f"unknown method {method!r}; methods are: {', '.join(METHODS)}")
-    if hold not in _HOLDS:
+    if hold is not None and hold not in _HOLDS:
         raise ParameterError(f"hold must be 'step' or 'none', got {hold!r}")
     if actuation not in ACTUATIONS:
         raise ParameterError(f"unknown actuation {actuation!r}; allowed: {', '.join(ACTUATIONS)}")
     scen = get_scenario(scenario)
     if scen.model is not None and scen.model != model:
         raise ParameterError(f"scenario {scen.name!r} needs --model {scen.model}")
-    vehicles, _ = _as_vehicles(vehicle, n_vehicles)
+    open_loop = scen.controller != "lqr"
+    if hold is None:
+        hold = "none" if open_loop else "step"
+    first, n, listed = _vehicle_count(vehicle, n_vehicles)
     duration_given = duration is not None
-    duration = scen.default_duration(vehicles[0]) if duration is None else float(duration)
-    dt = scen.default_dt(vehicles[0]) if dt is None else float(dt)
+    duration = scen.default_duration(first) if duration is None else float(duration)
+    dt = scen.default_dt(first) if dt is None else float(dt)
     if not (math.isfinite(duration) and duration > 0):
         raise ParameterError(f"duration must be > 0 s, got {duration}")
     if not (math.isfinite(dt) and 0 < dt <= duration):
         raise ParameterError(f"dt must be > 0 s and at most the duration, got {dt}")
-    total = int(round(duration / dt))
+    steps = duration / dt
+    total = int(round(steps)) if steps < 2 ** 62 else int(steps)
     if abs(total * dt - duration) > 1e-9 * duration:
         if duration_given:
             raise ParameterError(f"duration {duration} s is not a whole number of steps of {dt} s")
-        total = int(math.ceil(duration / dt))
-    n = len(vehicles)
-    m = max(v.n_thrusters for v in vehicles)
+        total = int(math.ceil(steps))
+    m = max(v.n_thrusters for v in listed) if listed is not None else first.n_thrusters
     if record_every is None:
         per_record = n * (N_STATES + 2 * m)
         record_every = max(1, math.ceil((total + 1) * per_record / _MAX_RECORD_VALUES))
+    if isinstance(record_every, bool) or int(record_every) != record_every or int(record_every) < 1:
+        raise ParameterError(f"record_every must be a whole number >= 1, got {record_every!r}")
     record_every = int(record_every)
-    if record_every < 1:
-        raise ParameterError("record_every must be >= 1")
-    times_s = np.arange(total + 1) * dt
+    n_rec = total // record_every + 1
+    width = 1 if listed is None else (1 if len({id(v) for v in listed}) == 1 else n)
+    noise_given = sensor_noise_std if sensor_noise_std is not None else (uncertainty or Uncertainty()).sensor_noise_std
+    try:
+        has_noise = bool(np.any(np.asarray(noise_given, dtype=float) != 0))
+    except (TypeError, ValueError):
+        raise ParameterError("sensor_noise_std must be numbers (SI, one per state or one for all)") from None
+    nbytes, seconds = estimate_work(n, m, total, n_rec, method, hold, open_loop, width, has_noise, duration)
+    what = (f"simulating {n:,} vehicle{'s' if n > 1 else ''} x {total:,} steps of {dt:g} s "
+            f"({n_rec:,} records, {format_bytes(8 * n * n_rec * (N_STATES + 2 * m))})")
+    avail = available_memory()
+    if avail is not None and nbytes > MEMORY_FRACTION * avail:
+        hint = "use fewer vehicles, or record fewer samples (record_every, --record-every)"
+    else:
+        hint = "use fewer vehicles, a larger dt or a shorter duration"
+    check_work(what, seconds=seconds, nbytes=nbytes, allow_long=allow_long, hint=hint)
+    vehicles = listed if listed is not None else [first] * n
     setup = _setup(vehicles, scen, model, controllers, Q, R, controllable_subsystem, initial_state,
                    reference, thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed,
-                   actuation, times_s)
-    n_rec = total // record_every + 1
+                   actuation)
     rec_time = np.arange(n_rec) * record_every * dt
     out_x = np.full((n, n_rec, N_STATES), np.nan)
     out_ucmd = np.full((n, n_rec, m), np.nan)
     out_uapp = np.full((n, n_rec, m), np.nan)
+    show = progress
     if method == "rk4":
         sat_count, sat_any, steps_done, stop_code = _run_rk4(
             setup, n, m, total, dt, model, _HOLDS[hold], seed, yaw_frame, actuation, record_every,
-            attitude_limit, out_x, out_ucmd, out_uapp, progress)
+            attitude_limit, out_x, out_ucmd, out_uapp, show, seconds)
         run_time = steps_done * dt
     else:
         sat_count, sat_any, run_time, stop_code = _run_adaptive(
             setup, n, m, total, dt, model, seed, yaw_frame, actuation, record_every, attitude_limit,
-            out_x, out_ucmd, out_uapp, rtol, atol)
+            out_x, out_ucmd, out_uapp, rtol, atol, show, seconds)
     limits = np.stack([setup["lo"], setup["hi"]], axis=-1)
     stop = [_stop_text(int(c), float(t), attitude_limit) for c, t in zip(stop_code, run_time)]
+    unc = uncertainty or Uncertainty()
+    settings = {
+        "scenario": scen.name, "scenario_description": scen.description, "controller": scen.controller,
+        "duration": duration, "dt": dt, "steps": total, "record_every": record_every, "method": method,
+        "hold": hold if method == "rk4" else "continuous", "n_vehicles": n,
+        "uncertainty": {"thrust_gain_std": unc.thrust_gain_std, "mass_std": unc.mass_std,
+                        "inertia_std": unc.inertia_std, "sensor_noise_std": _digest(unc.sensor_noise_std)},
+        "sensor_noise_std": _digest(sensor_noise_std), "damping": _digest(damping),
+        "thrust_gain": _digest(thrust_gain), "mass_scale": _digest(mass_scale),
+        "inertia_scale": _digest(inertia_scale), "initial_state": _digest(setup["x0"][0] if n == 1 else
+                                                                          setup["x0"]),
+        "reference": _digest(setup["x_ref"][0] if n == 1 else setup["x_ref"]), "actuation": actuation,
+        "Q": _digest(Q), "R": _digest(R), "controllable_subsystem": bool(controllable_subsystem),
+        "controllers": None if controllers is None else "given by the caller",
+        "attitude_limit": attitude_limit, "yaw_frame": bool(yaw_frame),
+        "settling": scen.settling_text(),
+    }
+    if method == "adaptive":
+        settings.update(rtol=rtol, atol=atol, solver="DOP853")
+    record = _provenance(first, listed, scen, model, seed, settings)
     return SimulationResult(
         time=rec_time, states=out_x, thrust_commanded=out_ucmd, thrust_applied=out_uapp,
         reference=setup["x_ref"], thrust_limits=limits, saturated_time=sat_count * dt,
         saturated_any_time=sat_any * dt, run_time=np.asarray(run_time, dtype=float), stop_reason=stop,
         scenario=scen.name, model=model, method=method, dt=dt,
-        vehicle_names=[v.name for v in vehicles], yaw_target=scen.yaw_target)
+        vehicle_names=[v.name for v in vehicles], yaw_target=scen.yaw_target, initial_state=setup["x0"],
+        hold=hold if method == "rk4" else "continuous", record_every=record_every, settling=scen.settling,
+        plant=setup["plant"], provenance=record)
 
 
 def _kernel_layout(setup, seed, yaw_frame, actuation):
@@ -507,121 +1157,164 @@ def _kernel_layout(setup, seed, yaw_frame, actuation):
         return np.ascontiguousarray(np.moveaxis(arr, 0, -1))
 
     noise = setup["noise"]
+    m = setup["m"]
     return dict(
         x_ref=last(setup["x_ref"]), params=last(setup["params"]), alloc=last(setup["alloc"]),
         lo=last(setup["lo"]), hi=last(setup["hi"]), gain=last(setup["gain"]), K=last(setup["K"]),
-        u_ff=last(setup["u_ff"]), sched=last(setup["sched"]), noise=last(noise), act=last(setup["act"]),
+        u_ff=last(setup["u_ff"]), sched=np.zeros((0, m, 1)), noise=last(noise), act=last(setup["act"]),
         has_noise=bool(np.any(noise != 0)), seed=np.uint64(int(seed) % 2**64), yaw_frame=bool(yaw_frame),
         mode=ACTUATION_CODES[actuation])
 
 
+#: Open-loop schedules are evaluated this fraction of dt inside each step (start and end stages), so a
+#: schedule that jumps at a step boundary (the end of a maneuver) is seen from the correct side.
+_INSIDE = 1e-9
+
+
+def _stage_times(a, b, dt, rows_per_step):
+    """Times of the schedule rows of steps a..b: per step its start (1 row), or start, middle, end (3 rows).
+
+    The start of a step is taken just after its time and the end just before
+    the next step's, by ``_INSIDE * dt``; the last row is the start of step b.
+    """
+    k = np.arange(a, b + 1, dtype=float)
+    eps = _INSIDE * dt
+    if rows_per_step == 1:
+        return k * dt + eps
+    out = np.empty(3 * (b - a) + 1)
+    out[0::3] = k * dt + eps
+    out[1::3] = (k[:-1] + 0.5) * dt
+    out[2::3] = k[1:] * dt - eps
+    return out
+
+
 def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, record_every,
-             attitude_limit, out_x, out_ucmd, out_uapp, progress):
+             attitude_limit, out_x, out_ucmd, out_uapp, progress, expected):
+    from ..progress import AUTO_SECONDS, progress_bar
     from .kernel import EXACT_TRIG_EVERY, MODEL_CODES, simulate_kernel
 
     lay = _kernel_layout(setup, seed, yaw_frame, actuation)
-    state = np.ascontiguousarray(setup["x0"].T)
+    state = np.array(setup["x0"].T, order="C")        # a copy: the kernel advances it in place
     sat_count = np.zeros((n, m), dtype=np.int64)
     sat_any = np.zeros(n, dtype=np.int64)
     steps_done = np.zeros(n, dtype=np.int64)
     stop_code = np.zeros(n, dtype=np.int64)
-    show = progress if progress is not None else n * total > 300_000_000
-    # chunks (for the progress bar) start at multiples of the exact-trig period,
-    # so results do not depend on the chunking
+    show = progress if progress is not None else expected > AUTO_SECONDS
+    schedule = setup["schedule"]
+    # chunks (for the progress bar, and to bound the schedule tables) start at multiples of the
+    # exact-trig period, so results do not depend on the chunking
     chunk = max(EXACT_TRIG_EVERY, -(-total // 50 // EXACT_TRIG_EVERY) * EXACT_TRIG_EVERY) if show else total
-    bar = _progress_bar(total, "simulating", show)
-    for a in range(0, total, max(chunk, 1)):
-        b = min(total, a + chunk)
-        simulate_kernel(state, lay["x_ref"], a, b - a, total, dt, MODEL_CODES[model], hold, lay["params"],
-                        lay["alloc"], lay["lo"], lay["hi"], lay["gain"], lay["K"], lay["u_ff"], lay["sched"],
-                        lay["noise"], lay["has_noise"], lay["seed"], lay["yaw_frame"], lay["mode"], lay["act"],
-                        record_every, attitude_limit, out_x, out_ucmd, out_uapp, sat_count, sat_any,
-                        steps_done, stop_code)
-        bar.update(b - a)
-    bar.close()
+    rows_per_step = 3 if hold == 1 else 1
+    if schedule is not None:
+        max_rows = _SCHEDULE_BYTES / (8 * m * schedule.width)
+        chunk = min(chunk, max(EXACT_TRIG_EVERY, int(max_rows / rows_per_step) // EXACT_TRIG_EVERY * EXACT_TRIG_EVERY))
+    chunk = max(int(chunk), 1)
+    with progress_bar(total, "simulating", unit="step", show=show) as bar:
+        for a in range(0, total, chunk):
+            b = min(total, a + chunk)
+            sched = lay["sched"]
+            if schedule is not None:
+                sched = schedule.table(_stage_times(a, b, dt, rows_per_step))
+            simulate_kernel(state, lay["x_ref"], a, b - a, total, dt, MODEL_CODES[model], hold, lay["params"],
+                            lay["alloc"], lay["lo"], lay["hi"], lay["gain"], lay["K"], lay["u_ff"], sched,
+                            lay["noise"], lay["has_noise"], lay["seed"], lay["yaw_frame"], lay["mode"], lay["act"],
+                            record_every, attitude_limit, out_x, out_ucmd, out_uapp, sat_count, sat_any,
+                            steps_done, stop_code)
+            bar.update(b - a)
     return sat_count, sat_any, steps_done, stop_code
 
 
-class _NoBar:
-    def update(self, n):
-        pass
-
-    def close(self):
-        pass
-
-
-def _progress_bar(total, label, show):
-    if not show:
-        return _NoBar()
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover
-        return _NoBar()
-    return tqdm(total=total, desc=label, unit="step", unit_scale=True, leave=False)
-
-
 def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, record_every,
-                  attitude_limit, out_x, out_ucmd, out_uapp, rtol, atol):
+                  attitude_limit, out_x, out_ucmd, out_uapp, rtol, atol, progress, expected):
     """One solve_ivp over the whole horizon (restarted only when a vehicle diverges)."""
     from scipy.integrate import solve_ivp
 
+    from ..progress import AUTO_SECONDS, progress_bar
     from .kernel import MODEL_CODES, STOP_ATTITUDE, STOP_NONFINITE, closed_loop_rhs, closed_loop_thrust
 
     lay = _kernel_layout(setup, seed, yaw_frame, actuation)
     code = MODEL_CODES[model]
+    schedule = setup["schedule"]
     stop_code = np.zeros(n, dtype=np.int64)
     run_time = np.full(n, total * dt)
     t_end = total * dt
     rec_times = np.arange(total // record_every + 1) * record_every * dt
     per_vehicle = ("x_ref", "params", "alloc", "lo", "hi", "gain", "K", "u_ff", "noise", "act")
+    show = progress if progress is not None else expected > AUTO_SECONDS
 
     def subset(idx):
         return {k: np.ascontiguousarray(lay[k][..., idx]) for k in per_vehicle}
 
-    def law_args(sub):
-        return (sub["alloc"], sub["lo"], sub["hi"], sub["gain"], sub["K"], sub["u_ff"], sub["x_ref"], lay["sched"],
+    def law_args(sub, sched):
+        return (sub["alloc"], sub["lo"], sub["hi"], sub["gain"], sub["K"], sub["u_ff"], sub["x_ref"], sched,
                 sub["noise"], lay["has_noise"], lay["seed"], lay["yaw_frame"], lay["mode"], sub["act"])
+
+    breaks = [b for b in (schedule.breaks if schedule is not None else []) if 0 < b < t_end]
+    edges = [0.0, *breaks, t_end]
+
+    def schedule_at(t, lo=0.0, hi=t_end):
+        """The schedule at t, taken inside the segment [lo, hi] (a jump at its ends is seen from inside)."""
+        if schedule is None:
+            return lay["sched"]
+        eps = _INSIDE * (hi - lo)
+        return schedule.table([min(max(t, lo + eps), hi - eps)])
 
     active = np.arange(n)
     x_start = setup["x0"].copy()
     t_start = 0.0
-    while active.size:
-        idx = active
-        sub = subset(idx)
+    with progress_bar(total, "simulating (adaptive)", unit="step", show=show) as bar:
+        while active.size and t_start < t_end:
+            idx = active
+            sub = subset(idx)
+            seg_lo = max(e for e in edges if e <= t_start)
+            seg_hi = min(e for e in edges if e > t_start)
 
-        def rhs(t, y, idx=idx, sub=sub):
-            out = np.empty((N_STATES, idx.size))
-            closed_loop_rhs(np.ascontiguousarray(y.reshape(idx.size, N_STATES).T), min(int(t / dt), total),
-                            code, sub["params"], *law_args(sub), idx.astype(np.int64), out)
-            return out.T.ravel()
+            def rhs(t, y, idx=idx, sub=sub, seg=(seg_lo, seg_hi)):
+                out = np.empty((N_STATES, idx.size))
+                closed_loop_rhs(np.ascontiguousarray(y.reshape(idx.size, N_STATES).T), min(int(t / dt), total), 0,
+                                code, sub["params"], *law_args(sub, schedule_at(t, *seg)), idx.astype(np.int64),
+                                out)
+                done = min(int(t / dt), total)
+                if done > bar.n:
+                    bar.update(done - bar.n)
+                return out.T.ravel()
 
-        def attitude(t, y, idx=idx):
-            x = y.reshape(idx.size, N_STATES)
-            return attitude_limit - np.max(np.abs(x[:, [6, 8]]))
+            def attitude(t, y, idx=idx):
+                x = y.reshape(idx.size, N_STATES)
+                return attitude_limit - np.max(np.abs(x[:, [6, 8]]))
 
-        attitude.terminal = True
-        t_eval = rec_times[rec_times >= t_start - 1e-12]
-        sol = solve_ivp(rhs, (t_start, t_end), x_start[idx].ravel(), method="DOP853", t_eval=t_eval,
-                        rtol=rtol, atol=atol, events=attitude)
-        ys = sol.y.T.reshape(-1, idx.size, N_STATES)
-        rec_index = np.round(sol.t / (record_every * dt)).astype(int)
-        out_x[np.ix_(idx, rec_index)] = np.transpose(ys, (1, 0, 2))
-        if sol.status == 1 and sol.t_events[0].size:
-            t_hit = float(sol.t_events[0][0])
-            x_hit = sol.y_events[0][0].reshape(idx.size, N_STATES)
-            bad = np.max(np.abs(x_hit[:, [6, 8]]), axis=1) >= attitude_limit * (1 - 1e-9)
-            stop_code[idx[bad]] = STOP_ATTITUDE
-            run_time[idx[bad]] = t_hit
-            x_start[idx] = x_hit
-            t_start = t_hit
-            active = idx[~bad]
-            if bad.any():
+            attitude.terminal = True
+            slack = 1e-9 * record_every * dt
+            in_seg = np.flatnonzero((rec_times >= t_start - slack) & (rec_times <= seg_hi + slack))
+            t_eval = np.unique(np.clip(np.append(rec_times[in_seg], seg_hi), t_start, seg_hi))
+            sol = solve_ivp(rhs, (t_start, seg_hi), x_start[idx].ravel(), method="DOP853", t_eval=t_eval,
+                            rtol=rtol, atol=atol, events=attitude)
+            ys = sol.y.T.reshape(-1, idx.size, N_STATES)
+            rec_index = np.round(sol.t / (record_every * dt)).astype(int)
+            is_record = np.abs(sol.t - rec_times[np.minimum(rec_index, rec_times.size - 1)]) <= slack
+            out_x[np.ix_(idx, rec_index[is_record])] = np.transpose(ys[is_record], (1, 0, 2))
+            if sol.status == 1 and sol.t_events[0].size:
+                t_hit = float(sol.t_events[0][0])
+                x_hit = sol.y_events[0][0].reshape(idx.size, N_STATES)
+                tilt = np.max(np.abs(x_hit[:, [6, 8]]), axis=1)
+                bad = tilt >= attitude_limit * (1 - 1e-9)
+                if not bad.any():
+                    bad = tilt == tilt.max()
+                stop_code[idx[bad]] = STOP_ATTITUDE
+                run_time[idx[bad]] = t_hit
+                x_start[idx] = x_hit
+                t_start = t_hit
+                active = idx[~bad]
                 continue
-        elif sol.status < 0:
-            stop_code[idx] = STOP_NONFINITE
-            run_time[idx] = float(sol.t[-1]) if sol.t.size else 0.0
-        break
-    # Thrusts at the record times, from the recorded states (same law, same step index).
+            if sol.status < 0:
+                stop_code[idx] = STOP_NONFINITE
+                run_time[idx] = float(sol.t[-1]) if sol.t.size else t_start
+                break
+            x_start[idx] = sol.y[:, -1].reshape(idx.size, N_STATES)
+            t_start = seg_hi
+        if total > bar.n:
+            bar.update(total - bar.n)
+    # Thrusts at the record times, from the recorded states (same law; schedule at the record time).
     sat_count = np.zeros((n, m))
     sat_any = np.zeros(n)
     for r, t in enumerate(rec_times):
@@ -632,8 +1325,8 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
         ucmd = np.empty((m, ids.size))
         uapp = np.empty((m, ids.size))
         lim = np.zeros((m, ids.size), dtype=np.int64)
-        closed_loop_thrust(np.ascontiguousarray(out_x[ids, r].T), min(int(round(t / dt)), total),
-                           *law_args(sub), ids.astype(np.int64), ucmd, uapp, lim)
+        closed_loop_thrust(np.ascontiguousarray(out_x[ids, r].T), min(int(round(t / dt)), total), 0,
+                           *law_args(sub, schedule_at(t)), ids.astype(np.int64), ucmd, uapp, lim)
         out_ucmd[ids, r] = ucmd.T
         out_uapp[ids, r] = uapp.T
         if r < len(rec_times) - 1:

@@ -20,6 +20,15 @@ the body wrench is the allocation times the applied thrust; RK4 advances the
 state with the control held over the step (``hold = 0``) or re-evaluated at
 every stage (``hold = 1``, continuous feedback).
 
+An open-loop schedule is a table of thrusts per row, computed by the caller
+for the chunk of steps being simulated: with ``hold = 0`` one row per step
+(row ``k - step0``, held over the step), with ``hold = 1`` three rows per
+step, so that every RK4 stage sees the schedule at its own time
+(``t, t + dt/2, t + dt/2, t + dt``: rows ``3 (k - step0) + 0, 1, 1, 2``; the
+caller evaluates the first and last just inside the step, so a schedule that
+jumps at a step boundary is seen from the correct side) and RK4 keeps its
+fourth order on the open-loop maneuver.
+
 The cosines and sines of the Euler angles are evaluated with ``math`` at
 global steps that are multiples of :data:`EXACT_TRIG_EVERY` and carried in
 between (and into the RK4 stages) by the angle-addition formula with a
@@ -167,13 +176,14 @@ def _gaussian(seed, vehicle, step, channel):
 
 
 @_inline
-def _control(x, t, step, vid, nb, x_ref, K, u_ff, schedule, noise, has_noise, seed, yaw_frame,
+def _control(x, t, step, s_row, vid, nb, x_ref, K, u_ff, schedule, noise, has_noise, seed, yaw_frame,
              alloc, lo, hi, gain, mode, act, err, u_cmd, u_app, lim, w):
     """Commanded and applied thrust, limit flags and body wrench for the block.
 
     Per-vehicle arrays are views of the block (vehicle index last); `vid`
     holds the block's global vehicle indices (noise stream, and column of a
-    per-vehicle schedule).
+    per-vehicle schedule); `step` is the global step (noise stream), `s_row`
+    the row of the schedule table (clamped to its last row).
     Supply models (mode 1 voltage, 2 current), with act[:, j, b] =
     [k_nom, C_nom, V0_nom, V_max, k_true, C_true, V0_true, 0] and
     k = beta d / mu:
@@ -212,7 +222,7 @@ def _control(x, t, step, vid, nb, x_ref, K, u_ff, schedule, noise, has_noise, se
             err[1, b] = cy * vx + sy * vy
             err[3, b] = -sy * vx + cy * vy
     n_schedule = schedule.shape[0]
-    s_idx = step if step < n_schedule else n_schedule - 1
+    s_idx = s_row if s_row < n_schedule else n_schedule - 1
     per_vehicle_schedule = schedule.shape[2] > 1
     for j in range(m):
         for b in range(nb):
@@ -315,6 +325,10 @@ def _make_block_runner(fixed_nb):
             # or at every stage (hold == 1).  One copy of each phase in the compiled code.
             finished = False
             for stage in range(4):
+                if hold == 1:
+                    s_row = 3 * (k - step0) + (stage + 1) // 2      # stages 0, 1, 2, 3 -> +0, +1, +1, +2
+                else:
+                    s_row = k - step0
                 if stage == 0:
                     sx = x
                     st = t0
@@ -328,8 +342,8 @@ def _make_block_runner(fixed_nb):
                     sx = xt
                     st = tt
                 if stage == 0 or hold == 1:
-                    _control(sx, st, k, vid, nb, xr, k_b, uf, schedule, nz, has_noise, seed, yaw_frame, al, lo_b,
-                             hi_b, g_b, mode, ac, err, u_cmd, u_app, lim, w)
+                    _control(sx, st, k, s_row, vid, nb, xr, k_b, uf, schedule, nz, has_noise, seed, yaw_frame, al,
+                             lo_b, hi_b, g_b, mode, ac, err, u_cmd, u_app, lim, w)
                 if stage == 0:
                     if k % rec_every == 0:
                         r = k // rec_every
@@ -434,7 +448,11 @@ def simulate_kernel(state, x_ref, step0, n_steps, total_steps, dt, model, hold, 
 
     Layout: per-vehicle inputs have the vehicle index LAST (state (12, N),
     x_ref (12, N), params (11, N), alloc (6, M, N), lo/hi/gain/u_ff (M, N),
-    K (M, 12, N), noise (12, N), act (8, M, N), schedule (S, M, 1 or N));
+    K (M, 12, N), noise (12, N), act (8, M, N), schedule (S, M, 1 or N):
+    the open-loop thrust table of this chunk, S = n_steps + 1 rows (one per
+    step from `step0`) with hold = 0 and 3 n_steps + 1 (start, middle and
+    end of each step, then the final step) with hold = 1, or S = 0 for
+    feedback only);
     outputs have it first (out_x (N, R, 12), out_ucmd/out_uapp (N, R, M),
     sat_count (N, M), sat_any/steps_done/stop_code (N,)).  `state` is
     updated in place.  Records are written at global steps that are
@@ -455,26 +473,32 @@ def simulate_kernel(state, x_ref, step0, n_steps, total_steps, dt, model, hold, 
 
 
 @numba.njit(cache=True)
-def closed_loop_thrust(states, step, alloc, lo, hi, gain, K, u_ff, x_ref, schedule, noise, has_noise, seed,
-                       yaw_frame, mode, act, vid, out_cmd, out_app, out_limited):
+def closed_loop_thrust(states, step, s_row, alloc, lo, hi, gain, K, u_ff, x_ref, schedule, noise, has_noise,
+                       seed, yaw_frame, mode, act, vid, out_cmd, out_app, out_limited):
     """Commanded/applied thrust and limit flags of the closed-loop law at given states (12, n).
 
-    Same layout as :func:`simulate_kernel`; outputs (M, n).  `vid` are the
-    vehicles' global indices (noise stream, per-vehicle schedule column).
+    Same layout as :func:`simulate_kernel`; outputs (M, n).  `step` selects
+    the sensor noise, `s_row` the schedule row; `vid` are the vehicles'
+    global indices (noise stream, per-vehicle schedule column).
     """
     nb = states.shape[1]
     t = np.empty((6, nb))
     err = np.empty((12, nb))
     w = np.empty((6, nb))
     _trig(states, t, nb)
-    _control(states, t, step, vid, nb, x_ref, K, u_ff, schedule, noise, has_noise, seed, yaw_frame,
+    _control(states, t, step, s_row, vid, nb, x_ref, K, u_ff, schedule, noise, has_noise, seed, yaw_frame,
              alloc, lo, hi, gain, mode, act, err, out_cmd, out_app, out_limited, w)
 
 
 @numba.njit(cache=True)
-def closed_loop_rhs(states, step, model, params, alloc, lo, hi, gain, K, u_ff, x_ref, schedule, noise,
+def closed_loop_rhs(states, step, s_row, model, params, alloc, lo, hi, gain, K, u_ff, x_ref, schedule, noise,
                     has_noise, seed, yaw_frame, mode, act, vid, out):
-    """Closed-loop state derivative (12, n) with the control evaluated at the states (adaptive path)."""
+    """Closed-loop state derivative (12, n) with the control evaluated at the states (adaptive path).
+
+    `step` selects the sensor noise (piecewise constant over each dt), `s_row`
+    the row of `schedule` (the adaptive path passes the schedule at the
+    solver's time as a one-row table).
+    """
     nb = states.shape[1]
     m = u_ff.shape[0]
     t = np.empty((6, nb))
@@ -484,6 +508,6 @@ def closed_loop_rhs(states, step, model, params, alloc, lo, hi, gain, K, u_ff, x
     u_app = np.empty((m, nb))
     lim = np.zeros((m, nb), dtype=np.int64)
     _trig(states, t, nb)
-    _control(states, t, step, vid, nb, x_ref, K, u_ff, schedule, noise, has_noise, seed, yaw_frame,
+    _control(states, t, step, s_row, vid, nb, x_ref, K, u_ff, schedule, noise, has_noise, seed, yaw_frame,
              alloc, lo, hi, gain, mode, act, err, u_cmd, u_app, lim, w)
     _derivative(model, states, t, w, params, out, nb)

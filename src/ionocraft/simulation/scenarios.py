@@ -1,14 +1,25 @@
-"""Named simulation scenarios: initial state, hover reference, duration, controller.
+"""Named simulation scenarios: initial state, hover reference, duration, controller, settling rule.
 
 A :class:`Scenario` says where a vehicle starts and which hover equilibrium
 it is asked to hold (every level hover at any position and yaw is an
 equilibrium with the same hover thrust).  Scenarios are registered by name;
 :func:`register_scenario` adds one.  ``bracket-yaw`` is open loop: the
-roll/pitch cycling of :mod:`ionocraft.maneuvers` that turns a flat vehicle
-(alpha = 0) in yaw through a Lie bracket, in the ``rigid_body`` model.
+roll/pitch cycling of :mod:`ionocraft.maneuvers` that turns a vehicle in yaw
+through a Lie bracket (the only way for a flat vehicle, alpha = 0), in the
+``rigid_body`` model.
+
+Each scenario also says, as data, when its run counts as *settled* and its
+target as *reached* (:class:`SettlingBand`): a list of bands on state
+errors, each ``max(relative * |initial error|, floor)``, where the initial
+error is the step size (steps) or the initial offset (recoveries).  The
+target is reached when the run completed and every band holds at its last
+sample; the settling time is the first time after which every band holds
+until the end.
 
 >>> sorted(SCENARIOS)
 ['bracket-yaw', 'hover-recovery', 'position-step', 'yaw-step']
+>>> print(get_scenario("yaw-step").settling_text())
+yaw error within 2 % of the initial yaw error (floor 1 mrad)
 """
 
 from __future__ import annotations
@@ -21,7 +32,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..states import N_STATES, state_index
 
-__all__ = ["Scenario", "SCENARIOS", "register_scenario", "get_scenario"]
+__all__ = ["Scenario", "SettlingBand", "SCENARIOS", "register_scenario", "get_scenario", "DEFAULT_SETTLING"]
 
 
 def _state(**values):
@@ -29,6 +40,77 @@ def _state(**values):
     for name, v in values.items():
         x[state_index(name)] = v
     return x
+
+
+_ANGLES = ("pitch", "pitch_dot", "roll", "roll_dot", "yaw", "yaw_dot")
+
+
+def _floor_text(value, states):
+    angle = all(s in _ANGLES for s in states)
+    if angle:
+        return f"{value * 1e3:g} mrad" if value < 0.1 else f"{value:g} rad"
+    return f"{value * 1e3:g} mm" if value < 0.1 else f"{value:g} m"
+
+
+@dataclass(frozen=True)
+class SettlingBand:
+    """One condition of a scenario's settling rule: an error band on some states.
+
+    The band is ``max(relative * |e0|, floor)`` where ``e0`` is the error at
+    the start (initial state minus reference, yaw wrapped to (-pi, pi]):
+    the step size for a step, the offset for a recovery.
+
+    Attributes
+    ----------
+    states : tuple of str
+        State names (for example ``("x", "y", "z")``).
+    combine : {'each', 'norm'}
+        ``'each'``: every state within its own band (``e0`` per state);
+        ``'norm'``: the Euclidean norm of the errors of the states within
+        one band (``e0`` the norm of the initial errors).
+    relative : float
+        Fraction of the initial error (default 0.02).
+    floor : float
+        Smallest band (SI: m or rad), used when ``relative * |e0|`` is
+        smaller, for instance for states that start at their reference.
+    label : str
+        What the band is about, for messages (``"position"``, ``"yaw"``).
+    """
+
+    states: tuple
+    combine: str = "each"
+    relative: float = 0.02
+    floor: float = 1e-3
+    label: str = ""
+
+    def __post_init__(self):
+        for name in self.states:
+            state_index(name)
+        if self.combine not in ("each", "norm"):
+            raise ParameterError(f"SettlingBand combine must be 'each' or 'norm', got {self.combine!r}")
+        if not (self.relative >= 0 and self.floor >= 0 and self.relative + self.floor > 0):
+            raise ParameterError("SettlingBand needs relative >= 0 and floor >= 0, not both 0")
+
+    def text(self):
+        """The band in words (``"yaw error within 2 % of the initial yaw error (floor 1 mrad)"``)."""
+        label = self.label or ", ".join(self.states)
+        if self.combine == "norm":
+            what = f"{label} error (norm of {', '.join(self.states)})"
+        elif len(self.states) > 1:
+            what = f"{label} error (each of {', '.join(self.states)})"
+        else:
+            what = f"{label} error"
+        floor = _floor_text(self.floor, self.states)
+        if self.relative == 0:
+            return f"{what} within {floor}"
+        return f"{what} within {100 * self.relative:g} % of the initial {label} error (floor {floor})"
+
+
+#: Settling rule of a scenario that gives none: position and attitude each within 2 % of the initial offset.
+DEFAULT_SETTLING = (
+    SettlingBand(("x", "y", "z"), "each", 0.02, 1e-3, "position"),
+    SettlingBand(("pitch", "roll", "yaw"), "each", 0.02, 1e-3, "attitude"),
+)
 
 
 @dataclass(frozen=True)
@@ -60,6 +142,14 @@ class Scenario:
         Default step (s).
     dt_for : callable or None
         ``dt_for(vehicle) -> seconds``, a vehicle-dependent default step.
+    settling : tuple of SettlingBand
+        When the run is settled and its target reached (default
+        :data:`DEFAULT_SETTLING`).
+    breaks_for : callable or None
+        ``breaks_for(vehicle) -> times (s)`` where the open-loop schedule
+        jumps (the end of a maneuver): the adaptive method integrates up to
+        each and restarts there, and the default step puts them on step
+        boundaries.
     """
 
     name: str
@@ -74,6 +164,16 @@ class Scenario:
     duration_for: object = None
     dt: float = 1e-3
     dt_for: object = None
+    settling: tuple = DEFAULT_SETTLING
+    breaks_for: object = None
+
+    def breaks(self, vehicle):
+        """Times (s) where the open-loop schedule of a vehicle jumps (empty when none)."""
+        return [float(t) for t in self.breaks_for(vehicle)] if self.breaks_for is not None else []
+
+    def settling_text(self):
+        """The settling rule in words: the bands joined by "and"."""
+        return " and ".join(b.text() for b in self.settling)
 
     def default_duration(self, vehicle):
         """Default duration (s) for a vehicle."""
@@ -108,6 +208,8 @@ def register_scenario(scenario):
     """
     if not isinstance(scenario, Scenario):
         raise ParameterError("register_scenario expects a Scenario")
+    if not scenario.settling or not all(isinstance(b, SettlingBand) for b in scenario.settling):
+        raise ParameterError("a Scenario's settling must be a non-empty tuple of SettlingBand")
     SCENARIOS[scenario.name] = scenario
     return scenario
 
@@ -141,18 +243,31 @@ def _bracket_schedule(vehicle, times_s):
     return bracket_yaw_schedule(vehicle, times_s)
 
 
-def _bracket_duration(vehicle):
-    from ..maneuvers import plan_yaw_turn
+#: Steps per cycle of the default bracket-yaw step.
+BRACKET_STEPS_PER_CYCLE = 500
 
-    return plan_yaw_turn(vehicle).duration + 0.1
+
+def _bracket_plan(vehicle):
+    """The plan the bracket-yaw schedule flies (cached per vehicle)."""
+    from ..maneuvers import _planned
+
+    return _planned(vehicle, math.pi / 2, 4, 0.9)
 
 
 def _bracket_dt(vehicle):
-    """A step of at most 1/500 of a cycle: the open-loop schedule is held over each step."""
-    from ..maneuvers import plan_yaw_turn
+    """1/500 of a cycle: the cycles (and the end of the maneuver, where the torque jumps to 0) fall on steps."""
+    return _bracket_plan(vehicle).period / BRACKET_STEPS_PER_CYCLE
 
-    period = 1.0 / plan_yaw_turn(vehicle).frequency
-    return min(1e-3, 10.0 ** math.floor(math.log10(period / 500)))
+
+def _bracket_duration(vehicle):
+    """The maneuver and about 0.1 s of hover after it, a whole number of default steps."""
+    dt = _bracket_dt(vehicle)
+    return _bracket_plan(vehicle).n_cycles * BRACKET_STEPS_PER_CYCLE * dt + math.ceil(0.1 / dt - 1e-9) * dt
+
+
+def _bracket_breaks(vehicle):
+    """The end of the last cycle, where the torques jump back to hover."""
+    return [_bracket_plan(vehicle).duration]
 
 
 register_scenario(Scenario(
@@ -160,12 +275,14 @@ register_scenario(Scenario(
     description="recover level hover at the origin from a 5 cm, 0.1 rad, 0.2 rad yaw offset",
     duration=5.0,
     initial_state={"x": 0.05, "y": -0.05, "z": 0.05, "pitch": 0.1, "roll": -0.1, "yaw": 0.2},
+    settling=DEFAULT_SETTLING,
 ))
 register_scenario(Scenario(
     name="position-step",
     description="move from hover at the origin to hover at x = 0.1 m, z = 0.05 m",
     duration=5.0,
     reference={"x": 0.1, "z": 0.05},
+    settling=(SettlingBand(("x", "y", "z"), "norm", 0.02, 1e-3, "position"),),
 ))
 register_scenario(Scenario(
     name="yaw-step",
@@ -173,10 +290,12 @@ register_scenario(Scenario(
     duration=6.0,
     reference={"yaw": math.pi / 2},
     yaw_target=math.pi / 2,
+    settling=(SettlingBand(("yaw",), "each", 0.02, 1e-3, "yaw"),),
 ))
 register_scenario(Scenario(
     name="bracket-yaw",
-    description="open-loop roll/pitch cycling that turns a flat vehicle 90 degrees in yaw (rigid_body model)",
+    description="open-loop roll/pitch cycling that turns a vehicle 90 degrees in yaw and ends at level rest "
+                "(rigid_body model; the way a flat vehicle turns)",
     duration=0.5,
     reference={"yaw": math.pi / 2},
     controller="open-loop",
@@ -185,4 +304,7 @@ register_scenario(Scenario(
     model="rigid_body",
     duration_for=_bracket_duration,
     dt_for=_bracket_dt,
+    breaks_for=_bracket_breaks,
+    settling=(SettlingBand(("yaw",), "each", 0.02, 1e-3, "yaw"),
+              SettlingBand(("pitch", "roll"), "each", 0.0, 1e-3, "level attitude")),
 ))
