@@ -18,13 +18,43 @@ def hexacopter_path():
     return EXAMPLES / "hexacopter.toml"
 
 
-def run_cli(*args, timeout=300):
-    """Run the installed console entry point in a subprocess."""
+def run_cli_process(*args, timeout=300):
+    """Run the installed console entry point in a subprocess (what a user's shell does)."""
     env = dict(os.environ, PYTHONWARNINGS="ignore", MPLBACKEND="Agg")
     return subprocess.run([sys.executable, "-m", "ionocraft.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=timeout, env=env)
 
 
+def run_cli(*args, timeout=None):
+    """Run ``ionocraft ARGS`` through its entry point :func:`ionocraft.cli.main`, in this process.
+
+    Same exit status, stdout and stderr as the console script (warnings
+    ignored, as with ``PYTHONWARNINGS=ignore``), without paying the start-up
+    and imports of a new interpreter for each of the suite's hundred-odd
+    commands; an exception that escapes ``main`` fails the test with its
+    traceback.  :func:`run_cli_process` runs the real console script.
+    """
+    import contextlib
+    import io
+    import warnings
+
+    from ionocraft.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:          # argparse: usage errors (2), --help and --version (0)
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    return subprocess.CompletedProcess(["ionocraft", *map(str, args)], code, out.getvalue(), err.getvalue())
+
+
 @pytest.fixture
 def cli():
     return run_cli
+
+
+@pytest.fixture
+def cli_process():
+    return run_cli_process

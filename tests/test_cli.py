@@ -7,14 +7,7 @@ import json
 import pytest
 
 
-def test_paper_command(cli):
-    res = cli("paper")
-    assert res.returncode == 0, res.stderr
-    out = res.stdout
-    assert "rank drops iff C = 0" in out and "rank drops iff alpha = 0" in out
-    assert "g*m/(4*cos(alpha))" in out and "g*m/4" in out
-    assert "symbolic A_quadcopter - A_EHDAV == 0: True" in out
-    assert "yaw, yaw_dot" in out
+# `ionocraft paper` itself (the README's main job) is checked in tests/test_docs.py.
 
 
 def test_paper_json_rank_table(cli):
@@ -97,3 +90,28 @@ def test_help_imports_nothing_heavy():
             "if m in sys.modules]; print(','.join(heavy))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "", f"heavy modules imported at parser build: {out.stdout}"
+
+
+def test_the_console_script_itself(cli_process, tmp_path):
+    """Through a real process: help states the conventions, bad input is one line, a good run writes its file."""
+    res = cli_process("--help")
+    assert res.returncode == 0 and "conventions of every command" in res.stdout and "130  interrupted" in res.stdout
+    res = cli_process("analyze", "no-such-vehicle")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1 and "unknown vehicle" in res.stderr
+    res = cli_process("tilt", "paper-ehdav", "--range", "0:0.6:4", "--plot", tmp_path / "new" / "t.svg")
+    assert res.returncode == 0 and (tmp_path / "new" / "t.svg").read_text().lstrip().startswith("<?xml")
+
+
+@pytest.mark.parametrize("args, status", [
+    (["analyze", "paper-ehdav", "--set", "max_thrust=1e-4"], 2),      # needs the hover trim: cannot compute
+    (["lie", "paper-ehdav", "--set", "max_thrust=1e-4"], 2),
+    (["simulate", "paper-ehdav", "--set", "max_thrust=1e-4", "--scenario", "yaw-step"], 2),
+    (["size", "paper-ehdav", "--set", "max_thrust=1e-4"], 1),         # a check whose answer is no
+    (["authority", "paper-ehdav", "--set", "max_thrust=1e-4"], 1),
+    (["tilt", "paper-ehdav", "--set", "max_thrust=1e-4", "--range", "0:0.6:4"], 1),
+])
+def test_a_vehicle_that_cannot_hover_is_never_exit_0(cli, args, status):
+    res = cli(*args)
+    assert res.returncode == status, res.stderr
+    if status == 2:
+        assert res.stdout == "" and len(res.stderr.strip().splitlines()) == 1 and "cannot hover" in res.stderr

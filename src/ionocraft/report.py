@@ -863,6 +863,8 @@ def _section_simulation(ctx, sec):
             " (LQR on the controllable subsystem)" if sub else "")
         if rows:
             sec.add(_table(_SUMMARY_HEADER, rows))
+            sec.add(_p("Settling time, per scenario: " + "; ".join(
+                f"{name}: {get_scenario(name).settling_text()}" for name in _CLOSED_LOOP) + "."))
             sec.add(*figs)
 
     sec.add(_Html("<h3>bracket-yaw (open loop, rigid_body model)</h3>"))
@@ -896,18 +898,18 @@ def _section_simulation(ctx, sec):
         from .maneuvers import plan_yaw_turn
 
         plan = plan_yaw_turn(target)
-        # The open-loop schedule is held over each step: at ~10 Hz cycling a 1 ms hold distorts the loop
-        # enough to leave the vehicle tilted by tens of degrees at the end; resolve a cycle in >= 500 steps.
-        dt = min(1e-3, 10.0 ** math.floor(math.log10(plan.period / 500.0)))
-        result = simulate(target, scenario="bracket-yaw", model="rigid_body", dt=dt, progress=False)
+        # The scenario's own step (1/500 of a cycle, so every cycle ends on a step) and hold (the open-loop
+        # schedule evaluated at the RK4 stage times): fourth-order accurate, the vehicle ends at rest.
+        result = simulate(target, scenario="bracket-yaw", model="rigid_body", progress=False)
+        dt = result.dt
         s = result.summary(0)
         yaw0 = result.states[0, 0, STATE_NAMES.index("yaw")]
         turned = s["final_state"]["yaw"] - yaw0
         sec.add(_kv([("plan", f"{plan.n_cycles} cycles of amplitude {_fmt(plan.amplitude, 4)} rad at "
                               f"{_fmt(plan.frequency, 4)} Hz ({_fmt(plan.duration, 4)} s), "
                               + ("saturating" if plan.saturated else "within the thrust limits")),
-                     ("integration", f"RK4, dt = {_fmt(dt)} s (at least 500 steps per cycle: the open-loop "
-                                     "thrust schedule is held over each step)"),
+                     ("integration", f"RK4, dt = {_fmt(dt)} s (1/500 of a cycle; the open-loop thrust schedule "
+                                     "is evaluated at every RK4 stage, not held over the step)"),
                      ("yaw turned", f"{_deg(turned)} (target 90 deg)"),
                      ("yaw torque the allocation cannot give", f"{_fmt(plan.yaw_torque_residual, 3)} N m "
                                                                "(nonzero when roll and pitch inertia differ)")]),

@@ -227,11 +227,16 @@ def evaluate_chunk(payload, ids):
     return {"design_id": ids, "values": values, "columns": columns, "status": status}
 
 
-def _init_worker(payload, threads=1):
+def _init_worker(payload, threads=1, environ=None):
     global _POOL_PAYLOAD
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)    # Ctrl-C is the parent's to handle
+    if environ is not None:
+        # The forkserver was started once, with the environment of that moment: give the worker
+        # the parent's environment of now, as a forked worker would have.
+        os.environ.clear()
+        os.environ.update(environ)
     # The pool already uses the cores: each worker's compiled (numba) loops get
     # their share of threads instead of oversubscribing the machine.
     os.environ["NUMBA_NUM_THREADS"] = str(threads)
@@ -1056,7 +1061,7 @@ def _run_pool(payload, chunks, handle, nproc, retries=2):
         queue = list(pending)
         threads = max(1, (os.cpu_count() or 1) // nproc)
         pool = ProcessPoolExecutor(max_workers=nproc, mp_context=_pool_context(), initializer=_init_worker,
-                                   initargs=(payload, threads))
+                                   initargs=(payload, threads, dict(os.environ)))
         futures = {}
         broken = False
         try:

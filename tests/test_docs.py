@@ -1,0 +1,336 @@
+"""Every command of README.md and docs/*.md runs as written, in a fresh folder, and gives the numbers quoted.
+
+Commands are collected from fenced ``bash`` blocks (continuation lines
+joined, trailing comments dropped), from ``$ command`` lines of plain
+blocks (the output lines shown after them must appear in the real output),
+and from inline code that is a complete command (``ionocraft ...`` with
+arguments and no placeholder, ``python -c ...``).  Each runs through the
+real entry point (``ionocraft.cli.main``, or the Python of ``python -c``)
+with the working directory a new empty folder that holds only the
+repository's ``examples/`` (as a fresh clone does): outputs such as
+``out/report-ehdav`` must be created by the command itself.
+
+:data:`EXPECT` gives, for every documented command, the exit status the
+conventions of ``ionocraft --help`` prescribe and a check of what the docs
+say it prints; a documented command without an entry, or an entry for a
+command the docs no longer show, fails the suite.  The quick start (install
+and test commands) is checked by ``tests/test_readme.py`` and ``.ci/run``;
+the benchmarks are timed separately (``python benchmarks/...``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import pathlib
+import re
+import shlex
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+#: Documented commands that are not run here, with the reason.
+NOT_RUN = {
+    'python3 -m venv .venv && . .venv/bin/activate && pip install -e ".[test]" && ionocraft paper':
+        "the install of the quick start: .ci/run runs it on a clean checkout (test_readme checks the block)",
+    "python -m pytest -q": "the test command itself (.ci/run)",
+    "python benchmarks/bench_simulate.py": "a benchmark (minutes of timing), run by hand: see docs",
+    "python benchmarks/bench_sweep.py": "a benchmark (minutes of timing), run by hand: see docs",
+}
+
+_PLACEHOLDER = re.compile(r"\.\.\.|\[|\b[A-Z][A-Z0-9_]{2,}\b")
+
+
+def _strip_comment(command):
+    """The command without a trailing ``# comment`` (a ``#`` outside quotes, after a space)."""
+    quote = None
+    for i, ch in enumerate(command):
+        if quote:
+            if ch == quote:
+                quote = None
+        elif ch in "'\"":
+            quote = ch
+        elif ch == "#" and (i == 0 or command[i - 1].isspace()):
+            return command[:i].rstrip()
+    return command.rstrip()
+
+
+def documented_commands():
+    """(file, line, command, shown output lines or None) for every documented command, in order."""
+    found = []
+    for path in DOCS:
+        text = path.read_text()
+        for m in re.finditer(r"```([a-z]*)\n(.*?)```", text, re.S):
+            lang, body = m.group(1), m.group(2)
+            first = text[:m.start()].count("\n") + 2
+            lines = body.splitlines()
+            if lang in ("bash", "sh"):
+                cmd, start = "", None
+                for k, raw in enumerate(lines):
+                    start = first + k if start is None else start
+                    if raw.rstrip().endswith("\\"):
+                        cmd += raw.rstrip()[:-1].rstrip() + " "
+                        continue
+                    cmd = _strip_comment(cmd + raw.strip())
+                    if cmd:
+                        found.append((path.name, start, " ".join(cmd.split()), None))
+                    cmd, start = "", None
+            elif lang == "":
+                for k, raw in enumerate(lines):
+                    if raw.startswith("$ "):
+                        shown = []
+                        for later in lines[k + 1:]:
+                            if later.startswith("$ "):
+                                break
+                            shown.append(later)
+                        found.append((path.name, first + k, raw[2:].strip(), shown))
+        prose = re.sub(r"```.*?```", lambda m: "\n" * m.group(0).count("\n"), text, flags=re.S)
+        for m in re.finditer(r"`((?:ionocraft [a-z-]+|python -c)(?: [^`]+)?)`", prose):
+            cmd = " ".join(m.group(1).split())
+            in_table = prose[:m.start()].endswith("| ") and prose[m.end():].startswith(" |")   # a cell of its own
+            if cmd.startswith("ionocraft") and (_PLACEHOLDER.search(cmd) or (len(cmd.split()) < 3 and not in_table)):
+                continue        # a usage line or a mention of a command in prose, not a command to type
+            found.append((path.name, prose[:m.start()].count("\n") + 1, cmd, None))
+        for m in re.finditer(r"`(python benchmarks/[^`]+)`", prose):
+            found.append((path.name, prose[:m.start()].count("\n") + 1, m.group(1).strip(), None))
+    return found
+
+
+class Run:
+    """What a command did: exit status, stdout, stderr, and the folder it ran in."""
+
+    def __init__(self, code, out, err, folder):
+        self.code, self.out, self.err, self.folder = code, out, err, folder
+
+    def json(self):
+        return json.loads(self.out)
+
+    def file(self, name):
+        return self.folder / name
+
+
+def _run(command, folder):
+    """Run a documented command in `folder` through the real entry points, in this process."""
+    words = shlex.split(command)
+    out, err = io.StringIO(), io.StringIO()
+    old = os.getcwd()
+    os.chdir(folder)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            if words[0] == "ionocraft":
+                from ionocraft.cli import main
+
+                try:
+                    code = main(words[1:])
+                except SystemExit as exc:        # argparse errors
+                    code = exc.code
+            elif words[:2] == ["python", "-c"]:
+                code = 0
+                exec(compile(words[2], "<docs python -c>", "exec"), {"__name__": "__main__"})
+            else:
+                raise AssertionError(f"do not know how to run {command!r}")
+    finally:
+        os.chdir(old)
+    return Run(code, out.getvalue(), err.getvalue(), folder)
+
+
+def _fresh(tmp_path):
+    folder = tmp_path / "clone"
+    folder.mkdir()
+    (folder / "examples").symlink_to(ROOT / "examples")
+    return folder
+
+
+def _rank(n):
+    return lambda r: r.json()["controllability_rank"] == n
+
+
+def _png(run, name):
+    return run.file(name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _sweep(run, name, n_designs, columns):
+    from ionocraft.sweep import read_results
+    from ionocraft.sweep.engine import read_provenance
+
+    data = read_results(run.file(name))
+    prov = read_provenance(run.file(name))
+    return (len(data["design_id"]) == n_designs and set(columns) <= set(data)
+            and prov["kind"] == "sweep" and np.any(data["status"] == "ok"))
+
+
+def _lie_json(rank, by_depth, missing):
+    def check(run):
+        d = run.json()
+        return (d["accessibility_rank"] == rank and d["missing_states"] == missing
+                and (by_depth is None or d["rank_by_depth"] == by_depth))
+    return check
+
+
+def _report(run, folder, statuses=None):
+    page = run.file(folder) / "report.html"
+    text = page.read_text()
+    ok = 'name="ionocraft-provenance"' in text and "data-figures-expected" in text
+    if statuses is not None:
+        found = dict(re.findall(r'data-section="([a-z]+)" data-status="([a-z]+)"', text))
+        ok = ok and all(found.get(k) == v for k, v in statuses.items())
+    return ok
+
+
+def _monte_carlo(run):
+    """The README's Monte Carlo: 1000 vehicles, each one's sampled plant and metrics in the NPZ."""
+    with np.load(run.file("mc.npz"), allow_pickle=False) as npz:
+        names = set(npz.files)
+        mass = npz["plant_mass"]
+        prov = json.loads(str(npz["provenance"]))
+    summary = run.out
+    return (mass.shape == (1000,) and 0.7 < mass.std() / mass.mean() / 0.05 < 1.3
+            and {"states", "thrust_applied", "plant_thrust_gain", "plant_inertia"} <= names
+            and prov["settings"]["n_vehicles"] == 1000 and "Monte Carlo: 1000 of 1000 completed" in summary)
+
+
+_ALL_OK = {s: "ok" for s in ("vehicle", "analysis", "sizing", "authority", "tilt", "accessibility", "simulation")}
+
+#: Documented command -> (exit status, check of what the docs say about its output).
+EXPECT = {
+    # README: the table of questions and the analysis block
+    "ionocraft paper": (0, lambda r: all(t in r.out for t in (
+        "rank drops iff C = 0", "rank drops iff alpha = 0", "g*m/(4*cos(alpha))", "g*m/4",
+        "symbolic A_quadcopter - A_EHDAV == 0: True", "yaw, yaw_dot"))),
+    "ionocraft analyze paper-ehdav": (0, lambda r: "Kalman rank 12 of 12 (controllable)" in r.out
+                                      and "rank drops iff alpha = 0" in r.out),
+    "ionocraft analyze paper-ehdav --set alpha=0 --json": (0, lambda r: _rank(10)(r)
+                                                            and r.json()["uncontrollable_states"] == ["yaw", "yaw_dot"]
+                                                            and np.allclose(r.json()["hover_thrust"], 1.643175e-4,
+                                                                            rtol=1e-6)),
+    "ionocraft analyze paper-quadcopter --set C=0": (0, lambda r: "Kalman rank 10 of 12" in r.out
+                                                     and "uncontrollable states: yaw, yaw_dot" in r.out
+                                                     and "rank drops iff C = 0" in r.out),
+    "ionocraft analyze examples/hexacopter.toml --model rigid_body": (0, lambda r: "Kalman rank 12 of 12" in r.out),
+    "ionocraft size berkeley-2018": (0, lambda r: "thrust-to-weight (sum of max thrust / weight): 4.564" in r.out
+                                     and "hover power 771.3 mW" in r.out),
+    "ionocraft authority examples/hexacopter-du2015.toml --failures 1":
+        (0, lambda r: "0 of 6 failure cases stay positively controllable" in r.out),
+    "ionocraft tilt paper-ehdav --plot tilt.png --json":
+        (0, lambda r: abs(r.json()["best_alpha"] - 0.8536) < 5e-4 and r.file("tilt.png").exists()),
+    "ionocraft lie paper-ehdav --set alpha=0 --model rigid_body":
+        (0, lambda r: "rank 11 of 12 (NOT accessible)" in r.out and "[[f, g1], [f, g2]]" in r.out),
+    "ionocraft sweep paper-ehdav --grid alpha=-0.5:0.5:41 --grid max_thrust=0.1e-3:0.6e-3:26 --out tilt.parquet "
+    "--plot tilt.png": (0, lambda r: _sweep(r, "tilt.parquet", 41 * 26, ["hover_feasible", "controllability_rank",
+                                                                        "hover_power_factor"])
+                        and r.file("tilt.png").exists()),
+    "ionocraft report paper-ehdav --out report/": (0, lambda r: _report(r, "report", _ALL_OK)),
+    "ionocraft presets": (0, lambda r: all(n in r.out for n in ("paper-ehdav", "paper-quadcopter", "berkeley-2018",
+                                                                "uw-2020"))),
+    # README: simulation
+    "ionocraft simulate paper-ehdav --scenario yaw-step --set alpha=0.3 --json":
+        (0, lambda r: r.json()["stop_reason"] == "completed" and r.json()["target_reached"]
+         and abs(r.json()["final_state"]["yaw"] - np.pi / 2) < 1e-6 and abs(r.json()["settling_time"] - 0.059) < 2e-3),
+    "ionocraft simulate paper-ehdav --scenario yaw-step --set alpha=0 --controllable-subsystem --json":
+        (0, lambda r: r.json()["target_reached"] is False and abs(r.json()["final_state"]["yaw"]) < 1e-9
+         and "yaw target not reached" in r.err),
+    "ionocraft simulate paper-quadcopter --scenario position-step --plot step.png --path-plot path.png":
+        (0, lambda r: _png(r, "step.png") and _png(r, "path.png") and "target reached: yes" in r.out),
+    "ionocraft simulate paper-ehdav --scenario hover-recovery --n 1000 --thrust-gain-std 0.05 --mass-std 0.05 "
+    "--inertia-std 0.1 --sensor-noise all=1e-4 --damping x=1e-5 --npz mc.npz": (0, lambda r: _monte_carlo(r)),
+    "ionocraft simulate berkeley-2018 --set alpha=0.3 --scenario yaw-step --actuation voltage":
+        (0, lambda r: "stop reason: completed" in r.out and "target reached: yes" in r.out),
+    "ionocraft simulate paper-ehdav --set alpha=0 --scenario bracket-yaw --model rigid_body":
+        (0, lambda r: "target reached: yes" in r.out and "yaw +1.571" in r.out),
+    "ionocraft simulate paper-ehdav --scenario yaw-step --plot yaw.png --animate yaw.gif":
+        (0, lambda r: _png(r, "yaw.png") and r.file("yaw.gif").read_bytes()[:6] == b"GIF89a"),
+    # docs/nonlinear.md
+    "ionocraft simulate paper-ehdav --set alpha=0 --scenario bracket-yaw --model rigid_body --json":
+        (0, lambda r: abs(r.json()["final_state"]["yaw"] - np.pi / 2) < 1e-6
+         and max(abs(r.json()["final_state"][k]) for k in ("pitch", "roll")) < 1e-7
+         and abs(r.json()["settling_time"] - 0.3956) < 1e-3),
+    "python -c \"from ionocraft.maneuvers import write_example_figures as w; w('out')\"":
+        (0, lambda r: all(r.file("out/" + f).exists() for f in (
+            "paper-ehdav_bracket_yaw_sweep.png", "paper-ehdav_bracket_yaw_vs_lqr.png", "paper-ehdav_bracket_yaw.json"))),
+    # docs/report.md
+    "ionocraft report paper-ehdav --out out/report-ehdav": (0, lambda r: _report(r, "out/report-ehdav", _ALL_OK)),
+    "ionocraft report paper-ehdav --set alpha=0 --out out/flat":
+        (0, lambda r: _report(r, "out/flat") and "controllable subsystem" in (r.file("out/flat") / "report.html")
+         .read_text()),
+    "ionocraft report paper-ehdav --set max_thrust=1e-4 --out out/weak":
+        (1, lambda r: _report(r, "out/weak", {"vehicle": "ok", "sizing": "ok"}) and "cannot hover" in r.err),
+    "ionocraft report berkeley-2018 --model rigid_body --out out/berk --json":
+        (0, lambda r: r.json()["model"] == "rigid_body" and _report(r, "out/berk")),
+    "ionocraft report examples/hexacopter.toml --out out/hex --no-symbolic --no-progress":
+        (0, lambda r: _report(r, "out/hex") and r.err == ""),
+    # docs/authority.md
+    "ionocraft authority paper-ehdav": (0, lambda r: "ACAI = 1.72902e-06" in r.out
+                                        and "POSITIVELY CONTROLLABLE" in r.out),
+    "ionocraft authority paper-ehdav --set alpha=0 --json":
+        (1, lambda r: r.json()["acai"] == 0 and r.json()["positively_controllable"] is False),
+    "ionocraft authority examples/hexacopter-du2015.toml --set s2=1 --set s3=-1 --failures 2":
+        (0, lambda r: "positively controllable" in r.out),
+    "ionocraft authority paper-quadcopter --efficiency 2=0.5": (1, lambda r: "hover INFEASIBLE" in r.out),
+    "ionocraft tilt paper-ehdav --plot tilt.png": (0, lambda r: "best alpha (max ACAI, SI) = 0.85361 rad" in r.out
+                                                   and r.file("tilt.png").exists()),
+    "ionocraft tilt paper-ehdav --set max_thrust=0.3e-3 --range 0:80*deg:161 --json":
+        (0, lambda r: abs(r.json()["best_alpha"] - 0.4593) < 5e-4 and abs(r.json()["best_acai"] - 1.47e-6) < 1e-8),
+    # docs/nonlinear.md
+    "ionocraft lie paper-ehdav --set alpha=0": (0, lambda r: "rank 10 of 12 (NOT accessible)" in r.out),
+    "ionocraft lie paper-ehdav --set alpha=0 --set J1=8e-10 --model rigid_body":
+        (0, lambda r: "rank 12 of 12" in r.out),
+    "ionocraft lie paper-ehdav --depth 3": (0, lambda r: "rank 12 of 12" in r.out),
+    "ionocraft lie paper-ehdav --model rigid_body --depth 5 --json": (0, _lie_json(12, None, [])),
+    "ionocraft lie paper-ehdav --set alpha=0 --model rigid_body --state roll=10*deg --state yaw_dot=1":
+        (0, lambda r: "at state roll=0.1745, yaw_dot=1" in r.out),
+    "ionocraft lie paper-ehdav --set alpha=0 --json":
+        (0, lambda r: _lie_json(10, {"0": 3, "1": 6, "2": 8, "3": 10, "4": 10}, ["yaw", "yaw_dot"])(r)
+         and r.json()["n_brackets"] == 829 and r.json()["n_pruned"] == 760
+         and abs(r.json()["rank_margin"]["smallest_accepted"] - 0.0016716) < 1e-6),
+    "ionocraft lie paper-ehdav --depth 3 --json": (0, _lie_json(12, {"0": 4, "1": 8, "2": 10, "3": 12}, [])),
+    # docs/sweeps.md
+    'ionocraft sweep paper-ehdav --grid alpha=0.05:0.6:12 --sample "mass=normal(67e-6, 3e-6)" '
+    '--sample "J3=uniform(0.9e-9, 1.3e-9)" --samples 200 --metrics acai,hover_power_factor --out mc.csv '
+    '--plot mc.png': (0, lambda r: r.file("mc.png").exists() and len(
+        __import__("ionocraft.sweep", fromlist=["read_results"]).read_results(r.file("mc.csv"))["design_id"]) == 2400),
+    "ionocraft sweep berkeley-2018 --grid alpha=0:0.4:9 --metrics hover_power,controllability_rank --out p.csv":
+        (0, lambda r: _sweep(r, "p.csv", 9, ["hover_power", "hover_current", "controllability_rank"])),
+    "ionocraft sweep paper-ehdav --grid alpha=-0.5:0.5:41 --grid max_thrust=0.1e-3:0.6e-3:26 --out tilt.parquet "
+    "--resume": (0, lambda r: _sweep(r, "tilt.parquet", 41 * 26, ["hover_feasible"])),
+    "ionocraft sweep paper-ehdav --list-metrics": (0, lambda r: "closed_loop" in r.out and "acai" in r.out),
+    # docs/thrusters.md (the shown output lines are compared too)
+    "ionocraft size uw-2020": (0, lambda r: "3.03" in r.out),
+    "ionocraft fit-iv examples/iv_example.csv --gap 500e-6":
+        (0, lambda r: "fit quality: good" in r.out and "C  = 5.1846e-10 +- 2.36e-12 A/V^2" in r.out
+         and "V0 = 1640.24 +- 1.22 V" in r.out and "beta = k mu / d = 0.60189 +- 0.0018" in r.out),
+    "ionocraft fit-iv examples/iv_example.csv --gap 500e-6 --plot iv.png":
+        (0, lambda r: _png(r, "iv.png") and "fit quality: good" in r.out),
+}
+
+COMMANDS = [c for c in documented_commands() if c[2] not in NOT_RUN]
+
+
+def test_every_documented_command_has_an_expectation_and_no_stale_ones():
+    shown = {c[2] for c in documented_commands()}
+    missing = sorted(c for c in shown if c not in EXPECT and c not in NOT_RUN)
+    stale = sorted(c for c in EXPECT if c not in shown)
+    assert not missing, f"documented commands without an expectation in tests/test_docs.py: {missing}"
+    assert not stale, f"expectations for commands the docs no longer show: {stale}"
+
+
+@pytest.mark.parametrize("where, line, command, shown", COMMANDS,
+                         ids=[f"{c[0]}:{c[1]}" for c in COMMANDS])
+def test_documented_command(tmp_path, where, line, command, shown):
+    if command not in EXPECT:
+        pytest.fail(f"{where}:{line}: no expectation for {command!r}")
+    status, check = EXPECT[command]
+    run = _run(command, _fresh(tmp_path))
+    assert run.code == status, f"{where}:{line}: {command}\nexit {run.code}, expected {status}\n{run.err[-2000:]}"
+    assert "Traceback" not in run.err, run.err
+    if check is not None:
+        assert check(run), f"{where}:{line}: {command}: the output does not say what the docs say\n{run.out[-3000:]}"
+    if shown:
+        for expected in shown:
+            if expected.strip() and expected.strip() != "...":
+                assert expected.rstrip() in run.out, f"{where}:{line}: shown line not printed: {expected!r}"
