@@ -183,14 +183,23 @@ def _report(run, folder, statuses=None):
     return ok
 
 
+_MASS_COLUMN = "mass_kg"
+
+
 def _monte_carlo(run):
     """The README's Monte Carlo: 1000 vehicles, each one's sampled plant and metrics in the NPZ."""
     with np.load(run.file("mc.npz"), allow_pickle=False) as npz:
         names = set(npz.files)
         mass = npz["plant_mass"]
         prov = json.loads(str(npz["provenance"]))
+        records = npz["states"].shape
+    import csv
+
+    with open(run.file("mc.csv"), newline="") as fh:
+        table = list(csv.DictReader(line for line in fh if not line.startswith("#")))
     summary = run.out
-    return (mass.shape == (1000,) and 0.7 < mass.std() / mass.mean() / 0.05 < 1.3
+    return (mass.shape == (1000,) and 0.7 < mass.std() / mass.mean() / 0.05 < 1.3 and records == (1000, 501, 12)
+            and len(table) == 1000 and np.allclose([float(row[_MASS_COLUMN]) for row in table], mass)
             and {"states", "thrust_applied", "plant_thrust_gain", "plant_inertia"} <= names
             and prov["settings"]["n_vehicles"] == 1000 and "Monte Carlo: 1000 of 1000 completed" in summary)
 
@@ -238,7 +247,8 @@ EXPECT = {
     "ionocraft simulate paper-quadcopter --scenario position-step --plot step.png --path-plot path.png":
         (0, lambda r: _png(r, "step.png") and _png(r, "path.png") and "target reached: yes" in r.out),
     "ionocraft simulate paper-ehdav --scenario hover-recovery --n 1000 --thrust-gain-std 0.05 --mass-std 0.05 "
-    "--inertia-std 0.1 --sensor-noise all=1e-4 --damping x=1e-5 --npz mc.npz": (0, lambda r: _monte_carlo(r)),
+    "--inertia-std 0.1 --sensor-noise all=1e-4 --damping x=1e-5 --record-every 10 --npz mc.npz --summary-csv mc.csv":
+        (0, lambda r: _monte_carlo(r)),
     "ionocraft simulate berkeley-2018 --set alpha=0.3 --scenario yaw-step --actuation voltage":
         (0, lambda r: "stop reason: completed" in r.out and "target reached: yes" in r.out),
     "ionocraft simulate paper-ehdav --set alpha=0 --scenario bracket-yaw --model rigid_body":

@@ -1172,7 +1172,7 @@ def write_example_figures(folder, vehicle="paper-ehdav", angled_alpha=0.3, progr
     progress : bool or callable, optional
         True / False: show / hide the progress display on stderr
         (:func:`ionocraft.progress.progress_bar`; default: shown, the work
-        takes 1-2 minutes); a callable ``progress(text)`` also receives a
+        takes about 25 s); a callable ``progress(text)`` also receives a
         message per phase.
 
     Returns
