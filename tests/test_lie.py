@@ -468,3 +468,19 @@ def test_cli_lie_bad_input(cli, args, pattern):
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and pattern in lines[0] and "Traceback" not in res.stderr
+
+
+def test_bracket_count_is_estimated_before_any_work():
+    from ionocraft.errors import WorkTooLargeError
+    from ionocraft.lie import lyndon_brackets, lyndon_count
+
+    for q, n in [(2, 1), (3, 6), (5, 5), (7, 6)]:
+        assert lyndon_count(q, n) == len(lyndon_brackets(q, n))
+    many = {"name": "many", "mass": 1.0, "inertia": [0.1, 0.1, 0.2],
+            "thruster": [{"position": [0.5 * np.cos(a), 0.5 * np.sin(a), 0.0], "direction": [0, 0, 1],
+                          "reaction_torque": 0.01 * (-1) ** k, "max_thrust": 10.0}
+                         for k, a in enumerate(np.linspace(0, 2 * np.pi, 16, endpoint=False))]}
+    from ionocraft.vehicle import vehicle_from_spec
+
+    with pytest.raises(WorkTooLargeError, match=r"Lie brackets of 17 fields up to depth 5 is estimated to take"):
+        accessibility(vehicle_from_spec(many), depth=5)

@@ -91,6 +91,7 @@ __all__ = [
     "taylor_fields",
     "lie_bracket",
     "lyndon_brackets",
+    "lyndon_count",
     "bracket_text",
     "AccessibilityResult",
     "accessibility",
@@ -901,8 +902,37 @@ def _unit(v):
     return v / n if n > 0 else v
 
 
+#: Rough cost of one bracket (s) on a 2-core machine (hexacopter, depth 5: 23632 brackets in about 12 s).
+_SECONDS_PER_BRACKET = 1e-3
+
+
+def lyndon_count(n_letters, max_length):
+    """Number of Lyndon words on `n_letters` letters of length 1 .. `max_length` (Witt's formula).
+
+    The number of brackets :func:`lyndon_brackets` generates, counted
+    without generating them: ``sum_n (1/n) sum_{d | n} mu(d) q^(n/d)``.
+
+    >>> lyndon_count(5, 4), lyndon_count(5, 5)      # 4 thrusters: depth 3, depth 4
+    (205, 829)
+    """
+    def mobius(n):
+        result, p, m = 1, 2, n
+        while p * p <= m:
+            if m % p == 0:
+                m //= p
+                if m % p == 0:
+                    return 0
+                result = -result
+            p += 1
+        return -result if m > 1 else result
+
+    q = int(n_letters)
+    return sum(sum(mobius(d) * q ** (n // d) for d in range(1, n + 1) if n % d == 0) // n
+               for n in range(1, int(max_length) + 1))
+
+
 def accessibility(vehicle, model="paper", depth=DEFAULT_DEPTH, state=None, thrust=None, rtol=None, strong=False,
-                  conserved=True, progress=None):
+                  conserved=True, progress=None, allow_long=False):
     """Lie-algebra rank condition: the accessibility distribution at a state.
 
     Parameters
@@ -930,6 +960,9 @@ def accessibility(vehicle, model="paper", depth=DEFAULT_DEPTH, state=None, thrus
     progress : callable, optional
         Called as ``progress(done, total)`` every 1000 brackets (long runs:
         many thrusters at depth 4 or 5).
+    allow_long : bool, optional
+        Run a bracket count estimated (:func:`lyndon_count`, about 1 ms a
+        bracket) to take longer than :data:`ionocraft.progress.LONG_SECONDS`.
 
     Returns
     -------
@@ -953,6 +986,11 @@ def accessibility(vehicle, model="paper", depth=DEFAULT_DEPTH, state=None, thrus
     rtol = DEFAULT_RTOL if rtol is None else float(rtol)
     if not 0 < rtol < 1:
         raise ParameterError(f"rtol must be between 0 and 1, got {rtol!r}")
+    from .progress import check_work
+
+    n_brackets = lyndon_count(vehicle.n_thrusters + 1, length)
+    check_work(f"{n_brackets:,} Lie brackets of {vehicle.n_thrusters + 1} fields up to depth {depth}",
+               seconds=_SECONDS_PER_BRACKET * n_brackets, allow_long=allow_long, hint="use a smaller --depth")
     x0 = hover_state() if state is None else np.asarray(state, dtype=float)
     start = time.perf_counter()
     form = control_affine_form(vehicle, model, thrust)

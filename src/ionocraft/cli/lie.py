@@ -7,7 +7,7 @@ HELP = "nonlinear accessibility: Lie-bracket rank, directions never reached, con
 ORDER = 60
 
 from .common import (add_json_argument, add_model_argument, add_progress_arguments, add_vehicle_arguments,
-                     load_from_args, print_json)
+                     add_yes_argument, load_from_args, print_json)
 
 _MAX_DEPTH = 5          # = ionocraft.lie.MAX_DEPTH (not imported here: keep the parser cheap)
 _DEFAULT_DEPTH = 4      # = ionocraft.lie.DEFAULT_DEPTH
@@ -29,6 +29,7 @@ def add_arguments(parser):
     parser.add_argument("--strong", action="store_true",
                         help="strong accessibility: leave the drift f itself out of the distribution")
     add_progress_arguments(parser)
+    add_yes_argument(parser)
 
 
 def _state_from_args(items):
@@ -88,7 +89,7 @@ def run(args):
     progress = _Progress(args.progress)
     try:
         result = accessibility(vehicle, model=args.model, depth=args.depth, state=state, rtol=args.rtol,
-                               strong=args.strong, progress=progress)
+                               strong=args.strong, progress=progress, allow_long=args.yes)
     finally:
         progress.close()
     if args.json:
