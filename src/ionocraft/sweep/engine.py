@@ -788,7 +788,7 @@ def sweep_provenance(vehicle, spec, metrics, model, call=None):
     every = column_units(vehicle, metrics)
     columns = set(spec.parameter_names) | {c for m in metrics for c in m.column_names}
     units = {name: unit for name, unit in every.items() if name in columns}
-    spec_dict = spec.to_dict()
+    spec_dict = spec.identity()
     return provenance("sweep", vehicle=vehicle, model=model, seed=spec.seed, call=call,
                       settings={"spec": spec_dict, "metrics": [m.name for m in metrics], "units": units})
 

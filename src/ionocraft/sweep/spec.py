@@ -45,6 +45,10 @@ _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _CALL = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_]*)\s*\((.*)\)\s*$", re.S)
 
 
+#: Memory (bytes) one grid value takes while a spec is built and held (a Python float in a tuple).
+_BYTES_PER_GRID_VALUE = 48
+
+
 class SpecError(ParameterError):
     """A grid or sample specification is malformed."""
 
@@ -191,6 +195,10 @@ def parse_grid(text):
                             f"write {name}=VALUE for a single value")
         if count > 1 and start == stop:
             raise SpecError(f"{where}: START = STOP with COUNT = {count} gives {count} identical designs")
+        from ..progress import check_work
+
+        check_work(f"a grid axis of {count:,} values", nbytes=_BYTES_PER_GRID_VALUE * count,
+                   hint="use fewer values, or --sample for a random cover of a range")
         values = np.linspace(start, stop, count)
         return GridAxis(name=name, values=tuple(float(v) for v in values))
     items = [p for p in _split_arguments(rest)]
@@ -385,6 +393,31 @@ class SweepSpec:
         tail = f" x {self.n_samples} draws (seed {self.seed})" if self.samples else ""
         return (f"{self.n_designs} designs: " + "; ".join(parts) + tail) if parts \
             else "1 design (no --grid or --sample)"
+
+    def identity(self):
+        """A compact JSON-ready description that identifies the designs (for provenance records).
+
+        Like :meth:`to_dict`, but a grid axis of more than 64 values is
+        given by its count, first and last value and the SHA-256 of its
+        values (so a record stays small for a grid of millions of values).
+
+        >>> SweepSpec.from_strings(grids=["alpha=0:1:100"]).identity()["grids"][0]["count"]
+        100
+        """
+        import hashlib
+
+        grids = []
+        for g in self.grids:
+            values = np.asarray(g.values, dtype=float)
+            if values.size <= 64:
+                grids.append({"name": g.name, "values": values.tolist()})
+            else:
+                grids.append({"name": g.name, "count": int(values.size), "first": float(values[0]),
+                              "last": float(values[-1]), "sha256": hashlib.sha256(values.tobytes()).hexdigest()})
+        return {"grids": grids,
+                "samples": [{"name": s.name, "distribution": s.distribution, "arguments": list(s.arguments)}
+                            for s in self.samples],
+                "n_samples": self.n_samples, "seed": self.seed, "n_designs": self.n_designs}
 
     def to_dict(self):
         """JSON-ready description of the spec."""
