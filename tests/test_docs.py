@@ -301,9 +301,9 @@ EXPECT = {
     "ionocraft lie paper-ehdav --depth 3 --json": (0, _lie_json(12, {"0": 4, "1": 8, "2": 10, "3": 12}, [])),
     # docs/sweeps.md
     'ionocraft sweep paper-ehdav --grid alpha=0.05:0.6:12 --sample "mass=normal(67e-6, 3e-6)" '
-    '--sample "J3=uniform(0.9e-9, 1.3e-9)" --samples 200 --metrics acai,hover_power_factor --out mc.csv '
-    '--plot mc.png': (0, lambda r: r.file("mc.png").exists() and len(
-        __import__("ionocraft.sweep", fromlist=["read_results"]).read_results(r.file("mc.csv"))["design_id"]) == 2400),
+    '--sample "J3=uniform(0.9e-9, 1.1e-9)" --samples 200 --metrics acai,hover_power_factor --out mc.csv '
+    '--plot mc.png': (0, lambda r: r.file("mc.png").exists() and _sweep(r, "mc.csv", 2400, ["acai"])
+                      and "0 failed" in r.out),     # every draw a physical inertia (J_z <= J_x + J_y)
     "ionocraft sweep berkeley-2018 --grid alpha=0:0.4:9 --metrics hover_power,controllability_rank --out p.csv":
         (0, lambda r: _sweep(r, "p.csv", 9, ["hover_power", "hover_current", "controllability_rank"])),
     "ionocraft sweep paper-ehdav --grid alpha=-0.5:0.5:41 --grid max_thrust=0.1e-3:0.6e-3:26 --out tilt.parquet "

@@ -145,7 +145,7 @@ def test_map_units_from_the_provenance_record_and_embedded(acai_sweep, tmp_path)
         assert json.loads(im.text[PROVENANCE_KEY])["vehicle"]["name"] == "paper-ehdav"
     plot_map(data, "alpha", "max_thrust", "acai", tmp_path / "m.svg", provenance=record)
     assert "paper-ehdav" in (tmp_path / "m.svg").read_text()
-    with pytest.raises(ParameterError, match="unsupported figure type 'xyz'"):
+    with pytest.raises(ParameterError, match="unsupported file type '.xyz'"):
         plot_map(data, "alpha", "max_thrust", "acai", tmp_path / "m.xyz")
 
 

@@ -210,7 +210,7 @@ def test_cli_plot_creates_missing_folder_and_embeds_provenance(capsys, tmp_path)
 
     png = tmp_path / "new" / "folder" / "fit.png"
     code, out, _ = run(capsys, "fit-iv", EXAMPLE, "--gap", "500e-6", "--plot", png)
-    assert code == 0 and f"plot written to {png}" in out
+    assert code == 0 and f"figure: {png}" in out
     record = json.loads(Image.open(png).info["ionocraft_provenance"])
     assert record["kind"] == "fit-iv" and record["settings"]["noise"] == "auto"
     assert record["inputs"]["data"]["path"] == str(EXAMPLE)

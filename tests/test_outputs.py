@@ -69,7 +69,7 @@ def test_check_output_path_before_any_work(tmp_path):
     assert not (tmp_path / "new").exists()          # checked, not created
     for path, kwargs, message in [
         (tmp_path / "x.xyz", {"formats": ("png", "pdf")}, "unsupported file type '.xyz'; use .png or .pdf"),
-        (tmp_path / "x", {"formats": ("csv",)}, "unsupported file type '(none)'"),
+        (tmp_path / "x", {"formats": ("csv",)}, "has no extension, so the type is unknown; use .csv"),
         (tmp_path / "afile" / "x.png", {}, "is a file, so the folder cannot be created"),
         (tmp_path, {}, "is a folder; give a file name"),
         (tmp_path / "afile", {"directory": True}, "is a file, not a folder"),
@@ -77,6 +77,17 @@ def test_check_output_path_before_any_work(tmp_path):
         with pytest.raises(OutputPathError, match=message.replace("(", r"\(").replace(")", r"\)")):
             check_output_path(path, "--out", **kwargs)
     assert issubclass(OutputPathError, ParameterError)
+
+
+def test_check_output_path_really_tries_to_write(tmp_path, monkeypatch):
+    import tempfile
+
+    def refuse(*args, **kwargs):
+        raise OSError(30, "Read-only file system")
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)     # what /proc or a read-only mount does, even for root
+    with pytest.raises(OutputPathError, match="cannot write in the folder .*Read-only file system"):
+        check_output_path(tmp_path / "x.npz", "--npz")
 
 
 def test_atomic_write_creates_folders_and_names_the_destination_on_error(tmp_path):

@@ -235,8 +235,9 @@ def test_cannot_hover_still_reports_the_reason(reports):
     assert status == {"vehicle": "ok", "analysis": "partial", "sizing": "ok", "authority": "ok", "tilt": "ok",
                       "accessibility": "failed", "simulation": "partial"}
     txt = page.section_text
-    for sid in ("analysis", "sizing", "accessibility", "simulation"):
+    for sid in ("analysis", "accessibility", "simulation"):
         assert reason in txt[sid], sid
+    assert "cannot hover: " + reason.split("cannot hover: ", 1)[1] in txt["sizing"]   # the verdict, without the name
     assert "rank drops iff alpha = 0" in txt["analysis"]         # the symbolic part needs no hover
     assert "INFEASIBLE" in txt["authority"] and "No tilt of the grid gives a positive ACAI" in txt["tilt"]
     reasons = {s["id"]: s["reason"] for s in data["sections"]}

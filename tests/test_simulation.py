@@ -455,3 +455,27 @@ def test_precomputed_controller_is_used():
     a = simulate(EHDAV, "yaw-step", duration=0.5, controllers=ctrl)
     b = simulate(EHDAV, "yaw-step", duration=0.5, Q={"yaw": 100.0})
     np.testing.assert_array_equal(a.states, b.states)
+
+
+def test_thinned_records_keep_the_last_step_and_say_so():
+    from ionocraft.errors import ParameterError as _PE
+
+    v = load_vehicle("paper-ehdav")
+    res = simulate(v, "hover-recovery", duration=1.0, record_every=8)
+    assert res.time[-1] == pytest.approx(1.0) and res.time.size == 126
+    full = simulate(v, "hover-recovery", duration=1.0)
+    assert res.final_state() == pytest.approx(full.final_state(), abs=1e-15)
+    assert any("records thinned to every 8th step" in w for w in res.summary()["warnings"])
+    assert not any("thinned" in w for w in full.summary()["warnings"])
+    with pytest.raises(_PE, match="does not divide the 1,000 steps.*use 8"):
+        simulate(v, "hover-recovery", duration=1.0, record_every=7)
+
+
+def test_a_step_too_long_for_the_controller_is_said():
+    v = load_vehicle("paper-ehdav")
+    ctrl = hover_lqr(v)
+    fastest = float(np.max(np.abs(ctrl.closed_loop_eigenvalues)))
+    ok = simulate(v, "yaw-step", duration=0.5, dt=0.4 / fastest if 0.4 / fastest < 1e-3 else 1e-3)
+    assert ok.fastest_pole == pytest.approx(fastest) and not any("dt =" in w for w in ok.summary()["warnings"])
+    bad = simulate(v, "yaw-step", duration=1.0, dt=0.01)
+    assert any("is long for this controller" in w and "dt |lambda| = 1.65" in w for w in bad.summary()["warnings"])

@@ -689,8 +689,9 @@ class AuthorityResult:
         lines.append(f"  ACAI normalized = {self.acai_normalized.describe()}")
         lines.append(f"  relative margin {self.acai.relative_margin:.3g} (hover wrench "
                      f"{'inside' if self.acai.positive else 'NOT inside'} the attainable set)")
-        lines.append(f"  Kalman rank {self.controllability_rank} of {self.n_states} "
-                     f"(failed thrusters dropped)" + ("" if self.hover_feasible else
+        dropped = " (failed thrusters dropped)" if any(e == 0 for e in self.efficiency) else ""
+        lines.append(f"  Kalman rank {self.controllability_rank} of {self.n_states}{dropped}"
+                     + ("" if self.hover_feasible else
                                                       ", at the least-squares thrust (not an equilibrium)"))
         if self.positive is not None:
             for c in self.positive.checks:

@@ -912,6 +912,17 @@ def lyndon_count(n_letters, max_length):
     The number of brackets :func:`lyndon_brackets` generates, counted
     without generating them: ``sum_n (1/n) sum_{d | n} mu(d) q^(n/d)``.
 
+    Parameters
+    ----------
+    n_letters : int
+        Number of generators q (the drift and the N input fields: N + 1).
+    max_length : int
+        Largest word length (bracket depth + 1).
+
+    Returns
+    -------
+    int
+
     >>> lyndon_count(5, 4), lyndon_count(5, 5)      # 4 thrusters: depth 3, depth 4
     (205, 829)
     """

@@ -375,8 +375,10 @@ def check_output_path(path, option="output", formats=None, directory=False):
         if ext not in allowed:
             shown = ", ".join("." + f for f in allowed[:-1]) + (" or " if len(allowed) > 1 else "") \
                 + "." + allowed[-1]
-            raise OutputPathError(f"{option} {text!r}: unsupported file type {('.' + ext) if ext else '(none)'!r}; "
-                                f"use {shown}")
+            if not ext:
+                raise OutputPathError(f"{option} {text!r}: the file name has no extension, so the type is "
+                                      f"unknown; use {shown}")
+            raise OutputPathError(f"{option} {text!r}: unsupported file type {'.' + ext!r}; use {shown}")
     full = os.path.abspath(text)
     if directory:
         if os.path.exists(full) and not os.path.isdir(full):
@@ -389,9 +391,16 @@ def check_output_path(path, option="output", formats=None, directory=False):
     existing = _nearest_existing(folder)
     if not os.path.isdir(existing):
         raise OutputPathError(f"{option} {text!r}: {existing!r} is a file, so the folder cannot be created")
+    what = "folder" if existing == folder else "folder (to create the output folder in)"
     if not os.access(existing, os.W_OK | os.X_OK):
-        what = "folder" if existing == folder else "folder (to create the output folder in)"
         raise OutputPathError(f"{option} {text!r}: the {what} {existing!r} is not writable (permission denied)")
+    try:        # permissions are not everything (root, read-only or virtual file systems): really try
+        fd, probe = tempfile.mkstemp(prefix=".ionocraft-check-", dir=existing)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputPathError(f"{option} {text!r}: cannot write in the {what} {existing!r} "
+                              f"({exc.strerror or exc})") from None
     return text
 
 

@@ -899,7 +899,7 @@ def _section_simulation(ctx, sec):
 
         plan = plan_yaw_turn(target)
         # The scenario's own step (1/500 of a cycle, so every cycle ends on a step) and hold (the open-loop
-        # schedule evaluated at the RK4 stage times): fourth-order accurate, the vehicle ends at rest.
+        # schedule evaluated at the RK4 stage times): fourth-order accurate, ends level.
         result = simulate(target, scenario="bracket-yaw", model="rigid_body", progress=False)
         dt = result.dt
         s = result.summary(0)

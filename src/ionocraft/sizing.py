@@ -344,7 +344,9 @@ def size_vehicle(vehicle, tilt_parameter="alpha"):
         trim = hover_trim(vehicle)
     except HoverInfeasibleError as exc:
         can_hover = False
-        verdict = f"cannot hover: {exc}"
+        reason = str(exc)
+        prefix = f"{vehicle.name} cannot hover: "
+        verdict = f"cannot hover: {reason[len(prefix):] if reason.startswith(prefix) else reason}"
         required = exc.required_thrust
     else:
         can_hover = True

@@ -348,7 +348,15 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
     expected = _SECONDS_PER_POINT * grid.size
     check_work(f"a tilt sweep of {grid.size:,} points", seconds=expected, allow_long=allow_long,
                hint="use a coarser --range")
-    vehicles = [vehicle.with_parameters({parameter: float(a)}) for a in grid]
+    # one unit per grid point: building its vehicle costs about 5 % of analysing it
+    bar = progress_bar(round(1.05 * grid.size, 2), f"tilt sweep ({parameter})", unit="point", show=progress,
+                       expected_seconds=expected)
+
+    def build(a):
+        bar.update(0.05)
+        return vehicle.with_parameters({parameter: float(a)})
+
+    vehicles = [build(a) for a in grid]
     length = default_length(vehicles[0]) if reference_length is None else float(reference_length)
     if not (np.isfinite(length) and length > 0):
         raise ParameterError(f"reference length must be > 0 m, got {length}")
@@ -368,7 +376,6 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
     yaw_lo = np.full(n, np.nan)
     yaw_hi = np.full(n, np.nan)
     a_stack, b_stack, idx = [], [], []
-    bar = progress_bar(n, f"tilt sweep ({parameter})", unit="point", show=progress, expected_seconds=expected)
     for i, v in enumerate(vehicles):
         bar.update(1)
         ok, thrust, _ = _hover_thrust(v)

@@ -48,8 +48,9 @@ conventions of every command:
                 1  done, and the answer is negative: a check that fails (size: cannot
                    hover; authority: not positively controllable; fit-iv: poor fit), a
                    vehicle that cannot hover in a command that still reports on it
-                   (size, authority, tilt, report), a sweep with designs left to compute,
-                   a report with a section that hit an internal error
+                   (size, authority, tilt, report), a sweep with designs left to compute
+                   or in which every design failed, a report with a section that hit an
+                   internal error
                 2  bad input or an infeasible request (unknown vehicle or parameter, a
                    value out of range, a missing or malformed file, an output that cannot
                    be written, a vehicle that cannot hover where the command needs its

@@ -60,5 +60,5 @@ def run(args):
     if args.gap is not None and data.thrust is None:
         print("(--gap is used only with a thrust column; this file has none)")
     if args.plot:
-        print(f"plot written to {args.plot}")
+        print(f"figure: {args.plot}")
     return code

@@ -174,7 +174,7 @@ def run(args):
     summary["provenance"] = result.provenance
     warnings = list(summary["warnings"])
     if result.n_vehicles > 1:
-        warnings = [f"vehicle 1: {w}" for w in warnings] + summary["monte_carlo"]["warnings"]
+        warnings = [f"vehicle 0: {w}" for w in warnings] + summary["monte_carlo"]["warnings"]
     for warning in warnings:
         print(f"warning: {warning}", file=sys.stderr)
     sys.stderr.flush()

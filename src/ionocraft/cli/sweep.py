@@ -9,7 +9,7 @@ ORDER = 70
 import sys
 
 from .common import (EXIT_INTERRUPTED, EXIT_NEGATIVE, add_json_argument, add_model_argument, add_progress_arguments,
-                     add_vehicle_arguments, add_yes_argument, check_figure, load_from_args, print_json)
+                     add_vehicle_arguments, add_yes_argument, check_figure, check_output, load_from_args, print_json)
 
 
 def add_arguments(parser):
@@ -84,6 +84,7 @@ def run(args):
         raise ParameterError("--resume and --overwrite exclude each other: --resume completes FILE, "
                              "--overwrite replaces it")
     output_format(args.out)
+    check_output(args.out, "--out")
     check_figure(args.plot)
     if not args.grid and not args.sample:
         raise ParameterError("nothing to sweep: give at least one --grid NAME=START:STOP:COUNT or "
@@ -117,8 +118,11 @@ def run(args):
                            workers=args.workers, scheduler=args.scheduler, chunk_size=args.chunk_size,
                            model=args.model, progress=args.progress, allow_long=args.yes)
     except SweepInterrupted as exc:
-        print(f"ionocraft sweep: interrupted: {exc.n_saved} of {exc.n_designs} designs are saved in "
-              f"{args.out}; run the same command with --resume to compute only the rest", file=sys.stderr)
+        if exc.n_saved == 0 or exc.path is None:
+            print("ionocraft sweep: interrupted before any design was saved; nothing was written", file=sys.stderr)
+        else:
+            print(f"ionocraft sweep: interrupted: {exc.n_saved} of {exc.n_designs} designs are saved in "
+                  f"{exc.path}; run the same command with --resume to compute only the rest", file=sys.stderr)
         return EXIT_INTERRUPTED
     summary = result.to_dict()
     figure = None
@@ -145,4 +149,13 @@ def run(args):
         print(f"ionocraft sweep: {result.n_missing} designs were not computed ({'; '.join(result.errors[:1])}); "
               "run the same command with --resume to compute them", file=sys.stderr)
         return EXIT_NEGATIVE
+    if result.n_designs and result.n_failed == result.n_designs:
+        print(f"ionocraft sweep: every design failed (first: {_first_failure(result)}); see the status column",
+              file=sys.stderr)
+        return EXIT_NEGATIVE
     return 0
+
+
+def _first_failure(result):
+    status = result.data()["status"]
+    return next((str(s) for s in status if s != "ok"), "?")

@@ -61,11 +61,13 @@ _HOLDS = {"step": 0, "none": 1}
 _MAX_RECORD_VALUES = 60_000_000      # float64 values kept in memory for the records (~480 MB)
 _SCHEDULE_BYTES = 64e6               # largest open-loop schedule table of one kernel chunk (bytes)
 
-# Conservative run-time model (measured on 2 shared cores: one vehicle 0.8 M steps/s, 1000 vehicles
-# 1.7-2.8 M vehicle-steps/s; adaptive without noise ~0.075 s per simulated second and vehicle, with
-# sensor noise ~8 ms per vehicle and noise step).  Estimates take about half those rates.
-_RK4_RATE = 4e5                      # vehicle-steps/s, control held
-_RK4_STAGE_RATE = 2.5e5              # vehicle-steps/s, control at every stage or with sensor noise
+# Conservative run-time model (measured on 2 cores: one vehicle 1.3-1.7 M steps/s; batched, 1000
+# vehicles 5-13 M and 100,000 vehicles 15 M vehicle-steps/s; adaptive without noise ~0.075 s per
+# simulated second and vehicle, with sensor noise ~8 ms per vehicle and noise step).  Estimates take
+# about half those rates: one vehicle's rate times the vehicles, up to the batched rate.
+_RK4_RATE = 8e5                      # vehicle-steps/s of one vehicle, control held
+_RK4_BATCH_RATE = 6e6                # vehicle-steps/s of a large batch, control held
+_RK4_STAGE_FACTOR = 0.6              # control at every stage, or sensor noise: this times the rates above
 _RK4_OVERHEAD = 0.05                 # s per call
 _SCHEDULE_ROW_SECONDS = 5e-6         # s per open-loop schedule row and distinct vehicle
 _ADAPTIVE_PER_SIM_SECOND = 0.2       # s per vehicle and simulated second, no noise
@@ -160,6 +162,11 @@ class SimulationResult:
         ``sensor_noise_std`` (N, 12) SI, in the state order.
     provenance : dict
         What produced the result (:func:`ionocraft.outputs.provenance`).
+    fastest_pole : float
+        Largest ``|eigenvalue|`` (1/s) of the controllers' closed-loop
+        hover linearization ``A - B K`` (0 for open loop); the summary warns
+        when ``dt`` is long against it (``dt |lambda| > 0.5``), where the
+        digital controller no longer approximates the continuous design.
     """
 
     time: np.ndarray
@@ -185,6 +192,7 @@ class SimulationResult:
     settling: tuple = DEFAULT_SETTLING
     plant: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
+    fastest_pole: float = 0.0
 
     @property
     def n_vehicles(self):
@@ -348,6 +356,16 @@ class SimulationResult:
         fin = np.isfinite(yaw_err)
         att = np.abs(self.states[vehicle][:, [STATE_NAMES.index("pitch"), STATE_NAMES.index("roll")]])
         reached, warnings = self.target_check(vehicle)
+        if self.method == "rk4" and self.fastest_pole * self.dt > 0.5:
+            tau = 1.0 / self.fastest_pole
+            warnings = warnings + [f"dt = {self.dt:g} s is long for this controller: its fastest closed-loop mode "
+                                   f"has a time constant of {tau:.3g} s (dt |lambda| = {self.fastest_pole * self.dt:.3g} "
+                                   f"> 0.5), so the run shows the sampling, not the design; use dt <= "
+                                   f"{0.2 * tau:.2g} s"]
+        if self.record_every > 1:
+            every = self.record_every * self.dt
+            warnings = warnings + [f"records thinned to every {self.record_every}th step ({every:.3g} s): settling "
+                                   f"time, peaks and final values are taken on those samples"]
         last = self._last_row(vehicle)
         bands = []
         for band, limit, series in self._bands(vehicle):
@@ -839,6 +857,7 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
     K = np.zeros((n, m, N_STATES))
     u_ff = np.zeros((n, m))
     schedule = None
+    fastest = 0.0                      # largest |closed-loop eigenvalue| (1/s) of the controllers
     if scenario.controller == "lqr":
         cache = {}
         for i, v in enumerate(vehicles):
@@ -851,6 +870,9 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
                 ctrl = cache[id(v)]
             K[i, : v.n_thrusters] = ctrl.K
             u_ff[i, : v.n_thrusters] = ctrl.hover_thrust
+            poles = getattr(ctrl, "closed_loop_eigenvalues", None)
+            if poles is not None and np.size(poles):
+                fastest = max(fastest, float(np.max(np.abs(poles))))
     else:
         schedule = _Schedule(scenario, vehicles, m)
         schedule.table([0.0])          # plan (and refuse a vehicle that cannot fly it) before the run
@@ -858,7 +880,7 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
     plant = {"mass": params[:, 0].copy(), "inertia": params[:, 1:4].copy(), "thrust_gain": gain.copy(),
              "damping": params[:, 4:10].copy(), "sensor_noise_std": noise.copy()}
     return dict(params=params, alloc=alloc, lo=lo, hi=hi, gain=gain, K=K, u_ff=u_ff, schedule=schedule,
-                noise=noise, x0=x0, x_ref=x_ref, act=act, m=m, plant=plant)
+                noise=noise, x0=x0, x_ref=x_ref, act=act, m=m, plant=plant, fastest_pole=fastest)
 
 
 def _stop_text(code, t, limit):
@@ -872,6 +894,26 @@ def _stop_text(code, t, limit):
 
 
 # --------------------------------------------------------------------------- work estimate
+
+def _record_step(total, needed):
+    """The smallest divisor of `total` that is at least `needed`: records every so many steps, the last included.
+
+    >>> _record_step(5000, 167), _record_step(5000, 1), _record_step(4999, 2)
+    (200, 1, 4999)
+    """
+    needed = max(1, int(needed))
+    if needed >= total or total > 10**14:
+        return max(total, 1) if needed >= total else needed
+    best = total
+    k = 1
+    while k * k <= total:
+        if total % k == 0:
+            for d in (k, total // k):
+                if needed <= d < best:
+                    best = d
+        k += 1
+    return best
+
 
 def estimate_work(n, m, total, n_rec, method="rk4", hold="step", open_loop=False, schedule_width=1,
                   noise=False, duration=None):
@@ -909,7 +951,7 @@ def estimate_work(n, m, total, n_rec, method="rk4", hold="step", open_loop=False
         rows = (3 if hold == "none" else 1) * total + 1
         nbytes += 2 * min(8 * rows * m * schedule_width, _SCHEDULE_BYTES) + 8 * 40 * min(rows, 2e6)
     if method == "rk4":
-        rate = _RK4_STAGE_RATE if (hold == "none" or noise) else _RK4_RATE
+        rate = min(_RK4_RATE * n, _RK4_BATCH_RATE) * (_RK4_STAGE_FACTOR if (hold == "none" or noise) else 1.0)
         seconds = _RK4_OVERHEAD + n * total / rate
         if open_loop:
             seconds += ((3 if hold == "none" else 1) * total + 1) * schedule_width * _SCHEDULE_ROW_SECONDS
@@ -1079,10 +1121,14 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
     m = max(v.n_thrusters for v in listed) if listed is not None else first.n_thrusters
     if record_every is None:
         per_record = n * (N_STATES + 2 * m)
-        record_every = max(1, math.ceil((total + 1) * per_record / _MAX_RECORD_VALUES))
+        record_every = _record_step(total, max(1, math.ceil((total + 1) * per_record / _MAX_RECORD_VALUES)))
     if isinstance(record_every, bool) or int(record_every) != record_every or int(record_every) < 1:
         raise ParameterError(f"record_every must be a whole number >= 1, got {record_every!r}")
     record_every = int(record_every)
+    if total % record_every:
+        raise ParameterError(f"record_every {record_every} does not divide the {total:,} steps, so the last step "
+                             f"would not be recorded; use {_record_step(total, record_every)} (or another divisor "
+                             f"of {total:,})")
     n_rec = total // record_every + 1
     width = 1 if listed is None else (1 if len({id(v) for v in listed}) == 1 else n)
     noise_given = sensor_noise_std if sensor_noise_std is not None else (uncertainty or Uncertainty()).sensor_noise_std
@@ -1091,11 +1137,15 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
     except (TypeError, ValueError):
         raise ParameterError("sensor_noise_std must be numbers (SI, one per state or one for all)") from None
     nbytes, seconds = estimate_work(n, m, total, n_rec, method, hold, open_loop, width, has_noise, duration)
-    what = (f"simulating {n:,} vehicle{'s' if n > 1 else ''} x {total:,} steps of {dt:g} s "
-            f"({n_rec:,} records, {format_bytes(8 * n * n_rec * (N_STATES + 2 * m))})")
+    record_bytes = 8.0 * n * n_rec * (N_STATES + 2 * m)
+    what = f"simulating {n:,} vehicle{'s' if n > 1 else ''} x {total:,} steps of {dt:g} s"
     avail = available_memory()
     if avail is not None and nbytes > MEMORY_FRACTION * avail:
-        hint = "use fewer vehicles, or record fewer samples (record_every, --record-every)"
+        if record_bytes > nbytes / 2:
+            hint = (f"its {n_rec:,} records take {format_bytes(record_bytes)}: record fewer samples "
+                    "(record_every, --record-every) or use fewer vehicles")
+        else:
+            hint = f"each vehicle needs about {format_bytes(nbytes / n)}: use fewer vehicles"
     else:
         hint = "use fewer vehicles, a larger dt or a shorter duration"
     check_work(what, seconds=seconds, nbytes=nbytes, allow_long=allow_long, hint=hint)
@@ -1146,7 +1196,7 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
         scenario=scen.name, model=model, method=method, dt=dt,
         vehicle_names=[v.name for v in vehicles], yaw_target=scen.yaw_target, initial_state=setup["x0"],
         hold=hold if method == "rk4" else "continuous", record_every=record_every, settling=scen.settling,
-        plant=setup["plant"], provenance=record)
+        plant=setup["plant"], provenance=record, fastest_pole=setup["fastest_pole"])
 
 
 def _kernel_layout(setup, seed, yaw_frame, actuation):

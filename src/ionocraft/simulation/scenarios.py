@@ -294,8 +294,8 @@ register_scenario(Scenario(
 ))
 register_scenario(Scenario(
     name="bracket-yaw",
-    description="open-loop roll/pitch cycling that turns a vehicle 90 degrees in yaw and ends at level rest "
-                "(rigid_body model; the way a flat vehicle turns)",
+    description="open-loop roll/pitch cycling that turns a vehicle 90 degrees in yaw and ends level with zero "
+                "angular rates, drifting horizontally (rigid_body model; the way a flat vehicle turns)",
     duration=0.5,
     reference={"yaw": math.pi / 2},
     controller="open-loop",

@@ -86,7 +86,8 @@ class SweepInterrupted(KeyboardInterrupt):
     n_designs : int
         Designs in the sweep.
     path : str or None
-        The output file.
+        Where the saved designs are: the output file (CSV), or its
+        ``FILE.parquet.parts/`` folder (Parquet) until the sweep completes.
     """
 
     def __init__(self, n_saved, n_designs, path):
@@ -501,7 +502,13 @@ class _Store:
         for f in self._parquet_files():
             try:
                 schema = pq.read_schema(f)
-                self._check_header(schema.names, f)
+            except (OSError, ValueError) as exc:
+                if f == self.path:
+                    raise SweepError(f"{f} is not a readable Parquet file: {exc}") from None
+                os.unlink(f)                 # a part that never got complete: recompute it
+                continue
+            self._check_header(schema.names, f)
+            try:
                 table = pq.read_table(f, columns=["design_id", *params])
             except (OSError, ValueError) as exc:
                 if f == self.path:
@@ -916,27 +923,40 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
     backend = "serial"
     try:
         queue = missing
-        # Two small probe chunks here: the second one times the sweep (the first pays the warm-up),
-        # so a sweep far too long is refused before it is committed to, and the bar appears only
-        # for sweeps that take a while.
-        probe_rate = None
-        for _ in range(2):
-            if queue.size <= _PROBE or (chunk_size is not None and chunk_size <= _PROBE):
-                break
-            t0 = time.perf_counter()
-            handle(evaluate_chunk(payload, queue[:_PROBE]))
-            probe_rate = (time.perf_counter() - t0) / _PROBE
-            queue = queue[_PROBE:]
-        if probe_rate is not None:
-            parallel = max(1, n_workers or 1) if client is None else 1
-            estimate = probe_rate * queue.size / min(parallel, max(1, os.cpu_count() or 1))
-            check_work(f"the rest of this sweep ({queue.size:,} designs at {1e3 * probe_rate:.3g} ms each)",
-                       seconds=estimate, allow_long=allow_long,
-                       hint="use fewer designs or a Dask cluster; the designs done so far are saved"
-                            + (" (--resume continues)" if store is not None else ""))
+        # Probes, here and before anything is written: a warm-up chunk, then two chunks of different
+        # sizes that give the cost per chunk and per design.  A sweep estimated far too long is refused
+        # with nothing written, and the bar appears only for sweeps that take a while.
+        probes, timings = [], []
+        if chunk_size is None or chunk_size > _PROBE:
+            for n in (_PROBE, _PROBE, 8 * _PROBE):
+                if queue.size <= n:
+                    break
+                t0 = time.perf_counter()
+                probes.append(evaluate_chunk(payload, queue[:n]))
+                timings.append((n, time.perf_counter() - t0))
+                queue = queue[n:]
+        per_design = None
+        if timings:
+            n_last, t_last = timings[-1]
+            per_design, per_chunk = t_last / n_last, 0.0
+            if len(timings) == 3:
+                (n1, t1), (n2, t2) = timings[1], timings[2]
+                per_design = max((t2 - t1) / (n2 - n1), t2 / n2 / 10)
+                per_chunk = max(t1 - per_design * n1, 0.0)
+            if client is not None:
+                parallel = max(1, len(client.scheduler_info().get("workers", {})))
+            else:
+                parallel = max(1, min(n_workers, os.cpu_count() or 1))
+            size = chunk_size or default_chunk_size(queue.size, parallel)
+            estimate = (per_design * queue.size + per_chunk * math.ceil(queue.size / size)) / parallel
+            check_work(f"this sweep ({queue.size:,} designs at about {1e3 * per_design:.2g} ms each on "
+                       f"{parallel} worker{'s' if parallel > 1 else ''})", seconds=estimate,
+                       allow_long=allow_long, hint="use fewer designs or a Dask cluster; nothing was written")
             open_bar(estimate)
         else:
             open_bar(None)
+        for chunk in probes:
+            handle(chunk)
         if queue.size:
             if client is not None:
                 nw = max(1, len(client.scheduler_info().get("workers", {})))
@@ -949,7 +969,7 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
                 if workers is None and n_workers > 1 and len(chunks) > 1:
                     # Automatic: chunks run here while the rest would take less time than starting
                     # worker processes.
-                    rate = probe_rate
+                    rate = per_design
                     while chunks:
                         if rate is not None and rate * sum(len(c) for c in chunks) <= _SERIAL_SECONDS:
                             n_workers = 1
@@ -974,7 +994,10 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
             store.close()
         if state["bar"] is not None:
             state["bar"].close()
-        raise SweepInterrupted(state["done"], spec.n_designs, store.path if store is not None else None) from None
+        where = None
+        if store is not None:
+            where = store.parts + os.sep if store.format == "parquet" and os.path.isdir(store.parts) else store.path
+        raise SweepInterrupted(state["done"], spec.n_designs, where) from None
     finally:
         if own_client is not None:
             own_client.close()

@@ -239,14 +239,8 @@ def _check_path(path):
     """Check a figure path before any work: a format matplotlib writes, a writable folder."""
     from ..outputs import check_output_path, figure_formats
 
-    text = os.fspath(path)
-    ext = os.path.splitext(text)[1].lower().lstrip(".")
-    formats = figure_formats()
-    if ext not in formats:
-        raise ParameterError(f"--plot {text!r}: unsupported figure type {ext or '(none)'!r}; "
-                             f"use {', '.join('.' + f for f in formats)}")
-    check_output_path(text, "--plot", formats)
-    return ext
+    text = check_output_path(os.fspath(path), "--plot", figure_formats())
+    return os.path.splitext(text)[1].lower().lstrip(".")
 
 
 def _save(fig, path, provenance=None):
