@@ -24,6 +24,7 @@ arithmetic (``pi/12``, ``10*deg``, ``1e-6``), parsed safely by
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 
@@ -342,6 +343,11 @@ class SweepSpec:
                  else np.zeros((1, 0)))
         return cls(grids=grids, samples=samples, n_samples=n, seed=int(seed), draws=draws)
 
+    @functools.cached_property
+    def _grid_arrays(self):
+        """The grid axes' values as arrays, made once (a chunk's designs are looked up in them)."""
+        return tuple(np.asarray(g.values, dtype=float) for g in self.grids)
+
     @property
     def parameter_names(self):
         """Swept parameter names: grid axes first, then sampled ones."""
@@ -381,8 +387,8 @@ class SweepSpec:
         grid_index, draw_index = np.divmod(ids, self.n_samples)
         if self.grids:
             coords = np.unravel_index(grid_index, self.grid_shape)
-            for j, (g, c) in enumerate(zip(self.grids, coords)):
-                out[:, j] = np.asarray(g.values)[c]
+            for j, (values, c) in enumerate(zip(self._grid_arrays, coords)):
+                out[:, j] = values[c]
         if self.samples:
             out[:, len(self.grids):] = self.draws[draw_index]
         return out
