@@ -27,7 +27,6 @@ import os
 import pathlib
 import re
 import shlex
-import sys
 
 import numpy as np
 import pytest

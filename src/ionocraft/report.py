@@ -962,14 +962,9 @@ _CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'; script-src
 
 
 def _command_line(vehicle, model):
-    from .vehicle import vehicle_from_spec
+    from .outputs import vehicle_identity
 
-    try:
-        defaults = vehicle_from_spec(dict(vehicle.spec), source=vehicle.source).parameters
-    except IonocraftError:
-        defaults = {}
-    sets = [f"--set {n}={p.value!r}" for n, p in vehicle.parameters.items()
-            if n in defaults and defaults[n].value != p.value]
+    sets = [f"--set {n}={value!r}" for n, value in vehicle_identity(vehicle)["overrides"].items()]
     return " ".join(["ionocraft report", str(vehicle.source or vehicle.name)] + sets
                     + ([f"--model {model}"] if model != "paper" else []) + ["--out DIR"])
 
@@ -1121,15 +1116,4 @@ def build_report(vehicle, out_dir, model="paper", filename="report.html", tilt_g
 
     atomic_write(path, write)
     return Report(path=path, sections=sections, n_figures=ctx.n_figures, seconds=time.perf_counter() - start_all,
-                  vehicle_name=vehicle.name, model=model, hover_feasible=_hovers(vehicle), provenance=record)
-
-
-def _hovers(vehicle):
-    from .errors import HoverInfeasibleError
-    from .trim import hover_trim
-
-    try:
-        hover_trim(vehicle)
-    except HoverInfeasibleError:
-        return False
-    return True
+                  vehicle_name=vehicle.name, model=model, hover_feasible=ctx.hover()[1] is None, provenance=record)

@@ -24,7 +24,6 @@ The conventions of every ``ionocraft`` command are written here once
 from __future__ import annotations
 
 import json
-import os
 import sys
 
 __all__ = ["add_vehicle_arguments", "add_model_argument", "add_json_argument", "add_progress_arguments",
