@@ -140,18 +140,37 @@ def vehicle_identity(vehicle):
     >>> ident["name"], ident["overrides"]
     ('paper-ehdav', {'alpha': 0.0})
     """
+    cached = vehicle.__dict__.get("_identity")
+    if cached is None:
+        digest, defaults = _spec_facts(vehicle.spec, vehicle.source)
+        values = {k: float(v) for k, v in vehicle.parameter_values.items()}
+        overrides = {k: v for k, v in values.items() if k not in defaults or defaults[k] != v}
+        cached = {"name": vehicle.name, "source": vehicle.source, "spec_sha256": digest, "parameters": values,
+                  "overrides": overrides}
+        vehicle.__dict__["_identity"] = cached        # the vehicle is immutable: once
+    return json.loads(json.dumps(cached))             # a copy the caller may change
+
+
+_SPEC_FACTS = {}
+
+
+def _spec_facts(spec, source):
+    """(SHA-256 of the parsed file, its default parameter values), once per file content object."""
     from .vehicle import vehicle_from_spec
 
-    spec = _plain(vehicle.spec)
-    digest = hashlib.sha256(json.dumps(spec, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
-    values = {k: float(v) for k, v in vehicle.parameter_values.items()}
+    key = id(spec)
+    hit = _SPEC_FACTS.get(key)
+    if hit is not None and hit[0] is spec:
+        return hit[1], hit[2]
+    digest = hashlib.sha256(json.dumps(_plain(spec), sort_keys=True, separators=(",", ":")).encode()).hexdigest()
     try:
-        defaults = vehicle_from_spec(dict(vehicle.spec), None, source=vehicle.source).parameter_values
+        defaults = vehicle_from_spec(dict(spec), None, source=source).parameter_values
     except Exception:      # a file whose defaults alone are invalid: every value counts as given
         defaults = {}
-    overrides = {k: v for k, v in values.items() if k not in defaults or defaults[k] != v}
-    return {"name": vehicle.name, "source": vehicle.source, "spec_sha256": digest, "parameters": values,
-            "overrides": overrides}
+    if len(_SPEC_FACTS) > 256:
+        _SPEC_FACTS.clear()
+    _SPEC_FACTS[key] = (spec, digest, defaults)       # keeps `spec` alive, so its id is not reused
+    return digest, defaults
 
 
 def provenance(kind, *, vehicle=None, model=None, seed=None, settings=None, call=None, inputs=None):

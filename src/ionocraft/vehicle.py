@@ -297,7 +297,7 @@ class Vehicle:
         new.update(kwargs)
         _check_names(new, self.parameters)
         merged.update(new)
-        return vehicle_from_spec(dict(self.spec), merged, source=self.source)
+        return vehicle_from_spec(self.spec, merged, source=self.source)     # the same (read-only) file content
 
     def with_thrusters(self, thrusters):
         """A copy of this vehicle with another tuple of thrusters."""
@@ -755,7 +755,7 @@ def vehicle_from_spec(spec, overrides=None, source=None):
     VehicleFileError, VehicleError, ParameterError
         See :func:`load_vehicle`.
     """
-    if not isinstance(spec, dict):
+    if not isinstance(spec, (dict, MappingProxyType)):
         raise VehicleFileError("a vehicle description must be a TOML table")
     params = _resolve_values(_parse_parameters(spec), overrides)
     names = {n: p.value for n, p in params.items()}
@@ -788,7 +788,7 @@ def vehicle_from_spec(spec, overrides=None, source=None):
         name=name, mass=mass, gravity=gravity, inertia=inertia, damping=damping,
         thrusters=thrusters, parameters=MappingProxyType(params),
         description=str(spec.get("description", "")), source=source,
-        spec=MappingProxyType(dict(spec)),
+        spec=spec if isinstance(spec, MappingProxyType) else MappingProxyType(dict(spec)),
     )
 
 
