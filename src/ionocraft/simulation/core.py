@@ -115,6 +115,16 @@ def _wrap(angle):
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
+def _ordinal(k):
+    """``2nd``, ``3rd``, ``11th``, ``21st``.
+
+    >>> [_ordinal(k) for k in (1, 2, 3, 4, 11, 12, 13, 21, 40)]
+    ['1st', '2nd', '3rd', '4th', '11th', '12th', '13th', '21st', '40th']
+    """
+    suffix = "th" if 10 <= k % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(k % 10, "th")
+    return f"{k}{suffix}"
+
+
 def _format_error(value, angle):
     if angle:
         deg = math.degrees(value)
@@ -364,7 +374,7 @@ class SimulationResult:
                                    f"{0.2 * tau:.2g} s"]
         if self.record_every > 1:
             every = self.record_every * self.dt
-            warnings = warnings + [f"records thinned to every {self.record_every}th step ({every:.3g} s): settling "
+            warnings = warnings + [f"records thinned to every {_ordinal(self.record_every)} step ({every:.3g} s): settling "
                                    f"time, peaks and final values are taken on those samples"]
         last = self._last_row(vehicle)
         bands = []
