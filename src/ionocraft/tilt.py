@@ -463,7 +463,7 @@ def tilt_sweep_figure(sweep):
     """
     from matplotlib.figure import Figure
 
-    from .sweep.figures import _display_unit, _label, _scale_axis
+    from .units import axis_label as _label, display_unit as _display_unit, scale_axis as _scale_axis
 
     deg = np.degrees(sweep.alpha)
     fig = Figure(figsize=(11, 7.6), layout="constrained")

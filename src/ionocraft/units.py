@@ -2,13 +2,19 @@
 
 >>> format_si(1.64e-4, "N"), format_si(1760.4, "V")
 ('164 uN', '1.76 kV')
+
+The figures' unit display (:func:`display_unit`, :func:`axis_label`,
+:func:`scale_axis`) is here too, so that every layer's figures share it.
 """
 
 from __future__ import annotations
 
 import math
+import re
 
-__all__ = ["format_si"]
+import numpy as np
+
+__all__ = ["format_si", "display_unit", "axis_label", "scale_axis"]
 
 _PREFIXES = [(1e9, "G"), (1e6, "M"), (1e3, "k"), (1.0, ""), (1e-3, "m"), (1e-6, "u"), (1e-9, "n"),
              (1e-12, "p")]
@@ -45,3 +51,110 @@ def format_si(value, unit, digits=4):
             return f"{value / scale:.{digits}g} {prefix}{unit}"
     scale, prefix = _PREFIXES[-1]
     return f"{value / scale:.{digits}g} {prefix}{unit}"
+
+
+_SI_EXPONENTS = {-15: "f", -12: "p", -9: "n", -6: "µ", -3: "m", 0: "", 3: "k", 6: "M", 9: "G"}
+_PREFIXABLE = frozenset({"N", "W", "A", "V", "s", "m", "J", "Hz", "g", "Pa", "C", "F", "Wh"})
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _finite_max(values):
+    if values is None:
+        return 0.0
+    arr = np.abs(np.asarray(values, dtype=float).ravel())
+    arr = arr[np.isfinite(arr)]
+    return float(arr.max()) if arr.size else 0.0
+
+
+def display_unit(unit, values=None):
+    """How to show values of `unit`: ``(factor, shown unit)``, shown value = factor * SI value.
+
+    Radians are shown in degrees; ``kg`` in grams with a prefix; a unit whose
+    (comma-separated) parts start with a base SI unit gets the prefix that
+    puts the largest magnitude of `values` in [0.1, 100); another unit, when
+    the values are far from 1, a power of ten (``10⁻⁶ kg m^2``).  ``None``
+    (no declared unit) and ``""`` (dimensionless) are returned unchanged.
+
+    Parameters
+    ----------
+    unit : str or None
+    values : array_like, optional
+        The SI values to be shown (NaN ignored).
+
+    Returns
+    -------
+    factor : float
+    shown : str or None
+
+    >>> display_unit("N", [1e-4, 6e-4])
+    (1000.0, 'mN')
+    >>> display_unit("N, N m (SI ACAI)", [3e-6])
+    (1000000.0, 'µN, µN m (SI ACAI)')
+    >>> display_unit("kg", [67e-6])[1], display_unit("rad")[1]
+    ('mg', 'deg')
+    """
+    if unit is None or unit == "":
+        return 1.0, unit
+    unit = str(unit).strip()
+    if unit == "rad":
+        return 180.0 / math.pi, "deg"
+    top = _finite_max(values)
+    match = re.match(r"^(.*?)\s*(\(.*\))?$", unit)
+    main, note = match.group(1).strip(), match.group(2)
+    parts = [p.strip() for p in main.split(",")]
+    base_factor = 1.0
+    if parts == ["kg"]:
+        parts, base_factor = ["g"], 1e3
+    heads = [p.split(" ", 1)[0] for p in parts]
+    if top == 0.0:
+        exponent = 0
+    else:
+        exponent = 3 * math.floor((math.log10(top * base_factor) + 1.0) / 3.0)
+    if all(h in _PREFIXABLE for h in heads) and all(p for p in parts):
+        exponent = min(max(exponent, min(_SI_EXPONENTS)), max(_SI_EXPONENTS))
+        prefix = _SI_EXPONENTS[exponent]
+        shown = ", ".join(prefix + p for p in parts)
+        return base_factor * 10.0 ** -exponent, shown + (f" {note}" if note else "")
+    if top == 0.0 or 1e-2 <= top < 1e4:
+        return 1.0, unit
+    exponent = math.floor(math.log10(top))
+    return 10.0 ** -exponent, f"10{str(exponent).translate(_SUPERSCRIPT)} {unit}"
+
+
+def axis_label(name, shown, extra=""):
+    """Axis label ``name (unit)``; ``(dimensionless)`` for ``""``, bare name for None."""
+    if shown is None:
+        return name + extra
+    match = re.match(r"^(.+?)\s*\((.*)\)$", shown)
+    if match:                       # "µN, µN m (SI ACAI)" -> "name (µN, µN m; SI ACAI)"
+        shown = f"{match.group(1)}; {match.group(2)}"
+    return f"{name} ({shown or 'dimensionless'})" + extra
+
+
+def scale_axis(axis, factor):
+    """Show an axis (x, y or a colour bar's) in units `factor` times its data's, with round ticks."""
+    if factor == 1.0:
+        return
+    from matplotlib.ticker import FuncFormatter, Locator, MaxNLocator
+
+    class _Scaled(Locator):
+        def __init__(self):
+            self._inner = MaxNLocator(nbins="auto", steps=[1, 2, 2.5, 5, 10])
+
+        def set_axis(self, ax):
+            super().set_axis(ax)
+            self._inner.set_axis(ax)
+
+        def __call__(self):
+            lo, hi = self.axis.get_view_interval()
+            return self.tick_values(lo, hi)
+
+        def tick_values(self, vmin, vmax):
+            return np.asarray(self._inner.tick_values(vmin * factor, vmax * factor)) / factor
+
+    def fmt(value, _pos=None):
+        text = f"{value * factor:.6g}"
+        return "0" if text == "-0" else text.replace("-", "\u2212")
+
+    axis.set_major_locator(_Scaled())
+    axis.set_major_formatter(FuncFormatter(fmt))

@@ -123,7 +123,7 @@ def plot_time_series(result, path=None, vehicle=0, provenance=None, time_window=
     -------
     matplotlib.figure.Figure
     """
-    from ..sweep.figures import _display_unit as display_unit, _scale_axis as scale_axis
+    from ..units import display_unit, scale_axis
 
     _check(path)
     i = _check_vehicle(result, vehicle)
@@ -231,7 +231,7 @@ def plot_path_3d(result, path=None, max_vehicles=50, provenance=None):
         The three axes have the same span (the largest extent of the
         paths), so a planar path looks planar.
     """
-    from ..sweep.figures import _display_unit as display_unit, _scale_axis as scale_axis
+    from ..units import display_unit, scale_axis
 
     _check(path)
     fig = _figure(figsize=(7, 6.4), layout="constrained")
@@ -415,7 +415,7 @@ def animate(result, vehicle_model, path, vehicle=0, fps=25, max_frames=200, arm_
 
     from ..dynamics import rotation_body_to_world
     from ..outputs import atomic_write, check_output_path, provenance_json
-    from ..sweep.figures import _display_unit as display_unit, _scale_axis as scale_axis
+    from ..units import display_unit, scale_axis
 
     if not os.fspath(path).lower().endswith(".gif"):
         raise ParameterError(f"animation file must end in .gif, got {os.fspath(path)!r}")
