@@ -421,7 +421,12 @@ class SimulationResult:
         dict
             The metrics of :data:`VEHICLE_METRICS` (float arrays, NaN where
             undefined), ``target_reached`` (bool) and ``stop_reason`` (str).
+            Computed once per result (the summary, NPZ and summary CSV all
+            use them); the arrays are read-only.
         """
+        cached = self.__dict__.get("_vehicle_metrics")
+        if cached is not None:
+            return dict(cached)
         n = self.n_vehicles
         out = {k: np.full(n, np.nan) for k in VEHICLE_METRICS}
         reached = np.zeros(n, dtype=bool)
@@ -442,7 +447,10 @@ class SimulationResult:
         out["saturated_fraction"] = self.saturated_any_time / np.maximum(self.run_time, 1e-300)
         out["target_reached"] = reached
         out["stop_reason"] = np.array(self.stop_reason)
-        return out
+        for arr in out.values():
+            arr.flags.writeable = False
+        self.__dict__["_vehicle_metrics"] = out
+        return dict(out)
 
     def monte_carlo_summary(self, metrics=None):
         """Statistics over the vehicles: counts, and median, p5, p95, max of each metric.
