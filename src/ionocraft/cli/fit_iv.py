@@ -10,7 +10,7 @@ COMMAND = "fit-iv"
 HELP = "fit Townsend's corona law I = C V (V - V0) (and the loss factor beta) to measured data"
 ORDER = 35
 
-from .common import EXIT_NEGATIVE, EXIT_OK, add_json_argument, print_json
+from .common import EXIT_NEGATIVE, EXIT_OK, add_json_argument, check_figure, print_json
 
 
 def add_arguments(parser):
@@ -32,7 +32,6 @@ def add_arguments(parser):
 def run(args):
     import os
 
-    from .. import outputs
     from ..errors import ParameterError
     from ..fitting import fit_townsend, plot_fit, read_iv_csv
 
@@ -40,8 +39,7 @@ def run(args):
         raise ParameterError(f"--gap must be > 0 m, got {args.gap:g}")
     if not args.mobility > 0:
         raise ParameterError(f"--mobility must be > 0 m^2/(V s), got {args.mobility:g}")
-    if args.plot:
-        outputs.check_output_path(args.plot, "--plot", outputs.figure_formats())
+    check_figure(args.plot)
     data = read_iv_csv(args.data)
     fit = fit_townsend(data.voltage, data.current, thrust=data.thrust, gap=args.gap,
                        mobility=args.mobility, noise=args.noise, source=data.source)

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import sys
 
-from .common import add_json_argument, add_model_argument, add_vehicle_arguments, load_from_args, nonnegative_float, positive_float, positive_int, print_json
+from .common import (add_json_argument, add_model_argument, add_progress_arguments, add_vehicle_arguments,
+                     add_yes_argument, check_figure, check_output, load_from_args, nonnegative_float, positive_float,
+                     positive_int, print_json)
 
 COMMAND = "simulate"
 HELP = "simulate a scenario (LQR at hover, thrust limits, Monte Carlo) and plot or export it"
@@ -62,13 +64,8 @@ def add_arguments(parser):
                         help="one CSV row per vehicle: its sampled plant parameters and metrics")
     parser.add_argument("--npz", metavar="FILE",
                         help="every array of every vehicle, plant parameters, metrics and statistics as NPZ")
-    parser.add_argument("--yes", action="store_true",
-                        help="run even when the run is estimated to take very long (> 15 min)")
-    progress = parser.add_mutually_exclusive_group()
-    progress.add_argument("--progress", dest="progress", action="store_true", default=None,
-                          help="always show progress on stderr")
-    progress.add_argument("--no-progress", dest="progress", action="store_false",
-                          help="never show progress")
+    add_yes_argument(parser)
+    add_progress_arguments(parser)
     add_json_argument(parser)
 
 
@@ -108,14 +105,11 @@ def _noise(items):
 
 def _check_outputs(args):
     """Check every output path before computing (extension, folder can be created and written)."""
-    from ..outputs import check_output_path, figure_formats
-
-    outputs = (("--plot", args.plot, None), ("--path-plot", args.path_plot, None),
-               ("--animate", args.animate, ("gif",)), ("--csv", args.csv, ("csv",)),
-               ("--summary-csv", args.summary_csv, ("csv",)), ("--npz", args.npz, ("npz",)))
-    for option, path, formats in outputs:
-        if path is not None:
-            check_output_path(path, option, formats if formats is not None else figure_formats())
+    check_figure(args.plot, "--plot")
+    check_figure(args.path_plot, "--path-plot")
+    for option, path, ext in (("--animate", args.animate, "gif"), ("--csv", args.csv, "csv"),
+                              ("--summary-csv", args.summary_csv, "csv"), ("--npz", args.npz, "npz")):
+        check_output(path, option, (ext,))
 
 
 def run(args):
