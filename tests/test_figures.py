@@ -315,11 +315,9 @@ def test_tilt_figure_format_units_and_provenance(tilt, tmp_path):
     plot_tilt_sweep(tilt, tmp_path / "given.png", provenance={"kind": "given"})
     with Image.open(tmp_path / "given.png") as im:
         assert json.loads(im.text[PROVENANCE_KEY]) == {"kind": "given"}
-    from ionocraft.tilt import _tilt_record
-
-    fallback = _tilt_record(tilt)                # for a sweep that carries no record
-    assert fallback["kind"] == "tilt" and fallback["settings"]["grid"]["count"] == 21
-    assert fallback["model"] == "paper" and fallback["settings"]["parameter"] == "alpha"
+    own = tilt.provenance                        # the sweep's record: an even grid by its ends and count
+    assert own["kind"] == "tilt" and own["settings"]["grid"]["count"] == 21
+    assert own["model"] == "paper" and own["settings"]["parameter"] == "alpha"
     fig = tilt_sweep_figure(tilt)
     for ax in fig.axes:
         assert "(" in ax.get_ylabel(), ax.get_ylabel()

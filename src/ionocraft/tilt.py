@@ -287,6 +287,14 @@ def _golden_max(f, lo, hi, tol=1e-7):
     return x, f(x)
 
 
+def _grid_identity(grid):
+    """A tilt grid for a provenance record: start, stop and count when evenly spaced, else every value."""
+    uniform = grid.size >= 2 and np.allclose(grid, np.linspace(grid[0], grid[-1], grid.size), rtol=0, atol=1e-12)
+    if uniform:
+        return {"start": float(grid[0]), "stop": float(grid[-1]), "count": int(grid.size)}
+    return grid.tolist()
+
+
 def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1.0, reference_length=None,
                refine=True, progress=False, allow_long=False):
     """Control authority against the tilt angle; see the module docstring.
@@ -428,25 +436,9 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
         best_alpha_grid=best_grid, best_alpha_normalized=best_n, horizon=horizon, reference_length=length,
         thrust_to_weight=float(limits[0, :, 1].sum() / mg[0]),
         provenance=provenance("tilt", vehicle=vehicle, model=model, call="ionocraft.tilt.tilt_sweep",
-                              settings={"parameter": parameter, "grid": grid.tolist(), "horizon": horizon,
+                              settings={"parameter": parameter, "grid": _grid_identity(grid), "horizon": horizon,
                                         "reference_length": reference_length, "refine": bool(refine)}),
     )
-
-
-def _tilt_record(sweep):
-    """Provenance record of a tilt sweep (with its vehicle when the sweep object carries one)."""
-    from .outputs import provenance
-
-    grid = np.asarray(sweep.alpha, dtype=float)
-    uniform = grid.size >= 2 and np.allclose(grid, np.linspace(grid[0], grid[-1], grid.size), rtol=0, atol=1e-12)
-    settings = {"parameter": sweep.parameter,
-                "grid": ({"start": float(grid[0]), "stop": float(grid[-1]), "count": int(grid.size)} if uniform
-                         else grid.tolist()),
-                "horizon": sweep.horizon, "reference_length": float(sweep.reference_length)}
-    vehicle = getattr(sweep, "vehicle", None)
-    if vehicle is None:
-        settings["vehicle_name"] = sweep.vehicle_name
-    return provenance("tilt", vehicle=vehicle, model=sweep.model, settings=settings)
 
 
 def tilt_sweep_figure(sweep):
@@ -567,5 +559,5 @@ def plot_tilt_sweep(sweep, path, provenance=None, dpi=110):
 
     path = check_output_path(os.fspath(path), "--plot", figure_formats())
     fig = tilt_sweep_figure(sweep)
-    record = provenance if provenance is not None else (getattr(sweep, "provenance", None) or _tilt_record(sweep))
+    record = provenance if provenance is not None else sweep.provenance
     return save_figure(fig, path, record, dpi=dpi)
