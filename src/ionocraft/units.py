@@ -122,7 +122,24 @@ def display_unit(unit, values=None):
 
 
 def axis_label(name, shown, extra=""):
-    """Axis label ``name (unit)``; ``(dimensionless)`` for ``""``, bare name for None."""
+    """Axis label ``name (unit)``; ``(dimensionless)`` for ``""``, bare name for None.
+
+    Parameters
+    ----------
+    name : str
+        What the axis shows.
+    shown : str or None
+        The unit as displayed (from :func:`display_unit`).
+    extra : str, optional
+        Text appended after the unit.
+
+    Returns
+    -------
+    str
+
+    >>> axis_label("max_thrust", "mN"), axis_label("rank", "")
+    ('max_thrust (mN)', 'rank (dimensionless)')
+    """
     if shown is None:
         return name + extra
     match = re.match(r"^(.+?)\s*\((.*)\)$", shown)
@@ -132,7 +149,16 @@ def axis_label(name, shown, extra=""):
 
 
 def scale_axis(axis, factor):
-    """Show an axis (x, y or a colour bar's) in units `factor` times its data's, with round ticks."""
+    """Show an axis (x, y or a colour bar's) in units `factor` times its data's, with round ticks.
+
+    Parameters
+    ----------
+    axis : matplotlib.axis.Axis
+        The axis whose ticks to place and label.
+    factor : float
+        Shown value = factor x data value (from :func:`display_unit`); 1
+        leaves the axis alone.
+    """
     if factor == 1.0:
         return
     from matplotlib.ticker import FuncFormatter, Locator, MaxNLocator
