@@ -2,8 +2,8 @@
 
 100,000 designs of the paper's EHDAV (a grid over tilt, arm, mass and
 thrust limit) with the analysis metrics that exist: hover feasibility,
-controllability rank, ACAI (ionocraft.authority) and the 1 s Gramian
-(ionocraft.gramian).  The engine runs them batched, on 2 local worker
+controllability rank, ACAI (ionocraft.analysis.authority) and the 1 s Gramian
+(ionocraft.analysis.gramian).  The engine runs them batched, on 2 local worker
 processes, streaming to Parquet.  The baseline is the loop a user would
 write with the single-design API (``with_parameters``, ``hover_trim``,
 ``jacobians``, ``controllability(A, B, pbh=False)``, ``acai``, ``gramian``):
@@ -49,15 +49,15 @@ def _spec(n_designs):
 def _plain_loop(vehicle, spec, ids, metrics):
     """The single-design API, one design at a time; returns per-id results and the time."""
     from ionocraft.errors import IonocraftError
-    from ionocraft.linear_controllability import controllability
-    from ionocraft.linearization import jacobians
-    from ionocraft.trim import hover_trim
+    from ionocraft.analysis.linear_controllability import controllability
+    from ionocraft.model.linearization import jacobians
+    from ionocraft.model.trim import hover_trim
 
     acai = gramian = None
     if "acai" in metrics:
-        from ionocraft.authority import acai
+        from ionocraft.analysis.authority import acai
     if "gramian" in metrics:
-        from ionocraft.gramian import gramian
+        from ionocraft.analysis.gramian import gramian
     values = spec.design_values(ids)
     out = {}
     start = time.perf_counter()
@@ -95,7 +95,7 @@ def _engine(vehicle, spec, metrics, workers, folder, name):
 
 def _cores(vehicle, spec, metrics, n):
     """Microseconds per design of each batched core, one process, no I/O."""
-    from ionocraft.batch import batch_controllability_rank, batch_hover_trim, batch_jacobians, batch_vehicles
+    from ionocraft.analysis.batch import batch_controllability_rank, batch_hover_trim, batch_jacobians, batch_vehicles
 
     ids = np.linspace(0, spec.n_designs - 1, n).astype(np.int64)
     values = spec.design_values(ids)
@@ -114,11 +114,11 @@ def _cores(vehicle, spec, metrics, n):
     a, b = clock("jacobians", lambda: batch_jacobians(bv.subset(np.flatnonzero(ok)), trim.thrust[ok]))
     clock("controllability_rank", lambda: batch_controllability_rank(a, b))
     if "acai" in metrics:
-        from ionocraft.authority import acai_from_allocation
+        from ionocraft.analysis.authority import acai_from_allocation
 
         clock("acai", lambda: acai_from_allocation(bv.allocation_matrix(), bv.min_thrust, bv.max_thrust, bv.weight))
     if "gramian" in metrics:
-        from ionocraft.gramian import gramian
+        from ionocraft.analysis.gramian import gramian
 
         clock("gramian", lambda: gramian(a, b, 1.0))
     return times
@@ -180,13 +180,13 @@ def main(argv=None):
     parser.add_argument("--sim-baseline", type=int, default=40, help="designs timed in the plain simulation loop")
     args = parser.parse_args(argv)
 
-    from ionocraft.vehicle import load_vehicle
+    from ionocraft.model.vehicle import load_vehicle
 
     vehicle = load_vehicle("paper-ehdav")
     spec = _spec(args.designs)
     n = spec.n_designs
     metrics = ["hover_feasible", "controllability_rank"]
-    for name, module in (("acai", "ionocraft.authority"), ("gramian", "ionocraft.gramian")):
+    for name, module in (("acai", "ionocraft.analysis.authority"), ("gramian", "ionocraft.analysis.gramian")):
         if importlib.util.find_spec(module) is not None:
             metrics.append(name)
     print(f"designs: {n} paper-ehdav designs ({spec.describe()})")

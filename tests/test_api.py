@@ -7,17 +7,17 @@ import inspect
 
 import pytest
 
-MODULES = ["ionocraft.vehicle", "ionocraft.dynamics", "ionocraft.trim", "ionocraft.linearization",
-           "ionocraft.linear_controllability", "ionocraft.analysis", "ionocraft.expressions", "ionocraft.states",
-           "ionocraft.paper", "ionocraft.units"]
-MODULES += ["ionocraft.thruster", "ionocraft.sizing", "ionocraft.fitting"]   # issue 3
-MODULES += ["ionocraft.wrench_set", "ionocraft.authority", "ionocraft.gramian", "ionocraft.tilt"]   # issue 5
-MODULES += ["ionocraft.lie", "ionocraft.conserved", "ionocraft.maneuvers"]   # issue 6
-MODULES += ["ionocraft.lqr", "ionocraft.simulation", "ionocraft.simulation.core",
+MODULES = ["ionocraft.model.vehicle", "ionocraft.model.dynamics", "ionocraft.model.trim", "ionocraft.model.linearization",
+           "ionocraft.analysis.linear_controllability", "ionocraft.analysis.summary", "ionocraft.model.expressions", "ionocraft.model.states",
+           "ionocraft.analysis.paper", "ionocraft.units"]
+MODULES += ["ionocraft.model.thruster", "ionocraft.analysis.sizing", "ionocraft.analysis.fitting"]   # issue 3
+MODULES += ["ionocraft.analysis.wrench_set", "ionocraft.analysis.authority", "ionocraft.analysis.gramian", "ionocraft.analysis.tilt"]   # issue 5
+MODULES += ["ionocraft.analysis.lie", "ionocraft.analysis.conserved", "ionocraft.control.maneuvers"]   # issue 6
+MODULES += ["ionocraft.control.lqr", "ionocraft.simulation", "ionocraft.simulation.core",
             "ionocraft.simulation.scenarios", "ionocraft.simulation.figures"]   # issue 4
-MODULES += ["ionocraft.batch", "ionocraft.sweep", "ionocraft.sweep.spec", "ionocraft.sweep.metrics",
+MODULES += ["ionocraft.analysis.batch", "ionocraft.sweep", "ionocraft.sweep.spec", "ionocraft.sweep.metrics",
             "ionocraft.sweep.engine", "ionocraft.sweep.figures"]   # issue 7
-MODULES += ["ionocraft.report"]   # issue 7 report
+MODULES += ["ionocraft.report.build"]   # issue 7 report
 
 def public_functions():
     for name in MODULES:

@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 from scipy.linalg import null_space
 
-from ionocraft.authority import (RTOL, acai, acai_from_allocation, apply_efficiency, authority,
+from ionocraft.analysis.authority import (RTOL, acai, acai_from_allocation, apply_efficiency, authority,
                                  failure_analysis, parse_efficiency, positive_controllability, real_eigenspaces,
                                  reference_length, yaw_torque_authority)
 from ionocraft.errors import ParameterError
-from ionocraft.linearization import jacobians
-from ionocraft.vehicle import load_vehicle
+from ionocraft.model.linearization import jacobians
+from ionocraft.model.vehicle import load_vehicle
 
 DU = "examples/hexacopter-du2015.toml"
 PPNNPN = {"s2": 1, "s3": -1}

@@ -1,18 +1,18 @@
-"""Batched analysis cores (ionocraft.batch) against the single-design API, design by design."""
+"""Batched analysis cores (ionocraft.analysis.batch) against the single-design API, design by design."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from ionocraft.batch import (batch_controllability_rank, batch_hover_trim, batch_jacobians, batch_state_scaling,
+from ionocraft.analysis.batch import (batch_controllability_rank, batch_hover_trim, batch_jacobians, batch_state_scaling,
                              batch_vehicles, evaluate_array)
 from ionocraft.errors import HoverInfeasibleError, IonocraftError, ParameterError, VehicleFileError
-from ionocraft.expressions import evaluate
-from ionocraft.linear_controllability import _state_scaling, controllability
-from ionocraft.linearization import jacobians
-from ionocraft.trim import hover_trim
-from ionocraft.vehicle import load_vehicle
+from ionocraft.model.expressions import evaluate
+from ionocraft.analysis.linear_controllability import _state_scaling, controllability
+from ionocraft.model.linearization import jacobians
+from ionocraft.model.trim import hover_trim
+from ionocraft.model.vehicle import load_vehicle
 
 # ----------------------------------------------------------------------------- expressions
 

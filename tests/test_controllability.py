@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import sympy
 
-from ionocraft.linear_controllability import (controllability, kalman_decomposition, kalman_matrix, pbh_test,
+from ionocraft.analysis.linear_controllability import (controllability, kalman_decomposition, kalman_matrix, pbh_test,
                                        rank_conditions)
-from ionocraft.linearization import jacobians, symbolic_linearization
-from ionocraft.vehicle import load_vehicle
+from ionocraft.model.linearization import jacobians, symbolic_linearization
+from ionocraft.model.vehicle import load_vehicle
 
 
 def hover_ab(preset, **overrides):
@@ -71,7 +71,7 @@ def test_pbh_with_damping_has_distinct_eigenvalues():
     v = load_vehicle("paper-ehdav", {"alpha": 0.0})
     spec = dict(v.spec)
     spec["damping"] = {"x": 1e-5, "y": 1e-5, "z": 2e-5, "roll": 1e-9, "pitch": 1e-9, "yaw": 3e-9}
-    from ionocraft.vehicle import vehicle_from_spec
+    from ionocraft.model.vehicle import vehicle_from_spec
 
     a, b = jacobians(vehicle_from_spec(spec, {"alpha": 0.0}))
     res = pbh_test(a, b)

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ionocraft.dynamics import rotation_body_to_world, state_derivative, vehicle_derivative
+from ionocraft.model.dynamics import rotation_body_to_world, state_derivative, vehicle_derivative
 from ionocraft.errors import ParameterError
-from ionocraft.trim import hover_trim
-from ionocraft.vehicle import load_vehicle
+from ionocraft.model.trim import hover_trim
+from ionocraft.model.vehicle import load_vehicle
 
 RNG = np.random.default_rng(7)
 PARAMS = dict(mass=2e-3, inertia=np.array([1e-7, 2e-7, 3e-7]), damping=np.zeros(6), gravity=9.81)

@@ -14,12 +14,12 @@ import pytest
 from PIL import Image
 
 from ionocraft.errors import OutputPathError, ParameterError
-from ionocraft.outputs import PROVENANCE_KEY, provenance
+from ionocraft.io.outputs import PROVENANCE_KEY, provenance
 from ionocraft.sweep import SweepSpec, run_sweep
 from ionocraft.sweep.figures import _display_unit, column_units, plot_map, plot_spread, plot_sweep
 from ionocraft.sweep.metrics import get_metric, list_metrics, metric_names, metric_units, register_metric, \
     unregister_metric
-from ionocraft.vehicle import load_vehicle
+from ionocraft.model.vehicle import load_vehicle
 
 EHDAV = load_vehicle("paper-ehdav")
 
@@ -295,13 +295,13 @@ def test_body_drawn_at_true_scale_unless_tiny(span, body, expected):
 
 @pytest.fixture(scope="module")
 def tilt():
-    from ionocraft.tilt import tilt_sweep
+    from ionocraft.analysis.tilt import tilt_sweep
 
     return tilt_sweep(EHDAV, np.radians(np.linspace(0, 80, 21)))
 
 
 def test_tilt_figure_format_units_and_provenance(tilt, tmp_path):
-    from ionocraft.tilt import plot_tilt_sweep, tilt_sweep_figure
+    from ionocraft.analysis.tilt import plot_tilt_sweep, tilt_sweep_figure
 
     with pytest.raises(OutputPathError, match="unsupported file type '.xyz'"):
         plot_tilt_sweep(tilt, tmp_path / "t.xyz")
@@ -326,7 +326,7 @@ def test_tilt_figure_format_units_and_provenance(tilt, tmp_path):
 
 
 def test_maneuver_figures(tmp_path):
-    import ionocraft.maneuvers as m
+    import ionocraft.control.maneuvers as m
 
     amps = np.array([0.02, 0.3])
     freqs = np.array([5.0, 20.0])
@@ -349,7 +349,7 @@ def test_maneuver_figures(tmp_path):
 def test_report_figures_legible_and_compact():
     from matplotlib.figure import Figure
 
-    from ionocraft.report import _DPI, _figure_png
+    from ionocraft.report.build import _DPI, _figure_png
 
     assert 110 <= _DPI <= 130
     fig = Figure(figsize=(10, 8.5))

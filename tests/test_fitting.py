@@ -1,4 +1,4 @@
-"""Townsend fit (ionocraft.fitting, ``ionocraft fit-iv``): recovery, uncertainties, bad files."""
+"""Townsend fit (ionocraft.analysis.fitting, ``ionocraft fit-iv``): recovery, uncertainties, bad files."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 
 from ionocraft.cli import main
 from ionocraft.errors import ParameterError
-from ionocraft.fitting import IVDataError, fit_townsend, negative_tolerance, read_iv_csv
+from ionocraft.analysis.fitting import IVDataError, fit_townsend, negative_tolerance, read_iv_csv
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "iv_example.csv"
@@ -230,7 +230,7 @@ def test_json_provenance_says_what_produced_it(capsys):
     assert record["inputs"]["data"]["sha256"] == hashlib.sha256(EXAMPLE.read_bytes()).hexdigest()
     assert "fit-iv" in record["command"] and "--noise absolute" in record["command"]
     fit = fit_townsend(VOLTS, synthetic(0)[0])                  # from Python: the call, no input file
-    assert fit.provenance["call"] == "ionocraft.fitting.fit_townsend" and "inputs" not in fit.provenance
+    assert fit.provenance["call"] == "ionocraft.analysis.fitting.fit_townsend" and "inputs" not in fit.provenance
     assert fit.to_dict()["provenance"]["settings"]["noise"] == "auto"
 
 

@@ -8,9 +8,9 @@ from scipy.integrate import quad_vec
 from scipy.linalg import expm, solve_continuous_lyapunov
 
 from ionocraft.errors import ParameterError
-from ionocraft.gramian import _van_loan, gramian, gramian_measures
-from ionocraft.linearization import jacobians
-from ionocraft.vehicle import load_vehicle
+from ionocraft.analysis.gramian import _van_loan, gramian, gramian_measures
+from ionocraft.model.linearization import jacobians
+from ionocraft.model.vehicle import load_vehicle
 
 
 def quadrature(a, b, horizon):
@@ -149,8 +149,8 @@ def test_bad_input(kwargs, pattern):
 
 def test_a_horizon_too_long_is_one_clear_error():
     from ionocraft.errors import ParameterError
-    from ionocraft.linearization import jacobians
-    from ionocraft.vehicle import load_vehicle
+    from ionocraft.model.linearization import jacobians
+    from ionocraft.model.vehicle import load_vehicle
 
     A, B = jacobians(load_vehicle("paper-ehdav"))
     assert np.isfinite(gramian(A, B, 1e25).min_eigenvalue)

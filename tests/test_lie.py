@@ -65,15 +65,15 @@ import math
 import numpy as np
 import pytest
 
-from ionocraft.conserved import body_rates, structural_invariants
-from ionocraft.dynamics import vehicle_derivative
+from ionocraft.analysis.conserved import body_rates, structural_invariants
+from ionocraft.model.dynamics import vehicle_derivative
 from ionocraft.errors import ParameterError
-from ionocraft.lie import (MAX_DEPTH, accessibility, bracket_text, control_affine_form, lie_bracket,
+from ionocraft.analysis.lie import (MAX_DEPTH, accessibility, bracket_text, control_affine_form, lie_bracket,
                            lyndon_brackets, taylor_fields)
-from ionocraft.linearization import jacobians
-from ionocraft.states import STATE_NAMES
-from ionocraft.trim import hover_trim
-from ionocraft.vehicle import load_vehicle
+from ionocraft.model.linearization import jacobians
+from ionocraft.model.states import STATE_NAMES
+from ionocraft.model.trim import hover_trim
+from ionocraft.model.vehicle import load_vehicle
 
 J_ROLL = J_PITCH = 5.6e-10
 ARM = 0.01
@@ -301,7 +301,7 @@ def test_rigid_body_off_hover_missing_covector_is_d_wz(flat):
 @pytest.mark.parametrize("model", ["paper", "rigid_body"])
 def test_angled_thrusters_reach_rank_12_where_kalman_does(model):
     """The issue's check: alpha = 0.3 reaches rank 12 by depth 3 (brackets ad_f^k g_i, k <= 3)."""
-    from ionocraft.linear_controllability import controllability
+    from ionocraft.analysis.linear_controllability import controllability
 
     v = load_vehicle("paper-ehdav")          # alpha = 0.3
     assert v.parameters["alpha"].value == pytest.approx(0.3)
@@ -472,7 +472,7 @@ def test_cli_lie_bad_input(cli, args, pattern):
 
 def test_bracket_count_is_estimated_before_any_work():
     from ionocraft.errors import WorkTooLargeError
-    from ionocraft.lie import lyndon_brackets, lyndon_count
+    from ionocraft.analysis.lie import lyndon_brackets, lyndon_count
 
     for q, n in [(2, 1), (3, 6), (5, 5), (7, 6)]:
         assert lyndon_count(q, n) == len(lyndon_brackets(q, n))
@@ -480,7 +480,7 @@ def test_bracket_count_is_estimated_before_any_work():
             "thruster": [{"position": [0.5 * np.cos(a), 0.5 * np.sin(a), 0.0], "direction": [0, 0, 1],
                           "reaction_torque": 0.01 * (-1) ** k, "max_thrust": 10.0}
                          for k, a in enumerate(np.linspace(0, 2 * np.pi, 16, endpoint=False))]}
-    from ionocraft.vehicle import vehicle_from_spec
+    from ionocraft.model.vehicle import vehicle_from_spec
 
     with pytest.raises(WorkTooLargeError, match=r"Lie brackets of 17 fields up to depth 5 is estimated to take"):
         accessibility(vehicle_from_spec(many), depth=5)

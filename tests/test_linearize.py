@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import sympy
 
-from ionocraft.linearization import jacobians, linearize, symbolic_linearization
-from ionocraft.states import STATE_NAMES
-from ionocraft.trim import hover_trim
-from ionocraft.vehicle import load_vehicle
+from ionocraft.model.linearization import jacobians, linearize, symbolic_linearization
+from ionocraft.model.states import STATE_NAMES
+from ionocraft.model.trim import hover_trim
+from ionocraft.model.vehicle import load_vehicle
 
 m, l, J1, J2, J3, g = sympy.symbols("m l J1 J2 J3 g", positive=True)
 C = sympy.Symbol("C", real=True)     # the coupling may have either sign
@@ -97,7 +97,7 @@ def test_symbolic_matches_numeric():
 
 
 def finite_difference(v, x, u, model, h=1e-6):
-    from ionocraft.dynamics import vehicle_derivative
+    from ionocraft.model.dynamics import vehicle_derivative
 
     a = np.zeros((12, 12))
     b = np.zeros((12, v.n_thrusters))
@@ -157,7 +157,7 @@ def test_statespace_has_names():
 @pytest.mark.parametrize("preset", ["paper-ehdav", "berkeley-2018"])
 def test_rigid_body_hover_keeps_structural_zeros_for_flat_vehicles(preset):
     """Balanced hover thrusts leave a ~1e-20 N m torque residue; it must not couple roll to yaw."""
-    from ionocraft.linear_controllability import controllability
+    from ionocraft.analysis.linear_controllability import controllability
 
     v = load_vehicle(preset, {"alpha": 0})
     a, b = jacobians(v, model="rigid_body")

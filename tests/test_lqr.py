@@ -7,8 +7,8 @@ import pytest
 import scipy.linalg
 
 from ionocraft.errors import ParameterError, UncontrollableError
-from ionocraft.lqr import default_weights, hover_lqr
-from ionocraft.vehicle import load_vehicle
+from ionocraft.control.lqr import default_weights, hover_lqr
+from ionocraft.model.vehicle import load_vehicle
 
 
 @pytest.mark.parametrize("preset, overrides", [("paper-ehdav", {}), ("paper-ehdav", {"alpha": 0.05}),

@@ -17,9 +17,9 @@ import math
 import numpy as np
 import pytest
 
-from ionocraft import maneuvers as m
+from ionocraft.control import maneuvers as m
 from ionocraft.errors import ParameterError
-from ionocraft.vehicle import load_vehicle
+from ionocraft.model.vehicle import load_vehicle
 
 J = 5.6e-10
 
@@ -207,7 +207,7 @@ def test_tilted_vehicle_allocation_realizes_the_loop_torques():
 
 
 def test_vehicle_that_cannot_make_the_loop_torques_is_refused():
-    from ionocraft.vehicle import vehicle_from_spec
+    from ionocraft.model.vehicle import vehicle_from_spec
 
     spec = dict(load_vehicle("paper-ehdav", {"alpha": 0}).spec)
     spec["thruster"] = [dict(t) for t in spec["thruster"]]

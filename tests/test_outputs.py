@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from ionocraft.errors import OutputPathError, ParameterError, WorkTooLargeError
-from ionocraft.outputs import (atomic_write, check_output_path, csv_provenance_lines, figure_formats, provenance,
+from ionocraft.io.outputs import (atomic_write, check_output_path, csv_provenance_lines, figure_formats, provenance,
                                provenance_difference, read_csv_provenance, save_figure, vehicle_identity)
-from ionocraft.progress import check_work, format_bytes, format_duration, progress_bar
-from ionocraft.vehicle import load_vehicle
+from ionocraft.io.progress import check_work, format_bytes, format_duration, progress_bar
+from ionocraft.model.vehicle import load_vehicle
 
 
 def test_vehicle_identity_hashes_the_file_and_lists_overrides():

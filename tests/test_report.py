@@ -27,8 +27,8 @@ import numpy as np
 import pytest
 
 from ionocraft.errors import HoverInfeasibleError, ParameterError
-from ionocraft.report import SECTIONS, build_report
-from ionocraft.vehicle import load_vehicle
+from ionocraft.report.build import SECTIONS, build_report
+from ionocraft.model.vehicle import load_vehicle
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
@@ -173,13 +173,13 @@ def test_expected_figures(reports):
 
 
 def test_numbers_agree_with_the_modules(reports):
-    from ionocraft.authority import acai
-    from ionocraft.linear_controllability import controllability
-    from ionocraft.linearization import jacobians
-    from ionocraft.report import DEFAULT_TILT_GRID
-    from ionocraft.sizing import format_si
-    from ionocraft.tilt import tilt_sweep
-    from ionocraft.trim import hover_trim
+    from ionocraft.analysis.authority import acai
+    from ionocraft.analysis.linear_controllability import controllability
+    from ionocraft.model.linearization import jacobians
+    from ionocraft.report.build import DEFAULT_TILT_GRID
+    from ionocraft.analysis.sizing import format_si
+    from ionocraft.analysis.tilt import tilt_sweep
+    from ionocraft.model.trim import hover_trim
 
     for name in ("ehdav", "flat"):
         vehicle, _, page, _ = reports[name]
@@ -226,7 +226,7 @@ def test_simulations(reports):
 def test_cannot_hover_still_reports_the_reason(reports):
     vehicle, _, page, data = reports["nohover"]
     with pytest.raises(HoverInfeasibleError) as info:
-        from ionocraft.trim import hover_trim
+        from ionocraft.model.trim import hover_trim
 
         hover_trim(vehicle)
     reason = " ".join(str(info.value).split())
@@ -266,7 +266,7 @@ def test_escaping_and_skipped_tilt(tmp_path):
 
 
 def test_sections_degrade_independently(tmp_path, monkeypatch):
-    import ionocraft.report as report
+    import ionocraft.report.build as report
 
     def infeasible(ctx, sec):
         raise ParameterError("no such thing for this vehicle")
@@ -289,7 +289,7 @@ def test_sections_degrade_independently(tmp_path, monkeypatch):
 
 
 def test_cli_exit_code_on_internal_error(tmp_path, monkeypatch, capsys):
-    import ionocraft.report as report
+    import ionocraft.report.build as report
     from ionocraft.cli import main
 
     def buggy(ctx, sec):
@@ -317,7 +317,7 @@ def test_bad_output_folder_one_line(cli, tmp_path, make_out, message):
 
 
 def test_missing_output_folders_are_created_and_the_page_says_what_made_it(tmp_path, monkeypatch):
-    import ionocraft.report as report
+    import ionocraft.report.build as report
     from ionocraft.cli import main
 
     monkeypatch.setattr(report, "_SECTION_FUNCS", {sid: (lambda ctx, sec: None) for sid, _ in SECTIONS})

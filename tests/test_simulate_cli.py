@@ -30,7 +30,7 @@ def test_yaw_step_alpha_zero_refused_then_subsystem(cli):
 def test_files_written(cli, tmp_path):
     import numpy as np
 
-    from ionocraft.outputs import read_csv_provenance
+    from ionocraft.io.outputs import read_csv_provenance
 
     res = cli("simulate", "paper-ehdav", "--scenario", "position-step", "--duration", "0.5",
               "--plot", tmp_path / "ts.png", "--path-plot", tmp_path / "p.png", "--animate", tmp_path / "a.gif",

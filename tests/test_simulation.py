@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from ionocraft.errors import ParameterError
-from ionocraft.lqr import hover_lqr
+from ionocraft.control.lqr import hover_lqr
 from ionocraft.simulation import SCENARIOS, Uncertainty, simulate
-from ionocraft.vehicle import load_vehicle
+from ionocraft.model.vehicle import load_vehicle
 
 EHDAV = load_vehicle("paper-ehdav")
 SMALL_OFFSET = np.array([0.01, 0, -0.01, 0, 0.005, 0, 0.01, 0, -0.01, 0, 0.05, 0])
@@ -161,7 +161,7 @@ def test_bracket_yaw_turns_90_degrees_and_ends_at_rest(alpha):
     1e-9 rad and 1e-8 rad/s.
     """
     v = load_vehicle("paper-ehdav", {"alpha": alpha})
-    from ionocraft.maneuvers import plan_yaw_turn
+    from ionocraft.control.maneuvers import plan_yaw_turn
 
     plan = plan_yaw_turn(v)
     assert 5 < plan.frequency < 20                      # a sensible frequency (the bug gave 312 Hz at alpha 0.3)
@@ -179,7 +179,7 @@ def test_bracket_yaw_turns_90_degrees_and_ends_at_rest(alpha):
 @pytest.mark.parametrize("alpha", [0.0, 0.3])
 def test_bracket_yaw_rk4_converges_to_adaptive_at_fourth_order(alpha):
     """RK4 with the schedule at the stage times against solve_ivp (rtol 1e-12): error / 16 per halving."""
-    from ionocraft.maneuvers import plan_yaw_turn
+    from ionocraft.control.maneuvers import plan_yaw_turn
 
     v = load_vehicle("paper-ehdav", {"alpha": alpha})
     plan = plan_yaw_turn(v)
@@ -306,7 +306,7 @@ def test_monte_carlo_metrics_and_statistics():
 def test_work_is_estimated_before_anything_is_allocated(monkeypatch):
     import time
 
-    from ionocraft import progress
+    from ionocraft.io import progress
     from ionocraft.errors import WorkTooLargeError
 
     start = time.perf_counter()
@@ -357,7 +357,7 @@ def test_voltage_actuation_matches_thrust_actuation_within_limits():
 
 
 def test_exports(tmp_path):
-    from ionocraft.outputs import read_csv_provenance
+    from ionocraft.io.outputs import read_csv_provenance
 
     unc = Uncertainty(thrust_gain_std=0.05, mass_std=0.05)
     res = simulate(EHDAV, "yaw-step", duration=0.5, n_vehicles=3, uncertainty=unc)

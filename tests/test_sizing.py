@@ -1,4 +1,4 @@
-"""Vehicle sizing (ionocraft.sizing, ``ionocraft size``), checked against hand arithmetic."""
+"""Vehicle sizing (ionocraft.analysis.sizing, ``ionocraft size``), checked against hand arithmetic."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from ionocraft.cli import main
-from ionocraft.sizing import format_si, max_hover_tilt, max_tilt_parameter, size_vehicle
-from ionocraft.thruster import thrust_per_watt
-from ionocraft.vehicle import load_vehicle, vehicle_from_spec
+from ionocraft.analysis.sizing import format_si, max_hover_tilt, max_tilt_parameter, size_vehicle
+from ionocraft.model.thruster import thrust_per_watt
+from ionocraft.model.vehicle import load_vehicle, vehicle_from_spec
 
 
 def test_berkeley_2018_by_hand():

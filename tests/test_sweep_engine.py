@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from ionocraft.errors import HoverInfeasibleError, IonocraftError, ParameterError
-from ionocraft.linear_controllability import controllability
-from ionocraft.linearization import jacobians
+from ionocraft.analysis.linear_controllability import controllability
+from ionocraft.model.linearization import jacobians
 from ionocraft.sweep import (MetricValues, SweepSpec, read_results, register_metric, run_sweep)
 from ionocraft.sweep.engine import SweepError, SweepInterrupted
 from ionocraft.sweep.metrics import list_metrics, resolve_metrics, unregister_metric
-from ionocraft.trim import hover_trim
-from ionocraft.vehicle import load_vehicle
+from ionocraft.model.trim import hover_trim
+from ionocraft.model.vehicle import load_vehicle
 
 METRICS = ["hover_feasible", "controllability_rank", "hover_power_factor", "thrust_to_weight"]
 

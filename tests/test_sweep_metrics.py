@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ionocraft.batch import batch_vehicles
+from ionocraft.analysis.batch import batch_vehicles
 from ionocraft.errors import IonocraftError
 from ionocraft.sweep import SweepSpec, run_sweep
-from ionocraft.vehicle import load_vehicle
+from ionocraft.model.vehicle import load_vehicle
 
 
 def _per_design(vehicle_name, spec, data):
@@ -18,9 +18,9 @@ def _per_design(vehicle_name, spec, data):
 
 
 def test_acai_and_gramian_match_their_modules():
-    authority = pytest.importorskip("ionocraft.authority")
-    gramian_mod = pytest.importorskip("ionocraft.gramian")
-    from ionocraft.linearization import jacobians
+    authority = pytest.importorskip("ionocraft.analysis.authority")
+    gramian_mod = pytest.importorskip("ionocraft.analysis.gramian")
+    from ionocraft.model.linearization import jacobians
     from ionocraft.sweep.metrics import GRAMIAN_HORIZON
 
     spec = SweepSpec.from_strings(grids=["alpha=-0.6,0,0.25,1.2", "max_thrust=0.2e-3,0.6e-3"])
@@ -46,7 +46,7 @@ def test_acai_and_gramian_match_their_modules():
 
 
 def test_batched_electrics_and_hover_power_match_sizing():
-    sizing = pytest.importorskip("ionocraft.sizing")
+    sizing = pytest.importorskip("ionocraft.analysis.sizing")
     spec = SweepSpec.from_strings(grids=["alpha=0,0.3", "max_voltage=1800,2100,2500"],
                                   samples=["gap=uniform(300e-6, 700e-6)"], n_samples=3, seed=3)
     data = run_sweep("berkeley-2018", spec, ["hover_power", "hover_feasible"], workers=1).data()

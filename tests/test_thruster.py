@@ -1,4 +1,4 @@
-"""EHD thruster physics (ionocraft.thruster) and electrical tables in vehicle files."""
+"""EHD thruster physics (ionocraft.model.thruster) and electrical tables in vehicle files."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ionocraft.errors import VehicleError, VehicleFileError
-from ionocraft.thruster import (
+from ionocraft.model.thruster import (
     BETA_BERKELEY,
     DEFAULT_MOBILITY,
     LOSS_FACTORS,
@@ -26,7 +26,7 @@ from ionocraft.thruster import (
     voltage_for_current,
     voltage_for_thrust,
 )
-from ionocraft.vehicle import load_vehicle, vehicle_from_spec
+from ionocraft.model.vehicle import load_vehicle, vehicle_from_spec
 
 BERKELEY = dict(gap=500e-6, onset_voltage=1640.0, townsend_C=5.2e-10, beta=0.6, mobility=2e-4)
 
@@ -298,8 +298,8 @@ def test_berkeley_2018_numbers():
 
 @pytest.mark.parametrize("preset", ["berkeley-2018", "uw-2020"])
 def test_real_presets_are_flat_rank_10_and_tilt_gives_12(preset):
-    from ionocraft.linear_controllability import controllability
-    from ionocraft.linearization import jacobians
+    from ionocraft.analysis.linear_controllability import controllability
+    from ionocraft.model.linearization import jacobians
 
     v = load_vehicle(preset)
     assert v.parameters["alpha"].value == 0.0

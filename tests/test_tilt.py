@@ -9,8 +9,8 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from ionocraft.errors import ParameterError
-from ionocraft.tilt import parse_range, plot_tilt_sweep, tilt_sweep
-from ionocraft.vehicle import load_vehicle
+from ionocraft.analysis.tilt import parse_range, plot_tilt_sweep, tilt_sweep
+from ionocraft.model.vehicle import load_vehicle
 
 
 def closed_form_acai(alpha, k, mg=67e-6 * 9.81, l=0.01):

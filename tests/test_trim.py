@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog
 
 from ionocraft.errors import HoverInfeasibleError
-from ionocraft.trim import hover_trim, hover_wrench
-from ionocraft.vehicle import load_vehicle, vehicle_from_spec
+from ionocraft.model.trim import hover_trim, hover_wrench
+from ionocraft.model.vehicle import load_vehicle, vehicle_from_spec
 
 
 def test_eq_19_quadcopter():

@@ -11,8 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ionocraft.errors import IonocraftError, ParameterError, VehicleError, VehicleFileError
-from ionocraft.expressions import evaluate
-from ionocraft.vehicle import (INERTIA_RTOL, available_presets, inertia_triangle_violations, load_vehicle,
+from ionocraft.model.expressions import evaluate
+from ionocraft.model.vehicle import (INERTIA_RTOL, available_presets, inertia_triangle_violations, load_vehicle,
                                parse_assignments, vehicle_from_spec)
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -330,7 +330,7 @@ def _derived_ehdav(tmp_path):
 def test_symbolic_route_uses_the_derived_expression(tmp_path):
     import sympy
 
-    from ionocraft.linearization import jacobians, symbolic_linearization
+    from ionocraft.model.linearization import jacobians, symbolic_linearization
 
     path = _derived_ehdav(tmp_path)
     v = load_vehicle(path, {"alpha": 0.2, "half_arm": 0.007})

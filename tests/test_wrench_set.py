@@ -14,10 +14,10 @@ import pytest
 from scipy.optimize import lsq_linear
 from scipy.spatial import ConvexHull
 
-from ionocraft import wrench_set
+from ionocraft.analysis import wrench_set
 from ionocraft.errors import ParameterError, VehicleError
-from ionocraft.vehicle import load_vehicle
-from ionocraft.wrench_set import (ACAI_AXES, Zonotope, attainable_wrench_set, axis_indices, enumeration_size,
+from ionocraft.model.vehicle import load_vehicle
+from ionocraft.analysis.wrench_set import (ACAI_AXES, Zonotope, attainable_wrench_set, axis_indices, enumeration_size,
                                   zonotope_from_limits)
 
 

@@ -3,7 +3,14 @@
 The package implements the system of "Controllability of an
 Electrohydrodynamic Aerial Vehicle Using Angled Thrusters" and goes past it.
 Submodules are imported lazily, so ``import ionocraft`` is cheap; the names
-below are available as attributes.
+below are available as attributes.  The package is layered (see
+``docs/architecture.md``): ``model`` (states, vehicle files, thrusters,
+dynamics, trim, linearization), ``analysis`` (controllability, authority, Lie
+brackets, sizing, tilt, the paper), ``control`` (LQR, the control law,
+maneuvers), ``simulation``, ``sweep`` and ``report``, over the base modules
+``errors``, ``units`` and ``io`` (files, provenance, progress).  The flat module
+names of ionocraft 0.2 (``ionocraft.vehicle``, ``ionocraft.authority``, ...)
+still import, with a :class:`DeprecationWarning` naming the new module.
 
 >>> import ionocraft
 >>> v = ionocraft.load_vehicle("paper-ehdav", {"alpha": 0.3})
@@ -15,22 +22,66 @@ below are available as attributes.
 from __future__ import annotations
 
 import importlib
+import importlib.abc
+import importlib.util
+import sys
+import warnings
 
 __version__ = "0.2.0"
 
 _EXPORTS = {
     "errors": ("IonocraftError", "VehicleError", "VehicleFileError", "ParameterError",
                "HoverInfeasibleError", "UncontrollableError"),
-    "states": ("STATE_NAMES", "STATE_UNITS", "N_STATES", "state_index", "input_names"),
-    "vehicle": ("Vehicle", "Thruster", "Parameter", "load_vehicle", "vehicle_from_spec",
-                "available_presets"),
-    "dynamics": ("MODELS", "state_derivative", "vehicle_derivative", "rotation_body_to_world"),
-    "trim": ("hover_trim", "HoverTrim"),
-    "linearization": ("jacobians", "linearize", "symbolic_linearization"),
-    "linear_controllability": ("kalman_matrix", "controllability", "pbh_test", "kalman_decomposition",
-                        "rank_conditions"),
-    "analysis": ("analyze",),
+    "model.states": ("STATE_NAMES", "STATE_UNITS", "N_STATES", "state_index", "input_names"),
+    "model.vehicle": ("Vehicle", "Thruster", "Parameter", "load_vehicle", "vehicle_from_spec",
+                      "available_presets"),
+    "model.dynamics": ("MODELS", "state_derivative", "vehicle_derivative", "rotation_body_to_world"),
+    "model.trim": ("hover_trim", "HoverTrim"),
+    "model.linearization": ("jacobians", "linearize", "symbolic_linearization"),
+    "analysis.linear_controllability": ("kalman_matrix", "controllability", "pbh_test",
+                                        "kalman_decomposition", "rank_conditions"),
+    "analysis.summary": ("analyze",),
 }
+#: ionocraft 0.2's flat modules -> their home in the layered package.
+MOVED_MODULES = {
+    "outputs": "io.outputs", "progress": "io.progress",
+    "states": "model.states", "expressions": "model.expressions", "thruster": "model.thruster",
+    "vehicle": "model.vehicle", "dynamics": "model.dynamics", "trim": "model.trim",
+    "linearization": "model.linearization",
+    "linear_controllability": "analysis.linear_controllability", "gramian": "analysis.gramian",
+    "wrench_set": "analysis.wrench_set", "authority": "analysis.authority", "lie": "analysis.lie",
+    "conserved": "analysis.conserved", "sizing": "analysis.sizing", "fitting": "analysis.fitting",
+    "tilt": "analysis.tilt", "paper": "analysis.paper",
+    "lqr": "control.lqr", "maneuvers": "control.maneuvers",
+}
+
+
+class _MovedModuleFinder(importlib.abc.MetaPathFinder):
+    """Import ``ionocraft.<old name>`` as the module that now holds it (with a warning)."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        prefix, _, name = fullname.partition(".")
+        if prefix != __name__ or name not in MOVED_MODULES:
+            return None
+        return importlib.util.spec_from_loader(fullname, _MovedModuleLoader(MOVED_MODULES[name]))
+
+
+class _MovedModuleLoader(importlib.abc.Loader):
+    def __init__(self, new):
+        self.new = f"{__name__}.{new}"
+
+    def create_module(self, spec):
+        warnings.warn(f"{spec.name} moved to {self.new}; import it from there",
+                      DeprecationWarning, stacklevel=3)
+        return importlib.import_module(self.new)
+
+    def exec_module(self, module):
+        pass
+
+
+if not any(isinstance(f, _MovedModuleFinder) for f in sys.meta_path):
+    sys.meta_path.append(_MovedModuleFinder())
+
 _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 
 __all__ = sorted(_WHERE) + ["__version__"]

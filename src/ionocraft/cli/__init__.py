@@ -65,7 +65,7 @@ def main(argv=None):
     """Entry point of the ``ionocraft`` console script; returns the exit code."""
     from ..errors import IonocraftError
 
-    from ..outputs import set_command
+    from ..io.outputs import set_command
 
     parser = build_parser()
     args = parser.parse_args(argv)

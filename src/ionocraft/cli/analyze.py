@@ -18,7 +18,7 @@ def add_arguments(parser):
 
 
 def run(args):
-    from ..analysis import analyze
+    from ..analysis.summary import analyze
 
     vehicle = load_from_args(args)
     result = analyze(vehicle, model=args.model, symbolic=args.symbolic)

@@ -31,7 +31,7 @@ def add_arguments(parser):
 
 
 def run(args):
-    from ..authority import authority, failure_analysis, parse_efficiency
+    from ..analysis.authority import authority, failure_analysis, parse_efficiency
 
     vehicle = load_from_args(args)
     eff = parse_efficiency(args.efficiency, vehicle.n_thrusters)

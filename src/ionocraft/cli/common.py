@@ -115,7 +115,7 @@ def add_vehicle_arguments(parser):
 
 def add_model_argument(parser):
     """``--model paper|rigid_body``."""
-    from ..dynamics import MODELS
+    from ..model.dynamics import MODELS
 
     parser.add_argument("--model", choices=MODELS, default="paper",
                         help="dynamic model (default: paper)")
@@ -151,8 +151,8 @@ def add_tilt_parameter_argument(parser, default=None):
 
 
 def check_output(path, option, formats=None, directory=False):
-    """Check an output path before any work (see :func:`ionocraft.outputs.check_output_path`)."""
-    from ..outputs import check_output_path
+    """Check an output path before any work (see :func:`ionocraft.io.outputs.check_output_path`)."""
+    from ..io.outputs import check_output_path
 
     if path is None:
         return None
@@ -163,7 +163,7 @@ def check_figure(path, option="--plot"):
     """Check a figure path: any extension matplotlib can write, folder creatable and writable."""
     if path is None:
         return None
-    from ..outputs import figure_formats
+    from ..io.outputs import figure_formats
 
     return check_output(path, option, figure_formats())
 
@@ -175,21 +175,21 @@ def add_json_argument(parser):
 
 def load_from_args(args):
     """The vehicle named by ``args.vehicle`` with ``args.overrides`` applied."""
-    from ..vehicle import load_vehicle, parse_assignments
+    from ..model.vehicle import load_vehicle, parse_assignments
 
     return load_vehicle(args.vehicle, parse_assignments(args.overrides))
 
 
 def print_json(obj):
     """Print `obj` as JSON (NumPy types and non-finite floats converted)."""
-    from ..analysis import jsonable
+    from ..analysis.summary import jsonable
 
     json.dump(jsonable(obj), sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
 
 
 def atomic_write(path, write):
-    """Write a file atomically (see :func:`ionocraft.outputs.atomic_write`, which this is)."""
-    from ..outputs import atomic_write as _atomic_write
+    """Write a file atomically (see :func:`ionocraft.io.outputs.atomic_write`, which this is)."""
+    from ..io.outputs import atomic_write as _atomic_write
 
     _atomic_write(path, write)

@@ -33,7 +33,7 @@ def run(args):
     import os
 
     from ..errors import ParameterError
-    from ..fitting import fit_townsend, plot_fit, read_iv_csv
+    from ..analysis.fitting import fit_townsend, plot_fit, read_iv_csv
 
     if args.gap is not None and not args.gap > 0:
         raise ParameterError(f"--gap must be > 0 m, got {args.gap:g}")

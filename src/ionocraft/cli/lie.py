@@ -9,8 +9,8 @@ ORDER = 60
 from .common import (add_json_argument, add_model_argument, add_progress_arguments, add_vehicle_arguments,
                      add_yes_argument, load_from_args, print_json)
 
-_MAX_DEPTH = 5          # = ionocraft.lie.MAX_DEPTH (not imported here: keep the parser cheap)
-_DEFAULT_DEPTH = 4      # = ionocraft.lie.DEFAULT_DEPTH
+_MAX_DEPTH = 5          # = ionocraft.analysis.lie.MAX_DEPTH (not imported here: keep the parser cheap)
+_DEFAULT_DEPTH = 4      # = ionocraft.analysis.lie.DEFAULT_DEPTH
 
 
 def add_arguments(parser):
@@ -36,9 +36,9 @@ def _state_from_args(items):
     import numpy as np
 
     from ..errors import ParameterError
-    from ..expressions import evaluate
-    from ..states import STATE_NAMES
-    from ..trim import hover_state
+    from ..model.expressions import evaluate
+    from ..model.states import STATE_NAMES
+    from ..model.trim import hover_state
 
     state = hover_state()
     for item in items:
@@ -56,7 +56,7 @@ def _state_from_args(items):
 
 
 class _Progress:
-    """Brackets evaluated, on stderr (:func:`ionocraft.progress.progress_bar`); automatic: 5000 brackets or more."""
+    """Brackets evaluated, on stderr (:func:`ionocraft.io.progress.progress_bar`); automatic: 5000 brackets or more."""
 
     def __init__(self, show=None):
         self.show = show
@@ -64,7 +64,7 @@ class _Progress:
 
     def __call__(self, done, total):
         if self.bar is None:
-            from ..progress import progress_bar
+            from ..io.progress import progress_bar
 
             self.bar = progress_bar(total, "Lie brackets", unit="bracket",
                                     show=self.show if self.show is not None else total >= 5000)
@@ -77,7 +77,7 @@ class _Progress:
 
 def run(args):
     from ..errors import ParameterError
-    from ..lie import accessibility
+    from ..analysis.lie import accessibility
 
     if not 0 <= args.depth <= _MAX_DEPTH:
         raise ParameterError(f"--depth must be from 0 to {_MAX_DEPTH} (number of bracket operations), "

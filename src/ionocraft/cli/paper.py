@@ -14,12 +14,12 @@ def add_arguments(parser):
 
 def run(args):
     if args.json:
-        from ..paper import rank_table
+        from ..analysis.paper import rank_table
         from .common import print_json
 
         print_json({"rank_table": rank_table()})
         return 0
-    from ..paper import paper_report
+    from ..analysis.paper import paper_report
 
     print(paper_report())
     return 0

@@ -13,7 +13,7 @@ def add_arguments(parser):
 
 
 def run(args):
-    from ..vehicle import available_presets, load_vehicle
+    from ..model.vehicle import available_presets, load_vehicle
     from .common import print_json
 
     names = [args.name] if args.name else available_presets()

@@ -28,7 +28,7 @@ def add_arguments(parser):
 def run(args):
     import sys
 
-    from ..report import _check_out_dir, build_report
+    from ..report.build import _check_out_dir, build_report
 
     _check_out_dir(args.out, "report.html")          # fail before loading or computing anything
     vehicle = load_from_args(args)

@@ -89,7 +89,7 @@ def _assignments(items, what):
 def _noise(items):
     import numpy as np
 
-    from ..states import N_STATES, state_index
+    from ..model.states import N_STATES, state_index
 
     values = _assignments(items, "--sensor-noise")
     if not values:
@@ -114,7 +114,7 @@ def _check_outputs(args):
 
 def run(args):
     from ..simulation import Uncertainty, simulate
-    from ..states import state_index
+    from ..model.states import state_index
 
     _check_outputs(args)
     vehicle = load_from_args(args)
@@ -126,7 +126,7 @@ def run(args):
     damping = None
     if args.damping:
         from ..errors import ParameterError
-        from ..states import DAMPING_NAMES
+        from ..model.states import DAMPING_NAMES
 
         damping = vehicle.damping.copy()
         for name, value in _assignments(args.damping, "--damping").items():

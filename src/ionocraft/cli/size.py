@@ -20,8 +20,8 @@ def add_arguments(parser):
 
 
 def run(args):
-    from ..sizing import size_vehicle
-    from ..tilt import check_tilt_parameter
+    from ..analysis.sizing import size_vehicle
+    from ..analysis.tilt import check_tilt_parameter
 
     vehicle = load_from_args(args)
     tilt = args.tilt_parameter

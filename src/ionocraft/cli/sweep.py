@@ -76,7 +76,7 @@ def run(args):
     from ..sweep.figures import plot_sweep
     from ..sweep.metrics import resolve_metrics
     from ..sweep.spec import SweepSpec
-    from ..vehicle import parse_assignments
+    from ..model.vehicle import parse_assignments
 
     if not args.out:
         raise ParameterError("--out FILE is required (.csv or .parquet)")

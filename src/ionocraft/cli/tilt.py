@@ -33,7 +33,7 @@ def add_arguments(parser):
 
 
 def run(args):
-    from ..tilt import check_tilt_parameter, parse_range, plot_tilt_sweep, tilt_sweep
+    from ..analysis.tilt import check_tilt_parameter, parse_range, plot_tilt_sweep, tilt_sweep
 
     grid = parse_range(args.grid) if args.grid is not None else None
     check_figure(args.plot)                     # fail before the sweep, not after it

@@ -1,6 +1,6 @@
 """Closed-loop simulation: scenarios, a compiled batched RK4, an adaptive reference, figures.
 
->>> from ionocraft.vehicle import load_vehicle
+>>> from ionocraft.model.vehicle import load_vehicle
 >>> from ionocraft.simulation import simulate
 >>> res = simulate(load_vehicle("paper-ehdav"), "hover-recovery", duration=2.0)
 >>> res.stop_reason[0], abs(res.final_state()["x"]) < 0.01

@@ -25,8 +25,8 @@ case.  Two integrators share one API and one closed-loop law:
 Before anything large is allocated the work is estimated (memory of the
 setup, the records and the schedule tables; run time from a conservative
 rate of vehicle-steps per second) and refused by
-:func:`ionocraft.progress.check_work` when it would not fit in memory, or
-would take longer than :data:`ionocraft.progress.LONG_SECONDS` without
+:func:`ionocraft.io.progress.check_work` when it would not fit in memory, or
+would take longer than :data:`ionocraft.io.progress.LONG_SECONDS` without
 ``allow_long=True``.
 
 The result (:class:`SimulationResult`) carries named time series of the
@@ -47,9 +47,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..dynamics import check_model
+from ..model.dynamics import check_model
 from ..errors import ParameterError
-from ..states import DAMPING_NAMES, DAMPING_UNITS, N_STATES, STATE_NAMES, STATE_UNITS, input_names
+from ..model.states import DAMPING_NAMES, DAMPING_UNITS, N_STATES, STATE_NAMES, STATE_UNITS, input_names
 from .scenarios import DEFAULT_SETTLING, get_scenario
 
 __all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS", "estimate_work",
@@ -168,10 +168,10 @@ class SimulationResult:
     plant : dict of numpy.ndarray
         Each vehicle's simulated plant: ``mass`` (N,) kg, ``inertia`` (N, 3)
         kg m^2 about x, y, z, ``thrust_gain`` (N, M), ``damping`` (N, 6) in
-        the order of :data:`ionocraft.states.DAMPING_NAMES`,
+        the order of :data:`ionocraft.model.states.DAMPING_NAMES`,
         ``sensor_noise_std`` (N, 12) SI, in the state order.
     provenance : dict
-        What produced the result (:func:`ionocraft.outputs.provenance`).
+        What produced the result (:func:`ionocraft.io.outputs.provenance`).
     fastest_pole : float
         Largest ``|eigenvalue|`` (1/s) of the controllers' closed-loop
         hover linearization ``A - B K`` (0 for open loop); the summary warns
@@ -517,8 +517,8 @@ class SimulationResult:
         progress : bool, optional
             Show progress (default: for files that take more than a few seconds).
         """
-        from ..outputs import atomic_write, csv_provenance_lines
-        from ..progress import progress_bar
+        from ..io.outputs import atomic_write, csv_provenance_lines
+        from ..io.progress import progress_bar
 
         names = self.input_names
         header = ["time_s"] + [f"{n}_{u.replace('/', '_per_')}" for n, u in zip(STATE_NAMES, STATE_UNITS)] \
@@ -593,7 +593,7 @@ class SimulationResult:
         """
         import csv
 
-        from ..outputs import atomic_write, csv_provenance_lines
+        from ..io.outputs import atomic_write, csv_provenance_lines
 
         cols = self.summary_table()
         names = list(cols)
@@ -642,7 +642,7 @@ class SimulationResult:
         members["statistics_columns"] = np.array(_STAT_COLUMNS)
         members["monte_carlo"] = np.array(json.dumps(_jsonable(mc), sort_keys=True))
         members["settling_definition"] = np.array(self.settling_definition(0))
-        from ..outputs import provenance_json
+        from ..io.outputs import provenance_json
 
         members["provenance"] = np.array(provenance_json(self._record() or {}))
         return members
@@ -674,14 +674,14 @@ class SimulationResult:
             zlib level 0-9 (default 1: nearly the size of level 6 at a
             fraction of the time; noisy float data hardly compresses).
         """
-        from ..outputs import atomic_write
+        from ..io.outputs import atomic_write
 
         members = self.npz_members()
         atomic_write(path, lambda tmp: _write_npz(tmp, members, compresslevel))
 
 
 def _jsonable(obj):
-    from ..analysis import jsonable
+    from ..analysis.summary import jsonable
 
     return jsonable(obj)
 
@@ -739,7 +739,7 @@ def _write_npz(path, members, compresslevel=1):
 
 def _vehicle_count(vehicle, n_vehicles):
     """(first vehicle, number of simulated vehicles, vehicles or None), without building a list of copies."""
-    from ..vehicle import Vehicle
+    from ..model.vehicle import Vehicle
 
     if isinstance(vehicle, Vehicle):
         if isinstance(n_vehicles, bool) or int(n_vehicles) != n_vehicles or int(n_vehicles) < 1:
@@ -772,7 +772,7 @@ def _electrics(vehicles, actuation, m):
     act = np.zeros((n, 8, m))
     if actuation == "thrust":
         return act
-    from ..thruster import electrics_arrays
+    from ..model.thruster import electrics_arrays
 
     cache = {}
     for i, v in enumerate(vehicles):
@@ -829,7 +829,7 @@ class _Schedule:
 def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem, initial_state, reference,
            thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed, actuation):
     """Per-vehicle arrays for the kernel."""
-    from ..lqr import hover_lqr
+    from ..control.lqr import hover_lqr
 
     n = len(vehicles)
     m = max(v.n_thrusters for v in vehicles)
@@ -999,7 +999,7 @@ def _digest(value):
 
 
 def _provenance(first, vehicles, scen, model, seed, settings):
-    from ..outputs import provenance
+    from ..io.outputs import provenance
 
     if vehicles is not None:
         designs = {}
@@ -1048,9 +1048,9 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
     n_vehicles : int, optional
         Copies of `vehicle` to simulate (with independent random errors).
     controllers : HoverLQR or list of HoverLQR, optional
-        Controllers to use instead of designing :func:`ionocraft.lqr.hover_lqr`.
+        Controllers to use instead of designing :func:`ionocraft.control.lqr.hover_lqr`.
     Q, R : optional
-        LQR weights passed to :func:`ionocraft.lqr.hover_lqr`.
+        LQR weights passed to :func:`ionocraft.control.lqr.hover_lqr`.
     controllable_subsystem : bool, optional
         Allow an LQR on the controllable part of an uncontrollable linearization.
     initial_state, reference : array_like, shape (12,) or (N, 12), optional
@@ -1085,10 +1085,10 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
     rtol, atol : float, optional
         Tolerances of the adaptive integrator.
     progress : bool, optional
-        Show progress on stderr (:func:`ionocraft.progress.progress_bar`);
+        Show progress on stderr (:func:`ionocraft.io.progress.progress_bar`);
         default: only for runs estimated to take more than a few seconds.
     allow_long : bool, optional
-        Run even when the estimate exceeds :data:`ionocraft.progress.LONG_SECONDS`
+        Run even when the estimate exceeds :data:`ionocraft.io.progress.LONG_SECONDS`
         (``--yes``); a run that does not fit in memory is refused anyway.
 
     Returns
@@ -1107,7 +1107,7 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
     HoverInfeasibleError
         The vehicle cannot hover.
     """
-    from ..progress import MEMORY_FRACTION, available_memory, check_work, format_bytes
+    from ..io.progress import MEMORY_FRACTION, available_memory, check_work, format_bytes
 
     check_model(model)
     if method not in METHODS:
@@ -1258,7 +1258,7 @@ def _stage_times(a, b, dt, rows_per_step):
 
 def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, record_every,
              attitude_limit, out_x, out_ucmd, out_uapp, progress, expected):
-    from ..progress import AUTO_SECONDS, progress_bar
+    from ..io.progress import AUTO_SECONDS, progress_bar
     from .kernel import EXACT_TRIG_EVERY, MODEL_CODES, simulate_kernel
 
     lay = _kernel_layout(setup, seed, yaw_frame, actuation)
@@ -1297,7 +1297,7 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
     """One solve_ivp over the whole horizon (restarted only when a vehicle diverges)."""
     from scipy.integrate import solve_ivp
 
-    from ..progress import AUTO_SECONDS, progress_bar
+    from ..io.progress import AUTO_SECONDS, progress_bar
     from .kernel import MODEL_CODES, STOP_ATTITUDE, STOP_NONFINITE, closed_loop_rhs, closed_loop_thrust
 
     lay = _kernel_layout(setup, seed, yaw_frame, actuation)

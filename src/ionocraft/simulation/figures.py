@@ -2,7 +2,7 @@
 
 All functions take a :class:`~ionocraft.simulation.core.SimulationResult`,
 return the matplotlib figure (or write the GIF) and, given a path, write the
-file atomically through :func:`ionocraft.outputs.save_figure` (the format
+file atomically through :func:`ionocraft.io.outputs.save_figure` (the format
 from the extension: any that matplotlib writes) with the provenance record
 of the run embedded (``result.provenance`` when the result has one, or the
 `provenance` argument).  matplotlib is imported lazily with the
@@ -23,7 +23,7 @@ import os
 import numpy as np
 
 from ..errors import ParameterError
-from ..states import STATE_NAMES
+from ..model.states import STATE_NAMES
 
 __all__ = ["plot_time_series", "plot_path_3d", "animate", "frame_indices"]
 
@@ -50,13 +50,13 @@ def _record(result, provenance):
 def _check(path):
     if path is None:
         return
-    from ..outputs import check_output_path, figure_formats
+    from ..io.outputs import check_output_path, figure_formats
 
     check_output_path(path, "figure", figure_formats())
 
 
 def _save(fig, path, record=None):
-    from ..outputs import save_figure
+    from ..io.outputs import save_figure
 
     if path is None:
         return
@@ -413,8 +413,8 @@ def animate(result, vehicle_model, path, vehicle=0, fps=25, max_frames=200, arm_
     """
     from PIL import Image
 
-    from ..dynamics import rotation_body_to_world
-    from ..outputs import atomic_write, check_output_path, provenance_json
+    from ..model.dynamics import rotation_body_to_world
+    from ..io.outputs import atomic_write, check_output_path, provenance_json
     from ..units import display_unit, scale_axis
 
     if not os.fspath(path).lower().endswith(".gif"):

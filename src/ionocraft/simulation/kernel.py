@@ -6,7 +6,7 @@ vehicles, blocks in parallel (numba ``prange``); inside a block every
 quantity is an array over the block's vehicles (vehicle index last, the
 structure-of-arrays layout), so the per-step arithmetic runs as short
 loops over vehicles that the compiler vectorizes.  The dynamics are the
-package's single model source (:func:`ionocraft.dynamics._make_models`,
+package's single model source (:func:`ionocraft.model.dynamics._make_models`,
 the ``*_trig`` cores) compiled here: there is no second implementation of
 the physics.
 
@@ -47,7 +47,7 @@ import math
 import numba
 import numpy as np
 
-from ..dynamics import _make_models
+from ..model.dynamics import _make_models
 
 _inline = numba.njit(inline="always", cache=True)
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)

@@ -19,7 +19,7 @@ design, its stable ``design_id`` and its ``status`` (``ok`` or
 * ``.parquet``: each chunk is a small Parquet file in ``OUT.parts/``,
   written atomically (a Parquet file is only readable once closed).
 
-Every output carries its provenance (:mod:`ionocraft.outputs`): the CSV
+Every output carries its provenance (:mod:`ionocraft.io.outputs`): the CSV
 starts with a ``# ionocraft provenance: {...}`` comment line (read it with
 ``pandas.read_csv(path, comment="#")``), Parquet files hold it in their
 schema metadata (key ``ionocraft_provenance``); :func:`read_provenance`
@@ -122,7 +122,7 @@ class SweepResult:
     errors : list of str
         Why chunks were lost (empty when complete).
     provenance : dict
-        What produced the output (see :mod:`ionocraft.outputs`).
+        What produced the output (see :mod:`ionocraft.io.outputs`).
     """
 
     path: str | None
@@ -191,7 +191,7 @@ def _unpack(payload):
     if token not in _WORKER_CACHE:
         import pickle
 
-        from ..vehicle import vehicle_from_spec
+        from ..model.vehicle import vehicle_from_spec
 
         data = pickle.loads(blob)
         vehicle = vehicle_from_spec(data["spec_file"], data["values"], source=data["source"])
@@ -349,7 +349,7 @@ def _arrow_table(chunk, schema):
 
 
 def _with_provenance(table, record):
-    from ..outputs import PROVENANCE_KEY, provenance_json
+    from ..io.outputs import PROVENANCE_KEY, provenance_json
 
     if record is None:
         return table
@@ -359,7 +359,7 @@ def _with_provenance(table, record):
 
 
 def _atomic(path, write):
-    from ..outputs import atomic_write
+    from ..io.outputs import atomic_write
 
     atomic_write(path, write)
 
@@ -382,7 +382,7 @@ class _Store:
         if resume and overwrite:
             raise SweepError("resume and overwrite exclude each other: resume completes the existing output, "
                              "overwrite replaces it")
-        from ..outputs import check_output_path
+        from ..io.outputs import check_output_path
 
         try:
             check_output_path(self.path, "--out")
@@ -400,7 +400,7 @@ class _Store:
 
     # ----- provenance
     def _check_provenance(self, old, where):
-        from ..outputs import provenance_difference
+        from ..io.outputs import provenance_difference
 
         if self.record is None:
             return
@@ -447,7 +447,7 @@ class _Store:
         return self._existing_parquet(params)
 
     def _existing_csv(self, params):
-        from ..outputs import read_csv_provenance
+        from ..io.outputs import read_csv_provenance
 
         with open(self.path, "rb") as fh:
             data = fh.read()
@@ -529,7 +529,7 @@ class _Store:
     # ----- writing
     def _open(self):
         """Create the output on the first write (replacing an old one with overwrite)."""
-        from ..outputs import csv_provenance_lines
+        from ..io.outputs import csv_provenance_lines
 
         if self._replace:
             if os.path.exists(self.path):
@@ -585,7 +585,7 @@ class _Store:
         return self._finalize_parquet()
 
     def _finalize_csv(self):
-        from ..outputs import csv_provenance_lines
+        from ..io.outputs import csv_provenance_lines
 
         with open(self.path, newline="") as fh:
             lines = fh.readlines()
@@ -626,7 +626,7 @@ class _Store:
 
 
 def _parquet_provenance(schema):
-    from ..outputs import PROVENANCE_KEY
+    from ..io.outputs import PROVENANCE_KEY
 
     raw = (schema.metadata or {}).get(PROVENANCE_KEY.encode())
     if raw is None:
@@ -647,14 +647,14 @@ def read_provenance(path):
     Returns
     -------
     dict or None
-        See :func:`ionocraft.outputs.provenance`.
+        See :func:`ionocraft.io.outputs.provenance`.
     """
     path = os.fspath(path)
     if output_format(path) == "parquet":
         import pyarrow.parquet as pq
 
         return _parquet_provenance(pq.read_schema(path))
-    from ..outputs import read_csv_provenance
+    from ..io.outputs import read_csv_provenance
 
     return read_csv_provenance(path)
 
@@ -775,7 +775,7 @@ def _chunks(missing, size):
 
 
 def sweep_provenance(vehicle, spec, metrics, model, call=None):
-    """The provenance record of a sweep (see :mod:`ionocraft.outputs`).
+    """The provenance record of a sweep (see :mod:`ionocraft.io.outputs`).
 
     Parameters
     ----------
@@ -789,7 +789,7 @@ def sweep_provenance(vehicle, spec, metrics, model, call=None):
     -------
     dict
     """
-    from ..outputs import provenance
+    from ..io.outputs import provenance
     from .metrics import column_units
 
     every = column_units(vehicle, metrics)
@@ -845,7 +845,7 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
         show it when the sweep is expected to take more than a few seconds.
     allow_long : bool, optional
         Run a sweep estimated (from two small timed probe chunks) to take
-        longer than :data:`ionocraft.progress.LONG_SECONDS`; without it such
+        longer than :data:`ionocraft.io.progress.LONG_SECONDS`; without it such
         a sweep stops after the probes (which are saved) with the estimate.
 
     Returns
@@ -860,9 +860,9 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
     KeyboardInterrupt
         On Ctrl-C, after what was computed has been saved.
     """
-    from ..dynamics import check_model
-    from ..progress import check_work, progress_bar
-    from ..vehicle import Vehicle, load_vehicle
+    from ..model.dynamics import check_model
+    from ..io.progress import check_work, progress_bar
+    from ..model.vehicle import Vehicle, load_vehicle
     from .metrics import resolve_metrics
 
     check_model(model)

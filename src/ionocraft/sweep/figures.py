@@ -29,7 +29,7 @@ stay in SI units: only the tick labels are scaled.
 
 Both take the dict of arrays of :func:`ionocraft.sweep.engine.read_results`
 (or a path), use matplotlib's object API (no pyplot, no display) and write
-through :func:`ionocraft.outputs.save_figure` (any format matplotlib writes,
+through :func:`ionocraft.io.outputs.save_figure` (any format matplotlib writes,
 atomically, with the provenance record embedded).
 """
 
@@ -45,7 +45,7 @@ __all__ = ["plot_map", "plot_spread", "plot_sweep", "column_units", "FIGURE_FORM
 
 from .metrics import column_units  # noqa: E402  (re-exported: the units the figures use)
 
-#: Common figure formats (any extension of :func:`ionocraft.outputs.figure_formats` is accepted).
+#: Common figure formats (any extension of :func:`ionocraft.io.outputs.figure_formats` is accepted).
 FIGURE_FORMATS = ("png", "pdf", "svg")
 
 _MAX_LEVELS = 60
@@ -136,14 +136,14 @@ def _feasible(data, metric, n_states):
 
 def _check_path(path):
     """Check a figure path before any work: a format matplotlib writes, a writable folder."""
-    from ..outputs import check_output_path, figure_formats
+    from ..io.outputs import check_output_path, figure_formats
 
     text = check_output_path(os.fspath(path), "--plot", figure_formats())
     return os.path.splitext(text)[1].lower().lstrip(".")
 
 
 def _save(fig, path, provenance=None):
-    from ..outputs import save_figure
+    from ..io.outputs import save_figure
 
     _check_path(path)
     save_figure(fig, path, provenance, dpi=120)
@@ -191,7 +191,7 @@ def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30, units=N
         metric registry's, then to ``provenance["settings"]["units"]``.
     provenance : dict, optional
         Provenance record embedded in the file (see
-        :func:`ionocraft.outputs.save_figure`).
+        :func:`ionocraft.io.outputs.save_figure`).
     best : {'auto', 'max', 'min'} or None, optional
         Mark the best feasible cell: its largest value (``'max'``), smallest
         (``'min'``), or ``'auto'`` (smallest for costs such as

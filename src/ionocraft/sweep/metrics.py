@@ -6,9 +6,9 @@ It is registered under a name with :func:`register_metric` and is either
 * **batched**: ``fn(batch) -> {column: array}`` (or :class:`MetricValues`
   to mark some designs failed), where `batch` is a :class:`DesignBatch`
   giving the designs' parameters and cached batched analysis (vehicles,
-  hover trim, hover linearization, see :mod:`ionocraft.batch`); or
+  hover trim, hover linearization, see :mod:`ionocraft.analysis.batch`); or
 * **per design**: ``fn(vehicle) -> value``, ``tuple`` or ``{column: value}``
-  with a :class:`~ionocraft.vehicle.Vehicle`; an exception fails that
+  with a :class:`~ionocraft.model.vehicle.Vehicle`; an exception fails that
   design (its message becomes the design's ``status``).
 
 A user adds a metric in Python::
@@ -149,7 +149,7 @@ def register_metric(name, columns=None, *, batched=False, requires=(), descripti
         of column name to type (``'float'``, ``'int'``, ``'bool'``, ``'str'``).
     batched : bool, optional
         True if the function takes a :class:`DesignBatch` and returns arrays;
-        False (default) if it takes one :class:`~ionocraft.vehicle.Vehicle`.
+        False (default) if it takes one :class:`~ionocraft.model.vehicle.Vehicle`.
     requires : sequence of str, optional
         Modules that must be importable for the metric to be available.
     description : str, optional
@@ -367,8 +367,8 @@ class DesignBatch:
 
     Attributes
     ----------
-    vehicles : ionocraft.batch.BatchVehicles
-    hover : ionocraft.batch.BatchHoverTrim
+    vehicles : ionocraft.analysis.batch.BatchVehicles
+    hover : ionocraft.analysis.batch.BatchHoverTrim
     linearization : tuple of numpy.ndarray
         Hover (A, B), shapes (n, 12, 12) and (n, 12, N); NaN where hover is
         infeasible.
@@ -396,7 +396,7 @@ class DesignBatch:
     @property
     def vehicles(self):
         if "vehicles" not in self._cache:
-            from ..batch import batch_vehicles
+            from ..analysis.batch import batch_vehicles
 
             self._cache["vehicles"] = batch_vehicles(self.base, self.parameters)
         return self._cache["vehicles"]
@@ -404,7 +404,7 @@ class DesignBatch:
     @property
     def hover(self):
         if "hover" not in self._cache:
-            from ..batch import batch_hover_trim
+            from ..analysis.batch import batch_hover_trim
 
             self._cache["hover"] = batch_hover_trim(self.vehicles)
         return self._cache["hover"]
@@ -412,7 +412,7 @@ class DesignBatch:
     @property
     def linearization(self):
         if "linearization" not in self._cache:
-            from ..batch import batch_jacobians
+            from ..analysis.batch import batch_jacobians
 
             trim = self.hover
             thrust = np.where(trim.feasible[:, None], trim.thrust, 0.0)
@@ -427,7 +427,7 @@ class DesignBatch:
         return list(self.hover.errors)
 
     def vehicle(self, index):
-        """Design `index` as a :class:`~ionocraft.vehicle.Vehicle` (single-design API).
+        """Design `index` as a :class:`~ionocraft.model.vehicle.Vehicle` (single-design API).
 
         Parameters
         ----------
@@ -631,9 +631,9 @@ def _hover_power_factor(batch):
 
 @register_metric("controllability_rank", columns={"controllability_rank": "int"}, batched=True, units="",
                  description="Kalman rank of the hover linearization (scaled staircase of "
-                             "ionocraft.linear_controllability)")
+                             "ionocraft.analysis.linear_controllability)")
 def _controllability_rank(batch):
-    from ..batch import batch_controllability_rank
+    from ..analysis.batch import batch_controllability_rank
 
     a, b = batch.linearization
     rank = batch_controllability_rank(a, b).astype(float)
@@ -644,13 +644,13 @@ def _controllability_rank(batch):
 # --------------------------------------------------------------------------- metrics of other modules
 # Registered with `requires`: listed always, usable once their module is installed.
 
-@register_metric("acai", columns=("acai", "acai_relative"), batched=True, requires=("ionocraft.authority",),
+@register_metric("acai", columns=("acai", "acai_relative"), batched=True, requires=("ionocraft.analysis.authority",),
                  units={"acai": "N, N m (SI ACAI)", "acai_relative": ""},
                  description="available control authority index (Du et al. 2015), SI: signed distance (N, N m "
                              "mixed) of the hover wrench to the attainable [thrust, roll, pitch, yaw torque] set; "
                              "acai_relative: its dimensionless margin (> 1e-9: positively controllable)")
 def _acai(batch):
-    from ..authority import acai_from_allocation
+    from ..analysis.authority import acai_from_allocation
 
     bv = batch.vehicles
     value, relative = acai_from_allocation(bv.allocation_matrix(), bv.min_thrust, bv.max_thrust, bv.weight)
@@ -662,13 +662,13 @@ GRAMIAN_HORIZON = 1.0
 
 
 @register_metric("gramian", columns=("gramian_min_eig", "gramian_trace", "gramian_log_det"), batched=True,
-                 requires=("ionocraft.gramian",),
+                 requires=("ionocraft.analysis.gramian",),
                  units={"gramian_min_eig": "state² s/N² (mixed SI)", "gramian_trace": "state² s/N² (mixed SI)",
                         "gramian_log_det": "ln of mixed SI"},
                  description=f"finite-horizon ({GRAMIAN_HORIZON:g} s) controllability Gramian of the hover "
                              "linearization: smallest eigenvalue, trace, log-determinant (-inf: singular)")
 def _gramian(batch):
-    from ..gramian import gramian
+    from ..analysis.gramian import gramian
 
     a, b = batch.linearization
     errors = batch.hover_errors()
@@ -683,13 +683,13 @@ def _gramian(batch):
 
 
 @register_metric("hover_power", columns=("hover_power", "hover_current", "hover_voltage"), batched=True,
-                 requires=("ionocraft.thruster",),
+                 requires=("ionocraft.model.thruster",),
                  units={"hover_power": "W", "hover_current": "A", "hover_voltage": "V"},
                  description="electrical hover power (W) and total ion current (A) of all thrusters, highest "
                              "thruster voltage (V), from each thruster's [electrical] data (I = F mu/(beta d), "
                              "Townsend voltage)")
 def _hover_power(batch):
-    from ..thruster import current_for_thrust, voltage_for_thrust
+    from ..model.thruster import current_for_thrust, voltage_for_thrust
 
     bv = batch.vehicles
     errors = batch.hover_errors()
@@ -725,8 +725,8 @@ _SIM_BATCH = 1000
                              "(ionocraft.simulation): settling time (s, empty if not settled), fraction of the "
                              "time a thruster saturates, largest |pitch| or |roll| (rad); a diverging run fails")
 def _closed_loop(batch):
-    from ..batch import batch_controllability_rank
-    from ..lqr import hover_lqr
+    from ..analysis.batch import batch_controllability_rank
+    from ..control.lqr import hover_lqr
     from ..simulation import simulate
 
     errors = batch.hover_errors()

@@ -13,7 +13,7 @@ which is what lets an interrupted sweep resume.
 
 Values and distribution arguments are numbers or the vehicle-file
 arithmetic (``pi/12``, ``10*deg``, ``1e-6``), parsed safely by
-:mod:`ionocraft.expressions` (never :func:`eval`).
+:mod:`ionocraft.model.expressions` (never :func:`eval`).
 
 >>> spec = SweepSpec.from_strings(grids=["alpha=0:0.3:4", "arm=0.01,0.02"])
 >>> spec.n_designs, spec.parameter_names
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
-from ..expressions import evaluate
+from ..model.expressions import evaluate
 
 __all__ = ["GridAxis", "SampleAxis", "SweepSpec", "SpecError", "parse_grid", "parse_sample", "DISTRIBUTIONS",
            "MAX_DESIGNS"]
@@ -196,7 +196,7 @@ def parse_grid(text):
                             f"write {name}=VALUE for a single value")
         if count > 1 and start == stop:
             raise SpecError(f"{where}: START = STOP with COUNT = {count} gives {count} identical designs")
-        from ..progress import check_work
+        from ..io.progress import check_work
 
         check_work(f"a grid axis of {count:,} values", nbytes=_BYTES_PER_GRID_VALUE * count,
                    hint="use fewer values, or --sample for a random cover of a range")

@@ -6,7 +6,7 @@ per newton) with roll, pitch and lift (``cos alpha``) and with hover power
 alpha of a grid, on any vehicle with a tilt parameter (``paper-ehdav`` or a
 vehicle file with a parameter named ``alpha``):
 
-- the ACAI in SI units and normalized (:mod:`ionocraft.authority`);
+- the ACAI in SI units and normalized (:mod:`ionocraft.analysis.authority`);
 - hover feasibility, Kalman rank and Brammer's positive controllability;
 - the finite-horizon Gramian's smallest eigenvalue, trace and log-determinant;
 - the yaw-torque authority: the largest yaw torque attainable in both
@@ -19,7 +19,7 @@ golden-section search).  The optimum depends on the thrust-to-weight ratio:
 with little thrust margin the lift (cos alpha) limits the ACAI and the best
 tilt is small; with more, yaw authority pays for a larger tilt.
 
->>> from ionocraft.vehicle import load_vehicle
+>>> from ionocraft.model.vehicle import load_vehicle
 >>> sweep = tilt_sweep(load_vehicle("paper-ehdav"), np.radians([0, 20, 40]), horizon=None)
 >>> [round(float(a), 1) for a in np.degrees(sweep.alpha)], bool(sweep.acai[0] == 0)
 ([0.0, 20.0, 40.0], True)
@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 __all__ = ["TiltSweep", "tilt_sweep", "plot_tilt_sweep", "parse_range", "check_tilt_parameter", "DEFAULT_RANGE"]
 
@@ -61,7 +61,7 @@ def parse_range(text):
     >>> parse_range("0:90*deg:3").round(4).tolist()
     [0.0, 0.7854, 1.5708]
     """
-    from .expressions import evaluate
+    from ..model.expressions import evaluate
 
     parts = str(text).split(":")
     if len(parts) != 3:
@@ -125,7 +125,7 @@ class TiltSweep:
     thrust_to_weight : float
         Sum of max_thrust over weight (at the first grid point).
     provenance : dict
-        What produced the sweep (:func:`ionocraft.outputs.provenance`); the
+        What produced the sweep (:func:`ionocraft.io.outputs.provenance`); the
         figure embeds it.
     """
 
@@ -156,7 +156,7 @@ class TiltSweep:
     provenance: dict = None
 
     def to_dict(self):
-        """JSON-ready dictionary (NaN becomes null through :func:`ionocraft.analysis.jsonable`)."""
+        """JSON-ready dictionary (NaN becomes null through :func:`ionocraft.analysis.summary.jsonable`)."""
         deg = (lambda x: None if x is None else float(np.degrees(x)))
         return {
             "vehicle": self.vehicle_name, "parameter": self.parameter, "model": self.model,
@@ -237,7 +237,7 @@ def check_tilt_parameter(vehicle, parameter):
     ParameterError
         No such parameter, or one whose unit is not an angle in rad.
 
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> check_tilt_parameter(load_vehicle("paper-ehdav"), "mass")
     Traceback (most recent call last):
     ...
@@ -321,7 +321,7 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
         expected to take more than a few seconds.
     allow_long : bool, optional
         Run a grid estimated to take longer than
-        :data:`ionocraft.progress.LONG_SECONDS` (about 6 ms per point).
+        :data:`ionocraft.io.progress.LONG_SECONDS` (about 6 ms per point).
 
     Returns
     -------
@@ -334,13 +334,13 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
         value outside the parameter's range, or a grid too long without
         `allow_long` (:class:`~ionocraft.errors.WorkTooLargeError`).
     """
-    from .outputs import provenance
-    from .progress import check_work, progress_bar
+    from ..io.outputs import provenance
+    from ..io.progress import check_work, progress_bar
 
     from .authority import (_hover_thrust, acai_from_allocation, positive_controllability,
                             reference_length as default_length, yaw_torque_authority, RTOL)
     from .gramian import gramian
-    from .linearization import jacobians
+    from ..model.linearization import jacobians
     from .wrench_set import cleaned_allocation
 
     check_tilt_parameter(vehicle, parameter)
@@ -435,7 +435,7 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
         yaw_torque_authority=authority_yaw, hover_power_factor=power, best_alpha=best, best_acai=best_val,
         best_alpha_grid=best_grid, best_alpha_normalized=best_n, horizon=horizon, reference_length=length,
         thrust_to_weight=float(limits[0, :, 1].sum() / mg[0]),
-        provenance=provenance("tilt", vehicle=vehicle, model=model, call="ionocraft.tilt.tilt_sweep",
+        provenance=provenance("tilt", vehicle=vehicle, model=model, call="ionocraft.analysis.tilt.tilt_sweep",
                               settings={"parameter": parameter, "grid": _grid_identity(grid), "horizon": horizon,
                                         "reference_length": reference_length, "refine": bool(refine)}),
     )
@@ -455,7 +455,7 @@ def tilt_sweep_figure(sweep):
     """
     from matplotlib.figure import Figure
 
-    from .units import axis_label as _label, display_unit as _display_unit, scale_axis as _scale_axis
+    from ..units import axis_label as _label, display_unit as _display_unit, scale_axis as _scale_axis
 
     deg = np.degrees(sweep.alpha)
     fig = Figure(figsize=(11, 7.6), layout="constrained")
@@ -555,7 +555,7 @@ def plot_tilt_sweep(sweep, path, provenance=None, dpi=110):
     """
     import os
 
-    from .outputs import check_output_path, figure_formats, save_figure
+    from ..io.outputs import check_output_path, figure_formats, save_figure
 
     path = check_output_path(os.fspath(path), "--plot", figure_formats())
     fig = tilt_sweep_figure(sweep)

@@ -12,7 +12,7 @@ states, unless ``controllable_subsystem=True`` is asked for explicitly: then
 the LQR is designed on the controllable part of the Kalman decomposition and
 the uncontrollable states get no feedback.
 
->>> from ionocraft.vehicle import load_vehicle
+>>> from ionocraft.model.vehicle import load_vehicle
 >>> ctrl = hover_lqr(load_vehicle("paper-ehdav"))
 >>> ctrl.K.shape, bool(np.all(ctrl.closed_loop_eigenvalues.real < 0))
 ((4, 12), True)
@@ -25,11 +25,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .errors import ParameterError, UncontrollableError
-from .linear_controllability import controllability, kalman_decomposition
-from .linearization import jacobians
-from .states import N_STATES, STATE_NAMES, state_index
-from .trim import hover_trim
+from ..errors import ParameterError, UncontrollableError
+from ..analysis.linear_controllability import controllability, kalman_decomposition
+from ..model.linearization import jacobians
+from ..model.states import N_STATES, STATE_NAMES, state_index
+from ..model.trim import hover_trim
 
 __all__ = ["HoverLQR", "hover_lqr", "default_weights", "DEFAULT_EXCURSIONS"]
 
@@ -190,7 +190,7 @@ def hover_lqr(vehicle, Q=None, R=None, model="paper", controllable_subsystem=Fal
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     q, r = _weights(vehicle, trim, Q, R)
     # fast rank first (PBH shortcut for the nilpotent hover A); names only when needed
-    from .batch import batch_controllability_rank
+    from ..analysis.batch import batch_controllability_rank
 
     controllable = int(batch_controllability_rank(a[None], b[None])[0]) == a.shape[0]
     ctrb = None if controllable else controllability(a, b, pbh=False)

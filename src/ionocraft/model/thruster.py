@@ -42,7 +42,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from .errors import VehicleError
+from ..errors import VehicleError
 
 __all__ = [
     "DEFAULT_MOBILITY",
@@ -518,7 +518,7 @@ def vehicle_electrics(vehicle):
         One entry per thruster, None where the vehicle file gives no
         electrical data for that thruster.
 
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> [round(e.max_voltage) for e in vehicle_electrics(load_vehicle("uw-2020"))]
     [5200, 5200, 5200, 5200]
     """
@@ -544,7 +544,7 @@ def electrics_arrays(vehicle, require=False):
     -------
     ElectricsArrays
 
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> arrays = electrics_arrays(load_vehicle("berkeley-2018"), require=True)
     >>> arrays.gap.tolist(), arrays.beta.tolist()
     ([0.0005, 0.0005, 0.0005, 0.0005], [0.6, 0.6, 0.6, 0.6])

@@ -2,7 +2,7 @@
 
 With no thruster able to make yaw torque and equal roll and pitch inertia,
 the ``rigid_body`` model conserves the body yaw rate ``w_z`` (see
-:mod:`ionocraft.conserved`).  From rest ``w_z = 0``, and the z-y-x Euler
+:mod:`ionocraft.analysis.conserved`).  From rest ``w_z = 0``, and the z-y-x Euler
 kinematics then give::
 
     yaw' = pitch' tan(roll) / cos(pitch)
@@ -11,7 +11,7 @@ so a closed loop of (roll, pitch) that returns the vehicle to level rest
 changes yaw by ``oint tan(roll)/cos(pitch) d pitch`` -- a geometric phase,
 about the signed area of the loop (``oint roll d pitch``) for small loops,
 and independent of how fast the loop is flown.  This is the Lie bracket
-``[[f, g_roll], [f, g_pitch]]`` of :mod:`ionocraft.lie` made physical (Lambert
+``[[f, g_roll], [f, g_pitch]]`` of :mod:`ionocraft.analysis.lie` made physical (Lambert
 et al., "Nonholonomic yaw control of an underactuated flying robot with
 model-based reinforcement learning", IEEE RA-L 2021, did it on the Berkeley
 ionocraft).
@@ -57,7 +57,7 @@ linearization, Bryson weights, thrusts clipped, integrated with
 turn, peak roll and pitch, thrust impulse ``int sum_i F_i dt`` (N s) and,
 where the vehicle file has thruster electrics, electrical energy (J).
 
->>> from ionocraft.vehicle import load_vehicle
+>>> from ionocraft.model.vehicle import load_vehicle
 >>> flat = load_vehicle("paper-ehdav", {"alpha": 0})
 >>> round(geometric_phase(0.05) / (2 * np.pi * 0.05 ** 2), 3)      # ~ area of the loop
 1.003
@@ -74,8 +74,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from .errors import ParameterError
-from .states import N_STATES, STATE_NAMES
+from ..errors import ParameterError
+from ..model.states import N_STATES, STATE_NAMES
 
 __all__ = [
     "cycling_attitude",
@@ -327,7 +327,7 @@ def cycling_schedule(vehicle, amplitude, frequency, n_cycles=1):
     HoverInfeasibleError
         If the vehicle cannot hover.
     """
-    from .trim import hover_trim
+    from ..model.trim import hover_trim
 
     a = _check_amplitude(amplitude)
     nu = _check_frequency(frequency)
@@ -391,7 +391,7 @@ def loop_allocation(vehicle):
         If the thrusters cannot make collective thrust, roll torque and
         pitch torque independently (rank of those rows < 3).
 
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> v = load_vehicle("paper-ehdav")                    # alpha = 0.3: tilted
     >>> M = loop_allocation(v)
     >>> w = np.array([0.0, 0.0, 6e-4, 1e-7, -2e-7, 0.0])
@@ -563,7 +563,7 @@ def bracket_yaw_schedule(vehicle, times_s, target_yaw=math.pi / 2, n_cycles=4, m
 
     Examples
     --------
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> flat = load_vehicle("paper-ehdav", {"alpha": 0})
     >>> bracket_yaw_schedule(flat, [0.0, 0.01, 10.0]).shape
     (3, 4)
@@ -718,7 +718,7 @@ class ManeuverRun:
 def _integrate(vehicle, thrust_of, t_end, model, state0, samples, rtol, atol, breaks=()):
     from scipy.integrate import solve_ivp
 
-    from .dynamics import vehicle_derivative
+    from ..model.dynamics import vehicle_derivative
 
     def rhs(t, x):
         return vehicle_derivative(vehicle, x, thrust_of(t, x), model)
@@ -814,7 +814,7 @@ def bracket_prediction(schedule, model="rigid_body", samples=8001):
     """
     from scipy.integrate import cumulative_trapezoid
 
-    from .lie import control_affine_form, lie_bracket, taylor_fields
+    from ..analysis.lie import control_affine_form, lie_bracket, taylor_fields
 
     vehicle = schedule.vehicle
     form = control_affine_form(vehicle, model)
@@ -925,7 +925,7 @@ def lqr_yaw_step(vehicle, target_yaw=math.pi / 2, duration=1.0, model="rigid_bod
     """Yaw step of a vehicle with yaw authority (angled thrusters) under the hover LQR, thrusts clipped.
 
     The ``yaw-step`` closed loop of :mod:`ionocraft.simulation` (LQR of
-    :func:`ionocraft.lqr.hover_lqr` with its Bryson weights, commands clipped
+    :func:`ionocraft.control.lqr.hover_lqr` with its Bryson weights, commands clipped
     to the thrust limits) to a given target yaw, integrated with the
     adaptive reference method (continuous control).
 
@@ -947,7 +947,7 @@ def lqr_yaw_step(vehicle, target_yaw=math.pi / 2, duration=1.0, model="rigid_bod
     -------
     ManeuverRun
     """
-    from .simulation import simulate
+    from ..simulation import simulate
 
     ref = np.zeros(N_STATES)
     ref[_YAW] = float(target_yaw)
@@ -1033,7 +1033,7 @@ def plot_sweep(sweep, path, provenance=None, dpi=120):
     from matplotlib.colors import LogNorm
     from matplotlib.figure import Figure
 
-    from .outputs import check_output_path, figure_formats, save_figure
+    from ..io.outputs import check_output_path, figure_formats, save_figure
 
     path = check_output_path(str(path), "figure", figure_formats())
     amps_deg = np.degrees(sweep.amplitudes)
@@ -1108,7 +1108,7 @@ def plot_comparison(comparison, path, provenance=None, dpi=120):
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
-    from .outputs import check_output_path, figure_formats, save_figure
+    from ..io.outputs import check_output_path, figure_formats, save_figure
 
     path = check_output_path(str(path), "figure", figure_formats())
     cyc, lqr = comparison["cycling"], comparison["lqr"]
@@ -1171,7 +1171,7 @@ def write_example_figures(folder, vehicle="paper-ehdav", angled_alpha=0.3, progr
         Tilt of the comparison vehicle (rad), default 0.3.
     progress : bool or callable, optional
         True / False: show / hide the progress display on stderr
-        (:func:`ionocraft.progress.progress_bar`; default: shown, the work
+        (:func:`ionocraft.io.progress.progress_bar`; default: shown, the work
         takes about 25 s); a callable ``progress(text)`` also receives a
         message per phase.
 
@@ -1189,15 +1189,15 @@ def write_example_figures(folder, vehicle="paper-ehdav", angled_alpha=0.3, progr
 
     Examples
     --------
-    ``python -c "from ionocraft.maneuvers import write_example_figures as w; w('out')"``
+    ``python -c "from ionocraft.control.maneuvers import write_example_figures as w; w('out')"``
     """
     import json
     import os
 
-    from .analysis import jsonable
-    from .outputs import atomic_write, check_output_path, provenance
-    from .progress import progress_bar
-    from .vehicle import load_vehicle
+    from ..analysis.summary import jsonable
+    from ..io.outputs import atomic_write, check_output_path, provenance
+    from ..io.progress import progress_bar
+    from ..model.vehicle import load_vehicle
 
     check_output_path(folder, "folder", directory=True)
     base = load_vehicle(vehicle) if isinstance(vehicle, (str, os.PathLike)) else vehicle
@@ -1213,7 +1213,7 @@ def write_example_figures(folder, vehicle="paper-ehdav", angled_alpha=0.3, progr
     record = provenance("bracket-yaw figures", vehicle=flat, model="rigid_body",
                         settings={"angled_alpha": float(angled_alpha), "sweep": "8 amplitudes 0.01-0.4 rad x "
                                   "1, 2, 5, 10, 20, 40 Hz", "cycles": [1, 2, 3, 4, 6, 8], "margin": 0.9},
-                        call="ionocraft.maneuvers.write_example_figures")
+                        call="ionocraft.control.maneuvers.write_example_figures")
     n_sweep = 8 * 6
     with progress_bar(n_sweep + 2, "bracket-yaw figures", unit="run", show=show) as bar:
         say("sweep: simulating one cycle per amplitude and frequency")

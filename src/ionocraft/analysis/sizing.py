@@ -1,7 +1,7 @@
 """Vehicle sizing: what voltage, current and power hover takes, and what margin is left.
 
-:func:`size_vehicle` takes the hover trim (:func:`~ionocraft.trim.hover_trim`)
-and, for each thruster with electrical data (:mod:`ionocraft.thruster`),
+:func:`size_vehicle` takes the hover trim (:func:`~ionocraft.model.trim.hover_trim`)
+and, for each thruster with electrical data (:mod:`ionocraft.model.thruster`),
 turns its hover thrust into current ``I = F mu / (beta d)``, voltage (the
 Townsend root above onset) and power ``P = V I``; thrust per watt is
 ``beta d / (mu V)``.  Margins:
@@ -12,11 +12,11 @@ Townsend root above onset) and power ``P = V I``; thrust per watt is
   largest tilt common to all thrusters at which their full thrust still
   holds the weight (None below thrust-to-weight 1);
 * when the vehicle has a tilt parameter (``alpha``), the largest alpha for
-  which :func:`~ionocraft.trim.hover_trim` still succeeds, found by
+  which :func:`~ionocraft.model.trim.hover_trim` still succeeds, found by
   bisection.  For the EHDAV presets, whose thrusters share the tilt and
   each carry ``m g / (N cos alpha)``, both are the same angle.
 
->>> from ionocraft.vehicle import load_vehicle
+>>> from ionocraft.model.vehicle import load_vehicle
 >>> r = size_vehicle(load_vehicle("paper-ehdav"))
 >>> round(r.thrust_to_weight, 4), round(r.max_hover_tilt, 4), round(r.max_hover_alpha, 4)
 (3.0429, 1.2359, 1.2359)
@@ -29,10 +29,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import HoverInfeasibleError
-from .thruster import vehicle_electrics
-from .trim import hover_trim
-from .units import format_si
+from ..errors import HoverInfeasibleError
+from ..model.thruster import vehicle_electrics
+from ..model.trim import hover_trim
+from ..units import format_si
 
 __all__ = ["SizingReport", "size_vehicle", "max_hover_tilt", "max_tilt_parameter", "format_si"]
 
@@ -89,7 +89,7 @@ def max_tilt_parameter(vehicle, name="alpha", tolerance=1e-10):
         bound when every value up to it hovers, or None when the vehicle has
         no such parameter or cannot hover at `start` either.
 
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> round(max_tilt_parameter(load_vehicle("paper-ehdav")), 6)
     1.235938
     """
@@ -213,7 +213,7 @@ class SizingReport:
 
     def to_dict(self):
         """JSON-ready dictionary (the ``size --json`` output); unknown values are null."""
-        from .analysis import jsonable
+        from .summary import jsonable
 
         v = self.vehicle
 

@@ -22,8 +22,8 @@ The orthogonal complement of the controllable subspace (in scaled states)
 gives the uncontrollable directions: covectors whose value no input can
 change, named by the states that carry them.
 
->>> from ionocraft.vehicle import load_vehicle
->>> from ionocraft.linearization import jacobians
+>>> from ionocraft.model.vehicle import load_vehicle
+>>> from ionocraft.model.linearization import jacobians
 >>> A, B = jacobians(load_vehicle("paper-ehdav", {"alpha": 0}))
 >>> result = controllability(A, B)
 >>> result.rank, result.uncontrollable_states
@@ -36,8 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import ParameterError
-from .states import STATE_NAMES
+from ..errors import ParameterError
+from ..model.states import STATE_NAMES
 
 __all__ = [
     "kalman_matrix",
@@ -586,7 +586,7 @@ def rank_conditions(A, B, assumptions=None, symbols=None):
     ----------
     A, B : sympy.Matrix
         Symbolic system matrices (for example from
-        :func:`ionocraft.linearization.symbolic_linearization`).
+        :func:`ionocraft.model.linearization.symbolic_linearization`).
     assumptions : dict, optional
         Parameter name to the open interval (lower, upper) it must lie in.
     symbols : dict, optional

@@ -35,7 +35,7 @@ import shlex
 import sys
 import tempfile
 
-from .errors import OutputPathError
+from ..errors import OutputPathError
 
 __all__ = [
     "provenance",
@@ -97,7 +97,7 @@ def current_command():
 
 
 def _version():
-    from . import __version__
+    from .. import __version__
 
     return __version__
 
@@ -135,7 +135,7 @@ def vehicle_identity(vehicle):
         value) and ``overrides`` (the parameters whose value differs from the
         file's).
 
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> ident = vehicle_identity(load_vehicle("paper-ehdav", {"alpha": 0}))
     >>> ident["name"], ident["overrides"]
     ('paper-ehdav', {'alpha': 0.0})
@@ -156,7 +156,7 @@ _SPEC_FACTS = {}
 
 def _spec_facts(spec, source):
     """(SHA-256 of the parsed file, its default parameter values), once per file content object."""
-    from .vehicle import vehicle_from_spec
+    from ..model.vehicle import vehicle_from_spec
 
     key = id(spec)
     hit = _SPEC_FACTS.get(key)

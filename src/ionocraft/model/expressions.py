@@ -27,7 +27,7 @@ import math
 import operator
 from functools import lru_cache
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 __all__ = ["evaluate", "FUNCTIONS", "CONSTANTS", "names_in"]
 

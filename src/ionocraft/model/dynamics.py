@@ -38,7 +38,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .errors import ParameterError
+from ..errors import ParameterError
 from .states import N_STATES, STATE_NAMES
 
 __all__ = [
@@ -240,7 +240,7 @@ def state_derivative(state, wrench, mass, inertia, damping, gravity, model="pape
     Parameters
     ----------
     state : array_like, shape (..., 12)
-        States in the paper's order (:data:`ionocraft.states.STATE_NAMES`).
+        States in the paper's order (:data:`ionocraft.model.states.STATE_NAMES`).
     wrench : array_like, shape (..., 6)
         Body force (N) and body torque about the centre of mass (N m).
     mass : float or array_like, shape (...)
@@ -276,7 +276,7 @@ def state_derivative(state, wrench, mass, inertia, damping, gravity, model="pape
 
 
 def vehicle_derivative(vehicle, state, thrust, model="paper"):
-    """State derivative of a :class:`~ionocraft.vehicle.Vehicle` under given thrusts.
+    """State derivative of a :class:`~ionocraft.model.vehicle.Vehicle` under given thrusts.
 
     Parameters
     ----------

@@ -10,7 +10,7 @@ Everything the analysis needs about actuation follows from the 6 x N
 are presets of this model (``presets/*.toml``), not special code paths.
 
 Vehicle files are TOML; any number in them may be an expression of the
-vehicle's ``[parameters]`` (see :mod:`ionocraft.expressions`), so a preset
+vehicle's ``[parameters]`` (see :mod:`ionocraft.model.expressions`), so a preset
 can be re-evaluated with new parameter values (``--set alpha=0``) and can be
 turned into SymPy expressions of its parameters (:meth:`Vehicle.symbolic`).
 A parameter's own value may be an expression of other parameters (a derived
@@ -37,7 +37,7 @@ from types import MappingProxyType
 
 import numpy as np
 
-from .errors import ParameterError, VehicleError, VehicleFileError
+from ..errors import ParameterError, VehicleError, VehicleFileError
 from .expressions import CONSTANTS, evaluate, names_in
 from .states import DAMPING_NAMES
 from .thruster import DEFAULT_MOBILITY, ELECTRICAL_KEYS, LOSS_FACTORS, ThrusterElectrics, thrust_coefficient
@@ -152,7 +152,7 @@ class Thruster:
     extra : mapping
         Keys of the thruster table this module does not interpret, kept for
         other modules.
-    electrical : ionocraft.thruster.ThrusterElectrics or None
+    electrical : ionocraft.model.thruster.ThrusterElectrics or None
         Gap, Townsend coefficients, loss factor, mobility and supply limit,
         from the vehicle's ``[electrical]`` table and/or this thruster's
         ``electrical`` table (None when the file gives neither).  When the
@@ -193,7 +193,7 @@ class Vehicle:
         Principal moments of inertia (kg m^2) about body x (roll), y (pitch)
         and z (yaw).  The paper's J2, J1, J3.
     damping : numpy.ndarray, shape (6,)
-        Linear damping coefficients, order :data:`ionocraft.states.DAMPING_NAMES`:
+        Linear damping coefficients, order :data:`ionocraft.model.states.DAMPING_NAMES`:
         world-frame x, y, z (N s/m), then roll, pitch, yaw (N m s/rad).
     thrusters : tuple of Thruster
     parameters : mapping of str to Parameter
@@ -357,7 +357,7 @@ class SymbolicVehicle:
     inertia : list of sympy.Expr
         About body x (roll), y (pitch), z (yaw).
     damping : list of sympy.Expr
-        Order :data:`ionocraft.states.DAMPING_NAMES`.
+        Order :data:`ionocraft.model.states.DAMPING_NAMES`.
     allocation : sympy.Matrix, shape (6, N)
     symbols : dict
         Parameter name to SymPy symbol.
@@ -867,9 +867,9 @@ def _build_thruster(table, index, names, shared_electrical=None):
 
 # --------------------------------------------------------------------------- electrical data
 # An optional [electrical] table for all thrusters and/or an `electrical`
-# table per thruster (its keys win), see ionocraft.thruster.  Values are
+# table per thruster (its keys win), see ionocraft.model.thruster.  Values are
 # numbers or expressions of the parameters; `beta` may also name a loss
-# factor of ionocraft.thruster.LOSS_FACTORS.
+# factor of ionocraft.model.thruster.LOSS_FACTORS.
 
 _ELECTRICAL_REQUIRED = ("gap", "onset_voltage", "townsend_C", "max_voltage")
 

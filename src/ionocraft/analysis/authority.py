@@ -8,7 +8,7 @@ saturate.  This module answers the questions a designer asks instead.
 failure", J. Guidance, Control, and Dynamics 38(5), 2015): the signed
 Euclidean distance from the hover wrench ``[m g, 0, 0, 0]`` to the boundary
 of the attainable set of ``[thrust along body z, roll, pitch, yaw torque]``
-(:mod:`ionocraft.wrench_set`), in SI units (N and N m, mixed, as published)
+(:mod:`ionocraft.analysis.wrench_set`), in SI units (N and N m, mixed, as published)
 or normalized (torques divided by a reference length, default the largest
 thruster distance from the centre of mass, so that every axis is in N).
 Positive: hover with margin in every direction; 0: some direction is lost
@@ -22,7 +22,7 @@ real eigenvector v of A^T has ``v^T B u <= 0`` for every u in Omega.  For
 each real eigenvalue, the eigenspace is searched exactly: a nonzero v in the
 span of V with ``max_u v^T B u <= 0`` exists iff 0 is not an interior point
 of the zonotope ``V^T B Omega`` (a separating hyperplane), decided with the
-zonotope machinery of :mod:`ionocraft.wrench_set`.  For the undamped hover
+zonotope machinery of :mod:`ionocraft.analysis.wrench_set`.  For the undamped hover
 A is nilpotent, its only eigenvalue is 0 with eigenvectors
 ``z_dot, pitch_dot, roll_dot, yaw_dot``, and the condition is exactly
 ACAI > 0 (Du et al.): the two routes are tested against each other.
@@ -31,7 +31,7 @@ ACAI > 0 (Du et al.): the two routes are tested against each other.
 max_thrust is scaled, its min kept; 0 failed: it produces nothing), and an
 enumeration of every single (or double) failure with ACAI and verdict.
 
->>> from ionocraft.vehicle import load_vehicle
+>>> from ionocraft.model.vehicle import load_vehicle
 >>> res = authority(load_vehicle("paper-ehdav", {"alpha": 0.0}), horizon=None)
 >>> res.acai.value, res.positively_controllable, res.controllability_rank
 (0.0, False, 10)
@@ -44,9 +44,9 @@ from itertools import combinations
 
 import numpy as np
 
-from .errors import HoverInfeasibleError, ParameterError
-from .states import STATE_NAMES, WRENCH_NAMES
-from .units import format_si
+from ..errors import HoverInfeasibleError, ParameterError
+from ..model.states import STATE_NAMES, WRENCH_NAMES
+from ..units import format_si
 from .wrench_set import ACAI_AXES, Zonotope, attainable_wrench_set, cleaned_allocation, zonotope_from_limits
 
 __all__ = [
@@ -70,7 +70,7 @@ __all__ = [
 
 #: Relative margin below which an interior point counts as on the boundary
 #: (in row-equilibrated coordinates, see
-#: :meth:`ionocraft.wrench_set.Zonotope.relative_signed_distance`).
+#: :meth:`ionocraft.analysis.wrench_set.Zonotope.relative_signed_distance`).
 RTOL = 1e-9
 _EPS = np.finfo(float).eps
 
@@ -91,7 +91,7 @@ def reference_length(vehicle):
     -------
     float
 
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> reference_length(load_vehicle("paper-ehdav"))
     0.01
     """
@@ -190,7 +190,7 @@ def acai(vehicle, normalized=False, reference_length=None, weights=None):
     --------
     A quadcopter's hover thrust sits mid-range; its ACAI is limited by yaw:
 
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> res = acai(load_vehicle("paper-quadcopter"))
     >>> res.positive, res.units
     (True, ('N', 'N m', 'N m', 'N m'))
@@ -219,7 +219,7 @@ def acai_from_allocation(allocation, lower, upper, weight, normalized=False, ref
     Parameters
     ----------
     allocation : array_like, shape (..., 6, N)
-        Allocation matrices (rows :data:`ionocraft.states.WRENCH_NAMES`).
+        Allocation matrices (rows :data:`ionocraft.model.states.WRENCH_NAMES`).
     lower, upper : array_like, shape (..., N)
         Thrust limits (N), efficiencies already applied.
     weight : array_like, shape (...)
@@ -240,7 +240,7 @@ def acai_from_allocation(allocation, lower, upper, weight, normalized=False, ref
 
     Examples
     --------
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> vs = [load_vehicle("paper-ehdav", {"alpha": a}) for a in (0.0, 0.3)]
     >>> alloc = np.stack([v.allocation_matrix() for v in vs])
     >>> lim = np.stack([v.thrust_limits for v in vs])
@@ -335,7 +335,7 @@ def parse_efficiency(items, n_thrusters):
     >>> parse_efficiency(["2=0.5"], 4).tolist()
     [1.0, 0.5, 1.0, 1.0]
     """
-    from .expressions import evaluate
+    from ..model.expressions import evaluate
 
     eff = np.ones(int(n_thrusters))
     seen = set()
@@ -713,7 +713,7 @@ class AuthorityResult:
 
 def _hover_thrust(vehicle):
     """(feasible, thrust, message): the trim, or the least-squares thrust ignoring limits."""
-    from .trim import hover_trim, hover_wrench
+    from ..model.trim import hover_trim, hover_wrench
 
     try:
         return True, hover_trim(vehicle).thrust, ""
@@ -747,7 +747,7 @@ def authority(vehicle, efficiency=None, model="paper", horizon=1.0, reference_le
     AuthorityResult
     """
     from .gramian import gramian
-    from .linearization import jacobians
+    from ..model.linearization import jacobians
     from .linear_controllability import controllability
 
     length = _default_length(vehicle) if reference_length is None else float(reference_length)
@@ -841,7 +841,7 @@ def failure_analysis(vehicle, max_failures=1, efficiency=None, model="paper", re
     --------
     A quadcopter survives no single failure:
 
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> [c.positively_controllable for c in failure_analysis(load_vehicle("paper-quadcopter"))]
     [False, False, False, False]
     """
@@ -886,7 +886,7 @@ def yaw_torque_authority(vehicle):
     --------
     For the EHDAV with enough thrust it is ``m g l tan(alpha)`` each way:
 
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> v = load_vehicle("paper-ehdav", {"alpha": 0.3})
     >>> lo, hi = yaw_torque_authority(v)
     >>> bool(np.isclose(hi, v.weight * 0.01 * np.tan(0.3), rtol=1e-6))

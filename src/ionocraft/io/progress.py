@@ -24,7 +24,7 @@ import math
 import os
 import sys
 
-from .errors import WorkTooLargeError
+from ..errors import WorkTooLargeError
 
 __all__ = ["progress_bar", "check_work", "available_memory", "format_duration", "format_bytes",
            "AUTO_SECONDS", "LONG_SECONDS", "LOG_INTERVAL"]

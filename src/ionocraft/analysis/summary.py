@@ -1,12 +1,12 @@
 """The paper's analysis of one vehicle: hover, A and B, rank, uncontrollable states.
 
-:func:`analyze` bundles :func:`~ionocraft.trim.hover_trim`,
-:func:`~ionocraft.linearization.jacobians`,
-:func:`~ionocraft.linear_controllability.controllability` and (optionally) the
+:func:`analyze` bundles :func:`~ionocraft.model.trim.hover_trim`,
+:func:`~ionocraft.model.linearization.jacobians`,
+:func:`~ionocraft.analysis.linear_controllability.controllability` and (optionally) the
 symbolic rank conditions into one :class:`Analysis`, which the command line
 prints as text or JSON.
 
->>> from ionocraft.vehicle import load_vehicle
+>>> from ionocraft.model.vehicle import load_vehicle
 >>> result = analyze(load_vehicle("paper-quadcopter", {"C": 0}), symbolic=False)
 >>> result.controllability.rank, result.controllability.uncontrollable_states
 (10, ['yaw', 'yaw_dot'])
@@ -19,10 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .linear_controllability import ControllabilityResult, controllability, rank_conditions
-from .dynamics import check_model
-from .linearization import jacobians, symbolic_linearization
-from .states import STATE_NAMES, STATE_UNITS, input_names
-from .trim import HoverTrim, hover_trim
+from ..model.dynamics import check_model
+from ..model.linearization import jacobians, symbolic_linearization
+from ..model.states import STATE_NAMES, STATE_UNITS, input_names
+from ..model.trim import HoverTrim, hover_trim
 
 __all__ = ["Analysis", "analyze", "format_matrix", "jsonable"]
 

@@ -8,20 +8,20 @@ Sections, in order (:data:`SECTIONS`):
 
 1. **Vehicle**: rigid-body data, parameters with units, ranges and sources,
    thrusters, allocation matrix.
-2. **Paper's analysis** (:func:`ionocraft.analysis.analyze` and the symbolic
-   route of :mod:`ionocraft.linearization`): the model's equations (computed
+2. **Paper's analysis** (:func:`ionocraft.analysis.summary.analyze` and the symbolic
+   route of :mod:`ionocraft.model.linearization`): the model's equations (computed
    from the single model source), hover trim, A and B (numeric and
    symbolic), Kalman rank with its tolerance and margin, uncontrollable
    states, PBH, the symbolic rank condition.
-3. **Sizing** (:func:`ionocraft.sizing.size_vehicle`): hover thrust and,
+3. **Sizing** (:func:`ionocraft.analysis.sizing.size_vehicle`): hover thrust and,
    where the file has ``[electrical]`` data, current, voltage and power;
    thrust-to-weight, largest hover tilt.
-4. **Control authority** (:mod:`ionocraft.authority`): ACAI (SI and
+4. **Control authority** (:mod:`ionocraft.analysis.authority`): ACAI (SI and
    normalized), Brammer's positive controllability, Gramian, every single
    thruster failure.
-5. **Best tilt** (:func:`ionocraft.tilt.tilt_sweep`, only for a vehicle with
+5. **Best tilt** (:func:`ionocraft.analysis.tilt.tilt_sweep`, only for a vehicle with
    a parameter named ``alpha``): the sweep figure and the best alpha.
-6. **Nonlinear accessibility** (:func:`ionocraft.lie.accessibility`): rank,
+6. **Nonlinear accessibility** (:func:`ionocraft.analysis.lie.accessibility`): rank,
    the brackets that add directions, missing states, conserved quantities.
 7. **Simulated scenarios** (:func:`ionocraft.simulation.simulate`):
    hover-recovery, position-step and yaw-step under the hover LQR (on the
@@ -61,8 +61,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import IonocraftError, ParameterError
-from .states import DAMPING_NAMES, DAMPING_UNITS, STATE_NAMES, STATE_UNITS, WRENCH_NAMES, WRENCH_UNITS
+from ..errors import IonocraftError, ParameterError
+from ..model.states import DAMPING_NAMES, DAMPING_UNITS, STATE_NAMES, STATE_UNITS, WRENCH_NAMES, WRENCH_UNITS
 
 __all__ = ["SECTIONS", "ReportSection", "Report", "build_report", "png_data_uri", "DEFAULT_TILT_GRID"]
 
@@ -341,8 +341,8 @@ class _Context:
     def hover(self):
         """(trim, None) or (None, HoverInfeasibleError), computed once."""
         if "hover" not in self.cache:
-            from .errors import HoverInfeasibleError
-            from .trim import hover_trim
+            from ..errors import HoverInfeasibleError
+            from ..model.trim import hover_trim
 
             try:
                 self.cache["hover"] = (hover_trim(self.vehicle), None)
@@ -367,7 +367,7 @@ def _attempt(sec, label, fn):
 # --------------------------------------------------------------------------- 1. vehicle
 
 def _section_vehicle(ctx, sec):
-    from .vehicle import vehicle_from_spec
+    from ..model.vehicle import vehicle_from_spec
 
     v = ctx.vehicle
     try:
@@ -435,7 +435,7 @@ def _equations(ctx):
     """Symbolic body wrench and equations of motion (rows computed from the model source)."""
     import sympy
 
-    from .paper import thrust_equations
+    from ..analysis.paper import thrust_equations
 
     wrench, f, sv = thrust_equations(ctx.vehicle, ctx.model)
     wrench_rows = [[f"{name} ({unit})", sympy.sstr(sympy.factor_terms(sympy.simplify(w)))]
@@ -446,8 +446,8 @@ def _equations(ctx):
 
 
 def _section_analysis(ctx, sec):
-    from .analysis import analyze
-    from .states import input_names
+    from ..analysis.summary import analyze
+    from ..model.states import input_names
 
     v = ctx.vehicle
     names = input_names(v.n_thrusters)
@@ -472,7 +472,7 @@ def _section_analysis(ctx, sec):
     lin_cache = {}
 
     def symbolic_lin():
-        from .linearization import symbolic_linearization
+        from ..model.linearization import symbolic_linearization
 
         if "lin" not in lin_cache:
             lin_cache["lin"] = symbolic_linearization(v, model=ctx.model, damping="zero")
@@ -484,7 +484,7 @@ def _section_analysis(ctx, sec):
         res = analyze(v, model=ctx.model, symbolic=False)
         ctx.cache["analysis"] = res
         trim = res.trim
-        from .sizing import format_si
+        from ..analysis.sizing import format_si
 
         rows = [[n, format_si(u, "N"), format_si(m, "N"), "yes" if lim else "no"]
                 for n, u, m, lim in zip(names, trim.thrust, trim.margin, trim.at_limit)]
@@ -559,7 +559,7 @@ def _section_analysis(ctx, sec):
         return
 
     def condition():
-        from .linear_controllability import rank_conditions
+        from ..analysis.linear_controllability import rank_conditions
 
         lin = symbolic_lin()
         cond = rank_conditions(lin.A, lin.B, lin.assumptions, lin.symbols)
@@ -590,7 +590,7 @@ def _section_analysis(ctx, sec):
 # --------------------------------------------------------------------------- 3. sizing
 
 def _section_sizing(ctx, sec):
-    from .sizing import format_si, size_vehicle
+    from ..analysis.sizing import format_si, size_vehicle
 
     v = ctx.vehicle
     r = size_vehicle(v, tilt_parameter="alpha")
@@ -636,7 +636,7 @@ def _section_sizing(ctx, sec):
 # --------------------------------------------------------------------------- 4. authority
 
 def _section_authority(ctx, sec):
-    from .authority import authority, failure_analysis
+    from ..analysis.authority import authority, failure_analysis
 
     v = ctx.vehicle
     res = authority(v, model=ctx.model, horizon=1.0)
@@ -691,8 +691,8 @@ def _tilt_grid(vehicle, grid):
 
 
 def _section_tilt(ctx, sec):
-    from .authority import acai
-    from .tilt import tilt_sweep, tilt_sweep_figure
+    from ..analysis.authority import acai
+    from ..analysis.tilt import tilt_sweep, tilt_sweep_figure
 
     v = ctx.vehicle
     if "alpha" not in v.parameters:
@@ -739,7 +739,7 @@ def _section_tilt(ctx, sec):
 # --------------------------------------------------------------------------- 6. accessibility
 
 def _section_accessibility(ctx, sec):
-    from .lie import accessibility
+    from ..analysis.lie import accessibility
 
     v = ctx.vehicle
     hover_error = ctx.hover()[1]
@@ -797,7 +797,7 @@ def _section_accessibility(ctx, sec):
 # --------------------------------------------------------------------------- 7. simulation
 
 def _yaw_row(vehicle):
-    from .wrench_set import cleaned_allocation
+    from ..analysis.wrench_set import cleaned_allocation
 
     return cleaned_allocation(vehicle)[WRENCH_NAMES.index("torque_yaw_z")]
 
@@ -818,8 +818,8 @@ _SUMMARY_HEADER = ["scenario", "model", "stop reason", "duration (s)", "settling
 
 
 def _section_simulation(ctx, sec):
-    from .simulation import figures, simulate
-    from .simulation.scenarios import get_scenario
+    from ..simulation import figures, simulate
+    from ..simulation.scenarios import get_scenario
 
     v = ctx.vehicle
     trim, hover_error = ctx.hover()
@@ -830,8 +830,8 @@ def _section_simulation(ctx, sec):
         sec.add(_Html(f'<p class="reason"><strong>closed-loop scenarios</strong> not simulated: {_e(reason)}</p>'))
         sec.status, sec.reason = "partial", f"closed-loop scenarios: {reason}"
     else:
-        from .linear_controllability import controllability
-        from .linearization import jacobians
+        from ..analysis.linear_controllability import controllability
+        from ..model.linearization import jacobians
 
         a, b = jacobians(v, trim.state, trim.thrust, ctx.model)
         c = controllability(a, b, pbh=False)
@@ -895,7 +895,7 @@ def _section_simulation(ctx, sec):
     sec.add(_p(why))
 
     def bracket():
-        from .maneuvers import plan_yaw_turn
+        from ..control.maneuvers import plan_yaw_turn
 
         plan = plan_yaw_turn(target)
         # The scenario's own step (1/500 of a cycle, so every cycle ends on a step) and hold (the open-loop
@@ -962,7 +962,7 @@ _CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'; script-src
 
 
 def _command_line(vehicle, model):
-    from .outputs import vehicle_identity
+    from ..io.outputs import vehicle_identity
 
     sets = [f"--set {n}={value!r}" for n, value in vehicle_identity(vehicle)["overrides"].items()]
     return " ".join(["ionocraft report", str(vehicle.source or vehicle.name)] + sets
@@ -970,8 +970,8 @@ def _command_line(vehicle, model):
 
 
 def _document(ctx, sections, seconds, record=None):
-    from . import __version__
-    from .outputs import provenance_json
+    from .. import __version__
+    from ..io.outputs import provenance_json
 
     v = ctx.vehicle
     title = f"ionocraft report: {v.name}"
@@ -1021,7 +1021,7 @@ _SECTION_FUNCS = {
 
 def _check_out_dir(out_dir, filename):
     """The report folder, checked before any work: a folder (created later, with its parents) we can write."""
-    from .outputs import check_output_path
+    from ..io.outputs import check_output_path
 
     out_dir = os.fspath(out_dir)
     if not isinstance(filename, str) or not filename.endswith(".html") or os.path.basename(filename) != filename:
@@ -1073,7 +1073,7 @@ def build_report(vehicle, out_dir, model="paper", filename="report.html", tilt_g
         For an unknown model, a bad file name, or an output folder that
         cannot be created or written (checked before any computation).
     """
-    from .dynamics import check_model
+    from ..model.dynamics import check_model
 
     check_model(model)
     out_dir = _check_out_dir(out_dir, filename)
@@ -1101,14 +1101,14 @@ def build_report(vehicle, out_dir, model="paper", filename="report.html", tilt_g
         bar.done(sec.seconds, sec.status)
         sections.append(sec)
     seconds = time.perf_counter() - start_all
-    from .outputs import provenance
+    from ..io.outputs import provenance
 
-    record = provenance("report", vehicle=vehicle, model=model, call="ionocraft.report.build_report",
+    record = provenance("report", vehicle=vehicle, model=model, call="ionocraft.report.build.build_report",
                         settings={"tilt_grid": list(grid), "lie_depth": lie_depth, "symbolic": bool(symbolic)})
     text = _document(ctx, sections, seconds, record)
     path = os.path.join(out_dir, filename)
 
-    from .outputs import atomic_write
+    from ..io.outputs import atomic_write
 
     def write(tmp):
         with open(tmp, "w", encoding="utf-8") as fh:

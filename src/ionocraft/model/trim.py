@@ -9,7 +9,7 @@ unique solution: eq. 19, ``F_i = m g / 4``, and eq. 30,
 :class:`~ionocraft.errors.HoverInfeasibleError` says which limits are
 violated and by how much.
 
->>> from ionocraft.vehicle import load_vehicle
+>>> from ionocraft.model.vehicle import load_vehicle
 >>> trim = hover_trim(load_vehicle("paper-quadcopter"))
 >>> bool(np.allclose(trim.thrust, 0.030 * 9.81 / 4))
 True
@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import HoverInfeasibleError
+from ..errors import HoverInfeasibleError
 from .states import N_STATES, YAW
-from .units import format_si
+from ..units import format_si
 
 __all__ = ["HoverTrim", "hover_trim", "hover_wrench", "hover_state"]
 

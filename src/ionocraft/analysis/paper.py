@@ -1,24 +1,24 @@
 """Reproduction of sections II and III of the source paper (``ionocraft paper``).
 
 Everything printed is computed: the equations of motion are the symbolic
-form of :mod:`ionocraft.dynamics` evaluated on the presets, the hover
+form of :mod:`ionocraft.model.dynamics` evaluated on the presets, the hover
 thrusts come from the symbolic trim, A and B from the symbolic
-linearization, the ranks from :func:`ionocraft.linear_controllability.controllability`
-and the rank conditions from :func:`ionocraft.linear_controllability.rank_conditions`.
+linearization, the ranks from :func:`ionocraft.analysis.linear_controllability.controllability`
+and the rank conditions from :func:`ionocraft.analysis.linear_controllability.rank_conditions`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .analysis import format_matrix
+from .summary import format_matrix
 from .linear_controllability import controllability, rank_conditions
-from .dynamics import symbolic_derivative
-from .errors import HoverInfeasibleError
-from .linearization import jacobians, symbolic_linearization
-from .states import STATE_NAMES
-from .trim import hover_trim
-from .vehicle import load_vehicle
+from ..model.dynamics import symbolic_derivative
+from ..errors import HoverInfeasibleError
+from ..model.linearization import jacobians, symbolic_linearization
+from ..model.states import STATE_NAMES
+from ..model.trim import hover_trim
+from ..model.vehicle import load_vehicle
 
 __all__ = ["paper_report", "rank_table", "thrust_equations", "ALPHA_VALUES", "C_VALUES"]
 
@@ -41,7 +41,7 @@ def thrust_equations(vehicle, model="paper"):
     """Body wrench and state derivative in the thrusts F1..FN, symbolic in the vehicle's parameters.
 
     Damping enters as symbols ``B_x ... B_yaw``; the state as symbols named
-    after :data:`ionocraft.states.STATE_NAMES`.
+    after :data:`ionocraft.model.states.STATE_NAMES`.
 
     Parameters
     ----------
@@ -176,7 +176,7 @@ def paper_report():
             f"  symbolic A_quadcopter - A_EHDAV == 0: {same_a}",
             "Note: the first row of eq. 32 as printed has five entries; it is four zeros (above).", "",
             "Rank of the Kalman matrix (eq. 22) against the tilt alpha and the coupling C",
-            "(scaled SVD rank; see ionocraft.linear_controllability):", "",
+            "(scaled SVD rank; see ionocraft.analysis.linear_controllability):", "",
             f"  {'vehicle':<18}{'parameter':<11}{'value':>12}{'rank':>6}  uncontrollable"]
     for row in rank_table():
         note = "" if row["hover_feasible"] else "   (hover needs more than max_thrust)"

@@ -5,14 +5,14 @@ every i) and whose drift derivative ``L_f h`` is a function of such
 functions only, evolves on its own whatever the thrusts do.  Its
 differential then annihilates every Lie bracket that contains an input field
 (``L_[X,Y] h = L_X L_Y h - L_Y L_X h``), so ``dh`` is a direction the
-accessibility distribution of :func:`ionocraft.lie.accessibility` never
+accessibility distribution of :func:`ionocraft.analysis.lie.accessibility` never
 reaches, at any depth.  When ``L_f h = 0`` too, h is **conserved**.
 
 :func:`structural_invariants` searches a library of candidate functions (the
 12 states and, for the ``rigid_body`` model, the body rates
 ``w = E(roll, pitch) [roll', pitch', yaw']``) for the largest such family,
 decided numerically at random states from the exact model (the input fields
-are the exact thrust Jacobian of :mod:`ionocraft.linearization`), and says
+are the exact thrust Jacobian of :mod:`ionocraft.model.linearization`), and says
 which missing directions the family explains.
 
 Known cases (derived in ``tests/test_lie.py``):
@@ -24,11 +24,11 @@ Known cases (derived in ``tests/test_lie.py``):
   equation ``J_z w_z' = tau_z - (J_y - J_x) w_x w_y - B_yaw w_z`` makes the body
   yaw rate ``w_z = -pitch_dot sin(roll) + yaw_dot cos(roll) cos(pitch)``
   autonomous (conserved without damping).  Yaw itself is not: cycling roll
-  and pitch turns the vehicle (a geometric phase, :mod:`ionocraft.maneuvers`).
+  and pitch turns the vehicle (a geometric phase, :mod:`ionocraft.control.maneuvers`).
   With ``J_roll != J_pitch`` the gyroscopic term excites w_z and nothing is
   conserved.
 
->>> from ionocraft.vehicle import load_vehicle
+>>> from ionocraft.model.vehicle import load_vehicle
 >>> found = structural_invariants(load_vehicle("paper-ehdav", {"alpha": 0}), model="rigid_body")
 >>> [(q.name, q.kind) for q in found]
 [('body_rate_z', 'conserved')]
@@ -40,9 +40,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .dynamics import check_model
-from .errors import ParameterError
-from .states import N_STATES, STATE_NAMES
+from ..model.dynamics import check_model
+from ..errors import ParameterError
+from ..model.states import N_STATES, STATE_NAMES
 
 __all__ = ["ConservedQuantity", "structural_invariants", "body_rates", "candidate_functions"]
 
@@ -52,7 +52,7 @@ _TOL = 1e-9
 def body_rates(state):
     """Body angular rates ``w = E(roll, pitch) [roll', pitch', yaw']`` (z-y-x Euler kinematics).
 
-    The same kinematics as the ``rigid_body`` model of :mod:`ionocraft.dynamics`.
+    The same kinematics as the ``rigid_body`` model of :mod:`ionocraft.model.dynamics`.
 
     Parameters
     ----------
@@ -207,7 +207,7 @@ def structural_invariants(vehicle, model="paper", thrust=None, missing=None, n_p
     import sympy
 
     from .lie import control_affine_form
-    from .linearization import jacobians
+    from ..model.linearization import jacobians
 
     check_model(model)
     if int(n_points) < 2:

@@ -106,8 +106,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import IonocraftError, ParameterError
-from .thruster import DEFAULT_MOBILITY
+from ..errors import IonocraftError, ParameterError
+from ..model.thruster import DEFAULT_MOBILITY
 
 __all__ = ["IVDataError", "IVData", "TownsendFit", "read_iv_csv", "fit_townsend", "plot_fit",
            "negative_tolerance", "MIN_POINTS", "MIN_ABOVE_ONSET", "NOISE_MODELS", "POOR_FIT_P",
@@ -410,7 +410,7 @@ class TownsendFit:
     voltage, current, thrust : numpy.ndarray
         The data (V, A, N or None).
     provenance : dict
-        What produced the fit (:func:`ionocraft.outputs.provenance`, kind
+        What produced the fit (:func:`ionocraft.io.outputs.provenance`, kind
         ``"fit-iv"``): settings gap, mobility and noise, the data file and
         its SHA-256 when known.
     """
@@ -466,7 +466,7 @@ class TownsendFit:
 
     def to_dict(self):
         """JSON-ready dictionary (the ``fit-iv --json`` output)."""
-        from .analysis import jsonable
+        from .summary import jsonable
 
         return jsonable({
             "townsend_C": self.townsend_C, "townsend_C_std": self.townsend_C_std,
@@ -819,7 +819,7 @@ def fit_townsend(voltage, current, thrust=None, gap=None, mobility=DEFAULT_MOBIL
     """
     from scipy.optimize import least_squares
 
-    from .outputs import provenance as provenance_record
+    from ..io.outputs import provenance as provenance_record
 
     if noise not in NOISE_MODELS:
         raise ParameterError(f"noise model {noise!r} is not one of {', '.join(NOISE_MODELS)}")
@@ -986,7 +986,7 @@ def fit_townsend(voltage, current, thrust=None, gap=None, mobility=DEFAULT_MOBIL
         if gap is not None:
             beta, beta_std = k * mobility / gap, k_std * mobility / gap
     record = provenance_record(
-        "fit-iv", call="ionocraft.fitting.fit_townsend",
+        "fit-iv", call="ionocraft.analysis.fitting.fit_townsend",
         settings={"gap": None if gap is None else float(gap), "mobility": float(mobility), "noise": noise},
         inputs={"data": source} if source is not None else None)
     return TownsendFit(
@@ -1009,9 +1009,9 @@ def fit_townsend(voltage, current, thrust=None, gap=None, mobility=DEFAULT_MOBIL
 def plot_fit(fit, path, title="", record=None):
     """Plot data and fit (current against voltage; thrust against current) to an image file.
 
-    Saved with :func:`ionocraft.outputs.save_figure`: the path is checked,
+    Saved with :func:`ionocraft.io.outputs.save_figure`: the path is checked,
     the file written atomically in the format of its extension (any of
-    :func:`ionocraft.outputs.figure_formats`), with the provenance record in
+    :func:`ionocraft.io.outputs.figure_formats`), with the provenance record in
     its metadata.
 
     Parameters
@@ -1038,7 +1038,7 @@ def plot_fit(fit, path, title="", record=None):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .outputs import save_figure
+    from ..io.outputs import save_figure
 
     ncols = 2 if fit.thrust is not None else 1
     fig = Figure(figsize=(5.5 * ncols, 4.2))

@@ -1,13 +1,13 @@
 """Attainable wrench set: the zonotope of body wrenches the thrusters can produce.
 
 With thrusts ``u`` inside their limits ``min_thrust <= u <= max_thrust`` the
-body wrench ``A u`` (allocation matrix A, :meth:`ionocraft.vehicle.Vehicle.allocation_matrix`)
+body wrench ``A u`` (allocation matrix A, :meth:`ionocraft.model.vehicle.Vehicle.allocation_matrix`)
 fills the zonotope
 
     Z = {c + G s : -1 <= s_j <= 1},   c = A (lo + hi) / 2,   G = A diag((hi - lo) / 2)
 
 in any chosen subset of the six wrench axes
-(:data:`ionocraft.states.WRENCH_NAMES`).  :class:`Zonotope` gives its facets
+(:data:`ionocraft.model.states.WRENCH_NAMES`).  :class:`Zonotope` gives its facets
 (hyperplane enumeration over (d-1)-subsets of generators), its vertices
 (when 2^N is small), its exact volume, its support function and the signed
 distance of any point to its boundary: the smallest facet slack inside
@@ -34,8 +34,8 @@ from itertools import combinations, product
 
 import numpy as np
 
-from .errors import ParameterError, VehicleError
-from .states import WRENCH_NAMES, WRENCH_UNITS
+from ..errors import ParameterError, VehicleError
+from ..model.states import WRENCH_NAMES, WRENCH_UNITS
 
 __all__ = [
     "ACAI_AXES",
@@ -68,7 +68,7 @@ def axis_indices(axes):
     Parameters
     ----------
     axes : sequence of str
-        Names from :data:`ionocraft.states.WRENCH_NAMES`.
+        Names from :data:`ionocraft.model.states.WRENCH_NAMES`.
 
     Returns
     -------
@@ -702,10 +702,10 @@ def attainable_wrench_set(vehicle, axes=ACAI_AXES, weights=None):
     Parameters
     ----------
     vehicle : Vehicle
-        Use :func:`ionocraft.authority.apply_efficiency` first for degraded
+        Use :func:`ionocraft.analysis.authority.apply_efficiency` first for degraded
         or failed thrusters.
     axes : sequence of str, optional
-        Wrench axes (:data:`ionocraft.states.WRENCH_NAMES`), default
+        Wrench axes (:data:`ionocraft.model.states.WRENCH_NAMES`), default
         :data:`ACAI_AXES` (thrust along body z, roll, pitch, yaw torque).
     weights : array_like, optional
         Positive multiplier per axis (for example ``1 / L`` on torques).
@@ -720,7 +720,7 @@ def attainable_wrench_set(vehicle, axes=ACAI_AXES, weights=None):
     ParameterError
         Unknown axes or weights; VehicleError for a thruster without a finite max_thrust.
 
-    >>> from ionocraft.vehicle import load_vehicle
+    >>> from ionocraft.model.vehicle import load_vehicle
     >>> z = attainable_wrench_set(load_vehicle("paper-quadcopter"))
     >>> z.dimension, z.n_generators
     (4, 4)

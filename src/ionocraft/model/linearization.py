@@ -1,7 +1,7 @@
 """Jacobian linearization: exact numeric Jacobians and the symbolic A and B.
 
 The Jacobians of each model are derived once with SymPy from the single
-model source (:mod:`ionocraft.dynamics`) and compiled with ``lambdify``, so
+model source (:mod:`ionocraft.model.dynamics`) and compiled with ``lambdify``, so
 the numeric A and B are exact (no finite differences) and vectorized over a
 batch of states.  The thrust Jacobian is ``B = (d f / d wrench) @ allocation``.
 
@@ -10,7 +10,7 @@ file with its parameters as SymPy symbols and gives A and B as SymPy
 matrices in them: for the presets, eq. 21, eq. 32 (typo corrected) and the
 A of eqs. 20 and 31 that the paper does not print.
 
->>> from ionocraft.vehicle import load_vehicle
+>>> from ionocraft.model.vehicle import load_vehicle
 >>> sys = linearize(load_vehicle("paper-ehdav"))
 >>> sys.nstates, sys.ninputs, sys.state_labels[10]
 (12, 4, 'yaw')
@@ -24,7 +24,7 @@ from functools import lru_cache
 import numpy as np
 
 from .dynamics import PARAMETER_ARGS, check_model, symbolic_derivative
-from .errors import ParameterError
+from ..errors import ParameterError
 from .states import N_STATES, STATE_NAMES, input_names
 
 __all__ = [
@@ -45,7 +45,7 @@ def symbolic_model(model):
     """Generic symbolic model: (f, state symbols, wrench symbols, parameter symbols).
 
     The parameters are plain symbols named after
-    :data:`ionocraft.dynamics.PARAMETER_ARGS`.
+    :data:`ionocraft.model.dynamics.PARAMETER_ARGS`.
     """
     import sympy
 
@@ -124,7 +124,7 @@ def jacobians(vehicle, state=None, thrust=None, model="paper"):
         Linearization state; default the hover state.
     thrust : array_like, shape (..., N), optional
         Thrust per thruster (N); default the hover trim
-        (:func:`ionocraft.trim.hover_trim`).
+        (:func:`ionocraft.model.trim.hover_trim`).
     model : {'paper', 'rigid_body'}, optional
 
     Returns

@@ -1,32 +1,32 @@
 """Batched analysis cores: many designs of one vehicle family at once, in NumPy.
 
 A design sweep evaluates the same vehicle file at thousands of parameter
-values.  Building one :class:`~ionocraft.vehicle.Vehicle` per design and
+values.  Building one :class:`~ionocraft.model.vehicle.Vehicle` per design and
 calling the single-design API costs about a millisecond per design; this
 module does the same analysis with NumPy arrays over all designs at once
 (N = 1 is the single case), with no per-design Python objects in the hot
 path:
 
 :func:`evaluate_array`
-    the vehicle-file expression language (:mod:`ionocraft.expressions`)
+    the vehicle-file expression language (:mod:`ionocraft.model.expressions`)
     evaluated once over arrays of parameter values (same whitelist, nothing
     passed to :func:`eval`);
 :func:`batch_vehicles`
     mass, inertia, damping, thruster geometry and limits of every design,
-    validated like :func:`~ionocraft.vehicle.vehicle_from_spec` (an invalid
+    validated like :func:`~ionocraft.model.vehicle.vehicle_from_spec` (an invalid
     design is marked, with the single-design API's own message);
 :meth:`BatchVehicles.allocation_matrix`
     the 6 x N allocation matrices, shape (n, 6, N);
 :func:`batch_hover_trim`
-    the least-norm hover trim of :func:`~ionocraft.trim.hover_trim`
+    the least-norm hover trim of :func:`~ionocraft.model.trim.hover_trim`
     (unique or least-norm case in closed form through a batched SVD; a
     design whose least-norm thrust breaks a limit but has redundant
     thrusters falls back to the single-design LP);
 :func:`batch_jacobians`
     the exact hover A and B from the single model source (the compiled
-    SymPy Jacobians of :mod:`ionocraft.linearization`, broadcast over designs);
+    SymPy Jacobians of :mod:`ionocraft.model.linearization`, broadcast over designs);
 :func:`batch_controllability_rank`
-    the rank decision of :func:`~ionocraft.linear_controllability.controllability`:
+    the rank decision of :func:`~ionocraft.analysis.linear_controllability.controllability`:
     the same power-of-two state and input scaling (Ruiz equilibration of
     ``|A|^k |B|``, replicated step by step) and the same orthogonal
     staircase at the same tolerance ``1000 n eps ||[A_s, B_s]||_1``.
@@ -35,7 +35,7 @@ Each is tested against the single-design API on many designs
 (``tests/test_batch.py``).
 
 >>> import numpy as np
->>> from ionocraft.vehicle import load_vehicle
+>>> from ionocraft.model.vehicle import load_vehicle
 >>> v = load_vehicle("paper-ehdav")
 >>> bv = batch_vehicles(v, {"alpha": np.array([0.0, 1e-6, 0.3])})
 >>> trim = batch_hover_trim(bv)
@@ -53,9 +53,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .errors import HoverInfeasibleError, IonocraftError, ParameterError, VehicleFileError
-from .expressions import CONSTANTS, FUNCTIONS, _parse
-from .states import N_STATES
+from ..errors import HoverInfeasibleError, IonocraftError, ParameterError, VehicleFileError
+from ..model.expressions import CONSTANTS, FUNCTIONS, _parse
+from ..model.states import N_STATES
 
 __all__ = [
     "evaluate_array",
@@ -87,9 +87,9 @@ _UNARY = {ast.UAdd: np.positive, ast.USub: np.negative}
 def evaluate_array(value, names, size=None):
     """Evaluate a vehicle-file number or expression over arrays of parameter values.
 
-    The language is that of :func:`ionocraft.expressions.evaluate` (numbers,
+    The language is that of :func:`ionocraft.model.expressions.evaluate` (numbers,
     parameter names, ``pi``, ``e``, ``deg``, ``+ - * / **`` and
-    :data:`ionocraft.expressions.FUNCTIONS`); the expression is parsed once
+    :data:`ionocraft.model.expressions.FUNCTIONS`); the expression is parsed once
     and evaluated with NumPy over all designs.  Where the scalar evaluator
     would raise for one design (a domain error, a division by zero, an
     overflow, an exponent above 64) the result is NaN for that design.
@@ -203,7 +203,7 @@ class BatchVehicles:
     inertia : numpy.ndarray, shape (n, 3)
         kg m^2 about body x (roll), y (pitch), z (yaw).
     damping : numpy.ndarray, shape (n, 6)
-        Order :data:`ionocraft.states.DAMPING_NAMES`.
+        Order :data:`ionocraft.model.states.DAMPING_NAMES`.
     position, direction : numpy.ndarray, shape (n, N, 3)
         Thruster positions (m, body frame) and unit thrust directions.
     reaction_torque, min_thrust, max_thrust : numpy.ndarray, shape (n, N)
@@ -212,7 +212,7 @@ class BatchVehicles:
     errors : list of (str or None)
         Why each invalid design is invalid (None for valid ones).
     electrical : dict of str to numpy.ndarray, or None
-        Thruster electrics (:data:`ionocraft.thruster.ELECTRICAL_KEYS`), shape
+        Thruster electrics (:data:`ionocraft.model.thruster.ELECTRICAL_KEYS`), shape
         (n, N) each, NaN for a thruster without electrical data; None when no
         thruster has any.
     swept : frozenset of str
@@ -260,7 +260,7 @@ class BatchVehicles:
         """The allocation matrices, shape (n, 6, N): thrusts (N) to body wrench (N, N m).
 
         Column i of design j is ``[d; r x d + k d]`` as in
-        :meth:`ionocraft.vehicle.Vehicle.allocation_matrix`.
+        :meth:`ionocraft.model.vehicle.Vehicle.allocation_matrix`.
         """
         d = self.direction
         torque = np.cross(self.position, d) + self.reaction_torque[..., None] * d
@@ -287,7 +287,7 @@ class BatchVehicles:
             swept=self.swept)
 
     def vehicle(self, index):
-        """Design `index` as a single :class:`~ionocraft.vehicle.Vehicle` (single-design API).
+        """Design `index` as a single :class:`~ionocraft.model.vehicle.Vehicle` (single-design API).
 
         Parameters
         ----------
@@ -301,7 +301,7 @@ class BatchVehicles:
         from dataclasses import replace
         from types import MappingProxyType
 
-        from .vehicle import Thruster, Vehicle
+        from ..model.vehicle import Thruster, Vehicle
 
         j = int(index)
         if not self.valid[j]:
@@ -315,7 +315,7 @@ class BatchVehicles:
         for i, t in enumerate(base.thrusters):
             electrical = t.electrical
             if self.electrical is not None and electrical is not None:
-                from .thruster import ELECTRICAL_KEYS, ThrusterElectrics
+                from ..model.thruster import ELECTRICAL_KEYS, ThrusterElectrics
 
                 electrical = ThrusterElectrics(**{k: float(self.electrical[k][j, i]) for k in ELECTRICAL_KEYS})
             thrusters.append(Thruster(
@@ -339,7 +339,7 @@ def batch_vehicles(vehicle, values):
         its current parameter values for the parameters not in `values`,
         except that a derived parameter (``Parameter.expression``) not in
         `values` follows the swept values of the parameters it is defined
-        from (as :meth:`~ionocraft.vehicle.Vehicle.with_parameters` does).
+        from (as :meth:`~ionocraft.model.vehicle.Vehicle.with_parameters` does).
     values : mapping of str to array_like
         Parameter name to one value per design (all of the same length n).
 
@@ -354,7 +354,7 @@ def batch_vehicles(vehicle, values):
     VehicleFileError
         If an expression of the file cannot be evaluated at all.
     """
-    from .vehicle import (_damping_raw, _dependencies, _parameter_order, _thruster_tables, _top_field,
+    from ..model.vehicle import (_damping_raw, _dependencies, _parameter_order, _thruster_tables, _top_field,
                           inertia_triangle_violations)
 
     params = vehicle.parameters
@@ -439,7 +439,7 @@ def batch_vehicles(vehicle, values):
     direction = direction / np.where(norm > 1e-12, norm, 1.0)[..., None]
     electrical = None
     if any(e is not None for e in elec):
-        from .thruster import ELECTRICAL_KEYS
+        from ..model.thruster import ELECTRICAL_KEYS
 
         electrical = {k: np.stack([e[k] if e is not None else np.full(n, np.nan) for e in elec], axis=1)
                       for k in (*ELECTRICAL_KEYS, "max_thrust")}
@@ -474,8 +474,8 @@ def batch_vehicles(vehicle, values):
 def _electrics(vehicle, table, label, number, n):
     """Batched electrical data of one thruster (as vehicle_from_spec reads it) and the invalid designs."""
     try:
-        from .thruster import DEFAULT_MOBILITY, ELECTRICAL_KEYS, LOSS_FACTORS, thrust_coefficient
-        from .vehicle import _ELECTRICAL_REQUIRED, _electrical_table, _merged_electrical
+        from ..model.thruster import DEFAULT_MOBILITY, ELECTRICAL_KEYS, LOSS_FACTORS, thrust_coefficient
+        from ..model.vehicle import _ELECTRICAL_REQUIRED, _electrical_table, _merged_electrical
     except ImportError:          # a vehicle module without electrical data
         return None, np.zeros(n, dtype=bool)
     merged = _merged_electrical(table, label, _electrical_table(vehicle.spec, "", "electrical"))
@@ -563,10 +563,10 @@ class BatchHoverTrim:
 
 
 def batch_hover_trim(vehicles):
-    """Least-norm admissible hover thrust of many designs (batched :func:`ionocraft.trim.hover_trim`).
+    """Least-norm admissible hover thrust of many designs (batched :func:`ionocraft.model.trim.hover_trim`).
 
     Per design, the allocation rows are scaled as in
-    :func:`~ionocraft.trim.hover_trim` and the least-norm solution of
+    :func:`~ionocraft.model.trim.hover_trim` and the least-norm solution of
     ``A u = [0, 0, m g, 0, 0, 0]`` comes from one batched SVD.  When it lies
     within the thrust limits it is the trim (as in ``hover_trim``).  When it
     does not and the allocation is injective (unique trim), hover is
@@ -582,7 +582,7 @@ def batch_hover_trim(vehicles):
     -------
     BatchHoverTrim
     """
-    from .trim import _format_force, _violations, hover_trim
+    from ..model.trim import _format_force, _violations, hover_trim
 
     bv = vehicles
     n, m = bv.n_designs, bv.n_thrusters
@@ -653,7 +653,7 @@ def batch_jacobians(vehicles, thrust, model="paper"):
     """Exact hover Jacobians A and B of many designs.
 
     The compiled Jacobians of the single model source
-    (:mod:`ionocraft.linearization`) are evaluated once with arrays of
+    (:mod:`ionocraft.model.linearization`) are evaluated once with arrays of
     masses, inertias, damping and wrenches, at the level hover state.
 
     Parameters
@@ -669,8 +669,8 @@ def batch_jacobians(vehicles, thrust, model="paper"):
     A : numpy.ndarray, shape (n, 12, 12)
     B : numpy.ndarray, shape (n, 12, N)
     """
-    from .dynamics import check_model
-    from .linearization import _compiled_jacobians, body_wrench
+    from ..model.dynamics import check_model
+    from ..model.linearization import _compiled_jacobians, body_wrench
 
     check_model(model)
     bv = vehicles
@@ -690,7 +690,7 @@ def batch_jacobians(vehicles, thrust, model="paper"):
 # --------------------------------------------------------------------------- controllability
 
 def _ruiz_sparse(values, row_of, n_rows, col_of, n_cols, iterations=40):
-    """Batched :func:`ionocraft.linear_controllability._ruiz` on a nonzero pattern.
+    """Batched :func:`ionocraft.analysis.linear_controllability._ruiz` on a nonzero pattern.
 
     `values` (nnz, n) are the absolute entries at (row_of, col_of), a pattern
     shared by the batch (entries may be 0; `row_of` sorted); the zeros
@@ -752,7 +752,7 @@ def _gather(blocks):
 def batch_state_scaling(A, B):
     """Power-of-two state and input scales of many systems (batched, exact replica).
 
-    The scaling :func:`~ionocraft.linear_controllability.controllability`
+    The scaling :func:`~ionocraft.analysis.linear_controllability.controllability`
     applies before deciding the rank: Ruiz equilibration of the normalized
     blocks ``|A|^k |B|`` for the states, then of ``rows * B`` for the inputs.
 
@@ -877,7 +877,7 @@ def _nilpotent_designs(a):
 
 
 def batch_controllability_rank(A, B, rtol=None, method="svd"):
-    """Kalman rank of many systems, decided as :func:`~ionocraft.linear_controllability.controllability` does.
+    """Kalman rank of many systems, decided as :func:`~ionocraft.analysis.linear_controllability.controllability` does.
 
     The systems are scaled with :func:`batch_state_scaling`; the rank is the
     dimension reached by the orthogonal controllability staircase on the
@@ -893,7 +893,7 @@ def batch_controllability_rank(A, B, rtol=None, method="svd"):
     B : array_like, shape (n, k, m)
     rtol : float, optional
         Relative tolerance; default ``1000 k eps``
-        (:func:`~ionocraft.linear_controllability.default_rtol`).
+        (:func:`~ionocraft.analysis.linear_controllability.default_rtol`).
     method : {'svd', 'jacobi'}, optional
         How each step's singular values are computed: LAPACK's batched SVD
         (default) or a one-sided Jacobi iteration vectorized over the

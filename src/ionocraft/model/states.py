@@ -16,7 +16,7 @@ theta, roll as psi and yaw as phi; this package uses the words.
 
 from __future__ import annotations
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 __all__ = [
     "STATE_NAMES",
