@@ -29,10 +29,10 @@ import time
 
 import numpy as np
 
-from ionocraft.model.dynamics import state_derivative
 from ionocraft.control.lqr import hover_lqr
-from ionocraft.simulation import get_scenario, simulate
+from ionocraft.model.dynamics import state_derivative
 from ionocraft.model.vehicle import load_vehicle
+from ionocraft.simulation import get_scenario, simulate
 
 DT = 1e-3
 DURATION = 10.0

@@ -48,8 +48,8 @@ def _spec(n_designs):
 
 def _plain_loop(vehicle, spec, ids, metrics):
     """The single-design API, one design at a time; returns per-id results and the time."""
-    from ionocraft.errors import IonocraftError
     from ionocraft.analysis.linear_controllability import controllability
+    from ionocraft.errors import IonocraftError
     from ionocraft.model.linearization import jacobians
     from ionocraft.model.trim import hover_trim
 
@@ -95,7 +95,10 @@ def _engine(vehicle, spec, metrics, workers, folder, name):
 
 def _cores(vehicle, spec, metrics, n):
     """Microseconds per design of each batched core, one process, no I/O."""
-    from ionocraft.analysis.batch import batch_controllability_rank, batch_hover_trim, batch_jacobians, batch_vehicles
+    from ionocraft.analysis.linear_controllability import batch_controllability_rank
+    from ionocraft.model.linearization import batch_jacobians
+    from ionocraft.model.trim import batch_hover_trim
+    from ionocraft.model.vehicle import batch_vehicles
 
     ids = np.linspace(0, spec.n_designs - 1, n).astype(np.int64)
     values = spec.design_values(ids)

@@ -1,23 +1,28 @@
-"""API hygiene in the style of python-control: every keyword documented, unknown keywords raise."""
+"""API hygiene in the style of python-control: every keyword documented, unknown names refused with the allowed ones."""
 
 from __future__ import annotations
 
 import importlib
 import inspect
+import pkgutil
 
 import pytest
 
-MODULES = ["ionocraft.model.vehicle", "ionocraft.model.dynamics", "ionocraft.model.trim", "ionocraft.model.linearization",
-           "ionocraft.analysis.linear_controllability", "ionocraft.analysis.summary", "ionocraft.model.expressions", "ionocraft.model.states",
-           "ionocraft.analysis.paper", "ionocraft.units"]
-MODULES += ["ionocraft.model.thruster", "ionocraft.analysis.sizing", "ionocraft.analysis.fitting"]   # issue 3
-MODULES += ["ionocraft.analysis.wrench_set", "ionocraft.analysis.authority", "ionocraft.analysis.gramian", "ionocraft.analysis.tilt"]   # issue 5
-MODULES += ["ionocraft.analysis.lie", "ionocraft.analysis.conserved", "ionocraft.control.maneuvers"]   # issue 6
-MODULES += ["ionocraft.control.lqr", "ionocraft.simulation", "ionocraft.simulation.core",
-            "ionocraft.simulation.scenarios", "ionocraft.simulation.figures"]   # issue 4
-MODULES += ["ionocraft.analysis.batch", "ionocraft.sweep", "ionocraft.sweep.spec", "ionocraft.sweep.metrics",
-            "ionocraft.sweep.engine", "ionocraft.sweep.figures"]   # issue 7
-MODULES += ["ionocraft.report.build"]   # issue 7 report
+
+def _library_modules():
+    """Every module of the package except the command line (found on disk, so a new module is covered)."""
+    import ionocraft
+
+    found = []
+    for info in pkgutil.walk_packages(ionocraft.__path__, "ionocraft."):
+        if info.name.startswith("ionocraft.cli") or info.name.endswith("__main__"):
+            continue
+        found.append(info.name)
+    return found
+
+
+MODULES = _library_modules()
+
 
 def public_functions():
     for name in MODULES:
@@ -60,13 +65,59 @@ def test_every_parameter_documented(qualname, fn):
         assert name in documented, f"{qualname}: parameter {name!r} not in the Parameters section"
 
 
-@pytest.mark.parametrize("qualname, fn", list(public_functions()))
-def test_unknown_keywords_raise(qualname, fn):
-    sig = inspect.signature(fn)
-    if any(p.kind == p.VAR_KEYWORD for p in sig.parameters.values()):
-        pytest.skip("takes **kwargs by design")
-    with pytest.raises(TypeError):
-        fn(no_such_keyword_xyz=1)
+def test_the_api_test_sees_every_layer():
+    parts = {m.split(".")[1] for m in MODULES if m.count(".") >= 1}
+    assert {"model", "analysis", "control", "simulation", "sweep", "report", "io"} <= parts
+    assert sum(1 for _ in public_functions()) > 100
+
+
+def test_every_module_exports_what_it_names():
+    for name in MODULES:
+        module = importlib.import_module(name)
+        for attr in getattr(module, "__all__", []):
+            assert hasattr(module, attr), f"{name}.__all__ names {attr!r}, which it does not define"
+
+
+def _vehicle():
+    from ionocraft.model.vehicle import load_vehicle
+
+    return load_vehicle("paper-ehdav")
+
+
+def _unknown_name_calls():
+    """Calls that name something (a parameter, state, scenario, metric, model) that does not exist."""
+    from ionocraft.analysis.authority import authority
+    from ionocraft.control.lqr import hover_lqr
+    from ionocraft.model.linearization import jacobians
+    from ionocraft.model.states import state_index
+    from ionocraft.model.vehicle import load_vehicle
+    from ionocraft.simulation import get_scenario, simulate
+    from ionocraft.sweep.metrics import resolve_metrics
+
+    return {
+        "vehicle parameter": ("alpah", lambda: load_vehicle("paper-ehdav", {"alpah": 1}), "alpha"),
+        "vehicle preset": ("paper-ehdv", lambda: load_vehicle("paper-ehdv"), "paper-ehdav"),
+        "LQR state weight": ("pich", lambda: hover_lqr(_vehicle(), Q={"pich": 1.0}), "pitch"),
+        "state": ("theta", lambda: state_index("theta"), "pitch"),
+        "scenario": ("yaw-stp", lambda: get_scenario("yaw-stp"), "yaw-step"),
+        "simulation scenario": ("yaw-stp", lambda: simulate(_vehicle(), "yaw-stp"), "yaw-step"),
+        "metric": ("acia", lambda: resolve_metrics(["acia"]), "acai"),
+        "model": ("rigid", lambda: jacobians(_vehicle(), model="rigid"), "rigid_body"),
+        "simulation model": ("rigid", lambda: simulate(_vehicle(), model="rigid"), "rigid_body"),
+        "authority model": ("rigid", lambda: authority(_vehicle(), model="rigid"), "rigid_body"),
+    }
+
+
+@pytest.mark.parametrize("what", sorted(_unknown_name_calls()))
+def test_unknown_names_are_refused_with_the_allowed_ones(what):
+    """Name-keyed input (where Python cannot check the keyword) fails with one line that lists what is allowed."""
+    from ionocraft.errors import IonocraftError
+
+    bad, call, allowed = _unknown_name_calls()[what]
+    with pytest.raises(IonocraftError) as info:
+        call()
+    message = str(info.value)
+    assert bad in message and allowed in message and "\n" not in message, message
 
 
 def test_lazy_top_level_exports():

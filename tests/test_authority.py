@@ -17,9 +17,19 @@ import numpy as np
 import pytest
 from scipy.linalg import null_space
 
-from ionocraft.analysis.authority import (RTOL, acai, acai_from_allocation, apply_efficiency, authority,
-                                 failure_analysis, parse_efficiency, positive_controllability, real_eigenspaces,
-                                 reference_length, yaw_torque_authority)
+from ionocraft.analysis.authority import (
+    RTOL,
+    acai,
+    acai_from_allocation,
+    apply_efficiency,
+    authority,
+    failure_analysis,
+    parse_efficiency,
+    positive_controllability,
+    real_eigenspaces,
+    reference_length,
+    yaw_torque_authority,
+)
 from ionocraft.errors import ParameterError
 from ionocraft.model.linearization import jacobians
 from ionocraft.model.vehicle import load_vehicle

@@ -6,7 +6,6 @@ import json
 
 import pytest
 
-
 # `ionocraft paper` itself (the README's main job) is checked in tests/test_docs.py.
 
 

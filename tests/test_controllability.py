@@ -1,4 +1,4 @@
-"""Controllability: ranks of the paper, tiny tilts, PBH, decomposition, symbolic conditions."""
+"""Controllability: ranks of the paper, tiny tilts, PBH, decomposition, symbolic conditions, batched rank."""
 
 from __future__ import annotations
 
@@ -7,10 +7,19 @@ import numpy as np
 import pytest
 import sympy
 
-from ionocraft.analysis.linear_controllability import (controllability, kalman_decomposition, kalman_matrix, pbh_test,
-                                       rank_conditions)
-from ionocraft.model.linearization import jacobians, symbolic_linearization
-from ionocraft.model.vehicle import load_vehicle
+from ionocraft.analysis.linear_controllability import (
+    batch_controllability_rank,
+    batch_state_scaling,
+    controllability,
+    kalman_decomposition,
+    kalman_matrix,
+    pbh_test,
+    rank_conditions,
+)
+from ionocraft.errors import ParameterError
+from ionocraft.model.linearization import batch_jacobians, jacobians, symbolic_linearization
+from ionocraft.model.trim import batch_hover_trim
+from ionocraft.model.vehicle import batch_vehicles, load_vehicle
 
 
 def hover_ab(preset, **overrides):
@@ -148,9 +157,185 @@ def test_symbolic_condition_for_uncontrollable_everywhere():
 
 
 def test_bad_shapes():
-    from ionocraft.errors import ParameterError
-
     with pytest.raises(ParameterError, match="square"):
         controllability(np.zeros((2, 3)), np.zeros((2, 1)))
     with pytest.raises(ParameterError, match="rows"):
         controllability(np.zeros((2, 2)), np.zeros((3, 1)))
+
+
+# ----------------------------------------------------------------------------- exact references
+
+def _exact_hover_matrices(preset, overrides):
+    """The paper's hover A and B in exact rational arithmetic (SymPy) at a vehicle's parameter values.
+
+    sin(alpha) and cos(alpha) become the rationals of their float values, so the
+    matrices are rational and their Kalman rank is exact.
+    """
+    v = load_vehicle(preset, overrides)
+    lin = symbolic_linearization(v, damping="zero")
+    values = {s: sympy.Rational(v.parameters[name].value) for name, s in lin.symbols.items() if name != "alpha"}
+    if "alpha" in lin.symbols:
+        alpha, value = lin.symbols["alpha"], v.parameters["alpha"].value
+        values[sympy.sin(alpha)] = sympy.Rational(np.sin(value))
+        values[sympy.cos(alpha)] = sympy.Rational(np.cos(value))
+    a, b = lin.A.subs(values), lin.B.subs(values)
+    assert not (a.free_symbols | b.free_symbols)
+    return v, a, b
+
+
+@pytest.mark.parametrize("preset, overrides", [
+    ("paper-ehdav", {"alpha": 0.0}), ("paper-ehdav", {"alpha": 0.3}), ("paper-ehdav", {"alpha": -1.2}),
+    ("paper-ehdav", {"alpha": 1e-6}), ("paper-quadcopter", {"C": 0.0}), ("paper-quadcopter", {}),
+    ("paper-quadcopter", {"C": 1e-7}),
+])
+def test_rank_equals_sympy_exact_rank(preset, overrides):
+    v, a_exact, b_exact = _exact_hover_matrices(preset, overrides)
+    kalman = b_exact
+    block = b_exact
+    for _ in range(11):
+        block = a_exact * block
+        kalman = kalman.row_join(block)
+    want = kalman.rank()
+    assert want == (10 if overrides.get("alpha", overrides.get("C", 1)) == 0 else 12)
+    a, b = jacobians(v)
+    res = controllability(a, b)
+    assert res.rank == want and res.kalman_rank == want
+    assert batch_controllability_rank(a[None], b[None]).tolist() == [want]
+    assert kalman_decomposition(a, b).rank == want
+    # PBH: an uncontrollable mode exists iff the rank is short
+    assert all(p.controllable for p in res.pbh) == (want == 12)
+
+
+def _family_designs(name, n, rng):
+    """Random designs of a family; the parameter that couples yaw (alpha, C, kappa) is exactly 0 in some."""
+    if name == "paper-ehdav":
+        vals = {"alpha": rng.uniform(-1.2, 1.2, n), "arm": rng.uniform(0.002, 0.03, n),
+                "mass": rng.uniform(20e-6, 150e-6, n), "max_thrust": rng.uniform(0.1e-3, 1e-3, n),
+                "J3": rng.uniform(0.5e-9, 1.12e-9, n)}
+        vals["alpha"][:12] = 0.0
+        vals["alpha"][12:18] = [1e-6, -1e-6, 1e-8, 1e-3, -1e-3, 1e-5]
+        return vals, "alpha"
+    if name == "paper-quadcopter":
+        vals = {"C": rng.uniform(-0.01, 0.01, n), "arm": rng.uniform(0.01, 0.1, n),
+                "mass": rng.uniform(0.01, 0.08, n), "max_thrust": rng.uniform(0.02, 0.2, n)}
+        vals["C"][:10] = 0.0
+        vals["C"][10:13] = [1e-7, -1e-7, 1e-5]
+        return vals, "C"
+    vals = {"arm": rng.uniform(0.1, 0.5, n), "kappa": rng.uniform(-0.03, 0.03, n),
+            "max_thrust": rng.uniform(1.5, 8.0, n)}
+    vals["kappa"][:6] = 0.0
+    return vals, "kappa"
+
+
+@pytest.mark.parametrize("name, n", [("paper-ehdav", 160), ("paper-quadcopter", 120), ("hexacopter", 50)])
+@pytest.mark.parametrize("model", ["paper", "rigid_body"])
+def test_batch_rank_of_design_families_follows_the_paper(name, n, model, hexacopter_path):
+    """The paper's result, for every design of a sweep: rank 12, and 10 exactly when the
+    yaw coupling (thruster tilt, rotor torque) is 0; the PBH test agrees design by design."""
+    vals, coupling = _family_designs(name, n, np.random.default_rng(2))
+    v = load_vehicle(hexacopter_path if name == "hexacopter" else name)
+    bv = batch_vehicles(v, vals)
+    trim = batch_hover_trim(bv)
+    ok = np.flatnonzero(trim.feasible)
+    a, b = batch_jacobians(bv.subset(ok), trim.thrust[ok], model=model)
+    rank = batch_controllability_rank(a, b)
+    want = np.where(vals[coupling][ok] == 0, 10, 12)
+    assert np.array_equal(rank, want)
+    assert {10, 12} <= set(rank.tolist())
+    for j in range(0, ok.size, 7):
+        pbh = pbh_test(a[j], b[j])
+        assert all(p.controllable for p in pbh) == (want[j] == 12)
+        assert controllability(a[j], b[j], pbh=False).rank == rank[j]      # a stack of one, same answer
+
+
+def _constructed(rng, n, m, rank, decades):
+    """(A, B) whose controllable subspace has dimension `rank`, hidden by a change of coordinates."""
+    a_bar = rng.normal(size=(n, n))
+    a_bar[rank:, :rank] = 0.0
+    b_bar = np.zeros((n, m))
+    b_bar[:rank] = rng.normal(size=(rank, m))
+    t = 10.0 ** rng.uniform(-decades, decades, n)[:, None] * rng.normal(size=(n, n))
+    return t @ a_bar @ np.linalg.inv(t), t @ b_bar
+
+
+def test_batch_rank_of_constructed_systems():
+    rng = np.random.default_rng(3)
+    for m in (1, 2, 3):
+        want = rng.integers(0, 13, 60)
+        systems = [_constructed(rng, 12, m, int(r), 4) for r in want]
+        got = batch_controllability_rank(np.stack([s[0] for s in systems]), np.stack([s[1] for s in systems]))
+        assert np.mean(got == want) >= 0.97, m          # units over 8 decades: a rare one is numerically full
+        assert len(set(want.tolist())) > 5
+
+
+def test_batch_rank_equals_python_control_on_well_conditioned_systems():
+    """python-control's Kalman matrix and numpy's rank (with a tolerance above the rounding of A^k B)."""
+    rng = np.random.default_rng(4)
+    a_all, b_all, want = [], [], []
+    for _ in range(200):
+        r = int(rng.integers(0, 7))
+        q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+        a_bar = rng.normal(size=(6, 6))
+        a_bar[r:, :r] = 0.0
+        b_bar = np.zeros((6, 2))
+        b_bar[:r] = rng.normal(size=(r, 2))
+        a, b = q @ a_bar @ q.T, q @ b_bar
+        kalman = control.ctrb(a, b)
+        sv = np.linalg.svd(kalman, compute_uv=False)
+        reference = np.linalg.matrix_rank(kalman, tol=1e-9 * sv[0]) if sv[0] > 0 else 0
+        assert reference == r
+        a_all.append(a)
+        b_all.append(b)
+        want.append(reference)
+    assert batch_controllability_rank(np.stack(a_all), np.stack(b_all)).tolist() == want
+
+
+def test_batch_rank_nilpotent_shortcut_agrees_with_pbh():
+    """Nilpotent A (the undamped hover): PBH at the one eigenvalue 0 is the whole test."""
+    rng = np.random.default_rng(5)
+    a = np.triu(rng.normal(size=(40, 8, 8)), 1) * 10.0 ** rng.uniform(-3, 3, (40, 1, 8))
+    b = rng.normal(size=(40, 8, 1))
+    b[::2, -1] = 0.0       # the last row of a strictly upper triangular A is 0: cut that state off B too
+    rank = batch_controllability_rank(a, b)
+    for j in range(40):
+        pbh = np.hstack([a[j], b[j]])
+        top = np.abs(pbh).max(axis=1, keepdims=True)
+        full = np.linalg.matrix_rank(pbh / np.where(top > 0, top, 1.0), tol=1e-9) == 8
+        assert (rank[j] == 8) == full == (j % 2 == 1)
+        assert all(p.controllable for p in pbh_test(a[j], b[j])) == full
+
+
+def test_batch_state_scaling_equilibrates_the_kalman_blocks():
+    a, b = jacobians(load_vehicle("paper-ehdav", {"alpha": 0.3}))
+    stack_a = np.stack([a, a * 4.0, a])
+    stack_b = np.stack([b, b, b * 1e-3])
+    rows, cols = batch_state_scaling(stack_a, stack_b)
+    assert rows.shape == (3, 12) and cols.shape == (3, 4)
+    assert np.array_equal(np.log2(rows), np.round(np.log2(rows)))      # powers of two: exact similarity
+    assert np.array_equal(np.log2(cols), np.round(np.log2(cols)))
+    for j in range(3):
+        # each state's row of the scaled Kalman matrix (blocks normalized) is O(1); unscaled they span decades
+        blocks, block = [], np.abs(rows[j][:, None] * stack_b[j] * cols[j][None, :])
+        scaled_a = np.abs(rows[j][:, None] * stack_a[j] / rows[j][None, :])
+        while block.any():           # the hover A is nilpotent: the blocks end
+            blocks.append(block / block.max())
+            block = scaled_a @ block
+        row_max = np.hstack(blocks).max(axis=1)
+        assert row_max.max() / row_max.min() < 16
+        assert np.array_equal(controllability(stack_a[j], stack_b[j], pbh=False).state_scale, rows[j])
+    raw = np.abs(b).max(axis=1)
+    assert raw.max() / raw[raw > 0].min() > 1e3
+
+
+def test_batch_rank_input_checks_and_nonfinite():
+    a = np.zeros((2, 3, 3))
+    b = np.ones((2, 3, 1))
+    b[1, 0, 0] = np.nan
+    assert batch_controllability_rank(a, b).tolist() == [1, -1]
+    # a chain whose next block vanishes in every design, and a zero B
+    chain = np.array([[[0.0, 1.0], [0.0, 0.0]]] * 2)
+    inputs = np.array([[[1.0], [0.0]], [[0.0], [0.0]]])
+    assert batch_controllability_rank(chain, inputs).tolist() == [1, 0]
+    assert batch_controllability_rank(chain, np.zeros((2, 2, 0))).tolist() == [0, 0]
+    with pytest.raises(ParameterError):
+        batch_controllability_rank(np.zeros((2, 3, 4)), b)

@@ -156,7 +156,7 @@ def _png(run, name):
 
 def _sweep(run, name, n_designs, columns):
     from ionocraft.sweep import read_results
-    from ionocraft.sweep.engine import read_provenance
+    from ionocraft.sweep.storage import read_provenance
 
     data = read_results(run.file(name))
     prov = read_provenance(run.file(name))
@@ -259,7 +259,7 @@ EXPECT = {
         (0, lambda r: abs(r.json()["final_state"]["yaw"] - np.pi / 2) < 1e-6
          and max(abs(r.json()["final_state"][k]) for k in ("pitch", "roll")) < 1e-7
          and abs(r.json()["settling_time"] - 0.3956) < 1e-3),
-    "python -c \"from ionocraft.control.maneuvers import write_example_figures as w; w('out')\"":
+    "python -c \"from ionocraft.simulation.maneuvers import write_example_figures as w; w('out')\"":
         (0, lambda r: all(r.file("out/" + f).exists() for f in (
             "paper-ehdav_bracket_yaw_sweep.png", "paper-ehdav_bracket_yaw_vs_lqr.png", "paper-ehdav_bracket_yaw.json"))),
     # docs/report.md

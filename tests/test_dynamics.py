@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ionocraft.model.dynamics import rotation_body_to_world, state_derivative, vehicle_derivative
 from ionocraft.errors import ParameterError
+from ionocraft.model import airframe
+from ionocraft.model.airframe import rotation_body_to_world
+from ionocraft.model.dynamics import state_derivative, vehicle_derivative
 from ionocraft.model.trim import hover_trim
 from ionocraft.model.vehicle import load_vehicle
 
@@ -73,6 +75,55 @@ def test_rotation_matches_eq_5():
     def rz(a):
         return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
     np.testing.assert_allclose(rotation_body_to_world(pitch, roll, yaw), rz(yaw) @ ry(pitch) @ rx(roll))
+
+
+def _euler_path(t):
+    """A smooth attitude path (pitch, roll, yaw) and its rates, by hand."""
+    angles = np.array([0.4 * np.sin(1.3 * t), -0.3 * np.cos(0.7 * t), 0.9 * t])
+    rates = np.array([0.52 * np.cos(1.3 * t), 0.21 * np.sin(0.7 * t), 0.9 + 0 * t])
+    return angles, rates
+
+
+def _trig(pitch, roll):
+    return np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
+
+
+def test_airframe_body_rates_against_the_rotation_matrix():
+    """[w]x = R^T R' with R' by central differences of R(t): an independent route to E(roll, pitch)."""
+    h = 1e-6
+    for t in (0.0, 0.7, 2.3):
+        (pitch, roll, yaw), (pitch_dot, roll_dot, yaw_dot) = _euler_path(t)
+        rot = rotation_body_to_world(pitch, roll, yaw)
+        r_dot = (rotation_body_to_world(*_euler_path(t + h)[0])
+                 - rotation_body_to_world(*_euler_path(t - h)[0])) / (2 * h)
+        skew = rot.T @ r_dot
+        expected = np.array([skew[2, 1], skew[0, 2], skew[1, 0]])
+        w = airframe.body_rates(*_trig(pitch, roll), pitch_dot, roll_dot, yaw_dot)
+        np.testing.assert_allclose(w, expected, atol=1e-8)
+        # the inverse map returns the Euler rates
+        np.testing.assert_allclose(airframe.euler_rates(*_trig(pitch, roll), *w), [pitch_dot, roll_dot, yaw_dot],
+                                   rtol=1e-12, atol=1e-14)
+
+
+def test_airframe_coupling_is_the_time_derivative_of_the_body_rates():
+    """w' = E eta'' + E' eta': with eta'' = 0 (a straight line in angles), w' by finite differences is E' eta'."""
+    h = 1e-6
+    eta0, eta_dot = np.array([0.3, -0.4, 0.2]), np.array([0.7, -1.1, 0.5])
+
+    def w_at(t):
+        pitch, roll, _ = eta0 + t * eta_dot
+        return np.array(airframe.body_rates(*_trig(pitch, roll), *eta_dot))
+
+    numeric = (w_at(h) - w_at(-h)) / (2 * h)
+    coupling = airframe.body_rate_coupling(*_trig(eta0[0], eta0[1]), *eta_dot)
+    np.testing.assert_allclose(coupling, numeric, atol=1e-8)
+
+
+def test_airframe_gyroscopic_torque_is_the_cross_product():
+    w, inertia = np.array([0.3, -1.2, 0.8]), np.array([1e-7, 2e-7, 3.5e-7])
+    np.testing.assert_allclose(airframe.gyroscopic_torque(*w, *inertia), np.cross(w, inertia * w), rtol=1e-14)
+    assert set(airframe.make_kinematics()) == {"rotate_body_to_world", "body_rates", "body_rate_coupling",
+                                               "euler_rates", "gyroscopic_torque"}
 
 
 def _reference_rigid_body(t, y, torque, inertia):

@@ -15,11 +15,17 @@ from PIL import Image
 
 from ionocraft.errors import OutputPathError, ParameterError
 from ionocraft.io.outputs import PROVENANCE_KEY, provenance
+from ionocraft.model.vehicle import load_vehicle
 from ionocraft.sweep import SweepSpec, run_sweep
 from ionocraft.sweep.figures import _display_unit, column_units, plot_map, plot_spread, plot_sweep
-from ionocraft.sweep.metrics import get_metric, list_metrics, metric_names, metric_units, register_metric, \
-    unregister_metric
-from ionocraft.model.vehicle import load_vehicle
+from ionocraft.sweep.metrics import (
+    get_metric,
+    list_metrics,
+    metric_names,
+    metric_units,
+    register_metric,
+    unregister_metric,
+)
 
 EHDAV = load_vehicle("paper-ehdav")
 
@@ -326,7 +332,7 @@ def test_tilt_figure_format_units_and_provenance(tilt, tmp_path):
 
 
 def test_maneuver_figures(tmp_path):
-    import ionocraft.control.maneuvers as m
+    import ionocraft.simulation.maneuvers as m
 
     amps = np.array([0.02, 0.3])
     freqs = np.array([5.0, 20.0])
@@ -349,7 +355,8 @@ def test_maneuver_figures(tmp_path):
 def test_report_figures_legible_and_compact():
     from matplotlib.figure import Figure
 
-    from ionocraft.report.build import _DPI, _figure_png
+    from ionocraft.report.html import DPI as _DPI
+    from ionocraft.report.html import figure_png as _figure_png
 
     assert 110 <= _DPI <= 130
     fig = Figure(figsize=(10, 8.5))

@@ -10,9 +10,9 @@ import pathlib
 import numpy as np
 import pytest
 
+from ionocraft.analysis.fitting import IVDataError, fit_townsend, negative_tolerance, read_iv_csv
 from ionocraft.cli import main
 from ionocraft.errors import ParameterError
-from ionocraft.analysis.fitting import IVDataError, fit_townsend, negative_tolerance, read_iv_csv
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "iv_example.csv"

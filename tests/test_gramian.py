@@ -7,8 +7,8 @@ import pytest
 from scipy.integrate import quad_vec
 from scipy.linalg import expm, solve_continuous_lyapunov
 
-from ionocraft.errors import ParameterError
 from ionocraft.analysis.gramian import _van_loan, gramian, gramian_measures
+from ionocraft.errors import ParameterError
 from ionocraft.model.linearization import jacobians
 from ionocraft.model.vehicle import load_vehicle
 

@@ -66,10 +66,11 @@ import numpy as np
 import pytest
 
 from ionocraft.analysis.conserved import body_rates, structural_invariants
-from ionocraft.model.dynamics import vehicle_derivative
+from ionocraft.analysis.control_affine import control_affine_form
+from ionocraft.analysis.lie import MAX_DEPTH, accessibility, lie_bracket, taylor_fields
+from ionocraft.analysis.lyndon import bracket_text, lyndon_brackets
 from ionocraft.errors import ParameterError
-from ionocraft.analysis.lie import (MAX_DEPTH, accessibility, bracket_text, control_affine_form, lie_bracket,
-                           lyndon_brackets, taylor_fields)
+from ionocraft.model.dynamics import vehicle_derivative
 from ionocraft.model.linearization import jacobians
 from ionocraft.model.states import STATE_NAMES
 from ionocraft.model.trim import hover_trim
@@ -471,8 +472,8 @@ def test_cli_lie_bad_input(cli, args, pattern):
 
 
 def test_bracket_count_is_estimated_before_any_work():
+    from ionocraft.analysis.lyndon import lyndon_count
     from ionocraft.errors import WorkTooLargeError
-    from ionocraft.analysis.lie import lyndon_brackets, lyndon_count
 
     for q, n in [(2, 1), (3, 6), (5, 5), (7, 6)]:
         assert lyndon_count(q, n) == len(lyndon_brackets(q, n))

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from ionocraft.errors import ParameterError, UncontrollableError
 from ionocraft.control.lqr import default_weights, hover_lqr
+from ionocraft.errors import ParameterError, UncontrollableError
 from ionocraft.model.vehicle import load_vehicle
 
 
@@ -60,3 +60,38 @@ def test_weights_settable():
         hover_lqr(v, R=-1.0)
     with pytest.raises(ParameterError, match="unknown state"):
         hover_lqr(v, Q={"heading": 1.0})
+
+
+def _law_by_hand(ctrl, x, ref, yaw_frame=True, clip=True):
+    """u = clip(u_hover - K e): e = x - ref, yaw error wrapped to [-pi, pi), x/y errors in the heading frame."""
+    e = np.array(x, dtype=float) - ref
+    e[10] = (e[10] + np.pi) % (2 * np.pi) - np.pi
+    if yaw_frame:
+        c, s = np.cos(x[10]), np.sin(x[10])
+        rot = np.array([[c, s], [-s, c]])
+        e[[0, 2]] = rot @ e[[0, 2]]
+        e[[1, 3]] = rot @ e[[1, 3]]
+    u = ctrl.hover_thrust - ctrl.K @ e
+    return np.clip(u, ctrl.thrust_limits[:, 0], ctrl.thrust_limits[:, 1]) if clip else u
+
+
+def test_thrust_is_the_documented_law():
+    v = load_vehicle("paper-ehdav")
+    ctrl = hover_lqr(v)
+    np.testing.assert_array_equal(ctrl.thrust_limits, v.thrust_limits)
+    rng = np.random.default_rng(3)
+    states = rng.normal(0, 0.05, (40, 12))
+    states[:, 10] = rng.uniform(-12, 12, 40)                 # yaw far outside (-pi, pi]
+    refs = rng.normal(0, 0.05, (40, 12))
+    refs[:, 10] = rng.uniform(-4, 4, 40)
+    for yaw_frame in (True, False):
+        for clip in (True, False):
+            got = ctrl.thrust(states, refs, yaw_frame=yaw_frame, clip=clip)
+            want = np.array([_law_by_hand(ctrl, x, r, yaw_frame, clip) for x, r in zip(states, refs)])
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+    clipped = ctrl.thrust(states, refs)
+    lo, hi = v.thrust_limits.T
+    assert np.any(clipped == lo) and np.any(clipped == hi)      # both limits acted
+    # a single state, the default reference (origin): shape (N,); at hover the hover thrust
+    np.testing.assert_allclose(ctrl.thrust(np.zeros(12)), ctrl.hover_thrust, rtol=1e-15)
+    assert ctrl.thrust(np.zeros((2, 3, 12))).shape == (2, 3, 4)

@@ -9,10 +9,23 @@ import numpy as np
 import pytest
 
 from ionocraft.errors import OutputPathError, ParameterError, WorkTooLargeError
-from ionocraft.io.outputs import (atomic_write, check_output_path, csv_provenance_lines, figure_formats, provenance,
-                               provenance_difference, read_csv_provenance, save_figure, vehicle_identity)
-from ionocraft.io.progress import check_work, format_bytes, format_duration, progress_bar
-from ionocraft.model.vehicle import load_vehicle
+from ionocraft.io.outputs import (
+    atomic_write,
+    check_output_path,
+    csv_provenance_lines,
+    figure_formats,
+    provenance,
+    provenance_difference,
+    read_csv_provenance,
+    save_figure,
+)
+from ionocraft.io.progress import (
+    check_work,
+    format_bytes,
+    format_duration,
+    progress_bar,
+)
+from ionocraft.model.vehicle import load_vehicle, vehicle_identity
 
 
 def test_vehicle_identity_hashes_the_file_and_lists_overrides():

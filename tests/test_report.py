@@ -27,8 +27,8 @@ import numpy as np
 import pytest
 
 from ionocraft.errors import HoverInfeasibleError, ParameterError
-from ionocraft.report.build import SECTIONS, build_report
 from ionocraft.model.vehicle import load_vehicle
+from ionocraft.report import SECTIONS, build_report
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
@@ -101,7 +101,9 @@ def reports(tmp_path_factory):
     res = run_cli("report", "paper-ehdav", "--out", root / "ehdav", "--json")
     assert res.returncode == 0, res.stderr
     data = json.loads(res.stdout)
-    assert "[7/7] Simulated scenarios" in res.stderr            # progress on stderr, JSON alone on stdout
+    last = res.stderr.strip().splitlines()[-1]                # progress on stderr, JSON alone on stdout
+    assert last.startswith("report paper-ehdav:") and "7/7" in last and "Simulated scenarios" in last, res.stderr
+    assert "\r" not in res.stderr                              # a log gets lines, not a redrawn bar
     text = pathlib.Path(data["report"]).read_text(encoding="utf-8")
     out["ehdav"] = (load_vehicle("paper-ehdav"), text, parse(text), data)
     for name in ("flat", "nohover"):
@@ -175,11 +177,11 @@ def test_expected_figures(reports):
 def test_numbers_agree_with_the_modules(reports):
     from ionocraft.analysis.authority import acai
     from ionocraft.analysis.linear_controllability import controllability
-    from ionocraft.model.linearization import jacobians
-    from ionocraft.report.build import DEFAULT_TILT_GRID
     from ionocraft.analysis.sizing import format_si
     from ionocraft.analysis.tilt import tilt_sweep
+    from ionocraft.model.linearization import jacobians
     from ionocraft.model.trim import hover_trim
+    from ionocraft.report import DEFAULT_TILT_GRID
 
     for name in ("ehdav", "flat"):
         vehicle, _, page, _ = reports[name]
@@ -255,7 +257,9 @@ def test_escaping_and_skipped_tilt(tmp_path):
     rep = build_report(vehicle, tmp_path / "out", symbolic=False)
     text = pathlib.Path(rep.path).read_text(encoding="utf-8")
     assert "<script>alert" not in text and "<b>length" not in text
-    assert html.escape("hex <script>alert(1)</script> & \"quotes\"") in text
+    # escaped (the quote as a numeric reference, as markupsafe writes it), and read back as the text itself
+    assert "hex &lt;script&gt;alert(1)&lt;/script&gt; &amp; &#34;quotes&#34;" in text
+    assert 'hex <script>alert(1)</script> & "quotes"' in parse(text).section_text["vehicle"]
     assert "arm &lt;b&gt;length&lt;/b&gt;" in text
     assert len(re.findall(r"<script>", text)) == 1                # only the figure-count script
     page = parse(text)
@@ -267,6 +271,7 @@ def test_escaping_and_skipped_tilt(tmp_path):
 
 def test_sections_degrade_independently(tmp_path, monkeypatch):
     import ionocraft.report.build as report
+    import ionocraft.report.sections as sections
 
     def infeasible(ctx, sec):
         raise ParameterError("no such thing for this vehicle")
@@ -275,10 +280,10 @@ def test_sections_degrade_independently(tmp_path, monkeypatch):
         raise RuntimeError("boom <b>")
 
     funcs = {sid: (lambda ctx, sec: sec.add("fine")) for sid, _ in SECTIONS}
-    funcs["vehicle"] = report._section_vehicle
+    funcs["vehicle"] = sections._section_vehicle
     funcs["sizing"] = infeasible
     funcs["tilt"] = buggy
-    monkeypatch.setattr(report, "_SECTION_FUNCS", funcs)
+    monkeypatch.setattr(report, "SECTION_FUNCS", funcs)
     rep = build_report(load_vehicle("paper-ehdav"), tmp_path / "r")
     status = {s.id: (s.status, s.reason) for s in rep.sections}
     assert status["sizing"] == ("failed", "no such thing for this vehicle")
@@ -297,7 +302,7 @@ def test_cli_exit_code_on_internal_error(tmp_path, monkeypatch, capsys):
 
     funcs = {sid: (lambda ctx, sec: None) for sid, _ in SECTIONS}
     funcs["authority"] = buggy
-    monkeypatch.setattr(report, "_SECTION_FUNCS", funcs)
+    monkeypatch.setattr(report, "SECTION_FUNCS", funcs)
     assert main(["report", "paper-ehdav", "--out", str(tmp_path / "r"), "--quiet"]) == 1
     out, err = capsys.readouterr()
     assert out.strip() == str(tmp_path / "r" / "report.html")
@@ -320,7 +325,7 @@ def test_missing_output_folders_are_created_and_the_page_says_what_made_it(tmp_p
     import ionocraft.report.build as report
     from ionocraft.cli import main
 
-    monkeypatch.setattr(report, "_SECTION_FUNCS", {sid: (lambda ctx, sec: None) for sid, _ in SECTIONS})
+    monkeypatch.setattr(report, "SECTION_FUNCS", {sid: (lambda ctx, sec: None) for sid, _ in SECTIONS})
     out = tmp_path / "out" / "deeper"
     assert main(["report", "paper-ehdav", "--set", "alpha=0.2", "--out", str(out), "--no-progress"]) == 0
     page = (out / "report.html").read_text()
@@ -366,3 +371,34 @@ def test_chromium_loads_every_figure(reports, name):
     assert expected == data["figures"] >= 1
     assert int(attrs["data-figures-total"]) == expected
     assert int(attrs["data-figures-loaded"]) == expected
+
+
+def test_html_fragments_escape_text_and_keep_markup():
+    """The template fragments against hand-written HTML: text escaped, Markup kept, matrix zeros dimmed."""
+    from ionocraft.report import html as h
+
+    hostile = 'a<b> & "c"'
+    assert str(h.paragraph(hostile, cls="x")) == '<p class="x">a&lt;b&gt; &amp; &#34;c&#34;</p>'
+    assert str(h.verdict(h.Markup("<i>ok</i>"), good=False)) == '<p class="verdict bad"><i>ok</i></p>'
+    assert str(h.ul(["<1>", h.Markup("<b>2</b>")])) == "<ul><li>&lt;1&gt;</li><li><b>2</b></li></ul>"
+    assert str(h.matrix([[0.0, 1.5]], ["r<"], ["a", "b"])) == (
+        '<div class="scroll"><table class="matrix"><thead><tr><th></th><th>a</th><th>b</th></tr></thead>'
+        '<tbody><tr><th>r&lt;</th><td class="z">0</td><td>1.5</td></tr></tbody></table></div>')
+    assert str(h.kv([("k", "v")])) == ('<div class="scroll"><table class="kv"><tbody><tr><th>k</th><td>v</td></tr>'
+                                       '</tbody></table></div>')
+
+
+def test_figure_size_is_read_from_the_png():
+    from PIL import Image
+
+    from ionocraft.report import html as h
+
+    buf = io.BytesIO()
+    Image.new("RGB", (37, 11), "white").save(buf, format="PNG")
+    fig = str(h.figure(buf.getvalue(), "alt <x>", "caption"))
+    assert 'width="37" height="11"' in fig and 'alt="alt &lt;x&gt;"' in fig
+    # the IHDR chunk, read by hand: width and height big-endian at bytes 16-24
+    png = buf.getvalue()
+    assert h.png_size(png) == (int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")) == (37, 11)
+    with pytest.raises(ValueError):
+        h.png_size(b"GIF89a not a png")

@@ -8,31 +8,121 @@ import math
 import numpy as np
 import pytest
 
-from ionocraft.errors import ParameterError
 from ionocraft.control.lqr import hover_lqr
-from ionocraft.simulation import SCENARIOS, Uncertainty, simulate
+from ionocraft.errors import ParameterError
 from ionocraft.model.vehicle import load_vehicle
+from ionocraft.simulation import SCENARIOS, Uncertainty, simulate
 
 EHDAV = load_vehicle("paper-ehdav")
 SMALL_OFFSET = np.array([0.01, 0, -0.01, 0, 0.005, 0, 0.01, 0, -0.01, 0, 0.05, 0])
 
 
+def _plain_closed_loop(vehicle, x0, x_ref, duration, t_eval, model="paper"):
+    """The closed loop written out here, sharing no control code with the simulator.
+
+    Hover linearization written by hand (x'' = g pitch, y'' = -g roll, thrust
+    over mass and torque over inertia through the allocation matrix), LQR gain
+    from python-control with Bryson's default weights, the law ``clip(u_hover -
+    K e)`` with the yaw error wrapped and horizontal errors in the heading
+    frame, the model from ionocraft's NumPy backend, SciPy's DOP853.
+    Returns (states at t_eval (T, 12), thrust function of a state, gain K).
+    """
+    import control
+    from scipy.integrate import solve_ivp
+
+    from ionocraft.control.lqr import default_weights
+    from ionocraft.model.dynamics import state_derivative
+
+    m, g = vehicle.mass, vehicle.gravity
+    jx, jy, jz = vehicle.inertia
+    damping = np.asarray(vehicle.damping)          # x, y, z, roll, pitch, yaw
+    alloc = vehicle.allocation_matrix()            # rows: force x, y, z; torque about x (roll), y (pitch), z (yaw)
+    lo, hi = vehicle.thrust_limits.T
+    u_hover = np.linalg.lstsq(alloc, [0.0, 0.0, m * g, 0.0, 0.0, 0.0], rcond=None)[0]
+    a = np.zeros((12, 12))
+    a[range(0, 12, 2), range(1, 12, 2)] = 1.0
+    a[1, 6], a[3, 8] = g, -g
+    a[[1, 3, 5], [1, 3, 5]] = -damping[:3] / m
+    a[7, 7], a[9, 9], a[11, 11] = -damping[4] / jy, -damping[3] / jx, -damping[5] / jz
+    b = np.zeros((12, alloc.shape[1]))
+    b[1], b[3], b[5] = alloc[0] / m, alloc[1] / m, alloc[2] / m
+    b[7], b[9], b[11] = alloc[4] / jy, alloc[3] / jx, alloc[5] / jz
+    q, r = default_weights(vehicle)
+    k = np.asarray(control.lqr(a, b, q, r)[0])
+
+    def thrust(x):
+        e = np.array(x, dtype=float) - x_ref
+        e[10] = (e[10] + math.pi) % (2 * math.pi) - math.pi
+        c, s = math.cos(x[10]), math.sin(x[10])
+        e[0], e[2] = c * e[0] + s * e[2], -s * e[0] + c * e[2]
+        e[1], e[3] = c * e[1] + s * e[3], -s * e[1] + c * e[3]
+        return np.clip(u_hover - k @ e, lo, hi)
+
+    def rhs(t, x):
+        return state_derivative(x, alloc @ thrust(x), m, vehicle.inertia, damping, g, model)
+
+    sol = solve_ivp(rhs, (0.0, duration), x0, method="DOP853", t_eval=t_eval, rtol=1e-12, atol=1e-14)
+    assert sol.success
+    return sol.y.T, thrust, k
+
+
 @pytest.mark.parametrize("model", ["paper", "rigid_body"])
-def test_rk4_converges_to_solve_ivp_at_fourth_order(model):
-    """Same continuous closed loop (hold='none'), no saturation: RK4 error falls ~16x per halving of dt."""
-    ref = simulate(EHDAV, "hover-recovery", duration=0.5, model=model, method="adaptive",
-                   initial_state=SMALL_OFFSET, rtol=1e-12, atol=1e-14)
-    assert ref.saturated_time.sum() == 0
+def test_rk4_and_adaptive_converge_to_a_plain_closed_loop(model):
+    """Both integrators against the closed loop written out in the test; no saturation here.
+
+    Continuous control (hold='none'): the RK4 error falls ~16x per halving of dt.
+    """
+    t_eval = np.arange(501) * 1e-3
+    ref, _, k = _plain_closed_loop(EHDAV, SMALL_OFFSET, np.zeros(12), 0.5, t_eval, model)
+    np.testing.assert_allclose(hover_lqr(EHDAV, model=model).K, k, rtol=1e-9, atol=1e-9 * np.abs(k).max())
+    adaptive = simulate(EHDAV, "hover-recovery", duration=0.5, model=model, method="adaptive",
+                        initial_state=SMALL_OFFSET, rtol=1e-12, atol=1e-14)
+    assert adaptive.saturated_time.sum() == 0
+    assert np.all(np.abs(adaptive.states[0] - ref) <= 1e-9 * np.abs(ref).max(axis=0) + 1e-12)
     errors = []
     for dt in (1e-3, 5e-4, 2.5e-4):
         every = int(round(1e-3 / dt))
         res = simulate(EHDAV, "hover-recovery", duration=0.5, dt=dt, model=model, hold="none",
                        initial_state=SMALL_OFFSET, record_every=every)
-        errors.append(np.abs(res.states - ref.states).max())
+        errors.append(np.abs(res.states[0] - ref).max())
     rates = [errors[i] / errors[i + 1] for i in range(2)]
     assert all(12 < r < 20 for r in rates), (errors, rates)
     # stated tolerance of the fast path: at dt = 0.25 ms the RK4 state is within 1e-6 (SI) of DOP853
     assert errors[-1] < 1e-6
+
+
+def test_clipped_closed_loop_matches_a_plain_closed_loop():
+    """The 90 deg yaw step saturates thrusters (clipping, wrapped yaw, heading frame): both integrators agree
+    with the closed loop written out in the test, and record the thrust that loop applies."""
+    scen = SCENARIOS["yaw-step"]
+    t_eval = np.arange(301) * 1e-3
+    ref, thrust, _ = _plain_closed_loop(EHDAV, scen.x0(), scen.x_ref(), 0.3, t_eval)
+    plain_thrust = np.array([thrust(x) for x in ref])
+    lo, hi = EHDAV.thrust_limits.T
+    assert np.any(plain_thrust == hi) and np.any(plain_thrust == lo)          # both limits act
+    adaptive = simulate(EHDAV, "yaw-step", duration=0.3, method="adaptive", rtol=1e-12, atol=1e-14)
+    assert adaptive.saturated_time.sum() > 0
+    # per state: relative to its excursion (yaw rate reaches ~40 rad/s), above the ~1e-8 noise of pitch and roll
+    scale = np.abs(ref).max(axis=0)
+    assert np.all(np.abs(adaptive.states[0] - ref) <= 1e-9 * scale + 3e-8)
+    np.testing.assert_allclose(adaptive.thrust_applied[0], plain_thrust, rtol=0, atol=1e-9 * hi.max())
+    rk4 = simulate(EHDAV, "yaw-step", duration=0.3, dt=1e-4, hold="none", record_every=10)
+    assert np.all(np.abs(rk4.states[0] - ref) <= 1e-5 * scale + 3e-8)
+    np.testing.assert_allclose(rk4.thrust_applied[0], plain_thrust, rtol=0, atol=1e-5 * hi.max())
+
+
+def test_hover_lqr_thrust_is_the_thrust_the_simulator_records():
+    """HoverLQR.thrust (the interpreted law) equals the compiled law's records, with clipping active."""
+    ctrl = hover_lqr(EHDAV)
+    for method in ("rk4", "adaptive"):
+        res = simulate(EHDAV, "yaw-step", duration=0.05, method=method, controllers=ctrl)
+        states, ref = res.states[0], res.reference[0]
+        applied = res.thrust_applied[0]
+        assert np.any(applied != res.thrust_commanded[0])                    # clipping acted
+        scale = np.abs(res.thrust_commanded[0]).max()
+        np.testing.assert_allclose(ctrl.thrust(states, ref), applied, rtol=0, atol=1e-13 * scale)
+        np.testing.assert_allclose(ctrl.thrust(states, ref, clip=False), res.thrust_commanded[0], rtol=0,
+                                   atol=1e-13 * scale)
 
 
 def test_held_control_differs_by_first_order_in_dt():
@@ -161,7 +251,7 @@ def test_bracket_yaw_turns_90_degrees_and_ends_at_rest(alpha):
     1e-9 rad and 1e-8 rad/s.
     """
     v = load_vehicle("paper-ehdav", {"alpha": alpha})
-    from ionocraft.control.maneuvers import plan_yaw_turn
+    from ionocraft.control.planner import plan_yaw_turn
 
     plan = plan_yaw_turn(v)
     assert 5 < plan.frequency < 20                      # a sensible frequency (the bug gave 312 Hz at alpha 0.3)
@@ -179,7 +269,7 @@ def test_bracket_yaw_turns_90_degrees_and_ends_at_rest(alpha):
 @pytest.mark.parametrize("alpha", [0.0, 0.3])
 def test_bracket_yaw_rk4_converges_to_adaptive_at_fourth_order(alpha):
     """RK4 with the schedule at the stage times against solve_ivp (rtol 1e-12): error / 16 per halving."""
-    from ionocraft.control.maneuvers import plan_yaw_turn
+    from ionocraft.control.planner import plan_yaw_turn
 
     v = load_vehicle("paper-ehdav", {"alpha": alpha})
     plan = plan_yaw_turn(v)
@@ -306,8 +396,8 @@ def test_monte_carlo_metrics_and_statistics():
 def test_work_is_estimated_before_anything_is_allocated(monkeypatch):
     import time
 
-    from ionocraft.io import progress
     from ionocraft.errors import WorkTooLargeError
+    from ionocraft.io import progress
 
     start = time.perf_counter()
     with pytest.raises(WorkTooLargeError, match="estimated to take"):
@@ -354,6 +444,46 @@ def test_voltage_actuation_matches_thrust_actuation_within_limits():
     np.testing.assert_allclose(by_current.states, by_thrust.states, atol=1e-9)
     with pytest.raises(ParameterError, match="electrical data"):
         simulate(EHDAV, "hover-recovery", duration=0.1, actuation="voltage")
+
+
+def test_the_interpreted_law_reproduces_noisy_records():
+    """The law of ionocraft.control.law run as plain Python gives the compiled kernel's noisy commands."""
+    from ionocraft.control.law import LAW, controller
+
+    ctrl = hover_lqr(EHDAV)
+    noise = np.full(12, 1e-3)
+    res = simulate(EHDAV, "yaw-step", duration=0.02, controllers=ctrl, sensor_noise_std=noise, seed=5)
+    lo, hi = EHDAV.thrust_limits.T
+    c = controller(ctrl.K, ctrl.hover_thrust, lo, hi, reference=res.reference[0], noise_std=noise, seed=5)
+    err, cmd, app = np.empty((12, 1)), np.empty((4, 1)), np.empty((4, 1))
+    lim = np.zeros((4, 1), dtype=np.int64)
+    for k, x in enumerate(res.states[0]):
+        trig = np.array([[f(x[i])] for i in (6, 8, 10) for f in (math.cos, math.sin)])
+        with np.errstate(over="ignore"):                    # the noise hash wraps around uint64 on purpose
+            LAW.control(c, np.zeros((0, 4, 1)), x[:, None], trig, k, 0, [0], 1, err, cmd, app, lim)
+        np.testing.assert_allclose(cmd[:, 0], res.thrust_commanded[0, k], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(app[:, 0], res.thrust_applied[0, k], rtol=1e-12, atol=1e-15)
+    # the noise is there: without it the commands differ
+    quiet = ctrl.thrust(res.states[0], res.reference[0], clip=False)
+    assert np.abs(quiet - res.thrust_commanded[0]).max() > 1e-6
+
+
+def test_supply_actuations_apply_the_supply_law_written_out():
+    """Voltage / current actuation: applied thrust = mismatch gain x supply law of the command (by hand)."""
+    v = load_vehicle("berkeley-2018", {"alpha": 0.3})
+    e = v.thrusters[0].electrical
+    k, c, v0, vmax = e.beta * e.gap / e.mobility, e.townsend_C, e.onset_voltage, e.max_voltage
+    gain = np.array([0.9, 1.0, 1.1, 1.05])
+    for actuation in ("voltage", "current"):
+        res = simulate(v, "yaw-step", duration=0.1, actuation=actuation, thrust_gain=gain)
+        u = res.thrust_commanded[0]
+        if actuation == "voltage":
+            volts = np.minimum((v0 + np.sqrt(v0 ** 2 + 4 * np.maximum(u, 0) / (k * c))) / 2, vmax)
+            delivered = np.where(volts > v0, k * c * volts * (volts - v0), 0.0)
+        else:
+            delivered = k * np.clip(u / k, 0.0, c * vmax * (vmax - v0))
+        assert np.any(u < 0) and np.any(u > k * c * vmax * (vmax - v0))     # both supply limits act
+        np.testing.assert_allclose(res.thrust_applied[0], gain * delivered, rtol=1e-12, atol=1e-20)
 
 
 def test_exports(tmp_path):

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from ionocraft.cli import main
 from ionocraft.analysis.sizing import format_si, max_hover_tilt, max_tilt_parameter, size_vehicle
+from ionocraft.cli import main
 from ionocraft.model.thruster import thrust_per_watt
 from ionocraft.model.vehicle import load_vehicle, vehicle_from_spec
 

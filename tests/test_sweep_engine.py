@@ -10,14 +10,15 @@ import textwrap
 import numpy as np
 import pytest
 
-from ionocraft.errors import HoverInfeasibleError, IonocraftError, ParameterError
 from ionocraft.analysis.linear_controllability import controllability
+from ionocraft.errors import HoverInfeasibleError, IonocraftError, ParameterError
 from ionocraft.model.linearization import jacobians
-from ionocraft.sweep import (MetricValues, SweepSpec, read_results, register_metric, run_sweep)
-from ionocraft.sweep.engine import SweepError, SweepInterrupted
-from ionocraft.sweep.metrics import list_metrics, resolve_metrics, unregister_metric
 from ionocraft.model.trim import hover_trim
 from ionocraft.model.vehicle import load_vehicle
+from ionocraft.sweep import MetricValues, SweepSpec, read_results, register_metric, run_sweep
+from ionocraft.sweep.engine import SweepInterrupted
+from ionocraft.sweep.metrics import list_metrics, resolve_metrics, unregister_metric
+from ionocraft.sweep.storage import SweepError
 
 METRICS = ["hover_feasible", "controllability_rank", "hover_power_factor", "thrust_to_weight"]
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ionocraft.analysis.batch import batch_vehicles
 from ionocraft.errors import IonocraftError
+from ionocraft.model.vehicle import batch_vehicles, load_vehicle
 from ionocraft.sweep import SweepSpec, run_sweep
-from ionocraft.model.vehicle import load_vehicle
 
 
 def _per_design(vehicle_name, spec, data):

@@ -15,6 +15,7 @@ from ionocraft.model.thruster import (
     DEFAULT_MOBILITY,
     LOSS_FACTORS,
     ThrusterElectrics,
+    current_drive,
     current_for_thrust,
     electrical_power,
     electrics_arrays,
@@ -23,6 +24,7 @@ from ionocraft.model.thruster import (
     thrust_per_watt,
     townsend_current,
     vehicle_electrics,
+    voltage_drive,
     voltage_for_current,
     voltage_for_thrust,
 )
@@ -54,6 +56,32 @@ def test_zero_current_below_and_at_onset():
     assert np.all(townsend_current(v, 5e-10, 1640.0) == 0.0)
     assert np.all(thrust_from_voltage(v, **BERKELEY) == 0.0)
     assert townsend_current(1640.0 + 1e-3, 5e-10, 1640.0) > 0
+
+
+def test_supply_drives_by_hand_for_floats_and_arrays():
+    """Thrust command -> supply voltage / current, the thrust delivered and the limit flag, written out here."""
+    k, c, v0, vmax = 1.5, 5.2e-10, 1640.0, 2100.0
+    i_max = c * vmax * (vmax - v0)
+    f_max = k * i_max
+    commands = [-1e-4, 0.0, 1e-9, 1e-4, 0.5 * f_max, f_max, 1.2 * f_max]
+    want = []
+    for u in commands:
+        v = min((v0 + math.sqrt(v0 ** 2 + 4 * max(u, 0.0) / (k * c))) / 2, vmax)
+        f_v = k * c * v * (v - v0) if v > v0 else 0.0
+        i = min(max(u / k, 0.0), i_max)
+        want.append((v, f_v, u < 0 or u > f_max * (1 + 1e-12), i, k * i, u < 0 or u > f_max * (1 + 1e-12)))
+        got_v, got_fv, lim_v = voltage_drive(u, k, c, v0, vmax)
+        got_i, got_fi, lim_i = current_drive(u, k, c, v0, vmax)
+        assert got_v == pytest.approx(v, rel=1e-14) and got_fv == pytest.approx(f_v, rel=1e-12, abs=1e-22)
+        assert got_i == pytest.approx(i, rel=1e-14) and got_fi == pytest.approx(k * i, rel=1e-14, abs=1e-22)
+        if abs(u - f_max) > 1e-12 * f_max:                  # exactly at the limit, rounding decides the flag
+            assert bool(lim_v) == want[-1][2] and bool(lim_i) == want[-1][5]
+    want = np.array(want, dtype=float)
+    arrays = voltage_drive(np.array(commands), k, c, v0, vmax)
+    np.testing.assert_array_equal(np.array(arrays[:2]).T, [voltage_drive(u, k, c, v0, vmax)[:2] for u in commands])
+    np.testing.assert_allclose(np.array(arrays[:2]).T, want[:, :2], rtol=1e-12, atol=1e-22)
+    arrays = current_drive(np.array(commands), k, c, v0, vmax)
+    np.testing.assert_allclose(np.array(arrays[:2]).T, want[:, 3:5], rtol=1e-14, atol=1e-22)
 
 
 def test_townsend_value_by_hand():

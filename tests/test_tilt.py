@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from ionocraft.errors import ParameterError
 from ionocraft.analysis.tilt import parse_range, plot_tilt_sweep, tilt_sweep
+from ionocraft.errors import ParameterError
 from ionocraft.model.vehicle import load_vehicle
 
 

@@ -12,8 +12,14 @@ from hypothesis import strategies as st
 
 from ionocraft.errors import IonocraftError, ParameterError, VehicleError, VehicleFileError
 from ionocraft.model.expressions import evaluate
-from ionocraft.model.vehicle import (INERTIA_RTOL, available_presets, inertia_triangle_violations, load_vehicle,
-                               parse_assignments, vehicle_from_spec)
+from ionocraft.model.vehicle import (
+    INERTIA_RTOL,
+    available_presets,
+    inertia_triangle_violations,
+    load_vehicle,
+    parse_assignments,
+    vehicle_from_spec,
+)
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

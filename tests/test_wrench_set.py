@@ -2,7 +2,10 @@
 
 Independent routes: scipy.spatial.ConvexHull of all 2^N sign combinations
 (inside distances from its facet equations, vertices, volume) and
-scipy.optimize.lsq_linear (bounded least squares) for distances outside.
+scipy.optimize.lsq_linear (bounded least squares) for distances outside the
+enumeration route.  The code's own route for many generators (lsq_linear too)
+is checked against the exact enumeration and against the optimality condition
+of a projection (membership by linear program, support function).
 """
 
 from __future__ import annotations
@@ -11,14 +14,20 @@ from itertools import product
 
 import numpy as np
 import pytest
-from scipy.optimize import lsq_linear
+from scipy.optimize import linprog, lsq_linear
 from scipy.spatial import ConvexHull
 
 from ionocraft.analysis import wrench_set
+from ionocraft.analysis.wrench_set import (
+    ACAI_AXES,
+    Zonotope,
+    attainable_wrench_set,
+    axis_indices,
+    enumeration_size,
+    zonotope_from_limits,
+)
 from ionocraft.errors import ParameterError, VehicleError
 from ionocraft.model.vehicle import load_vehicle
-from ionocraft.analysis.wrench_set import (ACAI_AXES, Zonotope, attainable_wrench_set, axis_indices, enumeration_size,
-                                  zonotope_from_limits)
 
 
 def all_sign_points(z):
@@ -138,27 +147,49 @@ def test_segment_in_a_higher_space_and_an_interval():
     assert float(interval.volume()) == 3.0
 
 
-def test_wolfe_route_matches_enumeration_and_least_squares(monkeypatch):
+def assert_nearest(z, points, nearest):
+    """Optimality of a projection, independent of how it was found.
+
+    q is the nearest point of the convex set Z to p exactly when q is in Z (a linear program finds
+    ``-1 <= s <= 1`` with ``c + G s = q``) and Z lies behind the plane through q normal to
+    ``w = p - q``: the support function ``h_Z(w) = w . c + |G^T w|_1`` equals ``w . q``.
+    """
+    g, c = z.generators, z.center
+    scale = np.abs(g).sum() + np.abs(c).sum()
+    for p, q in zip(points, nearest):
+        lp = linprog(np.zeros(g.shape[1]), A_eq=g, b_eq=q - c, bounds=(-1.0, 1.0), method="highs")
+        assert lp.status == 0, lp.message
+        w = p - q
+        support = w @ c + np.abs(g.T @ w).sum()
+        assert abs(support - w @ q) <= 1e-10 * scale * max(1.0, np.linalg.norm(w))
+
+
+def test_least_squares_route_matches_enumeration_and_optimality(monkeypatch):
     rng = np.random.default_rng(21)
     z = Zonotope(rng.normal(size=4), rng.normal(size=(4, 6)))
     points = z.center + 4 * rng.normal(size=(40, 4))
     near_enum, dist_enum = z.project(points)
     monkeypatch.setattr(wrench_set, "_ENUMERATION_LIMIT", 0)
-    near_wolfe, dist_wolfe = z.project(points)
-    expected = np.array([lsq_distance(z, p) for p in points])
-    np.testing.assert_allclose(dist_enum, expected, atol=1e-12)
-    np.testing.assert_allclose(dist_wolfe, expected, atol=1e-12)
-    np.testing.assert_allclose(near_wolfe, near_enum, atol=1e-8)
+    near_lsq, dist_lsq = z.project(points)
+    assert np.all(dist_enum > 0)
+    np.testing.assert_allclose(dist_lsq, dist_enum, atol=1e-12)
+    np.testing.assert_allclose(near_lsq, near_enum, atol=1e-8)
+    assert_nearest(z, points, near_lsq)
 
 
-def test_many_generators_use_wolfe_and_stay_exact():
+def test_many_generators_use_least_squares_and_stay_exact(monkeypatch):
     rng = np.random.default_rng(4)
     z = Zonotope(rng.normal(size=4), rng.normal(size=(4, 12)))
     assert enumeration_size(12, 4) > wrench_set._ENUMERATION_LIMIT
     points = z.center + 12 * rng.normal(size=(15, 4))
-    expected = np.array([lsq_distance(z, p) for p in points])
     got = z.signed_distance(points)
+    near, dist = z.project(points)
+    assert_nearest(z, points, near)
+    monkeypatch.setattr(wrench_set, "_ENUMERATION_LIMIT", 10 ** 9)     # the exact enumeration, as reference
+    _, expected = z.project(points)
     outside = expected > 0
+    assert outside.sum() >= 10
+    np.testing.assert_allclose(dist, expected, atol=1e-11)
     np.testing.assert_allclose(got[outside], -expected[outside], atol=1e-11)
 
 

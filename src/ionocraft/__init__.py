@@ -35,29 +35,32 @@ _EXPORTS = {
     "model.states": ("STATE_NAMES", "STATE_UNITS", "N_STATES", "state_index", "input_names"),
     "model.vehicle": ("Vehicle", "Thruster", "Parameter", "load_vehicle", "vehicle_from_spec",
                       "available_presets"),
-    "model.dynamics": ("MODELS", "state_derivative", "vehicle_derivative", "rotation_body_to_world"),
+    "model.dynamics": ("MODELS", "state_derivative", "vehicle_derivative"),
+    "model.airframe": ("rotation_body_to_world",),
     "model.trim": ("hover_trim", "HoverTrim"),
     "model.linearization": ("jacobians", "linearize", "symbolic_linearization"),
     "analysis.linear_controllability": ("kalman_matrix", "controllability", "pbh_test",
                                         "kalman_decomposition", "rank_conditions"),
     "analysis.summary": ("analyze",),
 }
-#: ionocraft 0.2's flat modules -> their home in the layered package.
+#: ionocraft 0.2's flat modules -> the module(s) that now hold their names.
 MOVED_MODULES = {
-    "outputs": "io.outputs", "progress": "io.progress",
-    "states": "model.states", "expressions": "model.expressions", "thruster": "model.thruster",
-    "vehicle": "model.vehicle", "dynamics": "model.dynamics", "trim": "model.trim",
-    "linearization": "model.linearization",
-    "linear_controllability": "analysis.linear_controllability", "gramian": "analysis.gramian",
-    "wrench_set": "analysis.wrench_set", "authority": "analysis.authority", "lie": "analysis.lie",
-    "conserved": "analysis.conserved", "sizing": "analysis.sizing", "fitting": "analysis.fitting",
-    "tilt": "analysis.tilt", "paper": "analysis.paper",
-    "lqr": "control.lqr", "maneuvers": "control.maneuvers",
+    "outputs": ("io.outputs",), "progress": ("io.progress",),
+    "states": ("model.states",), "expressions": ("model.expressions",), "thruster": ("model.thruster",),
+    "vehicle": ("model.vehicle",), "dynamics": ("model.dynamics", "model.airframe"), "trim": ("model.trim",),
+    "linearization": ("model.linearization",),
+    "linear_controllability": ("analysis.linear_controllability",), "gramian": ("analysis.gramian",),
+    "wrench_set": ("analysis.wrench_set",), "authority": ("analysis.authority",),
+    "lie": ("analysis.lie", "analysis.control_affine", "analysis.taylor", "analysis.lyndon"),
+    "conserved": ("analysis.conserved",), "sizing": ("analysis.sizing",), "fitting": ("analysis.fitting",),
+    "tilt": ("analysis.tilt",), "paper": ("analysis.paper",),
+    "batch": ("model.vehicle", "model.trim", "model.linearization", "analysis.linear_controllability"),
+    "lqr": ("control.lqr",), "maneuvers": ("control.schedule", "control.planner", "simulation.maneuvers"),
 }
 
 
 class _MovedModuleFinder(importlib.abc.MetaPathFinder):
-    """Import ``ionocraft.<old name>`` as the module that now holds it (with a warning)."""
+    """Import ``ionocraft.<old name>`` as a view of the module(s) that now hold it, with a warning."""
 
     def find_spec(self, fullname, path=None, target=None):
         prefix, _, name = fullname.partition(".")
@@ -67,16 +70,29 @@ class _MovedModuleFinder(importlib.abc.MetaPathFinder):
 
 
 class _MovedModuleLoader(importlib.abc.Loader):
-    def __init__(self, new):
-        self.new = f"{__name__}.{new}"
+    def __init__(self, homes):
+        self.homes = [f"{__name__}.{home}" for home in homes]
 
     def create_module(self, spec):
-        warnings.warn(f"{spec.name} moved to {self.new}; import it from there",
+        warnings.warn(f"{spec.name} moved to {' and '.join(self.homes)}; import it from there",
                       DeprecationWarning, stacklevel=3)
-        return importlib.import_module(self.new)
+        if len(self.homes) == 1:
+            return importlib.import_module(self.homes[0])
+        return None
 
     def exec_module(self, module):
-        pass
+        if len(self.homes) == 1:
+            return
+        homes = [importlib.import_module(home) for home in self.homes]
+
+        def __getattr__(name):
+            for home in homes:
+                if hasattr(home, name):
+                    return getattr(home, name)
+            raise AttributeError(f"module {module.__name__!r} has no attribute {name!r}")
+
+        module.__getattr__ = __getattr__
+        module.__all__ = [n for home in homes for n in getattr(home, "__all__", ())]
 
 
 if not any(isinstance(f, _MovedModuleFinder) for f in sys.meta_path):

@@ -45,9 +45,20 @@ from itertools import combinations
 import numpy as np
 
 from ..errors import HoverInfeasibleError, ParameterError
+from ..model.expressions import evaluate
+from ..model.linearization import jacobians
 from ..model.states import STATE_NAMES, WRENCH_NAMES
+from ..model.trim import hover_trim, hover_wrench
 from ..units import format_si
-from .wrench_set import ACAI_AXES, Zonotope, attainable_wrench_set, cleaned_allocation, zonotope_from_limits
+from .gramian import gramian
+from .linear_controllability import controllability
+from .wrench_set import (
+    ACAI_AXES,
+    Zonotope,
+    attainable_wrench_set,
+    cleaned_allocation,
+    zonotope_from_limits,
+)
 
 __all__ = [
     "ACAIResult",
@@ -335,8 +346,6 @@ def parse_efficiency(items, n_thrusters):
     >>> parse_efficiency(["2=0.5"], 4).tolist()
     [1.0, 0.5, 1.0, 1.0]
     """
-    from ..model.expressions import evaluate
-
     eff = np.ones(int(n_thrusters))
     seen = set()
     for item in items or ():
@@ -543,8 +552,6 @@ def positive_controllability(A, B, lower, upper, state_names=None, rtol=RTOL):
     >>> positive_controllability(A, [[0.0], [1.0]], [-1.0], [1.0]).controllable
     True
     """
-    from .linear_controllability import controllability
-
     a = np.asarray(A, dtype=float)
     b = np.asarray(B, dtype=float)
     if b.ndim == 1:
@@ -713,8 +720,6 @@ class AuthorityResult:
 
 def _hover_thrust(vehicle):
     """(feasible, thrust, message): the trim, or the least-squares thrust ignoring limits."""
-    from ..model.trim import hover_trim, hover_wrench
-
     try:
         return True, hover_trim(vehicle).thrust, ""
     except HoverInfeasibleError as exc:
@@ -746,10 +751,6 @@ def authority(vehicle, efficiency=None, model="paper", horizon=1.0, reference_le
     -------
     AuthorityResult
     """
-    from .gramian import gramian
-    from ..model.linearization import jacobians
-    from .linear_controllability import controllability
-
     length = _default_length(vehicle) if reference_length is None else float(reference_length)
     eff = np.ones(vehicle.n_thrusters) if efficiency is None else np.asarray(efficiency, dtype=float).reshape(-1)
     v = apply_efficiency(vehicle, eff)

@@ -24,7 +24,7 @@ Known cases (derived in ``tests/test_lie.py``):
   equation ``J_z w_z' = tau_z - (J_y - J_x) w_x w_y - B_yaw w_z`` makes the body
   yaw rate ``w_z = -pitch_dot sin(roll) + yaw_dot cos(roll) cos(pitch)``
   autonomous (conserved without damping).  Yaw itself is not: cycling roll
-  and pitch turns the vehicle (a geometric phase, :mod:`ionocraft.control.maneuvers`).
+  and pitch turns the vehicle (a geometric phase, :mod:`ionocraft.control.schedule`).
   With ``J_roll != J_pitch`` the gyroscopic term excites w_z and nothing is
   conserved.
 
@@ -40,11 +40,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model.dynamics import check_model
 from ..errors import ParameterError
+from ..model.airframe import body_rates as _body_rates
+from ..model.dynamics import check_model
+from ..model.linearization import jacobians
 from ..model.states import N_STATES, STATE_NAMES
+from .control_affine import control_affine_form
 
-__all__ = ["ConservedQuantity", "structural_invariants", "body_rates", "candidate_functions"]
+__all__ = ["ConservedQuantity", "structural_invariants", "body_rates", "candidate_functions", "format_linear"]
 
 _TOL = 1e-9
 
@@ -52,7 +55,8 @@ _TOL = 1e-9
 def body_rates(state):
     """Body angular rates ``w = E(roll, pitch) [roll', pitch', yaw']`` (z-y-x Euler kinematics).
 
-    The same kinematics as the ``rigid_body`` model of :mod:`ionocraft.model.dynamics`.
+    The kinematics of :func:`ionocraft.model.airframe.body_rates` (those of
+    the ``rigid_body`` model), on states.
 
     Parameters
     ----------
@@ -69,10 +73,8 @@ def body_rates(state):
     """
     s = np.asarray(state, dtype=float)
     pitch, pitch_dot, roll, roll_dot, yaw_dot = s[..., 6], s[..., 7], s[..., 8], s[..., 9], s[..., 11]
-    cp, sp, cr, sr = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll)
-    return np.stack([roll_dot - yaw_dot * sp,
-                     pitch_dot * cr + yaw_dot * sr * cp,
-                     -pitch_dot * sr + yaw_dot * cr * cp], axis=-1)
+    return np.stack(_body_rates(np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll),
+                                pitch_dot, roll_dot, yaw_dot), axis=-1)
 
 
 def candidate_functions(model, state_symbols):
@@ -95,11 +97,10 @@ def candidate_functions(model, state_symbols):
     s = dict(zip(STATE_NAMES, state_symbols))
     out = {name: (sym, f"the state {name}") for name, sym in s.items()}
     if model == "rigid_body":
-        sp, cp = sympy.sin(s["pitch"]), sympy.cos(s["pitch"])
-        sr, cr = sympy.sin(s["roll"]), sympy.cos(s["roll"])
-        out["body_rate_x"] = (s["roll_dot"] - s["yaw_dot"] * sp, "body roll rate w_x")
-        out["body_rate_y"] = (s["pitch_dot"] * cr + s["yaw_dot"] * sr * cp, "body pitch rate w_y")
-        out["body_rate_z"] = (-s["pitch_dot"] * sr + s["yaw_dot"] * cr * cp, "body yaw rate w_z")
+        rates = _body_rates(sympy.cos(s["pitch"]), sympy.sin(s["pitch"]), sympy.cos(s["roll"]),
+                            sympy.sin(s["roll"]), s["pitch_dot"], s["roll_dot"], s["yaw_dot"])
+        for axis, what, rate in zip("xyz", ("roll", "pitch", "yaw"), rates):
+            out[f"body_rate_{axis}"] = (rate, f"body {what} rate w_{axis}")
     return out
 
 
@@ -168,8 +169,26 @@ def _random_states(n, seed):
     return x
 
 
-def _format_linear(coeffs, names, constant=0.0):
-    """``c1 n1 + c2 n2 ...`` with unit coefficients written as the bare name."""
+def format_linear(coeffs, names, constant=0.0):
+    """``c1 n1 + c2 n2 ...`` with signs folded in and unit coefficients written as the bare name.
+
+    Parameters
+    ----------
+    coeffs : sequence of float
+        Coefficients; zeros are left out.
+    names : sequence of str
+        Name of each term.
+    constant : float, optional
+        Constant term (default 0, left out).
+
+    Returns
+    -------
+    str
+        For example ``'x - 0.5 y'``; ``'0'`` when every term is zero.
+
+    >>> format_linear([1.0, -0.5, 0.0], ["x", "y", "z"], 2.0)
+    'x - 0.5 y + 2'
+    """
     parts = []
     for c, n in [(c, n) for c, n in zip(coeffs, names) if c != 0] + ([(constant, "")] if constant else []):
         body = n if n and abs(abs(c) - 1) < 1e-12 else (f"{abs(c):.4g} {n}".strip())
@@ -205,9 +224,6 @@ def structural_invariants(vehicle, model="paper", thrust=None, missing=None, n_p
         differentials, at every test state (relative tolerance 1e-9).
     """
     import sympy
-
-    from .lie import control_affine_form
-    from ..model.linearization import jacobians
 
     check_model(model)
     if int(n_points) < 2:
@@ -283,7 +299,7 @@ def structural_invariants(vehicle, model="paper", thrust=None, missing=None, n_p
             if np.max(np.abs(fit - lf[:, i])) <= 1e-7 * max(np.max(np.abs(lf[:, i])), 1e-300):
                 top = max(np.max(np.abs(coef)), 1e-300)
                 coef = np.where(np.abs(coef) <= 1e-9 * top, 0.0, coef)
-                rate = f"d/dt {names[i]} = " + _format_linear(coef[:-1], fam_names, coef[-1])
+                rate = f"d/dt {names[i]} = " + format_linear(coef[:-1], fam_names, coef[-1])
                 terms = {n: float(f"{c:.12g}") for n, c in zip(fam_names + ["1"], coef) if c != 0}
             else:
                 rate = f"d/dt {names[i]} is a function of {', '.join(fam_names)} only"

@@ -107,6 +107,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import IonocraftError, ParameterError
+from ..io.outputs import jsonable, save_figure
+from ..io.outputs import provenance as provenance_record
 from ..model.thruster import DEFAULT_MOBILITY
 
 __all__ = ["IVDataError", "IVData", "TownsendFit", "read_iv_csv", "fit_townsend", "plot_fit",
@@ -466,8 +468,6 @@ class TownsendFit:
 
     def to_dict(self):
         """JSON-ready dictionary (the ``fit-iv --json`` output)."""
-        from .summary import jsonable
-
         return jsonable({
             "townsend_C": self.townsend_C, "townsend_C_std": self.townsend_C_std,
             "onset_voltage": self.onset_voltage, "onset_voltage_std": self.onset_voltage_std,
@@ -819,8 +819,6 @@ def fit_townsend(voltage, current, thrust=None, gap=None, mobility=DEFAULT_MOBIL
     """
     from scipy.optimize import least_squares
 
-    from ..io.outputs import provenance as provenance_record
-
     if noise not in NOISE_MODELS:
         raise ParameterError(f"noise model {noise!r} is not one of {', '.join(NOISE_MODELS)}")
     v, i, f = _check_arrays(voltage, current, thrust)
@@ -1037,8 +1035,6 @@ def plot_fit(fit, path, title="", record=None):
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from ..io.outputs import save_figure
 
     ncols = 2 if fit.thrust is not None else 1
     fig = Figure(figsize=(5.5 * ncols, 4.2))

@@ -7,7 +7,7 @@ systems, the powers of A make W_c ill-conditioned, so this module:
 
 1. **scales** the states (a diagonal similarity, powers of two) and inputs
    by equilibrating the magnitudes ``|A|^k |B|`` of the Kalman blocks
-   (Ruiz scaling), so every state's row is O(1);
+   (Ruiz scaling, :func:`batch_state_scaling`), so every state's row is O(1);
 2. decides the **rank** with the orthogonal controllability staircase
    (the algorithm behind SLICOT AB01ND and MATLAB ``ctrbf``) on the scaled
    system, with tolerance ``rtol * ||[A_s, B_s]||_1``, default
@@ -16,6 +16,12 @@ systems, the powers of A make W_c ill-conditioned, so this module:
 3. also reports the **Kalman matrix SVD** of the scaled system (singular
    values and its own rank at the same relative tolerance), which for the
    paper's vehicles agrees with the staircase.
+
+The scaling and the staircase are written once, for stacks of systems
+(A of shape (n, k, k), B of shape (n, k, m)): :func:`batch_controllability_rank`
+runs them over a whole design sweep, and the single-system functions
+(:func:`controllability`, :func:`pbh_test`, :func:`kalman_decomposition`)
+run them on a stack of one.
 
 This is why a tilt of 1e-6 rad is still judged rank 12 while alpha = 0 is 10.
 The orthogonal complement of the controllable subspace (in scaled states)
@@ -48,6 +54,8 @@ __all__ = [
     "pbh_test",
     "kalman_decomposition",
     "KalmanDecomposition",
+    "batch_state_scaling",
+    "batch_controllability_rank",
     "rank_conditions",
     "RankConditions",
 ]
@@ -94,6 +102,14 @@ def _check_ab(A, B):
     return a, b
 
 
+def _check_stack(A, B):
+    a = np.asarray(A, dtype=float)
+    b = np.asarray(B, dtype=float)
+    if a.ndim != 3 or a.shape[1] != a.shape[2] or b.ndim != 3 or b.shape[:2] != a.shape[:2]:
+        raise ParameterError(f"A must have shape (n, k, k) and B (n, k, m), got {a.shape} and {b.shape}")
+    return a, b
+
+
 def _cleaned_kalman(a, b):
     """Kalman matrix with entries below their rounding-error bound set to exactly 0."""
     n = a.shape[0]
@@ -104,21 +120,43 @@ def _cleaned_kalman(a, b):
 
 
 def _ruiz(matrix, iterations=40):
-    """Row and column scale factors (powers of two) that equilibrate `matrix`."""
+    """Row and column scale factors (powers of two) that equilibrate `matrix`.
+
+    `matrix` has shape (..., r, c): one matrix or a stack; the factors have
+    shapes (..., r) and (..., c).  Each matrix of a stack iterates until its
+    own factors settle, exactly as it would alone.  (The stack is held with
+    the matrices along the last axis, so that the row and column maxima are
+    reductions over whole slices rather than many short ones.)
+    """
     m = np.abs(np.asarray(matrix, dtype=float))
-    rows = np.ones(m.shape[0])
-    cols = np.ones(m.shape[1])
+    lead, (n_rows, n_cols) = m.shape[:-2], m.shape[-2:]
+    m = m.reshape(int(np.prod(lead)), n_rows, n_cols).transpose(1, 2, 0).copy()       # (r, c, count)
+    count = m.shape[2]
+    rows = np.ones((n_rows, count))
+    cols = np.ones((n_cols, count))
+    active = np.arange(count)
+    m_act, r_act, c_act = m, rows, cols
     for _ in range(iterations):
-        scaled = m * rows[:, None] * cols[None, :]
+        scaled = m_act * r_act[:, None, :] * c_act[None, :, :]
         rmax = scaled.max(axis=1, initial=0.0)
         cmax = scaled.max(axis=0, initial=0.0)
-        r = np.where(rmax > 0, 1 / np.sqrt(np.where(rmax > 0, rmax, 1)), 1.0)
-        c = np.where(cmax > 0, 1 / np.sqrt(np.where(cmax > 0, cmax, 1)), 1.0)
-        rows *= r
-        cols *= c
-        if np.all(np.abs(np.log2(r)) < 0.5) and np.all(np.abs(np.log2(c)) < 0.5):
+        r = 1 / np.sqrt(np.where(rmax > 0, rmax, 1.0))          # 1 for an empty row or column
+        c = 1 / np.sqrt(np.where(cmax > 0, cmax, 1.0))
+        r_act = r_act * r
+        c_act = c_act * c
+        done = (np.abs(np.log2(r)) < 0.5).all(axis=0) & (np.abs(np.log2(c)) < 0.5).all(axis=0)
+        if done.all():
             break
-    return 2.0 ** np.round(np.log2(rows)), 2.0 ** np.round(np.log2(cols))
+        if done.any():
+            rows[:, active[done]] = r_act[:, done]
+            cols[:, active[done]] = c_act[:, done]
+            keep = ~done
+            active, m_act, r_act, c_act = active[keep], m_act[:, :, keep], r_act[:, keep], c_act[:, keep]
+    rows[:, active] = r_act
+    cols[:, active] = c_act
+    rows = (2.0 ** np.round(np.log2(rows))).T.reshape(*lead, n_rows)
+    cols = (2.0 ** np.round(np.log2(cols))).T.reshape(*lead, n_cols)
+    return rows, cols
 
 
 @dataclass(frozen=True, eq=False)
@@ -244,19 +282,51 @@ class ControllabilityResult:
         }
 
 
-def _state_scaling(a, b):
-    """Power-of-two state and input scales that equilibrate the Kalman block magnitudes."""
-    n = a.shape[0]
+def batch_state_scaling(A, B):
+    """Power-of-two state and input scales of many systems at once.
+
+    The scaling every rank decision of this module applies first (it is a
+    diagonal similarity, so it changes no rank): Ruiz equilibration of the
+    blocks ``|A|^k |B|`` of the Kalman matrix, each normalized to unit
+    maximum, gives the state scale; Ruiz equilibration of ``rows * B`` then
+    gives the input scale.  Each system is scaled as it would be alone.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, k, k)
+        State matrices of n systems with k states.
+    B : array_like, shape (n, k, m)
+        Their input matrices (m inputs).
+
+    Returns
+    -------
+    rows : numpy.ndarray, shape (n, k)
+        State scale (scaled state = rows * state).
+    cols : numpy.ndarray, shape (n, m)
+        Input scale (scaled input = input / cols).
+
+    Examples
+    --------
+    Two decoupled states, the first driven a million times more weakly (in
+    its units): its scale is 2^20, so both rows of the scaled B are O(1).
+
+    >>> rows, cols = batch_state_scaling([[[0.0, 0.0], [0.0, 0.0]]], [[[1e-6], [1.0]]])
+    >>> rows.tolist(), cols.tolist()
+    ([[1048576.0, 1.0]], [[1.0]])
+    """
+    a, b = _check_stack(A, B)
     abs_a, block = np.abs(a), np.abs(b)
     blocks = []
-    for _ in range(n):
-        top = block.max(initial=0.0)
-        block = block / top if top > 0 else block    # keep |A|^k |B| in range; Ruiz rescales columns anyway
+    for _ in range(a.shape[1]):
+        top = block.max(axis=(1, 2), initial=0.0)
+        # keep |A|^k |B| in range (x / 1 is exact); Ruiz rescales the columns anyway
+        block = block / np.where(top > 0, top, 1.0)[:, None, None]
         blocks.append(block)
+        if not top.any():        # every later block is zero too (zero columns change no scale)
+            break
         block = abs_a @ block
-    rows, _ = _ruiz(np.hstack(blocks))
-    b_s = rows[:, None] * b
-    _, cols = _ruiz(b_s)
+    rows, _ = _ruiz(np.concatenate(blocks, axis=2))
+    _, cols = _ruiz(rows[:, :, None] * b)
     return rows, cols
 
 
@@ -280,47 +350,95 @@ def default_rtol(n):
     return 1000.0 * n * _EPS
 
 
-def _staircase(a_s, b_s, tol):
-    """Orthogonal controllability staircase of a (scaled) system.
+def _staircase(a_s, b_s, tol, basis=True):
+    """Orthogonal controllability staircase of each (scaled) system of a stack.
 
-    Returns the controllable dimension, the orthogonal Z (first columns span
-    the controllable subspace), and per-step (smallest kept, largest dropped)
-    singular values.
+    Step by step, the SVD ``U S V^T`` of the block the previous step brought
+    in (first B) keeps the singular values above `tol`; the similarity
+    ``diag(I, U)`` moves the new controllable directions to the front of the
+    remaining states.  The systems go through each step together, in one
+    stacked SVD, until their ranks part; then each group goes on alone.
+
+    Parameters
+    ----------
+    a_s : numpy.ndarray, shape (n, k, k)
+    b_s : numpy.ndarray, shape (n, k, m)
+    tol : numpy.ndarray, shape (n,)
+        Absolute singular-value threshold per system.
+    basis : bool, optional
+        Accumulate Z (default True); without it only the rank and margins.
+
+    Returns
+    -------
+    rank : numpy.ndarray of int, shape (n,)
+        Controllable dimension.
+    z : numpy.ndarray, shape (n, k, k), or None without `basis`
+        Orthogonal; its first `rank` columns span the controllable subspace.
+    kept, dropped : numpy.ndarray, shape (n,)
+        Smallest singular value judged nonzero (0 if none) and largest judged
+        zero (0 if none), over all steps.
     """
-    n = a_s.shape[0]
-    a = a_s.copy()
-    z = np.eye(n)
-    block = b_s
-    k = 0
-    margins = []
-    while k < n:
-        sub = block[k:, :]
-        if sub.size == 0:
-            break
-        u, s, _ = np.linalg.svd(sub)
-        rho = int(np.sum(s > tol))
-        margins.append((float(s[rho - 1]) if rho else 0.0, float(s[rho]) if rho < s.size else 0.0))
-        if rho == 0:
-            break
-        q = np.eye(n)
-        q[k:, k:] = u
-        a = q.T @ a @ q
-        z = z @ q
-        block = a[:, k:k + rho]
-        k += rho
-    return k, z, margins
+    count, k, _ = b_s.shape
+    rank = np.zeros(count, dtype=int)
+    z = np.empty((count, k, k)) if basis else None
+    kept = np.zeros(count)
+    dropped = np.zeros(count)
+    eye = np.eye(k)[None]
+    signed = bool((tol < 0).any())           # a negative tolerance keeps zero singular values
+    # groups still going: (systems, A and Z so far, the block the last step brought in, dimension
+    # reached, smallest kept and largest dropped singular values so far)
+    todo = [(np.arange(count), a_s.copy(), eye.repeat(count, axis=0) if basis else None, b_s, 0,
+             np.full(count, np.inf), np.zeros(count))]
+    while todo:
+        idx, a, zz, block, r, low, high = todo.pop()
+        sub = block[:, r:, :]
+        if r == k or sub.size == 0:         # done: every state reached, or no input at all
+            rank[idx], kept[idx], dropped[idx] = r, np.where(np.isinf(low), 0.0, low), high
+            if basis:
+                z[idx] = zz
+            continue
+        u, sv, _ = np.linalg.svd(sub)
+        rho = (sv > tol[idx, None]).sum(axis=1)
+        parts = [slice(None)] if rho.min() == rho.max() else [rho == p for p in np.unique(rho)]
+        for part in parts:
+            p = int(rho[part][0])
+            s_p, low_p, high_p = sv[part], low[part], high[part]
+            if p:                            # s[p - 1] > tol >= 0 unless the tolerance is negative
+                smallest = s_p[:, p - 1]
+                low_p = np.minimum(low_p, np.where(smallest > 0, smallest, np.inf) if signed else smallest)
+            if p < s_p.shape[1]:
+                high_p = np.maximum(high_p, s_p[:, p])
+            if p == 0:                       # done: nothing new is reached
+                i = idx[part]
+                rank[i], kept[i], dropped[i] = r, np.where(np.isinf(low_p), 0.0, low_p), high_p
+                if basis:
+                    z[i] = zz[part]
+                continue
+            q = eye.repeat(s_p.shape[0], axis=0)
+            q[:, r:, r:] = u[part]
+            a_p = q.transpose(0, 2, 1) @ a[part] @ q
+            todo.append((idx[part], a_p, zz[part] @ q if basis else None, a_p[:, :, r:r + p], r + p, low_p, high_p))
+    return rank, z, kept, dropped
 
 
-def _analysis(a, b, rtol):
-    n = a.shape[0]
-    rows, cols = _state_scaling(a, b)
-    a_s = rows[:, None] * a / rows[None, :]
-    b_s = rows[:, None] * b * cols[None, :]
-    norm = max(np.linalg.norm(a_s, 1), np.linalg.norm(b_s, 1), 1e-300)
-    rtol = default_rtol(n) if rtol is None else float(rtol)
+def _scaled(a, b):
+    """State scale and the scaled stacks ``A_s = D A D^-1``, ``B_s = D B E`` (D = diag(rows), E = diag(cols))."""
+    rows, cols = batch_state_scaling(a, b)
+    a_s = rows[:, :, None] * a / rows[:, None, :]
+    b_s = rows[:, :, None] * b * cols[:, None, :]
+    return rows, a_s, b_s
+
+
+def _analysis(a, b, rtol, basis=True):
+    """Scaling, tolerance and staircase of a stack of finite systems (n, k, k), (n, k, m)."""
+    k = a.shape[1]
+    rows, a_s, b_s = _scaled(a, b)
+    norm = np.maximum(np.maximum(np.linalg.norm(a_s, 1, axis=(1, 2)), np.linalg.norm(b_s, 1, axis=(1, 2))),
+                      1e-300)
+    rtol = default_rtol(k) if rtol is None else float(rtol)
     tol = rtol * norm
-    rank, z, margins = _staircase(a_s, b_s, tol)
-    return rank, z, margins, rows, a_s, b_s, tol, rtol
+    rank, z, kept, dropped = _staircase(a_s, b_s, tol, basis)
+    return rank, z, kept, dropped, rows, a_s, b_s, tol, rtol
 
 
 def controllability(A, B, state_names=None, pbh=True, rtol=None):
@@ -346,7 +464,9 @@ def controllability(A, B, state_names=None, pbh=True, rtol=None):
     a, b = _check_ab(A, B)
     n = a.shape[0]
     names = _names(state_names, n)
-    rank, z, margins, rows, a_s, b_s, tol, rtol = _analysis(a, b, rtol)
+    *stacks, rtol = _analysis(a[None], b[None], rtol)
+    rank, z, kept, dropped, rows, a_s, b_s, tol = (x[0] for x in stacks)
+    rank = int(rank)
     # Kalman matrix of the scaled system (eq. 22), columns equilibrated.
     k = _cleaned_kalman(a_s, b_s)
     _, kcols = _ruiz(k)
@@ -364,12 +484,10 @@ def controllability(A, B, state_names=None, pbh=True, rtol=None):
             v = v / np.abs(v).max()
             # drop components that are rounding noise in the scaled (O(1)) coordinates
             directions.append({names[i]: float(v[i]) for i in range(n) if abs(w[i]) > 1e-13})
-    kept = min((m[0] for m in margins if m[0] > 0), default=0.0)
-    dropped = max((m[1] for m in margins), default=0.0)
     return ControllabilityResult(
         rank=rank, n_states=n, controllable=rank == n, tolerance=float(tol), rtol=rtol,
-        singular_values=sv, kalman_rank=kalman_rank, smallest_kept=kept / (tol / rtol),
-        largest_dropped=dropped / (tol / rtol),
+        singular_values=sv, kalman_rank=kalman_rank, smallest_kept=float(kept) / (tol / rtol),
+        largest_dropped=float(dropped) / (tol / rtol),
         state_names=names, uncontrollable_states=carriers, uncontrollable_directions=directions,
         controllable_basis=z[:, :rank] / rows[:, None], pbh=pbh_test(a, b, rtol=rtol) if pbh else [],
         state_scale=rows,
@@ -434,9 +552,7 @@ def pbh_test(A, B, rtol=None):
     """
     a, b = _check_ab(A, B)
     n = a.shape[0]
-    rows, cols = _state_scaling(a, b)
-    a_s = rows[:, None] * a / rows[None, :]
-    b_s = rows[:, None] * b * cols[None, :]
+    _, a_s, b_s = (x[0] for x in _scaled(a[None], b[None]))
     rtol = default_rtol(n) if rtol is None else float(rtol)
     results = []
     for lam, mult, radius in _cluster_eigenvalues(a_s):
@@ -504,7 +620,8 @@ def kalman_decomposition(A, B, rtol=None):
     KalmanDecomposition
     """
     a, b = _check_ab(A, B)
-    rank, z, _, rows, *_ = _analysis(a, b, rtol)
+    rank, z, _, _, rows, *_ = (x[0] for x in _analysis(a[None], b[None], rtol)[:-1])
+    rank = int(rank)
     t = z / rows[:, None]
     t_inv = z.T * rows[None, :]
     a_bar = t_inv @ a @ t
@@ -513,6 +630,101 @@ def kalman_decomposition(A, B, rtol=None):
     a_bar[rank:, :rank] = 0.0
     b_bar[rank:] = 0.0
     return KalmanDecomposition(T=t, A_bar=a_bar, B_bar=b_bar, rank=rank)
+
+
+def _nilpotent(a):
+    """Boolean (n,): ``A^p = 0`` exactly for some p <= k, per system of a stack (n, k, k)."""
+    n, k, _ = a.shape
+    result = np.zeros(n, dtype=bool)
+    candidates = np.flatnonzero(np.trace(a, axis1=1, axis2=2) == 0)    # a nilpotent matrix has trace 0
+    if candidates.size == 0:
+        return result
+    base = a[candidates]
+    power = base
+    alive = np.ones(candidates.size, dtype=bool)
+    for _ in range(k):
+        zero = ~np.any(power != 0, axis=(1, 2))
+        result[candidates[zero & alive]] = True
+        alive &= ~zero
+        if not alive.any():
+            break
+        power = power @ base
+    return result
+
+
+def _equilibrate(mat):
+    """Power-of-two row and column scales (n, r), (n, c) for a stack of matrices (n, r, c).
+
+    Rows to unit max, then columns, then rows again: enough to bring every
+    nonzero row and column to O(1) for a rank decision (rank is invariant
+    under any row and column scaling).
+    """
+    m = np.abs(mat)
+
+    def inverse_max(values, axis):
+        top = values.max(axis=axis)
+        return np.where(top > 0, 2.0 ** -np.round(np.log2(np.where(top > 0, top, 1.0))), 1.0)
+
+    rows = inverse_max(m, 2)
+    cols = inverse_max(m * rows[:, :, None], 1)
+    rows = rows * inverse_max(m * rows[:, :, None] * cols[:, None, :], 2)
+    return rows, cols
+
+
+def batch_controllability_rank(A, B, rtol=None):
+    """Kalman rank of many systems, decided as :func:`controllability` decides it.
+
+    Each system is scaled by :func:`batch_state_scaling` and its rank is the
+    dimension the orthogonal controllability staircase reaches at tolerance
+    ``rtol * max(||A_s||_1, ||B_s||_1)``: the same code as
+    :func:`controllability`, run over the stack.  Shortcut (PBH at the one
+    eigenvalue 0): a nilpotent A (every undamped hover) is controllable iff
+    ``[A, B]`` has full row rank, which no row or column scaling changes; such
+    a system whose equilibrated ``[A, B]`` (powers of two) keeps k singular
+    values above the tolerance is rank k without the staircase.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, k, k)
+        State matrices of n systems with k states.
+    B : array_like, shape (n, k, m)
+        Their input matrices.
+    rtol : float, optional
+        Relative tolerance; default ``1000 k eps`` (:func:`default_rtol`).
+
+    Returns
+    -------
+    numpy.ndarray of int, shape (n,)
+        The rank; -1 for a system with non-finite entries.
+
+    Examples
+    --------
+    >>> A = np.array([[[0.0, 1.0], [0.0, 0.0]]] * 2)
+    >>> B = np.array([[[0.0], [1.0]], [[1.0], [0.0]]])
+    >>> batch_controllability_rank(A, B).tolist()
+    [2, 1]
+    """
+    a, b = _check_stack(A, B)
+    n, k, _ = a.shape
+    finite = np.all(np.isfinite(a), axis=(1, 2)) & np.all(np.isfinite(b), axis=(1, 2))
+    rank = np.full(n, -1, dtype=int)
+    idx = np.flatnonzero(finite)
+    a, b = a[idx], b[idx]
+    rtol = default_rtol(k) if rtol is None else float(rtol)
+    nilpotent = np.flatnonzero(_nilpotent(a))
+    if nilpotent.size:
+        pbh = np.concatenate([a[nilpotent], b[nilpotent]], axis=2)
+        r_s, c_s = _equilibrate(pbh)
+        pbh = pbh * r_s[:, :, None] * c_s[:, None, :]
+        sv = np.linalg.svd(pbh, compute_uv=False)
+        tol = rtol * np.maximum(np.linalg.norm(pbh, 1, axis=(1, 2)), 1e-300)
+        full = np.zeros(idx.size, dtype=bool)
+        full[nilpotent] = np.sum(sv > tol[:, None], axis=1) == k
+        rank[idx[full]] = k
+        idx, a, b = idx[~full], a[~full], b[~full]
+    if idx.size:
+        rank[idx] = _analysis(a, b, rtol, basis=False)[0]
+    return rank
 
 
 # --------------------------------------------------------------------------- symbolic

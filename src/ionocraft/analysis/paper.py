@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .summary import format_matrix
-from .linear_controllability import controllability, rank_conditions
-from ..model.dynamics import symbolic_derivative
 from ..errors import HoverInfeasibleError
+from ..model.dynamics import symbolic_derivative
 from ..model.linearization import jacobians, symbolic_linearization
 from ..model.states import STATE_NAMES
 from ..model.trim import hover_trim
 from ..model.vehicle import load_vehicle
+from .linear_controllability import controllability, rank_conditions
+from .summary import format_matrix
 
 __all__ = ["paper_report", "rank_table", "thrust_equations", "ALPHA_VALUES", "C_VALUES"]
 

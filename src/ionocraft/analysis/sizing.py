@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import HoverInfeasibleError
+from ..io.outputs import jsonable
 from ..model.thruster import vehicle_electrics
 from ..model.trim import hover_trim
 from ..units import format_si
@@ -213,8 +214,6 @@ class SizingReport:
 
     def to_dict(self):
         """JSON-ready dictionary (the ``size --json`` output); unknown values are null."""
-        from .summary import jsonable
-
         v = self.vehicle
 
         def lst(a):

@@ -18,13 +18,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .linear_controllability import ControllabilityResult, controllability, rank_conditions
+from ..io.outputs import jsonable
 from ..model.dynamics import check_model
 from ..model.linearization import jacobians, symbolic_linearization
 from ..model.states import STATE_NAMES, STATE_UNITS, input_names
 from ..model.trim import HoverTrim, hover_trim
+from .linear_controllability import (
+    ControllabilityResult,
+    controllability,
+    rank_conditions,
+)
 
-__all__ = ["Analysis", "analyze", "format_matrix", "jsonable"]
+__all__ = ["Analysis", "analyze", "format_matrix"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,35 +168,3 @@ def _cell(x):
     if abs(x - round(x)) < 1e-12 and abs(x) < 1e6:
         return f"{int(round(x))}"
     return f"{x:.4g}"
-
-
-def jsonable(obj):
-    """Recursively convert NumPy types and non-finite floats for :func:`json.dumps`.
-
-    Parameters
-    ----------
-    obj : object
-        Nested dicts, lists, tuples, NumPy arrays and scalars.
-
-    Returns
-    -------
-    object
-        The same structure with plain Python types; NaN and inf become None.
-
-    >>> jsonable({"a": np.float64(1.5), "b": [np.inf, np.nan]})
-    {'a': 1.5, 'b': [None, None]}
-    """
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        value = float(obj)
-        return value if np.isfinite(value) else None
-    return obj

@@ -14,10 +14,11 @@ vehicle file with a parameter named ``alpha``):
 - the hover power factor: total hover thrust over weight (``1 / cos alpha``
   for the EHDAV; hover power of ion thrusters is proportional to thrust);
 
-and the optimum (argmax of the ACAI, refined between grid points by
-golden-section search).  The optimum depends on the thrust-to-weight ratio:
-with little thrust margin the lift (cos alpha) limits the ACAI and the best
-tilt is small; with more, yaw authority pays for a larger tilt.
+and the optimum (argmax of the ACAI, refined between grid points by bounded
+Brent search, :func:`scipy.optimize.minimize_scalar`).  The optimum depends
+on the thrust-to-weight ratio: with little thrust margin the lift
+(cos alpha) limits the ACAI and the best tilt is small; with more, yaw
+authority pays for a larger tilt.
 
 >>> from ionocraft.model.vehicle import load_vehicle
 >>> sweep = tilt_sweep(load_vehicle("paper-ehdav"), np.radians([0, 20, 40]), horizon=None)
@@ -28,11 +29,24 @@ tilt is small; with more, yaw authority pays for a larger tilt.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import ParameterError
+from ..io.outputs import check_output_path, figure_formats, provenance, save_figure
+from ..io.progress import check_work, progress_bar
+from ..model.expressions import evaluate
+from ..model.linearization import jacobians
+from ..units import axis_label as _label
+from ..units import display_unit as _display_unit
+from ..units import scale_axis as _scale_axis
+from .authority import RTOL, _hover_thrust, acai, acai_from_allocation, positive_controllability, yaw_torque_authority
+from .authority import reference_length as default_length
+from .gramian import gramian
+from .linear_controllability import controllability
+from .wrench_set import cleaned_allocation
 
 __all__ = ["TiltSweep", "tilt_sweep", "plot_tilt_sweep", "parse_range", "check_tilt_parameter", "DEFAULT_RANGE"]
 
@@ -61,8 +75,6 @@ def parse_range(text):
     >>> parse_range("0:90*deg:3").round(4).tolist()
     [0.0, 0.7854, 1.5708]
     """
-    from ..model.expressions import evaluate
-
     parts = str(text).split(":")
     if len(parts) != 3:
         raise ParameterError(f"--range expects START:STOP:COUNT (radians, e.g. 0:80*deg:81), got {text!r}")
@@ -156,7 +168,7 @@ class TiltSweep:
     provenance: dict = None
 
     def to_dict(self):
-        """JSON-ready dictionary (NaN becomes null through :func:`ionocraft.analysis.summary.jsonable`)."""
+        """JSON-ready dictionary (NaN becomes null through :func:`ionocraft.io.outputs.jsonable`)."""
         deg = (lambda x: None if x is None else float(np.degrees(x)))
         return {
             "vehicle": self.vehicle_name, "parameter": self.parameter, "model": self.model,
@@ -262,29 +274,16 @@ _SECONDS_PER_POINT = 6e-3
 
 
 def _acai_of(vehicle, parameter, value, normalized, length):
-    from .authority import acai
-
     v = vehicle.with_parameters({parameter: float(value)})
     return acai(v, normalized=normalized, reference_length=length).value
 
 
-def _golden_max(f, lo, hi, tol=1e-7):
-    """Maximize a unimodal f on [lo, hi] by golden-section search; (x, f(x))."""
-    ratio = (math.sqrt(5) - 1) / 2
-    a, b = lo, hi
-    c, d = b - ratio * (b - a), a + ratio * (b - a)
-    fc, fd = f(c), f(d)
-    while b - a > tol:
-        if fc >= fd:
-            b, d, fd = d, c, fc
-            c = b - ratio * (b - a)
-            fc = f(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + ratio * (b - a)
-            fd = f(d)
-    x = (a + b) / 2
-    return x, f(x)
+def _bounded_max(f, lo, hi, xatol=5e-8):
+    """Maximize a unimodal f on [lo, hi] (:func:`scipy.optimize.minimize_scalar`, bounded Brent); (x, f(x))."""
+    from scipy.optimize import minimize_scalar
+
+    res = minimize_scalar(lambda t: -f(t), bounds=(lo, hi), method="bounded", options={"xatol": xatol})
+    return float(res.x), -float(res.fun)
 
 
 def _grid_identity(grid):
@@ -334,15 +333,6 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
         value outside the parameter's range, or a grid too long without
         `allow_long` (:class:`~ionocraft.errors.WorkTooLargeError`).
     """
-    from ..io.outputs import provenance
-    from ..io.progress import check_work, progress_bar
-
-    from .authority import (_hover_thrust, acai_from_allocation, positive_controllability,
-                            reference_length as default_length, yaw_torque_authority, RTOL)
-    from .gramian import gramian
-    from ..model.linearization import jacobians
-    from .wrench_set import cleaned_allocation
-
     check_tilt_parameter(vehicle, parameter)
     grid = np.linspace(*DEFAULT_RANGE) if alphas is None else np.asarray(alphas, dtype=float).reshape(-1)
     if grid.size == 0:
@@ -389,8 +379,6 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
         ok, thrust, _ = _hover_thrust(v)
         a, b = jacobians(v, thrust=thrust, model=model)
         if not ok:
-            from .linear_controllability import controllability
-
             rank[i] = controllability(a, b, pbh=False).rank
             continue
         feasible[i] = True
@@ -420,7 +408,7 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
         if not refine or n < 3:
             return x_grid, float(values[k]), x_grid
         lo, hi = float(grid[max(k - 1, 0)]), float(grid[min(k + 1, n - 1)])
-        x, fx = _golden_max(lambda t: _acai_of(vehicle, parameter, t, normalized, length), lo, hi)
+        x, fx = _bounded_max(lambda t: _acai_of(vehicle, parameter, t, normalized, length), lo, hi)
         if fx < values[k]:
             return x_grid, float(values[k]), x_grid
         return float(x), float(fx), x_grid
@@ -455,7 +443,6 @@ def tilt_sweep_figure(sweep):
     """
     from matplotlib.figure import Figure
 
-    from ..units import axis_label as _label, display_unit as _display_unit, scale_axis as _scale_axis
 
     deg = np.degrees(sweep.alpha)
     fig = Figure(figsize=(11, 7.6), layout="constrained")
@@ -553,10 +540,6 @@ def plot_tilt_sweep(sweep, path, provenance=None, dpi=110):
     str
         The path written.
     """
-    import os
-
-    from ..io.outputs import check_output_path, figure_formats, save_figure
-
     path = check_output_path(os.fspath(path), "--plot", figure_formats())
     fig = tilt_sweep_figure(sweep)
     record = provenance if provenance is not None else sweep.provenance

@@ -58,7 +58,7 @@ _DEGENERATE_RTOL = 1e-11
 #: Relative singular-value threshold for the rank of the (row-equilibrated) generators.
 _RANK_RTOL = 1e-11
 #: Largest number of candidate faces the batched exact projection enumerates;
-#: beyond it, Wolfe's minimum-norm-point algorithm runs point by point.
+#: beyond it, bounded least squares (scipy.optimize.lsq_linear, 'bvls') runs point by point.
 _ENUMERATION_LIMIT = 20000
 
 
@@ -416,8 +416,8 @@ class Zonotope:
         such candidate faces (free set of size <= d, signs of the rest),
         each solved by least squares and clipped to the box, is exact.  This
         runs vectorized over the batch when :func:`enumeration_size` is at
-        most 20,000; otherwise Wolfe's minimum-norm-point algorithm (finite,
-        exact for polytopes; uses only the support function) runs per point.
+        most 20,000; otherwise each point is solved on its own by bounded
+        least squares (:func:`scipy.optimize.lsq_linear`, method ``'bvls'``).
 
         Parameters
         ----------
@@ -438,7 +438,7 @@ class Zonotope:
         if enumeration_size(self.n_generators, d) <= _ENUMERATION_LIMIT:
             nearest = _project_enumerate(g, c, p)
         else:
-            nearest = np.stack([_project_wolfe(g[i], c[i], p[i]) for i in range(p.shape[0])]) \
+            nearest = np.stack([_project_lsq(g[i], c[i], p[i]) for i in range(p.shape[0])]) \
                 if p.shape[0] else np.zeros((0, d))
         dist = np.linalg.norm(p - nearest, axis=-1)
         return nearest.reshape(shape + (d,)), dist.reshape(shape)
@@ -571,57 +571,17 @@ def _project_enumerate(g, c, p):
     return nearest
 
 
-def _project_wolfe(g, c, p, max_iter=10000):
-    """Nearest point of one zonotope by Wolfe's minimum-norm-point algorithm (1976).
+def _project_lsq(g, c, p):
+    """Nearest point of one zonotope: ``min |c + G s - p|`` over ``-1 <= s <= 1`` (bounded least squares).
 
-    Works on the translated set Q = Z - p through its linear minimization
-    oracle ``argmin_{q in Q} w . q = c - p - G sign(G^T w)``; finite and
-    exact for polytopes up to rounding.
+    :func:`scipy.optimize.lsq_linear` with the active-set method ``'bvls'``
+    (Stark and Parker 1995): finite, exact for this small dense problem up to
+    rounding.
     """
-    d = c.size
-    shift = c - p
+    from scipy.optimize import lsq_linear
 
-    def oracle(w):
-        s = -np.sign(w @ g)
-        s[s == 0] = 1.0
-        return shift + g @ s
-
-    size = float(np.abs(g).sum() + np.linalg.norm(shift)) or 1.0
-    x = oracle(-shift if np.any(shift) else np.ones(d))
-    pts = [x]
-    lam = np.array([1.0])
-    for _ in range(max_iter):
-        q = oracle(x)
-        if x @ x - x @ q <= 1e-15 * size * size or any(np.array_equal(q, s) for s in pts):
-            break
-        pts.append(q)
-        lam = np.append(lam, 0.0)
-        while True:
-            s_mat = np.array(pts).T                                   # (d, k)
-            k = s_mat.shape[1]
-            kkt = np.zeros((k + 1, k + 1))
-            kkt[:k, :k] = s_mat.T @ s_mat
-            kkt[:k, k] = 1.0
-            kkt[k, :k] = 1.0
-            rhs = np.zeros(k + 1)
-            rhs[k] = 1.0
-            alpha = np.linalg.lstsq(kkt, rhs, rcond=None)[0][:k]
-            if np.all(alpha > 1e-13):
-                lam = alpha
-                x = s_mat @ lam
-                break
-            mask = alpha <= 1e-13
-            theta = min(1.0, float(np.min(lam[mask] / (lam[mask] - alpha[mask]))))
-            lam = theta * alpha + (1 - theta) * lam
-            keep = lam > 1e-13
-            if not np.any(keep):
-                keep[np.argmax(lam)] = True
-            pts = [s for s, kk in zip(pts, keep) if kk]
-            lam = lam[keep] / lam[keep].sum()
-            x = np.array(pts).T @ lam
-            if len(pts) == 1:
-                break
-    return p + x
+    s = lsq_linear(g, p - c, bounds=(-1.0, 1.0), method="bvls", tol=1e-15).x
+    return c + g @ s
 
 
 # ---------------------------------------------------------------------- constructors

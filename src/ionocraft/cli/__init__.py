@@ -44,7 +44,6 @@ class _Parser(argparse.ArgumentParser):
 def build_parser():
     """The argument parser with every subcommand registered."""
     from .. import __version__
-
     from .common import CONVENTIONS
 
     parser = _Parser(prog="ionocraft", description="Design, analyze, control and simulate "
@@ -64,7 +63,6 @@ def build_parser():
 def main(argv=None):
     """Entry point of the ``ionocraft`` console script; returns the exit code."""
     from ..errors import IonocraftError
-
     from ..io.outputs import set_command
 
     parser = build_parser()

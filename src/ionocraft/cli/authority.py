@@ -10,8 +10,15 @@ EPILOG = ("exit status: 0 when the vehicle is positively controllable at hover (
           "not, or cannot hover (the result is still printed), 2 for bad input; conventions of every\n"
           "command: ionocraft --help")
 
-from .common import (EXIT_NEGATIVE, add_json_argument, add_model_argument, add_vehicle_arguments, load_from_args,
-                     positive_float, print_json)
+from .common import (
+    EXIT_NEGATIVE,
+    add_json_argument,
+    add_model_argument,
+    add_vehicle_arguments,
+    load_from_args,
+    positive_float,
+    print_json,
+)
 
 
 def add_arguments(parser):

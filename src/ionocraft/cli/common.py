@@ -182,7 +182,7 @@ def load_from_args(args):
 
 def print_json(obj):
     """Print `obj` as JSON (NumPy types and non-finite floats converted)."""
-    from ..analysis.summary import jsonable
+    from ..io.outputs import jsonable
 
     json.dump(jsonable(obj), sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")

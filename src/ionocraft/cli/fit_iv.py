@@ -32,8 +32,8 @@ def add_arguments(parser):
 def run(args):
     import os
 
-    from ..errors import ParameterError
     from ..analysis.fitting import fit_townsend, plot_fit, read_iv_csv
+    from ..errors import ParameterError
 
     if args.gap is not None and not args.gap > 0:
         raise ParameterError(f"--gap must be > 0 m, got {args.gap:g}")

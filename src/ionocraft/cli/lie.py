@@ -6,8 +6,16 @@ COMMAND = "lie"
 HELP = "nonlinear accessibility: Lie-bracket rank, directions never reached, conserved quantities"
 ORDER = 60
 
-from .common import (add_json_argument, add_model_argument, add_progress_arguments, add_vehicle_arguments,
-                     add_yes_argument, load_from_args, print_json)
+from ..io.progress import progress_bar
+from .common import (
+    add_json_argument,
+    add_model_argument,
+    add_progress_arguments,
+    add_vehicle_arguments,
+    add_yes_argument,
+    load_from_args,
+    print_json,
+)
 
 _MAX_DEPTH = 5          # = ionocraft.analysis.lie.MAX_DEPTH (not imported here: keep the parser cheap)
 _DEFAULT_DEPTH = 4      # = ionocraft.analysis.lie.DEFAULT_DEPTH
@@ -64,8 +72,6 @@ class _Progress:
 
     def __call__(self, done, total):
         if self.bar is None:
-            from ..io.progress import progress_bar
-
             self.bar = progress_bar(total, "Lie brackets", unit="bracket",
                                     show=self.show if self.show is not None else total >= 5000)
         self.bar.update(done - self.bar.n)
@@ -76,8 +82,8 @@ class _Progress:
 
 
 def run(args):
-    from ..errors import ParameterError
     from ..analysis.lie import accessibility
+    from ..errors import ParameterError
 
     if not 0 <= args.depth <= _MAX_DEPTH:
         raise ParameterError(f"--depth must be from 0 to {_MAX_DEPTH} (number of bracket operations), "

@@ -9,8 +9,15 @@ EPILOG = ("exit status: 0 when the report is written; 1 when it is written but t
           "(the sections say why) or a section hit an internal error (the page names it); 2 for bad input\n"
           "(nothing written); conventions of every command: ionocraft --help")
 
-from .common import (EXIT_NEGATIVE, add_json_argument, add_model_argument, add_progress_arguments,
-                     add_vehicle_arguments, load_from_args, print_json)
+from .common import (
+    EXIT_NEGATIVE,
+    add_json_argument,
+    add_model_argument,
+    add_progress_arguments,
+    add_vehicle_arguments,
+    load_from_args,
+    print_json,
+)
 
 
 def add_arguments(parser):
@@ -28,9 +35,9 @@ def add_arguments(parser):
 def run(args):
     import sys
 
-    from ..report.build import _check_out_dir, build_report
+    from ..report import build_report, check_out_dir
 
-    _check_out_dir(args.out, "report.html")          # fail before loading or computing anything
+    check_out_dir(args.out, "report.html")          # fail before loading or computing anything
     vehicle = load_from_args(args)
     report = build_report(vehicle, args.out, model=args.model, symbolic=args.symbolic, progress=args.progress)
     if args.json:

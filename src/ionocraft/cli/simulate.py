@@ -4,9 +4,20 @@ from __future__ import annotations
 
 import sys
 
-from .common import (add_json_argument, add_model_argument, add_progress_arguments, add_vehicle_arguments,
-                     add_yes_argument, check_figure, check_output, load_from_args, nonnegative_float, positive_float,
-                     positive_int, print_json)
+from .common import (
+    add_json_argument,
+    add_model_argument,
+    add_progress_arguments,
+    add_vehicle_arguments,
+    add_yes_argument,
+    check_figure,
+    check_output,
+    load_from_args,
+    nonnegative_float,
+    positive_float,
+    positive_int,
+    print_json,
+)
 
 COMMAND = "simulate"
 HELP = "simulate a scenario (LQR at hover, thrust limits, Monte Carlo) and plot or export it"
@@ -113,8 +124,8 @@ def _check_outputs(args):
 
 
 def run(args):
-    from ..simulation import Uncertainty, simulate
     from ..model.states import state_index
+    from ..simulation import Uncertainty, simulate
 
     _check_outputs(args)
     vehicle = load_from_args(args)

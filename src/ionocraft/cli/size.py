@@ -9,8 +9,14 @@ ORDER = 30
 EPILOG = ("exit status: 0 when the vehicle can hover, 1 when it cannot (the report and its verdict are\n"
           "still printed), 2 for bad input; conventions of every command: ionocraft --help")
 
-from .common import (EXIT_NEGATIVE, add_json_argument, add_tilt_parameter_argument, add_vehicle_arguments,
-                     load_from_args, print_json)
+from .common import (
+    EXIT_NEGATIVE,
+    add_json_argument,
+    add_tilt_parameter_argument,
+    add_vehicle_arguments,
+    load_from_args,
+    print_json,
+)
 
 
 def add_arguments(parser):

@@ -8,8 +8,19 @@ ORDER = 70
 
 import sys
 
-from .common import (EXIT_INTERRUPTED, EXIT_NEGATIVE, add_json_argument, add_model_argument, add_progress_arguments,
-                     add_vehicle_arguments, add_yes_argument, check_figure, check_output, load_from_args, print_json)
+from .common import (
+    EXIT_INTERRUPTED,
+    EXIT_NEGATIVE,
+    add_json_argument,
+    add_model_argument,
+    add_progress_arguments,
+    add_vehicle_arguments,
+    add_yes_argument,
+    check_figure,
+    check_output,
+    load_from_args,
+    print_json,
+)
 
 
 def add_arguments(parser):
@@ -72,11 +83,12 @@ def run(args):
 
     if args.list_metrics:
         return _list_metrics(args)
-    from ..sweep.engine import SweepInterrupted, output_format, run_sweep
+    from ..model.vehicle import parse_assignments
+    from ..sweep.engine import SweepInterrupted, run_sweep
     from ..sweep.figures import plot_sweep
     from ..sweep.metrics import resolve_metrics
     from ..sweep.spec import SweepSpec
-    from ..model.vehicle import parse_assignments
+    from ..sweep.storage import output_format
 
     if not args.out:
         raise ParameterError("--out FILE is required (.csv or .parquet)")

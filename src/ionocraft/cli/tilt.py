@@ -8,9 +8,19 @@ ORDER = 55
 EPILOG = ("exit status: 0 when some tilt of the grid hovers, 1 when none does (the table is still printed),\n"
           "2 for bad input; conventions of every command: ionocraft --help")
 
-from .common import (EXIT_NEGATIVE, add_json_argument, add_model_argument, add_progress_arguments,
-                     add_tilt_parameter_argument, add_vehicle_arguments, add_yes_argument, check_figure,
-                     load_from_args, positive_float, print_json)
+from .common import (
+    EXIT_NEGATIVE,
+    add_json_argument,
+    add_model_argument,
+    add_progress_arguments,
+    add_tilt_parameter_argument,
+    add_vehicle_arguments,
+    add_yes_argument,
+    check_figure,
+    load_from_args,
+    positive_float,
+    print_json,
+)
 
 
 def add_arguments(parser):

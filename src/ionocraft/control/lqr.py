@@ -20,16 +20,22 @@ the uncontrollable states get no feedback.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
 
+from ..analysis.linear_controllability import (
+    batch_controllability_rank,
+    controllability,
+    kalman_decomposition,
+)
 from ..errors import ParameterError, UncontrollableError
-from ..analysis.linear_controllability import controllability, kalman_decomposition
 from ..model.linearization import jacobians
 from ..model.states import N_STATES, STATE_NAMES, state_index
 from ..model.trim import hover_trim
+from .law import LAW, controller
 
 __all__ = ["HoverLQR", "hover_lqr", "default_weights", "DEFAULT_EXCURSIONS"]
 
@@ -42,7 +48,7 @@ DEFAULT_EXCURSIONS = {
 
 @dataclass(frozen=True, eq=False)
 class HoverLQR:
-    """An LQR hover controller: ``thrust = hover_thrust - K (x - x_ref)``.
+    """An LQR hover controller: ``thrust = hover_thrust - K (x - x_ref)``, limited (see :meth:`thrust`).
 
     Attributes
     ----------
@@ -59,6 +65,8 @@ class HoverLQR:
     uncontrolled_states : list of str
         States left without feedback (non-empty only for a controllable-subsystem design).
     model : str
+    thrust_limits : numpy.ndarray, shape (N, 2), optional
+        [min_thrust, max_thrust] per thruster (N) of the design vehicle; None: unlimited.
     """
 
     K: np.ndarray
@@ -70,15 +78,30 @@ class HoverLQR:
     closed_loop_eigenvalues: np.ndarray
     uncontrolled_states: list
     model: str
+    thrust_limits: np.ndarray = None
 
-    def thrust(self, state, reference=None):
-        """Commanded thrust (N) for a state (batched), before any limit.
+    def thrust(self, state, reference=None, yaw_frame=True, clip=True):
+        """The thrust (N) the simulator flies at a state (batched): the law of :mod:`ionocraft.control.law`.
+
+        ``u = hover_thrust - K e`` with the state error ``e = state -
+        reference``, its yaw wrapped to ``[-pi, pi)`` and, with `yaw_frame`,
+        its horizontal position and velocity rotated into the heading frame;
+        then clipped to :attr:`thrust_limits`.  This is the thrust that
+        :func:`ionocraft.simulation.simulate` records for the thrust
+        actuation without sensor noise or thrust mismatch.  Interpreted
+        Python, one state at a time: for a few states.
 
         Parameters
         ----------
         state : array_like, shape (..., 12)
+            States (SI, paper order).
         reference : array_like, shape (..., 12), optional
             Hover reference (default the origin).
+        yaw_frame : bool, optional
+            Rotate horizontal errors into the heading frame (default True, as
+            the simulator).
+        clip : bool, optional
+            Clip to the thrust limits (default True); False gives the command.
 
         Returns
         -------
@@ -86,7 +109,24 @@ class HoverLQR:
         """
         state = np.asarray(state, dtype=float)
         ref = np.zeros(N_STATES) if reference is None else np.asarray(reference, dtype=float)
-        return self.hover_thrust - (state - ref) @ self.K.T
+        shape = np.broadcast_shapes(state.shape, ref.shape)
+        states = np.broadcast_to(state, shape).reshape(-1, N_STATES)
+        refs = np.broadcast_to(ref, shape).reshape(-1, N_STATES)
+        m = self.K.shape[0]
+        limits = np.tile([-np.inf, np.inf], (m, 1)) if self.thrust_limits is None else self.thrust_limits
+        c = controller(self.K, self.hover_thrust, limits[:, 0], limits[:, 1], yaw_frame=yaw_frame)
+        out = np.empty((states.shape[0], m))
+        err = np.empty((N_STATES, 1))
+        commanded, applied = np.empty((m, 1)), np.empty((m, 1))
+        limited = np.zeros((m, 1), dtype=np.int64)
+        trig = np.zeros((6, 1))                  # cos/sin of pitch, roll, yaw: the law reads yaw's
+        no_schedule = np.zeros((0, m, 1))
+        for i, (x, r) in enumerate(zip(states, refs)):
+            trig[4, 0], trig[5, 0] = math.cos(x[10]), math.sin(x[10])
+            LAW.control(c._replace(x_ref=r[:, None]), no_schedule, x[:, None], trig, 0, 0, [0], 1, err, commanded,
+                        applied, limited)
+            out[i] = (applied if clip else commanded)[:, 0]
+        return out.reshape(shape[:-1] + (m,))
 
 
 def default_weights(vehicle, trim=None):
@@ -190,8 +230,6 @@ def hover_lqr(vehicle, Q=None, R=None, model="paper", controllable_subsystem=Fal
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     q, r = _weights(vehicle, trim, Q, R)
     # fast rank first (PBH shortcut for the nilpotent hover A); names only when needed
-    from ..analysis.batch import batch_controllability_rank
-
     controllable = int(batch_controllability_rank(a[None], b[None])[0]) == a.shape[0]
     ctrb = None if controllable else controllability(a, b, pbh=False)
     uncontrolled = []
@@ -218,4 +256,4 @@ def hover_lqr(vehicle, Q=None, R=None, model="paper", controllable_subsystem=Fal
         uncontrolled = list(ctrb.uncontrollable_states)
     eig = np.linalg.eigvals(a - b @ k)
     return HoverLQR(K=k, hover_thrust=trim.thrust, Q=q, R=r, A=a, B=b, closed_loop_eigenvalues=eig,
-                    uncontrolled_states=uncontrolled, model=model)
+                    uncontrolled_states=uncontrolled, model=model, thrust_limits=vehicle.thrust_limits)

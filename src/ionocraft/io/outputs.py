@@ -34,14 +34,18 @@ import os
 import shlex
 import sys
 import tempfile
+from collections.abc import Mapping
 
+import numpy as np
+
+from .. import __version__
 from ..errors import OutputPathError
 
 __all__ = [
     "provenance",
     "provenance_json",
     "provenance_difference",
-    "vehicle_identity",
+    "jsonable",
     "set_command",
     "current_command",
     "check_output_path",
@@ -97,80 +101,44 @@ def current_command():
 
 
 def _version():
-    from .. import __version__
-
     return __version__
 
 
-def _plain(obj):
-    """TOML/NumPy content as plain JSON types (for hashing and storing)."""
-    from collections.abc import Mapping
-
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if hasattr(obj, "tolist"):
-        return _plain(obj.tolist())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return repr(obj)
-    if isinstance(obj, (str, int, float, bool)) or obj is None:
-        return obj
-    return str(obj)
-
-
-def vehicle_identity(vehicle):
-    """What identifies a vehicle in a provenance record.
+def jsonable(obj, *, record=False):
+    """Nested results as plain JSON types: what :func:`json.dumps` accepts.
 
     Parameters
     ----------
-    vehicle : Vehicle
+    obj : object
+        Nested mappings, lists, tuples, NumPy arrays and scalars.
+    record : bool, optional
+        For a provenance record (False: for a result).  A result's NaN and
+        inf become None (JSON null: "no value"), and other objects are left
+        as they are; a record keeps every value given, so non-finite numbers
+        become their text (``'inf'``) and other objects their ``str``.
 
     Returns
     -------
-    dict
-        ``name``, ``source`` (preset name or path), ``spec_sha256`` (SHA-256
-        of the parsed vehicle file as canonical JSON: comments and layout do
-        not count, every number does), ``parameters`` (every parameter's
-        value) and ``overrides`` (the parameters whose value differs from the
-        file's).
+    object
+        The same structure with plain Python types.
 
-    >>> from ionocraft.model.vehicle import load_vehicle
-    >>> ident = vehicle_identity(load_vehicle("paper-ehdav", {"alpha": 0}))
-    >>> ident["name"], ident["overrides"]
-    ('paper-ehdav', {'alpha': 0.0})
+    >>> import numpy as np
+    >>> jsonable({"a": np.float64(1.5), "b": [np.inf, np.nan]})
+    {'a': 1.5, 'b': [None, None]}
+    >>> jsonable({"limits": (0.0, float("inf"))}, record=True)
+    {'limits': [0.0, 'inf']}
     """
-    cached = vehicle.__dict__.get("_identity")
-    if cached is None:
-        digest, defaults = _spec_facts(vehicle.spec, vehicle.source)
-        values = {k: float(v) for k, v in vehicle.parameter_values.items()}
-        overrides = {k: v for k, v in values.items() if k not in defaults or defaults[k] != v}
-        cached = {"name": vehicle.name, "source": vehicle.source, "spec_sha256": digest, "parameters": values,
-                  "overrides": overrides}
-        vehicle.__dict__["_identity"] = cached        # the vehicle is immutable: once
-    return json.loads(json.dumps(cached))             # a copy the caller may change
-
-
-_SPEC_FACTS = {}
-
-
-def _spec_facts(spec, source):
-    """(SHA-256 of the parsed file, its default parameter values), once per file content object."""
-    from ..model.vehicle import vehicle_from_spec
-
-    key = id(spec)
-    hit = _SPEC_FACTS.get(key)
-    if hit is not None and hit[0] is spec:
-        return hit[1], hit[2]
-    digest = hashlib.sha256(json.dumps(_plain(spec), sort_keys=True, separators=(",", ":")).encode()).hexdigest()
-    try:
-        defaults = vehicle_from_spec(dict(spec), None, source=source).parameter_values
-    except Exception:      # a file whose defaults alone are invalid: every value counts as given
-        defaults = {}
-    if len(_SPEC_FACTS) > 256:
-        _SPEC_FACTS.clear()
-    _SPEC_FACTS[key] = (spec, digest, defaults)       # keeps `spec` alive, so its id is not reused
-    return digest, defaults
+    if isinstance(obj, Mapping):
+        return {str(k): jsonable(v, record=record) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v, record=record) for v in obj]
+    if isinstance(obj, (np.ndarray, np.generic)) or (record and hasattr(obj, "tolist")):
+        return jsonable(obj.tolist(), record=record)
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return repr(obj) if record else None
+    if not record or isinstance(obj, (str, int, float, bool)) or obj is None:
+        return obj
+    return str(obj)
 
 
 def provenance(kind, *, vehicle=None, model=None, seed=None, settings=None, call=None, inputs=None):
@@ -181,7 +149,8 @@ def provenance(kind, *, vehicle=None, model=None, seed=None, settings=None, call
     kind : str
         What the file holds (``"sweep"``, ``"simulation"``, ``"report"``, ...).
     vehicle : Vehicle, optional
-        The vehicle (see :func:`vehicle_identity`).
+        The vehicle: its ``identity()`` (:meth:`ionocraft.model.vehicle.Vehicle.identity`)
+        is recorded.
     model : str, optional
         The dynamic model.
     seed : int, optional
@@ -212,12 +181,12 @@ def provenance(kind, *, vehicle=None, model=None, seed=None, settings=None, call
     if call is not None:
         record["call"] = call
     if vehicle is not None:
-        record["vehicle"] = vehicle_identity(vehicle)
+        record["vehicle"] = vehicle.identity()
     if model is not None:
         record["model"] = model
     if seed is not None:
         record["seed"] = int(seed)
-    record["settings"] = _plain(settings or {})
+    record["settings"] = jsonable(settings or {}, record=True)
     if inputs:
         files = {}
         for name, path in inputs.items():
@@ -233,10 +202,19 @@ def provenance(kind, *, vehicle=None, model=None, seed=None, settings=None, call
 def provenance_json(record):
     """The record as one line of JSON (sorted keys).
 
+    Parameters
+    ----------
+    record : dict
+        A provenance record (:func:`provenance`).
+
+    Returns
+    -------
+    str
+
     >>> provenance_json({"b": 1, "a": [1.5]})
     '{"a": [1.5], "b": 1}'
     """
-    return json.dumps(_plain(record), sort_keys=True, allow_nan=False)
+    return json.dumps(jsonable(record, record=True), sort_keys=True, allow_nan=False)
 
 
 def _describe(value):
@@ -308,6 +286,16 @@ def csv_provenance_lines(record):
 
     ``numpy.loadtxt`` and ``genfromtxt`` skip them; pandas reads the file with
     ``pandas.read_csv(path, comment="#")``.
+
+    Parameters
+    ----------
+    record : dict
+        A provenance record (:func:`provenance`).
+
+    Returns
+    -------
+    str
+        The line(s), each ending in a newline.
 
     >>> csv_provenance_lines({"kind": "x"})
     '# ionocraft provenance: {"kind": "x"}\\n'

@@ -48,6 +48,10 @@ class _NoBar:
     def set_postfix_str(self, *args, **kwargs):
         pass
 
+    def write(self, s, file=None, end="\n"):
+        """Print a message (what :meth:`tqdm.tqdm.write` does without a bar to keep clear)."""
+        print(s, file=file if file is not None else sys.stdout, end=end)
+
     def close(self):
         pass
 
@@ -81,7 +85,8 @@ def _is_tty(stream):
         return False
 
 
-def progress_bar(total, desc, unit="it", show=None, expected_seconds=None, stream=None, initial=0):
+def progress_bar(total, desc, unit="it", show=None, expected_seconds=None, stream=None, initial=0,
+                 interval=LOG_INTERVAL):
     """A progress display for `total` units of work (use as a context manager or call ``close``).
 
     Parameters
@@ -101,11 +106,17 @@ def progress_bar(total, desc, unit="it", show=None, expected_seconds=None, strea
         Where to draw (default ``sys.stderr``).
     initial : int, optional
         Units already done (a resumed run).
+    interval : float, optional
+        Seconds between lines when `stream` is not a terminal (default
+        :data:`LOG_INTERVAL`; 0: a line at every update and postfix change,
+        never cut to 100 columns, for a few long steps that each say what
+        they are).
 
     Returns
     -------
     object
-        With ``update(n)`` and ``close()`` (a tqdm bar, or a silent stand-in).
+        With ``update(n)``, ``set_postfix_str(text)``, ``write(text, file)``
+        and ``close()`` (a tqdm bar, or a silent stand-in that still writes).
     """
     if show is None:
         show = expected_seconds is not None and expected_seconds > AUTO_SECONDS
@@ -118,7 +129,8 @@ def progress_bar(total, desc, unit="it", show=None, expected_seconds=None, strea
         return tqdm(total=total, desc=desc, unit=unit, unit_scale=total >= 100_000, leave=True, file=stream,
                     dynamic_ncols=True, initial=initial)
     return tqdm(total=total, desc=desc, unit=unit, unit_scale=total >= 100_000, leave=True, file=_LineStream(stream),
-                mininterval=LOG_INTERVAL, maxinterval=LOG_INTERVAL * 6, ncols=100, ascii=True, initial=initial)
+                mininterval=interval, maxinterval=max(interval, LOG_INTERVAL) * 6, miniters=1 if interval == 0 else None,
+                ncols=100 if interval else None, ascii=True, initial=initial)
 
 
 def available_memory():
@@ -144,6 +156,14 @@ def available_memory():
 def format_duration(seconds):
     """A duration for people: ``'45 s'``, ``'12 min'``, ``'3.2 h'``, ``'4.1 days'``.
 
+    Parameters
+    ----------
+    seconds : float
+
+    Returns
+    -------
+    str
+
     >>> format_duration(45), format_duration(720), format_duration(11520), format_duration(4e5)
     ('45 s', '12 min', '3.2 h', '4.6 days')
     """
@@ -163,6 +183,14 @@ def format_duration(seconds):
 
 def format_bytes(nbytes):
     """A size for people: ``'512 B'``, ``'3.1 MB'``, ``'7.8 GB'``, ``'7 TB'`` (powers of 1000).
+
+    Parameters
+    ----------
+    nbytes : float
+
+    Returns
+    -------
+    str
 
     >>> format_bytes(512), format_bytes(3.1e6), format_bytes(7.8e9)
     ('512 B', '3.1 MB', '7.8 GB')

@@ -6,6 +6,8 @@ the body wrench and the rigid-body parameters, using only ``+ - * /`` and
 (vectorized over a leading batch dimension: N vehicles, N = 1 the single
 case), with SymPy (exact Jacobians, symbolic A and B), and with ``math``
 for compiled (numba) simulation kernels.  There is no second implementation.
+The rotation and the Euler kinematics are those of
+:mod:`ionocraft.model.airframe`.
 
 ``paper``
     Eqs. 8-13 and 25-28 in their consistent matrix reading (the paper's
@@ -39,6 +41,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import ParameterError
+from .airframe import make_kinematics
 from .states import N_STATES, STATE_NAMES
 
 __all__ = [
@@ -48,7 +51,6 @@ __all__ = [
     "state_derivative",
     "vehicle_derivative",
     "symbolic_derivative",
-    "rotation_body_to_world",
 ]
 
 #: Names of the dynamic models.
@@ -63,8 +65,9 @@ PARAMETER_ARGS = ("mass", "inertia_x", "inertia_y", "inertia_z",
 def _make_models(sin, cos, jit=None):
     """Instantiate both models with the given ``sin`` and ``cos``.
 
-    `jit`, if given, decorates the inner helper ``translation`` so that a
-    compiler (numba) can call it from the compiled model functions.
+    `jit`, if given, decorates the inner helper ``translation`` and the
+    kinematics of :func:`ionocraft.model.airframe.make_kinematics` so that a
+    compiler (numba) can call them from the compiled model functions.
 
     Returns a dict with ``'paper'`` and ``'rigid_body'``: each takes 12 state
     components (paper order), the 6 body-wrench components (force x, y, z in
@@ -78,14 +81,16 @@ def _make_models(sin, cos, jit=None):
     trigonometry cheaply; the wrappers compute it with `sin` and `cos`.
     """
     wrap = jit if jit is not None else (lambda f: f)
+    kin = make_kinematics(jit)
+    rotate, body_rates = kin["rotate_body_to_world"], kin["body_rates"]
+    body_rate_coupling, euler_rates = kin["body_rate_coupling"], kin["euler_rates"]
+    gyroscopic_torque = kin["gyroscopic_torque"]
 
     @wrap
     def translation(x_dot, y_dot, z_dot, cp, sp, cr, sr, cy, sy, fx, fy, fz,
                     mass, damping_x, damping_y, damping_z, gravity):
         # R = Rz(yaw) Ry(pitch) Rx(roll), eq. 5, applied to the body force (eq. 25).
-        f_world_x = cy * cp * fx + (cy * sp * sr - sy * cr) * fy + (cy * sp * cr + sy * sr) * fz
-        f_world_y = sy * cp * fx + (sy * sp * sr + cy * cr) * fy + (sy * sp * cr - cy * sr) * fz
-        f_world_z = -sp * fx + cp * sr * fy + cp * cr * fz
+        f_world_x, f_world_y, f_world_z = rotate(cp, sp, cr, sr, cy, sy, fx, fy, fz)
         acc_x = (f_world_x - damping_x * x_dot) / mass
         acc_y = (f_world_y - damping_y * y_dot) / mass
         acc_z = (f_world_z - damping_z * z_dot) / mass - gravity
@@ -109,26 +114,17 @@ def _make_models(sin, cos, jit=None):
         acc_x, acc_y, acc_z = translation(x_dot, y_dot, z_dot, cp, sp, cr, sr, cy, sy, fx, fy, fz,
                                           mass, damping_x, damping_y, damping_z, gravity)
         # Body rates from Euler-angle rates (z-y-x): w = E(roll, pitch) eta_dot.
-        rate_x = roll_dot - yaw_dot * sp
-        rate_y = pitch_dot * cr + yaw_dot * sr * cp
-        rate_z = -pitch_dot * sr + yaw_dot * cr * cp
+        rate_x, rate_y, rate_z = body_rates(cp, sp, cr, sr, pitch_dot, roll_dot, yaw_dot)
         # Euler's equations with linear damping on body rates.
-        rate_x_dot = (torque_x - (inertia_z - inertia_y) * rate_y * rate_z - damping_roll * rate_x) / inertia_x
-        rate_y_dot = (torque_y - (inertia_x - inertia_z) * rate_z * rate_x - damping_pitch * rate_y) / inertia_y
-        rate_z_dot = (torque_z - (inertia_y - inertia_x) * rate_x * rate_y - damping_yaw * rate_z) / inertia_z
+        gyro_x, gyro_y, gyro_z = gyroscopic_torque(rate_x, rate_y, rate_z, inertia_x, inertia_y, inertia_z)
+        rate_x_dot = (torque_x - gyro_x - damping_roll * rate_x) / inertia_x
+        rate_y_dot = (torque_y - gyro_y - damping_pitch * rate_y) / inertia_y
+        rate_z_dot = (torque_z - gyro_z - damping_yaw * rate_z) / inertia_z
         # E_dot eta_dot, the part of w_dot that does not involve eta_ddot.
-        c_x = -yaw_dot * pitch_dot * cp
-        c_y = (-pitch_dot * roll_dot * sr + yaw_dot * roll_dot * cr * cp
-               - yaw_dot * pitch_dot * sr * sp)
-        c_z = (-pitch_dot * roll_dot * cr - yaw_dot * roll_dot * sr * cp
-               - yaw_dot * pitch_dot * cr * sp)
-        a_x = rate_x_dot - c_x
-        a_y = rate_y_dot - c_y
-        a_z = rate_z_dot - c_z
-        # eta_ddot = E^-1 a.
-        yaw_dd = (sr * a_y + cr * a_z) / cp
-        pitch_dd = cr * a_y - sr * a_z
-        roll_dd = a_x + sp * yaw_dd
+        c_x, c_y, c_z = body_rate_coupling(cp, sp, cr, sr, pitch_dot, roll_dot, yaw_dot)
+        # eta_ddot = E^-1 (w_dot - E_dot eta_dot).
+        pitch_dd, roll_dd, yaw_dd = euler_rates(cp, sp, cr, sr, rate_x_dot - c_x, rate_y_dot - c_y,
+                                                rate_z_dot - c_z)
         return acc_x, acc_y, acc_z, pitch_dd, roll_dd, yaw_dd
 
     def paper(x, x_dot, y, y_dot, z, z_dot, pitch, pitch_dot, roll, roll_dot, yaw, yaw_dot,
@@ -206,32 +202,6 @@ def model_function(model, backend="numpy"):
         parameter order is :data:`PARAMETER_ARGS`.
     """
     return _models(backend)[check_model(model)]
-
-
-def rotation_body_to_world(pitch, roll, yaw):
-    """Rotation matrix R = Rz(yaw) Ry(pitch) Rx(roll) of eq. 5 (body to world).
-
-    Vectorized: angles of shape (...) give an array (..., 3, 3).
-
-    Parameters
-    ----------
-    pitch, roll, yaw : float or array_like
-        Euler angles (rad): pitch about body y, roll about body x, yaw about z.
-
-    Returns
-    -------
-    numpy.ndarray, shape (..., 3, 3)
-
-    >>> bool(np.allclose(rotation_body_to_world(0.0, 0.0, np.pi / 2) @ [1, 0, 0], [0, 1, 0]))
-    True
-    """
-    pitch, roll, yaw = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (pitch, roll, yaw)))
-    cp, sp, cr, sr, cy, sy = np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll), np.cos(yaw), np.sin(yaw)
-    return np.stack([
-        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
-        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
-        np.stack([-sp, cp * sr, cp * cr], -1),
-    ], -2)
 
 
 def state_derivative(state, wrench, mass, inertia, damping, gravity, model="paper"):

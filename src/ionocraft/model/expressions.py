@@ -7,8 +7,11 @@ the constants ``pi``, ``e`` and ``deg`` (= pi/180), the operators
 ``+ - * / **`` and the functions listed in :data:`FUNCTIONS` are accepted.
 Nothing is ever passed to :func:`eval`.
 
-The same expression evaluates to a float (numeric route) or to a SymPy
-expression (symbolic route), depending on the ``symbolic`` flag.
+One evaluator serves three routes: plain floats (:func:`evaluate`, Python's
+``math`` functions), arrays of values, one per design (:func:`evaluate_array`,
+NumPy ufuncs: a domain error gives NaN for that design) and SymPy
+(``symbolic=True``).  The language, its checks and its error messages are
+written once, in :func:`_walk`.
 
 >>> evaluate("2 * sin(alpha)", {"alpha": 0.0})
 0.0
@@ -27,12 +30,31 @@ import math
 import operator
 from functools import lru_cache
 
+import numpy as np
+
 from ..errors import ParameterError
 
-__all__ = ["evaluate", "FUNCTIONS", "CONSTANTS", "names_in"]
+__all__ = ["evaluate", "evaluate_array", "FUNCTIONS", "CONSTANTS", "names_in"]
 
-FUNCTIONS = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sqrt", "exp", "log",
-             "radians", "degrees", "abs")
+# name: (float route, array route, SymPy route as a function of the sympy module)
+_FUNCTIONS = {
+    "sin": (math.sin, np.sin, lambda sp: sp.sin),
+    "cos": (math.cos, np.cos, lambda sp: sp.cos),
+    "tan": (math.tan, np.tan, lambda sp: sp.tan),
+    "asin": (math.asin, np.arcsin, lambda sp: sp.asin),
+    "acos": (math.acos, np.arccos, lambda sp: sp.acos),
+    "atan": (math.atan, np.arctan, lambda sp: sp.atan),
+    "atan2": (math.atan2, np.arctan2, lambda sp: sp.atan2),
+    "sqrt": (math.sqrt, np.sqrt, lambda sp: sp.sqrt),
+    "exp": (math.exp, np.exp, lambda sp: sp.exp),
+    "log": (math.log, np.log, lambda sp: sp.log),
+    "radians": (math.radians, np.radians, lambda sp: (lambda x: x * sp.pi / 180)),
+    "degrees": (math.degrees, np.degrees, lambda sp: (lambda x: x * 180 / sp.pi)),
+    "abs": (abs, np.abs, lambda sp: sp.Abs),
+}
+_ARITY = {"atan2": 2}
+
+FUNCTIONS = tuple(_FUNCTIONS)
 CONSTANTS = {"pi": math.pi, "e": math.e, "deg": math.pi / 180.0}
 
 _BINOPS = {
@@ -43,32 +65,8 @@ _BINOPS = {
     ast.Pow: operator.pow,
 }
 _UNARY = {ast.UAdd: operator.pos, ast.USub: operator.neg}
-
-
-def _numeric_functions():
-    return {
-        "sin": math.sin, "cos": math.cos, "tan": math.tan, "asin": math.asin,
-        "acos": math.acos, "atan": math.atan, "atan2": math.atan2, "sqrt": math.sqrt,
-        "exp": math.exp, "log": math.log, "radians": math.radians,
-        "degrees": math.degrees, "abs": abs,
-    }
-
-
-def _symbolic_functions():
-    import sympy
-
-    return {
-        "sin": sympy.sin, "cos": sympy.cos, "tan": sympy.tan, "asin": sympy.asin,
-        "acos": sympy.acos, "atan": sympy.atan, "atan2": sympy.atan2, "sqrt": sympy.sqrt,
-        "exp": sympy.exp, "log": sympy.log, "radians": lambda x: x * sympy.pi / 180,
-        "degrees": lambda x: x * 180 / sympy.pi, "abs": sympy.Abs,
-    }
-
-
-def _symbolic_constants():
-    import sympy
-
-    return {"pi": sympy.pi, "e": sympy.E, "deg": sympy.pi / 180}
+_ROUTES = ("float", "array", "symbolic")
+_NUMERIC_TABLES = {route: {k: f[_ROUTES.index(route)] for k, f in _FUNCTIONS.items()} for route in _ROUTES[:2]}
 
 
 @lru_cache(maxsize=4096)
@@ -104,6 +102,76 @@ def names_in(text):
     return {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)} - called
 
 
+def _walk(tree, value, names, route):
+    """Evaluate a parsed expression on one route: ``'float'``, ``'array'`` or ``'symbolic'``.
+
+    The float route raises Python's arithmetic errors (the caller turns them
+    into :class:`ParameterError`); the array route, under ``np.errstate``,
+    gives NaN or inf where a design's value is not a real number.
+    """
+    if route == "symbolic":
+        import sympy
+
+        functions = {k: f[2](sympy) for k, f in _FUNCTIONS.items()}
+        constants = {"pi": sympy.pi, "e": sympy.E, "deg": sympy.pi / 180}
+    else:
+        functions = _NUMERIC_TABLES[route]
+        constants = CONSTANTS
+
+    def visit(node):
+        if isinstance(node, ast.Expression):
+            return visit(node.body)
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) \
+                and not isinstance(node.value, bool):
+            if route == "symbolic":
+                import sympy
+
+                return sympy.Integer(node.value) if isinstance(node.value, int) else sympy.Float(node.value)
+            return float(node.value)
+        if isinstance(node, ast.Name):
+            if node.id in names:
+                return np.asarray(names[node.id], dtype=float) if route == "array" else names[node.id]
+            if node.id in constants:
+                return constants[node.id]
+            known = sorted(set(names) | set(constants))
+            raise ParameterError(
+                f"unknown name {node.id!r} in {value!r}; known names: {', '.join(known)}"
+            )
+        if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
+            left, right = visit(node.left), visit(node.right)
+            if isinstance(node.op, ast.Pow) and route == "float" and abs(right) > 64:
+                raise ParameterError(f"exponent {right} too large in {value!r}")
+            result = _BINOPS[type(node.op)](left, right)
+            if isinstance(node.op, ast.Pow) and route == "array":
+                result = np.where(np.abs(right) > 64, np.nan, result)
+            return result
+        if isinstance(node, ast.UnaryOp) and type(node.op) in _UNARY:
+            return _UNARY[type(node.op)](visit(node.operand))
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and not node.keywords:
+            if node.func.id not in functions:
+                raise ParameterError(
+                    f"unknown function {node.func.id!r} in {value!r}; allowed: {', '.join(FUNCTIONS)}"
+                )
+            arity = _ARITY.get(node.func.id, 1)
+            if len(node.args) != arity:     # NumPy would take a second argument as `out`
+                raise ParameterError(f"cannot evaluate {value!r}: {node.func.id}() takes {arity} "
+                                     f"argument{'s' if arity > 1 else ''}, got {len(node.args)}")
+            return functions[node.func.id](*[visit(a) for a in node.args])
+        raise ParameterError(
+            f"{value!r} is not plain arithmetic (numbers, parameter names, + - * / **, "
+            f"and {', '.join(FUNCTIONS)})"
+        )
+
+    return visit(tree)
+
+
+def _check_type(value):
+    if isinstance(value, bool):
+        raise ParameterError(f"expected a number, got the boolean {value}")
+    if not isinstance(value, (int, float, str)):
+        raise ParameterError(f"expected a number or an expression string, got {value!r}")
+
+
 def evaluate(value, names, symbolic=False):
     """Evaluate a number or an expression string.
 
@@ -127,9 +195,8 @@ def evaluate(value, names, symbolic=False):
         For a syntax error, an unknown name or function, a construct that is
         not plain arithmetic, or a result that is not a finite real number.
     """
-    if isinstance(value, bool):
-        raise ParameterError(f"expected a number, got the boolean {value}")
-    if isinstance(value, (int, float)):
+    _check_type(value)
+    if not isinstance(value, str):
         if symbolic:
             import sympy
 
@@ -138,51 +205,9 @@ def evaluate(value, names, symbolic=False):
         if not math.isfinite(result):
             raise ParameterError(f"expected a finite number, got {value}")
         return result
-    if not isinstance(value, str):
-        raise ParameterError(f"expected a number or an expression string, got {value!r}")
     tree = _parse(value)
-    functions = _symbolic_functions() if symbolic else _numeric_functions()
-    constants = _symbolic_constants() if symbolic else CONSTANTS
-
-    def visit(node):
-        if isinstance(node, ast.Expression):
-            return visit(node.body)
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) \
-                and not isinstance(node.value, bool):
-            if symbolic:
-                import sympy
-
-                return sympy.Integer(node.value) if isinstance(node.value, int) else sympy.Float(node.value)
-            return float(node.value)
-        if isinstance(node, ast.Name):
-            if node.id in names:
-                return names[node.id]
-            if node.id in constants:
-                return constants[node.id]
-            known = sorted(set(names) | set(constants))
-            raise ParameterError(
-                f"unknown name {node.id!r} in {value!r}; known names: {', '.join(known)}"
-            )
-        if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
-            left, right = visit(node.left), visit(node.right)
-            if isinstance(node.op, ast.Pow) and not symbolic and abs(right) > 64:
-                raise ParameterError(f"exponent {right} too large in {value!r}")
-            return _BINOPS[type(node.op)](left, right)
-        if isinstance(node, ast.UnaryOp) and type(node.op) in _UNARY:
-            return _UNARY[type(node.op)](visit(node.operand))
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and not node.keywords:
-            if node.func.id not in functions:
-                raise ParameterError(
-                    f"unknown function {node.func.id!r} in {value!r}; allowed: {', '.join(FUNCTIONS)}"
-                )
-            return functions[node.func.id](*[visit(a) for a in node.args])
-        raise ParameterError(
-            f"{value!r} is not plain arithmetic (numbers, parameter names, + - * / **, "
-            f"and {', '.join(FUNCTIONS)})"
-        )
-
     try:
-        result = visit(tree)
+        result = _walk(tree, value, names, "symbolic" if symbolic else "float")
     except ParameterError:
         raise
     except (ArithmeticError, ValueError, TypeError) as exc:
@@ -192,3 +217,57 @@ def evaluate(value, names, symbolic=False):
     if isinstance(result, complex) or not math.isfinite(float(result)):
         raise ParameterError(f"{value!r} does not evaluate to a finite real number")
     return float(result)
+
+
+def evaluate_array(value, names, size=None):
+    """Evaluate a number or an expression over arrays of parameter values (one per design).
+
+    The array route of the evaluator of :func:`evaluate`: the same language
+    and the same errors for what is wrong with the expression itself; where
+    :func:`evaluate` would raise for one design only (a domain error, a
+    division by zero, an overflow, an exponent above 64) the result is NaN
+    for that design.
+
+    Parameters
+    ----------
+    value : int, float or str
+        A number or an expression such as ``"arm * cos(alpha)"``.
+    names : dict
+        Parameter name to a value or an array of values (one per design).
+    size : int, optional
+        Number of designs; the result is broadcast to shape (size,).  By
+        default the broadcast shape of the arrays in `names`.
+
+    Returns
+    -------
+    numpy.ndarray
+        Float array of the broadcast shape; NaN where the value is not a
+        finite real number.
+
+    Raises
+    ------
+    ParameterError
+        For a syntax error, an unknown name or function, or a construct that
+        is not plain arithmetic (the same for every design).
+
+    Examples
+    --------
+    >>> evaluate_array("2 * sin(alpha)", {"alpha": np.array([0.0, np.pi / 2])})
+    array([0., 2.])
+    >>> evaluate_array("sqrt(x)", {"x": np.array([4.0, -1.0])})
+    array([ 2., nan])
+    """
+    if size is None:
+        shapes = [np.shape(v) for v in names.values()]
+        shape = np.broadcast_shapes(*shapes) if shapes else ()
+    else:
+        shape = (int(size),)
+    _check_type(value)
+    with np.errstate(all="ignore"):
+        if isinstance(value, str):
+            result = _walk(_parse(value), value, names, "array")
+        else:
+            result = float(value)
+        out = np.array(np.broadcast_to(np.asarray(result, dtype=float), shape), dtype=float)
+    out[~np.isfinite(out)] = np.nan
+    return out

@@ -4,6 +4,8 @@ The Jacobians of each model are derived once with SymPy from the single
 model source (:mod:`ionocraft.model.dynamics`) and compiled with ``lambdify``, so
 the numeric A and B are exact (no finite differences) and vectorized over a
 batch of states.  The thrust Jacobian is ``B = (d f / d wrench) @ allocation``.
+:func:`batch_jacobians` evaluates the same compiled Jacobians over many designs
+(:class:`~ionocraft.model.vehicle.BatchVehicles`) at once.
 
 The symbolic route (:func:`symbolic_linearization`) evaluates the vehicle's
 file with its parameters as SymPy symbols and gives A and B as SymPy
@@ -23,13 +25,15 @@ from functools import lru_cache
 
 import numpy as np
 
-from .dynamics import PARAMETER_ARGS, check_model, symbolic_derivative
 from ..errors import ParameterError
+from .dynamics import PARAMETER_ARGS, check_model, symbolic_derivative
 from .states import N_STATES, STATE_NAMES, input_names
+from .trim import hover_state, hover_trim
 
 __all__ = [
     "body_wrench",
     "jacobians",
+    "batch_jacobians",
     "linearize",
     "symbolic_linearization",
     "SymbolicLinearization",
@@ -138,8 +142,6 @@ def jacobians(vehicle, state=None, thrust=None, model="paper"):
     HoverInfeasibleError
         If the default hover trim does not exist.
     """
-    from .trim import hover_state, hover_trim
-
     check_model(model)
     if thrust is None:
         thrust = hover_trim(vehicle).thrust
@@ -151,14 +153,47 @@ def jacobians(vehicle, state=None, thrust=None, model="paper"):
         raise ParameterError(f"state must have {N_STATES} components, got shape {state.shape}")
     if thrust.shape[-1:] != (vehicle.n_thrusters,):
         raise ParameterError(f"thrust must have {vehicle.n_thrusters} components, got shape {thrust.shape}")
-    alloc = vehicle.allocation_matrix()
+    return _jacobians_at(model, np.moveaxis(state, -1, 0), vehicle.allocation_matrix(), thrust, vehicle.mass,
+                         vehicle.inertia, vehicle.damping, vehicle.gravity)
+
+
+def _jacobians_at(model, state, alloc, thrust, mass, inertia, damping, gravity):
+    """A and B from the compiled Jacobians; `state` (12, ...), `inertia`/`damping` with the axis last."""
     wrench = body_wrench(alloc, thrust)
     jac_x, jac_w = _compiled_jacobians(model)
-    args = (*np.moveaxis(state, -1, 0), *np.moveaxis(wrench, -1, 0), vehicle.mass, *vehicle.inertia,
-            *vehicle.damping, vehicle.gravity)
+    args = (*state, *np.moveaxis(wrench, -1, 0), mass, *np.moveaxis(np.asarray(inertia), -1, 0),
+            *np.moveaxis(np.asarray(damping), -1, 0), gravity)
     a = jac_x(*args)
     b = jac_w(*args) @ alloc
     return a, b
+
+
+def batch_jacobians(vehicles, thrust, model="paper"):
+    """Exact hover Jacobians A and B of many designs.
+
+    The compiled Jacobians of :func:`jacobians`, evaluated once with arrays
+    of masses, inertias, damping and wrenches, at the level hover state.
+
+    Parameters
+    ----------
+    vehicles : ionocraft.model.vehicle.BatchVehicles
+    thrust : array_like, shape (n, N)
+        Thrust per thruster (N), e.g. ``batch_hover_trim(vehicles).thrust``.
+        Rows with NaN give NaN matrices.
+    model : {'paper', 'rigid_body'}, optional
+
+    Returns
+    -------
+    A : numpy.ndarray, shape (n, 12, 12)
+    B : numpy.ndarray, shape (n, 12, N)
+    """
+    check_model(model)
+    bv = vehicles
+    thrust = np.asarray(thrust, dtype=float)
+    if thrust.shape != (bv.n_designs, bv.n_thrusters):
+        raise ParameterError(f"thrust must have shape ({bv.n_designs}, {bv.n_thrusters}), got {thrust.shape}")
+    state = [np.zeros(bv.n_designs)] * N_STATES
+    return _jacobians_at(model, state, bv.allocation_matrix(), thrust, bv.mass, bv.inertia, bv.damping, bv.gravity)
 
 
 def linearize(vehicle, state=None, thrust=None, model="paper"):

@@ -24,8 +24,11 @@ From these, electrical power ``P = V I`` (W) and thrust per watt
 
 Every function is closed-form and vectorized with NumPy broadcasting (the
 per-thruster parameters can be arrays of shape (N,) against commands of shape
-(..., N)), so the same formulas port one-to-one to a compiled kernel.  Voltage
-is the magnitude of the applied voltage (V >= 0).
+(..., N)).  The supply law is written once, in :func:`corona_thrust`,
+:func:`corona_voltage`, :func:`voltage_drive` and :func:`current_drive`:
+NumPy ufunc expressions that take floats as well as arrays, so the compiled
+simulation kernel inlines them (numba) and the NumPy functions here call
+them.  Voltage is the magnitude of the applied voltage (V >= 0).
 
 >>> e = ThrusterElectrics(gap=500e-6, onset_voltage=1640.0, townsend_C=5e-10, beta=0.6)
 >>> round(e.thrust(2000.0) * 1e6, 2)            # uN at 2 kV
@@ -38,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from types import MappingProxyType
+from types import MappingProxyType, SimpleNamespace
 
 import numpy as np
 
@@ -51,8 +54,15 @@ __all__ = [
     "LOSS_FACTORS",
     "ELECTRICAL_KEYS",
     "ThrusterElectrics",
+    "electrical_violations",
+    "max_thrust_from_supply",
     "ElectricsArrays",
     "thrust_coefficient",
+    "make_supply_law",
+    "corona_thrust",
+    "corona_voltage",
+    "voltage_drive",
+    "current_drive",
     "thrust_from_current",
     "current_for_thrust",
     "townsend_current",
@@ -116,6 +126,182 @@ def thrust_coefficient(gap, beta=BETA_IDEAL, mobility=DEFAULT_MOBILITY):
     1.5
     """
     return beta * gap / mobility
+
+
+def make_supply_law(jit=None):
+    """The EHD supply law, each function decorated with `jit` (e.g. ``numba.njit(inline="always")``).
+
+    The module's :func:`corona_thrust`, :func:`corona_voltage`,
+    :func:`voltage_drive` and :func:`current_drive` are this factory's
+    functions undecorated; a compiled kernel instantiates the same source
+    with its compiler (the functions call each other, so they are compiled
+    together).
+
+    Parameters
+    ----------
+    jit : callable, optional
+        Decorator applied to every function (default none: plain NumPy).
+
+    Returns
+    -------
+    types.SimpleNamespace
+        ``corona_thrust``, ``corona_voltage``, ``voltage_drive``, ``current_drive``.
+    """
+    wrap = jit if jit is not None else (lambda f: f)
+
+    @wrap
+    def corona_thrust(voltage, townsend_C, onset_voltage, thrust_per_current=1.0):
+        """Townsend's law times a thrust coefficient: ``k C V (V - V0)`` above onset, 0 at and below it.
+
+        With ``thrust_per_current = 1`` (the default) this is the corona current
+        ``I = C V (V - V0)`` (A); with ``k = beta d / mu`` the thrust (N).  One
+        expression for floats and NumPy arrays (ufuncs only, no branch), inlined
+        by the compiled simulation kernel: a NaN voltage counts as below onset.
+
+        Parameters
+        ----------
+        voltage : float or numpy.ndarray
+            Applied voltage magnitude V (V).
+        townsend_C : float or numpy.ndarray
+            Townsend coefficient C (A/V^2), > 0.
+        onset_voltage : float or numpy.ndarray
+            Corona onset voltage V0 (V), >= 0.
+        thrust_per_current : float or numpy.ndarray, optional
+            Factor k (N/A for a thrust), default 1 (the current itself).
+
+        Returns
+        -------
+        float or numpy.ndarray
+            ``k C V (V - V0)`` (A with k = 1, N with k in N/A), >= 0.
+
+        >>> round(float(corona_thrust(3000.0, 1e-10, 2000.0, 1.5)) * 1e3, 12)     # mN
+        0.45
+        """
+        v = np.fmax(voltage, onset_voltage)
+        return thrust_per_current * townsend_C * v * np.fmax(v - onset_voltage, 0.0)
+
+
+    @wrap
+    def corona_voltage(thrust, townsend_C, onset_voltage, thrust_per_current=1.0):
+        """Voltage (V) at which :func:`corona_thrust` gives `thrust`: the root above onset.
+
+        ``V = (V0 + sqrt(V0^2 + 4 F / (k C))) / 2``; a demand ``F <= 0`` gives
+        ``V0`` (no corona yet).  No supply limit (see :func:`voltage_drive`).
+        Floats or NumPy arrays, inlined by the compiled simulation kernel.
+
+        Parameters
+        ----------
+        thrust : float or numpy.ndarray
+            Demand F: thrust (N), or current (A) with ``thrust_per_current = 1``.
+        townsend_C : float or numpy.ndarray
+            Townsend coefficient C (A/V^2), > 0.
+        onset_voltage : float or numpy.ndarray
+            Onset voltage V0 (V), >= 0.
+        thrust_per_current : float or numpy.ndarray, optional
+            Factor k (N/A), default 1.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            Voltage (V), >= V0.
+
+        >>> float(corona_voltage(4.5e-4, 1e-10, 2000.0, 1.5))
+        3000.0
+        """
+        return 0.5 * (onset_voltage + np.sqrt(onset_voltage * onset_voltage + 4.0 * np.maximum(thrust, 0.0)
+                                              / (thrust_per_current * townsend_C)))
+
+
+    @wrap
+    def voltage_drive(thrust, thrust_per_current, townsend_C, onset_voltage, max_voltage):
+        """A thrust command sent as a supply voltage: the voltage, the thrust it gives, and whether a limit acted.
+
+        The voltage is :func:`corona_voltage` of the command, limited to
+        `max_voltage`; the thrust is :func:`corona_thrust` at that voltage (0 for
+        a command <= 0).  A limit acts for a negative command (the thruster only
+        pushes) and for one beyond the supply.  Floats or NumPy arrays, inlined
+        by the compiled simulation kernel.
+
+        Parameters
+        ----------
+        thrust : float or numpy.ndarray
+            Commanded thrust (N).
+        thrust_per_current : float or numpy.ndarray
+            ``beta d / mu`` (N/A).
+        townsend_C : float or numpy.ndarray
+            Townsend coefficient C (A/V^2).
+        onset_voltage : float or numpy.ndarray
+            Onset voltage V0 (V).
+        max_voltage : float or numpy.ndarray
+            Supply limit (V).
+
+        Returns
+        -------
+        voltage : float or numpy.ndarray
+            Supply voltage (V), in ``[V0, max_voltage]``.
+        delivered : float or numpy.ndarray
+            Thrust at that voltage (N).
+        limited : bool or numpy.ndarray of bool
+            A limit acted.
+
+        >>> [float(x) for x in voltage_drive(6e-4, 1.5, 1e-10, 2000.0, 3000.0)[:2]]
+        [3000.0, 0.00045]
+        """
+        root = corona_voltage(thrust, townsend_C, onset_voltage, thrust_per_current)
+        voltage = np.minimum(root, max_voltage)
+        limited = (thrust < 0.0) | (root > max_voltage)
+        return voltage, corona_thrust(voltage, townsend_C, onset_voltage, thrust_per_current), limited
+
+
+    @wrap
+    def current_drive(thrust, thrust_per_current, townsend_C, onset_voltage, max_voltage):
+        """A thrust command sent as a supply current: the current, the thrust it gives, and whether a limit acted.
+
+        The current ``F / k`` limited to ``[0, C Vmax (Vmax - V0)]`` (the
+        Townsend current at `max_voltage`); the thrust ``k I``.  Floats or NumPy
+        arrays, inlined by the compiled simulation kernel.
+
+        Parameters
+        ----------
+        thrust : float or numpy.ndarray
+            Commanded thrust (N).
+        thrust_per_current : float or numpy.ndarray
+            ``beta d / mu`` (N/A).
+        townsend_C : float or numpy.ndarray
+            Townsend coefficient C (A/V^2).
+        onset_voltage : float or numpy.ndarray
+            Onset voltage V0 (V).
+        max_voltage : float or numpy.ndarray
+            Supply limit (V).
+
+        Returns
+        -------
+        current : float or numpy.ndarray
+            Supply current (A).
+        delivered : float or numpy.ndarray
+            Thrust of that current (N).
+        limited : bool or numpy.ndarray of bool
+            A limit acted.
+
+        >>> [float(x) for x in current_drive(6e-4, 1.5, 1e-10, 2000.0, 3000.0)[:2]]
+        [0.0003, 0.00045]
+        """
+        demand = thrust / thrust_per_current
+        current = np.minimum(np.maximum(demand, 0.0), corona_thrust(max_voltage, townsend_C, onset_voltage))
+        return current, thrust_per_current * current, current != demand
+
+    return SimpleNamespace(corona_thrust=corona_thrust, corona_voltage=corona_voltage, voltage_drive=voltage_drive,
+                           current_drive=current_drive)
+
+
+def _supply_law():
+    law = make_supply_law()
+    for f in vars(law).values():
+        f.__qualname__ = f.__name__
+    return law.corona_thrust, law.corona_voltage, law.voltage_drive, law.current_drive
+
+
+corona_thrust, corona_voltage, voltage_drive, current_drive = _supply_law()
 
 
 def thrust_from_current(current, gap, beta=BETA_IDEAL, mobility=DEFAULT_MOBILITY):
@@ -190,9 +376,8 @@ def townsend_current(voltage, townsend_C, onset_voltage):
     >>> townsend_current([1000.0, 3000.0], 1e-10, 2000.0).tolist()
     [0.0, 0.0003]
     """
-    v = np.asarray(voltage, dtype=float)
-    v0 = np.asarray(onset_voltage, dtype=float)
-    return _out(np.where(v > v0, np.asarray(townsend_C, dtype=float) * v * (v - v0), 0.0))
+    return _out(corona_thrust(np.asarray(voltage, dtype=float), np.asarray(townsend_C, dtype=float),
+                              np.asarray(onset_voltage, dtype=float)))
 
 
 def voltage_for_current(current, townsend_C, onset_voltage, max_voltage=math.inf, clip=True):
@@ -223,14 +408,18 @@ def voltage_for_current(current, townsend_C, onset_voltage, max_voltage=math.inf
     >>> voltage_for_current(3e-4, 1e-10, 2000.0)
     3000.0
     """
-    i = np.asarray(current, dtype=float)
-    c = np.asarray(townsend_C, dtype=float)
-    v0 = np.asarray(onset_voltage, dtype=float)
+    return _supply_voltage(current, 1.0, townsend_C, onset_voltage, max_voltage, clip)
+
+
+def _supply_voltage(demand, thrust_per_current, townsend_C, onset_voltage, max_voltage, clip):
+    """:func:`voltage_drive`'s voltage (`clip`) or the bare root, NaN for a negative demand."""
+    demand = np.asarray(demand, dtype=float)
+    args = (np.asarray(thrust_per_current, dtype=float), np.asarray(townsend_C, dtype=float),
+            np.asarray(onset_voltage, dtype=float))
     with np.errstate(invalid="ignore"):
-        root = 0.5 * (v0 + np.sqrt(v0 * v0 + 4.0 * np.maximum(i, 0.0) / c))
-    if clip:
-        return _out(np.clip(root, v0, max_voltage))
-    return _out(np.where(i >= 0, root, np.nan))
+        if clip:
+            return _out(voltage_drive(demand, *args, max_voltage)[0])
+        return _out(np.where(demand >= 0, corona_voltage(demand, args[1], args[2], args[0]), np.nan))
 
 
 def thrust_from_voltage(voltage, gap, townsend_C, onset_voltage, beta=BETA_IDEAL,
@@ -260,8 +449,9 @@ def thrust_from_voltage(voltage, gap, townsend_C, onset_voltage, beta=BETA_IDEAL
     >>> round(thrust_from_voltage(3000.0, 1e-3, 1e-10, 2000.0) * 1e3, 12)   # mN
     1.5
     """
-    current = np.asarray(townsend_current(voltage, townsend_C, onset_voltage))
-    return thrust_from_current(current, gap, beta, mobility)
+    return _out(corona_thrust(np.asarray(voltage, dtype=float), np.asarray(townsend_C, dtype=float),
+                              np.asarray(onset_voltage, dtype=float),
+                              thrust_coefficient(np.asarray(gap, dtype=float), beta, mobility)))
 
 
 def voltage_for_thrust(thrust, gap, townsend_C, onset_voltage, beta=BETA_IDEAL,
@@ -306,8 +496,8 @@ def voltage_for_thrust(thrust, gap, townsend_C, onset_voltage, beta=BETA_IDEAL,
     >>> voltage_for_thrust(1.5e-3, 1e-3, 1e-10, 2000.0, max_voltage=2500.0)
     2500.0
     """
-    current = current_for_thrust(thrust, gap, beta, mobility)
-    return voltage_for_current(current, townsend_C, onset_voltage, max_voltage, clip)
+    return _supply_voltage(thrust, thrust_coefficient(np.asarray(gap, dtype=float), beta, mobility), townsend_C,
+                           onset_voltage, max_voltage, clip)
 
 
 def electrical_power(voltage, current):
@@ -360,6 +550,63 @@ def thrust_per_watt(voltage, gap, beta=BETA_IDEAL, mobility=DEFAULT_MOBILITY):
                 / np.asarray(voltage, dtype=float))
 
 
+def electrical_violations(values):
+    """The rules an EHD thruster's electrical data must obey, checked for n designs at once.
+
+    The one validation of electrical data: :class:`ThrusterElectrics` checks
+    its values with it (n = 1), and the vehicle parser checks every design of
+    a sweep with it.
+
+    Parameters
+    ----------
+    values : mapping of str to numpy.ndarray
+        :data:`ELECTRICAL_KEYS` to arrays of shape (n,) (SI units).
+
+    Returns
+    -------
+    list of (numpy.ndarray, callable)
+        In the order the rules are checked: a mask (n,) of the designs that
+        break the rule, and ``message(i)`` saying what is wrong with design `i`.
+
+    >>> bad, message = electrical_violations({"gap": np.array([1e-3, -1e-3]), "onset_voltage": np.zeros(2),
+    ...     "townsend_C": np.ones(2), "beta": np.ones(2), "mobility": np.ones(2), "max_voltage": np.ones(2)})[0]
+    >>> bad.tolist(), message(1)
+    ([False, True], 'gap must be > 0 m, got -0.001')
+    """
+    gap, v0, c = values["gap"], values["onset_voltage"], values["townsend_C"]
+    beta, mobility, vmax = values["beta"], values["mobility"], values["max_voltage"]
+    with np.errstate(invalid="ignore"):
+        return [
+            (~((gap > 0) & np.isfinite(gap)), lambda i: f"gap must be > 0 m, got {gap[i]:.6g}"),
+            (~((c > 0) & np.isfinite(c)), lambda i: f"townsend_C must be > 0 A/V^2, got {c[i]:.6g}"),
+            (~((v0 >= 0) & np.isfinite(v0)), lambda i: f"onset_voltage must be >= 0 V, got {v0[i]:.6g}"),
+            (~((beta > 0) & (beta <= 1)), lambda i: f"beta must satisfy 0 < beta <= 1, got {beta[i]:.6g}"),
+            (~((mobility > 0) & np.isfinite(mobility)),
+             lambda i: f"mobility must be > 0 m^2/(V s), got {mobility[i]:.6g}"),
+            (~(vmax > v0), lambda i: f"max_voltage {vmax[i]:.6g} V must be above onset_voltage {v0[i]:.6g} V"),
+        ]
+
+
+def max_thrust_from_supply(values):
+    """Thrust (N) at the supply limit, ``(beta d / mu) C Vmax (Vmax - V0)``, for n designs.
+
+    Parameters
+    ----------
+    values : mapping of str to array_like
+        :data:`ELECTRICAL_KEYS` (SI units), scalars or arrays of one shape.
+
+    Returns
+    -------
+    float or numpy.ndarray
+
+    >>> max_thrust_from_supply({"gap": 1e-3, "onset_voltage": 0.0, "townsend_C": 1e-10, "beta": 1.0,
+    ...                         "mobility": 2e-4, "max_voltage": 1e3})
+    0.0005
+    """
+    return (thrust_coefficient(values["gap"], values["beta"], values["mobility"])
+            * townsend_current(values["max_voltage"], values["townsend_C"], values["onset_voltage"]))
+
+
 @dataclass(frozen=True)
 class ThrusterElectrics:
     """Electrical description of one EHD thruster, validated on creation.
@@ -398,21 +645,10 @@ class ThrusterElectrics:
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
                 raise VehicleError(f"electrical {name} must be a number, got {value!r}")
             object.__setattr__(self, name, float(value))
-        checks = [
-            (self.gap > 0 and math.isfinite(self.gap), f"gap must be > 0 m, got {self.gap:.6g}"),
-            (self.townsend_C > 0 and math.isfinite(self.townsend_C),
-             f"townsend_C must be > 0 A/V^2, got {self.townsend_C:.6g}"),
-            (self.onset_voltage >= 0 and math.isfinite(self.onset_voltage),
-             f"onset_voltage must be >= 0 V, got {self.onset_voltage:.6g}"),
-            (0 < self.beta <= 1, f"beta must satisfy 0 < beta <= 1, got {self.beta:.6g}"),
-            (self.mobility > 0 and math.isfinite(self.mobility),
-             f"mobility must be > 0 m^2/(V s), got {self.mobility:.6g}"),
-            (self.max_voltage > self.onset_voltage,
-             f"max_voltage {self.max_voltage:.6g} V must be above onset_voltage {self.onset_voltage:.6g} V"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise VehicleError(f"electrical {message}")
+        values = {name: np.array([getattr(self, name)]) for name in ELECTRICAL_KEYS}
+        for bad, message in electrical_violations(values):
+            if bad[0]:
+                raise VehicleError(f"electrical {message(0)}")
 
     @property
     def thrust_per_current(self):
@@ -426,8 +662,8 @@ class ThrusterElectrics:
 
     @property
     def max_thrust(self):
-        """Thrust at `max_voltage` (N): ``(beta d / mu) C Vmax (Vmax - V0)``."""
-        return self.thrust_per_current * self.max_current
+        """Thrust at `max_voltage` (N): ``(beta d / mu) C Vmax (Vmax - V0)``; see :func:`max_thrust_from_supply`."""
+        return max_thrust_from_supply(self.as_dict())
 
     @property
     def max_power(self):
@@ -529,9 +765,9 @@ def electrics_arrays(vehicle, require=False):
     """The electrical parameters of every thruster as NumPy arrays (N,), for simulators.
 
     With these, thrust from a voltage command ``V`` (shape (..., N)) is
-    ``thrust_per_current * C V (V - V0)`` where ``V > V0`` (else 0), and the
-    voltage for a thrust ``F`` is ``clip((V0 + sqrt(V0^2 + 4 F / (thrust_per_current C))) / 2,
-    V0, max_voltage)``.
+    ``corona_thrust(V, townsend_C, onset_voltage, thrust_per_current)`` and a
+    thrust command goes through the supply as :func:`voltage_drive` or
+    :func:`current_drive` of the same arrays.
 
     Parameters
     ----------

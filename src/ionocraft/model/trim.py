@@ -9,6 +9,10 @@ unique solution: eq. 19, ``F_i = m g / 4``, and eq. 30,
 :class:`~ionocraft.errors.HoverInfeasibleError` says which limits are
 violated and by how much.
 
+:func:`batch_hover_trim` solves the same problem for many designs at once
+(:class:`~ionocraft.model.vehicle.BatchVehicles`), with the same scaling,
+tolerances and messages.
+
 >>> from ionocraft.model.vehicle import load_vehicle
 >>> trim = hover_trim(load_vehicle("paper-quadcopter"))
 >>> bool(np.allclose(trim.thrust, 0.030 * 9.81 / 4))
@@ -17,15 +21,17 @@ True
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import HoverInfeasibleError
-from .states import N_STATES, YAW
 from ..units import format_si
+from .states import N_STATES, YAW
 
-__all__ = ["HoverTrim", "hover_trim", "hover_wrench", "hover_state"]
+__all__ = ["HoverTrim", "hover_trim", "hover_wrench", "hover_state", "BatchHoverTrim", "batch_hover_trim"]
+
+_EPS = np.finfo(float).eps
 
 _RESIDUAL_RTOL = 1e-9
 
@@ -93,20 +99,31 @@ def hover_state(yaw=0.0):
     return state
 
 
-def _scaling(vehicle):
-    """Row scaling of the allocation so that forces and torques are O(1)."""
-    arm = max([float(np.linalg.norm(t.position)) for t in vehicle.thrusters] + [1e-12])
-    arm = max(arm, max(abs(t.reaction_torque) for t in vehicle.thrusters))
-    return np.array([1.0, 1.0, 1.0, 1 / arm, 1 / arm, 1 / arm]) / vehicle.weight
+def _scaling(weight, position, reaction_torque):
+    """Row scaling of the allocation so that forces and torques are O(1).
+
+    `weight` (...), `position` (..., N, 3) and `reaction_torque` (..., N)
+    of one design or of many (leading axes); returns (..., 6).
+    """
+    arm = np.maximum(np.sqrt(np.vecdot(position, position)).max(axis=-1, initial=0.0), 1e-12)
+    arm = np.maximum(arm, np.abs(reaction_torque).max(axis=-1, initial=0.0))
+    one = np.ones_like(arm)
+    return np.stack([one, one, one, 1 / arm, 1 / arm, 1 / arm], axis=-1) / np.asarray(weight)[..., None]
+
+
+def _level_message(name, weight, wrench):
+    """Why no thrust holds level hover: `wrench` is the best residual wrench (6,)."""
+    return (f"{name} cannot hover level: no combination of thrusts gives a vertical force "
+            f"m g = {_format_force(weight)} with zero torque (best residual force "
+            f"{_format_force(float(np.linalg.norm(wrench[:3])))}, torque {float(np.linalg.norm(wrench[3:])):.3g} N m)")
 
 
 def _format_force(value):
     return format_si(value, "N")
 
 
-def _violations(vehicle, thrust, tol):
-    """One message per group of thrusters that violate the same limit by the same amount."""
-    limits = vehicle.thrust_limits
+def _violations(limits, thrust, tol):
+    """One message per group of thrusters that violate the same limit by the same amount (limits (N, 2))."""
     groups = {}
     for i, (u, (lo, hi)) in enumerate(zip(thrust, limits)):
         if u > hi + tol:
@@ -151,7 +168,8 @@ def hover_trim(vehicle, yaw=0.0):
 
     alloc = vehicle.allocation_matrix()
     target = hover_wrench(vehicle)
-    scale = _scaling(vehicle)
+    scale = _scaling(vehicle.weight, np.array([t.position for t in vehicle.thrusters]),
+                     np.array([t.reaction_torque for t in vehicle.thrusters]))
     a_s = scale[:, None] * alloc
     w_s = scale * target
     n = vehicle.n_thrusters
@@ -163,10 +181,7 @@ def hover_trim(vehicle, yaw=0.0):
     if residual > 1e-7:
         wrench = alloc @ u0 - target
         raise HoverInfeasibleError(
-            f"{vehicle.name} cannot hover level: no combination of thrusts gives a vertical force "
-            f"m g = {_format_force(vehicle.weight)} with zero torque (best residual force "
-            f"{_format_force(float(np.linalg.norm(wrench[:3])))}, torque {float(np.linalg.norm(wrench[3:])):.3g} N m)",
-            required_thrust=None, violations=["hover wrench outside the range of the allocation matrix"])
+            _level_message(vehicle.name, vehicle.weight, wrench), required_thrust=None, violations=["hover wrench outside the range of the allocation matrix"])
     # Rank at the same relative tolerance as the residual test: a direction the
     # thrusters reach only at the 1e-9 level does not make the trim unique.
     rank = np.linalg.matrix_rank(a_s, tol=1e-9 * max(np.linalg.norm(a_s, 2), 1e-300))
@@ -174,7 +189,7 @@ def hover_trim(vehicle, yaw=0.0):
     thrust = u0
     if np.any(u0 < limits[:, 0] - tol) or np.any(u0 > limits[:, 1] + tol):
         if unique:
-            problems = _violations(vehicle, u0, tol)
+            problems = _violations(limits, u0, tol)
             raise HoverInfeasibleError(
                 f"{vehicle.name} cannot hover: " + "; ".join(problems), required_thrust=u0,
                 violations=problems)
@@ -191,7 +206,7 @@ def hover_trim(vehicle, yaw=0.0):
         lp = linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=w_s, bounds=bounds, method="highs")
         u_lp = lp.x[:n] * vehicle.weight
         if lp.fun * vehicle.weight > tol:
-            problems = _violations(vehicle, u_lp, tol)
+            problems = _violations(limits, u_lp, tol)
             raise HoverInfeasibleError(
                 f"{vehicle.name} cannot hover within its thrust limits: " + "; ".join(problems),
                 required_thrust=u_lp, violations=problems)
@@ -220,3 +235,132 @@ def _least_norm_bounded(a_s, w_s, limits, start, weight):
     )
     z = res.x if res.success and np.linalg.norm(a_eq @ res.x - w_s) < 1e-9 else start / weight
     return z * weight
+
+
+# --------------------------------------------------------------------------- many designs
+
+@dataclass(frozen=True, eq=False)
+class BatchHoverTrim:
+    """Result of :func:`batch_hover_trim` (leading axis: design).
+
+    Attributes
+    ----------
+    thrust : numpy.ndarray, shape (n, N)
+        Hover thrust per thruster (N); NaN where hover is infeasible or the
+        design is invalid.
+    feasible : numpy.ndarray of bool, shape (n,)
+        True where an admissible thrust holds level hover.
+    margin : numpy.ndarray, shape (n,)
+        Smallest distance (N) from a hover thrust to its nearest limit;
+        negative where infeasible (minus the largest violation of the
+        least-norm, or least-violation, thrust); NaN when no thrust at all
+        gives the hover wrench, or the design is invalid.
+    unique : numpy.ndarray of bool, shape (n,)
+        True where the allocation has no null space.
+    residual : numpy.ndarray, shape (n,)
+        Relative residual ``|A u - w_hover| / (m g)`` of the least-norm thrust.
+    errors : list of (str or None)
+        Why hover is infeasible (the message of
+        :class:`~ionocraft.errors.HoverInfeasibleError`) or the design is
+        invalid; None where feasible.
+    """
+
+    thrust: np.ndarray
+    feasible: np.ndarray
+    margin: np.ndarray
+    unique: np.ndarray
+    residual: np.ndarray
+    errors: list = field(repr=False)
+
+    def subset(self, index):
+        """The designs selected by integer `index`.
+
+        Parameters
+        ----------
+        index : array_like of int
+        """
+        index = np.asarray(index)
+        return BatchHoverTrim(thrust=self.thrust[index], feasible=self.feasible[index],
+                              margin=self.margin[index], unique=self.unique[index],
+                              residual=self.residual[index], errors=[self.errors[i] for i in index])
+
+
+def batch_hover_trim(vehicles):
+    """Least-norm admissible hover thrust of many designs (:func:`hover_trim` over a batch).
+
+    Per design, the allocation rows are scaled as in :func:`hover_trim` and
+    the least-norm solution of ``A u = [0, 0, m g, 0, 0, 0]`` comes from one
+    batched SVD (the cutoff of ``lstsq``).  When it lies within the thrust
+    limits it is the trim.  When it does not and the allocation is
+    injective (unique trim), hover is infeasible, with the message of
+    ``hover_trim``.  When it does not and the thrusters are redundant, the
+    design goes through ``hover_trim`` itself (LP feasibility and bounded
+    least norm).
+
+    Parameters
+    ----------
+    vehicles : ionocraft.model.vehicle.BatchVehicles
+
+    Returns
+    -------
+    BatchHoverTrim
+
+    >>> from ionocraft.model.vehicle import batch_vehicles, load_vehicle
+    >>> trim = batch_hover_trim(batch_vehicles(load_vehicle("paper-ehdav"), {"max_thrust": [5e-4, 1e-4]}))
+    >>> trim.feasible.tolist()
+    [True, False]
+    """
+    bv = vehicles
+    n, m = bv.n_designs, bv.n_thrusters
+    alloc = bv.allocation_matrix()
+    weight = bv.weight
+    scale = _scaling(weight, bv.position, bv.reaction_torque)
+    a_s = scale[:, :, None] * alloc
+    w_s = scale[:, 2] * weight               # [0, 0, 1, 0, 0, 0] up to rounding, as in hover_trim
+    u, s, vt = np.linalg.svd(a_s, full_matrices=False)
+    smax = s[:, :1]
+    cut = _EPS * max(6, m) * smax            # lstsq's rcond=None cutoff
+    inv = np.where(s > cut, 1.0 / np.where(s > cut, s, 1.0), 0.0)
+    coef = u[:, 2, :] * w_s[:, None] * inv   # U^T w_s / s
+    u0 = np.einsum("nkj,nk->nj", vt, coef)
+    w_target = np.zeros((n, 6))
+    w_target[:, 2] = w_s
+    residual = np.linalg.norm(np.einsum("nij,nj->ni", a_s, u0) - w_target, axis=1)
+    rank = np.sum(s > 1e-9 * smax, axis=1)
+    unique = rank == m
+    lo, hi = bv.min_thrust, bv.max_thrust
+    tol = 1e-9 * weight[:, None]
+    inside = ~np.any((u0 < lo - tol) | (u0 > hi + tol), axis=1)
+    level = residual <= 1e-7
+    with np.errstate(invalid="ignore"):
+        dist = np.minimum(u0 - lo, hi - u0).min(axis=1)
+    feasible = bv.valid & level & inside
+    thrust = np.where(feasible[:, None], np.clip(u0, lo, hi), np.nan)
+    clipped = np.minimum(thrust - lo, hi - thrust).min(axis=1)
+    margin = np.where(feasible, clipped, np.where(level & bv.valid, dist, np.nan))
+    errors = [None] * n
+    for i in np.flatnonzero(~feasible):
+        if not bv.valid[i]:
+            errors[i] = bv.errors[i]
+            continue
+        if not level[i]:
+            wrench = alloc[i] @ u0[i] - np.array([0.0, 0.0, weight[i], 0.0, 0.0, 0.0])
+            errors[i] = _level_message(bv.name, weight[i], wrench)
+            continue
+        if unique[i]:
+            problems = _violations(np.stack([lo[i], hi[i]], axis=1), u0[i], tol[i, 0])
+            errors[i] = f"{bv.name} cannot hover: " + "; ".join(problems)
+            continue
+        try:     # redundant thrusters: the single-design LP decides
+            trim = hover_trim(bv.vehicle(i))
+        except HoverInfeasibleError as exc:
+            errors[i] = str(exc)
+            if exc.required_thrust is not None:
+                req = np.asarray(exc.required_thrust)
+                margin[i] = np.minimum(req - lo[i], hi[i] - req).min()
+        else:
+            feasible[i] = True
+            thrust[i] = trim.thrust
+            margin[i] = trim.margin.min()
+    return BatchHoverTrim(thrust=thrust, feasible=feasible, margin=margin, unique=unique,
+                          residual=residual, errors=errors)

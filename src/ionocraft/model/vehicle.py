@@ -19,6 +19,14 @@ when they are overridden, unless it is overridden itself.  The principal
 moments of inertia must be a rigid body's (triangle inequalities, see
 :func:`inertia_triangle_violations`).
 
+One parse and validation serves one design and many: :func:`batch_vehicles`
+evaluates the file over arrays of parameter values into a
+:class:`BatchVehicles` (every check a mask, an invalid design keeps the
+message the single-design API raises), and :func:`vehicle_from_spec` is the
+same code with n = 1, evaluated with plain floats, its first error raised.
+The allocation column (:func:`wrench_column`) is written once for floats,
+arrays and SymPy.
+
 >>> v = load_vehicle("paper-ehdav", {"alpha": 0.0})
 >>> v.n_thrusters, v.allocation_matrix().shape
 (4, (6, 4))
@@ -28,6 +36,8 @@ moments of inertia must be a rigid body's (triangle inequalities, see
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
 import tomllib
@@ -37,18 +47,32 @@ from types import MappingProxyType
 
 import numpy as np
 
-from ..errors import ParameterError, VehicleError, VehicleFileError
-from .expressions import CONSTANTS, evaluate, names_in
+from ..errors import IonocraftError, ParameterError, VehicleError, VehicleFileError
+from ..io.outputs import jsonable
+from .expressions import CONSTANTS, evaluate, evaluate_array, names_in
 from .states import DAMPING_NAMES
-from .thruster import DEFAULT_MOBILITY, ELECTRICAL_KEYS, LOSS_FACTORS, ThrusterElectrics, thrust_coefficient
+from .thruster import (
+    BETA_IDEAL,
+    DEFAULT_MOBILITY,
+    ELECTRICAL_KEYS,
+    LOSS_FACTORS,
+    ThrusterElectrics,
+    electrical_violations,
+    max_thrust_from_supply,
+    thrust_coefficient,
+)
 
 __all__ = [
     "Parameter",
     "Thruster",
     "Vehicle",
     "SymbolicVehicle",
+    "BatchVehicles",
     "load_vehicle",
     "vehicle_from_spec",
+    "batch_vehicles",
+    "vehicle_identity",
+    "wrench_column",
     "available_presets",
     "preset_path",
     "parse_assignments",
@@ -171,10 +195,7 @@ class Thruster:
 
     def wrench_per_thrust(self):
         """Body wrench (force N, torque N m) produced by 1 N of this thruster's thrust."""
-        (rx, ry, rz), (dx, dy, dz) = self.position, self.direction
-        k = self.reaction_torque
-        return np.array([dx, dy, dz, ry * dz - rz * dy + k * dx, rz * dx - rx * dz + k * dy,
-                         rx * dy - ry * dx + k * dz])
+        return np.array(wrench_column(self.position, self.direction, self.reaction_torque))
 
 
 @dataclass(frozen=True, eq=False)
@@ -264,11 +285,28 @@ class Vehicle:
         """
         cached = self.__dict__.get("_allocation")
         if cached is None:
-            cached = (np.stack([t.wrench_per_thrust() for t in self.thrusters], axis=1) if self.thrusters
-                      else np.zeros((6, 0)))
+            rows = self._thruster_rows()
+            cached = np.stack(wrench_column(rows["position"].T, rows["direction"].T, rows["reaction_torque"]))
             cached.flags.writeable = False
             self.__dict__["_allocation"] = cached      # the vehicle is immutable: compute once
         return cached.copy()
+
+    def _thruster_rows(self):
+        """This vehicle's numbers in the arrays of :class:`BatchVehicles` (one design, leading axis dropped)."""
+        th = self.thrusters
+        rows = dict(mass=self.mass, gravity=self.gravity, inertia=self.inertia, damping=self.damping,
+                    position=np.array([t.position for t in th], dtype=float).reshape(-1, 3),
+                    direction=np.array([t.direction for t in th], dtype=float).reshape(-1, 3),
+                    reaction_torque=np.array([t.reaction_torque for t in th], dtype=float),
+                    min_thrust=np.array([t.min_thrust for t in th], dtype=float),
+                    max_thrust=np.array([t.max_thrust for t in th], dtype=float))
+        rows["electrical"] = {k: np.array([getattr(t.electrical, k) if t.electrical is not None else np.nan
+                                           for t in th]) for k in (*ELECTRICAL_KEYS, "max_thrust")}
+        return rows
+
+    def identity(self):
+        """What identifies this vehicle in a provenance record: see :func:`vehicle_identity`."""
+        return vehicle_identity(self)
 
     def with_parameters(self, values=None, **kwargs):
         """A new vehicle with some parameters set to new values.
@@ -526,7 +564,7 @@ def _parse_parameters(spec):
 
     A parameter whose value is an expression of other parameters is derived:
     its ``expression`` is kept and its value is NaN here (resolved, in
-    dependency order, by :func:`_resolve_values`).  Unknown names and cycles
+    dependency order, by :func:`_designs`).  Unknown names and cycles
     are refused here, whatever the overrides.
     """
     table = _require_table(spec, "parameters", "")
@@ -659,38 +697,9 @@ def _check_names(values, params):
         raise ParameterError(f"unknown parameter {unknown[0]!r}; this vehicle's parameters are: {valid}")
 
 
-def _resolve_values(params, overrides):
-    """Parameter values with the overrides applied, in dependency order, range-checked.
-
-    A derived parameter that is not overridden is evaluated from the
-    resolved values of the parameters it uses (and keeps its expression);
-    an overridden one takes the override and loses its expression.
-    """
-    given = {}
-    if overrides:
-        _check_names(overrides, params)
-        for name, raw in overrides.items():
-            try:
-                given[name] = evaluate(raw, {})
-            except ParameterError:
-                raise ParameterError(
-                    f"parameter {name}: {raw!r} is not a number; give a number "
-                    "or an arithmetic expression such as 0.3, 1e-6, pi/12 or 10*deg"
-                ) from None
-    values, resolved = {}, {}
-    for name in _parameter_order(params):
-        p = params[name]
-        if name in given:
-            p = replace(p, value=given[name], expression=None)
-        elif p.expression is not None:
-            try:
-                p = replace(p, value=evaluate(p.expression, values))
-            except ParameterError as exc:
-                raise VehicleFileError(f"parameter {name!r}: {exc}") from None
-        p.check(p.value)
-        values[name] = p.value
-        resolved[name] = p
-    return {name: resolved[name] for name in params}
+def _override_error(name, raw):
+    return ParameterError(f"parameter {name}: {raw!r} is not a number; give a number "
+                          "or an arithmetic expression such as 0.3, 1e-6, pi/12 or 10*deg")
 
 
 def _number(raw, names, what, symbolic=False):
@@ -701,9 +710,13 @@ def _number(raw, names, what, symbolic=False):
 
 
 def _vector(raw, names, what, length=3, symbolic=False):
+    _check_vector(raw, what, length)
+    return [_number(r, names, f"{what}[{i}]", symbolic) for i, r in enumerate(raw)]
+
+
+def _check_vector(raw, what, length=3):
     if not isinstance(raw, list) or len(raw) != length:
         raise VehicleFileError(f"{what} must be a list of {length} numbers, got {raw!r}")
-    return [_number(r, names, f"{what}[{i}]", symbolic) for i, r in enumerate(raw)]
 
 
 def _damping_raw(spec):
@@ -737,6 +750,9 @@ def _thruster_tables(spec):
 def vehicle_from_spec(spec, overrides=None, source=None):
     """Build a :class:`Vehicle` from a parsed vehicle file (a dict).
 
+    The vehicle is the one design (n = 1) of :func:`batch_vehicles`'s parse
+    and validation, evaluated with plain floats; its first error is raised.
+
     Parameters
     ----------
     spec : dict
@@ -757,39 +773,17 @@ def vehicle_from_spec(spec, overrides=None, source=None):
     """
     if not isinstance(spec, (dict, MappingProxyType)):
         raise VehicleFileError("a vehicle description must be a TOML table")
-    params = _resolve_values(_parse_parameters(spec), overrides)
-    names = {n: p.value for n, p in params.items()}
-    name = spec.get("name", source or "vehicle")
-    if not isinstance(name, str):
-        raise VehicleFileError("name must be a string")
-    if "mass" not in spec:
-        raise VehicleFileError("no 'mass' (kg)")
-    if "inertia" not in spec:
-        raise VehicleFileError("no 'inertia' (kg m^2, [roll x, pitch y, yaw z])")
-    mass = _number(_top_field(spec, "mass", names), names, "mass")
-    gravity = _number(_top_field(spec, "gravity", names), names, "gravity")
-    inertia = np.array(_vector(spec["inertia"], names, "inertia"))
-    damping = np.array([_number(d, names, f"damping {k}") for k, d in zip(DAMPING_NAMES, _damping_raw(spec))])
-    if not mass > 0:
-        raise VehicleError(f"mass must be > 0 kg, got {mass:.6g}")
-    if not gravity > 0:
-        raise VehicleError(f"gravity must be > 0 m/s^2, got {gravity:.6g}")
-    for axis, j in zip(("roll x", "pitch y", "yaw z"), inertia):
-        if not j > 0:
-            raise VehicleError(f"inertia about {axis} must be > 0 kg m^2, got {j:.6g}")
-    _check_inertia_triangle(inertia)
-    for k, d in zip(DAMPING_NAMES, damping):
-        if d < 0:
-            raise VehicleError(f"damping {k} must be >= 0, got {d:.6g}")
-    shared_electrical = _electrical_table(spec, "", "electrical")
-    thrusters = tuple(_build_thruster(t, i, names, shared_electrical)
-                      for i, t in enumerate(_thruster_tables(spec)))
-    return Vehicle(
-        name=name, mass=mass, gravity=gravity, inertia=inertia, damping=damping,
-        thrusters=thrusters, parameters=MappingProxyType(params),
-        description=str(spec.get("description", "")), source=source,
-        spec=spec if isinstance(spec, MappingProxyType) else MappingProxyType(dict(spec)),
-    )
+    params = _parse_parameters(spec)
+    given = {}
+    if overrides:
+        _check_names(overrides, params)
+        for name, raw in overrides.items():
+            try:
+                given[name] = np.array([evaluate(raw, {})])
+            except ParameterError:
+                raise _override_error(name, raw) from None
+    spec = spec if isinstance(spec, MappingProxyType) else MappingProxyType(dict(spec))
+    return _designs(spec, params, given, follow=set(params), n=1, single=True, source=source).vehicle(0)
 
 
 _INERTIA_AXES = ("J_x", "J_y", "J_z")
@@ -821,15 +815,13 @@ def inertia_triangle_violations(inertia):
         return j > others * (1.0 + INERTIA_RTOL)
 
 
-def _check_inertia_triangle(inertia):
-    """Raise :class:`VehicleError` for principal moments no rigid body has."""
+def _inertia_triangle_error(inertia):
+    """The :class:`VehicleError` for principal moments (3,) that no rigid body has."""
     bad = inertia_triangle_violations(inertia)
-    if not bad.any():
-        return
     i = int(np.flatnonzero(bad)[0])
     a, b = (k for k in range(3) if k != i)
     ax = _INERTIA_AXES
-    raise VehicleError(
+    return VehicleError(
         f"inertia [{', '.join(f'{j:.6g}' for j in inertia)}] kg m^2 (roll x, pitch y, yaw z) is not a "
         f"rigid body's: {ax[i]} = {inertia[i]:.6g} kg m^2 is more than {ax[a]} + {ax[b]} = "
         f"{inertia[a] + inertia[b]:.6g} kg m^2; principal moments must satisfy J_x <= J_y + J_z, "
@@ -837,32 +829,33 @@ def _check_inertia_triangle(inertia):
         f"{INERTIA_RTOL:.0%} allowed for measurement error)")
 
 
-def _build_thruster(table, index, names, shared_electrical=None):
-    label = f"thruster {index + 1}"
-    position = np.array(_vector(table["position"], names, f"{label} position"))
-    direction = np.array(_vector(table["direction"], names, f"{label} direction"))
-    norm = float(np.linalg.norm(direction))
-    if not norm > 1e-12:
-        raise VehicleError(f"{label}: direction {direction.tolist()} has zero length")
-    reaction = _number(table.get("reaction_torque", 0.0), names, f"{label} reaction_torque")
-    min_thrust = _number(table.get("min_thrust", 0.0), names, f"{label} min_thrust")
-    electrical = _build_electrics(_merged_electrical(table, label, shared_electrical), names, label)
-    if "max_thrust" in table:
-        max_thrust = _number(table["max_thrust"], names, f"{label} max_thrust")
-        if electrical is not None and max_thrust > electrical.max_thrust * (1 + 1e-9):
-            raise VehicleError(
-                f"{label}: max_thrust {max_thrust:.6g} N is more than the thrust at max_voltage "
-                f"{electrical.max_voltage:.6g} V ({electrical.max_thrust:.6g} N); lower max_thrust or "
-                "leave it out to take the electrical limit")
-    else:
-        max_thrust = electrical.max_thrust if electrical is not None else math.inf
-    if max_thrust < min_thrust:
-        raise VehicleError(f"{label}: max_thrust {max_thrust:.6g} N is below min_thrust {min_thrust:.6g} N")
-    name = table.get("name", f"thrust_{index + 1}")
-    extra = {k: v for k, v in table.items() if k not in _THRUSTER_KEYS}
-    return Thruster(position=position, direction=direction / norm, reaction_torque=reaction,
-                    min_thrust=min_thrust, max_thrust=max_thrust, name=str(name),
-                    extra=MappingProxyType(extra), electrical=electrical)
+def wrench_column(position, direction, reaction_torque):
+    """Body wrench of 1 N of thrust: ``[d; r x d + k d]`` (the allocation column).
+
+    Plain arithmetic on the components, so it serves floats, NumPy arrays of
+    many thrusters or designs, and SymPy expressions alike.
+
+    Parameters
+    ----------
+    position : sequence of 3
+        Components x, y, z of the thrust's point of application r (m, body
+        frame, from the centre of mass); each a number or an array.
+    direction : sequence of 3
+        Components of the unit thrust direction d.
+    reaction_torque : number or array
+        Reaction-torque coefficient k (N m / N) about d.
+
+    Returns
+    -------
+    tuple of 6
+        ``force_x, force_y, force_z`` (N per N) and ``torque_roll_x,
+        torque_pitch_y, torque_yaw_z`` (N m per N).
+
+    >>> wrench_column((1.0, 0.0, 0.0), (0.0, 0.0, 1.0), 0.5)
+    (0.0, 0.0, 1.0, 0.0, -1.0, 0.5)
+    """
+    (rx, ry, rz), (dx, dy, dz), k = position, direction, reaction_torque
+    return (dx, dy, dz, ry * dz - rz * dy + k * dx, rz * dx - rx * dz + k * dy, rx * dy - ry * dx + k * dz)
 
 
 # --------------------------------------------------------------------------- electrical data
@@ -894,35 +887,415 @@ def _merged_electrical(table, label, shared):
     return merged
 
 
-def _electrical_values(merged, names, label, symbolic=False):
+def _electrical_raw(merged, label):
+    """The electrical table's raw values (numbers or expressions), a named beta replaced by its number."""
     missing = [k for k in _ELECTRICAL_REQUIRED if k not in merged]
     if missing:
         raise VehicleFileError(
             f"{label} electrical data has no {missing[0]!r}; an electrical table needs "
             f"{', '.join(_ELECTRICAL_REQUIRED)} (beta and mobility are optional)")
-    values = {}
+    out = {}
     for key, raw in merged.items():
         if key == "beta" and isinstance(raw, str) and raw.strip() in LOSS_FACTORS:
             raw = LOSS_FACTORS[raw.strip()]
-        values[key] = _number(raw, names, f"{label} electrical {key}", symbolic=symbolic)
-    return values
-
-
-def _build_electrics(merged, names, label):
-    if not merged:
-        return None
-    values = _electrical_values(merged, names, label)
-    try:
-        return ThrusterElectrics(**values)
-    except VehicleError as exc:
-        raise VehicleError(f"{label}: {exc}") from None
+        out[key] = raw
+    return out
 
 
 def _symbolic_electrical_max_thrust(merged, names, label):
-    v = _electrical_values(merged, names, label, symbolic=True)
+    v = {key: _number(raw, names, f"{label} electrical {key}", symbolic=True)
+         for key, raw in _electrical_raw(merged, label).items()}
     vmax, v0 = v["max_voltage"], v["onset_voltage"]
     return (thrust_coefficient(v["gap"], v.get("beta", 1), v.get("mobility", DEFAULT_MOBILITY))
             * v["townsend_C"] * vmax * (vmax - v0))
+
+
+# --------------------------------------------------------------------------- n designs
+
+@dataclass(frozen=True, eq=False)
+class BatchVehicles:
+    """Many designs of one vehicle file, as arrays (leading axis: design).
+
+    Built by :func:`batch_vehicles` (and, for one design, by
+    :func:`vehicle_from_spec`: a :class:`Vehicle` is design 0 of n = 1).
+    Invalid designs (``valid`` False) carry the base vehicle's numbers in
+    every array, so batched linear algebra never sees NaN; their
+    ``errors`` entry says what is wrong (the message :func:`vehicle_from_spec`
+    raises for that design).
+
+    Attributes
+    ----------
+    base : Vehicle or None
+        The vehicle the designs are variations of (None while a single
+        vehicle is being built).
+    parameters : dict of str to numpy.ndarray
+        Every parameter's value per design, shape (n,) each.
+    mass, gravity : numpy.ndarray, shape (n,)
+        kg, m/s^2.
+    inertia : numpy.ndarray, shape (n, 3)
+        kg m^2 about body x (roll), y (pitch), z (yaw).
+    damping : numpy.ndarray, shape (n, 6)
+        Order :data:`ionocraft.model.states.DAMPING_NAMES`.
+    position, direction : numpy.ndarray, shape (n, N, 3)
+        Thruster positions (m, body frame) and unit thrust directions.
+    reaction_torque, min_thrust, max_thrust : numpy.ndarray, shape (n, N)
+        N m per N; N; N.
+    valid : numpy.ndarray of bool, shape (n,)
+    errors : list of (str or None)
+        Why each invalid design is invalid (None for valid ones).
+    electrical : dict of str to numpy.ndarray, or None
+        Thruster electrics (:data:`ionocraft.model.thruster.ELECTRICAL_KEYS`
+        and ``max_thrust``, the thrust at ``max_voltage``), shape (n, N)
+        each, NaN for a thruster without electrical data; None when no
+        thruster has any.
+    swept : frozenset of str
+        The parameters given per design (the others are the base vehicle's,
+        or follow the swept ones when derived from them).
+    name, description, source : str
+        Of the vehicle file.
+    spec : mapping
+        The parsed vehicle file.
+    parameter_info : mapping of str to Parameter
+        Metadata (unit, range, expression) of every parameter.
+    thruster_names : tuple of str
+    thruster_extras : tuple of mapping
+        Keys of each thruster table that the model does not interpret.
+    """
+
+    base: object
+    parameters: dict
+    mass: np.ndarray
+    gravity: np.ndarray
+    inertia: np.ndarray
+    damping: np.ndarray
+    position: np.ndarray
+    direction: np.ndarray
+    reaction_torque: np.ndarray
+    min_thrust: np.ndarray
+    max_thrust: np.ndarray
+    valid: np.ndarray
+    errors: list = field(repr=False)
+    electrical: dict | None = field(default=None, repr=False)
+    swept: frozenset = frozenset()
+    name: str = "vehicle"
+    description: str = ""
+    source: str | None = None
+    spec: MappingProxyType = field(default_factory=lambda: MappingProxyType({}), repr=False)
+    parameter_info: MappingProxyType = field(default_factory=lambda: MappingProxyType({}), repr=False)
+    thruster_names: tuple = ()
+    thruster_extras: tuple = field(default=(), repr=False)
+
+    @property
+    def n_designs(self):
+        """Number of designs n."""
+        return int(self.mass.shape[0])
+
+    @property
+    def n_thrusters(self):
+        """Number of thrusters N (the same for every design)."""
+        return int(self.position.shape[1])
+
+    @property
+    def weight(self):
+        """Weight m g (N), shape (n,)."""
+        return self.mass * self.gravity
+
+    @property
+    def thrust_limits(self):
+        """Thrust limits (N), shape (n, N, 2): [min_thrust, max_thrust]."""
+        return np.stack([self.min_thrust, self.max_thrust], axis=-1)
+
+    def allocation_matrix(self):
+        """The allocation matrices, shape (n, 6, N): thrusts (N) to body wrench (N, N m).
+
+        Column i of design j is :func:`wrench_column` of its thruster i, as in
+        :meth:`Vehicle.allocation_matrix`.
+        """
+        return np.stack(wrench_column(np.moveaxis(self.position, -1, 0), np.moveaxis(self.direction, -1, 0),
+                                      self.reaction_torque), axis=1)
+
+    def subset(self, index):
+        """The designs selected by `index` (integer indices or a boolean mask).
+
+        Parameters
+        ----------
+        index : array_like of int or bool
+        """
+        index = np.asarray(index)
+        if index.dtype == bool:
+            index = np.flatnonzero(index)
+        per_design = {k: getattr(self, k)[index] for k in _PER_DESIGN}
+        return replace(
+            self, parameters={k: v[index] for k, v in self.parameters.items()},
+            errors=[self.errors[i] for i in index],
+            electrical=None if self.electrical is None else {k: v[index] for k, v in self.electrical.items()},
+            **per_design)
+
+    def vehicle(self, index):
+        """Design `index` as a single :class:`Vehicle` (single-design API).
+
+        Parameters
+        ----------
+        index : int
+
+        Raises
+        ------
+        IonocraftError
+            If the design is invalid (the reason in :attr:`errors`).
+        """
+        j = int(index)
+        if not self.valid[j]:
+            raise IonocraftError(self.errors[j])
+        # a swept (given) parameter is overridden: it no longer follows its expression
+        params = MappingProxyType({
+            name: replace(p, value=float(self.parameters[name][j]),
+                          expression=None if name in self.swept else p.expression)
+            for name, p in self.parameter_info.items()})
+        elec = self.electrical
+        thrusters = []
+        for i, (name, extra) in enumerate(zip(self.thruster_names, self.thruster_extras)):
+            electrical = None
+            if elec is not None and not np.isnan(elec["gap"][j, i]):
+                electrical = ThrusterElectrics(**{k: float(elec[k][j, i]) for k in ELECTRICAL_KEYS})
+            thrusters.append(Thruster(
+                position=self.position[j, i].copy(), direction=self.direction[j, i].copy(),
+                reaction_torque=float(self.reaction_torque[j, i]), min_thrust=float(self.min_thrust[j, i]),
+                max_thrust=float(self.max_thrust[j, i]), name=name, extra=extra, electrical=electrical))
+        return Vehicle(name=self.name, mass=float(self.mass[j]), gravity=float(self.gravity[j]),
+                       inertia=self.inertia[j].copy(), damping=self.damping[j].copy(), thrusters=tuple(thrusters),
+                       parameters=params, description=self.description, source=self.source, spec=self.spec)
+
+
+_PER_DESIGN = ("mass", "gravity", "inertia", "damping", "position", "direction", "reaction_torque",
+               "min_thrust", "max_thrust", "valid")
+
+
+def batch_vehicles(vehicle, values):
+    """Evaluate a vehicle file at many parameter values at once.
+
+    The parse and validation of :func:`vehicle_from_spec`, over arrays: the
+    file's expressions are evaluated once with NumPy over all designs
+    (:func:`~ionocraft.model.expressions.evaluate_array`), every check runs
+    as a mask, and an invalid design gets the message the single-design API
+    raises for it.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        The base vehicle; its file (``vehicle.spec``) is re-evaluated, with
+        its current parameter values for the parameters not in `values`,
+        except that a derived parameter (``Parameter.expression``) not in
+        `values` follows the swept values of the parameters it is defined
+        from (as :meth:`Vehicle.with_parameters` does).
+    values : mapping of str to array_like
+        Parameter name to one value per design (all of the same length n).
+
+    Returns
+    -------
+    BatchVehicles
+
+    Raises
+    ------
+    ParameterError
+        For an unknown parameter name or arrays of different lengths.
+    VehicleFileError
+        If an expression of the file cannot be evaluated at all.
+
+    >>> bv = batch_vehicles(load_vehicle("paper-ehdav"), {"mass": [67e-6, -1.0]})
+    >>> bv.valid.tolist(), bv.allocation_matrix().shape
+    ([True, False], (2, 6, 4))
+    """
+    params = vehicle.parameters
+    _check_names(values, params)
+    arrays = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in values.items()}
+    lengths = {a.shape for a in arrays.values()}
+    if len(lengths) > 1 or any(len(s) != 1 for s in lengths):
+        raise ParameterError("parameter arrays must be one-dimensional and of the same length")
+    n = next(iter(lengths))[0] if lengths else 1
+    return _designs(vehicle.spec, params, arrays, follow=set(arrays), n=n, single=False,
+                    source=vehicle.source, base=vehicle)
+
+
+class _Failures:
+    """The first error of each of n designs, in the order the checks run.
+
+    For a single vehicle (``single``) the first error is raised at once, as a
+    one-design check does.
+    """
+
+    def __init__(self, n, single):
+        self.errors = [None] * n
+        self.bad = np.zeros(n, dtype=bool)
+        self.single = single
+
+    def add(self, mask, error):
+        """Record ``error(i)`` (an exception) for the designs in `mask` that have no error yet."""
+        new = np.flatnonzero(np.asarray(mask, dtype=bool) & ~self.bad)
+        if new.size == 0:
+            return
+        if self.single:
+            raise error(int(new[0]))
+        for i in new:
+            self.errors[i] = error(int(i))
+        self.bad[new] = True
+
+
+def _designs(spec, params, given, follow, n, single, source=None, base=None):
+    """Parse and validate a vehicle file for n designs (see :func:`batch_vehicles`).
+
+    `params` are the file's parameters (values of the plain ones), `given`
+    name -> array (n,) of the parameters set per design, `follow` the names
+    whose values a derived parameter is re-evaluated from.  ``single``: one
+    design, evaluated with plain floats (:func:`evaluate`) and its first
+    error raised; otherwise NumPy over the designs and errors recorded.
+    """
+    fails = _Failures(n, single)
+    names = {}
+    point = {}          # single: the values as plain floats
+
+    def number(raw, what):
+        if single:
+            try:
+                return np.array([evaluate(raw, point)])
+            except ParameterError as exc:
+                raise VehicleFileError(f"{what}: {exc}") from None
+        try:
+            out = evaluate_array(raw, names, size=n)
+        except ParameterError as exc:
+            raise VehicleFileError(f"{what}: {exc}") from None
+        fails.add(np.isnan(out), lambda i: _explain(raw, names, i, what))
+        return out
+
+    def vector(raw, what):
+        _check_vector(raw, what)
+        return np.stack([number(r, f"{what}[{i}]") for i, r in enumerate(raw)], axis=-1)
+
+    varying = set(follow)
+    for name in _parameter_order(params):
+        p = params[name]
+        if name in given:
+            p = replace(p, expression=None)
+            arr = given[name]
+            fails.add(~np.isfinite(arr), lambda i: _override_error(name, float(arr[i])))
+        elif p.expression is not None and _dependencies(p, params) & varying:
+            varying.add(name)
+            arr = number(p.expression, f"parameter {name!r}")
+        else:
+            arr = np.full(n, p.value)
+        with np.errstate(invalid="ignore"):
+            ok = np.ones(n, dtype=bool)
+            if p.lower is not None:
+                ok &= arr > p.lower
+            if p.upper is not None:
+                ok &= arr < p.upper
+        fails.add(~ok, lambda i: ParameterError(p._range_message(float(arr[i]))))
+        names[name] = arr
+        point[name] = float(arr[0]) if single else None
+    names = {name: names[name] for name in params}     # file order
+    point = {name: point[name] for name in params}
+
+    label = spec.get("name", source or "vehicle")
+    if not isinstance(label, str):
+        raise VehicleFileError("name must be a string")
+    if "mass" not in spec:
+        raise VehicleFileError("no 'mass' (kg)")
+    if "inertia" not in spec:
+        raise VehicleFileError("no 'inertia' (kg m^2, [roll x, pitch y, yaw z])")
+    mass = number(_top_field(spec, "mass", names), "mass")
+    gravity = number(_top_field(spec, "gravity", names), "gravity")
+    inertia = vector(spec["inertia"], "inertia")
+    damping = np.stack([number(d, f"damping {k}") for k, d in zip(DAMPING_NAMES, _damping_raw(spec))], axis=-1)
+    with np.errstate(invalid="ignore"):
+        fails.add(~(mass > 0), lambda i: VehicleError(f"mass must be > 0 kg, got {mass[i]:.6g}"))
+        fails.add(~(gravity > 0), lambda i: VehicleError(f"gravity must be > 0 m/s^2, got {gravity[i]:.6g}"))
+        for k, axis in enumerate(("roll x", "pitch y", "yaw z")):
+            fails.add(~(inertia[:, k] > 0), lambda i: VehicleError(
+                f"inertia about {axis} must be > 0 kg m^2, got {inertia[i, k]:.6g}"))
+        fails.add(np.any(inertia_triangle_violations(inertia), axis=1), lambda i: _inertia_triangle_error(inertia[i]))
+        for k, key in enumerate(DAMPING_NAMES):
+            fails.add(damping[:, k] < 0, lambda i: VehicleError(f"damping {key} must be >= 0, got {damping[i, k]:.6g}"))
+
+    shared_electrical = _electrical_table(spec, "", "electrical")
+    tables = _thruster_tables(spec)
+    pos, dirn, react, lo, hi, elec = [], [], [], [], [], []
+    for t, table in enumerate(tables):
+        what = f"thruster {t + 1}"
+        pos.append(vector(table["position"], f"{what} position"))
+        d = vector(table["direction"], f"{what} direction")
+        norm = np.sqrt(np.vecdot(d, d))      # = np.linalg.norm of each 3-vector, bit for bit
+        fails.add(~(norm > 1e-12), lambda i: VehicleError(f"{what}: direction {d[i].tolist()} has zero length"))
+        dirn.append(d / np.where(norm > 1e-12, norm, 1.0)[:, None])
+        react.append(number(table.get("reaction_torque", 0.0), f"{what} reaction_torque"))
+        lo.append(number(table.get("min_thrust", 0.0), f"{what} min_thrust"))
+        e = _electrics(_merged_electrical(table, what, shared_electrical), what, number, fails, n)
+        elec.append(e)
+        if "max_thrust" in table:
+            cap = number(table["max_thrust"], f"{what} max_thrust")
+            if e is not None:
+                with np.errstate(invalid="ignore"):
+                    over = cap > e["max_thrust"] * (1 + 1e-9)
+                fails.add(over, lambda i: VehicleError(
+                    f"{what}: max_thrust {cap[i]:.6g} N is more than the thrust at max_voltage "
+                    f"{e['max_voltage'][i]:.6g} V ({e['max_thrust'][i]:.6g} N); lower max_thrust or "
+                    "leave it out to take the electrical limit"))
+        else:
+            cap = e["max_thrust"] if e is not None else np.full(n, math.inf)
+        with np.errstate(invalid="ignore"):
+            fails.add(cap < lo[-1], lambda i: VehicleError(
+                f"{what}: max_thrust {cap[i]:.6g} N is below min_thrust {lo[-1][i]:.6g} N"))
+        hi.append(cap)
+    fields = dict(mass=mass, gravity=gravity, inertia=inertia, damping=damping, position=np.stack(pos, axis=1),
+                  direction=np.stack(dirn, axis=1), reaction_torque=np.stack(react, axis=1),
+                  min_thrust=np.stack(lo, axis=1), max_thrust=np.stack(hi, axis=1))
+    electrical = None
+    if any(e is not None for e in elec):
+        electrical = {k: np.stack([e[k] if e is not None else np.full(n, np.nan) for e in elec], axis=1)
+                      for k in (*ELECTRICAL_KEYS, "max_thrust")}
+    bad = fails.bad
+    if bad.any():       # invalid designs carry the base vehicle's numbers
+        ref = base._thruster_rows()
+        for key, arr in fields.items():
+            arr[bad] = ref[key]
+        if electrical is not None:
+            for key, arr in electrical.items():
+                arr[bad] = ref["electrical"][key]
+    return BatchVehicles(
+        base=base, parameters=names, valid=~bad, errors=[None if e is None else str(e) for e in fails.errors],
+        electrical=electrical, swept=frozenset(given), name=label, description=str(spec.get("description", "")),
+        source=source, spec=spec, parameter_info=MappingProxyType(dict(params)),
+        thruster_names=tuple(str(tb.get("name", f"thrust_{t + 1}")) for t, tb in enumerate(tables)),
+        thruster_extras=tuple(MappingProxyType({k: v for k, v in tb.items() if k not in _THRUSTER_KEYS})
+                              for tb in tables),
+        **fields)
+
+
+def _explain(raw, names, i, what):
+    """Why `raw` is not a finite number for design i: the float route's message."""
+    try:
+        evaluate(raw, {k: float(v[i]) for k, v in names.items()})
+    except ParameterError as exc:
+        return VehicleFileError(f"{what}: {exc}")
+    return VehicleFileError(f"{what}: invalid design: a vehicle quantity is not a finite number")
+
+
+def _electrics(merged, what, number, fails, n):
+    """A thruster's electrical data per design (arrays (n,)), validated by the thruster law's rules; None without."""
+    if not merged:
+        return None
+    values = {"beta": np.full(n, BETA_IDEAL), "mobility": np.full(n, DEFAULT_MOBILITY)}
+    for key, raw in _electrical_raw(merged, what).items():
+        values[key] = number(raw, f"{what} electrical {key}")
+    values = {k: np.array(np.broadcast_to(np.asarray(values[k], dtype=float), (n,))) for k in ELECTRICAL_KEYS}
+    todo = ~fails.bad
+    first = np.full(n, -1)
+    rules = electrical_violations(values)
+    for r, (bad, _) in enumerate(rules):
+        first[todo & bad & (first < 0)] = r
+    with np.errstate(invalid="ignore", over="ignore"):
+        max_thrust = max_thrust_from_supply(values)
+    values["max_thrust"] = np.where(todo & (first < 0), max_thrust, np.nan)
+    fails.add(first >= 0, lambda i: VehicleError(f"{what}: electrical {rules[first[i]][1](i)}"))
+    return values
 
 
 # --------------------------------------------------------------------------- symbolic
@@ -958,8 +1331,7 @@ def _symbolic_vehicle(vehicle, keep_numeric):
         norm = sympy.simplify(sympy.sqrt(sum(c**2 for c in dirn)))
         dirn = sympy.simplify(dirn / norm)
         k = _number(table.get("reaction_torque", 0.0), names, f"{label} reaction_torque", symbolic=True)
-        torque = pos.cross(dirn) + k * dirn
-        columns.append(dirn.col_join(torque))
+        columns.append(sympy.Matrix(wrench_column(pos, dirn, k)))
         mins.append(_number(table.get("min_thrust", 0.0), names, f"{label} min_thrust", symbolic=True))
         electrical = _merged_electrical(table, label, _electrical_table(spec, "", "electrical"))
         if "max_thrust" in table:
@@ -972,3 +1344,57 @@ def _symbolic_vehicle(vehicle, keep_numeric):
     return SymbolicVehicle(mass=mass, gravity=gravity, inertia=inertia, damping=damping,
                            allocation=allocation, symbols=symbols, min_thrust=mins, max_thrust=maxs)
 
+
+# --------------------------------------------------------------------------- identity (provenance)
+
+def vehicle_identity(vehicle):
+    """What identifies a vehicle in a provenance record.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+
+    Returns
+    -------
+    dict
+        ``name``, ``source`` (preset name or path), ``spec_sha256`` (SHA-256
+        of the parsed vehicle file as canonical JSON: comments and layout do
+        not count, every number does), ``parameters`` (every parameter's
+        value) and ``overrides`` (the parameters whose value differs from the
+        file's).
+
+    >>> ident = vehicle_identity(load_vehicle("paper-ehdav", {"alpha": 0}))
+    >>> ident["name"], ident["overrides"]
+    ('paper-ehdav', {'alpha': 0.0})
+    """
+    cached = vehicle.__dict__.get("_identity")
+    if cached is None:
+        digest, defaults = _spec_facts(vehicle.spec, vehicle.source)
+        values = {k: float(v) for k, v in vehicle.parameter_values.items()}
+        overrides = {k: v for k, v in values.items() if k not in defaults or defaults[k] != v}
+        cached = {"name": vehicle.name, "source": vehicle.source, "spec_sha256": digest, "parameters": values,
+                  "overrides": overrides}
+        vehicle.__dict__["_identity"] = cached        # the vehicle is immutable: once
+    return json.loads(json.dumps(cached))             # a copy the caller may change
+
+
+_SPEC_FACTS = {}
+
+
+def _spec_facts(spec, source):
+    """(SHA-256 of the parsed file, its default parameter values), once per file content object."""
+    key = id(spec)
+    hit = _SPEC_FACTS.get(key)
+    if hit is not None and hit[0] is spec:
+        return hit[1], hit[2]
+
+    digest = hashlib.sha256(json.dumps(jsonable(spec, record=True), sort_keys=True,
+                                       separators=(",", ":")).encode()).hexdigest()
+    try:
+        defaults = vehicle_from_spec(dict(spec), None, source=source).parameter_values
+    except Exception:      # a file whose defaults alone are invalid: every value counts as given
+        defaults = {}
+    if len(_SPEC_FACTS) > 256:
+        _SPEC_FACTS.clear()
+    _SPEC_FACTS[key] = (spec, digest, defaults)       # keeps `spec` alive, so its id is not reused
+    return digest, defaults

@@ -40,16 +40,46 @@ record of the run.
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 import math
+import time
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model.dynamics import check_model
+from ..control.law import controller
+from ..control.lqr import hover_lqr
 from ..errors import ParameterError
-from ..model.states import DAMPING_NAMES, DAMPING_UNITS, N_STATES, STATE_NAMES, STATE_UNITS, input_names
+from ..io.outputs import (
+    atomic_write,
+    csv_provenance_lines,
+    jsonable,
+    provenance,
+    provenance_json,
+)
+from ..io.progress import (
+    AUTO_SECONDS,
+    MEMORY_FRACTION,
+    available_memory,
+    check_work,
+    format_bytes,
+    progress_bar,
+)
+from ..model.dynamics import check_model
+from ..model.states import (
+    DAMPING_NAMES,
+    DAMPING_UNITS,
+    N_STATES,
+    STATE_NAMES,
+    STATE_UNITS,
+    input_names,
+)
+from ..model.thruster import electrics_arrays
+from ..model.vehicle import Vehicle
 from .scenarios import DEFAULT_SETTLING, get_scenario
 
 __all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS", "estimate_work",
@@ -517,9 +547,6 @@ class SimulationResult:
         progress : bool, optional
             Show progress (default: for files that take more than a few seconds).
         """
-        from ..io.outputs import atomic_write, csv_provenance_lines
-        from ..io.progress import progress_bar
-
         names = self.input_names
         header = ["time_s"] + [f"{n}_{u.replace('/', '_per_')}" for n, u in zip(STATE_NAMES, STATE_UNITS)] \
             + [f"{n}_commanded_N" for n in names] + [f"{n}_applied_N" for n in names]
@@ -591,10 +618,6 @@ class SimulationResult:
         ``target_reached`` (0/1) and ``stop_reason``.  Load it with
         ``pandas.read_csv(path, comment="#")``.
         """
-        import csv
-
-        from ..io.outputs import atomic_write, csv_provenance_lines
-
         cols = self.summary_table()
         names = list(cols)
 
@@ -640,9 +663,8 @@ class SimulationResult:
                                            for c in _STAT_COLUMNS] for name in VEHICLE_METRICS], dtype=float)
         members["statistics_metrics"] = np.array(list(VEHICLE_METRICS))
         members["statistics_columns"] = np.array(_STAT_COLUMNS)
-        members["monte_carlo"] = np.array(json.dumps(_jsonable(mc), sort_keys=True))
+        members["monte_carlo"] = np.array(json.dumps(jsonable(mc), sort_keys=True))
         members["settling_definition"] = np.array(self.settling_definition(0))
-        from ..io.outputs import provenance_json
 
         members["provenance"] = np.array(provenance_json(self._record() or {}))
         return members
@@ -674,16 +696,8 @@ class SimulationResult:
             zlib level 0-9 (default 1: nearly the size of level 6 at a
             fraction of the time; noisy float data hardly compresses).
         """
-        from ..io.outputs import atomic_write
-
         members = self.npz_members()
         atomic_write(path, lambda tmp: _write_npz(tmp, members, compresslevel))
-
-
-def _jsonable(obj):
-    from ..analysis.summary import jsonable
-
-    return jsonable(obj)
 
 
 def _statistics(values):
@@ -701,8 +715,6 @@ _NPZ_SAMPLE_BYTES = 1 << 20
 
 def _compressible(arr, compresslevel):
     """Whether deflating a large array is worth its time: noisy float64 data hardly shrinks."""
-    import zlib
-
     if arr.nbytes <= _NPZ_SAMPLE_BYTES or compresslevel == 0:
         return compresslevel > 0
     flat = arr.reshape(-1)
@@ -719,9 +731,6 @@ def _write_npz(path, members, compresslevel=1):
     stored uncompressed (deflating noisy float64 data costs seconds per 100 MB
     and saves a few per cent).
     """
-    import time
-    import zipfile
-
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=max(1, int(compresslevel)),
                          allowZip64=True) as zf:
         for name, value in members.items():
@@ -739,8 +748,6 @@ def _write_npz(path, members, compresslevel=1):
 
 def _vehicle_count(vehicle, n_vehicles):
     """(first vehicle, number of simulated vehicles, vehicles or None), without building a list of copies."""
-    from ..model.vehicle import Vehicle
-
     if isinstance(vehicle, Vehicle):
         if isinstance(n_vehicles, bool) or int(n_vehicles) != n_vehicles or int(n_vehicles) < 1:
             raise ParameterError(f"n_vehicles must be >= 1, got {n_vehicles}")
@@ -763,16 +770,14 @@ def _per_vehicle(value, n, shape, name):
 
 
 def _electrics(vehicles, actuation, m):
-    """act array (N, 8, M) for the kernel: nominal and plant electrics per thruster.
+    """Electrics array (N, 4, M) of the control law's supply (zeros for the thrust actuation).
 
-    Rows: k = beta d / mu (N/A), Townsend C (A/V^2), onset V0 (V), max voltage (V),
-    then the plant's k, C, V0 (equal to the nominal ones here), and a spare row.
+    Rows: k = beta d / mu (N/A), Townsend C (A/V^2), onset V0 (V), max voltage (V).
     """
     n = len(vehicles)
-    act = np.zeros((n, 8, m))
+    act = np.zeros((n, 4, m))
     if actuation == "thrust":
         return act
-    from ..model.thruster import electrics_arrays
 
     cache = {}
     for i, v in enumerate(vehicles):
@@ -789,7 +794,6 @@ def _electrics(vehicles, actuation, m):
         act[i, 1, cols] = e.townsend_C
         act[i, 2, cols] = e.onset_voltage
         act[i, 3, cols] = e.max_voltage
-        act[i, 4:7, cols] = act[i, 0:3, cols]
     return act
 
 
@@ -829,8 +833,6 @@ class _Schedule:
 def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem, initial_state, reference,
            thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed, actuation):
     """Per-vehicle arrays for the kernel."""
-    from ..control.lqr import hover_lqr
-
     n = len(vehicles)
     m = max(v.n_thrusters for v in vehicles)
     rng = np.random.default_rng(seed)
@@ -999,8 +1001,6 @@ def _digest(value):
 
 
 def _provenance(first, vehicles, scen, model, seed, settings):
-    from ..io.outputs import provenance
-
     if vehicles is not None:
         designs = {}
         for v in vehicles:
@@ -1107,8 +1107,6 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
     HoverInfeasibleError
         The vehicle cannot hover.
     """
-    from ..io.progress import MEMORY_FRACTION, available_memory, check_work, format_bytes
-
     check_model(model)
     if method not in METHODS:
         raise ParameterError(f"unknown method {method!r}; methods are: {', '.join(METHODS)}")
@@ -1217,21 +1215,17 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
         plant=setup["plant"], provenance=record, fastest_pole=setup["fastest_pole"])
 
 
-def _kernel_layout(setup, seed, yaw_frame, actuation):
-    """The kernel's structure-of-arrays layout (vehicle index last) and scalar options."""
-    from .kernel import ACTUATION_CODES
+def _kernel_layout(setup, seed, yaw_frame, actuation, model):
+    """The kernel's controller and plant, structure-of-arrays layout (vehicle index last)."""
+    from .kernel import MODEL_CODES, Plant
 
     def last(arr):
         return np.ascontiguousarray(np.moveaxis(arr, 0, -1))
 
-    noise = setup["noise"]
-    m = setup["m"]
-    return dict(
-        x_ref=last(setup["x_ref"]), params=last(setup["params"]), alloc=last(setup["alloc"]),
-        lo=last(setup["lo"]), hi=last(setup["hi"]), gain=last(setup["gain"]), K=last(setup["K"]),
-        u_ff=last(setup["u_ff"]), sched=np.zeros((0, m, 1)), noise=last(noise), act=last(setup["act"]),
-        has_noise=bool(np.any(noise != 0)), seed=np.uint64(int(seed) % 2**64), yaw_frame=bool(yaw_frame),
-        mode=ACTUATION_CODES[actuation])
+    ctrl = controller(setup["K"], setup["u_ff"], setup["lo"], setup["hi"], reference=setup["x_ref"],
+                      thrust_gain=setup["gain"], electrics=setup["act"], noise_std=setup["noise"], actuation=actuation,
+                      yaw_frame=yaw_frame, seed=seed)
+    return ctrl, Plant(model=MODEL_CODES[model], params=last(setup["params"]), alloc=last(setup["alloc"]))
 
 
 #: Open-loop schedules are evaluated this fraction of dt inside each step (start and end stages), so a
@@ -1258,15 +1252,14 @@ def _stage_times(a, b, dt, rows_per_step):
 
 def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, record_every,
              attitude_limit, out_x, out_ucmd, out_uapp, progress, expected):
-    from ..io.progress import AUTO_SECONDS, progress_bar
-    from .kernel import EXACT_TRIG_EVERY, MODEL_CODES, simulate_kernel
+    from .kernel import EXACT_TRIG_EVERY, Records, simulate_kernel
 
-    lay = _kernel_layout(setup, seed, yaw_frame, actuation)
+    ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, model)
+    no_schedule = np.zeros((0, m, 1))
     state = np.array(setup["x0"].T, order="C")        # a copy: the kernel advances it in place
-    sat_count = np.zeros((n, m), dtype=np.int64)
-    sat_any = np.zeros(n, dtype=np.int64)
-    steps_done = np.zeros(n, dtype=np.int64)
-    stop_code = np.zeros(n, dtype=np.int64)
+    out = Records(states=out_x, thrust_commanded=out_ucmd, thrust_applied=out_uapp,
+                  saturated_steps=np.zeros((n, m), dtype=np.int64), saturated_any_steps=np.zeros(n, dtype=np.int64),
+                  steps_done=np.zeros(n, dtype=np.int64), stop_code=np.zeros(n, dtype=np.int64))
     show = progress if progress is not None else expected > AUTO_SECONDS
     schedule = setup["schedule"]
     # chunks (for the progress bar, and to bound the schedule tables) start at multiples of the
@@ -1280,16 +1273,15 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
     with progress_bar(total, "simulating", unit="step", show=show) as bar:
         for a in range(0, total, chunk):
             b = min(total, a + chunk)
-            sched = lay["sched"]
-            if schedule is not None:
-                sched = schedule.table(_stage_times(a, b, dt, rows_per_step))
-            simulate_kernel(state, lay["x_ref"], a, b - a, total, dt, MODEL_CODES[model], hold, lay["params"],
-                            lay["alloc"], lay["lo"], lay["hi"], lay["gain"], lay["K"], lay["u_ff"], sched,
-                            lay["noise"], lay["has_noise"], lay["seed"], lay["yaw_frame"], lay["mode"], lay["act"],
-                            record_every, attitude_limit, out_x, out_ucmd, out_uapp, sat_count, sat_any,
-                            steps_done, stop_code)
+            table = no_schedule if schedule is None else schedule.table(_stage_times(a, b, dt, rows_per_step))
+            simulate_kernel(state, ctrl, table, plant, out, step0=a, n_steps=b - a, total_steps=total, dt=dt,
+                            hold=hold, record_every=record_every, attitude_limit=attitude_limit)
             bar.update(b - a)
-    return sat_count, sat_any, steps_done, stop_code
+    return out.saturated_steps, out.saturated_any_steps, out.steps_done, out.stop_code
+
+
+#: Controller fields with a vehicle axis (the last).
+_PER_VEHICLE = ("x_ref", "K", "feed_forward", "min_thrust", "max_thrust", "thrust_gain", "electrics", "noise_std")
 
 
 def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, record_every,
@@ -1297,25 +1289,28 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
     """One solve_ivp over the whole horizon (restarted only when a vehicle diverges)."""
     from scipy.integrate import solve_ivp
 
-    from ..io.progress import AUTO_SECONDS, progress_bar
-    from .kernel import MODEL_CODES, STOP_ATTITUDE, STOP_NONFINITE, closed_loop_rhs, closed_loop_thrust
+    from .kernel import (
+        STOP_ATTITUDE,
+        STOP_NONFINITE,
+        closed_loop_rhs,
+        closed_loop_thrust,
+    )
 
-    lay = _kernel_layout(setup, seed, yaw_frame, actuation)
-    code = MODEL_CODES[model]
+    ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, model)
+    no_schedule = np.zeros((0, m, 1))
     schedule = setup["schedule"]
     stop_code = np.zeros(n, dtype=np.int64)
     run_time = np.full(n, total * dt)
     t_end = total * dt
     rec_times = np.arange(total // record_every + 1) * record_every * dt
-    per_vehicle = ("x_ref", "params", "alloc", "lo", "hi", "gain", "K", "u_ff", "noise", "act")
     show = progress if progress is not None else expected > AUTO_SECONDS
 
     def subset(idx):
-        return {k: np.ascontiguousarray(lay[k][..., idx]) for k in per_vehicle}
-
-    def law_args(sub, sched):
-        return (sub["alloc"], sub["lo"], sub["hi"], sub["gain"], sub["K"], sub["u_ff"], sub["x_ref"], sched,
-                sub["noise"], lay["has_noise"], lay["seed"], lay["yaw_frame"], lay["mode"], sub["act"])
+        """The controller and plant of vehicles idx (contiguous copies)."""
+        pick = {name: np.ascontiguousarray(getattr(ctrl, name)[..., idx]) for name in _PER_VEHICLE}
+        return (ctrl._replace(**pick),
+                plant._replace(params=np.ascontiguousarray(plant.params[:, idx]),
+                               alloc=np.ascontiguousarray(plant.alloc[..., idx])))
 
     breaks = [b for b in (schedule.breaks if schedule is not None else []) if 0 < b < t_end]
     edges = [0.0, *breaks, t_end]
@@ -1323,7 +1318,7 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
     def schedule_at(t, lo=0.0, hi=t_end):
         """The schedule at t, taken inside the segment [lo, hi] (a jump at its ends is seen from inside)."""
         if schedule is None:
-            return lay["sched"]
+            return no_schedule
         eps = _INSIDE * (hi - lo)
         return schedule.table([min(max(t, lo + eps), hi - eps)])
 
@@ -1333,14 +1328,14 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
     with progress_bar(total, "simulating (adaptive)", unit="step", show=show) as bar:
         while active.size and t_start < t_end:
             idx = active
-            sub = subset(idx)
+            sub_ctrl, sub_plant = subset(idx)
             seg_lo = max(e for e in edges if e <= t_start)
             seg_hi = min(e for e in edges if e > t_start)
 
-            def rhs(t, y, idx=idx, sub=sub, seg=(seg_lo, seg_hi)):
+            def rhs(t, y, idx=idx, sub_ctrl=sub_ctrl, sub_plant=sub_plant, seg=(seg_lo, seg_hi)):
                 out = np.empty((N_STATES, idx.size))
                 closed_loop_rhs(np.ascontiguousarray(y.reshape(idx.size, N_STATES).T), min(int(t / dt), total), 0,
-                                code, sub["params"], *law_args(sub, schedule_at(t, *seg)), idx.astype(np.int64),
+                                sub_ctrl, schedule_at(t, *seg), sub_plant, idx.astype(np.int64),
                                 out)
                 done = min(int(t / dt), total)
                 if done > bar.n:
@@ -1389,12 +1384,12 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
         ids = np.where(np.all(np.isfinite(out_x[:, r]), axis=1))[0]
         if not ids.size:
             continue
-        sub = subset(ids)
+        sub_ctrl, _ = subset(ids)
         ucmd = np.empty((m, ids.size))
         uapp = np.empty((m, ids.size))
         lim = np.zeros((m, ids.size), dtype=np.int64)
         closed_loop_thrust(np.ascontiguousarray(out_x[ids, r].T), min(int(round(t / dt)), total), 0,
-                           *law_args(sub, schedule_at(t)), ids.astype(np.int64), ucmd, uapp, lim)
+                           sub_ctrl, schedule_at(t), ids.astype(np.int64), ucmd, uapp, lim)
         out_ucmd[ids, r] = ucmd.T
         out_uapp[ids, r] = uapp.T
         if r < len(rec_times) - 1:

@@ -22,8 +22,18 @@ import os
 
 import numpy as np
 
+from .. import __version__
 from ..errors import ParameterError
+from ..io.outputs import (
+    atomic_write,
+    check_output_path,
+    figure_formats,
+    provenance_json,
+    save_figure,
+)
+from ..model.airframe import rotation_body_to_world
 from ..model.states import STATE_NAMES
+from ..units import display_unit, scale_axis
 
 __all__ = ["plot_time_series", "plot_path_3d", "animate", "frame_indices"]
 
@@ -50,14 +60,11 @@ def _record(result, provenance):
 def _check(path):
     if path is None:
         return
-    from ..io.outputs import check_output_path, figure_formats
 
     check_output_path(path, "figure", figure_formats())
 
 
 def _save(fig, path, record=None):
-    from ..io.outputs import save_figure
-
     if path is None:
         return
     save_figure(fig, path, record, dpi=120, option="figure")
@@ -123,8 +130,6 @@ def plot_time_series(result, path=None, vehicle=0, provenance=None, time_window=
     -------
     matplotlib.figure.Figure
     """
-    from ..units import display_unit, scale_axis
-
     _check(path)
     i = _check_vehicle(result, vehicle)
     t = result.time
@@ -231,8 +236,6 @@ def plot_path_3d(result, path=None, max_vehicles=50, provenance=None):
         The three axes have the same span (the largest extent of the
         paths), so a planar path looks planar.
     """
-    from ..units import display_unit, scale_axis
-
     _check(path)
     fig = _figure(figsize=(7, 6.4), layout="constrained")
     ax = fig.add_subplot(projection="3d")
@@ -413,10 +416,6 @@ def animate(result, vehicle_model, path, vehicle=0, fps=25, max_frames=200, arm_
     """
     from PIL import Image
 
-    from ..model.dynamics import rotation_body_to_world
-    from ..io.outputs import atomic_write, check_output_path, provenance_json
-    from ..units import display_unit, scale_axis
-
     if not os.fspath(path).lower().endswith(".gif"):
         raise ParameterError(f"animation file must end in .gif, got {os.fspath(path)!r}")
     check_output_path(path, "animation", ("gif",))
@@ -499,7 +498,6 @@ def animate(result, vehicle_model, path, vehicle=0, fps=25, max_frames=200, arm_
     step_ms = max(20, int(round(1000 / max(int(fps), 1))))
     durations = [step_ms] * (len(frames_p) - 1) + [1000]
     record = _record(result, provenance)
-    from .. import __version__
 
     comment = provenance_json(record) if record is not None else f"ionocraft {__version__}"
 

@@ -10,15 +10,19 @@ package's single model source (:func:`ionocraft.model.dynamics._make_models`,
 the ``*_trig`` cores) compiled here: there is no second implementation of
 the physics.
 
-Per step and vehicle: measured state = state + sensor noise; commanded thrust
-``u = u_ff - K e (+ schedule)`` with the state error ``e = x - x_ref`` (yaw
-error wrapped to (-pi, pi], horizontal position and velocity errors
-optionally rotated into the heading frame); the command is clipped to the
-thruster's limits (or converted to a supply voltage / current, limited, and
-back through the plant's electrics) and scaled by the thrust mismatch gain;
-the body wrench is the allocation times the applied thrust; RK4 advances the
+Per step and vehicle the control law of :mod:`ionocraft.control.law`
+(measured state, state error, ``u = u_ff - K e (+ schedule)``, limits or EHD
+supply, thrust mismatch gain), compiled here from its one source
+(:func:`~ionocraft.control.law.make_law`), gives the applied thrust; the
+body wrench is the allocation times the applied thrust; RK4 advances the
 state with the control held over the step (``hold = 0``) or re-evaluated at
-every stage (``hold = 1``, continuous feedback).
+every stage (``hold = 1``, continuous feedback).  The controller's arrays
+travel as one :class:`~ionocraft.control.law.Controller`, the plant's as one
+:class:`Plant`, the outputs as one :class:`Records`.  Their fields are read
+once per block or per control call, never inside a loop: reading an array
+out of a tuple counts a reference (atomically), and a count shared by the
+parallel blocks stalls them; for the same reason the schedule table, shared
+by all blocks, is an argument of its own.
 
 An open-loop schedule is a table of thrusts per row, computed by the caller
 for the chunk of steps being simulated: with ``hold = 0`` one row per step
@@ -43,20 +47,32 @@ imported here only.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numba
 import numpy as np
 
+from ..control.law import Controller, make_law
 from ..model.dynamics import _make_models
 
 _inline = numba.njit(inline="always", cache=True)
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)
 _paper = _inline(_MODELS["paper_trig"])
 _rigid = _inline(_MODELS["rigid_body_trig"])
+_law = make_law(jit=_inline).control
 
 MODEL_CODES = {"paper": 0, "rigid_body": 1}
-ACTUATION_CODES = {"thrust": 0, "voltage": 1, "current": 2}
 STOP_COMPLETED, STOP_NONFINITE, STOP_ATTITUDE = 0, 1, 2
+
+#: The plant of N vehicles: model code (:data:`MODEL_CODES`), parameters (11, N) in the order of
+#: :data:`ionocraft.model.dynamics.PARAMETER_ARGS`, allocation (6, M, N) from thrust (N) to body wrench.
+Plant = namedtuple("Plant", ["model", "params", "alloc"])
+
+#: Outputs of :func:`simulate_kernel` (vehicle index first): recorded states (N, R, 12), commanded and
+#: applied thrust (N, R, M), steps with a limit acting per thruster (N, M) and on any thruster (N,),
+#: steps done (N,) and stop code (N,).
+Records = namedtuple("Records", ["states", "thrust_commanded", "thrust_applied", "saturated_steps",
+                                 "saturated_any_steps", "steps_done", "stop_code"])
 
 #: Vehicles per block (the length of the vectorized loops).
 BLOCK = 64
@@ -64,9 +80,6 @@ BLOCK = 64
 SMALL_ANGLE = 0.1
 #: Global-step period of the exact cos/sin re-evaluation.
 EXACT_TRIG_EVERY = 64
-
-_TWO_PI = 2.0 * math.pi
-
 
 # --------------------------------------------------------------------------- block phases
 
@@ -152,114 +165,16 @@ def _derivative(model, x, t, w, p, out, nb):
 
 
 @_inline
-def _mix64(z):
-    """splitmix64 finalizer (uint64 -> uint64)."""
-    z = z + np.uint64(0x9E3779B97F4A7C15)
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
+def _control(c, schedule, x, t, step, s_row, vid, nb, alloc, err, u_cmd, u_app, lim, w):
+    """The control law (:mod:`ionocraft.control.law`) for every vehicle of the block, then the body wrench.
 
-
-@_inline
-def _gaussian(seed, vehicle, step, channel):
-    """Standard normal from a counter-based hash of (seed, vehicle, step, channel).
-
-    Independent of threads, blocks and batch size: a vehicle sees the same
-    noise alone or in a batch.
+    `c` is the block's :class:`~ionocraft.control.law.Controller`, `t` the
+    cos/sin of the angles of `x`; `vid` holds the block's global vehicle
+    indices (noise stream, and column of a per-vehicle schedule); `step` is
+    the global step (noise stream), `s_row` the row of the schedule table.
     """
-    h = _mix64(seed ^ _mix64(np.uint64(vehicle) * np.uint64(0x100000001B3)
-                             ^ _mix64(np.uint64(step) * np.uint64(0x9E3779B1) + np.uint64(channel))))
-    h2 = _mix64(h)
-    u1 = (np.float64(h >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
-    u2 = (np.float64(h2 >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(_TWO_PI * u2)
-
-
-@_inline
-def _control(x, t, step, s_row, vid, nb, x_ref, K, u_ff, schedule, noise, has_noise, seed, yaw_frame,
-             alloc, lo, hi, gain, mode, act, err, u_cmd, u_app, lim, w):
-    """Commanded and applied thrust, limit flags and body wrench for the block.
-
-    Per-vehicle arrays are views of the block (vehicle index last); `vid`
-    holds the block's global vehicle indices (noise stream, and column of a
-    per-vehicle schedule); `step` is the global step (noise stream), `s_row`
-    the row of the schedule table (clamped to its last row).
-    Supply models (mode 1 voltage, 2 current), with act[:, j, b] =
-    [k_nom, C_nom, V0_nom, V_max, k_true, C_true, V0_true, 0] and
-    k = beta d / mu:
-      voltage: V = (V0 + sqrt(V0^2 + 4 F / (k C))) / 2 limited to [0, V_max],
-               F = k' C' V (V - V0') above onset, else 0;
-      current: I = F / k limited to [0, C V_max (V_max - V0)], F = k' I.
-    """
-    m = u_ff.shape[0]
-    for j in range(12):
-        for b in range(nb):
-            err[j, b] = x[j, b] - x_ref[j, b]
-    if has_noise:
-        for j in range(12):
-            for b in range(nb):
-                s = noise[j, b]
-                if s != 0.0:
-                    err[j, b] += s * _gaussian(seed, vid[b], step, j)
-    for b in range(nb):
-        e = err[10, b]
-        err[10, b] = e - _TWO_PI * math.floor((e + math.pi) / _TWO_PI)
-    if yaw_frame:
-        for b in range(nb):
-            if has_noise:
-                yaw_meas = x_ref[10, b] + err[10, b]     # measured yaw, up to 2 pi
-                cy = math.cos(yaw_meas)
-                sy = math.sin(yaw_meas)
-            else:
-                cy = t[4, b]
-                sy = t[5, b]
-            ex = err[0, b]
-            ey = err[2, b]
-            err[0, b] = cy * ex + sy * ey
-            err[2, b] = -sy * ex + cy * ey
-            vx = err[1, b]
-            vy = err[3, b]
-            err[1, b] = cy * vx + sy * vy
-            err[3, b] = -sy * vx + cy * vy
-    n_schedule = schedule.shape[0]
-    s_idx = s_row if s_row < n_schedule else n_schedule - 1
-    per_vehicle_schedule = schedule.shape[2] > 1
-    for j in range(m):
-        for b in range(nb):
-            u_cmd[j, b] = u_ff[j, b]
-        for l in range(12):
-            for b in range(nb):
-                u_cmd[j, b] -= K[j, l, b] * err[l, b]
-        if n_schedule > 0:
-            for b in range(nb):
-                u_cmd[j, b] += schedule[s_idx, j, vid[b] if per_vehicle_schedule else 0]
-        if mode == 0:
-            for b in range(nb):
-                u = u_cmd[j, b]
-                f = min(max(u, lo[j, b]), hi[j, b])
-                lim[j, b] = 1 if f != u else 0
-                u_app[j, b] = gain[j, b] * f
-        elif mode == 1:
-            for b in range(nb):
-                u = u_cmd[j, b]
-                k, c, v0, vmax = act[0, j, b], act[1, j, b], act[2, j, b], act[3, j, b]
-                kt, ct, v0t = act[4, j, b], act[5, j, b], act[6, j, b]
-                v = 0.5 * (v0 + math.sqrt(v0 * v0 + 4.0 * u / (k * c))) if u > 0.0 else 0.0
-                limited = u < 0.0
-                if v > vmax:
-                    v = vmax
-                    limited = True
-                f = kt * ct * v * (v - v0t) if v > v0t else 0.0
-                lim[j, b] = 1 if limited else 0
-                u_app[j, b] = gain[j, b] * f
-        else:
-            for b in range(nb):
-                u = u_cmd[j, b]
-                k, c, v0, vmax, kt = act[0, j, b], act[1, j, b], act[2, j, b], act[3, j, b], act[4, j, b]
-                i_max = c * vmax * (vmax - v0)
-                current = min(max(u / k, 0.0), i_max)
-                lim[j, b] = 1 if current != u / k else 0
-                u_app[j, b] = gain[j, b] * kt * current
+    _law(c, schedule, x, t, step, s_row, vid, nb, err, u_cmd, u_app, lim)
+    m = u_app.shape[0]
     for r in range(6):
         for b in range(nb):
             w[r, b] = 0.0
@@ -270,6 +185,20 @@ def _control(x, t, step, s_row, vid, nb, x_ref, K, u_ff, schedule, noise, has_no
 
 # --------------------------------------------------------------------------- kernels
 
+@_inline
+def _block_controller(c, v0, v1):
+    """Contiguous copies of vehicles v0 .. v1-1 of the controller (unit stride over vehicles)."""
+    return Controller(
+        x_ref=np.ascontiguousarray(c.x_ref[:, v0:v1]), K=np.ascontiguousarray(c.K[:, :, v0:v1]),
+        feed_forward=np.ascontiguousarray(c.feed_forward[:, v0:v1]),
+        min_thrust=np.ascontiguousarray(c.min_thrust[:, v0:v1]),
+        max_thrust=np.ascontiguousarray(c.max_thrust[:, v0:v1]),
+        thrust_gain=np.ascontiguousarray(c.thrust_gain[:, v0:v1]),
+        electrics=np.ascontiguousarray(c.electrics[:, :, v0:v1]),
+        noise_std=np.ascontiguousarray(c.noise_std[:, v0:v1]), actuation=c.actuation, yaw_frame=c.yaw_frame,
+        has_noise=c.has_noise, seed=c.seed)
+
+
 def _make_block_runner(fixed_nb):
     """The block time loop, compiled for any block size (fixed_nb = 0) or a fixed one.
 
@@ -278,13 +207,20 @@ def _make_block_runner(fixed_nb):
     specializations.
     """
 
-    def run_block(v0, v1, state, x_ref, step0, n_steps, total_steps, dt, model, hold, params, alloc, lo, hi,
-                   gain, K, u_ff, schedule, noise, has_noise, seed, yaw_frame, mode, act,
-                   rec_every, attitude_limit, out_x, out_ucmd, out_uapp, sat_count, sat_any,
-                   steps_done, stop_code):
+    def run_block(v0, v1, state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,
+                  attitude_limit):
         """The time loop of vehicles v0 .. v1-1 (see :func:`simulate_kernel`)."""
         nb = fixed_nb if fixed_nb > 0 else v1 - v0
-        m = u_ff.shape[0]
+        m = ctrl.feed_forward.shape[0]
+        # fields read once (a tuple field read inside a compiled loop counts references per iteration)
+        model = plant.model
+        out_x = out.states
+        out_ucmd = out.thrust_commanded
+        out_uapp = out.thrust_applied
+        sat_count = out.saturated_steps
+        sat_any = out.saturated_any_steps
+        steps_done = out.steps_done
+        stop_code = out.stop_code
         active = np.zeros(nb, dtype=np.bool_)
         n_active = 0
         for b in range(nb):
@@ -293,16 +229,10 @@ def _make_block_runner(fixed_nb):
         if n_active == 0:
             return
         # contiguous copies of the block (unit stride over vehicles: vectorizable loops)
-        xr = np.ascontiguousarray(x_ref[:, v0:v1])
-        p = np.ascontiguousarray(params[:, v0:v1])
-        al = np.ascontiguousarray(alloc[:, :, v0:v1])
-        lo_b = np.ascontiguousarray(lo[:, v0:v1])
-        hi_b = np.ascontiguousarray(hi[:, v0:v1])
-        g_b = np.ascontiguousarray(gain[:, v0:v1])
-        k_b = np.ascontiguousarray(K[:, :, v0:v1])
-        uf = np.ascontiguousarray(u_ff[:, v0:v1])
-        nz = np.ascontiguousarray(noise[:, v0:v1])
-        ac = np.ascontiguousarray(act[:, :, v0:v1])
+        c = _block_controller(ctrl, v0, v1)
+        xr = c.x_ref
+        p = np.ascontiguousarray(plant.params[:, v0:v1])
+        al = np.ascontiguousarray(plant.alloc[:, :, v0:v1])
         x = np.ascontiguousarray(state[:, v0:v1])
         vid = np.arange(v0, v1)
         x_prev = np.empty((12, nb))
@@ -333,20 +263,19 @@ def _make_block_runner(fixed_nb):
                     sx = x
                     st = t0
                 else:
-                    c = dt if stage == 3 else half
+                    h = dt if stage == 3 else half
                     prev = kk[stage - 1]
                     for j in range(12):
                         for b in range(nb):
-                            xt[j, b] = x[j, b] + c * prev[j, b]
+                            xt[j, b] = x[j, b] + h * prev[j, b]
                     _trig_shifted(x, t0, xt, tt, nb)
                     sx = xt
                     st = tt
                 if stage == 0 or hold == 1:
-                    _control(sx, st, k, s_row, vid, nb, xr, k_b, uf, schedule, nz, has_noise, seed, yaw_frame, al,
-                             lo_b, hi_b, g_b, mode, ac, err, u_cmd, u_app, lim, w)
+                    _control(c, schedule, sx, st, k, s_row, vid, nb, al, err, u_cmd, u_app, lim, w)
                 if stage == 0:
-                    if k % rec_every == 0:
-                        r = k // rec_every
+                    if k % record_every == 0:
+                        r = k // record_every
                         for b in range(nb):
                             if active[b]:
                                 for j in range(12):
@@ -424,48 +353,58 @@ _run_single = _make_block_runner(1)
 
 
 @numba.njit(parallel=True, cache=True)
-def _simulate_blocks(state, x_ref, step0, n_steps, total_steps, dt, model, hold, params, alloc, lo, hi,
-                    gain, K, u_ff, schedule, noise, has_noise, seed, yaw_frame, mode, act,
-                    rec_every, attitude_limit, out_x, out_ucmd, out_uapp, sat_count, sat_any,
-                    steps_done, stop_code):
+def _simulate_blocks(state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,
+                     attitude_limit):
     """Parallel loop over blocks of BLOCK vehicles (see :func:`simulate_kernel`)."""
     n = state.shape[1]
     n_blocks = (n + BLOCK - 1) // BLOCK
     for blk in numba.prange(n_blocks):
         lo_v = blk * BLOCK
         hi_v = min(n, lo_v + BLOCK)
-        _run_block(lo_v, hi_v, state, x_ref, step0, n_steps, total_steps, dt, model, hold, params, alloc,
-                   lo, hi, gain, K, u_ff, schedule, noise, has_noise, seed, yaw_frame, mode, act,
-                   rec_every, attitude_limit, out_x, out_ucmd, out_uapp, sat_count, sat_any,
-                   steps_done, stop_code)
+        _run_block(lo_v, hi_v, state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,
+                   attitude_limit)
 
 
-def simulate_kernel(state, x_ref, step0, n_steps, total_steps, dt, model, hold, params, alloc, lo, hi,
-                    gain, K, u_ff, schedule, noise, has_noise, seed, yaw_frame, mode, act,
-                    rec_every, attitude_limit, out_x, out_ucmd, out_uapp, sat_count, sat_any,
-                    steps_done, stop_code):
+def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,
+                    attitude_limit):
     """Advance N vehicles by `n_steps` RK4 steps of `dt` from global step `step0`.
 
-    Layout: per-vehicle inputs have the vehicle index LAST (state (12, N),
-    x_ref (12, N), params (11, N), alloc (6, M, N), lo/hi/gain/u_ff (M, N),
-    K (M, 12, N), noise (12, N), act (8, M, N), schedule (S, M, 1 or N):
-    the open-loop thrust table of this chunk, S = n_steps + 1 rows (one per
-    step from `step0`) with hold = 0 and 3 n_steps + 1 (start, middle and
-    end of each step, then the final step) with hold = 1, or S = 0 for
-    feedback only);
-    outputs have it first (out_x (N, R, 12), out_ucmd/out_uapp (N, R, M),
-    sat_count (N, M), sat_any/steps_done/stop_code (N,)).  `state` is
-    updated in place.  Records are written at global steps that are
-    multiples of `rec_every` (index step // rec_every), including the final
-    step `total_steps` (state and control there, no step taken).  A vehicle
-    whose state becomes non-finite or whose pitch or roll exceeds
-    `attitude_limit` stops (`stop_code` 1 or 2); its later records stay NaN
-    and `state` keeps its last finite state.  Chunk boundaries (`step0`)
-    should be multiples of EXACT_TRIG_EVERY for results independent of chunking.
+    Parameters
+    ----------
+    state : numpy.ndarray, shape (12, N)
+        States (SI, paper order), vehicle index last; advanced in place.
+    ctrl : ionocraft.control.law.Controller
+        The controller arrays (vehicle index last).
+    schedule : numpy.ndarray, shape (S, M, 1 or N)
+        The open-loop thrust table (N) of this chunk: S = n_steps + 1 rows
+        (one per step from `step0`) with hold = 0 and 3 n_steps + 1 (start,
+        middle and end of each step, then the final step) with hold = 1, or
+        S = 0 for feedback only.
+    plant : Plant
+        Model code, parameters (11, N) and allocation (6, M, N).
+    out : Records
+        Outputs, vehicle index first, updated in place.
+    step0, n_steps, total_steps : int
+        First global step of this chunk, steps to take, steps of the whole run.
+    dt : float
+        Step (s).
+    hold : int
+        0: control held over each step; 1: evaluated at every RK4 stage.
+    record_every : int
+        Records are written at global steps that are multiples of it (index
+        step // record_every), including the final step `total_steps`
+        (state and control there, no step taken).
+    attitude_limit : float
+        A vehicle whose pitch or roll exceeds it (rad), or whose state becomes
+        non-finite, stops (stop code 2 or 1); its later records stay NaN and
+        `state` keeps its last finite state.
+
+    Notes
+    -----
+    Chunk boundaries (`step0`) should be multiples of EXACT_TRIG_EVERY for
+    results independent of chunking.
     """
-    args = (state, x_ref, step0, n_steps, total_steps, dt, model, hold, params, alloc, lo, hi, gain, K, u_ff,
-            schedule, noise, has_noise, seed, yaw_frame, mode, act, rec_every, attitude_limit, out_x, out_ucmd,
-            out_uapp, sat_count, sat_any, steps_done, stop_code)
+    args = (state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every, attitude_limit)
     if state.shape[1] == 1:
         _run_single(0, 1, *args)
     else:
@@ -473,9 +412,8 @@ def simulate_kernel(state, x_ref, step0, n_steps, total_steps, dt, model, hold, 
 
 
 @numba.njit(cache=True)
-def closed_loop_thrust(states, step, s_row, alloc, lo, hi, gain, K, u_ff, x_ref, schedule, noise, has_noise,
-                       seed, yaw_frame, mode, act, vid, out_cmd, out_app, out_limited):
-    """Commanded/applied thrust and limit flags of the closed-loop law at given states (12, n).
+def closed_loop_thrust(states, step, s_row, ctrl, schedule, vid, out_cmd, out_app, out_limited):
+    """Commanded/applied thrust and limit flags of the control law at given states (12, n).
 
     Same layout as :func:`simulate_kernel`; outputs (M, n).  `step` selects
     the sensor noise, `s_row` the schedule row; `vid` are the vehicles'
@@ -484,23 +422,20 @@ def closed_loop_thrust(states, step, s_row, alloc, lo, hi, gain, K, u_ff, x_ref,
     nb = states.shape[1]
     t = np.empty((6, nb))
     err = np.empty((12, nb))
-    w = np.empty((6, nb))
     _trig(states, t, nb)
-    _control(states, t, step, s_row, vid, nb, x_ref, K, u_ff, schedule, noise, has_noise, seed, yaw_frame,
-             alloc, lo, hi, gain, mode, act, err, out_cmd, out_app, out_limited, w)
+    _law(ctrl, schedule, states, t, step, s_row, vid, nb, err, out_cmd, out_app, out_limited)
 
 
 @numba.njit(cache=True)
-def closed_loop_rhs(states, step, s_row, model, params, alloc, lo, hi, gain, K, u_ff, x_ref, schedule, noise,
-                    has_noise, seed, yaw_frame, mode, act, vid, out):
+def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
     """Closed-loop state derivative (12, n) with the control evaluated at the states (adaptive path).
 
     `step` selects the sensor noise (piecewise constant over each dt), `s_row`
-    the row of `schedule` (the adaptive path passes the schedule at the
-    solver's time as a one-row table).
+    the row of `schedule` (the adaptive path passes the
+    schedule at the solver's time as a one-row table).
     """
     nb = states.shape[1]
-    m = u_ff.shape[0]
+    m = ctrl.feed_forward.shape[0]
     t = np.empty((6, nb))
     err = np.empty((12, nb))
     w = np.empty((6, nb))
@@ -508,6 +443,5 @@ def closed_loop_rhs(states, step, s_row, model, params, alloc, lo, hi, gain, K, 
     u_app = np.empty((m, nb))
     lim = np.zeros((m, nb), dtype=np.int64)
     _trig(states, t, nb)
-    _control(states, t, step, s_row, vid, nb, x_ref, K, u_ff, schedule, noise, has_noise, seed, yaw_frame,
-             alloc, lo, hi, gain, mode, act, err, u_cmd, u_app, lim, w)
-    _derivative(model, states, t, w, params, out, nb)
+    _control(ctrl, schedule, states, t, step, s_row, vid, nb, plant.alloc, err, u_cmd, u_app, lim, w)
+    _derivative(plant.model, states, t, w, plant.params, out, nb)

@@ -4,7 +4,7 @@ A :class:`Scenario` says where a vehicle starts and which hover equilibrium
 it is asked to hold (every level hover at any position and yaw is an
 equilibrium with the same hover thrust).  Scenarios are registered by name;
 :func:`register_scenario` adds one.  ``bracket-yaw`` is open loop: the
-roll/pitch cycling of :mod:`ionocraft.control.maneuvers` that turns a vehicle in yaw
+roll/pitch cycling of :mod:`ionocraft.control.planner` that turns a vehicle in yaw
 through a Lie bracket (the only way for a flat vehicle, alpha = 0), in the
 ``rigid_body`` model.
 
@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..control.planner import _planned, bracket_yaw_schedule
 from ..errors import ParameterError
 from ..model.states import N_STATES, state_index
 
@@ -238,8 +239,6 @@ def get_scenario(name):
 
 
 def _bracket_schedule(vehicle, times_s):
-    from ..control.maneuvers import bracket_yaw_schedule
-
     return bracket_yaw_schedule(vehicle, times_s)
 
 
@@ -249,8 +248,6 @@ BRACKET_STEPS_PER_CYCLE = 500
 
 def _bracket_plan(vehicle):
     """The plan the bracket-yaw schedule flies (cached per vehicle)."""
-    from ..control.maneuvers import _planned
-
     return _planned(vehicle, math.pi / 2, 4, 0.9)
 
 

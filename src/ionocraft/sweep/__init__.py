@@ -2,8 +2,9 @@
 
 A sweep evaluates named metrics (:mod:`ionocraft.sweep.metrics`) at every
 design of a spec (:mod:`ionocraft.sweep.spec`: grid axes x sample draws),
-in batched chunks, on every local core or a Dask cluster, streaming results
-to CSV or Parquet with resume (:mod:`ionocraft.sweep.engine`), and plots
+in batched chunks (:mod:`ionocraft.sweep.engine`), on every local core or
+a Dask cluster (:mod:`ionocraft.sweep.executors`), streaming results to
+CSV or Parquet with resume (:mod:`ionocraft.sweep.storage`), and plots
 them (:mod:`ionocraft.sweep.figures`).
 
 >>> from ionocraft.sweep import SweepSpec, run_sweep
@@ -15,18 +16,14 @@ them (:mod:`ionocraft.sweep.figures`).
 
 from __future__ import annotations
 
-from .engine import DEFAULT_METRICS, SweepError, SweepResult, read_results, run_sweep
+from .engine import DEFAULT_METRICS, SweepInterrupted, SweepResult, run_sweep
+from .figures import plot_map, plot_spread
 from .metrics import DesignBatch, Metric, MetricValues, list_metrics, register_metric, resolve_metrics
 from .spec import GridAxis, SampleAxis, SweepSpec, parse_grid, parse_sample
+from .storage import SweepError, output_format, read_provenance, read_results
 
-__all__ = ["run_sweep", "SweepResult", "SweepError", "read_results", "DEFAULT_METRICS", "SweepSpec",
+__all__ = ["run_sweep", "SweepResult", "SweepError", "SweepInterrupted", "read_results", "read_provenance",
+           "output_format", "DEFAULT_METRICS", "SweepSpec",
            "GridAxis", "SampleAxis", "parse_grid", "parse_sample", "register_metric", "resolve_metrics",
            "list_metrics", "Metric", "MetricValues", "DesignBatch", "plot_map", "plot_spread"]
 
-
-def __getattr__(name):
-    if name in ("plot_map", "plot_spread"):
-        from . import figures
-
-        return getattr(figures, name)
-    raise AttributeError(f"module 'ionocraft.sweep' has no attribute {name!r}")

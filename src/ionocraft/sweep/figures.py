@@ -27,7 +27,7 @@ by the sweep), shown with an SI prefix that fits the values (``mN``,
 ``µN, µN m``, ``mg``) and angles in degrees.  The data of the drawn artists
 stay in SI units: only the tick labels are scaled.
 
-Both take the dict of arrays of :func:`ionocraft.sweep.engine.read_results`
+Both take the dict of arrays of :func:`ionocraft.sweep.storage.read_results`
 (or a path), use matplotlib's object API (no pyplot, no display) and write
 through :func:`ionocraft.io.outputs.save_figure` (any format matplotlib writes,
 atomically, with the provenance record embedded).
@@ -66,15 +66,16 @@ _INFEASIBLE_COLOUR = "0.62"
 # --------------------------------------------------------------------------- units
 
 # The unit display of every figure lives in ionocraft.units (figures of lower layers use it too).
+from ..io.outputs import check_output_path, figure_formats, save_figure
 from ..units import axis_label as _label  # noqa: E402
 from ..units import display_unit as _display_unit  # noqa: E402
 from ..units import scale_axis as _scale_axis  # noqa: E402
+from .metrics import metric_units
+from .storage import read_results
 
 
 def _units_for(units, provenance):
     """Column -> unit: the metric registry, then the provenance record's ``settings.units``, then `units`."""
-    from .metrics import metric_units
-
     out = dict(metric_units())
     if isinstance(provenance, dict):
         out.update((provenance.get("settings") or {}).get("units") or {})
@@ -86,8 +87,6 @@ def _units_for(units, provenance):
 
 def _data(data):
     if isinstance(data, (str, os.PathLike)):
-        from .engine import read_results
-
         return read_results(data)
     return data
 
@@ -136,15 +135,11 @@ def _feasible(data, metric, n_states):
 
 def _check_path(path):
     """Check a figure path before any work: a format matplotlib writes, a writable folder."""
-    from ..io.outputs import check_output_path, figure_formats
-
     text = check_output_path(os.fspath(path), "--plot", figure_formats())
     return os.path.splitext(text)[1].lower().lstrip(".")
 
 
 def _save(fig, path, provenance=None):
-    from ..io.outputs import save_figure
-
     _check_path(path)
     save_figure(fig, path, provenance, dpi=120)
 
@@ -170,7 +165,7 @@ def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30, units=N
     Parameters
     ----------
     data : dict of str to numpy.ndarray, or str
-        Sweep results (:func:`~ionocraft.sweep.engine.read_results`) or the
+        Sweep results (:func:`~ionocraft.sweep.storage.read_results`) or the
         path of a sweep output.
     x, y : str
         Parameters on the horizontal and vertical axes.

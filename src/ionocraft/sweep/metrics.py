@@ -6,7 +6,9 @@ It is registered under a name with :func:`register_metric` and is either
 * **batched**: ``fn(batch) -> {column: array}`` (or :class:`MetricValues`
   to mark some designs failed), where `batch` is a :class:`DesignBatch`
   giving the designs' parameters and cached batched analysis (vehicles,
-  hover trim, hover linearization, see :mod:`ionocraft.analysis.batch`); or
+  hover trim, hover linearization: :class:`~ionocraft.model.vehicle.BatchVehicles`,
+  :func:`~ionocraft.model.trim.batch_hover_trim`,
+  :func:`~ionocraft.model.linearization.batch_jacobians`); or
 * **per design**: ``fn(vehicle) -> value``, ``tuple`` or ``{column: value}``
   with a :class:`~ionocraft.model.vehicle.Vehicle`; an exception fails that
   design (its message becomes the design's ``status``).
@@ -19,10 +21,9 @@ A user adds a metric in Python::
     def arm_over_mass(vehicle):
         return vehicle.parameters["arm"].value / vehicle.mass
 
-Metrics whose module belongs to another part of the package (ACAI,
-Gramian, closed-loop simulation) are registered with ``requires``: they are
-listed, and a sweep that asks for one before its module exists stops at once
-with one line saying what is missing.
+A metric that needs a module outside ionocraft (an optional library) is
+registered with ``requires``: it is listed, and a sweep that asks for it where
+the module is not installed stops at once with one line saying what is missing.
 
 >>> sorted(m for m in ("hover_feasible", "controllability_rank") if m in metric_names())
 ['controllability_rank', 'hover_feasible']
@@ -36,7 +37,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..analysis.authority import acai_from_allocation
+from ..analysis.gramian import gramian
+from ..analysis.linear_controllability import batch_controllability_rank
+from ..control.lqr import hover_lqr
 from ..errors import IonocraftError, ParameterError
+from ..model.linearization import batch_jacobians
+from ..model.thruster import current_for_thrust, voltage_for_thrust
+from ..model.trim import batch_hover_trim
+from ..model.vehicle import batch_vehicles
+from ..simulation import simulate
 
 __all__ = ["Metric", "MetricValues", "DesignBatch", "register_metric", "unregister_metric", "get_metric",
            "metric_names", "list_metrics", "resolve_metrics", "compute_metrics", "metric_units", "column_units", "DTYPES"]
@@ -367,8 +377,8 @@ class DesignBatch:
 
     Attributes
     ----------
-    vehicles : ionocraft.analysis.batch.BatchVehicles
-    hover : ionocraft.analysis.batch.BatchHoverTrim
+    vehicles : ionocraft.model.vehicle.BatchVehicles
+    hover : ionocraft.model.trim.BatchHoverTrim
     linearization : tuple of numpy.ndarray
         Hover (A, B), shapes (n, 12, 12) and (n, 12, N); NaN where hover is
         infeasible.
@@ -396,24 +406,18 @@ class DesignBatch:
     @property
     def vehicles(self):
         if "vehicles" not in self._cache:
-            from ..analysis.batch import batch_vehicles
-
             self._cache["vehicles"] = batch_vehicles(self.base, self.parameters)
         return self._cache["vehicles"]
 
     @property
     def hover(self):
         if "hover" not in self._cache:
-            from ..analysis.batch import batch_hover_trim
-
             self._cache["hover"] = batch_hover_trim(self.vehicles)
         return self._cache["hover"]
 
     @property
     def linearization(self):
         if "linearization" not in self._cache:
-            from ..analysis.batch import batch_jacobians
-
             trim = self.hover
             thrust = np.where(trim.feasible[:, None], trim.thrust, 0.0)
             a, b = batch_jacobians(self.vehicles, thrust, model=self.model)
@@ -633,8 +637,6 @@ def _hover_power_factor(batch):
                  description="Kalman rank of the hover linearization (scaled staircase of "
                              "ionocraft.analysis.linear_controllability)")
 def _controllability_rank(batch):
-    from ..analysis.batch import batch_controllability_rank
-
     a, b = batch.linearization
     rank = batch_controllability_rank(a, b).astype(float)
     rank[rank < 0] = np.nan
@@ -642,16 +644,13 @@ def _controllability_rank(batch):
 
 
 # --------------------------------------------------------------------------- metrics of other modules
-# Registered with `requires`: listed always, usable once their module is installed.
 
-@register_metric("acai", columns=("acai", "acai_relative"), batched=True, requires=("ionocraft.analysis.authority",),
+@register_metric("acai", columns=("acai", "acai_relative"), batched=True,
                  units={"acai": "N, N m (SI ACAI)", "acai_relative": ""},
                  description="available control authority index (Du et al. 2015), SI: signed distance (N, N m "
                              "mixed) of the hover wrench to the attainable [thrust, roll, pitch, yaw torque] set; "
                              "acai_relative: its dimensionless margin (> 1e-9: positively controllable)")
 def _acai(batch):
-    from ..analysis.authority import acai_from_allocation
-
     bv = batch.vehicles
     value, relative = acai_from_allocation(bv.allocation_matrix(), bv.min_thrust, bv.max_thrust, bv.weight)
     return {"acai": value, "acai_relative": relative}
@@ -662,14 +661,11 @@ GRAMIAN_HORIZON = 1.0
 
 
 @register_metric("gramian", columns=("gramian_min_eig", "gramian_trace", "gramian_log_det"), batched=True,
-                 requires=("ionocraft.analysis.gramian",),
                  units={"gramian_min_eig": "state² s/N² (mixed SI)", "gramian_trace": "state² s/N² (mixed SI)",
                         "gramian_log_det": "ln of mixed SI"},
                  description=f"finite-horizon ({GRAMIAN_HORIZON:g} s) controllability Gramian of the hover "
                              "linearization: smallest eigenvalue, trace, log-determinant (-inf: singular)")
 def _gramian(batch):
-    from ..analysis.gramian import gramian
-
     a, b = batch.linearization
     errors = batch.hover_errors()
     ok = np.flatnonzero([e is None for e in errors])
@@ -683,14 +679,11 @@ def _gramian(batch):
 
 
 @register_metric("hover_power", columns=("hover_power", "hover_current", "hover_voltage"), batched=True,
-                 requires=("ionocraft.model.thruster",),
                  units={"hover_power": "W", "hover_current": "A", "hover_voltage": "V"},
                  description="electrical hover power (W) and total ion current (A) of all thrusters, highest "
                              "thruster voltage (V), from each thruster's [electrical] data (I = F mu/(beta d), "
                              "Townsend voltage)")
 def _hover_power(batch):
-    from ..model.thruster import current_for_thrust, voltage_for_thrust
-
     bv = batch.vehicles
     errors = batch.hover_errors()
     out = {c: np.full(batch.n, np.nan) for c in ("hover_power", "hover_current", "hover_voltage")}
@@ -719,16 +712,11 @@ _SIM_BATCH = 1000
 
 
 @register_metric("closed_loop", columns=("settling_time", "saturation_fraction", "max_attitude"), batched=True,
-                 requires=("ionocraft.simulation",),
                  units={"settling_time": "s", "saturation_fraction": "", "max_attitude": "rad"},
                  description=f"hover LQR, {CLOSED_LOOP_DURATION:g} s of the '{CLOSED_LOOP_SCENARIO}' scenario "
                              "(ionocraft.simulation): settling time (s, empty if not settled), fraction of the "
                              "time a thruster saturates, largest |pitch| or |roll| (rad); a diverging run fails")
 def _closed_loop(batch):
-    from ..analysis.batch import batch_controllability_rank
-    from ..control.lqr import hover_lqr
-    from ..simulation import simulate
-
     errors = batch.hover_errors()
     a, b = batch.linearization
     rank = batch_controllability_rank(a, b)

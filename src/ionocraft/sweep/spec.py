@@ -25,12 +25,14 @@ arithmetic (``pi/12``, ``10*deg``, ``1e-6``), parsed safely by
 from __future__ import annotations
 
 import functools
+import hashlib
 import re
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import ParameterError
+from ..io.progress import check_work
 from ..model.expressions import evaluate
 
 __all__ = ["GridAxis", "SampleAxis", "SweepSpec", "SpecError", "parse_grid", "parse_sample", "DISTRIBUTIONS",
@@ -196,8 +198,6 @@ def parse_grid(text):
                             f"write {name}=VALUE for a single value")
         if count > 1 and start == stop:
             raise SpecError(f"{where}: START = STOP with COUNT = {count} gives {count} identical designs")
-        from ..io.progress import check_work
-
         check_work(f"a grid axis of {count:,} values", nbytes=_BYTES_PER_GRID_VALUE * count,
                    hint="use fewer values, or --sample for a random cover of a range")
         values = np.linspace(start, stop, count)
@@ -410,8 +410,6 @@ class SweepSpec:
         >>> SweepSpec.from_strings(grids=["alpha=0:1:100"]).identity()["grids"][0]["count"]
         100
         """
-        import hashlib
-
         grids = []
         for g in self.grids:
             values = np.asarray(g.values, dtype=float)

@@ -1,45 +1,8 @@
-"""Nonholonomic yaw: turning a flat ionocraft (alpha = 0) by cycling roll and pitch.
+"""Simulating and drawing the nonholonomic yaw turn: cycling runs, the bracket prediction, the LQR comparison.
 
-With no thruster able to make yaw torque and equal roll and pitch inertia,
-the ``rigid_body`` model conserves the body yaw rate ``w_z`` (see
-:mod:`ionocraft.analysis.conserved`).  From rest ``w_z = 0``, and the z-y-x Euler
-kinematics then give::
-
-    yaw' = pitch' tan(roll) / cos(pitch)
-
-so a closed loop of (roll, pitch) that returns the vehicle to level rest
-changes yaw by ``oint tan(roll)/cos(pitch) d pitch`` -- a geometric phase,
-about the signed area of the loop (``oint roll d pitch``) for small loops,
-and independent of how fast the loop is flown.  This is the Lie bracket
-``[[f, g_roll], [f, g_pitch]]`` of :mod:`ionocraft.analysis.lie` made physical (Lambert
-et al., "Nonholonomic yaw control of an underactuated flying robot with
-model-based reinforcement learning", IEEE RA-L 2021, did it on the Berkeley
-ionocraft).
-
-**The loop.**  Per cycle of frequency ``nu`` (phase ``theta = 2 pi nu t``)::
-
-    roll(t)  = a (cos theta - cos 2 theta)
-    pitch(t) = a (sin theta - sin(2 theta) / 2)
-
-Roll and pitch are, at the fundamental, sinusoids 90 degrees out of phase;
-the second harmonic makes each cycle start and end at level rest (angles and
-rates zero) with zero mean tilt, so cycles can be repeated open loop.  Its
-signed area ``oint roll d pitch = 2 pi a^2``: yaw turns by about
-``+2 pi a^2`` rad per cycle.  The thrusts come from the exact inverse dynamics
-of the ``rigid_body`` model: body rates ``w_x, w_y`` of the loop with
-``w_z = 0``, torques ``J w' + w x J w + D w``, collective thrust
-``m g / (cos roll cos pitch)`` so the vertical force stays ``m g``, then the
-thrusts that realize exactly this collective thrust and the roll and pitch
-torques (the yaw torque too where the thrusters can make it), clipped to the
-thrust limits (a schedule that clips is reported as saturated).  Only these
-four axes are allocated: the rotation does not depend on the horizontal
-force, so tilted thrusters (alpha != 0) fly the same loop and their
-horizontal force is a by-product (``peak_horizontal_force``; the drift it
-causes is reported by the simulation).  A vehicle whose thrusters cannot
-make collective thrust, roll and pitch torque independently is refused.  It
-is open loop: horizontal position drifts (reported), attitude and altitude
-do not.  A tilted vehicle can also turn directly with its yaw torque (the
-``yaw-step`` scenario); the loop works for both.
+The loop, its thrust schedule (:mod:`ionocraft.control.schedule`) and its
+plans (:mod:`ionocraft.control.planner`) are flown here open loop with
+:func:`scipy.integrate.solve_ivp` (DOP853) on the ``rigid_body`` model.
 
 **Prediction from the bracket** (second-order averaging).  With
 ``xi_i(t) = int_0^t (t - s) tau_i(s) ds`` the doubly integrated roll and
@@ -52,40 +15,42 @@ amplitude, ``A(xi_roll, xi_pitch) [[f, g_roll], [f, g_pitch]](x0)`` where
 **Comparison** (:func:`compare_yaw_turns`): the fastest unsaturated cycling
 plan that turns 90 degrees in a whole number of cycles, against an LQR yaw
 step of the angled-thruster vehicle (``control.lqr`` on the hover
-linearization, Bryson weights, thrusts clipped, integrated with
-:func:`scipy.integrate.solve_ivp` on the ``rigid_body`` model): time to
-turn, peak roll and pitch, thrust impulse ``int sum_i F_i dt`` (N s) and,
-where the vehicle file has thruster electrics, electrical energy (J).
+linearization, Bryson weights, thrusts clipped, the ``yaw-step`` scenario of
+:func:`ionocraft.simulation.simulate` with its adaptive method on the
+``rigid_body`` model): time to turn, peak roll and pitch, thrust impulse
+``int sum_i F_i dt`` (N s) and, where the vehicle file has thruster
+electrics, electrical energy (J).
 
+>>> from ionocraft.control.schedule import cycling_schedule
 >>> from ionocraft.model.vehicle import load_vehicle
->>> flat = load_vehicle("paper-ehdav", {"alpha": 0})
->>> round(geometric_phase(0.05) / (2 * np.pi * 0.05 ** 2), 3)      # ~ area of the loop
-1.003
->>> schedule = cycling_schedule(flat, amplitude=0.05, frequency=5.0, n_cycles=2)
->>> schedule(0.0).shape, schedule.saturated
-((4,), False)
+>>> sch = cycling_schedule(load_vehicle("paper-ehdav", {"alpha": 0}), amplitude=0.05, frequency=5.0)
+>>> run = simulate_cycling(sch)
+>>> round(float(run.yaw_per_cycle[0] / (2 * np.pi * 0.05 ** 2)), 2)       # ~ area of the loop
+1.0
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 
+from ..analysis.control_affine import control_affine_form
+from ..analysis.lie import lie_bracket, taylor_fields
+from ..control.planner import plan_yaw_turn
+from ..control.schedule import cycling_attitude, cycling_schedule, geometric_phase
 from ..errors import ParameterError
+from ..io.outputs import atomic_write, check_output_path, figure_formats, jsonable, provenance, save_figure
+from ..io.progress import progress_bar
+from ..model.dynamics import vehicle_derivative
 from ..model.states import N_STATES, STATE_NAMES
+from ..model.vehicle import load_vehicle
+from .core import simulate
 
 __all__ = [
-    "cycling_attitude",
-    "geometric_phase",
-    "CyclingSchedule",
-    "cycling_schedule",
-    "loop_allocation",
-    "max_cycling_frequency",
-    "plan_yaw_turn",
-    "bracket_yaw_schedule",
     "ManeuverRun",
     "simulate_cycling",
     "bracket_prediction",
@@ -100,476 +65,6 @@ __all__ = [
 ]
 
 _ROLL, _PITCH, _YAW = STATE_NAMES.index("roll"), STATE_NAMES.index("pitch"), STATE_NAMES.index("yaw")
-#: Largest loop amplitude accepted (rad): peak roll is 2a, kept below 90 deg.
-MAX_AMPLITUDE = 0.7
-
-
-def _check_amplitude(amplitude):
-    a = float(amplitude)
-    if not 0 < a <= MAX_AMPLITUDE:
-        raise ParameterError(f"amplitude must be in (0, {MAX_AMPLITUDE}] rad (peak roll is twice it), got {a!r}")
-    return a
-
-
-def _check_frequency(frequency):
-    nu = float(frequency)
-    if not (nu > 0 and math.isfinite(nu)):
-        raise ParameterError(f"frequency must be a positive number of Hz, got {frequency!r}")
-    return nu
-
-
-@lru_cache(maxsize=None)
-def _loop_functions():
-    """Lambdified loop kinematics in (t, a, omega): angles, yaw rate, body rates and their derivatives."""
-    import sympy
-
-    t, a, w = sympy.symbols("t a omega", real=True)
-    roll = a * (sympy.cos(w * t) - sympy.cos(2 * w * t))
-    pitch = a * (sympy.sin(w * t) - sympy.sin(2 * w * t) / 2)
-    roll_dot, pitch_dot = sympy.diff(roll, t), sympy.diff(pitch, t)
-    # w_z = -pitch' sin(roll) + yaw' cos(roll) cos(pitch) = 0
-    yaw_dot = pitch_dot * sympy.tan(roll) / sympy.cos(pitch)
-    rate_x = roll_dot - yaw_dot * sympy.sin(pitch)
-    rate_y = pitch_dot * sympy.cos(roll) + yaw_dot * sympy.sin(roll) * sympy.cos(pitch)
-    exprs = [roll, pitch, roll_dot, pitch_dot, yaw_dot, rate_x, rate_y,
-             sympy.diff(rate_x, t), sympy.diff(rate_y, t)]
-    return sympy.lambdify((t, a, w), exprs, modules="numpy", cse=True)
-
-
-def cycling_attitude(t, amplitude, frequency):
-    """The roll/pitch loop and its body rates at times `t` (within or beyond one cycle).
-
-    Parameters
-    ----------
-    t : float or array_like
-        Time (s) from the start of a cycle (the loop is periodic).
-    amplitude : float
-        Loop amplitude a (rad).
-    frequency : float
-        Cycles per second (Hz).
-
-    Returns
-    -------
-    dict of numpy.ndarray
-        ``roll, pitch`` (rad), ``roll_dot, pitch_dot, yaw_dot`` (rad/s),
-        ``rate_x, rate_y`` (body rates, rad/s; ``rate_z = 0``) and
-        ``rate_x_dot, rate_y_dot`` (rad/s^2).
-
-    >>> s = cycling_attitude([0.0, 0.1], amplitude=0.1, frequency=10.0)
-    >>> [round(float(v), 12) for v in s["roll"]], [round(float(v), 12) for v in s["pitch_dot"]]
-    ([0.0, 0.0], [0.0, 0.0])
-    """
-    a = float(amplitude)
-    w = 2 * math.pi * _check_frequency(frequency)
-    t = np.asarray(t, dtype=float)
-    names = ("roll", "pitch", "roll_dot", "pitch_dot", "yaw_dot", "rate_x", "rate_y",
-             "rate_x_dot", "rate_y_dot")
-    values = _loop_functions()(t, a, w)
-    return {n: np.broadcast_to(np.asarray(v, dtype=float), t.shape).copy() for n, v in zip(names, values)}
-
-
-def geometric_phase(amplitude, samples=4001):
-    """Yaw turned by one cycle of the loop in the ideal rigid body (w_z = 0): the exact geometric phase.
-
-    ``oint tan(roll)/cos(pitch) d pitch`` over the loop, by the trapezoidal
-    rule on a periodic integrand (spectrally accurate).  It does not depend
-    on the frequency; for small amplitude it is ``2 pi a^2`` (the loop's area).
-
-    Parameters
-    ----------
-    amplitude : float
-        Loop amplitude a (rad).
-    samples : int, optional
-        Quadrature points per cycle (default 4001).
-
-    Returns
-    -------
-    float
-        Yaw change per cycle (rad).
-
-    >>> round(geometric_phase(0.01) / (2 * np.pi * 1e-4), 4)
-    1.0001
-    """
-    a = _check_amplitude(amplitude)
-    t = np.linspace(0.0, 1.0, int(samples))
-    s = cycling_attitude(t, a, 1.0)
-    y = s["yaw_dot"]
-    return float(np.sum(y[:-1]) * (t[1] - t[0]))
-
-
-@dataclass(frozen=True, eq=False)
-class CyclingSchedule:
-    """Open-loop thrust schedule of the roll/pitch cycling maneuver.
-
-    Call it: ``schedule(t)`` gives the thrust (N) per thruster at time `t`
-    (s), shape ``t.shape + (N,)``; before 0 and after ``duration`` it is the
-    hover thrust.
-
-    Attributes
-    ----------
-    vehicle : Vehicle
-    amplitude : float
-        Loop amplitude a (rad); peak roll 2a, peak pitch about 1.3a.
-    frequency : float
-        Cycles per second (Hz).
-    n_cycles : int
-    period, duration : float
-        One cycle and all cycles (s).
-    saturated : bool
-        True when the unclipped thrusts leave the limits somewhere in a cycle.
-    saturation_fraction : float
-        Fraction of a cycle's samples where some thruster is clipped.
-    worst_excess : float
-        Largest amount (N) by which an unclipped thrust leaves its limits.
-    yaw_torque_residual : float
-        Largest yaw torque (N m) the exact inverse dynamics asks for and the
-        allocation cannot give (nonzero for a flat vehicle with
-        ``J_roll != J_pitch``).
-    peak_horizontal_force : float
-        Largest horizontal body force (N) the unclipped thrusts make as a
-        by-product (tilted thrusters); 0 for a flat vehicle.
-    """
-
-    vehicle: object
-    amplitude: float
-    frequency: float
-    n_cycles: int
-    period: float
-    duration: float
-    saturated: bool
-    saturation_fraction: float
-    worst_excess: float
-    yaw_torque_residual: float
-    peak_horizontal_force: float = 0.0
-    _pinv: np.ndarray = field(repr=False, default=None)
-    _hover: np.ndarray = field(repr=False, default=None)
-
-    def wrench(self, t):
-        """Requested body wrench (N, N m) at times `t`, shape ``t.shape + (6,)`` (before the allocation).
-
-        Parameters
-        ----------
-        t : float or array_like
-            Time (s).
-
-        Returns
-        -------
-        numpy.ndarray
-        """
-        v = self.vehicle
-        t = np.asarray(t, dtype=float)
-        s = cycling_attitude(np.mod(t, self.period), self.amplitude, self.frequency)
-        jx, jy, jz = v.inertia
-        d_roll, d_pitch, _ = v.damping[3:]
-        wx, wy = s["rate_x"], s["rate_y"]
-        out = np.zeros(t.shape + (6,))
-        out[..., 2] = v.weight / (np.cos(s["roll"]) * np.cos(s["pitch"]))
-        out[..., 3] = jx * s["rate_x_dot"] + d_roll * wx          # w_z = 0: no gyroscopic term
-        out[..., 4] = jy * s["rate_y_dot"] + d_pitch * wy
-        out[..., 5] = (jy - jx) * wx * wy                          # needed to keep w_z = 0
-        active = (t >= 0) & (t <= self.duration)
-        hover = np.array([0.0, 0.0, v.weight, 0.0, 0.0, 0.0])
-        return np.where(active[..., None], out, hover)
-
-    def unclipped(self, t):
-        """Thrusts (N) that realize the requested collective thrust and torques, before clipping.
-
-        Parameters
-        ----------
-        t : float or array_like
-            Time (s).
-
-        Returns
-        -------
-        numpy.ndarray, shape ``t.shape + (N,)``
-        """
-        t = np.asarray(t, dtype=float)
-        u = self.wrench(t) @ self._pinv.T
-        active = (t >= 0) & (t <= self.duration)
-        return np.where(active[..., None], u, self._hover)
-
-    def __call__(self, t):
-        lo, hi = self.vehicle.thrust_limits.T
-        return np.clip(self.unclipped(t), lo, hi)
-
-    def thrust_function(self):
-        """``t -> thrust (N,)`` for a simulator (the schedule itself)."""
-        return self
-
-
-def cycling_schedule(vehicle, amplitude, frequency, n_cycles=1):
-    """The open-loop roll/pitch cycling thrust schedule of a vehicle.
-
-    Parameters
-    ----------
-    vehicle : Vehicle
-        Usually flat (alpha = 0); any vehicle whose thrusters make collective
-        thrust, roll torque and pitch torque independently works (those three
-        are realized exactly, the yaw torque where the thrusters can, the
-        horizontal force is left free: see :func:`loop_allocation`).
-    amplitude : float
-        Loop amplitude a (rad), at most :data:`MAX_AMPLITUDE`.
-    frequency : float
-        Cycles per second (Hz).
-    n_cycles : int, optional
-        Number of cycles (default 1).
-
-    Returns
-    -------
-    CyclingSchedule
-
-    Raises
-    ------
-    ParameterError
-        For an amplitude, frequency or cycle count out of range, or a vehicle
-        whose thrusters cannot realize the loop's collective thrust and roll
-        and pitch torques.
-    HoverInfeasibleError
-        If the vehicle cannot hover.
-    """
-    from ..model.trim import hover_trim
-
-    a = _check_amplitude(amplitude)
-    nu = _check_frequency(frequency)
-    if isinstance(n_cycles, bool) or int(n_cycles) != n_cycles or int(n_cycles) < 1:
-        raise ParameterError(f"n_cycles must be a positive integer, got {n_cycles!r}")
-    n_cycles = int(n_cycles)
-    hover = hover_trim(vehicle).thrust
-    alloc = vehicle.allocation_matrix()
-    pinv = loop_allocation(vehicle)
-    period = 1.0 / nu
-    probe = CyclingSchedule(vehicle, a, nu, n_cycles, period, n_cycles * period, False, 0.0, 0.0, 0.0,
-                            _pinv=pinv, _hover=hover)
-    t = np.linspace(0.0, period, 1441)
-    u = probe.unclipped(t)
-    w = probe.wrench(t)
-    realized = u @ alloc.T
-    _check_loop_realized(vehicle, w, realized)
-    lo, hi = vehicle.thrust_limits.T
-    excess = np.maximum(np.maximum(u - hi, lo - u), 0.0)
-    tol = 1e-9 * max(float(np.max(np.abs(hover))), 1e-300)
-    clipped = np.any(excess > tol, axis=-1)
-    residual = w - realized
-    return CyclingSchedule(vehicle, a, nu, n_cycles, period, n_cycles * period, bool(clipped.any()),
-                           float(clipped.mean()), float(excess.max()), float(np.abs(residual[:, 5]).max()),
-                           peak_horizontal_force=float(np.hypot(realized[:, 0], realized[:, 1]).max()),
-                           _pinv=pinv, _hover=hover)
-
-
-#: Largest relative error accepted in the realized collective thrust and roll/pitch torques of the loop.
-LOOP_RESIDUAL_TOLERANCE = 1e-6
-_LOOP_AXES = ("collective thrust (force_z)", "roll torque", "pitch torque")
-
-
-def loop_allocation(vehicle):
-    """Thrusts from the loop's wrench: collective thrust, roll and pitch torque exactly, then yaw torque.
-
-    The cycling loop needs four axes of the body wrench: the collective
-    thrust ``force_z`` and the roll and pitch torques (exactly: they fly the
-    loop), and the yaw torque (to keep ``w_z = 0``; zero for
-    ``J_roll = J_pitch``).  The horizontal forces do not change the rotation
-    and are left free (a by-product of tilted thrusters).  The map is the
-    minimum-norm solution for the first three axes and, in their null space,
-    the least-squares yaw torque (priority allocation): for four thrusters
-    with yaw authority it is the exact inverse of those four rows of the
-    allocation.  Mixing units (N against N m) in one pseudo-inverse of all
-    six rows is what this avoids: for tilted thrusters it trades the roll
-    and pitch torques for smaller horizontal forces.
-
-    Parameters
-    ----------
-    vehicle : Vehicle
-
-    Returns
-    -------
-    numpy.ndarray, shape (N, 6)
-        ``thrust = M @ wrench``; the columns of the horizontal forces are 0.
-
-    Raises
-    ------
-    ParameterError
-        If the thrusters cannot make collective thrust, roll torque and
-        pitch torque independently (rank of those rows < 3).
-
-    >>> from ionocraft.model.vehicle import load_vehicle
-    >>> v = load_vehicle("paper-ehdav")                    # alpha = 0.3: tilted
-    >>> M = loop_allocation(v)
-    >>> w = np.array([0.0, 0.0, 6e-4, 1e-7, -2e-7, 0.0])
-    >>> np.allclose(v.allocation_matrix()[2:] @ (M @ w), w[2:], rtol=1e-12, atol=1e-20)
-    True
-    """
-    alloc = np.asarray(vehicle.allocation_matrix(), dtype=float)
-    n = alloc.shape[1]
-    primary = alloc[2:5]
-    scale = np.max(np.abs(primary), axis=1)
-    scale = np.where(scale > 0, scale, 1.0)
-    scaled = primary / scale[:, None]
-    sv = np.linalg.svd(scaled, compute_uv=False)
-    rank = int(np.sum(sv > 1e-9 * max(sv.max(), 1e-300)))
-    if rank < 3:
-        missing = [name for name, row in zip(_LOOP_AXES, primary) if not np.any(row)]
-        why = f" (no thruster makes {', '.join(missing)})" if missing else ""
-        raise ParameterError(
-            f"{vehicle.name}: the roll/pitch cycling loop needs collective thrust, roll torque and pitch torque "
-            f"made independently by the thrusters; this vehicle's allocation gives them rank {rank} of 3{why}")
-    p3 = np.linalg.pinv(scaled) / scale[None, :]            # N x 3, exact: primary @ p3 = I
-    null = np.eye(n) - p3 @ primary
-    yaw = alloc[5] @ null
-    out = np.zeros((n, 6))
-    out[:, 2:5] = p3
-    yaw_norm = float(yaw @ yaw)
-    yaw_scale = float(np.max(np.abs(alloc[5]))) if np.any(alloc[5]) else 0.0
-    if yaw_scale > 0 and yaw_norm > (1e-9 * yaw_scale) ** 2:
-        gain = null @ yaw / yaw_norm                        # N: yaw torque in the null space
-        out[:, 5] = gain
-        out[:, 2:5] -= np.outer(gain, alloc[5] @ p3)
-    return out
-
-
-def _check_loop_realized(vehicle, wrench, realized):
-    """Refuse a schedule whose thrusts do not give the loop's collective thrust and roll/pitch torques."""
-    for k, name in zip((2, 3, 4), _LOOP_AXES):
-        want = wrench[:, k]
-        scale = float(np.max(np.abs(want)))
-        if k > 2:       # torques: relative to the larger torque of the loop
-            scale = max(float(np.max(np.abs(wrench[:, 3:5]))), 1e-300)
-        err = float(np.max(np.abs(realized[:, k] - want)))
-        if err > LOOP_RESIDUAL_TOLERANCE * scale:
-            raise ParameterError(
-                f"{vehicle.name}: the thrusters realize the loop's {name} only to {err / scale:.2g} of its scale "
-                f"(allowed: {LOOP_RESIDUAL_TOLERANCE:g}); the loop needs collective thrust, roll and pitch torque "
-                "made independently")
-
-
-def max_cycling_frequency(vehicle, amplitude, margin=1.0):
-    """Highest cycling frequency (Hz) whose thrusts stay within the limits, times `margin`.
-
-    Torques grow with the square of the frequency; the collective thrust
-    does not, so a large enough amplitude saturates at any frequency.
-
-    Parameters
-    ----------
-    vehicle : Vehicle
-    amplitude : float
-        Loop amplitude a (rad).
-    margin : float, optional
-        Fraction of the limit frequency to return (default 1).
-
-    Returns
-    -------
-    float
-        Frequency (Hz); 0.0 when even a slow loop saturates.
-    """
-    a = _check_amplitude(amplitude)
-    lo_f, hi_f = 1e-3, 1e4
-    if cycling_schedule(vehicle, a, lo_f).saturated:
-        return 0.0
-    if not cycling_schedule(vehicle, a, hi_f).saturated:
-        return hi_f * float(margin)
-    for _ in range(60):
-        mid = math.sqrt(lo_f * hi_f)
-        if cycling_schedule(vehicle, a, mid).saturated:
-            hi_f = mid
-        else:
-            lo_f = mid
-        if hi_f / lo_f < 1 + 1e-6:
-            break
-    return lo_f * float(margin)
-
-
-def plan_yaw_turn(vehicle, target_yaw=math.pi / 2, n_cycles=4, frequency=None, margin=0.9):
-    """A cycling schedule that turns by `target_yaw` in `n_cycles` whole cycles, ending at rest.
-
-    The amplitude solves ``n_cycles * geometric_phase(a) = |target_yaw|``; a
-    negative target flies the loop backwards (pitch mirrored).
-
-    Parameters
-    ----------
-    vehicle : Vehicle
-    target_yaw : float, optional
-        Yaw change (rad), default pi/2.
-    n_cycles : int, optional
-        Number of cycles (default 4).
-    frequency : float, optional
-        Cycles per second (Hz); default `margin` times the highest
-        unsaturated frequency (:func:`max_cycling_frequency`).
-    margin : float, optional
-        Fraction of the saturation frequency used by default (0.9).
-
-    Returns
-    -------
-    CyclingSchedule
-
-    Raises
-    ------
-    ParameterError
-        If the turn needs an amplitude above :data:`MAX_AMPLITUDE` or every
-        frequency saturates.
-    """
-    from scipy.optimize import brentq
-
-    target = abs(float(target_yaw))
-    if target_yaw < 0:
-        raise ParameterError("plan_yaw_turn turns counter-clockwise (target_yaw > 0); "
-                             "mirror the vehicle for the other sense")
-    n = int(n_cycles)
-    if n < 1:
-        raise ParameterError(f"n_cycles must be >= 1, got {n_cycles!r}")
-    per_cycle = target / n
-    top = geometric_phase(MAX_AMPLITUDE)
-    if per_cycle > top:
-        raise ParameterError(f"{math.degrees(per_cycle):.3g} deg per cycle needs an amplitude above "
-                             f"{MAX_AMPLITUDE} rad (at most {math.degrees(top):.3g} deg per cycle); use more cycles")
-    a = brentq(lambda x: geometric_phase(x) - per_cycle, 1e-6, MAX_AMPLITUDE, xtol=1e-13)
-    if frequency is None:
-        frequency = max_cycling_frequency(vehicle, a, margin)
-        if frequency <= 0:
-            raise ParameterError(f"the loop of amplitude {a:.3g} rad saturates the thrusters at every "
-                                 "frequency (collective thrust for the tilt); use more cycles")
-    return cycling_schedule(vehicle, a, frequency, n)
-
-
-@lru_cache(maxsize=1024)
-def _planned(vehicle, target_yaw, n_cycles, margin):
-    return plan_yaw_turn(vehicle, target_yaw, n_cycles, margin=margin)
-
-
-def bracket_yaw_schedule(vehicle, times_s, target_yaw=math.pi / 2, n_cycles=4, margin=0.9):
-    """Open-loop thrusts of the ``bracket-yaw`` scenario, ``schedule(vehicle, times) -> (len(times), N)``.
-
-    The plan of :func:`plan_yaw_turn` (cached per vehicle): `n_cycles`
-    loops that turn by `target_yaw` and end at level rest, at `margin` times
-    the highest unsaturated frequency; hover thrust after the last cycle
-    (its end is ``plan_yaw_turn(vehicle, target_yaw, n_cycles).duration``).
-
-    Parameters
-    ----------
-    vehicle : Vehicle
-        A flat vehicle (alpha = 0) to show the effect; simulate it with the
-        ``rigid_body`` model.
-    times_s : array_like, shape (K,)
-        Times (s).
-    target_yaw : float, optional
-        Turn (rad), default pi/2.
-    n_cycles : int, optional
-        Number of loops (default 4).
-    margin : float, optional
-        Fraction of the saturation frequency (default 0.9).
-
-    Returns
-    -------
-    numpy.ndarray, shape (K, N)
-        Thrust per thruster (N), within the limits.
-
-    Examples
-    --------
-    >>> from ionocraft.model.vehicle import load_vehicle
-    >>> flat = load_vehicle("paper-ehdav", {"alpha": 0})
-    >>> bracket_yaw_schedule(flat, [0.0, 0.01, 10.0]).shape
-    (3, 4)
-    """
-    plan = _planned(vehicle, float(target_yaw), int(n_cycles), float(margin))
-    return plan(np.atleast_1d(np.asarray(times_s, dtype=float)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -718,8 +213,6 @@ class ManeuverRun:
 def _integrate(vehicle, thrust_of, t_end, model, state0, samples, rtol, atol, breaks=()):
     from scipy.integrate import solve_ivp
 
-    from ..model.dynamics import vehicle_derivative
-
     def rhs(t, x):
         return vehicle_derivative(vehicle, x, thrust_of(t, x), model)
 
@@ -813,8 +306,6 @@ def bracket_prediction(schedule, model="rigid_body", samples=8001):
     BracketPrediction
     """
     from scipy.integrate import cumulative_trapezoid
-
-    from ..analysis.lie import control_affine_form, lie_bracket, taylor_fields
 
     vehicle = schedule.vehicle
     form = control_affine_form(vehicle, model)
@@ -947,8 +438,6 @@ def lqr_yaw_step(vehicle, target_yaw=math.pi / 2, duration=1.0, model="rigid_bod
     -------
     ManeuverRun
     """
-    from ..simulation import simulate
-
     ref = np.zeros(N_STATES)
     ref[_YAW] = float(target_yaw)
     res = simulate(vehicle, "yaw-step", duration=float(duration), dt=float(duration) / int(samples), model=model,
@@ -1033,8 +522,6 @@ def plot_sweep(sweep, path, provenance=None, dpi=120):
     from matplotlib.colors import LogNorm
     from matplotlib.figure import Figure
 
-    from ..io.outputs import check_output_path, figure_formats, save_figure
-
     path = check_output_path(str(path), "figure", figure_formats())
     amps_deg = np.degrees(sweep.amplitudes)
     fig = Figure(figsize=(12.5, 5.2), layout="constrained")
@@ -1078,13 +565,6 @@ def plot_sweep(sweep, path, provenance=None, dpi=120):
     return str(save_figure(fig, path, provenance, dpi=dpi, option="figure"))
 
 
-def _format_of(path):
-    import os
-
-    ext = os.path.splitext(str(path))[1].lstrip(".").lower()
-    return ext or "png"
-
-
 def plot_comparison(comparison, path, provenance=None, dpi=120):
     """Figure of :func:`compare_yaw_turns`: yaw, roll/pitch and thrust against time, and the loop.
 
@@ -1107,8 +587,6 @@ def plot_comparison(comparison, path, provenance=None, dpi=120):
     """
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
-
-    from ..io.outputs import check_output_path, figure_formats, save_figure
 
     path = check_output_path(str(path), "figure", figure_formats())
     cyc, lqr = comparison["cycling"], comparison["lqr"]
@@ -1189,16 +667,8 @@ def write_example_figures(folder, vehicle="paper-ehdav", angled_alpha=0.3, progr
 
     Examples
     --------
-    ``python -c "from ionocraft.control.maneuvers import write_example_figures as w; w('out')"``
+    ``python -c "from ionocraft.simulation.maneuvers import write_example_figures as w; w('out')"``
     """
-    import json
-    import os
-
-    from ..analysis.summary import jsonable
-    from ..io.outputs import atomic_write, check_output_path, provenance
-    from ..io.progress import progress_bar
-    from ..model.vehicle import load_vehicle
-
     check_output_path(folder, "folder", directory=True)
     base = load_vehicle(vehicle) if isinstance(vehicle, (str, os.PathLike)) else vehicle
     has_alpha = "alpha" in base.parameters
@@ -1213,7 +683,7 @@ def write_example_figures(folder, vehicle="paper-ehdav", angled_alpha=0.3, progr
     record = provenance("bracket-yaw figures", vehicle=flat, model="rigid_body",
                         settings={"angled_alpha": float(angled_alpha), "sweep": "8 amplitudes 0.01-0.4 rad x "
                                   "1, 2, 5, 10, 20, 40 Hz", "cycles": [1, 2, 3, 4, 6, 8], "margin": 0.9},
-                        call="ionocraft.control.maneuvers.write_example_figures")
+                        call="ionocraft.simulation.maneuvers.write_example_figures")
     n_sweep = 8 * 6
     with progress_bar(n_sweep + 2, "bracket-yaw figures", unit="run", show=show) as bar:
         say("sweep: simulating one cycle per amplitude and frequency")

@@ -1,0 +1,266 @@
+"""The closed-loop control law flown by the simulator, written once.
+
+Per control evaluation and vehicle:
+
+1. measured state = state + sensor noise (a counter-based Gaussian of
+   ``(seed, vehicle, step, state)``, so a vehicle sees the same noise alone
+   or in a batch);
+2. state error ``e = measured - x_ref``, the yaw error wrapped to
+   ``[-pi, pi)``; with `yaw_frame` the horizontal position and velocity errors
+   rotated into the heading frame (measured yaw), so that the hover LQR works
+   at any yaw;
+3. thrust command ``u = u_ff - K e`` (+ the open-loop schedule's row);
+4. actuation: the command clipped to ``[min_thrust, max_thrust]``, or sent as
+   a supply voltage or current (:func:`ionocraft.model.thruster.voltage_drive`,
+   :func:`~ionocraft.model.thruster.current_drive`); the delivered thrust
+   scaled by the plant's thrust mismatch gain is the applied thrust.
+
+The law is plain scalar Python over the columns of the controller arrays
+(:class:`Controller`, one column per vehicle, the vehicle index last and the
+loops over vehicles innermost, so that the compiled kernel vectorizes them),
+with ``math`` and NumPy ufuncs on floats only, so that it compiles with numba
+unchanged.
+:func:`make_law` instantiates it: the simulation kernel
+(:mod:`ionocraft.simulation.kernel`) with ``numba.njit(inline="always")``,
+:data:`LAW` interpreted (:meth:`ionocraft.control.lqr.HoverLQR.thrust`, a few
+states at a time).  There is no second copy.
+
+>>> import numpy as np
+>>> c = controller(K=np.zeros((1, 12)), feed_forward=[1.0], min_thrust=[0.0], max_thrust=[0.5])
+>>> cmd, app, lim = np.empty((1, 1)), np.empty((1, 1)), np.zeros((1, 1), dtype=np.int64)
+>>> trig = np.array([[1.0], [0.0]] * 3)                # cos, sin of pitch, roll, yaw = 0
+>>> no_schedule = np.zeros((0, 1, 1))
+>>> LAW.control(c, no_schedule, np.zeros((12, 1)), trig, 0, 0, [0], 1, np.empty((12, 1)), cmd, app, lim)
+>>> float(cmd[0, 0]), float(app[0, 0]), int(lim[0, 0])
+(1.0, 0.5, 1)
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+from types import SimpleNamespace
+
+import numpy as np
+
+from ..model.states import N_STATES
+from ..model.thruster import make_supply_law
+
+__all__ = ["ACTUATION_CODES", "Controller", "controller", "make_law", "LAW"]
+
+#: Actuation codes of :attr:`Controller.actuation`.
+ACTUATION_CODES = {"thrust": 0, "voltage": 1, "current": 2}
+
+_TWO_PI = 2.0 * math.pi
+
+#: The controller arrays of N vehicles (vehicle index last) and the law's options.
+Controller = namedtuple("Controller", [
+    "x_ref",          # (12, N) reference state (SI, paper order)
+    "K",              # (M, 12, N) gain from state error to thrust deviation (N per SI unit)
+    "feed_forward",   # (M, N) feed-forward (hover) thrust (N)
+    "min_thrust",     # (M, N) thrust limits (N) of the thrust actuation
+    "max_thrust",     # (M, N)
+    "thrust_gain",    # (M, N) plant thrust mismatch: applied = gain x delivered (-)
+    "electrics",      # (4, M, N) beta d / mu (N/A), Townsend C (A/V^2), onset V0 (V), max voltage (V)
+    "noise_std",      # (12, N) sensor noise std per state (SI)
+    "actuation",      # int, ACTUATION_CODES
+    "yaw_frame",      # bool: rotate horizontal errors into the heading frame
+    "has_noise",      # bool: any noise_std != 0
+    "seed",           # numpy.uint64: seed of the sensor noise
+])
+
+
+def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_gain=None, electrics=None,
+                noise_std=None, actuation="thrust", yaw_frame=True, seed=0):
+    """A :class:`Controller` from per-vehicle arrays (one vehicle, or N with the vehicle index first).
+
+    Parameters
+    ----------
+    K : array_like, shape (M, 12) or (N, M, 12)
+        Gain from state error to thrust deviation (N per SI unit of the state).
+    feed_forward : array_like, shape ([N,] M)
+        Feed-forward thrust (N).
+    min_thrust, max_thrust : array_like, shape ([N,] M)
+        Thrust limits (N) of the thrust actuation.
+    reference : array_like, shape ([N,] 12), optional
+        Reference state (default the origin).
+    thrust_gain : array_like, shape ([N,] M), optional
+        Plant thrust mismatch gain (default 1).
+    electrics : array_like, shape ([N,] 4, M), optional
+        Rows ``beta d / mu`` (N/A), Townsend C (A/V^2), onset V0 (V), max
+        voltage (V), for the voltage and current actuations.
+    noise_std : array_like, shape ([N,] 12), optional
+        Sensor noise std per state (SI), default 0.
+    actuation : {'thrust', 'voltage', 'current'}, optional
+    yaw_frame : bool, optional
+        Rotate horizontal errors into the heading frame (default True).
+    seed : int, optional
+        Seed of the sensor noise.
+
+    Returns
+    -------
+    Controller
+        Arrays with the vehicle index last, C-contiguous.
+    """
+    K = np.asarray(K, dtype=float)
+    n = K.shape[0] if K.ndim == 3 else 1
+    m = K.shape[-2]
+
+    def last(value, shape, default):
+        arr = np.full(shape, default, dtype=float) if value is None else np.asarray(value, dtype=float)
+        return np.ascontiguousarray(np.moveaxis(np.broadcast_to(arr, (n,) + shape), 0, -1))
+
+    noise = last(noise_std, (N_STATES,), 0.0)
+    return Controller(
+        x_ref=last(reference, (N_STATES,), 0.0), K=last(K, (m, N_STATES), 0.0),
+        feed_forward=last(feed_forward, (m,), 0.0),
+        min_thrust=last(min_thrust, (m,), 0.0), max_thrust=last(max_thrust, (m,), 0.0),
+        thrust_gain=last(thrust_gain, (m,), 1.0), electrics=last(electrics, (4, m), 0.0),
+        noise_std=noise, actuation=ACTUATION_CODES[actuation], yaw_frame=bool(yaw_frame),
+        has_noise=bool(np.any(noise != 0)), seed=np.uint64(int(seed) % 2**64))
+
+
+def _mix64(z):
+    """splitmix64 finalizer (uint64 -> uint64)."""
+    z = z + np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+def make_law(jit=None):
+    """Instantiate the control law, each function decorated with `jit` (e.g. ``numba.njit(inline="always")``).
+
+    Parameters
+    ----------
+    jit : callable, optional
+        Decorator applied to every function (default none: interpreted).
+
+    Returns
+    -------
+    types.SimpleNamespace
+        ``control(c, schedule, x, trig, step, row, vehicles, nb, err, u_cmd,
+        u_app, limited)``: the law for columns ``0 .. nb-1`` of the arrays,
+        each loop over the vehicles innermost (vectorizable): `c` a
+        :class:`Controller`, `schedule` (S, M, 1 or n) the open-loop thrust
+        table (N) added to the command (S = 0: none; column 0, or the
+        vehicle's; an argument of its own, not a field: one table shared by
+        the kernel's parallel blocks is read without reference counting),
+        `x` the states (12, n), `trig` (6, n) the cosines
+        and sines of their pitch, roll and yaw (rows 2a and 2a + 1; the law
+        reads the yaw rows 4 and 5), `step` the global step (noise), `row` the schedule
+        row (clamped to the last), `vehicles` (n,) the global vehicle indices
+        (noise stream, per-vehicle schedule column); writes `err` (12, n)
+        (the state error the gain saw), `u_cmd` (M, n) (commanded thrust, N),
+        `u_app` (M, n) (applied thrust, N) and `limited` (M, n) (1 where a
+        limit acted).  Also its parts: ``state_error`` (same arguments up to
+        `err`), ``actuate`` (``(applied thrust, limited)`` of one command)
+        and ``sensor_noise`` (a standard normal; interpreted, NumPy warns
+        about the intended uint64 wrap-around: use
+        ``numpy.errstate(over="ignore")``).  ``actuate(actuation, u,
+        min_thrust, max_thrust, thrust_gain, thrust_per_current, townsend_C,
+        onset_voltage, max_voltage)`` is scalar.
+    """
+    wrap = jit if jit is not None else (lambda f: f)
+    mix64 = wrap(_mix64)
+    supply = make_supply_law(jit)
+    drive_voltage = supply.voltage_drive
+    drive_current = supply.current_drive
+
+    @wrap
+    def sensor_noise(seed, vehicle, step, channel):
+        """Standard normal from a counter-based hash of (seed, vehicle, step, channel) (Box-Muller)."""
+        h = mix64(seed ^ mix64(np.uint64(vehicle) * np.uint64(0x100000001B3)
+                               ^ mix64(np.uint64(step) * np.uint64(0x9E3779B1) + np.uint64(channel))))
+        h2 = mix64(h)
+        u1 = (np.float64(h >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+        u2 = (np.float64(h2 >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+        return math.sqrt(-2.0 * math.log(u1)) * math.cos(_TWO_PI * u2)
+
+    # Each function reads the Controller's fields once, outside its loops (a field read inside a
+    # compiled loop would count references per iteration).
+
+    @wrap
+    def state_error(c, x, trig, step, vehicles, nb, err):
+        """err = measured state - reference, yaw wrapped, horizontal errors in the heading frame."""
+        x_ref = c.x_ref
+        noise_std = c.noise_std
+        has_noise = c.has_noise
+        seed = c.seed
+        for j in range(12):
+            for b in range(nb):
+                err[j, b] = x[j, b] - x_ref[j, b]
+        if has_noise:
+            for j in range(12):
+                for b in range(nb):
+                    s = noise_std[j, b]
+                    if s != 0.0:
+                        err[j, b] += s * sensor_noise(seed, vehicles[b], step, j)
+        for b in range(nb):
+            e = err[10, b]
+            err[10, b] = e - _TWO_PI * math.floor((e + math.pi) / _TWO_PI)
+        if c.yaw_frame:
+            for b in range(nb):
+                if has_noise:
+                    yaw_measured = x_ref[10, b] + err[10, b]     # up to 2 pi
+                    cy = math.cos(yaw_measured)
+                    sy = math.sin(yaw_measured)
+                else:
+                    cy = trig[4, b]
+                    sy = trig[5, b]
+                ex = err[0, b]
+                ey = err[2, b]
+                err[0, b] = cy * ex + sy * ey
+                err[2, b] = -sy * ex + cy * ey
+                vx = err[1, b]
+                vy = err[3, b]
+                err[1, b] = cy * vx + sy * vy
+                err[3, b] = -sy * vx + cy * vy
+
+    @wrap
+    def actuate(actuation, u, min_thrust, max_thrust, thrust_gain, thrust_per_current, townsend_C, onset_voltage,
+                max_voltage):
+        """(applied thrust (N), limited) of one thrust command u (N); the other arguments as in Controller."""
+        if actuation == 0:
+            f = min(max(u, min_thrust), max_thrust)
+            limited = f != u
+        elif actuation == 1:
+            _, f, limited = drive_voltage(u, thrust_per_current, townsend_C, onset_voltage, max_voltage)
+        else:
+            _, f, limited = drive_current(u, thrust_per_current, townsend_C, onset_voltage, max_voltage)
+        return thrust_gain * f, limited
+
+    @wrap
+    def control(c, schedule, x, trig, step, row, vehicles, nb, err, u_cmd, u_app, limited):
+        """The law for columns 0 .. nb-1 (see :func:`make_law`)."""
+        state_error(c, x, trig, step, vehicles, nb, err)
+        K = c.K
+        u_ff = c.feed_forward
+        lo = c.min_thrust
+        hi = c.max_thrust
+        gain = c.thrust_gain
+        el = c.electrics
+        actuation = c.actuation
+        n_rows = schedule.shape[0]
+        r = row if row < n_rows else n_rows - 1
+        per_vehicle_schedule = schedule.shape[2] > 1
+        for j in range(u_ff.shape[0]):
+            for b in range(nb):
+                u_cmd[j, b] = u_ff[j, b]
+            for s in range(12):
+                for b in range(nb):
+                    u_cmd[j, b] -= K[j, s, b] * err[s, b]
+            if n_rows > 0:
+                for b in range(nb):
+                    u_cmd[j, b] += schedule[r, j, vehicles[b] if per_vehicle_schedule else 0]
+            for b in range(nb):
+                f, lim = actuate(actuation, u_cmd[j, b], lo[j, b], hi[j, b], gain[j, b], el[0, j, b], el[1, j, b],
+                                 el[2, j, b], el[3, j, b])
+                u_app[j, b] = f
+                limited[j, b] = 1 if lim else 0
+
+    return SimpleNamespace(sensor_noise=sensor_noise, state_error=state_error, actuate=actuate, control=control)
+
+
+#: The law, interpreted (see :func:`make_law`).
+LAW = make_law()

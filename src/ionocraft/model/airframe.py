@@ -1,0 +1,202 @@
+"""Rigid-airframe kinematics: rotation body -> world, z-y-x Euler kinematics, gyroscopic torque.
+
+The one source of these equations.  Each is a plain function of the
+cosines and sines of the Euler angles (``cp, sp`` pitch, ``cr, sr`` roll,
+``cy, sy`` yaw), rates and inertias using only ``+ - * /``, so the same
+code runs on floats, NumPy arrays, SymPy expressions and the truncated
+Taylor series of :mod:`ionocraft.analysis.taylor`, and compiles with numba
+(:func:`make_kinematics` applies a decorator to each).  The dynamic models
+of :mod:`ionocraft.model.dynamics`, the structural invariants of
+:mod:`ionocraft.analysis.conserved` and the cycling loop of
+:mod:`ionocraft.control.schedule` are built on them.  (The allocation
+matrix, thrust to body wrench, is :meth:`ionocraft.model.vehicle.Vehicle.allocation_matrix`.)
+
+Conventions (the paper's eq. 5): ``R = Rz(yaw) Ry(pitch) Rx(roll)`` maps body
+to world, z up; body rates ``w = E(roll, pitch) [roll', pitch', yaw']``::
+
+    w_x = roll' - yaw' sin(pitch)
+    w_y = pitch' cos(roll) + yaw' sin(roll) cos(pitch)
+    w_z = -pitch' sin(roll) + yaw' cos(roll) cos(pitch)
+
+singular at pitch = +-90 deg.
+
+>>> import numpy as np
+>>> w = body_rates(np.cos(0.2), np.sin(0.2), np.cos(0.1), np.sin(0.1), 0.3, -0.4, 0.5)
+>>> [round(float(v), 12) for v in euler_rates(np.cos(0.2), np.sin(0.2), np.cos(0.1), np.sin(0.1), *w)]
+[0.3, -0.4, 0.5]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "rotate_body_to_world",
+    "body_rates",
+    "body_rate_coupling",
+    "euler_rates",
+    "gyroscopic_torque",
+    "make_kinematics",
+    "rotation_body_to_world",
+]
+
+
+def rotate_body_to_world(cp, sp, cr, sr, cy, sy, vx, vy, vz):
+    """``R v`` with ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (body to world, eq. 5).
+
+    Parameters
+    ----------
+    cp, sp, cr, sr, cy, sy : float, array or expression
+        Cosine and sine of pitch (about body y), roll (about body x) and
+        yaw (about z).
+    vx, vy, vz : float, array or expression
+        A vector in body axes (such as the body force, N).
+
+    Returns
+    -------
+    tuple of 3
+        Its world components (x, y, z up).
+    """
+    return (cy * cp * vx + (cy * sp * sr - sy * cr) * vy + (cy * sp * cr + sy * sr) * vz,
+            sy * cp * vx + (sy * sp * sr + cy * cr) * vy + (sy * sp * cr - cy * sr) * vz,
+            -sp * vx + cp * sr * vy + cp * cr * vz)
+
+
+def body_rates(cp, sp, cr, sr, pitch_dot, roll_dot, yaw_dot):
+    """Body angular rates ``w = E(roll, pitch) [roll', pitch', yaw']`` (z-y-x Euler kinematics).
+
+    Parameters
+    ----------
+    cp, sp, cr, sr : float, array or expression
+        Cosine and sine of pitch and of roll.
+    pitch_dot, roll_dot, yaw_dot : float, array or expression
+        Euler-angle rates (rad/s).
+
+    Returns
+    -------
+    tuple of 3
+        ``w_x`` (roll), ``w_y`` (pitch), ``w_z`` (yaw) body rates (rad/s).
+    """
+    return (roll_dot - yaw_dot * sp,
+            pitch_dot * cr + yaw_dot * sr * cp,
+            -pitch_dot * sr + yaw_dot * cr * cp)
+
+
+def body_rate_coupling(cp, sp, cr, sr, pitch_dot, roll_dot, yaw_dot):
+    """``E'(roll, pitch) eta'``: the part of ``w'`` that does not involve the Euler-angle accelerations.
+
+    ``w' = E eta'' + E' eta'`` with ``eta = (roll, pitch, yaw)`` (the time
+    derivative of :func:`body_rates`).
+
+    Parameters
+    ----------
+    cp, sp, cr, sr : float, array or expression
+        Cosine and sine of pitch and of roll.
+    pitch_dot, roll_dot, yaw_dot : float, array or expression
+        Euler-angle rates (rad/s).
+
+    Returns
+    -------
+    tuple of 3
+        Components about body x, y, z (rad/s^2).
+    """
+    return (-yaw_dot * pitch_dot * cp,
+            (-pitch_dot * roll_dot * sr + yaw_dot * roll_dot * cr * cp
+             - yaw_dot * pitch_dot * sr * sp),
+            (-pitch_dot * roll_dot * cr - yaw_dot * roll_dot * sr * cp
+             - yaw_dot * pitch_dot * cr * sp))
+
+
+def euler_rates(cp, sp, cr, sr, rate_x, rate_y, rate_z):
+    """Euler-angle rates from body rates, ``eta' = E(roll, pitch)^-1 w`` (inverse of :func:`body_rates`).
+
+    Also maps body angular accelerations (less :func:`body_rate_coupling`)
+    to Euler-angle accelerations.  Divides by ``cos(pitch)``.
+
+    Parameters
+    ----------
+    cp, sp, cr, sr : float, array or expression
+        Cosine and sine of pitch and of roll.
+    rate_x, rate_y, rate_z : float, array or expression
+        Body rates about x (roll), y (pitch), z (yaw) (rad/s).
+
+    Returns
+    -------
+    tuple of 3
+        ``pitch', roll', yaw'`` (rad/s), the paper's order.
+    """
+    yaw_dot = (sr * rate_y + cr * rate_z) / cp
+    pitch_dot = cr * rate_y - sr * rate_z
+    roll_dot = rate_x + sp * yaw_dot
+    return pitch_dot, roll_dot, yaw_dot
+
+
+def gyroscopic_torque(rate_x, rate_y, rate_z, inertia_x, inertia_y, inertia_z):
+    """``w x (J w)`` for principal inertia J: Euler's equations read ``J w' = tau - w x J w - D w``.
+
+    Parameters
+    ----------
+    rate_x, rate_y, rate_z : float, array or expression
+        Body rates (rad/s).
+    inertia_x, inertia_y, inertia_z : float, array or expression
+        Principal inertia about body x (roll), y (pitch), z (yaw) (kg m^2).
+
+    Returns
+    -------
+    tuple of 3
+        Components about body x, y, z (N m).
+    """
+    return ((inertia_z - inertia_y) * rate_y * rate_z,
+            (inertia_x - inertia_z) * rate_z * rate_x,
+            (inertia_y - inertia_x) * rate_x * rate_y)
+
+
+_FUNCTIONS = {"rotate_body_to_world": rotate_body_to_world, "body_rates": body_rates,
+              "body_rate_coupling": body_rate_coupling, "euler_rates": euler_rates,
+              "gyroscopic_torque": gyroscopic_torque}
+
+
+def make_kinematics(jit=None):
+    """The kinematic functions of this module, each passed through a decorator.
+
+    None of them calls another, so a compiler (``numba.njit``) can compile
+    each on its own and call it from compiled model functions.
+
+    Parameters
+    ----------
+    jit : callable, optional
+        Decorator applied to each function; default none (the plain functions).
+
+    Returns
+    -------
+    dict
+        Name (``rotate_body_to_world``, ``body_rates``, ``body_rate_coupling``,
+        ``euler_rates``, ``gyroscopic_torque``) to function.
+    """
+    if jit is None:
+        return dict(_FUNCTIONS)
+    return {name: jit(fn) for name, fn in _FUNCTIONS.items()}
+
+
+def rotation_body_to_world(pitch, roll, yaw):
+    """Rotation matrix R = Rz(yaw) Ry(pitch) Rx(roll) of eq. 5 (body to world).
+
+    Vectorized: angles of shape (...) give an array (..., 3, 3).
+
+    Parameters
+    ----------
+    pitch, roll, yaw : float or array_like
+        Euler angles (rad): pitch about body y, roll about body x, yaw about z.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 3, 3)
+
+    >>> bool(np.allclose(rotation_body_to_world(0.0, 0.0, np.pi / 2) @ [1, 0, 0], [0, 1, 0]))
+    True
+    """
+    pitch, roll, yaw = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (pitch, roll, yaw)))
+    trig = (np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll), np.cos(yaw), np.sin(yaw))
+    # column j is R e_j (x 1 and + 0 are exact: the entries of the rotation itself)
+    columns = [np.stack(rotate_body_to_world(*trig, *e), -1) for e in np.eye(3)]
+    return np.stack(columns, -1)

@@ -1,0 +1,280 @@
+"""Where the chunks of a sweep run: this process, a local process pool, a Dask cluster.
+
+:func:`pack_sweep` turns a sweep into one payload (cloudpickle: the
+vehicle file and parameter values, spec, metrics and model) and
+:func:`evaluate_chunk` evaluates design ids of it, batched: the task of
+every backend.  :func:`run_pool` runs chunks on local worker processes
+(restarting a lost pool for the unfinished chunks), :func:`run_dask` on a
+Dask cluster (``dask.distributed``; the workers need ``ionocraft``
+installed).
+
+Worker processes are started with the ``forkserver`` method (``spawn``
+where it is unavailable), never by forking this process: after the first
+chunks have run here, this process holds OpenMP threads (numba's parallel
+kernels), and forking a process that uses OpenMP is unsafe.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import pickle
+import signal
+import sys
+import uuid
+from collections.abc import Mapping
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+
+import cloudpickle
+import numpy as np
+
+from ..errors import IonocraftError
+from ..model.vehicle import vehicle_from_spec
+from .metrics import DesignBatch, compute_metrics
+
+__all__ = ["pack_sweep", "evaluate_chunk", "run_pool", "run_dask"]
+
+_WORKER_CACHE = {}
+
+
+def pack_sweep(vehicle, spec, metrics, model):
+    """The sweep as one task payload for :func:`evaluate_chunk`: ``(token, cloudpickle bytes)``.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        The base vehicle (its file and parameter values travel, not the object).
+    spec : SweepSpec
+        The designs.
+    metrics : sequence of Metric
+        The metrics (cloudpickle: metrics registered in a script travel too).
+    model : str
+        Dynamic model of the linearization-based metrics.
+
+    Returns
+    -------
+    tuple
+        ``(token, bytes)``; the token keys each worker's cache of the unpacked sweep.
+    """
+    token = uuid.uuid4().hex
+    blob = cloudpickle.dumps({"spec_file": _plain(vehicle.spec), "values": vehicle.defining_values,
+                              "source": vehicle.source, "sweep": spec, "metrics": list(metrics),
+                              "model": model})
+    return (token, blob)
+
+
+def _plain(obj):
+    if isinstance(obj, Mapping):
+        return {k: _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_plain(v) for v in obj]
+    return obj
+
+
+def _unpack(payload):
+    token, blob = payload
+    if token not in _WORKER_CACHE:
+        data = pickle.loads(blob)
+        vehicle = vehicle_from_spec(data["spec_file"], data["values"], source=data["source"])
+        if len(_WORKER_CACHE) > 8:
+            _WORKER_CACHE.clear()
+        _WORKER_CACHE[token] = (vehicle, data["sweep"], data["metrics"], data["model"])
+    return _WORKER_CACHE[token]
+
+
+def evaluate_chunk(payload, ids):
+    """Evaluate the designs `ids` of a packed sweep (the task each worker runs).
+
+    Parameters
+    ----------
+    payload : tuple
+        ``(token, bytes)`` as made by :func:`pack_sweep`: the vehicle file, base
+        parameter values, spec, metrics and model (cloudpickle).
+    ids : array_like of int
+        Design ids to evaluate.
+
+    Returns
+    -------
+    dict
+        ``design_id`` (int array), ``values`` (n x parameters), ``columns``
+        (metric column arrays) and ``status`` (list of str).
+    """
+    vehicle, spec, metrics, model = _unpack(payload)
+    ids = np.asarray(ids, dtype=np.int64)
+    values = spec.design_values(ids)
+    batch = DesignBatch(vehicle, spec.parameter_names, values, ids, model)
+    columns, status = compute_metrics(batch, metrics)
+    return {"design_id": ids, "values": values, "columns": columns, "status": status}
+
+
+def _init_worker(payload, threads=1, environ=None):
+    global _POOL_PAYLOAD
+    signal.signal(signal.SIGINT, signal.SIG_IGN)    # Ctrl-C is the parent's to handle
+    if environ is not None:
+        # The forkserver was started once, with the environment of that moment: give the worker
+        # the parent's environment of now, as a forked worker would have.
+        os.environ.clear()
+        os.environ.update(environ)
+    # The pool already uses the cores: each worker's compiled (numba) loops get
+    # their share of threads instead of oversubscribing the machine.
+    os.environ["NUMBA_NUM_THREADS"] = str(threads)
+    if "numba" in sys.modules:
+        try:
+            sys.modules["numba"].set_num_threads(min(threads, sys.modules["numba"].config.NUMBA_NUM_THREADS))
+        except (ValueError, AttributeError):
+            pass
+    _WORKER_CACHE.clear()
+    _unpack(payload)
+    _POOL_PAYLOAD = payload
+
+
+_POOL_PAYLOAD = None
+
+
+def _pool_task(ids):
+    return evaluate_chunk(_POOL_PAYLOAD, ids)
+
+
+def _pool_context():
+    """A multiprocessing context that never forks this process (it may hold OpenMP threads).
+
+    ``forkserver`` starts one clean server process (by exec) and forks the
+    workers from it; it imports only this module in advance.  ``spawn``
+    where forkserver is not available.
+    """
+    try:
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload([__name__])
+    except ValueError:          # pragma: no cover - platforms without forkserver
+        ctx = mp.get_context("spawn")
+    return ctx
+
+
+def run_pool(payload, chunks, handle, nproc, retries=2):
+    """Run chunks on a local process pool; a lost pool is restarted for the unfinished chunks.
+
+    Parameters
+    ----------
+    payload : tuple
+        From :func:`pack_sweep`.
+    chunks : list of numpy.ndarray
+        Design ids of each chunk.
+    handle : callable
+        ``handle(result)`` for each finished chunk (in this process, in the
+        order they finish).
+    nproc : int
+        Worker processes.
+    retries : int, optional
+        New pools started for the chunks of a lost one (default 2).
+
+    Returns
+    -------
+    lost : list of numpy.ndarray
+        Chunks still not computed.
+    errors : list of str
+        Why (at most five).
+    """
+
+    pending = list(chunks)
+    errors = []
+    for _attempt in range(retries + 1):
+        if not pending:
+            break
+        failed = []
+        queue = list(pending)
+        threads = max(1, (os.cpu_count() or 1) // nproc)
+        pool = ProcessPoolExecutor(max_workers=nproc, mp_context=_pool_context(), initializer=_init_worker,
+                                   initargs=(payload, threads, dict(os.environ)))
+        futures = {}
+        broken = False
+        try:
+            while futures or (queue and not broken):
+                while queue and not broken and len(futures) < 2 * nproc:
+                    try:
+                        fut = pool.submit(_pool_task, queue[0])
+                    except BrokenProcessPool:
+                        broken = True
+                        break
+                    futures[fut] = queue.pop(0)
+                if not futures:
+                    break
+                finished, _ = wait(list(futures), return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    ids = futures.pop(fut)
+                    try:
+                        result = fut.result()
+                    except BrokenProcessPool as exc:
+                        broken = True
+                        failed.append(ids)
+                        errors.append(f"worker process lost ({exc})")
+                        continue
+                    handle(result)
+            failed.extend(queue)           # not started on a broken pool: retry on a new one
+        except KeyboardInterrupt:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True, cancel_futures=True)
+        pending = failed
+    return pending, errors[:5]
+
+
+def run_dask(client, payload, chunks, handle, n_workers):
+    """Run chunks on a Dask cluster, at most ``2 n_workers + 2`` in flight; a lost task is reported, not retried.
+
+    Parameters
+    ----------
+    client : dask.distributed.Client
+        The cluster.
+    payload : tuple
+        From :func:`pack_sweep` (scattered to every worker once).
+    chunks : list of numpy.ndarray
+        Design ids of each chunk.
+    handle : callable
+        ``handle(result)`` for each finished chunk.
+    n_workers : int
+        Workers of the cluster.
+
+    Returns
+    -------
+    lost : list of numpy.ndarray
+        Chunks not computed (a lost worker or a failed task).
+    errors : list of str
+        Why (at most five).
+    """
+    from distributed import as_completed
+
+    (data,) = client.scatter([payload], broadcast=True, hash=False)
+    queue = list(chunks)
+    limit = 2 * n_workers + 2
+    futures = {}
+
+    def submit():
+        ids = queue.pop(0)
+        fut = client.submit(evaluate_chunk, data, ids, pure=False)
+        futures[fut] = ids
+        return fut
+
+    ac = as_completed([submit() for _ in range(min(limit, len(queue)))])
+    lost, errors = [], []
+    try:
+        for fut in ac:
+            ids = futures.pop(fut)
+            try:
+                result = fut.result()
+            except (KeyboardInterrupt, IonocraftError):
+                raise
+            except Exception as exc:      # a lost worker (KilledWorker) or a failed task
+                lost.append(ids)
+                errors.append(f"Dask task failed: {type(exc).__name__}: {exc}"[:300])
+                result = None
+            if result is not None:
+                handle(result)
+            fut.release()
+            if queue:
+                ac.add(submit())
+    except KeyboardInterrupt:
+        for fut in futures:
+            fut.cancel()
+        raise
+    return lost, errors[:5]
