@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ParameterError
-from ..model.dynamics import check_model, vehicle_derivative
-from ..model.linearization import jacobians, symbolic_model
+from ..model.dynamics import check_model, check_thrust, vehicle_derivative
+from ..model.linearization import body_wrench, jacobians, symbolic_model
 from ..model.trim import hover_trim
 from .taylor import CLEAN
 
@@ -118,9 +118,7 @@ def operating_wrench(alloc, thrust):
     numpy.ndarray, shape (6,)
         Body force (N) and torque (N m).
     """
-    wrench = alloc @ thrust
-    bound = np.abs(alloc) @ np.abs(thrust)
-    return np.where(np.abs(wrench) <= CLEAN * bound, 0.0, wrench)
+    return body_wrench(alloc, thrust, residue=CLEAN)
 
 
 def control_affine_form(vehicle, model="paper", thrust=None, symbolic=False):
@@ -156,9 +154,9 @@ def control_affine_form(vehicle, model="paper", thrust=None, symbolic=False):
     f_generic, state, wrench, params = symbolic_model(model)
     if thrust is None:
         thrust = hover_trim(vehicle).thrust
-    thrust = np.asarray(thrust, dtype=float)
-    if thrust.shape != (vehicle.n_thrusters,):
-        raise ParameterError(f"thrust must have {vehicle.n_thrusters} components (one per thruster), "
+    thrust = check_thrust(vehicle, thrust)
+    if thrust.ndim != 1:
+        raise ParameterError(f"thrust must be one operating point of {vehicle.n_thrusters} thrusts, "
                              f"got shape {thrust.shape}")
     jac_w = f_generic.jacobian(wrench)
     if symbolic:

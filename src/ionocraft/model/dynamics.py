@@ -47,6 +47,8 @@ from .states import N_STATES, STATE_NAMES
 __all__ = [
     "MODELS",
     "check_model",
+    "check_state",
+    "check_thrust",
     "model_function",
     "state_derivative",
     "vehicle_derivative",
@@ -173,6 +175,45 @@ def check_model(model):
     return model
 
 
+def check_state(state):
+    """States as a float array whose last axis has the 12 states, or a one-line error.
+
+    Parameters
+    ----------
+    state : array_like, shape (..., 12)
+        States in paper order (SI units).
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    state = np.asarray(state, dtype=float)
+    if state.shape[-1:] != (N_STATES,):
+        raise ParameterError(f"state must have {N_STATES} components ({', '.join(STATE_NAMES)}), "
+                             f"got shape {state.shape}")
+    return state
+
+
+def check_thrust(vehicle, thrust):
+    """Thrusts as a float array whose last axis has one entry per thruster, or a one-line error.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    thrust : array_like, shape (..., N)
+        Thrust of each thruster (N).
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    thrust = np.asarray(thrust, dtype=float)
+    if thrust.shape[-1:] != (vehicle.n_thrusters,):
+        raise ParameterError(f"thrust must have {vehicle.n_thrusters} components (one per thruster), "
+                             f"got shape {thrust.shape}")
+    return thrust
+
+
 @lru_cache(maxsize=None)
 def _models(backend):
     if backend == "numpy":
@@ -230,10 +271,7 @@ def state_derivative(state, wrench, mass, inertia, damping, gravity, model="pape
         Time derivative of the state.
     """
     fn = model_function(model, "numpy")
-    state = np.asarray(state, dtype=float)
-    if state.shape[-1:] != (N_STATES,):
-        raise ParameterError(f"state must have {N_STATES} components ({', '.join(STATE_NAMES)}), "
-                             f"got shape {state.shape}")
+    state = check_state(state)
     wrench = np.asarray(wrench, dtype=float)
     if wrench.shape[-1:] != (6,):
         raise ParameterError(f"wrench must have 6 components, got shape {wrench.shape}")
@@ -260,10 +298,7 @@ def vehicle_derivative(vehicle, state, thrust, model="paper"):
     -------
     numpy.ndarray, shape (..., 12)
     """
-    thrust = np.asarray(thrust, dtype=float)
-    if thrust.shape[-1:] != (vehicle.n_thrusters,):
-        raise ParameterError(f"thrust must have {vehicle.n_thrusters} components (one per thruster), "
-                             f"got shape {thrust.shape}")
+    thrust = check_thrust(vehicle, thrust)
     wrench = thrust @ vehicle.allocation_matrix().T
     return state_derivative(state, wrench, vehicle.mass, vehicle.inertia, vehicle.damping,
                             vehicle.gravity, model)

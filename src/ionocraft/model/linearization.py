@@ -26,7 +26,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import ParameterError
-from .dynamics import PARAMETER_ARGS, check_model, symbolic_derivative
+from .dynamics import PARAMETER_ARGS, check_model, check_state, check_thrust, symbolic_derivative
 from .states import N_STATES, STATE_NAMES, input_names
 from .trim import hover_state, hover_trim
 
@@ -93,10 +93,10 @@ def _compiled_jacobians(model):
     return _lambdify_matrix(f.jacobian(state), args), _lambdify_matrix(f.jacobian(wrench), args)
 
 
-def body_wrench(alloc, thrust):
+def body_wrench(alloc, thrust, residue=None):
     """Body wrench ``alloc @ thrust`` with rounding residue set to exactly zero.
 
-    A component smaller than its rounding-error bound ``8 N eps (|alloc| |thrust|)``
+    A component smaller than its rounding-error bound ``residue (|alloc| |thrust|)``
     is the cancellation of balanced thrusts (the hover torque), not a torque:
     it is set to 0, so that Jacobians at an equilibrium keep their structural
     zeros (in the rigid-body model a torque residue of 1e-20 N m would
@@ -105,16 +105,24 @@ def body_wrench(alloc, thrust):
     Parameters
     ----------
     alloc : array_like, shape (..., 6, N)
+        Allocation matrix (body wrench per N of each thruster).
     thrust : array_like, shape (..., N)
+        Thrust per thruster (N).
+    residue : float, optional
+        Relative bound of rounding residue (default ``8 N eps``, the error
+        bound of the sum; the Lie-bracket code uses a looser one).
 
     Returns
     -------
     numpy.ndarray, shape (..., 6)
+        Body force (N) and torque (N m).
     """
     alloc = np.asarray(alloc, dtype=float)
     thrust = np.asarray(thrust, dtype=float)
+    if residue is None:
+        residue = 8 * alloc.shape[-1] * np.finfo(float).eps
     wrench = np.einsum("...ij,...j->...i", alloc, thrust)
-    bound = 8 * alloc.shape[-1] * np.finfo(float).eps * np.einsum("...ij,...j->...i", np.abs(alloc), np.abs(thrust))
+    bound = residue * np.einsum("...ij,...j->...i", np.abs(alloc), np.abs(thrust))
     return np.where(np.abs(wrench) <= bound, 0.0, wrench)
 
 
@@ -147,12 +155,8 @@ def jacobians(vehicle, state=None, thrust=None, model="paper"):
         thrust = hover_trim(vehicle).thrust
     if state is None:
         state = hover_state()
-    state = np.asarray(state, dtype=float)
-    thrust = np.asarray(thrust, dtype=float)
-    if state.shape[-1:] != (N_STATES,):
-        raise ParameterError(f"state must have {N_STATES} components, got shape {state.shape}")
-    if thrust.shape[-1:] != (vehicle.n_thrusters,):
-        raise ParameterError(f"thrust must have {vehicle.n_thrusters} components, got shape {thrust.shape}")
+    state = check_state(state)
+    thrust = check_thrust(vehicle, thrust)
     return _jacobians_at(model, np.moveaxis(state, -1, 0), vehicle.allocation_matrix(), thrust, vehicle.mass,
                          vehicle.inertia, vehicle.damping, vehicle.gravity)
 
