@@ -216,8 +216,10 @@ def test_old_flat_module_names_still_import(monkeypatch):
 
     for old, homes in ionocraft.MOVED_MODULES.items():
         monkeypatch.delitem(sys.modules, f"ionocraft.{old}", raising=False)
-        with pytest.warns(DeprecationWarning, match=f"ionocraft.{old} moved to ionocraft.{homes[0]}"):
-            module = importlib.import_module(f"ionocraft.{old}")
+        with pytest.warns(DeprecationWarning, match=f"ionocraft.{old} moved to ionocraft.{homes[0]}") as caught:
+            exec(compile(f"import ionocraft.{old}", __file__, "exec"), {})     # an import statement, as a script
+        module = sys.modules[f"ionocraft.{old}"]
+        assert caught[0].filename == __file__, "the warning must point at the importing line (shown by default)"
         for home in homes:
             new = importlib.import_module(f"ionocraft.{home}")
             for name in getattr(new, "__all__", ()):

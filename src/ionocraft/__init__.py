@@ -75,7 +75,7 @@ class _MovedModuleLoader(importlib.abc.Loader):
 
     def create_module(self, spec):
         warnings.warn(f"{spec.name} moved to {' and '.join(self.homes)}; import it from there",
-                      DeprecationWarning, stacklevel=3)
+                      DeprecationWarning, stacklevel=2)   # warn() skips importlib's frames: the importing line
         if len(self.homes) == 1:
             return importlib.import_module(self.homes[0])
         return None
