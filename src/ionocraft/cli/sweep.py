@@ -24,7 +24,7 @@ from .common import (
 
 
 def add_arguments(parser):
-    from ..sweep.engine import DEFAULT_METRICS
+    from ..sweep.spec import DEFAULT_METRICS
 
     add_vehicle_arguments(parser)
     add_model_argument(parser)

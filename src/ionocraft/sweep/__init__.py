@@ -16,14 +16,33 @@ them (:mod:`ionocraft.sweep.figures`).
 
 from __future__ import annotations
 
-from .engine import DEFAULT_METRICS, SweepInterrupted, SweepResult, run_sweep
-from .figures import plot_map, plot_spread
-from .metrics import DesignBatch, Metric, MetricValues, list_metrics, register_metric, resolve_metrics
-from .spec import GridAxis, SampleAxis, SweepSpec, parse_grid, parse_sample
-from .storage import SweepError, output_format, read_provenance, read_results
+import importlib
+
+#: name -> the module of this package that defines it (imported on first use, so that importing
+#: ionocraft.sweep.spec, or building the command line, does not load the engine and every metric)
+_WHERE = {
+    "run_sweep": "engine", "SweepResult": "engine", "SweepInterrupted": "engine",
+    "plot_map": "figures", "plot_spread": "figures",
+    "DesignBatch": "metrics", "Metric": "metrics", "MetricValues": "metrics", "list_metrics": "metrics",
+    "register_metric": "metrics", "resolve_metrics": "metrics",
+    "DEFAULT_METRICS": "spec", "GridAxis": "spec", "SampleAxis": "spec", "SweepSpec": "spec", "parse_grid": "spec",
+    "parse_sample": "spec",
+    "SweepError": "storage", "output_format": "storage", "read_provenance": "storage", "read_results": "storage",
+}
 
 __all__ = ["run_sweep", "SweepResult", "SweepError", "SweepInterrupted", "read_results", "read_provenance",
            "output_format", "DEFAULT_METRICS", "SweepSpec",
            "GridAxis", "SampleAxis", "parse_grid", "parse_sample", "register_metric", "resolve_metrics",
            "list_metrics", "Metric", "MetricValues", "DesignBatch", "plot_map", "plot_spread"]
 
+
+def __getattr__(name):
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return __all__

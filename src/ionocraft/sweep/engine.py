@@ -57,13 +57,13 @@ from ..model.dynamics import check_model
 from ..model.vehicle import Vehicle, load_vehicle
 from .executors import evaluate_chunk, pack_sweep, run_dask, run_pool
 from .metrics import column_units, resolve_metrics
+from .spec import DEFAULT_METRICS
 from .storage import SweepError, SweepStore, read_results
 
 __all__ = ["run_sweep", "sweep_provenance", "SweepResult", "SweepInterrupted", "default_chunk_size",
-           "DEFAULT_METRICS", "RESERVED_COLUMNS"]
+           "RESERVED_COLUMNS"]
 
 #: Metrics computed when none are named.
-DEFAULT_METRICS = ("hover_feasible", "controllability_rank", "hover_power_factor")
 
 #: Columns every output has besides the parameters and metrics.
 RESERVED_COLUMNS = ("design_id", "status")

@@ -36,7 +36,10 @@ from ..io.progress import check_work
 from ..model.expressions import evaluate
 
 __all__ = ["GridAxis", "SampleAxis", "SweepSpec", "SpecError", "parse_grid", "parse_sample", "DISTRIBUTIONS",
-           "MAX_DESIGNS"]
+           "MAX_DESIGNS", "DEFAULT_METRICS"]
+
+#: The metrics a sweep computes when none are named (``ionocraft sweep`` without ``--metrics``).
+DEFAULT_METRICS = ("hover_feasible", "controllability_rank", "hover_power_factor")
 
 #: Distributions a sampled parameter may follow, with their argument names.
 DISTRIBUTIONS = {"uniform": ("lo", "hi"), "normal": ("mean", "std")}
