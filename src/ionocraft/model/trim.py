@@ -164,8 +164,6 @@ def hover_trim(vehicle, yaw=0.0):
         If no thrust produces the hover wrench, or none does within the limits.
         The message names each violated limit and by how much.
     """
-    from scipy.optimize import linprog
-
     alloc = vehicle.allocation_matrix()
     target = hover_wrench(vehicle)
     scale = _scaling(vehicle.weight, np.array([t.position for t in vehicle.thrusters]),
@@ -194,6 +192,8 @@ def hover_trim(vehicle, yaw=0.0):
                 f"{vehicle.name} cannot hover: " + "; ".join(problems), required_thrust=u0,
                 violations=problems)
         # Least total limit violation (LP), to decide feasibility and explain.
+        from scipy.optimize import linprog     # only here: importing scipy.optimize costs ~0.4 s
+
         lo = np.where(np.isfinite(limits[:, 0]), limits[:, 0], -1e300) / vehicle.weight
         hi = np.where(np.isfinite(limits[:, 1]), limits[:, 1], 1e300) / vehicle.weight
         # variables: u (n), s_low (n), s_high (n);  lo - s_low <= u <= hi + s_high
