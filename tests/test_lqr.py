@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.linalg
 
 from ionocraft.control.lqr import default_weights, hover_lqr
 from ionocraft.errors import ParameterError, UncontrollableError
@@ -13,11 +12,15 @@ from ionocraft.model.vehicle import load_vehicle
 
 @pytest.mark.parametrize("preset, overrides", [("paper-ehdav", {}), ("paper-ehdav", {"alpha": 0.05}),
                                                ("paper-quadcopter", {}), ("berkeley-2018", {"alpha": 0.2})])
-def test_gains_equal_scipy_riccati(preset, overrides):
+def test_gains_equal_python_control_lqr(preset, overrides):
+    """Our gain (SciPy's Riccati solver) against python-control's lqr (slycot's solver where installed)."""
+    import control
+
     ctrl = hover_lqr(load_vehicle(preset, overrides))
-    p = scipy.linalg.solve_continuous_are(ctrl.A, ctrl.B, ctrl.Q, ctrl.R)
-    k = np.linalg.solve(ctrl.R, ctrl.B.T @ p)
+    k, p, _ = control.lqr(ctrl.A, ctrl.B, ctrl.Q, ctrl.R)
     np.testing.assert_allclose(ctrl.K, k, rtol=1e-6, atol=1e-9 * np.abs(k).max())
+    residual = ctrl.A.T @ p + p @ ctrl.A - p @ ctrl.B @ np.linalg.solve(ctrl.R, ctrl.B.T @ p) + ctrl.Q
+    assert np.abs(residual).max() <= 1e-8 * np.abs(ctrl.Q).max()      # the reference solves the CARE
 
 
 @pytest.mark.parametrize("preset, overrides", [("paper-ehdav", {"alpha": a}) for a in (0.1, 0.3, -0.3, 0.8)]

@@ -1,7 +1,9 @@
 """LQR at hover: thrust-deviation feedback from the hover linearization.
 
-:func:`hover_lqr` designs ``du = -K (x - x_ref)`` with python-control's
-:func:`control.lqr` on the exact hover linearization, inputs being thrust
+:func:`hover_lqr` designs ``du = -K (x - x_ref)`` from SciPy's Riccati solver
+(:func:`scipy.linalg.solve_continuous_are`, what python-control's
+:func:`control.lqr` calls without slycot; importing python-control itself
+costs a second) on the exact hover linearization, inputs being thrust
 deviations (N) from the hover trim.  Default weights follow Bryson's rule:
 each state weighted by one over the square of an acceptable excursion, each
 thrust deviation by one over the square of its headroom to the nearest limit.
@@ -37,7 +39,7 @@ from ..model.states import N_STATES, STATE_NAMES, state_index
 from ..model.trim import hover_trim
 from .law import LAW, controller
 
-__all__ = ["HoverLQR", "hover_lqr", "default_weights", "DEFAULT_EXCURSIONS"]
+__all__ = ["HoverLQR", "hover_lqr", "lqr_gain", "default_weights", "DEFAULT_EXCURSIONS"]
 
 #: Bryson's-rule excursions (SI) per state for the default Q.
 DEFAULT_EXCURSIONS = {
@@ -127,6 +129,41 @@ class HoverLQR:
                         applied, limited)
             out[i] = (applied if clip else commanded)[:, 0]
         return out.reshape(shape[:-1] + (m,))
+
+
+def lqr_gain(A, B, Q, R):
+    """The infinite-horizon LQR gain ``K = R^-1 B^T P``, ``P`` solving the continuous algebraic Riccati equation.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    Q : array_like, shape (n, n)
+        State weight (symmetric positive semidefinite).
+    R : array_like, shape (m, m)
+        Input weight (symmetric positive definite).
+
+    Returns
+    -------
+    numpy.ndarray, shape (m, n)
+
+    Raises
+    ------
+    ParameterError
+        If the Riccati equation has no stabilizing solution (an unstabilizable pair).
+
+    >>> lqr_gain([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2), [[1.0]]).round(6).tolist()
+    [[1.0, 1.732051]]
+    """
+    import scipy.linalg
+
+    a, b = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    q, r = np.asarray(Q, dtype=float), np.asarray(R, dtype=float)
+    try:
+        p = scipy.linalg.solve_continuous_are(a, b, q, r)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ParameterError(f"the LQR Riccati equation has no stabilizing solution: {exc}") from None
+    return np.linalg.solve(r, b.T @ p)
 
 
 def default_weights(vehicle, trim=None):
@@ -219,8 +256,6 @@ def hover_lqr(vehicle, Q=None, R=None, model="paper", controllable_subsystem=Fal
     HoverInfeasibleError
         If the vehicle cannot hover.
     """
-    import control
-
     if linearization is None:
         trim = hover_trim(vehicle)
         a, b = jacobians(vehicle, trim.state, trim.thrust, model)
@@ -234,8 +269,7 @@ def hover_lqr(vehicle, Q=None, R=None, model="paper", controllable_subsystem=Fal
     ctrb = None if controllable else controllability(a, b, pbh=False)
     uncontrolled = []
     if controllable:
-        k, _, _ = control.lqr(a, b, q, r)
-        k = np.asarray(k)
+        k = lqr_gain(a, b, q, r)
     else:
         names = ", ".join(ctrb.uncontrollable_states)
         if not controllable_subsystem:
@@ -249,7 +283,7 @@ def hover_lqr(vehicle, Q=None, R=None, model="paper", controllable_subsystem=Fal
         t_c = dec.T[:, :rank]
         q_c = t_c.T @ q @ t_c
         q_c = 0.5 * (q_c + q_c.T)
-        k_c, _, _ = control.lqr(dec.A_c, dec.B_c, q_c, r)
+        k_c = lqr_gain(dec.A_c, dec.B_c, q_c, r)
         t_inv = np.linalg.inv(dec.T)
         k = np.asarray(k_c) @ t_inv[:rank]
         # The gain must not act on the uncontrollable states' own coordinates.
