@@ -41,6 +41,7 @@ NOT_RUN = {
     "python -m pytest -q": "the test command itself (.ci/run)",
     "python benchmarks/bench_simulate.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_sweep.py": "a benchmark (minutes of timing), run by hand: see docs",
+    "python benchmarks/bench_cli.py": "a benchmark (minutes of timing), run by hand: see docs",
 }
 
 _PLACEHOLDER = re.compile(r"\.\.\.|\[|\b[A-Z][A-Z0-9_]{2,}\b")

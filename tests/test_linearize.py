@@ -163,3 +163,50 @@ def test_rigid_body_hover_keeps_structural_zeros_for_flat_vehicles(preset):
     a, b = jacobians(v, model="rigid_body")
     assert a[11, 8] == 0.0 and a[11, 6] == 0.0
     assert controllability(a, b).uncontrollable_states == ["yaw", "yaw_dot"]
+
+
+_JACOBIANS_SCRIPT = """
+import json, sys
+import numpy as np
+from ionocraft.model.linearization import jacobians
+from ionocraft.model.vehicle import load_vehicle
+out = {}
+for model in ("paper", "rigid_body"):
+    a, b = jacobians(load_vehicle("berkeley-2018", {"alpha": 0.3}), np.linspace(-0.3, 0.3, 12), [1e-4, 2e-4, 3e-4, 4e-4],
+                     model=model)
+    out[model] = [a.tolist(), b.tolist()]
+print(json.dumps({"jacobians": out, "sympy": "sympy" in sys.modules}))
+"""
+
+
+def _jacobians_in_process(cache):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, IONOCRAFT_CACHE_DIR=str(cache))
+    out = subprocess.run([sys.executable, "-c", _JACOBIANS_SCRIPT], capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+def test_compiled_jacobians_are_kept_between_runs_and_give_the_same_bits(tmp_path):
+    """The second process runs the stored SymPy-generated code without importing SymPy: identical A and B."""
+    first = _jacobians_in_process(tmp_path)
+    files = sorted(p.name for p in tmp_path.iterdir())
+    assert len(files) == 2 and all(f.startswith("jacobians-") and f.endswith(".json") for f in files)
+    second = _jacobians_in_process(tmp_path)
+    assert first["sympy"] and not second["sympy"]
+    assert second["jacobians"] == first["jacobians"]            # bit for bit (JSON round-trips doubles exactly)
+    for f in tmp_path.iterdir():                                # a damaged file is derived again, not trusted
+        f.write_text('{"not": "a record"')
+    third = _jacobians_in_process(tmp_path)
+    assert third["sympy"] and third["jacobians"] == first["jacobians"]
+
+
+def test_compiled_jacobians_work_without_a_writable_cache(tmp_path):
+    blocked = tmp_path / "file"
+    blocked.write_text("a file where the cache folder should be")
+    result = _jacobians_in_process(blocked / "cache")
+    assert result["sympy"] and result["jacobians"] == _jacobians_in_process(tmp_path / "ok")["jacobians"]

@@ -20,12 +20,20 @@ A of eqs. 20 and 31 that the paper does not print.
 
 from __future__ import annotations
 
+import hashlib
+import importlib.metadata
+import inspect
+import json
+import os
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
-from ..errors import ParameterError
+from .. import __version__
+from ..errors import IonocraftError, ParameterError
+from ..io.outputs import atomic_write
 from .dynamics import PARAMETER_ARGS, check_model, check_state, check_thrust, symbolic_derivative
 from .states import N_STATES, STATE_NAMES, input_names
 from .trim import hover_state, hover_trim
@@ -62,23 +70,38 @@ def symbolic_model(model):
     return f, state, wrench, params
 
 
-def _lambdify_matrix(matrix, args):
-    """Compile a SymPy matrix into a NumPy function with broadcasting.
+def _matrix_code(matrix, args):
+    """A SymPy matrix compiled by ``lambdify``: its nonzero entries' Python source and where they go.
 
-    Returns ``g(*args)`` giving an array of shape ``batch + matrix.shape``.
+    Returns a JSON-ready record (source, shape, entry positions and the NumPy
+    names the source uses), or None when the source uses a name that is not
+    NumPy's own (then it is not reproducible from the record alone).
     """
     import sympy
 
     rows, cols = matrix.shape
     entries = [(i, j, matrix[i, j]) for i in range(rows) for j in range(cols) if matrix[i, j] != 0]
     fn = sympy.lambdify(args, [e for _, _, e in entries], modules="numpy", cse=True)
-    row_index = np.array([i for i, _, _ in entries], dtype=int)
-    col_index = np.array([j for _, j, _ in entries], dtype=int)
+    names = sorted(fn.__code__.co_names)
+    portable = all(fn.__globals__.get(n) is getattr(np, n, None) for n in names)
+    return {"source": inspect.getsource(fn), "function": fn.__name__, "names": names, "shape": [rows, cols],
+            "rows": [i for i, _, _ in entries], "cols": [j for _, j, _ in entries], "portable": portable}, fn
+
+
+def _matrix_function(record, fn=None):
+    """``g(*args)`` giving an array of shape ``batch + matrix.shape`` from a :func:`_matrix_code` record."""
+    if fn is None:
+        namespace = {name: getattr(np, name) for name in record["names"]}
+        exec(compile(record["source"], "<ionocraft compiled jacobian>", "exec"), namespace)   # our own generated code
+        fn = namespace[record["function"]]
+    rows, cols = record["shape"]
+    row_index = np.array(record["rows"], dtype=int)
+    col_index = np.array(record["cols"], dtype=int)
 
     def evaluate(*values):
         shape = np.broadcast_shapes(*(np.shape(v) for v in values))
         out = np.zeros(shape + (rows, cols))
-        if entries:
+        if row_index.size:
             vals = fn(*values)
             out[..., row_index, col_index] = np.stack([np.broadcast_to(v, shape) for v in vals], axis=-1)
         return out
@@ -86,11 +109,54 @@ def _lambdify_matrix(matrix, args):
     return evaluate
 
 
+def _cache_path(model):
+    """Where the compiled Jacobians of `model` are kept between runs, or None without a cache folder.
+
+    ``IONOCRAFT_CACHE_DIR``, else ``$XDG_CACHE_HOME/ionocraft``, else
+    ``~/.cache/ionocraft``.  The file name holds a hash of everything the code
+    depends on (ionocraft, SymPy and NumPy versions, the model's source files),
+    so a changed equation never meets a stale file.
+    """
+    folder = os.environ.get("IONOCRAFT_CACHE_DIR")
+    if not folder:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        folder = os.path.join(base, "ionocraft")
+    digest = hashlib.sha256()
+    try:
+        versions = [__version__, importlib.metadata.version("sympy"), np.__version__]
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    digest.update(repr((model, versions)).encode())
+    here = Path(__file__).resolve().parent
+    for name in ("linearization.py", "dynamics.py", "airframe.py", "states.py"):
+        digest.update((here / name).read_bytes())
+    return Path(folder) / f"jacobians-{model}-{digest.hexdigest()[:20]}.json"
+
+
 @lru_cache(maxsize=None)
 def _compiled_jacobians(model):
+    """(dA, dB) functions of (states, wrench, parameters) for `model`, derived once with SymPy.
+
+    The SymPy derivation and ``lambdify`` cost about 0.7 s (with the SymPy
+    import); their generated source is kept on disk (:func:`_cache_path`) and
+    later runs execute it without SymPy: the same code, so the same numbers.
+    """
+    path = _cache_path(model)
+    if path is not None:
+        try:
+            records = json.loads(path.read_text())
+            return tuple(_matrix_function(r) for r in records)
+        except (OSError, ValueError, KeyError, TypeError, AttributeError, SyntaxError):
+            pass             # no file yet, or an unreadable one: derive again
     f, state, wrench, params = symbolic_model(model)
     args = (*state, *wrench, *params)
-    return _lambdify_matrix(f.jacobian(state), args), _lambdify_matrix(f.jacobian(wrench), args)
+    compiled = [_matrix_code(f.jacobian(state), args), _matrix_code(f.jacobian(wrench), args)]
+    if path is not None and all(record["portable"] for record, _ in compiled):
+        try:
+            atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps([record for record, _ in compiled])))
+        except (OSError, IonocraftError):
+            pass             # a read-only home: no cache, same numbers
+    return tuple(_matrix_function(record, fn) for record, fn in compiled)
 
 
 def body_wrench(alloc, thrust, residue=None):

@@ -192,7 +192,7 @@ def hover_trim(vehicle, yaw=0.0):
                 f"{vehicle.name} cannot hover: " + "; ".join(problems), required_thrust=u0,
                 violations=problems)
         # Least total limit violation (LP), to decide feasibility and explain.
-        from scipy.optimize import linprog     # only here: importing scipy.optimize costs ~0.4 s
+        from scipy.optimize import linprog  # only here: importing scipy.optimize costs ~0.4 s
 
         lo = np.where(np.isfinite(limits[:, 0]), limits[:, 0], -1e300) / vehicle.weight
         hi = np.where(np.isfinite(limits[:, 1]), limits[:, 1], 1e300) / vehicle.weight
