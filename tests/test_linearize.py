@@ -193,6 +193,8 @@ def _jacobians_in_process(cache):
 
 def test_compiled_jacobians_are_kept_between_runs_and_give_the_same_bits(tmp_path):
     """The second process runs the stored SymPy-generated code without importing SymPy: identical A and B."""
+    import json
+
     first = _jacobians_in_process(tmp_path)
     files = sorted(p.name for p in tmp_path.iterdir())
     assert len(files) == 2 and all(f.startswith("jacobians-") and f.endswith(".json") for f in files)
@@ -203,6 +205,10 @@ def test_compiled_jacobians_are_kept_between_runs_and_give_the_same_bits(tmp_pat
         f.write_text('{"not": "a record"')
     third = _jacobians_in_process(tmp_path)
     assert third["sympy"] and third["jacobians"] == first["jacobians"]
+    for f in tmp_path.iterdir():                                # valid JSON of the wrong shape: derived again too
+        f.write_text(json.dumps([json.loads(f.read_text())[0]]))
+    fourth = _jacobians_in_process(tmp_path)
+    assert fourth["sympy"] and fourth["jacobians"] == first["jacobians"]
 
 
 def test_compiled_jacobians_work_without_a_writable_cache(tmp_path):

@@ -103,13 +103,34 @@ _WHERE = {name: module for module, names in _EXPORTS.items() for name in names}
 __all__ = sorted(_WHERE) + ["__version__"]
 
 
-def __getattr__(name):
-    if name in _WHERE:
-        value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'ionocraft' has no attribute {name!r}")
+def lazy_exports(package, where, names):
+    """``__getattr__`` and ``__dir__`` for a package whose names are imported on first use.
+
+    Parameters
+    ----------
+    package : str
+        The package's ``__name__``.
+    where : mapping of str to str
+        Name -> the submodule (relative to `package`) that defines it.
+    names : list of str
+        What ``dir(package)`` lists.
+
+    Returns
+    -------
+    tuple of (callable, callable)
+    """
+    def __getattr__(name):
+        if name in where:
+            module = sys.modules[package]
+            value = getattr(importlib.import_module(f"{package}.{where[name]}"), name)
+            setattr(module, name, value)
+            return value
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+
+    def __dir__():
+        return names
+
+    return __getattr__, __dir__
 
 
-def __dir__():
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE, __all__)

@@ -18,14 +18,8 @@
 'ionocraft.analysis.summary'
 """
 
-import importlib
+from .. import lazy_exports
 
 _LAZY = {"analyze": "summary", "Analysis": "summary", "format_matrix": "summary"}
 
-
-def __getattr__(name):
-    if name in _LAZY:
-        value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY, sorted(_LAZY))

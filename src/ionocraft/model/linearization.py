@@ -145,7 +145,8 @@ def _compiled_jacobians(model):
     if path is not None:
         try:
             records = json.loads(path.read_text())
-            return tuple(_matrix_function(r) for r in records)
+            if isinstance(records, list) and len(records) == 2:
+                return tuple(_matrix_function(r) for r in records)
         except (OSError, ValueError, KeyError, TypeError, AttributeError, SyntaxError):
             pass             # no file yet, or an unreadable one: derive again
     f, state, wrench, params = symbolic_model(model)

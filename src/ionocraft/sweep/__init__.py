@@ -16,7 +16,7 @@ them (:mod:`ionocraft.sweep.figures`).
 
 from __future__ import annotations
 
-import importlib
+from .. import lazy_exports
 
 #: name -> the module of this package that defines it (imported on first use, so that importing
 #: ionocraft.sweep.spec, or building the command line, does not load the engine and every metric)
@@ -36,13 +36,4 @@ __all__ = ["run_sweep", "SweepResult", "SweepError", "SweepInterrupted", "read_r
            "list_metrics", "Metric", "MetricValues", "DesignBatch", "plot_map", "plot_spread"]
 
 
-def __getattr__(name):
-    if name in _WHERE:
-        value = getattr(importlib.import_module(f"{__name__}.{_WHERE[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return __all__
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE, __all__)
