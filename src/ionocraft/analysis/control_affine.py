@@ -15,7 +15,8 @@ evaluation through :mod:`ionocraft.model.dynamics`.  The Lie brackets of
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -32,12 +33,18 @@ __all__ = ["ControlAffineForm", "control_affine_form", "operating_wrench"]
 class ControlAffineForm:
     """``x' = f(x) + G(x) v`` of a vehicle and model around an operating thrust.
 
+    The SymPy matrices are built on first use (the numeric methods and the
+    Taylor fields of :func:`ionocraft.analysis.lie.taylor_fields` never need
+    them, so the Lie-bracket rank does not import SymPy).
+
     Attributes
     ----------
     model : str
     vehicle : Vehicle
     thrust : numpy.ndarray, shape (N,)
         Operating thrust u0 (N); ``v = u - u0``.
+    symbolic : bool
+        Whether the SymPy matrices keep the vehicle's parameters as symbols.
     state_symbols : tuple of sympy.Symbol
         The 12 states, paper order.
     drift : sympy.Matrix, shape (12, 1)
@@ -55,11 +62,32 @@ class ControlAffineForm:
     model: str
     vehicle: object
     thrust: np.ndarray
-    state_symbols: tuple
-    drift: object
-    input_fields: object
-    wrench_fields: object
-    symbols: dict = field(default_factory=dict)
+    symbolic: bool = False
+
+    @cached_property
+    def _sympy(self):
+        """(state symbols, drift, input fields, wrench fields, parameter symbols), built once."""
+        return _symbolic_form(self.vehicle, self.model, self.thrust, self.symbolic)
+
+    @property
+    def state_symbols(self):
+        return self._sympy[0]
+
+    @property
+    def drift(self):
+        return self._sympy[1]
+
+    @property
+    def input_fields(self):
+        return self._sympy[2]
+
+    @property
+    def wrench_fields(self):
+        return self._sympy[3]
+
+    @property
+    def symbols(self):
+        return self._sympy[4]
 
     def drift_at(self, state):
         """Numeric f(x) (NumPy, batched over leading dimensions of `state`).
@@ -148,16 +176,24 @@ def control_affine_form(vehicle, model="paper", thrust=None, symbolic=False):
     >>> form.input_fields[11, :]          # yaw_dot row: no thruster turns a flat vehicle
     Matrix([[0, 0, 0, 0]])
     """
-    import sympy
-
     check_model(model)
-    f_generic, state, wrench, params = symbolic_model(model)
     if thrust is None:
         thrust = hover_trim(vehicle).thrust
     thrust = check_thrust(vehicle, thrust)
     if thrust.ndim != 1:
         raise ParameterError(f"thrust must be one operating point of {vehicle.n_thrusters} thrusts, "
                              f"got shape {thrust.shape}")
+    form = ControlAffineForm(model=model, vehicle=vehicle, thrust=thrust, symbolic=bool(symbolic))
+    if symbolic:
+        _ = form._sympy          # the vehicle's symbolic evaluation: its errors come here, not later
+    return form
+
+
+def _symbolic_form(vehicle, model, thrust, symbolic):
+    """The SymPy parts of :class:`ControlAffineForm`: states, drift, input and wrench fields, symbols."""
+    import sympy
+
+    f_generic, state, wrench, params = symbolic_model(model)
     jac_w = f_generic.jacobian(wrench)
     if symbolic:
         sv = vehicle.symbolic()
@@ -175,6 +211,4 @@ def control_affine_form(vehicle, model="paper", thrust=None, symbolic=False):
     drift = f_generic.subs(dict(zip(wrench, w0))).subs(subs)
     wrench_fields = jac_w.subs(subs)
     input_fields = wrench_fields * allocation
-    return ControlAffineForm(model=model, vehicle=vehicle, thrust=thrust, state_symbols=tuple(state),
-                             drift=drift, input_fields=input_fields, wrench_fields=wrench_fields,
-                             symbols=symbols)
+    return tuple(state), drift, input_fields, wrench_fields, symbols

@@ -74,9 +74,10 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import ParameterError
+from ..io.cache import cached_json, package_sources
 from ..io.progress import check_work
 from ..model.dynamics import PARAMETER_ARGS, model_function
-from ..model.linearization import symbolic_model
+from ..model.linearization import MODEL_SOURCES, symbolic_model
 from ..model.states import N_STATES, STATE_NAMES, WRENCH_NAMES
 from ..model.trim import hover_state
 from .conserved import format_linear, structural_invariants
@@ -148,10 +149,21 @@ def lie_bracket(X, Y, order=None):
 
 @lru_cache(maxsize=None)
 def _model_variables(model):
-    """State indices the model's right-hand side or input fields depend on (positions never do)."""
-    f, state, wrench, _ = symbolic_model(model)
-    free = f.free_symbols | f.jacobian(wrench).free_symbols
-    return tuple(i for i, s in enumerate(state) if s in free)
+    """State indices the model's right-hand side or input fields depend on (positions never do).
+
+    Read from the model's SymPy form; the answer is kept in the results cache
+    (:mod:`ionocraft.io.cache`, keyed by the model's sources), so the Lie
+    brackets do not import SymPy on later runs.
+    """
+    def compute():
+        f, state, wrench, _ = symbolic_model(model)
+        free = f.free_symbols | f.jacobian(wrench).free_symbols
+        return [i for i, s in enumerate(state) if s in free]
+
+    found = cached_json("model-variables", model, (*MODEL_SOURCES, *package_sources("analysis/lie.py")), compute,
+                        label=model,
+                        valid=lambda v: isinstance(v, list) and all(type(i) is int and 0 <= i < N_STATES for i in v))
+    return tuple(found)
 
 
 def taylor_fields(form, state=None, order=3, wrench=False):

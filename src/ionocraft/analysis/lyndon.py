@@ -15,6 +15,8 @@ True
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 from ..errors import ParameterError
 
 __all__ = ["lyndon_brackets", "lyndon_count", "bracket_text"]
@@ -98,9 +100,28 @@ def bracket_text(word, names):
     """
     if len(word) == 1:
         return names[word[0]]
-    known = {w: (u, v) for w, u, v in lyndon_brackets(max(word) + 1, len(word))}
-    u, v = known[tuple(word)]
+    u, v = _standard_factorization(tuple(word))
     return f"[{bracket_text(u, names)}, {bracket_text(v, names)}]"
+
+
+@lru_cache(maxsize=4096)
+def _standard_factorization(word):
+    """``(u, v)`` with ``v`` the longest proper suffix of the Lyndon word `word` that is a Lyndon word.
+
+    The split :func:`lyndon_brackets` makes.  A word is a Lyndon word iff it is
+    smaller than each of its proper suffixes (lexicographically, a prefix before its extensions).
+
+    Raises
+    ------
+    ParameterError
+        If `word` is not a Lyndon word of length >= 2.
+    """
+    if len(word) >= 2 and all(word < word[k:] for k in range(1, len(word))):
+        for i in range(1, len(word)):
+            suffix = word[i:]
+            if all(suffix < suffix[k:] for k in range(1, len(suffix))):
+                return word[:i], suffix
+    raise ParameterError(f"{word!r} is not a Lyndon word of two or more letters")
 
 
 def lyndon_count(n_letters, max_length):

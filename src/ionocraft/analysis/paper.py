@@ -5,6 +5,9 @@ form of :mod:`ionocraft.model.dynamics` evaluated on the presets, the hover
 thrusts come from the symbolic trim, A and B from the symbolic
 linearization, the ranks from :func:`ionocraft.analysis.linear_controllability.controllability`
 and the rank conditions from :func:`ionocraft.analysis.linear_controllability.rank_conditions`.
+The symbolic texts take SymPy seconds to derive; they are kept in the results
+cache (:func:`symbolic_texts`, :mod:`ionocraft.io.cache`), so later runs print
+the same text without SymPy.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import HoverInfeasibleError
+from ..io.cache import cached_json, package_sources, vehicle_key
 from ..model.dynamics import symbolic_derivative
 from ..model.linearization import jacobians, symbolic_linearization
 from ..model.states import STATE_NAMES
@@ -20,7 +24,7 @@ from ..model.vehicle import load_vehicle
 from .linear_controllability import controllability, rank_conditions
 from .summary import format_matrix
 
-__all__ = ["paper_report", "rank_table", "thrust_equations", "ALPHA_VALUES", "C_VALUES"]
+__all__ = ["paper_report", "rank_table", "symbolic_texts", "thrust_equations", "ALPHA_VALUES", "C_VALUES"]
 
 #: Tilt angles (rad) of the rank table.
 ALPHA_VALUES = (0.0, 1e-6, 1e-3, 0.1, 0.3, 0.6, 1.0, 1.4)
@@ -122,32 +126,86 @@ def rank_table(alphas=ALPHA_VALUES, couplings=C_VALUES, model="paper"):
     return rows
 
 
-def _section(title, vehicle, equation_refs):
+def _symbolic_texts(vehicle):
+    """The printed symbolic results of one section: equations, hover thrusts, A, B, rank condition."""
     lin = symbolic_linearization(vehicle, model="paper", damping="zero")
     cond = rank_conditions(lin.A, lin.B, lin.assumptions, lin.symbols)
+    texts = {"equations": _equations(vehicle),
+             "hover": ", ".join(sorted({str(h) for h in lin.hover_thrust})) if lin.hover_thrust else "(not unique)",
+             "A": _pretty(lin.A), "B": _pretty(lin.B), "condition": cond.describe(),
+             "factors": [str(f) for f in cond.factors], "discarded": [str(f) for f in cond.discarded]}
+    return texts, lin
+
+
+def _valid_texts(record):
+    """Whether a kept record of :func:`symbolic_texts` has every text."""
+    sections = [record["sections"][k] for k in ("quadcopter", "ehdav")]
+    return type(record["same_a"]) is bool and all(
+        all(isinstance(t[k], str) for k in ("hover", "A", "B", "condition"))
+        and all(isinstance(line, str) for k in ("equations", "factors", "discarded") for line in t[k])
+        for t in sections)
+
+
+def symbolic_texts(quad, ehdav):
+    """The symbolic part of the report, as text: kept in the results cache between runs.
+
+    Deriving and simplifying the equations, A, B and the rank conditions of
+    both vehicles with SymPy takes seconds; the texts are kept in the
+    results cache (:mod:`ionocraft.io.cache`), keyed by both vehicles' files
+    and parameters (:func:`~ionocraft.io.cache.vehicle_key` without values:
+    they are symbols) and the sources, so a later run prints the same text
+    without SymPy.
+
+    Parameters
+    ----------
+    quad, ehdav : Vehicle
+        The vehicles of sections II and III.
+
+    Returns
+    -------
+    dict
+        ``sections``: ``quadcopter`` and ``ehdav`` to ``equations`` (lines),
+        ``hover``, ``A``, ``B`` (pretty-printed), ``condition``,
+        ``factors`` and ``discarded``; ``same_a``: whether the symbolic A
+        matrices are equal.
+    """
+    def compute():
+        import sympy
+
+        quad_texts, quad_lin = _symbolic_texts(quad)
+        ehdav_texts, ehdav_lin = _symbolic_texts(ehdav)
+        same_a = sympy.simplify(quad_lin.A - ehdav_lin.A) == sympy.zeros(12, 12)
+        return {"sections": {"quadcopter": quad_texts, "ehdav": ehdav_texts}, "same_a": bool(same_a)}
+
+    key = (vehicle_key(quad, values=False), vehicle_key(ehdav, values=False))
+    return cached_json("paper-symbolic", key,
+                       package_sources("model", "analysis/paper.py", "analysis/linear_controllability.py"), compute,
+                       valid=_valid_texts)
+
+
+def _section(title, vehicle, equation_refs, texts):
     a_num, b_num = jacobians(vehicle)
     res = controllability(a_num, b_num)
     a_rb, b_rb = jacobians(vehicle, model="rigid_body")
     lines = [title, "=" * len(title), "", vehicle.describe(), "",
              f"Equations of motion, model 'paper' ({equation_refs['eom']}; torque / inertia reading,",
              "with linear damping B_*):"]
-    lines += _equations(vehicle)
-    lines += ["", f"Hover ({equation_refs['hover']}): F_i = "
-              + (", ".join(sorted({str(h) for h in lin.hover_thrust})) if lin.hover_thrust else "(not unique)")]
+    lines += texts["equations"]
+    lines += ["", f"Hover ({equation_refs['hover']}): F_i = " + texts["hover"]]
     trim = hover_trim(vehicle)
     lines.append("  numerically: " + ", ".join(f"{u:.6g} N" for u in trim.thrust)
                  + f"   (m g = {vehicle.weight:.6g} N)")
     lines += ["", f"A at hover, damping neglected ({equation_refs['A']}, not printed in the paper):",
-              _pretty(lin.A), "", f"B at hover ({equation_refs['B']}):", _pretty(lin.B), "",
+              texts["A"], "", f"B at hover ({equation_refs['B']}):", texts["B"], "",
               "Numeric B at the default parameters:",
               format_matrix(b_num, STATE_NAMES, [f"F{i + 1}" for i in range(vehicle.n_thrusters)], width=11), "",
               res.summary(), "",
-              "Symbolic rank condition (from PBH Gram determinants): " + cond.describe(),
-              "  factors: " + ", ".join(str(f) for f in cond.factors)
-              + "   (nonzero by assumption: " + (", ".join(str(f) for f in cond.discarded) or "none") + ")",
+              "Symbolic rank condition (from PBH Gram determinants): " + texts["condition"],
+              "  factors: " + ", ".join(texts["factors"])
+              + "   (nonzero by assumption: " + (", ".join(texts["discarded"]) or "none") + ")",
               f"Model 'rigid_body' at hover: max |A_rigid - A_paper| = {np.abs(a_rb - a_num).max():.3g}, "
               f"max |B_rigid - B_paper| = {np.abs(b_rb - b_num).max():.3g}", ""]
-    return lines, lin, cond
+    return lines
 
 
 def paper_report():
@@ -157,34 +215,36 @@ def paper_report():
     -------
     str
     """
-    import sympy
-
     quad = load_vehicle("paper-quadcopter")
     ehdav = load_vehicle("paper-ehdav")
+    symbolic = symbolic_texts(quad, ehdav)
+    quad_texts, ehdav_texts = symbolic["sections"]["quadcopter"], symbolic["sections"]["ehdav"]
     out = ["Controllability of an Electrohydrodynamic Aerial Vehicle Using Angled Thrusters",
            "reproduced by ionocraft (sections II and III)", "",
            "State (eqs. 2-4): " + ", ".join(STATE_NAMES),
            "Angles: " + _GREEK + "; R = Rz(yaw) Ry(pitch) Rx(roll) (eq. 5), z up.",
            "Inputs: thrust F_i of each thruster (N).", ""]
-    quad_lines, quad_lin, quad_cond = _section("II. Quadcopter (paper-quadcopter)", quad,
-                                    {"eom": "eqs. 8-17", "hover": "eq. 19", "A": "eq. 20", "B": "eq. 21"})
-    ehdav_lines, ehdav_lin, ehdav_cond = _section("III. EHDAV with angled thrusters (paper-ehdav)", ehdav,
-                                      {"eom": "eqs. 23-28", "hover": "eq. 30", "A": "eq. 31", "B": "eq. 32"})
-    out += quad_lines + ehdav_lines
-    same_a = sympy.simplify(quad_lin.A - ehdav_lin.A) == sympy.zeros(12, 12)
+    out += _section("II. Quadcopter (paper-quadcopter)", quad,
+                    {"eom": "eqs. 8-17", "hover": "eq. 19", "A": "eq. 20", "B": "eq. 21"}, quad_texts)
+    out += _section("III. EHDAV with angled thrusters (paper-ehdav)", ehdav,
+                    {"eom": "eqs. 23-28", "hover": "eq. 30", "A": "eq. 31", "B": "eq. 32"}, ehdav_texts)
     out += ["Paper: 'the A matrices for the standard quadcopter and the EHDAV are exactly the same':",
-            f"  symbolic A_quadcopter - A_EHDAV == 0: {same_a}",
+            f"  symbolic A_quadcopter - A_EHDAV == 0: {symbolic['same_a']}",
             "Note: the first row of eq. 32 as printed has five entries; it is four zeros (above).", "",
             "Rank of the Kalman matrix (eq. 22) against the tilt alpha and the coupling C",
             "(scaled SVD rank; see ionocraft.analysis.linear_controllability):", "",
             f"  {'vehicle':<18}{'parameter':<11}{'value':>12}{'rank':>6}  uncontrollable"]
-    for row in rank_table():
+    table = rank_table()
+    for row in table:
         note = "" if row["hover_feasible"] else "   (hover needs more than max_thrust)"
         out.append(f"  {row['vehicle']:<18}{row['parameter']:<11}{row['value']:>12.4g}{row['rank']:>6}  "
                    + (", ".join(row["uncontrollable_states"]) or "-") + note)
-    lost = sorted({tuple(r["uncontrollable_states"]) for r in rank_table(alphas=(0.0,), couplings=(0.0,))})
+    at_zero = [r for r in table if r["value"] == 0.0]            # the rank drop: alpha = 0 and C = 0
+    if {r["vehicle"] for r in at_zero} != {"paper-ehdav", "paper-quadcopter"}:
+        at_zero = rank_table(alphas=(0.0,), couplings=(0.0,))
+    lost = sorted({tuple(r["uncontrollable_states"]) for r in at_zero})
     out += ["", "Conclusion, as computed:",
-            f"  paper-quadcopter: {quad_cond.describe()}",
-            f"  paper-ehdav:      {ehdav_cond.describe()}",
+            f"  paper-quadcopter: {quad_texts['condition']}",
+            f"  paper-ehdav:      {ehdav_texts['condition']}",
             "  at the rank drop the uncontrollable states are: " + "; ".join(", ".join(x) for x in lost)]
     return "\n".join(out)

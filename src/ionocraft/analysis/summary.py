@@ -4,7 +4,9 @@
 :func:`~ionocraft.model.linearization.jacobians`,
 :func:`~ionocraft.analysis.linear_controllability.controllability` and (optionally) the
 symbolic rank conditions into one :class:`Analysis`, which the command line
-prints as text or JSON.
+prints as text or JSON.  The rank condition's text is kept in the results
+cache (:func:`symbolic_rank_condition`), so only the first run derives it
+with SymPy.
 
 >>> from ionocraft.model.vehicle import load_vehicle
 >>> result = analyze(load_vehicle("paper-quadcopter", {"C": 0}), symbolic=False)
@@ -18,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..io.cache import cached_json, package_sources, vehicle_key
 from ..io.outputs import jsonable
 from ..model.dynamics import check_model
 from ..model.linearization import jacobians, symbolic_linearization
@@ -29,7 +32,7 @@ from .linear_controllability import (
     rank_conditions,
 )
 
-__all__ = ["Analysis", "analyze", "format_matrix"]
+__all__ = ["Analysis", "analyze", "format_matrix", "symbolic_rank_condition"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,7 +107,8 @@ def analyze(vehicle, model="paper", symbolic=True):
     model : {'paper', 'rigid_body'}, optional
     symbolic : bool, optional
         Also derive the symbolic rank condition in the vehicle's parameters
-        (default True; needs SymPy and takes about a second).
+        (default True; about a second with SymPy the first time, then read
+        from the results cache: :func:`symbolic_rank_condition`).
 
     Returns
     -------
@@ -119,12 +123,41 @@ def analyze(vehicle, model="paper", symbolic=True):
     trim = hover_trim(vehicle)
     a, b = jacobians(vehicle, trim.state, trim.thrust, model)
     result = controllability(a, b)
-    condition = None
-    if symbolic:
-        lin = symbolic_linearization(vehicle, model=model, damping="zero")
-        condition = rank_conditions(lin.A, lin.B, lin.assumptions, lin.symbols).describe()
+    condition = symbolic_rank_condition(vehicle, model) if symbolic else None
     return Analysis(vehicle=vehicle, model=model, trim=trim, A=a, B=b,
                     controllability=result, rank_condition=condition)
+
+
+def symbolic_rank_condition(vehicle, model="paper"):
+    """The symbolic rank condition of a vehicle in words, damping neglected (``analyze``'s ``rank_condition``).
+
+    :func:`~ionocraft.analysis.linear_controllability.rank_conditions` of
+    :func:`~ionocraft.model.linearization.symbolic_linearization` (about a
+    second with SymPy); the text is kept in the results cache
+    (:mod:`ionocraft.io.cache`), keyed by the vehicle's file and parameters
+    (:func:`~ionocraft.io.cache.vehicle_key` without values: they are
+    symbols), the model and the sources, so later runs neither derive it nor
+    import SymPy.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    model : {'paper', 'rigid_body'}, optional
+
+    Returns
+    -------
+    str
+    """
+    check_model(model)
+
+    def compute():
+        lin = symbolic_linearization(vehicle, model=model, damping="zero")
+        return {"rank_condition": rank_conditions(lin.A, lin.B, lin.assumptions, lin.symbols).describe()}
+
+    record = cached_json("rank-condition", (vehicle_key(vehicle, values=False), model, "zero"),
+                         package_sources("model", "analysis/linear_controllability.py", "analysis/summary.py"), compute,
+                         valid=lambda r: isinstance(r["rank_condition"], str), label=model)
+    return record["rank_condition"]
 
 
 def format_matrix(matrix, row_names, col_names, width=10):

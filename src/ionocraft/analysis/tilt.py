@@ -15,7 +15,10 @@ vehicle file with a parameter named ``alpha``):
   for the EHDAV; hover power of ion thrusters is proportional to thrust);
 
 and the optimum (argmax of the ACAI, refined between grid points by bounded
-Brent search, :func:`scipy.optimize.minimize_scalar`).  The optimum depends
+Brent search, :func:`scipy.optimize.minimize_scalar`).  The numbers of a sweep
+are kept in the results cache (:mod:`ionocraft.io.cache`; ``cache=False``
+computes them anyway): a repeated sweep of the same vehicle and grid reads
+them without SciPy.  The optimum depends
 on the thrust-to-weight ratio: with little thrust margin the lift
 (cos alpha) limits the ACAI and the best tilt is small; with more, yaw
 authority pays for a larger tilt.
@@ -30,15 +33,19 @@ from __future__ import annotations
 
 import math
 import os
+import platform
+import sys
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import ParameterError
+from ..io.cache import cached_json, package_sources, vehicle_key
 from ..io.outputs import check_output_path, figure_formats, provenance, save_figure
 from ..io.progress import check_work, progress_bar
 from ..model.expressions import evaluate
 from ..model.linearization import jacobians
+from ..model.vehicle import batch_vehicles
 from ..units import axis_label as _label
 from ..units import display_unit as _display_unit
 from ..units import scale_axis as _scale_axis
@@ -295,7 +302,7 @@ def _grid_identity(grid):
 
 
 def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1.0, reference_length=None,
-               refine=True, progress=False, allow_long=False):
+               refine=True, progress=False, allow_long=False, cache=True):
     """Control authority against the tilt angle; see the module docstring.
 
     Parameters
@@ -321,6 +328,13 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
     allow_long : bool, optional
         Run a grid estimated to take longer than
         :data:`ionocraft.io.progress.LONG_SECONDS` (about 6 ms per point).
+    cache : bool, optional
+        Keep the numbers in the results cache (:mod:`ionocraft.io.cache`) and
+        read them from it when an earlier run computed the same sweep
+        (default True): keyed by the vehicle's file and every parameter value,
+        the grid and the options, the sources of ``model/`` and ``analysis/``,
+        the versions of the libraries (NumPy, SciPy, SymPy, mpmath, Python) and
+        the platform, so the numbers are the ones this code computes here.
 
     Returns
     -------
@@ -346,15 +360,76 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
     expected = _SECONDS_PER_POINT * grid.size
     check_work(f"a tilt sweep of {grid.size:,} points", seconds=expected, allow_long=allow_long,
                hint="use a coarser --range")
+
+    def compute():
+        return _sweep_numbers(vehicle, grid, parameter, model, horizon, reference_length, refine,
+                              progress, expected)
+
+    if cache and grid.size <= _CACHE_MAX_POINTS:
+        key = (vehicle_key(vehicle), grid.tolist(), parameter, model, None if horizon is None else float(horizon),
+               None if reference_length is None else float(reference_length), bool(refine), sys.platform,
+               platform.machine())
+        numbers = cached_json("tilt", key, package_sources("model", "analysis"), compute, packages=_PACKAGES,
+                              valid=lambda r: _valid_numbers(r, grid.size))
+    else:
+        numbers = compute()
+    arrays = {k: np.array(numbers[k], dtype=dtype) for k, dtype in _ARRAYS.items()}
+    return TiltSweep(
+        vehicle_name=vehicle.name, parameter=parameter, model=model, alpha=grid, **arrays,
+        **{k: numbers[k] for k in _SCALARS}, horizon=horizon,
+        provenance=provenance("tilt", vehicle=vehicle, model=model, call="ionocraft.analysis.tilt.tilt_sweep",
+                              settings={"parameter": parameter, "grid": _grid_identity(grid), "horizon": horizon,
+                                        "reference_length": reference_length, "refine": bool(refine)}),
+    )
+
+
+#: The arrays of a :class:`TiltSweep` that :func:`_sweep_numbers` computes, and their types.
+_ARRAYS = {"acai": float, "acai_normalized": float, "acai_positive": bool, "hover_feasible": bool,
+           "positively_controllable": bool, "controllability_rank": int, "gramian_min_eigenvalue": float,
+           "gramian_trace": float, "gramian_log_det": float, "yaw_torque_min": float, "yaw_torque_max": float,
+           "yaw_torque_authority": float, "hover_power_factor": float}
+#: Its numbers (float or None).
+_SCALARS = ("best_alpha", "best_acai", "best_alpha_grid", "best_alpha_normalized", "reference_length",
+            "thrust_to_weight")
+#: Libraries whose versions a kept sweep depends on (besides ionocraft's and Python's): SymPy and mpmath
+#: generate the code of the Jacobians.
+_PACKAGES = ("numpy", "scipy", "sympy", "mpmath")
+#: Longest grid whose results are kept in the results cache (about 400 bytes a point).
+_CACHE_MAX_POINTS = 5000
+
+
+def _valid_numbers(record, n):
+    """Whether a kept record has every array (n values of its type) and every scalar (a float or None)."""
+    return (all(isinstance(record[k], list) and len(record[k]) == n and all(type(x) is dtype for x in record[k])
+                for k, dtype in _ARRAYS.items())
+            and all(record[k] is None or type(record[k]) is float for k in _SCALARS))
+
+
+def _build(vehicle, parameter, grid, bar):
+    """The vehicle at each tilt of the grid: one batched evaluation of its file (:func:`batch_vehicles`).
+
+    A design that is not valid is built alone, so that it raises the error
+    :meth:`~ionocraft.model.vehicle.Vehicle.with_parameters` raises for it.
+    """
+    designs = batch_vehicles(vehicle, {parameter: grid})
+    vehicles = [designs.vehicle(i) if designs.valid[i] else vehicle.with_parameters({parameter: float(a)})
+                for i, a in enumerate(grid)]
+    bar.update(0.05 * grid.size)
+    return vehicles
+
+
+def _sweep_numbers(vehicle, grid, parameter, model, horizon, reference_length, refine, progress, expected):
+    """The numbers of :func:`tilt_sweep`: the arrays of :data:`_ARRAYS` and the scalars of :data:`_SCALARS`.
+
+    Returns
+    -------
+    dict
+        JSON-ready (lists and floats).
+    """
     # one unit per grid point: building its vehicle costs about 5 % of analysing it
     bar = progress_bar(round(1.05 * grid.size, 2), f"tilt sweep ({parameter})", unit="point", show=progress,
                        expected_seconds=expected)
-
-    def build(a):
-        bar.update(0.05)
-        return vehicle.with_parameters({parameter: float(a)})
-
-    vehicles = [build(a) for a in grid]
+    vehicles = _build(vehicle, parameter, grid, bar)
     length = default_length(vehicles[0]) if reference_length is None else float(reference_length)
     if not (np.isfinite(length) and length > 0):
         raise ParameterError(f"reference length must be > 0 m, got {length}")
@@ -415,18 +490,15 @@ def tilt_sweep(vehicle, alphas=None, parameter="alpha", model="paper", horizon=1
 
     best, best_val, best_grid = best_of(acai_si, False)
     best_n, _, _ = best_of(acai_n, True)
-    return TiltSweep(
-        vehicle_name=vehicle.name, parameter=parameter, model=model, alpha=grid, acai=np.asarray(acai_si),
-        acai_normalized=np.asarray(acai_n), acai_positive=np.asarray(margin) > RTOL, hover_feasible=feasible,
-        positively_controllable=pos, controllability_rank=rank, gramian_min_eigenvalue=g_min,
-        gramian_trace=g_tr, gramian_log_det=g_ld, yaw_torque_min=yaw_lo, yaw_torque_max=yaw_hi,
-        yaw_torque_authority=authority_yaw, hover_power_factor=power, best_alpha=best, best_acai=best_val,
-        best_alpha_grid=best_grid, best_alpha_normalized=best_n, horizon=horizon, reference_length=length,
-        thrust_to_weight=float(limits[0, :, 1].sum() / mg[0]),
-        provenance=provenance("tilt", vehicle=vehicle, model=model, call="ionocraft.analysis.tilt.tilt_sweep",
-                              settings={"parameter": parameter, "grid": _grid_identity(grid), "horizon": horizon,
-                                        "reference_length": reference_length, "refine": bool(refine)}),
-    )
+    arrays = {"acai": acai_si, "acai_normalized": acai_n, "acai_positive": np.asarray(margin) > RTOL,
+              "hover_feasible": feasible, "positively_controllable": pos, "controllability_rank": rank,
+              "gramian_min_eigenvalue": g_min, "gramian_trace": g_tr, "gramian_log_det": g_ld,
+              "yaw_torque_min": yaw_lo, "yaw_torque_max": yaw_hi, "yaw_torque_authority": authority_yaw,
+              "hover_power_factor": power}
+    out = {k: np.asarray(arrays[k], dtype=dtype).tolist() for k, dtype in _ARRAYS.items()}
+    out.update(best_alpha=best, best_acai=best_val, best_alpha_grid=best_grid, best_alpha_normalized=best_n,
+               reference_length=float(length), thrust_to_weight=float(limits[0, :, 1].sum() / mg[0]))
+    return out
 
 
 def tilt_sweep_figure(sweep):

@@ -20,20 +20,14 @@ A of eqs. 20 and 31 that the paper does not print.
 
 from __future__ import annotations
 
-import hashlib
-import importlib.metadata
 import inspect
-import json
-import os
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
-from ..errors import IonocraftError, ParameterError
-from ..io.outputs import atomic_write
+from ..errors import ParameterError
+from ..io.cache import cache_path, package_sources, read_cached, write_cached
 from .dynamics import PARAMETER_ARGS, check_model, check_state, check_thrust, symbolic_derivative
 from .states import N_STATES, STATE_NAMES, input_names
 from .trim import hover_state, hover_trim
@@ -109,28 +103,13 @@ def _matrix_function(record, fn=None):
     return evaluate
 
 
-def _cache_path(model):
-    """Where the compiled Jacobians of `model` are kept between runs, or None without a cache folder.
+#: The model's source files: what the compiled Jacobians (and every cached symbolic result of a model) depend on.
+MODEL_SOURCES = package_sources(*(f"model/{name}" for name in ("linearization.py", "dynamics.py", "airframe.py",
+                                                                "states.py")))
 
-    ``IONOCRAFT_CACHE_DIR``, else ``$XDG_CACHE_HOME/ionocraft``, else
-    ``~/.cache/ionocraft``.  The file name holds a hash of everything the code
-    depends on (ionocraft, SymPy and NumPy versions, the model's source files),
-    so a changed equation never meets a stale file.
-    """
-    folder = os.environ.get("IONOCRAFT_CACHE_DIR")
-    if not folder:
-        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-        folder = os.path.join(base, "ionocraft")
-    digest = hashlib.sha256()
-    try:
-        versions = [__version__, importlib.metadata.version("sympy"), np.__version__]
-    except importlib.metadata.PackageNotFoundError:
-        return None
-    digest.update(repr((model, versions)).encode())
-    here = Path(__file__).resolve().parent
-    for name in ("linearization.py", "dynamics.py", "airframe.py", "states.py"):
-        digest.update((here / name).read_bytes())
-    return Path(folder) / f"jacobians-{model}-{digest.hexdigest()[:20]}.json"
+
+def _valid_records(records):
+    return isinstance(records, list) and len(records) == 2 and all(isinstance(r, dict) for r in records)
 
 
 @lru_cache(maxsize=None)
@@ -138,25 +117,23 @@ def _compiled_jacobians(model):
     """(dA, dB) functions of (states, wrench, parameters) for `model`, derived once with SymPy.
 
     The SymPy derivation and ``lambdify`` cost about 0.7 s (with the SymPy
-    import); their generated source is kept on disk (:func:`_cache_path`) and
-    later runs execute it without SymPy: the same code, so the same numbers.
+    import); their generated source is kept in the results cache
+    (:mod:`ionocraft.io.cache`, keyed by the ionocraft, SymPy and NumPy
+    versions and :data:`MODEL_SOURCES`) and later runs execute it without
+    SymPy: the same code, so the same numbers.
     """
-    path = _cache_path(model)
-    if path is not None:
+    path = cache_path("jacobians", model, MODEL_SOURCES, label=model)
+    records = read_cached(path, _valid_records)
+    if records is not None:
         try:
-            records = json.loads(path.read_text())
-            if isinstance(records, list) and len(records) == 2:
-                return tuple(_matrix_function(r) for r in records)
-        except (OSError, ValueError, KeyError, TypeError, AttributeError, SyntaxError):
-            pass             # no file yet, or an unreadable one: derive again
+            return tuple(_matrix_function(r) for r in records)
+        except (ValueError, KeyError, TypeError, AttributeError, SyntaxError):
+            pass             # a damaged record: derive again
     f, state, wrench, params = symbolic_model(model)
     args = (*state, *wrench, *params)
     compiled = [_matrix_code(f.jacobian(state), args), _matrix_code(f.jacobian(wrench), args)]
-    if path is not None and all(record["portable"] for record, _ in compiled):
-        try:
-            atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps([record for record, _ in compiled])))
-        except (OSError, IonocraftError):
-            pass             # a read-only home: no cache, same numbers
+    if all(record["portable"] for record, _ in compiled):
+        write_cached(path, [record for record, _ in compiled])
     return tuple(_matrix_function(record, fn) for record, fn in compiled)
 
 
