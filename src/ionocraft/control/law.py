@@ -43,6 +43,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..model.states import N_STATES
 from ..model.thruster import make_supply_law
 
@@ -128,13 +129,22 @@ def _mix64(z):
     return z ^ (z >> np.uint64(31))
 
 
-def make_law(jit=None):
-    """Instantiate the control law, each function decorated with `jit` (e.g. ``numba.njit(inline="always")``).
+def make_law(jit=None, actuation=None, noise=None):
+    """Instantiate the control law, each function decorated with `jit` (e.g. ``numba.njit``).
 
     Parameters
     ----------
     jit : callable, optional
         Decorator applied to every function (default none: interpreted).
+    actuation : {None, 'thrust', 'voltage', 'current'}, optional
+        Fix the actuation when the law is made (a compiled law then holds
+        only that branch, which compiles faster); default None: read from the
+        :class:`Controller` at each call (``c.actuation``, which a fixed law
+        ignores).
+    noise : {None, False, True}, optional
+        Fix whether sensor noise is drawn (False: the noise code is left out
+        of the compiled law; ``c.has_noise`` is then ignored); default None:
+        read ``c.has_noise`` at each call.
 
     Returns
     -------
@@ -162,6 +172,12 @@ def make_law(jit=None):
         onset_voltage, max_voltage)`` is scalar.
     """
     wrap = jit if jit is not None else (lambda f: f)
+    if actuation is not None and actuation not in ACTUATION_CODES:
+        raise ParameterError(f"unknown actuation {actuation!r}; known: {', '.join(ACTUATION_CODES)}")
+    # compile-time constants (-1: read from the Controller at run time); numba prunes the branches
+    # a fixed value rules out, so a fixed law compiles only the code it runs
+    fixed_actuation = -1 if actuation is None else ACTUATION_CODES[actuation]
+    fixed_noise = -1 if noise is None else int(bool(noise))
     mix64 = wrap(_mix64)
     supply = make_supply_law(jit)
     drive_voltage = supply.voltage_drive
@@ -185,7 +201,10 @@ def make_law(jit=None):
         """err = measured state - reference, yaw wrapped, horizontal errors in the heading frame."""
         x_ref = c.x_ref
         noise_std = c.noise_std
-        has_noise = c.has_noise
+        if fixed_noise < 0:
+            has_noise = c.has_noise
+        else:
+            has_noise = fixed_noise == 1
         seed = c.seed
         for j in range(12):
             for b in range(nb):
@@ -221,10 +240,14 @@ def make_law(jit=None):
     def actuate(actuation, u, min_thrust, max_thrust, thrust_gain, thrust_per_current, townsend_C, onset_voltage,
                 max_voltage):
         """(applied thrust (N), limited) of one thrust command u (N); the other arguments as in Controller."""
-        if actuation == 0:
+        if fixed_actuation < 0:
+            code = actuation
+        else:
+            code = fixed_actuation
+        if code == 0:
             f = min(max(u, min_thrust), max_thrust)
             limited = f != u
-        elif actuation == 1:
+        elif code == 1:
             _, f, limited = drive_voltage(u, thrust_per_current, townsend_C, onset_voltage, max_voltage)
         else:
             _, f, limited = drive_current(u, thrust_per_current, townsend_C, onset_voltage, max_voltage)

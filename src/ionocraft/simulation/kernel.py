@@ -2,10 +2,19 @@
 
 One kernel simulates N vehicles (N = 1 is the ordinary case) with a
 fixed-step RK4.  Vehicles are processed in blocks of up to :data:`BLOCK`
-vehicles, blocks in parallel (numba ``prange``); inside a block every
+vehicles, shared by threads (the compiled loop releases the GIL; one
+thread per core, ``NUMBA_NUM_THREADS``); inside a block every
 quantity is an array over the block's vehicles (vehicle index last, the
 structure-of-arrays layout), so the per-step arithmetic runs as short
-loops over vehicles that the compiler vectorizes.  The dynamics are the
+loops over vehicles that the compiler vectorizes.
+
+The loop is compiled per *variant*: block size (one vehicle, or blocks),
+model, actuation and whether sensor noise is drawn are compile-time
+constants, so a run compiles only the code it executes (the first
+``ionocraft simulate`` after install compiles one variant in about 4 s; all
+variants together took 16 s to compile as one function in 0.2, and the
+Monte Carlo path's ``prange`` another 10 s).  Variants are made on first use
+(:func:`_runner`) and cached by numba like the rest.  The dynamics are the
 package's single model source (:func:`ionocraft.model.dynamics._make_models`,
 the ``*_trig`` cores) compiled here: there is no second implementation of
 the physics.
@@ -47,21 +56,25 @@ imported here only.
 from __future__ import annotations
 
 import math
+import os
+import types
 from collections import namedtuple
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 
 import numba
 import numpy as np
 
-from ..control.law import Controller, make_law
+from ..control.law import ACTUATION_CODES, Controller, make_law
 from ..model.dynamics import _make_models
 
 _inline = numba.njit(inline="always", cache=True)
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)
-_paper = _inline(_MODELS["paper_trig"])
-_rigid = _inline(_MODELS["rigid_body_trig"])
+#: the law with the actuation and noise read at run time (the adaptive path's helpers)
 _law = make_law(jit=_inline).control
 
 MODEL_CODES = {"paper": 0, "rigid_body": 1}
+_ACTUATION_NAMES = {code: name for name, code in ACTUATION_CODES.items()}
 STOP_COMPLETED, STOP_NONFINITE, STOP_ATTITUDE = 0, 1, 2
 
 #: The plant of N vehicles: model code (:data:`MODEL_CODES`), parameters (11, N) in the order of
@@ -126,61 +139,79 @@ def _trig_shifted(x0, t0, x1, t1, nb):
                     t1[2 * a + 1, b] = math.sin(x1[idx, b])
 
 
+def _make_derivative(rhs):
+    """``derivative(x, t, w, p, out, nb)``: out = f(x) for the block with the model core `rhs` (a ``*_trig``).
+
+    `t` holds the cos/sin of the angles, `w` the body wrench, `p` the parameters.
+    """
+
+    def derivative(x, t, w, p, out, nb):
+        for b in range(nb):
+            r = rhs(x[1, b], x[3, b], x[5, b], x[7, b], x[9, b], x[11, b],
+                    t[0, b], t[1, b], t[2, b], t[3, b], t[4, b], t[5, b],
+                    w[0, b], w[1, b], w[2, b], w[3, b], w[4, b], w[5, b],
+                    p[0, b], p[1, b], p[2, b], p[3, b], p[4, b], p[5, b], p[6, b], p[7, b],
+                    p[8, b], p[9, b], p[10, b])
+            out[1, b] = r[0]
+            out[3, b] = r[1]
+            out[5, b] = r[2]
+            out[7, b] = r[3]
+            out[9, b] = r[4]
+            out[11, b] = r[5]
+        for b in range(nb):
+            out[0, b] = x[1, b]
+            out[2, b] = x[3, b]
+            out[4, b] = x[5, b]
+            out[6, b] = x[7, b]
+            out[8, b] = x[9, b]
+            out[10, b] = x[11, b]
+
+    return _inline(derivative)
+
+
+#: derivative per model code (:data:`MODEL_CODES`)
+_DERIVATIVES = {code: _make_derivative(_inline(_MODELS[f"{name}_trig"])) for name, code in MODEL_CODES.items()}
+
+
+_derivative_paper = _DERIVATIVES[MODEL_CODES["paper"]]
+_derivative_rigid = _DERIVATIVES[MODEL_CODES["rigid_body"]]
+
+
 @_inline
 def _derivative(model, x, t, w, p, out, nb):
-    """out = f(x) for the block; t = cos/sin of the angles, w = body wrench, p = parameters."""
+    """out = f(x) for the block with the model chosen at run time (the adaptive path)."""
     if model == 0:
-        for b in range(nb):
-            r = _paper(x[1, b], x[3, b], x[5, b], x[7, b], x[9, b], x[11, b],
-                       t[0, b], t[1, b], t[2, b], t[3, b], t[4, b], t[5, b],
-                       w[0, b], w[1, b], w[2, b], w[3, b], w[4, b], w[5, b],
-                       p[0, b], p[1, b], p[2, b], p[3, b], p[4, b], p[5, b], p[6, b], p[7, b],
-                       p[8, b], p[9, b], p[10, b])
-            out[1, b] = r[0]
-            out[3, b] = r[1]
-            out[5, b] = r[2]
-            out[7, b] = r[3]
-            out[9, b] = r[4]
-            out[11, b] = r[5]
+        _derivative_paper(x, t, w, p, out, nb)
     else:
-        for b in range(nb):
-            r = _rigid(x[1, b], x[3, b], x[5, b], x[7, b], x[9, b], x[11, b],
-                       t[0, b], t[1, b], t[2, b], t[3, b], t[4, b], t[5, b],
-                       w[0, b], w[1, b], w[2, b], w[3, b], w[4, b], w[5, b],
-                       p[0, b], p[1, b], p[2, b], p[3, b], p[4, b], p[5, b], p[6, b], p[7, b],
-                       p[8, b], p[9, b], p[10, b])
-            out[1, b] = r[0]
-            out[3, b] = r[1]
-            out[5, b] = r[2]
-            out[7, b] = r[3]
-            out[9, b] = r[4]
-            out[11, b] = r[5]
-    for b in range(nb):
-        out[0, b] = x[1, b]
-        out[2, b] = x[3, b]
-        out[4, b] = x[5, b]
-        out[6, b] = x[7, b]
-        out[8, b] = x[9, b]
-        out[10, b] = x[11, b]
+        _derivative_rigid(x, t, w, p, out, nb)
 
 
-@_inline
-def _control(c, schedule, x, t, step, s_row, vid, nb, alloc, err, u_cmd, u_app, lim, w):
-    """The control law (:mod:`ionocraft.control.law`) for every vehicle of the block, then the body wrench.
+def _make_control(law):
+    """``control(c, schedule, x, t, step, s_row, vid, nb, alloc, err, u_cmd, u_app, lim, w)`` with the law `law`.
 
-    `c` is the block's :class:`~ionocraft.control.law.Controller`, `t` the
-    cos/sin of the angles of `x`; `vid` holds the block's global vehicle
-    indices (noise stream, and column of a per-vehicle schedule); `step` is
-    the global step (noise stream), `s_row` the row of the schedule table.
+    The control law (:mod:`ionocraft.control.law`) for every vehicle of the
+    block, then the body wrench.  `c` is the block's
+    :class:`~ionocraft.control.law.Controller`, `t` the cos/sin of the angles
+    of `x`; `vid` holds the block's global vehicle indices (noise stream, and
+    column of a per-vehicle schedule); `step` is the global step (noise
+    stream), `s_row` the row of the schedule table.
     """
-    _law(c, schedule, x, t, step, s_row, vid, nb, err, u_cmd, u_app, lim)
-    m = u_app.shape[0]
-    for r in range(6):
-        for b in range(nb):
-            w[r, b] = 0.0
-        for j in range(m):
+
+    def control(c, schedule, x, t, step, s_row, vid, nb, alloc, err, u_cmd, u_app, lim, w):
+        law(c, schedule, x, t, step, s_row, vid, nb, err, u_cmd, u_app, lim)
+        m = u_app.shape[0]
+        for r in range(6):
             for b in range(nb):
-                w[r, b] += alloc[r, j, b] * u_app[j, b]
+                w[r, b] = 0.0
+            for j in range(m):
+                for b in range(nb):
+                    w[r, b] += alloc[r, j, b] * u_app[j, b]
+
+    return _inline(control)
+
+
+#: the control with the actuation and noise read at run time
+_control = _make_control(_law)
 
 
 # --------------------------------------------------------------------------- kernels
@@ -199,170 +230,228 @@ def _block_controller(c, v0, v1):
         has_noise=c.has_noise, seed=c.seed)
 
 
-def _make_block_runner(fixed_nb):
-    """The block time loop, compiled for any block size (fixed_nb = 0) or a fixed one.
+#: laws by (actuation, noise), shared by the kernel variants
+_LAWS = {}
+#: what a variant of the block loop calls: bound in each variant's own globals (see _make_block_runner)
+_variant_control = _variant_derivative = None
 
-    A fixed block size is a compile-time constant, so for a single vehicle
-    (fixed_nb = 1) the loops over the block vanish: one source, two
-    specializations.
+
+def _make_block_runner(fixed_nb, model, actuation, noise):
+    """The block time loop of one variant: block size, model code, actuation name, noise drawn or not.
+
+    `fixed_nb` = 0 compiles for blocks of up to :data:`BLOCK` vehicles; a
+    fixed block size (1: one vehicle, the whole of a one-vehicle run) is a
+    compile-time constant, so the loops over the block vanish.  The model,
+    the actuation and the noise are compile-time constants too, so a variant
+    compiles only the code it runs (the first simulation after install
+    compiles one variant, not all of them).  One source for all variants.
     """
+    key = (actuation, bool(noise))
+    if key not in _LAWS:
+        _LAWS[key] = _make_control(make_law(jit=_inline, actuation=actuation, noise=bool(noise)).control)
+    block = fixed_nb if fixed_nb > 0 else BLOCK
 
-    def run_block(v0, v1, state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,
-                  attitude_limit):
-        """The time loop of vehicles v0 .. v1-1 (see :func:`simulate_kernel`)."""
-        nb = fixed_nb if fixed_nb > 0 else v1 - v0
-        m = ctrl.feed_forward.shape[0]
-        # fields read once (a tuple field read inside a compiled loop counts references per iteration)
-        model = plant.model
-        out_x = out.states
-        out_ucmd = out.thrust_commanded
-        out_uapp = out.thrust_applied
-        sat_count = out.saturated_steps
-        sat_any = out.saturated_any_steps
-        steps_done = out.steps_done
-        stop_code = out.stop_code
-        active = np.zeros(nb, dtype=np.bool_)
-        n_active = 0
-        for b in range(nb):
-            active[b] = stop_code[v0 + b] == 0
-            n_active += 1 if active[b] else 0
-        if n_active == 0:
-            return
-        # contiguous copies of the block (unit stride over vehicles: vectorizable loops)
-        c = _block_controller(ctrl, v0, v1)
-        xr = c.x_ref
-        p = np.ascontiguousarray(plant.params[:, v0:v1])
-        al = np.ascontiguousarray(plant.alloc[:, :, v0:v1])
-        x = np.ascontiguousarray(state[:, v0:v1])
-        vid = np.arange(v0, v1)
-        x_prev = np.empty((12, nb))
-        xt = np.empty((12, nb))
-        t0 = np.empty((6, nb))
-        t_prev = np.empty((6, nb))
-        tt = np.empty((6, nb))
-        kk = np.empty((4, 12, nb))
-        err = np.empty((12, nb))
-        u_cmd = np.empty((m, nb))
-        u_app = np.empty((m, nb))
-        lim = np.zeros((m, nb), dtype=np.int64)
-        w = np.empty((6, nb))
-        half = 0.5 * dt
-        sixth = dt / 6.0
-        _trig(x, t0, nb)
-        last = min(step0 + n_steps, total_steps)
-        for k in range(step0, last + 1):
-            # RK4 stages; the control is evaluated at stage 0 (and held over the step)
-            # or at every stage (hold == 1).  One copy of each phase in the compiled code.
-            finished = False
-            for stage in range(4):
-                if hold == 1:
-                    s_row = 3 * (k - step0) + (stage + 1) // 2      # stages 0, 1, 2, 3 -> +0, +1, +1, +2
-                else:
-                    s_row = k - step0
-                if stage == 0:
-                    sx = x
-                    st = t0
-                else:
-                    h = dt if stage == 3 else half
-                    prev = kk[stage - 1]
-                    for j in range(12):
-                        for b in range(nb):
-                            xt[j, b] = x[j, b] + h * prev[j, b]
-                    _trig_shifted(x, t0, xt, tt, nb)
-                    sx = xt
-                    st = tt
-                if stage == 0 or hold == 1:
-                    _control(c, schedule, sx, st, k, s_row, vid, nb, al, err, u_cmd, u_app, lim, w)
-                if stage == 0:
-                    if k % record_every == 0:
-                        r = k // record_every
-                        for b in range(nb):
-                            if active[b]:
-                                for j in range(12):
-                                    out_x[v0 + b, r, j] = x[j, b]
-                                for j in range(m):
-                                    out_ucmd[v0 + b, r, j] = u_cmd[j, b]
-                                    out_uapp[v0 + b, r, j] = u_app[j, b]
-                    if k == last:
-                        finished = True
-                        break
-                    for b in range(nb):
-                        if active[b]:
-                            any_lim = 0
-                            for j in range(m):
-                                sat_count[v0 + b, j] += lim[j, b]
-                                any_lim += lim[j, b]
-                            if any_lim > 0:
-                                sat_any[v0 + b] += 1
-                _derivative(model, sx, st, w, p, kk[stage], nb)
-            if finished:
-                break
-            k1 = kk[0]
-            k2 = kk[1]
-            k3 = kk[2]
-            k4 = kk[3]
+    def run_blocks(first, stride, vehicle_offset, state, ctrl, schedule, plant, out, step0, n_steps, total_steps,
+                   dt, hold, record_every, attitude_limit):
+        """The time loop of blocks first, first + stride, ... (see :func:`simulate_kernel`).
+
+        `vehicle_offset` is added to the vehicle indices that select the noise
+        stream and the schedule column (the global index of vehicle 0 here).
+        """
+        n_vehicles = state.shape[1]
+        for blk in range(first, (n_vehicles + block - 1) // block, stride):
+            v0 = blk * block
+            v1 = min(n_vehicles, v0 + block)
+            nb = fixed_nb if fixed_nb > 0 else v1 - v0
+            m = ctrl.feed_forward.shape[0]
+            # fields read once (a tuple field read inside a compiled loop counts references per iteration)
+            out_x = out.states
+            out_ucmd = out.thrust_commanded
+            out_uapp = out.thrust_applied
+            sat_count = out.saturated_steps
+            sat_any = out.saturated_any_steps
+            steps_done = out.steps_done
+            stop_code = out.stop_code
+            active = np.empty(nb, dtype=np.bool_)
+            n_active = 0
+            for b in range(nb):
+                active[b] = stop_code[v0 + b] == 0
+                n_active += 1 if active[b] else 0
+            if n_active == 0:
+                continue
+            # contiguous copies of the block (unit stride over vehicles: vectorizable loops)
+            if fixed_nb == 1:
+                c = ctrl                    # one vehicle, the caller's contiguous arrays
+            else:
+                c = _block_controller(ctrl, v0, v1)
+            xr = c.x_ref
+            if fixed_nb == 1:
+                p = plant.params
+                al = plant.alloc
+            else:
+                p = np.ascontiguousarray(plant.params[:, v0:v1])
+                al = np.ascontiguousarray(plant.alloc[:, :, v0:v1])
+            # explicit loops, not NumPy calls: each NumPy function is one more compilation on first use
+            x = np.empty((12, nb))
             for j in range(12):
                 for b in range(nb):
-                    x_prev[j, b] = x[j, b]
-                    x[j, b] = x[j, b] + sixth * (k1[j, b] + 2.0 * k2[j, b] + 2.0 * k3[j, b] + k4[j, b])
-            if (k + 1) % EXACT_TRIG_EVERY == 0:
-                _trig(x, t0, nb)
-            else:
-                for j in range(6):
-                    for b in range(nb):
-                        t_prev[j, b] = t0[j, b]
-                _trig_shifted(x_prev, t_prev, x, t0, nb)
-            # divergence: stop the vehicle, keep its last finite state, park it at its reference
+                    x[j, b] = state[j, v0 + b]
+            vid = np.empty(nb, dtype=np.int64)
             for b in range(nb):
-                if not active[b]:
-                    continue
-                steps_done[v0 + b] = k + 1
-                finite = True
+                vid[b] = v0 + b + vehicle_offset
+            x_prev = np.empty((12, nb))
+            xt = np.empty((12, nb))
+            t0 = np.empty((6, nb))
+            t_prev = np.empty((6, nb))
+            tt = np.empty((6, nb))
+            kk = np.empty((4, 12, nb))
+            err = np.empty((12, nb))
+            u_cmd = np.empty((m, nb))
+            u_app = np.empty((m, nb))
+            lim = np.empty((m, nb), dtype=np.int64)
+            for j in range(m):
+                for b in range(nb):
+                    lim[j, b] = 0
+            w = np.empty((6, nb))
+            half = 0.5 * dt
+            sixth = dt / 6.0
+            _trig(x, t0, nb)
+            last = min(step0 + n_steps, total_steps)
+            for k in range(step0, last + 1):
+                # RK4 stages; the control is evaluated at stage 0 (and held over the step)
+                # or at every stage (hold == 1).  One copy of each phase in the compiled code.
+                finished = False
+                for stage in range(4):
+                    if hold == 1:
+                        s_row = 3 * (k - step0) + (stage + 1) // 2      # stages 0, 1, 2, 3 -> +0, +1, +1, +2
+                    else:
+                        s_row = k - step0
+                    if stage == 0:
+                        sx = x
+                        st = t0
+                    else:
+                        h = dt if stage == 3 else half
+                        prev = kk[stage - 1]
+                        for j in range(12):
+                            for b in range(nb):
+                                xt[j, b] = x[j, b] + h * prev[j, b]
+                        _trig_shifted(x, t0, xt, tt, nb)
+                        sx = xt
+                        st = tt
+                    if stage == 0 or hold == 1:
+                        _variant_control(c, schedule, sx, st, k, s_row, vid, nb, al, err, u_cmd, u_app, lim, w)
+                    if stage == 0:
+                        if k % record_every == 0:
+                            r = k // record_every
+                            for b in range(nb):
+                                if active[b]:
+                                    for j in range(12):
+                                        out_x[v0 + b, r, j] = x[j, b]
+                                    for j in range(m):
+                                        out_ucmd[v0 + b, r, j] = u_cmd[j, b]
+                                        out_uapp[v0 + b, r, j] = u_app[j, b]
+                        if k == last:
+                            finished = True
+                            break
+                        for b in range(nb):
+                            if active[b]:
+                                any_lim = 0
+                                for j in range(m):
+                                    sat_count[v0 + b, j] += lim[j, b]
+                                    any_lim += lim[j, b]
+                                if any_lim > 0:
+                                    sat_any[v0 + b] += 1
+                    _variant_derivative(sx, st, w, p, kk[stage], nb)
+                if finished:
+                    break
+                k1 = kk[0]
+                k2 = kk[1]
+                k3 = kk[2]
+                k4 = kk[3]
                 for j in range(12):
-                    if not math.isfinite(x[j, b]):
-                        finite = False
-                code = 0
-                if not finite:
-                    code = STOP_NONFINITE
-                elif abs(x[6, b]) > attitude_limit or abs(x[8, b]) > attitude_limit:
-                    code = STOP_ATTITUDE
-                if code != 0:
-                    stop_code[v0 + b] = code
-                    active[b] = False
-                    n_active -= 1
-                    for j in range(12):
-                        state[j, v0 + b] = x_prev[j, b] if not finite else x[j, b]
-                        x[j, b] = xr[j, b]
+                    for b in range(nb):
+                        x_prev[j, b] = x[j, b]
+                        x[j, b] = x[j, b] + sixth * (k1[j, b] + 2.0 * k2[j, b] + 2.0 * k3[j, b] + k4[j, b])
+                if (k + 1) % EXACT_TRIG_EVERY == 0:
+                    _trig(x, t0, nb)
+                else:
                     for j in range(6):
-                        t0[j, b] = 1.0 if j % 2 == 0 else 0.0
-                    t0[4, b] = math.cos(x[10, b])
-                    t0[5, b] = math.sin(x[10, b])
-            if n_active == 0:
-                break
-        for b in range(nb):
-            if active[b]:
-                for j in range(12):
-                    state[j, v0 + b] = x[j, b]
+                        for b in range(nb):
+                            t_prev[j, b] = t0[j, b]
+                    _trig_shifted(x_prev, t_prev, x, t0, nb)
+                # divergence: stop the vehicle, keep its last finite state, park it at its reference
+                for b in range(nb):
+                    if not active[b]:
+                        continue
+                    steps_done[v0 + b] = k + 1
+                    finite = True
+                    for j in range(12):
+                        if not math.isfinite(x[j, b]):
+                            finite = False
+                    code = 0
+                    if not finite:
+                        code = STOP_NONFINITE
+                    elif abs(x[6, b]) > attitude_limit or abs(x[8, b]) > attitude_limit:
+                        code = STOP_ATTITUDE
+                    if code != 0:
+                        stop_code[v0 + b] = code
+                        active[b] = False
+                        n_active -= 1
+                        for j in range(12):
+                            state[j, v0 + b] = x_prev[j, b] if not finite else x[j, b]
+                            x[j, b] = xr[j, b]
+                        for j in range(6):
+                            t0[j, b] = 1.0 if j % 2 == 0 else 0.0
+                        t0[4, b] = math.cos(x[10, b])
+                        t0[5, b] = math.sin(x[10, b])
+                if n_active == 0:
+                    break
+            for b in range(nb):
+                if active[b]:
+                    for j in range(12):
+                        state[j, v0 + b] = x[j, b]
 
-    run_block.__name__ = run_block.__qualname__ = f"run_block_{fixed_nb or 'n'}"
-    return numba.njit(cache=True)(run_block)
+    model_name = {v: k for k, v in MODEL_CODES.items()}[model]
+    # a name per variant: numba's cache keeps one index file per name
+    name = f"run_blocks_{fixed_nb or 'n'}_{model_name}_{actuation}{'_noise' if noise else ''}"
+    # The variant's law and model are globals of its own namespace, not closure cells: numba's cache
+    # keys a closure by the pickles of its cells, and a compiled function pickles differently in every
+    # process (the cache would never hit).  The cells left are the integers fixed_nb and block.
+    namespace = dict(globals(), _variant_control=_LAWS[key], _variant_derivative=_DERIVATIVES[model])
+    fn = types.FunctionType(run_blocks.__code__, namespace, name, run_blocks.__defaults__, run_blocks.__closure__)
+    fn.__qualname__ = name
+    fn.__doc__ = run_blocks.__doc__
+    return numba.njit(cache=True, nogil=True)(fn)
 
 
-_run_block = _make_block_runner(0)
-_run_single = _make_block_runner(1)
+_RUNNERS = {}
+
+#: LLVM optimization level of the kernel's compilation: level 2 runs the same vectorized code as numba's
+#: default 3 here (13.1 M vehicle-steps/s both) and compiles the batched variant in 6.7 s instead of 8.9
+#: (``benchmarks/bench_cli.py``); a NUMBA_OPT set by the user wins.
+KERNEL_OPT = 2
 
 
-@numba.njit(parallel=True, cache=True)
-def _simulate_blocks(state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,
-                     attitude_limit):
-    """Parallel loop over blocks of BLOCK vehicles (see :func:`simulate_kernel`)."""
-    n = state.shape[1]
-    n_blocks = (n + BLOCK - 1) // BLOCK
-    for blk in numba.prange(n_blocks):
-        lo_v = blk * BLOCK
-        hi_v = min(n, lo_v + BLOCK)
-        _run_block(lo_v, hi_v, state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,
-                   attitude_limit)
+@contextmanager
+def _compile_options():
+    """numba's optimization level :data:`KERNEL_OPT` while the kernel compiles (unless NUMBA_OPT is set)."""
+    if "NUMBA_OPT" in os.environ:
+        yield
+        return
+    old = numba.config.OPT
+    numba.config.OPT = type(old)(KERNEL_OPT)
+    try:
+        yield
+    finally:
+        numba.config.OPT = old
+
+
+def _runner(fixed_nb, model, actuation, noise):
+    """The compiled block loop of a variant (made on first use; see :func:`_make_block_runner`)."""
+    key = (fixed_nb, int(model), actuation, bool(noise))
+    if key not in _RUNNERS:
+        _RUNNERS[key] = _make_block_runner(*key)
+    return _RUNNERS[key]
 
 
 def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,
@@ -405,10 +494,19 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
     results independent of chunking.
     """
     args = (state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every, attitude_limit)
-    if state.shape[1] == 1:
-        _run_single(0, 1, *args)
-    else:
-        _simulate_blocks(*args)
+    n = state.shape[1]
+    variant = (int(plant.model), _ACTUATION_NAMES[int(ctrl.actuation)], bool(ctrl.has_noise))
+    run = _runner(1 if n == 1 else 0, *variant)
+    threads = 1 if n == 1 else max(1, min(-(-n // BLOCK), int(numba.config.NUMBA_NUM_THREADS)))
+    with _compile_options():
+        if threads == 1:
+            run(0, 1, 0, *args)
+            return
+        run.compile(tuple(run.typeof_pyval(a) for a in (0, threads, 0) + args))   # once, before the threads
+    # threads share the blocks (the compiled loop releases the GIL); blocks i, i + threads, ... each
+    with ThreadPoolExecutor(threads) as pool:
+        for job in [pool.submit(run, i, threads, 0, *args) for i in range(threads)]:
+            job.result()
 
 
 @numba.njit(cache=True)
