@@ -13,7 +13,10 @@ Baselines (all written here in plain NumPy/SciPy):
   (continuous control law), output every 1 ms;
 * ``scipy.integrate.solve_ivp`` (RK45) of the same closed loop, output every 1 ms;
 * a NumPy RK4 vectorized over N = 10,000 vehicles, control held over each
-  1 ms step: the same algorithm as ours, so it also checks agreement.
+  1 ms step: the same algorithm as ours, so it also checks agreement;
+* a straightforward numba RK4 of the same closed loop for one vehicle
+  (arrays and NumPy expressions inside ``numba.njit``; kernel time only,
+  while ours is timed as the whole ``simulate`` call).
 
 Single-vehicle "steps" are output steps of 1 ms (10,000 for 10 s).  The
 NumPy RK4 is timed on the first 2 s (``--quick``: 0.5 s) and its rate,
@@ -60,6 +63,62 @@ def closed_loop_numpy(vehicle, ctrl, x_ref):
     return thrust, rhs
 
 
+def closed_loop_numba(vehicle, ctrl, x_ref):
+    """A straightforward numba RK4 of the same closed loop, one vehicle: ``run(x0, n_steps, dt) -> states``.
+
+    The loop a user would write: the state as an array, NumPy expressions for
+    the control law (heading-frame LQR, clip), one call of the model's
+    equations (``paper_trig`` of :func:`ionocraft.model.dynamics._make_models`,
+    compiled, with ``math.cos``/``math.sin`` of the angles) per RK4 stage,
+    every state recorded.
+    """
+    import math
+
+    import numba
+
+    from ionocraft.model.dynamics import _make_models
+
+    f = numba.njit(_make_models(math.sin, math.cos, jit=numba.njit)["paper_trig"])
+    alloc = np.ascontiguousarray(vehicle.allocation_matrix())
+    lo, hi = (np.ascontiguousarray(c) for c in vehicle.thrust_limits.T)
+    K, u_ff = np.ascontiguousarray(ctrl.K), np.ascontiguousarray(ctrl.hover_thrust)
+    p = np.array([vehicle.mass, *vehicle.inertia, *vehicle.damping, vehicle.gravity])
+    ref = np.ascontiguousarray(x_ref, dtype=float)
+
+    @numba.njit
+    def rhs(x, w):
+        a = f(x[1], x[3], x[5], x[7], x[9], x[11],
+              math.cos(x[6]), math.sin(x[6]), math.cos(x[8]), math.sin(x[8]), math.cos(x[10]), math.sin(x[10]),
+              w[0], w[1], w[2], w[3], w[4], w[5],
+              p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9], p[10])
+        return np.array([x[1], a[0], x[3], a[1], x[5], a[2], x[7], a[3], x[9], a[4], x[11], a[5]])
+
+    @numba.njit
+    def run(x0, n_steps, dt):
+        out = np.empty((n_steps + 1, 12))
+        x = x0.copy()
+        for k in range(n_steps + 1):
+            out[k] = x
+            if k == n_steps:
+                break
+            err = x - ref
+            err[10] = (err[10] + np.pi) % (2 * np.pi) - np.pi
+            c, s = np.cos(x[10]), np.sin(x[10])
+            ex, ey, vx, vy = err[0], err[2], err[1], err[3]
+            err[0], err[2] = c * ex + s * ey, -s * ex + c * ey
+            err[1], err[3] = c * vx + s * vy, -s * vx + c * vy
+            u = np.minimum(np.maximum(u_ff - K @ err, lo), hi)
+            w = alloc @ u
+            k1 = rhs(x, w)
+            k2 = rhs(x + 0.5 * dt * k1, w)
+            k3 = rhs(x + 0.5 * dt * k2, w)
+            k4 = rhs(x + dt * k3, w)
+            x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return out
+
+    return run
+
+
 def best_of(fn, repeat):
     times = []
     out = None
@@ -90,6 +149,15 @@ def main(argv=None):
     single = steps / t_ours
     print(f"ours, single vehicle: {single:,.0f} steps/s ({t_ours * 1e3:.1f} ms for {steps} steps, "
           "including setup)")
+
+    plain = closed_loop_numba(vehicle, ctrl, x_ref)
+    plain(x0, 10, DT)                                    # compile (not timed)
+    t_plain, states_plain = best_of(lambda: plain(x0, steps, DT), 5)
+    plain_rate = steps / t_plain
+    plain_agreement = float(np.abs(res.states[0] - states_plain).max())
+    print(f"plain numba RK4 of the same loop, single vehicle: {plain_rate:,.0f} steps/s "
+          f"({t_plain * 1e3:.1f} ms, kernel only; max |dx| vs ours {plain_agreement:.1e})")
+    print(f"ratio single ours (whole simulate call) / plain numba RK4: {single / plain_rate:.2f}")
 
     import control
     from scipy.integrate import solve_ivp
@@ -146,6 +214,9 @@ def main(argv=None):
         "input_output_response_steps_per_s": io_rate,
         "solve_ivp_steps_per_s": ivp_rate,
         "numpy_rk4_vehicle_steps_per_s": np_rate,
+        "plain_numba_rk4_steps_per_s": plain_rate,
+        "single_vs_plain_numba_rk4": single / plain_rate,
+        "agreement_vs_plain_numba_rk4": plain_agreement,
         "single_vs_input_output_response": single / io_rate,
         "single_vs_solve_ivp": single / ivp_rate,
         "batched_vs_numpy_rk4": batched / np_rate,

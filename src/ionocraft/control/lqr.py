@@ -1,9 +1,11 @@
 """LQR at hover: thrust-deviation feedback from the hover linearization.
 
-:func:`hover_lqr` designs ``du = -K (x - x_ref)`` from SciPy's Riccati solver
-(:func:`scipy.linalg.solve_continuous_are`, what python-control's
-:func:`control.lqr` calls without slycot; importing python-control itself
-costs a second) on the exact hover linearization, inputs being thrust
+:func:`hover_lqr` designs ``du = -K (x - x_ref)`` from the Riccati solver of
+:mod:`ionocraft.control.riccati` (vectorized over designs: one design is
+n = 1, a sweep's thousands are one call, :func:`batch_hover_lqr`; its gains
+equal python-control's :func:`control.lqr` to 1e-9 relative, which are
+SciPy's :func:`scipy.linalg.solve_continuous_are`'s; importing
+python-control itself costs a second) on the exact hover linearization, inputs being thrust
 deviations (N) from the hover trim.  Default weights follow Bryson's rule:
 each state weighted by one over the square of an acceptable excursion, each
 thrust deviation by one over the square of its headroom to the nearest limit.
@@ -38,8 +40,9 @@ from ..model.linearization import jacobians
 from ..model.states import N_STATES, STATE_NAMES, state_index
 from ..model.trim import hover_trim
 from .law import LAW, controller
+from .riccati import batch_lqr_gain
 
-__all__ = ["HoverLQR", "hover_lqr", "lqr_gain", "default_weights", "DEFAULT_EXCURSIONS"]
+__all__ = ["HoverLQR", "hover_lqr", "batch_hover_lqr", "lqr_gain", "default_weights", "DEFAULT_EXCURSIONS"]
 
 #: Bryson's-rule excursions (SI) per state for the default Q.
 DEFAULT_EXCURSIONS = {
@@ -134,6 +137,8 @@ class HoverLQR:
 def lqr_gain(A, B, Q, R):
     """The infinite-horizon LQR gain ``K = R^-1 B^T P``, ``P`` solving the continuous algebraic Riccati equation.
 
+    One design of :func:`ionocraft.control.riccati.batch_lqr_gain` (n = 1).
+
     Parameters
     ----------
     A : array_like, shape (n, n)
@@ -155,15 +160,15 @@ def lqr_gain(A, B, Q, R):
     >>> lqr_gain([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2), [[1.0]]).round(6).tolist()
     [[1.0, 1.732051]]
     """
-    import scipy.linalg
-
     a, b = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
     q, r = np.asarray(Q, dtype=float), np.asarray(R, dtype=float)
-    try:
-        p = scipy.linalg.solve_continuous_are(a, b, q, r)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise ParameterError(f"the LQR Riccati equation has no stabilizing solution: {exc}") from None
-    return np.linalg.solve(r, b.T @ p)
+    if a.ndim != 2 or b.ndim != 2:
+        raise ParameterError(f"A and B must be matrices, got shapes {a.shape} and {b.shape}")
+    k = batch_lqr_gain(a[None], b[None], q, r, on_failure="nan")[0]
+    if not np.all(np.isfinite(k)):
+        raise ParameterError("the LQR Riccati equation has no stabilizing solution (an unstabilizable pair, "
+                             "an undetectable mode of (Q, A) on the imaginary axis, or R not positive definite)")
+    return k
 
 
 def default_weights(vehicle, trim=None):
@@ -184,13 +189,33 @@ def default_weights(vehicle, trim=None):
         hover thrust where the limits are infinite).
     """
     trim = hover_trim(vehicle) if trim is None else trim
-    q = np.diag([1.0 / DEFAULT_EXCURSIONS[n] ** 2 for n in STATE_NAMES])
     lo, hi = vehicle.thrust_limits.T
-    headroom = np.minimum(np.where(np.isfinite(hi), hi - trim.thrust, np.inf),
-                          np.where(np.isfinite(lo), trim.thrust - lo, np.inf))
+    r = _bryson_input_weights(np.asarray(trim.thrust, dtype=float)[None], lo[None], hi[None],
+                              np.array([vehicle.weight]))
+    return _bryson_state_weights(), np.diag(r[0])
+
+
+def _bryson_state_weights():
+    """Bryson's-rule Q (12 x 12): ``diag(1 / excursion^2)`` from :data:`DEFAULT_EXCURSIONS`."""
+    return np.diag([1.0 / DEFAULT_EXCURSIONS[n] ** 2 for n in STATE_NAMES])
+
+
+def _bryson_input_weights(thrust, min_thrust, max_thrust, weight):
+    """Diagonals of Bryson's-rule R, shape (n, N), for n designs (see :func:`default_weights`).
+
+    Parameters
+    ----------
+    thrust, min_thrust, max_thrust : numpy.ndarray, shape (n, N)
+        Hover thrust and limits (N).
+    weight : numpy.ndarray, shape (n,)
+        Weights (N).
+    """
+    hi, lo = max_thrust, min_thrust
+    headroom = np.minimum(np.where(np.isfinite(hi), hi - thrust, np.inf),
+                          np.where(np.isfinite(lo), thrust - lo, np.inf))
     headroom = np.where(np.isfinite(headroom) & (headroom > 0), headroom,
-                        np.maximum(np.abs(trim.thrust), vehicle.weight / vehicle.n_thrusters))
-    return q, np.diag(1.0 / headroom ** 2)
+                        np.maximum(np.abs(thrust), weight[:, None] / thrust.shape[1]))
+    return 1.0 / headroom ** 2
 
 
 def _weights(vehicle, trim, Q, R):
@@ -220,6 +245,76 @@ def _weights(vehicle, trim, Q, R):
     if not np.allclose(r, r.T) or np.linalg.eigvalsh(r).min() <= 0:
         raise ParameterError("R must be symmetric positive definite")
     return q, r
+
+
+def batch_hover_lqr(vehicles, thrust, A, B, model="paper"):
+    """Hover LQR controllers of many controllable designs with the default weights, in one batched solve.
+
+    The gains of :func:`hover_lqr` with ``Q``, ``R`` defaulted
+    (:func:`default_weights`), from the batched Riccati solver
+    :func:`ionocraft.control.riccati.batch_lqr_gain` instead of one SciPy
+    solve per design (sweeps and Monte Carlo over designs).
+
+    Parameters
+    ----------
+    vehicles : sequence of Vehicle
+        The n designs.
+    thrust : array_like, shape (n, N)
+        Their hover thrusts (N).
+    A, B : array_like, shapes (n, 12, 12) and (n, 12, N)
+        Their hover linearizations (see :func:`ionocraft.model.linearization.batch_jacobians`).
+    model : {'paper', 'rigid_body'}, optional
+        The model the linearizations are of (recorded in each controller).
+
+    Returns
+    -------
+    list of HoverLQR
+
+    Raises
+    ------
+    UncontrollableError
+        If a linearization is not controllable (names the first such design).
+    ParameterError
+        If a Riccati equation has no stabilizing solution.
+
+    >>> from ionocraft.model.vehicle import load_vehicle
+    >>> from ionocraft.model.linearization import jacobians
+    >>> from ionocraft.model.trim import hover_trim
+    >>> v = load_vehicle("paper-ehdav")
+    >>> trim = hover_trim(v)
+    >>> a, b = jacobians(v, trim.state, trim.thrust)
+    >>> [ctrl] = batch_hover_lqr([v], trim.thrust[None], a[None], b[None])
+    >>> ref = hover_lqr(v).K                                  # one SciPy Riccati solve
+    >>> bool(np.abs(ctrl.K - ref).max() <= 1e-9 * np.abs(ref).max())
+    True
+    """
+    vehicles = list(vehicles)
+    a, b = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    thrust = np.asarray(thrust, dtype=float)
+    n = len(vehicles)
+    if a.shape[:1] != (n,) or b.shape[:1] != (n,) or thrust.shape != (n, b.shape[-1]):
+        raise ParameterError(f"batch_hover_lqr: {n} vehicles need thrust ({n}, N), A ({n}, 12, 12) and "
+                             f"B ({n}, 12, N); got {thrust.shape}, {a.shape}, {b.shape}")
+    if n == 0:
+        return []
+    rank = batch_controllability_rank(a, b)
+    bad = np.flatnonzero(rank != a.shape[1])
+    if bad.size:
+        j = int(bad[0])
+        ctrb = controllability(a[j], b[j], pbh=False)
+        raise UncontrollableError(
+            f"{vehicles[j].name} (design {j}): the hover linearization is not controllable (rank {ctrb.rank} of 12; "
+            f"uncontrollable: {', '.join(ctrb.uncontrollable_states)}); no LQR can stabilize it",
+            uncontrollable_states=ctrb.uncontrollable_states)
+    limits = np.array([v.thrust_limits for v in vehicles])
+    weights = np.array([v.weight for v in vehicles])
+    r_diag = _bryson_input_weights(thrust, limits[..., 0], limits[..., 1], weights)
+    r = r_diag[:, :, None] * np.eye(r_diag.shape[1])
+    q = _bryson_state_weights()
+    k = batch_lqr_gain(a, b, q, r)
+    eig = np.linalg.eigvals(a - b @ k)
+    return [HoverLQR(K=k[j], hover_thrust=thrust[j], Q=q, R=r[j], A=a[j], B=b[j], closed_loop_eigenvalues=eig[j],
+                     uncontrolled_states=[], model=model, thrust_limits=limits[j]) for j in range(n)]
 
 
 def hover_lqr(vehicle, Q=None, R=None, model="paper", controllable_subsystem=False, linearization=None):

@@ -51,9 +51,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..analysis.linear_controllability import batch_controllability_rank
 from ..control.law import controller
-from ..control.lqr import hover_lqr
-from ..errors import ParameterError
+from ..control.lqr import batch_hover_lqr, hover_lqr
+from ..errors import IonocraftError, ParameterError
 from ..io.outputs import (
     atomic_write,
     csv_provenance_lines,
@@ -70,6 +71,7 @@ from ..io.progress import (
     progress_bar,
 )
 from ..model.dynamics import check_model
+from ..model.linearization import jacobians
 from ..model.states import (
     DAMPING_NAMES,
     DAMPING_UNITS,
@@ -79,6 +81,7 @@ from ..model.states import (
     input_names,
 )
 from ..model.thruster import electrics_arrays
+from ..model.trim import hover_trim
 from ..model.vehicle import Vehicle
 from .scenarios import DEFAULT_SETTLING, get_scenario
 
@@ -143,6 +146,10 @@ class Uncertainty:
 
 def _wrap(angle):
     return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+#: Vehicles per chunk of :meth:`SimulationResult.vehicle_metrics` (arrays of chunk x records x 12).
+_METRICS_CHUNK = 256
 
 
 def _ordinal(k):
@@ -276,31 +283,46 @@ class SimulationResult:
     # ------------------------------------------------------------------ settling
 
     def _errors(self, vehicle):
-        """State errors (R, 12) and initial error (12,) of a vehicle, yaw wrapped."""
+        """State errors (R, 12) and initial error (12,) of a vehicle, yaw wrapped.
+
+        `vehicle` may also be a slice of vehicles: shapes (n, R, 12) and (n, 12).
+        """
         yaw = STATE_NAMES.index("yaw")
-        err = self.states[vehicle] - self.reference[vehicle]
-        err[:, yaw] = _wrap(err[:, yaw])
-        x0 = self.initial_state[vehicle] if self.initial_state is not None else self.states[vehicle, 0]
-        e0 = np.asarray(x0, dtype=float) - self.reference[vehicle]
-        e0[yaw] = _wrap(e0[yaw])
+        ref = self.reference[vehicle]
+        err = self.states[vehicle] - ref[..., None, :]
+        err[..., yaw] = _wrap(err[..., yaw])
+        x0 = self.initial_state[vehicle] if self.initial_state is not None else self.states[vehicle][..., 0, :]
+        e0 = np.asarray(x0, dtype=float) - ref
+        e0[..., yaw] = _wrap(e0[..., yaw])
         return err, e0
 
     def _bands(self, vehicle, tolerance=None):
-        """Per band: its definition, the band (SI) per column, and the error series (R, k)."""
+        """Per band: its definition, the band (SI) per column (k,), and the error series (R, k).
+
+        `vehicle` may also be a slice of vehicles: shapes (n, k) and (n, R, k).
+        """
         err, e0 = self._errors(vehicle)
         out = []
         for band in self.settling:
             idx = [STATE_NAMES.index(s) for s in band.states]
             rel = band.relative if tolerance is None or band.relative == 0 else float(tolerance)
             if band.combine == "norm":
-                series = np.linalg.norm(err[:, idx], axis=1)[:, None]
-                size = np.array([np.linalg.norm(e0[idx])])
+                series = np.linalg.norm(err[..., idx], axis=-1)[..., None]
+                size = np.linalg.norm(e0[..., idx], axis=-1)[..., None]
             else:
-                series = np.abs(err[:, idx])
-                size = np.abs(e0[idx])
+                series = np.abs(err[..., idx])
+                size = np.abs(e0[..., idx])
             limit = np.maximum(rel * size, band.floor)
             out.append((band, limit, series))
         return out
+
+    def _inside(self, vehicle, tolerance=None):
+        """Whether every band holds, per recorded sample: shape (R,), or (n, R) for a slice of vehicles."""
+        inside = None
+        for _, limit, series in self._bands(vehicle, tolerance):
+            holds = np.all(series <= limit[..., None, :], axis=-1)
+            inside = holds if inside is None else inside & holds
+        return np.ones(self.states[vehicle].shape[:-1], dtype=bool) if inside is None else inside
 
     def settling_definition(self, vehicle=0):
         """The settling rule of the run in words, with the band values of this vehicle."""
@@ -339,9 +361,10 @@ class SimulationResult:
         """
         if self.stop_reason[vehicle] != "completed":
             return None
-        inside = np.ones(self.time.size, dtype=bool)
-        for _, limit, series in self._bands(vehicle, tolerance):
-            inside &= np.all(series <= limit, axis=1)
+        return self._settled_after(self._inside(vehicle, tolerance))
+
+    def _settled_after(self, inside):
+        """Settling time (s) from the samples where every band holds, or None if the last does not."""
         if not inside[-1]:
             return None
         idx = np.flatnonzero(~inside)
@@ -463,17 +486,26 @@ class SimulationResult:
         pos = [STATE_NAMES.index(s) for s in ("x", "y", "z")]
         pa = [STATE_NAMES.index("pitch"), STATE_NAMES.index("roll")]
         yaw_err = np.abs(self.yaw_error())
-        for i in range(n):
-            last = self._last_row(i)
-            if last is None:
-                continue
-            out["final_position_error_m"][i] = np.linalg.norm(self.states[i, last, pos] - self.reference[i, pos])
-            out["max_abs_yaw_error_rad"][i] = np.nanmax(yaw_err[i])
-            out["final_abs_yaw_error_rad"][i] = yaw_err[i, last]
-            out["max_abs_attitude_rad"][i] = np.nanmax(np.abs(self.states[i][:, pa]))
-            settle = self.settling_time(i)
-            out["settling_time_s"][i] = np.nan if settle is None else settle
-            reached[i] = self.target_check(i)[0]
+        completed = np.array([r == "completed" for r in self.stop_reason], dtype=bool)
+        for lo in range(0, n, _METRICS_CHUNK):
+            # vehicles lo .. hi-1 at once: the bands of :meth:`_bands` over a slice, the same arithmetic
+            hi = min(n, lo + _METRICS_CHUNK)
+            finite = np.all(np.isfinite(self.states[lo:hi]), axis=2)
+            any_finite = finite.any(axis=1)
+            last = finite.shape[1] - 1 - np.argmax(finite[:, ::-1], axis=1)
+            inside = self._inside(slice(lo, hi))
+            for k in np.flatnonzero(any_finite):
+                i = lo + k
+                row = int(last[k])
+                out["final_position_error_m"][i] = np.linalg.norm(self.states[i, row, pos] - self.reference[i, pos])
+                out["max_abs_yaw_error_rad"][i] = np.nanmax(yaw_err[i])
+                out["final_abs_yaw_error_rad"][i] = yaw_err[i, row]
+                out["max_abs_attitude_rad"][i] = np.nanmax(np.abs(self.states[i][:, pa]))
+                if completed[i]:
+                    settle = self._settled_after(inside[k])
+                    out["settling_time_s"][i] = np.nan if settle is None else settle
+                    # target_check: completed, and every band holds at the last (finite) sample
+                    reached[i] = bool(inside[k, row])
         out["saturated_fraction"] = self.saturated_any_time / np.maximum(self.run_time, 1e-300)
         out["target_reached"] = reached
         out["stop_reason"] = np.array(self.stop_reason)
@@ -880,6 +912,8 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
     fastest = 0.0                      # largest |closed-loop eigenvalue| (1/s) of the controllers
     if scenario.controller == "lqr":
         cache = {}
+        if controllers is None and Q is None and R is None:
+            cache = _batched_lqrs(vehicles, model)
         for i, v in enumerate(vehicles):
             if controllers is not None:
                 ctrl = controllers[i] if isinstance(controllers, (list, tuple)) else controllers
@@ -901,6 +935,29 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
              "damping": params[:, 4:10].copy(), "sensor_noise_std": noise.copy()}
     return dict(params=params, alloc=alloc, lo=lo, hi=hi, gain=gain, K=K, u_ff=u_ff, schedule=schedule,
                 noise=noise, x0=x0, x_ref=x_ref, act=act, m=m, plant=plant, fastest_pole=fastest)
+
+
+def _batched_lqrs(vehicles, model):
+    """Default hover LQRs of distinct vehicles in one batched Riccati solve, by ``id(vehicle)``.
+
+    Empty for fewer than two distinct vehicles, or when one cannot hover or
+    is not controllable: :func:`~ionocraft.control.lqr.hover_lqr`, one per
+    vehicle, then designs them (and raises its usual errors).
+    """
+    distinct = list({id(v): v for v in vehicles}.values())
+    if len(distinct) < 2 or len({v.n_thrusters for v in distinct}) > 1:
+        return {}
+    try:
+        trims = [hover_trim(v) for v in distinct]
+    except IonocraftError:
+        return {}
+    lin = [jacobians(v, t.state, t.thrust, model) for v, t in zip(distinct, trims)]
+    a = np.array([x[0] for x in lin])
+    b = np.array([x[1] for x in lin])
+    if np.any(batch_controllability_rank(a, b) != N_STATES):
+        return {}
+    ctrls = batch_hover_lqr(distinct, np.array([t.thrust for t in trims]), a, b, model=model)
+    return {id(v): c for v, c in zip(distinct, ctrls)}
 
 
 def _stop_text(code, t, limit):

@@ -40,7 +40,7 @@ import numpy as np
 from ..analysis.authority import acai_from_allocation
 from ..analysis.gramian import gramian
 from ..analysis.linear_controllability import batch_controllability_rank
-from ..control.lqr import hover_lqr
+from ..control.lqr import batch_hover_lqr
 from ..errors import IonocraftError, ParameterError
 from ..model.linearization import batch_jacobians
 from ..model.thruster import current_for_thrust, voltage_for_thrust
@@ -728,18 +728,16 @@ def _closed_loop(batch):
     for start in range(0, ok.size, _SIM_BATCH):
         idx = ok[start:start + _SIM_BATCH]
         vehicles = [batch.vehicle(int(j)) for j in idx]
-        # one LQR per design, from the batch's trim and Jacobians (no recomputation)
-        controllers = [hover_lqr(v, model=batch.model, linearization=(thrust[j], a[j], b[j]))
-                       for v, j in zip(vehicles, idx)]
+        # the hover LQRs of all designs in one batched Riccati solve, from the batch's trim and Jacobians
+        controllers = batch_hover_lqr(vehicles, thrust[idx], a[idx], b[idx], model=batch.model)
         res = simulate(vehicles, CLOSED_LOOP_SCENARIO, duration=CLOSED_LOOP_DURATION, model=batch.model,
                        controllers=controllers, progress=False)
+        # the figures of the runs' summaries, computed for all vehicles at once
+        figures = res.vehicle_metrics()
         for k, j in enumerate(idx):
-            summary = res.summary(k)
-            if summary["stop_reason"] != "completed":
-                errors[j] = f"simulation {summary['stop_reason']}"
-            settle = summary["settling_time"]
-            out["settling_time"][j] = np.nan if settle is None else settle
-            out["saturation_fraction"][j] = summary["saturated_fraction"]
-            att = summary["max_abs_attitude"]
-            out["max_attitude"][j] = np.nan if att is None else att
+            if res.stop_reason[k] != "completed":
+                errors[j] = f"simulation {res.stop_reason[k]}"
+        out["settling_time"][idx] = figures["settling_time_s"]
+        out["saturation_fraction"][idx] = figures["saturated_fraction"]
+        out["max_attitude"][idx] = figures["max_abs_attitude_rad"]
     return MetricValues(out, errors)
