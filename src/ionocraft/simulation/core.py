@@ -282,18 +282,22 @@ class SimulationResult:
 
     # ------------------------------------------------------------------ settling
 
-    def _errors(self, vehicle):
-        """State errors (R, 12) and initial error (12,) of a vehicle, yaw wrapped.
+    def _errors(self, vehicle, columns=None):
+        """State errors (R, c) and initial error (c,) of a vehicle, yaw wrapped, for the state `columns`.
 
-        `vehicle` may also be a slice of vehicles: shapes (n, R, 12) and (n, 12).
+        `vehicle` may also be a slice of vehicles: shapes (n, R, c) and (n, c);
+        `columns` (state indices) defaults to all 12.
         """
-        yaw = STATE_NAMES.index("yaw")
-        ref = self.reference[vehicle]
-        err = self.states[vehicle] - ref[..., None, :]
-        err[..., yaw] = _wrap(err[..., yaw])
+        columns = list(range(N_STATES)) if columns is None else list(columns)
+        ref = self.reference[vehicle][..., columns]
+        err = self.states[vehicle][..., columns] - ref[..., None, :]
         x0 = self.initial_state[vehicle] if self.initial_state is not None else self.states[vehicle][..., 0, :]
-        e0 = np.asarray(x0, dtype=float) - ref
-        e0[..., yaw] = _wrap(e0[..., yaw])
+        e0 = np.asarray(x0, dtype=float)[..., columns] - ref
+        yaw = STATE_NAMES.index("yaw")
+        if yaw in columns:
+            c = columns.index(yaw)
+            err[..., c] = _wrap(err[..., c])
+            e0[..., c] = _wrap(e0[..., c])
         return err, e0
 
     def _bands(self, vehicle, tolerance=None):
@@ -301,10 +305,11 @@ class SimulationResult:
 
         `vehicle` may also be a slice of vehicles: shapes (n, k) and (n, R, k).
         """
-        err, e0 = self._errors(vehicle)
+        used = sorted({STATE_NAMES.index(s) for band in self.settling for s in band.states})
+        err, e0 = self._errors(vehicle, used)
         out = []
         for band in self.settling:
-            idx = [STATE_NAMES.index(s) for s in band.states]
+            idx = [used.index(STATE_NAMES.index(s)) for s in band.states]
             rel = band.relative if tolerance is None or band.relative == 0 else float(tolerance)
             if band.combine == "norm":
                 series = np.linalg.norm(err[..., idx], axis=-1)[..., None]

@@ -217,16 +217,34 @@ _control = _make_control(_law)
 # --------------------------------------------------------------------------- kernels
 
 @_inline
-def _block_controller(c, v0, v1):
-    """Contiguous copies of vehicles v0 .. v1-1 of the controller (unit stride over vehicles)."""
+def _columns2(src, v0, nb):
+    """A contiguous copy of columns v0 .. v0+nb-1 of a 2-d array (explicit loops: no NumPy call to compile)."""
+    out = np.empty((src.shape[0], nb))
+    for i in range(src.shape[0]):
+        for b in range(nb):
+            out[i, b] = src[i, v0 + b]
+    return out
+
+
+@_inline
+def _columns3(src, v0, nb):
+    """A contiguous copy of the last-axis entries v0 .. v0+nb-1 of a 3-d array."""
+    out = np.empty((src.shape[0], src.shape[1], nb))
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            for b in range(nb):
+                out[i, j, b] = src[i, j, v0 + b]
+    return out
+
+
+@_inline
+def _block_controller(c, v0, nb):
+    """Contiguous copies of vehicles v0 .. v0+nb-1 of the controller (unit stride over vehicles)."""
     return Controller(
-        x_ref=np.ascontiguousarray(c.x_ref[:, v0:v1]), K=np.ascontiguousarray(c.K[:, :, v0:v1]),
-        feed_forward=np.ascontiguousarray(c.feed_forward[:, v0:v1]),
-        min_thrust=np.ascontiguousarray(c.min_thrust[:, v0:v1]),
-        max_thrust=np.ascontiguousarray(c.max_thrust[:, v0:v1]),
-        thrust_gain=np.ascontiguousarray(c.thrust_gain[:, v0:v1]),
-        electrics=np.ascontiguousarray(c.electrics[:, :, v0:v1]),
-        noise_std=np.ascontiguousarray(c.noise_std[:, v0:v1]), actuation=c.actuation, yaw_frame=c.yaw_frame,
+        x_ref=_columns2(c.x_ref, v0, nb), K=_columns3(c.K, v0, nb), feed_forward=_columns2(c.feed_forward, v0, nb),
+        min_thrust=_columns2(c.min_thrust, v0, nb), max_thrust=_columns2(c.max_thrust, v0, nb),
+        thrust_gain=_columns2(c.thrust_gain, v0, nb), electrics=_columns3(c.electrics, v0, nb),
+        noise_std=_columns2(c.noise_std, v0, nb), actuation=c.actuation, yaw_frame=c.yaw_frame,
         has_noise=c.has_noise, seed=c.seed)
 
 
@@ -283,14 +301,14 @@ def _make_block_runner(fixed_nb, model, actuation, noise):
             if fixed_nb == 1:
                 c = ctrl                    # one vehicle, the caller's contiguous arrays
             else:
-                c = _block_controller(ctrl, v0, v1)
+                c = _block_controller(ctrl, v0, nb)
             xr = c.x_ref
             if fixed_nb == 1:
                 p = plant.params
                 al = plant.alloc
             else:
-                p = np.ascontiguousarray(plant.params[:, v0:v1])
-                al = np.ascontiguousarray(plant.alloc[:, :, v0:v1])
+                p = _columns2(plant.params, v0, nb)
+                al = _columns3(plant.alloc, v0, nb)
             # explicit loops, not NumPy calls: each NumPy function is one more compilation on first use
             x = np.empty((12, nb))
             for j in range(12):
