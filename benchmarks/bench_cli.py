@@ -3,7 +3,9 @@
 Each command of issue 12's table runs as its own process, ``--runs`` times
 (median reported) with warm caches, and the first-run commands once more
 each with an empty numba cache (a fresh ``NUMBA_CACHE_DIR``: what a new user
-meets after installing).  The baseline, timed in the same run, is a process
+meets after installing), and the first simulation once with the ionocraft
+results cache empty too (``IONOCRAFT_CACHE_DIR``: the SymPy derivation of the
+Jacobians as well).  The baseline, timed in the same run, is a process
 that only starts Python and imports NumPy: no command can be faster.  Prints
 one line per command (median, target, target / median: >= 1 meets it) and
 a last line with one JSON object.
@@ -26,7 +28,9 @@ import sys
 import tempfile
 import time
 
-#: (name, arguments, target seconds, cold): the commands a researcher waits for (issue 12)
+#: (name, arguments, target seconds, cold): the commands a researcher waits for (issue 12); cold is False
+#: (warm caches), "numba" (an empty numba cache: the issue's "first run after install") or "all" (empty
+#: numba and ionocraft caches: also the SymPy derivation of the Jacobians, a truly fresh machine)
 COMMANDS = [
     ("analyze", ["analyze", "paper-ehdav", "--json"], 0.4, False),
     ("paper", ["paper"], 2.0, False),
@@ -35,10 +39,13 @@ COMMANDS = [
     ("tilt", ["tilt", "paper-ehdav", "--json"], 0.5, False),
     ("size", ["size", "paper-ehdav", "--json"], 0.5, False),
     ("simulate", ["simulate", "paper-ehdav", "--scenario", "yaw-step", "--json"], None, False),
-    ("first simulate (empty numba cache)", ["simulate", "paper-ehdav", "--scenario", "yaw-step", "--json"], 5.0, True),
+    ("first simulate (empty numba cache)", ["simulate", "paper-ehdav", "--scenario", "yaw-step", "--json"], 5.0,
+     "numba"),
     ("first Monte Carlo (empty numba cache)",
      ["simulate", "paper-ehdav", "--scenario", "yaw-step", "--n", "1000", "--thrust-gain-std", "0.05",
-      "--mass-std", "0.05", "--json"], 8.0, True),
+      "--mass-std", "0.05", "--json"], 8.0, "numba"),
+    ("first simulate (empty numba + ionocraft caches)", ["simulate", "paper-ehdav", "--scenario", "yaw-step",
+                                                         "--json"], None, "all"),
 ]
 
 
@@ -46,7 +53,8 @@ def _time(argv, env, runs):
     times = []
     for _ in range(runs):
         t0 = time.perf_counter()
-        out = subprocess.run(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        out = subprocess.run(argv, check=False, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                             text=True)
         times.append(time.perf_counter() - t0)
         if out.returncode not in (0, 1):
             raise SystemExit(f"{' '.join(argv)} failed ({out.returncode}): {out.stderr.strip()[-300:]}")
@@ -68,8 +76,11 @@ def main(argv=None):
             continue
         if cold:
             cache = tempfile.mkdtemp(prefix="ionocraft-numba-")
+            fresh = dict(env, NUMBA_CACHE_DIR=cache)
+            if cold == "all":
+                fresh["IONOCRAFT_CACHE_DIR"] = os.path.join(cache, "ionocraft")
             try:
-                seconds = _time(exe + cmd, dict(env, NUMBA_CACHE_DIR=cache), 1)
+                seconds = _time(exe + cmd, fresh, 1)
             finally:
                 shutil.rmtree(cache, ignore_errors=True)
         else:
@@ -82,7 +93,7 @@ def main(argv=None):
             row["target_met"] = median <= target
         results[name] = row
         verdict = "" if target is None else f"  target {target:g} s, ratio {target / median:.2f}"
-        print(f"{name:40s} {median:7.3f} s  ({median / baseline:5.1f}x baseline){verdict}")
+        print(f"{name:48s} {median:7.3f} s  ({median / baseline:5.1f}x baseline){verdict}")
     print(json.dumps({"benchmark": "cli", "baseline_s": baseline, "runs": args.runs, "commands": results}))
 
 
