@@ -11,9 +11,9 @@ loops over vehicles that the compiler vectorizes.
 The loop is compiled per *variant*: block size (one vehicle, or blocks),
 model, actuation and whether sensor noise is drawn are compile-time
 constants, so a run compiles only the code it executes (the first
-``ionocraft simulate`` after install compiles one variant in about 4 s; all
-variants together took 16 s to compile as one function in 0.2, and the
-Monte Carlo path's ``prange`` another 10 s).  Variants are made on first use
+``ionocraft simulate`` after install compiles one variant in about 4 s; one
+function with every branch took 7.5 s, and the Monte Carlo path's numba
+``prange`` loop another 10 s).  Variants are made on first use
 (:func:`_runner`) and cached by numba like the rest.  The dynamics are the
 package's single model source (:func:`ionocraft.model.dynamics._make_models`,
 the ``*_trig`` cores) compiled here: there is no second implementation of
