@@ -219,7 +219,7 @@ def main(argv=None):
           f"{res.n_computed} designs, {res.n_failed} failed: hover infeasible)")
     ratio = rate / loop_rate
     print(f"ratio engine / plain loop: {ratio:.1f}")
-    target = 20_000
+    target = 100_000                # issue 12: 100,000 designs/s through the engine on 2 cores
     print(f"target >= {target:,} designs/s on 2 cores: {'met' if rate >= target else 'NOT met'}")
     if reduced is not None:
         print(f"sweep engine without the Gramian ({', '.join(metrics[:3])}): "

@@ -339,3 +339,89 @@ def test_batch_rank_input_checks_and_nonfinite():
     assert batch_controllability_rank(chain, np.zeros((2, 2, 0))).tolist() == [0, 0]
     with pytest.raises(ParameterError):
         batch_controllability_rank(np.zeros((2, 3, 4)), b)
+
+
+# --------------------------------------------------------------------------- fast paths against the reference routes
+
+def test_full_row_rank_certificate_agrees_with_the_svd():
+    """The Cholesky certificate never claims full rank where the SVD rule does not, whatever the gap."""
+    from ionocraft.analysis.linear_controllability import _full_row_rank
+
+    rng = np.random.default_rng(11)
+    mats = []
+    for smallest in 10.0 ** np.arange(-18.0, 1.0):
+        for _ in range(8):
+            u, _ = np.linalg.qr(rng.normal(size=(12, 12)))
+            v, _ = np.linalg.qr(rng.normal(size=(16, 16)))
+            s = np.sort(10.0 ** rng.uniform(np.log10(smallest), 0, 12))[::-1]
+            s[-1] = smallest
+            mats.append((u * s) @ v[:12])
+    m = np.stack(mats)
+    norm = np.abs(m).sum(axis=1).max(axis=1)
+    for rtol in (1000 * 12 * np.finfo(float).eps, 1e-9, 1e-3):
+        tol = rtol * norm
+        want = np.sum(np.linalg.svd(m, compute_uv=False) > tol[:, None], axis=1) == 12
+        assert np.array_equal(_full_row_rank(m, tol, norm), want), rtol
+        assert want.any() and not want.all()
+
+
+def test_batch_cholesky_isolates_failures():
+    from ionocraft.analysis.linear_controllability import batch_cholesky
+
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(37, 5, 7))
+    m = x @ np.swapaxes(x, 1, 2)
+    bad = [0, 5, 6, 36]
+    m[bad, 2, 2] = -1.0
+    factor, ok = batch_cholesky(m)
+    assert np.flatnonzero(~ok).tolist() == bad
+    np.testing.assert_array_equal(factor[ok], np.linalg.cholesky(m[ok]))
+    assert np.all(factor[~ok] == 0)
+
+
+def test_batch_rank_equals_matrix_rank_of_the_scaled_kalman_matrix():
+    """Sweep designs (rank 12, or 10 at alpha = 0): numpy's rank of the scaled Kalman matrix, design by design."""
+    from ionocraft.analysis.linear_controllability import _cleaned_kalman, _ruiz, default_rtol
+
+    rng = np.random.default_rng(6)
+    n = 60
+    vals = {"alpha": rng.uniform(-0.6, 0.6, n), "arm": rng.uniform(0.005, 0.02, n), "mass": rng.uniform(40e-6, 80e-6, n)}
+    vals["alpha"][::9] = 0.0
+    bv = batch_vehicles(load_vehicle("paper-ehdav"), vals)
+    trim = batch_hover_trim(bv)
+    ok = np.flatnonzero(trim.feasible)
+    a, b = batch_jacobians(bv.subset(ok), trim.thrust[ok])
+    rank = batch_controllability_rank(a, b)
+    rows, cols = batch_state_scaling(a, b)
+    for j in range(ok.size):
+        a_s = rows[j][:, None] * a[j] / rows[j][None, :]
+        b_s = rows[j][:, None] * b[j] * cols[j][None, :]
+        k = _cleaned_kalman(a_s, b_s)
+        k = k * _ruiz(k)[1][None, :]
+        sv = np.linalg.svd(k, compute_uv=False)
+        assert rank[j] == np.linalg.matrix_rank(k, tol=default_rtol(12) * sv[0])
+        assert rank[j] == (10 if vals["alpha"][ok[j]] == 0 else 12)
+
+
+def test_batch_rank_of_repeated_systems_is_decided_once():
+    import ionocraft.analysis.linear_controllability as module
+
+    rng = np.random.default_rng(7)
+    systems = [_constructed(rng, 8, 2, r, 2) for r in (8, 5, 3, 8)]
+    a = np.stack([s[0] for s in systems])
+    b = np.stack([s[1] for s in systems])
+    pick = np.array([0, 1, 1, 2, 3, 0, 2, 2])
+    seen = []
+    original = module._nilpotent
+
+    def counting(x):
+        seen.append(x.shape[0])
+        return original(x)
+
+    module._nilpotent = counting
+    try:
+        got = batch_controllability_rank(a[pick], b[pick])
+    finally:
+        module._nilpotent = original
+    assert seen == [4]
+    assert np.array_equal(got, batch_controllability_rank(a, b)[pick])

@@ -367,3 +367,44 @@ def test_quadcopter_hover_is_eq_19():
         with pytest.raises(HoverInfeasibleError) as info:
             hover_trim(v.with_parameters({k: float(x[i]) for k, x in vals.items()}))
         assert trim.errors[i] == str(info.value)
+
+
+# ----------------------------------------------------------------------------- distinct designs
+
+def test_distinct_rows_groups_bit_for_bit(monkeypatch):
+    from ionocraft.model import vehicle as module
+    from ionocraft.model.vehicle import distinct_rows
+
+    rng = np.random.default_rng(5)
+    base = rng.normal(size=(7, 3, 2))
+    base[4] = -0.0
+    base[5] = 0.0                          # equal to row 4 as numbers, not as bits
+    base[6, 0, 0] = np.nan
+    pick = rng.integers(0, 7, 300)
+    x = base[pick]
+    x[1, 0, 0] = np.nextafter(x[1, 0, 0], np.inf)         # one ulp from its twins
+    for forced in (False, True):
+        if forced:                         # every row hashes alike: the bitwise check alone separates them
+            monkeypatch.setattr(module, "_hash_weights", lambda k: np.zeros(k))
+        first, inverse = distinct_rows(x)
+        assert np.array_equal(x[first][inverse].view(np.uint64), x.view(np.uint64))
+        assert len(first) == len(np.unique(x.reshape(300, -1).view(np.uint64), axis=0))
+    assert distinct_rows(np.zeros((0, 4)))[0].size == 0
+
+
+def test_batch_trim_of_repeated_designs_is_each_designs_trim():
+    """Designs that differ only in max_thrust share one SVD; each keeps its own limits and message."""
+    v = load_vehicle("paper-ehdav")
+    alpha = np.repeat([0.1, -0.3, 0.45], 4)
+    max_thrust = np.tile([0.15e-3, 0.2e-3, 0.3e-3, 0.6e-3], 3)
+    trim = batch_hover_trim(batch_vehicles(v, {"alpha": alpha, "max_thrust": max_thrust}))
+    assert trim.feasible.any() and not trim.feasible.all()
+    for i in range(alpha.size):
+        w = v.with_parameters({"alpha": float(alpha[i]), "max_thrust": float(max_thrust[i])})
+        try:
+            one = hover_trim(w)
+        except HoverInfeasibleError as exc:
+            assert not trim.feasible[i] and trim.errors[i] == str(exc)
+            continue
+        np.testing.assert_allclose(trim.thrust[i], one.thrust, rtol=1e-13)
+        assert trim.margin[i] == pytest.approx(one.margin.min(), rel=1e-9)

@@ -310,3 +310,52 @@ def test_dask_cluster_equals_single_process(tmp_path, probe):
         _equal(mem.data(), serial)
         with pytest.raises(SweepError, match="brings its own workers"):
             run_sweep("paper-ehdav", spec, metrics, client=client, workers=2)
+
+
+def test_distinct_hover_linearizations_are_the_linearization():
+    """DesignBatch.hover_linearization (each distinct system once) expands to batch_jacobians of every design."""
+    from ionocraft.model.linearization import batch_jacobians
+    from ionocraft.sweep.metrics import DesignBatch
+
+    spec = SweepSpec.from_strings(grids=["alpha=-0.4,0,0.3", "max_thrust=0.1e-3,0.2e-3,0.5e-3", "arm=0.008,0.012"])
+    ids = np.arange(spec.n_designs)
+    batch = DesignBatch(load_vehicle("paper-ehdav"), spec.parameter_names, spec.design_values(ids), ids)
+    a_d, _, index = batch.hover_linearization
+    feasible = batch.hover.feasible
+    assert np.array_equal(index >= 0, feasible) and a_d.shape[0] == 6 < feasible.sum()
+    thrust = np.where(feasible[:, None], batch.hover.thrust, 0.0)
+    a_all, b_all = batch_jacobians(batch.vehicles, thrust)
+    a, b = batch.linearization
+    assert np.array_equal(a[feasible], a_all[feasible]) and np.array_equal(b[feasible], b_all[feasible])
+    assert np.all(np.isnan(a[~feasible])) and np.all(np.isnan(b[~feasible]))
+    sub = batch.subset([1, 4, 5])
+    assert np.array_equal(sub.hover_linearization[2], index[[1, 4, 5]])
+
+
+def test_parquet_parts_out_of_order_or_repeated_finalize_sorted_once(tmp_path):
+    """Parts arrive in any order; a design in two parts (a resumed run that computed it again) is kept once."""
+    from ionocraft.sweep.engine import _schema
+    from ionocraft.sweep.metrics import resolve_metrics
+    from ionocraft.sweep.storage import SweepStore
+
+    spec = SweepSpec.from_strings(grids=["alpha=0.1:0.5:9"])
+    schema = _schema(spec, resolve_metrics(["thrust_to_weight"]))
+
+    def chunk(ids, value):
+        ids = np.asarray(ids)
+        return {"design_id": ids, "values": spec.design_values(ids), "columns": {"thrust_to_weight": np.full(ids.size, value)},
+                "status": ["ok" if i % 3 else "failed: x" for i in ids]}
+
+    for parts, expect in (([[6, 7, 8], [0, 1, 2], [3, 4, 5]], [1, 1, 1, 2, 2, 2, 0, 0, 0]),
+                          ([[3, 4, 5, 6], [0, 1, 2, 3], [6, 7, 8]], [1, 1, 1, 0, 0, 0, 0, 2, 2])):
+        path = tmp_path / f"out{len(expect)}{parts[0][0]}.parquet"
+        store = SweepStore(path, schema, spec, resume=False, overwrite=False)
+        for k, ids in enumerate(parts):
+            store.write(chunk(ids, float(k)))
+        store.close()
+        n_failed = store.finalize()
+        data = read_results(path)
+        assert data["design_id"].tolist() == list(range(9))
+        assert n_failed == 3 == sum(1 for s in data["status"] if s != "ok")
+        if parts[0][0] == 6:
+            assert data["thrust_to_weight"].tolist() == [1, 1, 1, 2, 2, 2, 0, 0, 0]

@@ -258,3 +258,55 @@ def test_any_axis_subset():
     assert float(z6.signed_distance([0, 0, v.weight, 0, 0, 0])) == 0.0
     z2 = attainable_wrench_set(v, axes=("force_z", "torque_yaw_z"))
     assert z2.dimension == 2 and float(z2.signed_distance([v.weight, 0.0])) > 0
+
+
+# --------------------------------------------------------------------------- fast paths against the reference routes
+
+def test_generator_rank_certificate_matches_the_svd_rule():
+    rng = np.random.default_rng(31)
+    mats = []
+    for d, n in ((4, 4), (4, 6), (3, 5), (4, 3)):
+        for smallest in 10.0 ** np.arange(-16.0, 1.0, 2.0):
+            for _ in range(4):
+                g = rng.normal(size=(d, n))
+                u, s, vt = np.linalg.svd(g, full_matrices=False)
+                s[-1] = smallest * s[0]
+                g = (u * s) @ vt
+                mats.append(np.pad(g, ((0, 4 - d), (0, 7 - n))))
+    g = np.stack(mats)
+    g[::5, 1] = 0.0                                     # a zero row
+    s = np.linalg.svd(g, compute_uv=False)
+    want = np.sum(s > 1e-11 * s[:, :1], axis=1)
+    assert np.array_equal(wrench_set._generator_rank(g), want)
+    assert len(set(want.tolist())) > 2
+
+
+def test_vertex_projection_is_the_exact_projection_where_it_applies():
+    """The vertex of the signs, where its optimality conditions hold, is what enumeration finds."""
+    rng = np.random.default_rng(32)
+    b, d, n = 400, 4, 5
+    g = rng.normal(size=(b, d, n)) * 10.0 ** rng.uniform(-3, 0, (b, d, 1))
+    c = rng.normal(size=(b, d))
+    direction = rng.normal(size=(b, d))
+    p = c + direction * rng.uniform(0.1, 30, (b, 1)) * np.abs(g).sum(axis=(1, 2))[:, None]
+    nearest, done = wrench_set._project_vertex(g, c, p)
+    assert 0.1 * b < done.sum() < b
+    exact = wrench_set._project_enumerate(g, c, p)
+    dist = np.linalg.norm(p - nearest, axis=1)
+    ref = np.linalg.norm(p - exact, axis=1)
+    np.testing.assert_allclose(dist[done], ref[done], rtol=1e-12)
+    # points inside are never taken for a vertex
+    inside = c + np.einsum("bdn,bn->bd", g, rng.uniform(-0.9, 0.9, (b, n)))
+    assert not wrench_set._project_vertex(g, c, inside)[1].any()
+    # and project() as a whole is the enumeration
+    np.testing.assert_allclose(Zonotope(c, g).project(p)[1], ref, rtol=1e-12)
+
+
+def test_explicit_cofactor_normals_are_the_determinants():
+    rng = np.random.default_rng(33)
+    m = rng.normal(size=(50, 3, 4, 3))
+    got = wrench_set._cofactor_normals(m)
+    want = np.stack([(-1.0) ** i * np.linalg.det(m[..., [r for r in range(4) if r != i], :]) for i in range(4)],
+                    axis=-1)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+    assert np.allclose(np.einsum("...dk,...d->...k", m, got), 0.0, atol=1e-12)

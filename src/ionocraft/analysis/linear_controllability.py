@@ -21,7 +21,10 @@ The scaling and the staircase are written once, for stacks of systems
 (A of shape (n, k, k), B of shape (n, k, m)): :func:`batch_controllability_rank`
 runs them over a whole design sweep, and the single-system functions
 (:func:`controllability`, :func:`pbh_test`, :func:`kalman_decomposition`)
-run them on a stack of one.
+run them on a stack of one.  Over a sweep, a nilpotent A (the undamped
+hover) needs only the PBH test at 0, whose full row rank a Cholesky factor
+proves where the singular values are far above the tolerance (the SVD
+decides the others, exactly as before).
 
 This is why a tilt of 1e-6 rad is still judged rank 12 while alpha = 0 is 10.
 The orthogonal complement of the controllable subspace (in scaled states)
@@ -44,6 +47,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..model.states import STATE_NAMES
+from ..model.vehicle import distinct_rows
 
 __all__ = [
     "kalman_matrix",
@@ -56,6 +60,7 @@ __all__ = [
     "KalmanDecomposition",
     "batch_state_scaling",
     "batch_controllability_rank",
+    "batch_cholesky",
     "rank_conditions",
     "RankConditions",
 ]
@@ -639,17 +644,34 @@ def _nilpotent(a):
     candidates = np.flatnonzero(np.trace(a, axis1=1, axis2=2) == 0)    # a nilpotent matrix has trace 0
     if candidates.size == 0:
         return result
-    base = a[candidates]
+    base = a if candidates.size == n else a[candidates]
     power = base
-    alive = np.ones(candidates.size, dtype=bool)
+    alive = np.arange(candidates.size)
     for _ in range(k):
-        zero = ~np.any(power != 0, axis=(1, 2))
-        result[candidates[zero & alive]] = True
-        alive &= ~zero
-        if not alive.any():
+        zero = ~power.reshape(alive.size, k * k).any(axis=1)
+        result[candidates[alive[zero]]] = True
+        if zero.all():
             break
-        power = power @ base
+        if zero.any():
+            alive, power = alive[~zero], power[~zero]
+        power = power @ (base if alive.size == base.shape[0] else base[alive])
     return result
+
+
+def _max_last(m):
+    """``m.max(axis=-1)`` of a non-negative array by pairwise halving (faster for short last axes)."""
+    while m.shape[-1] > 1:
+        half = m.shape[-1] // 2
+        top = np.maximum(m[..., :half], m[..., half:2 * half])
+        m = np.concatenate([top, m[..., 2 * half:]], axis=-1) if m.shape[-1] % 2 else top
+    return m[..., 0]
+
+
+def _inverse_power_of_two(top):
+    """``2^-round(log2(top))`` where top > 0, else 1 (exact powers of two)."""
+    positive = top > 0
+    exponent = np.round(np.log2(np.where(positive, top, 1.0)))
+    return np.where(positive, np.ldexp(1.0, (-exponent).astype(int)), 1.0)
 
 
 def _equilibrate(mat):
@@ -660,15 +682,78 @@ def _equilibrate(mat):
     under any row and column scaling).
     """
     m = np.abs(mat)
-
-    def inverse_max(values, axis):
-        top = values.max(axis=axis)
-        return np.where(top > 0, 2.0 ** -np.round(np.log2(np.where(top > 0, top, 1.0))), 1.0)
-
-    rows = inverse_max(m, 2)
-    cols = inverse_max(m * rows[:, :, None], 1)
-    rows = rows * inverse_max(m * rows[:, :, None] * cols[:, None, :], 2)
+    rows = _inverse_power_of_two(_max_last(m))
+    m = m * rows[:, :, None]
+    cols = _inverse_power_of_two(m.max(axis=1))
+    rows = rows * _inverse_power_of_two(_max_last(m * cols[:, None, :]))
     return rows, cols
+
+
+#: Where the Cholesky factor of ``M M^T - (2^-16 ||M||_1)^2 I`` exists, M has full row rank with a
+#: singular value gap far beyond any rank tolerance (see :func:`_full_row_rank`).
+_CERTIFIED_GAP = 2.0 ** -16
+
+
+def _full_row_rank(m, tol, norm):
+    """Per matrix of a stack (count, k, c): more than `tol` (count,) for each of its k singular values.
+
+    The decision of ``numpy.linalg.svd`` (``sum(s > tol) == k``), made without
+    the SVD where a Cholesky factor of ``M M^T - tau^2 I`` with
+    ``tau = 2^-16 ||M||_1`` exists: then ``s_k >= tau`` up to rounding
+    (forming and factoring the Gram matrix errs by well under ``1e-11 ||M||_1^2``),
+    so ``s_k`` and its computed value are far above any tolerance below
+    ``1e-6 ||M||_1`` (the default rank tolerance is ``2.7e-12`` of it).  The
+    other matrices get the SVD.
+    """
+    k = m.shape[1]
+    full = np.zeros(m.shape[0], dtype=bool)
+    sure = tol < 1e-6 * norm
+    if sure.any():
+        idx = np.flatnonzero(sure)
+        gram = m[idx] @ np.swapaxes(m[idx], -1, -2)
+        diag = np.arange(k)
+        gram[:, diag, diag] -= ((_CERTIFIED_GAP * norm[idx]) ** 2)[:, None]
+        full[idx] = batch_cholesky(gram)[1]
+    rest = np.flatnonzero(~full)
+    if rest.size:
+        sv = np.linalg.svd(m[rest], compute_uv=False)
+        full[rest] = np.sum(sv > tol[rest, None], axis=1) == k
+    return full
+
+
+def batch_cholesky(m):
+    """Cholesky factors of a stack of matrices (count, n, n), and where each exists.
+
+    ``numpy.linalg.cholesky`` fails a whole stack for one matrix that is not
+    positive definite; here the stack is halved until the failures are
+    isolated, so each matrix is decided on its own (one call when all succeed).
+
+    Parameters
+    ----------
+    m : numpy.ndarray, shape (count, n, n)
+        Symmetric matrices (the lower triangle is read).
+
+    Returns
+    -------
+    factor : numpy.ndarray, shape (count, n, n)
+        Lower-triangular L with ``L L^T = M`` (zeros where it does not exist).
+    ok : numpy.ndarray of bool, shape (count,)
+        True where M is positive definite to working precision.
+    """
+    count = m.shape[0]
+    ok = np.ones(count, dtype=bool)
+    try:
+        return np.linalg.cholesky(m), ok
+    except np.linalg.LinAlgError:
+        pass
+    out = np.zeros_like(m)
+    if count == 1:
+        ok[0] = False
+        return out, ok
+    half = count // 2
+    for part in (slice(0, half), slice(half, count)):
+        out[part], ok[part] = batch_cholesky(m[part])
+    return out, ok
 
 
 def batch_controllability_rank(A, B, rtol=None):
@@ -681,7 +766,9 @@ def batch_controllability_rank(A, B, rtol=None):
     eigenvalue 0): a nilpotent A (every undamped hover) is controllable iff
     ``[A, B]`` has full row rank, which no row or column scaling changes; such
     a system whose equilibrated ``[A, B]`` (powers of two) keeps k singular
-    values above the tolerance is rank k without the staircase.
+    values above the tolerance is rank k without the staircase (proved by a
+    Cholesky factor where the gap is wide, :func:`_full_row_rank`).  Each
+    distinct system is decided once (:func:`~ionocraft.model.vehicle.distinct_rows`).
 
     Parameters
     ----------
@@ -706,20 +793,25 @@ def batch_controllability_rank(A, B, rtol=None):
     """
     a, b = _check_stack(A, B)
     n, k, _ = a.shape
+    # systems that repeat (designs that differ only where A and B do not depend) are decided once
+    first, inverse = distinct_rows(np.concatenate([a.reshape(n, k * k), b.reshape(n, k * b.shape[2])], axis=1))
+    if first.size < n:
+        return batch_controllability_rank(a[first], b[first], rtol)[inverse]
     finite = np.all(np.isfinite(a), axis=(1, 2)) & np.all(np.isfinite(b), axis=(1, 2))
     rank = np.full(n, -1, dtype=int)
     idx = np.flatnonzero(finite)
-    a, b = a[idx], b[idx]
+    if idx.size < n:
+        a, b = a[idx], b[idx]
     rtol = default_rtol(k) if rtol is None else float(rtol)
     nilpotent = np.flatnonzero(_nilpotent(a))
     if nilpotent.size:
-        pbh = np.concatenate([a[nilpotent], b[nilpotent]], axis=2)
+        every = nilpotent.size == idx.size
+        pbh = np.concatenate([a, b] if every else [a[nilpotent], b[nilpotent]], axis=2)
         r_s, c_s = _equilibrate(pbh)
         pbh = pbh * r_s[:, :, None] * c_s[:, None, :]
-        sv = np.linalg.svd(pbh, compute_uv=False)
-        tol = rtol * np.maximum(np.linalg.norm(pbh, 1, axis=(1, 2)), 1e-300)
+        norm = np.maximum(np.abs(pbh).sum(axis=1).max(axis=1), 1e-300)       # ||.||_1
         full = np.zeros(idx.size, dtype=bool)
-        full[nilpotent] = np.sum(sv > tol[:, None], axis=1) == k
+        full[nilpotent] = _full_row_rank(pbh, rtol * norm, norm)
         rank[idx[full]] = k
         idx, a, b = idx[~full], a[~full], b[~full]
     if idx.size:

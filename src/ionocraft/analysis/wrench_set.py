@@ -17,7 +17,10 @@ zonotope of lower dimension than its space has no interior: every point is
 on or outside it, its signed distance is <= 0.
 
 Everything is vectorized over leading batch dimensions of the centre and
-generators (stacked designs), N = 1 being the single case.
+generators (stacked designs), N = 1 being the single case.  A point outside
+whose nearest point is the vertex of the signs of ``G^T (p - c)`` (a hover
+wrench beyond every thruster's maximum) is projected there, proved by the
+optimality conditions, before any enumeration.
 
 >>> import numpy as np
 >>> z = zonotope_from_limits(np.eye(2), lower=[0, 0], upper=[2, 2])   # the square [0, 2]^2
@@ -36,6 +39,7 @@ import numpy as np
 
 from ..errors import ParameterError, VehicleError
 from ..model.states import WRENCH_NAMES, WRENCH_UNITS
+from .linear_controllability import batch_cholesky
 
 __all__ = [
     "ACAI_AXES",
@@ -136,6 +140,39 @@ def _row_scale(generators):
     return np.where(top > 0, 1.0 / np.where(top > 0, top, 1.0), 1.0)
 
 
+#: Where ``G G^T - (2^-16 |G|_F)^2 I`` has a Cholesky factor, the generators G have full row rank
+#: with their smallest singular value above 2^-16 |G|_F (up to rounding), far above the rank tolerance.
+_CERTIFIED_GAP = 2.0 ** -16
+
+
+def _generator_rank(g):
+    """Rank of each (row-equilibrated) generator matrix of a stack (..., d, N), at relative tolerance 1e-11.
+
+    The count of singular values above ``1e-11 s_1`` (``numpy.linalg.svd``);
+    a matrix whose Gram matrix minus ``(2^-16 |G|_F)^2 I`` is positive
+    definite (a Cholesky factor exists) has rank d without the SVD, since its
+    singular values are all above ``2^-16 |G|_F >= 2^-16 s_1`` up to rounding.
+    """
+    d, n = g.shape[-2:]
+    shape = g.shape[:-2]
+    flat = g.reshape((-1, d, n))
+    rank = np.zeros(flat.shape[0], dtype=int)
+    sure = np.zeros(flat.shape[0], dtype=bool)
+    if n >= d:
+        gram = flat @ np.swapaxes(flat, -1, -2)
+        frob = np.trace(gram, axis1=-2, axis2=-1)
+        diag = np.arange(d)
+        gram[:, diag, diag] -= (_CERTIFIED_GAP ** 2 * frob)[:, None]
+        sure = batch_cholesky(gram)[1] & (frob > 0) & np.isfinite(frob)
+        rank[sure] = d
+    rest = np.flatnonzero(~sure)
+    if rest.size:
+        s = np.linalg.svd(flat[rest], compute_uv=False)
+        top = s[..., :1]
+        rank[rest] = np.sum(s > _RANK_RTOL * np.where(top > 0, top, np.inf), axis=-1)
+    return rank.reshape(shape)
+
+
 def _cofactor_normals(m):
     """Generalized cross product of the d-1 columns of m (..., d, d-1): a vector orthogonal to them."""
     d = m.shape[-2]
@@ -143,6 +180,17 @@ def _cofactor_normals(m):
         return np.stack([m[..., 1, 0], -m[..., 0, 0]], axis=-1)
     if d == 3:
         return np.cross(m[..., :, 0], m[..., :, 1])
+    if d == 4:
+        # minors of the 4 x 3 matrix without each row: explicit 3 x 3 determinants
+        r = [m[..., i, :] for i in range(4)]
+        cols = []
+        for i in range(4):
+            a, b, c = (r[j] for j in range(4) if j != i)
+            det = (a[..., 0] * (b[..., 1] * c[..., 2] - b[..., 2] * c[..., 1])
+                   - a[..., 1] * (b[..., 0] * c[..., 2] - b[..., 2] * c[..., 0])
+                   + a[..., 2] * (b[..., 0] * c[..., 1] - b[..., 1] * c[..., 0]))
+            cols.append(det if i % 2 == 0 else -det)
+        return np.stack(cols, axis=-1)
     cols = []
     for i in range(d):
         rows = [r for r in range(d) if r != i]
@@ -215,9 +263,7 @@ class Zonotope:
             if self.n_generators == 0:
                 self._cache["rank"] = np.zeros(self.batch_shape, dtype=int)
             else:
-                s = np.linalg.svd(g, compute_uv=False)
-                top = s[..., :1]
-                self._cache["rank"] = np.sum(s > _RANK_RTOL * np.where(top > 0, top, np.inf), axis=-1)
+                self._cache["rank"] = _generator_rank(g)
         return self._cache["rank"]
 
     def full_dimensional(self):
@@ -296,8 +342,8 @@ class Zonotope:
         for vec, gen, cen in ((normal, self.generators, self.center), (ns, gs, cs)):
             norm = np.linalg.norm(vec, axis=-1)
             unit = np.where(valid[..., None], vec / np.where(norm > 0, norm, 1.0)[..., None], 0.0)
-            spread = np.abs(np.einsum("...sd,...dn->...sn", unit, gen)).sum(axis=-1)
-            offset_c = np.einsum("...sd,...d->...s", unit, cen)
+            spread = np.abs(unit @ gen).sum(axis=-1)
+            offset_c = np.matvec(unit, cen)
             h_plus = np.where(valid, offset_c + spread, np.inf)
             h_minus = np.where(valid, -offset_c + spread, np.inf)
             out += [np.concatenate([unit, -unit], axis=-2), np.concatenate([h_plus, h_minus], axis=-1)]
@@ -435,11 +481,12 @@ class Zonotope:
         p = np.broadcast_to(p, shape + (d,)).reshape(-1, d)
         c = np.broadcast_to(self.center, shape + (d,)).reshape(-1, d)
         g = np.broadcast_to(self.generators, shape + self.generators.shape[-2:]).reshape(-1, d, self.n_generators)
-        if enumeration_size(self.n_generators, d) <= _ENUMERATION_LIMIT:
-            nearest = _project_enumerate(g, c, p)
-        else:
-            nearest = np.stack([_project_lsq(g[i], c[i], p[i]) for i in range(p.shape[0])]) \
-                if p.shape[0] else np.zeros((0, d))
+        nearest, done = _project_vertex(g, c, p)
+        todo = np.flatnonzero(~done)
+        if todo.size and enumeration_size(self.n_generators, d) <= _ENUMERATION_LIMIT:
+            nearest[todo] = _project_enumerate(g[todo], c[todo], p[todo])
+        elif todo.size:
+            nearest[todo] = np.stack([_project_lsq(g[i], c[i], p[i]) for i in todo])
         dist = np.linalg.norm(p - nearest, axis=-1)
         return nearest.reshape(shape + (d,)), dist.reshape(shape)
 
@@ -475,7 +522,7 @@ class Zonotope:
             p = p * row
             centre, gens = centre * row, gens * row[..., :, None]
             normals, offsets = normals_s, offsets_s
-        slack = offsets - np.einsum("...fd,...d->...f", normals, p)
+        slack = offsets - np.matvec(normals, p)
         min_slack = np.broadcast_to(slack.min(axis=-1, initial=np.inf), shape)
         full = np.broadcast_to(self.full_dimensional(), shape)
         inside = full & (min_slack >= 0)
@@ -537,6 +584,30 @@ class Zonotope:
 
 
 # ---------------------------------------------------------------------- projection algorithms
+
+def _project_vertex(g, c, p):
+    """Nearest points that are the vertex ``c + G sign(G^T (p - c))``, where it is one (batched).
+
+    That vertex is the projection exactly when it satisfies the optimality
+    (KKT) conditions of ``min |c + G s - p|`` over ``-1 <= s <= 1``: with the
+    residual ``e = p - c - G s``, ``g_j . e >= 0`` where ``s_j = 1`` and
+    ``<= 0`` where ``s_j = -1`` (the problem is convex, so they are
+    sufficient).  A point beyond the set's extreme in its own direction (a
+    hover wrench above all thrusters' maximum) usually projects there.
+
+    Returns
+    -------
+    nearest : numpy.ndarray, shape (b, d)
+        The vertex where it is the projection (``c`` elsewhere).
+    done : numpy.ndarray of bool, shape (b,)
+        Where it is.
+    """
+    sign = np.sign(np.matvec(np.swapaxes(g, -1, -2), p - c))
+    vertex = c + np.matvec(g, sign)
+    slope = sign * np.matvec(np.swapaxes(g, -1, -2), p - vertex)
+    done = np.all((sign != 0) & (slope >= 0), axis=-1) if g.shape[-1] else np.ones(p.shape[0], dtype=bool)
+    return np.where(done[:, None], vertex, c), done
+
 
 def _project_enumerate(g, c, p):
     """Exact projection by enumerating candidate faces (batched over the first axis)."""

@@ -11,7 +11,8 @@ violated and by how much.
 
 :func:`batch_hover_trim` solves the same problem for many designs at once
 (:class:`~ionocraft.model.vehicle.BatchVehicles`), with the same scaling,
-tolerances and messages.
+tolerances and messages, and one SVD per distinct scaled allocation (designs
+that differ only in their thrust limits share it).
 
 >>> from ionocraft.model.vehicle import load_vehicle
 >>> trim = hover_trim(load_vehicle("paper-quadcopter"))
@@ -22,12 +23,14 @@ True
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
 from ..errors import HoverInfeasibleError
 from ..units import format_si
 from .states import N_STATES, YAW
+from .vehicle import distinct_rows
 
 __all__ = ["HoverTrim", "hover_trim", "hover_wrench", "hover_state", "BatchHoverTrim", "batch_hover_trim"]
 
@@ -122,18 +125,28 @@ def _format_force(value):
     return format_si(value, "N")
 
 
+@lru_cache(maxsize=16384)
+def _violation(u, lo, hi, tol):
+    """The text of one thruster's violated limit (None if it violates none); floats, cached (sweeps repeat them)."""
+    if u > hi + tol:
+        pct = f" ({100 * (u - hi) / hi:.0f}% over)" if hi > 0 else ""
+        return (f"need{{s}} {_format_force(u)}, above max_thrust {_format_force(hi)} "
+                f"by {_format_force(u - hi)}{pct}")
+    if u < lo - tol:
+        return (f"need{{s}} {_format_force(u)}, below min_thrust {_format_force(lo)} "
+                f"by {_format_force(lo - u)}")
+    return None
+
+
 def _violations(limits, thrust, tol):
     """One message per group of thrusters that violate the same limit by the same amount (limits (N, 2))."""
     groups = {}
+    tol = float(tol)
+    thrust = thrust.tolist() if isinstance(thrust, np.ndarray) else thrust
+    limits = limits.tolist() if isinstance(limits, np.ndarray) else limits
     for i, (u, (lo, hi)) in enumerate(zip(thrust, limits)):
-        if u > hi + tol:
-            pct = f" ({100 * (u - hi) / hi:.0f}% over)" if hi > 0 else ""
-            text = (f"need{{s}} {_format_force(u)}, above max_thrust {_format_force(hi)} "
-                    f"by {_format_force(u - hi)}{pct}")
-        elif u < lo - tol:
-            text = (f"need{{s}} {_format_force(u)}, below min_thrust {_format_force(lo)} "
-                    f"by {_format_force(lo - u)}")
-        else:
+        text = _violation(float(u), float(lo), float(hi), tol)
+        if text is None:
             continue
         groups.setdefault(text, []).append(i + 1)
     out = []
@@ -285,12 +298,34 @@ class BatchHoverTrim:
                               residual=self.residual[index], errors=[self.errors[i] for i in index])
 
 
+def _least_norm_hover(a_s, w_s):
+    """Least-norm u with ``A_s u = [0, 0, w_s, 0, 0, 0]`` per design (one batched SVD, lstsq's cutoff).
+
+    Returns the thrust (n, N), the residual norm (n,) and the rank of A_s at
+    relative tolerance 1e-9 (n,).
+    """
+    n, m = a_s.shape[0], a_s.shape[2]
+    u, s, vt = np.linalg.svd(a_s, full_matrices=False)
+    smax = s[:, :1]
+    cut = _EPS * max(6, m) * smax            # lstsq's rcond=None cutoff
+    inv = np.where(s > cut, 1.0 / np.where(s > cut, s, 1.0), 0.0)
+    coef = u[:, 2, :] * w_s[:, None] * inv   # U^T w_s / s
+    u0 = np.einsum("nkj,nk->nj", vt, coef)
+    w_target = np.zeros((n, 6))
+    w_target[:, 2] = w_s
+    residual = np.linalg.norm(np.einsum("nij,nj->ni", a_s, u0) - w_target, axis=1)
+    rank = np.sum(s > 1e-9 * smax, axis=1)
+    return u0, residual, rank
+
+
 def batch_hover_trim(vehicles):
     """Least-norm admissible hover thrust of many designs (:func:`hover_trim` over a batch).
 
     Per design, the allocation rows are scaled as in :func:`hover_trim` and
     the least-norm solution of ``A u = [0, 0, m g, 0, 0, 0]`` comes from one
-    batched SVD (the cutoff of ``lstsq``).  When it lies within the thrust
+    batched SVD (the cutoff of ``lstsq``), once per distinct scaled
+    allocation and weight (:func:`~ionocraft.model.vehicle.distinct_rows`).
+    When it lies within the thrust
     limits it is the trim.  When it does not and the allocation is
     injective (unique trim), hover is infeasible, with the message of
     ``hover_trim``.  When it does not and the thrusters are redundant, the
@@ -317,16 +352,9 @@ def batch_hover_trim(vehicles):
     scale = _scaling(weight, bv.position, bv.reaction_torque)
     a_s = scale[:, :, None] * alloc
     w_s = scale[:, 2] * weight               # [0, 0, 1, 0, 0, 0] up to rounding, as in hover_trim
-    u, s, vt = np.linalg.svd(a_s, full_matrices=False)
-    smax = s[:, :1]
-    cut = _EPS * max(6, m) * smax            # lstsq's rcond=None cutoff
-    inv = np.where(s > cut, 1.0 / np.where(s > cut, s, 1.0), 0.0)
-    coef = u[:, 2, :] * w_s[:, None] * inv   # U^T w_s / s
-    u0 = np.einsum("nkj,nk->nj", vt, coef)
-    w_target = np.zeros((n, 6))
-    w_target[:, 2] = w_s
-    residual = np.linalg.norm(np.einsum("nij,nj->ni", a_s, u0) - w_target, axis=1)
-    rank = np.sum(s > 1e-9 * smax, axis=1)
+    # designs that differ only in their thrust limits share the least-norm thrust: one SVD each
+    first, inverse = distinct_rows(np.concatenate([a_s.reshape(n, 6 * m), w_s[:, None]], axis=1))
+    u0, residual, rank = (x[inverse] for x in _least_norm_hover(a_s[first], w_s[first]))
     unique = rank == m
     lo, hi = bv.min_thrust, bv.max_thrust
     tol = 1e-9 * weight[:, None]
@@ -339,7 +367,11 @@ def batch_hover_trim(vehicles):
     clipped = np.minimum(thrust - lo, hi - thrust).min(axis=1)
     margin = np.where(feasible, clipped, np.where(level & bv.valid, dist, np.nan))
     errors = [None] * n
-    for i in np.flatnonzero(~feasible):
+    bad = np.flatnonzero(~feasible)
+    # plain floats for the messages of unique trims (one list conversion, not one per design)
+    limits_of = dict(zip(bad.tolist(), np.stack([lo[bad], hi[bad]], axis=2).tolist()))
+    thrust_of = dict(zip(bad.tolist(), u0[bad].tolist()))
+    for i in bad:
         if not bv.valid[i]:
             errors[i] = bv.errors[i]
             continue
@@ -348,7 +380,7 @@ def batch_hover_trim(vehicles):
             errors[i] = _level_message(bv.name, weight[i], wrench)
             continue
         if unique[i]:
-            problems = _violations(np.stack([lo[i], hi[i]], axis=1), u0[i], tol[i, 0])
+            problems = _violations(limits_of[i], thrust_of[i], tol[i, 0])
             errors[i] = f"{bv.name} cannot hover: " + "; ".join(problems)
             continue
         try:     # redundant thrusters: the single-design LP decides

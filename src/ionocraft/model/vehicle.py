@@ -71,6 +71,7 @@ __all__ = [
     "load_vehicle",
     "vehicle_from_spec",
     "batch_vehicles",
+    "distinct_rows",
     "vehicle_identity",
     "wrench_column",
     "available_presets",
@@ -1114,6 +1115,59 @@ def batch_vehicles(vehicle, values):
     n = next(iter(lengths))[0] if lengths else 1
     return _designs(vehicle.spec, params, arrays, follow=set(arrays), n=n, single=False,
                     source=vehicle.source, base=vehicle)
+
+
+def _hash_weights(k):
+    """k fixed weights in [1, 2) (the hash of :func:`distinct_rows`)."""
+    return np.random.default_rng(20240612).uniform(1.0, 2.0, k)
+
+
+def distinct_rows(x):
+    """The bit-for-bit distinct rows of an array, for computing each distinct design once.
+
+    Rows are grouped by a hash (a fixed weighted sum of each row) and every
+    row is then compared bit for bit with its group's first row; the rows
+    that differ (a collision: signed zeros, NaN, rounding) are grouped by an
+    exact sort of their bits.  So
+    ``x[first][inverse]`` equals `x` bit for bit, and a function applied row by
+    row to ``x[first]`` and expanded with `inverse` gives exactly what it gives
+    on `x`.
+
+    Parameters
+    ----------
+    x : array_like, shape (n, ...)
+        Float rows (the trailing axes are flattened).
+
+    Returns
+    -------
+    first : numpy.ndarray of int, shape (k,)
+        Index of one row of each group, k <= n.
+    inverse : numpy.ndarray of int, shape (n,)
+        Group of each row: ``x[first[inverse]]`` is `x`, bit for bit.
+
+    >>> first, inverse = distinct_rows([[1.0, 2.0], [3.0, 4.0], [1.0, 2.0], [-0.0, 0.0], [0.0, 0.0]])
+    >>> len(first), bool(inverse[0] == inverse[2]), bool(inverse[3] == inverse[4])
+    (4, True, False)
+    """
+    x = np.ascontiguousarray(x, dtype=float)
+    n = x.shape[0]
+    x = x.reshape(n, math.prod(x.shape[1:]))
+    if n < 2:
+        return np.arange(n), np.arange(n)
+    # a weighted sum of each row (einsum, not BLAS: a large matrix-vector product starts BLAS threads)
+    with np.errstate(all="ignore"):
+        key = np.einsum("ij,j->i", x, _hash_weights(x.shape[1]))
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    if first.size == n:                 # every hash once: every row distinct
+        return np.arange(n), np.arange(n)
+    inverse = inverse.reshape(n)
+    bits = x.view(np.uint64)
+    differ = np.flatnonzero(np.any(bits != bits[first[inverse]], axis=1))
+    if differ.size:                     # rows that share a hash but not their bits: grouped exactly
+        _, more, again = np.unique(bits[differ], axis=0, return_index=True, return_inverse=True)
+        inverse[differ] = first.size + again.reshape(-1)
+        first = np.concatenate([first, differ[more]])
+    return first, inverse
 
 
 class _Failures:

@@ -12,8 +12,11 @@ whole chunk at once):
   the metrics travel with the task (cloudpickle), so metrics registered in
   the caller's script work there too.
 
-(:mod:`ionocraft.sweep.executors`.)  Each chunk is written as soon as it
-finishes (:mod:`ionocraft.sweep.storage`), with the parameters of every
+(:mod:`ionocraft.sweep.executors`.)  With ``workers`` given, the worker
+processes are asked for first: the probe chunks, and further chunks until
+a worker runs, are computed here while they start.  Each chunk is written
+as soon as it finishes (:mod:`ionocraft.sweep.storage`; the probes as one
+part), with the parameters of every
 design, its stable ``design_id`` and its ``status`` (``ok`` or
 ``failed: reason``):
 
@@ -55,7 +58,7 @@ from ..io.outputs import provenance
 from ..io.progress import check_work, progress_bar
 from ..model.dynamics import check_model
 from ..model.vehicle import Vehicle, load_vehicle
-from .executors import evaluate_chunk, pack_sweep, run_dask, run_pool
+from .executors import WorkerPool, evaluate_chunk, pack_sweep, run_dask, run_pool
 from .metrics import column_units, resolve_metrics
 from .spec import DEFAULT_METRICS
 from .storage import SweepError, SweepStore, read_results
@@ -342,6 +345,11 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
                                         expected_seconds=expected_seconds, initial=state["done"])
 
     payload = pack_sweep(vehicle, spec, metric_list, model)
+    # Worker processes asked for now boot (~0.3 s for a cold server) while the probes, and the
+    # chunks after them until a worker runs, are computed here.
+    early = None
+    if client is None and workers is not None and workers > 1 and missing.size > 10 * _PROBE:
+        early = WorkerPool(payload, workers)
     lost, errors = [], []
     backend = "serial"
     try:
@@ -378,8 +386,8 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
             open_bar(estimate)
         else:
             open_bar(None)
-        for chunk in probes:
-            handle(chunk)
+        if probes:
+            handle(_joined(probes))         # one part for the probes
         if queue.size:
             if client is not None:
                 nw = max(1, len(client.scheduler_info().get("workers", {})))
@@ -411,7 +419,12 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
                 else:
                     nproc = min(n_workers, len(chunks))
                     backend = f"processes ({nproc})"
-                    lost, errors = run_pool(payload, chunks, handle, nproc)
+                    pool, early = early, None
+                    if pool is not None and pool.nproc != nproc:
+                        pool.close(wait=False)
+                        pool = None
+                    # the probes ran here: so may the chunks done while the workers start
+                    lost, errors = run_pool(payload, chunks, handle, nproc, local=bool(probes), pool=pool)
     except KeyboardInterrupt:
         if store is not None:
             store.close()
@@ -422,6 +435,8 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
             where = store.parts + os.sep if store.format == "parquet" and os.path.isdir(store.parts) else store.path
         raise SweepInterrupted(state["done"], spec.n_designs, where) from None
     finally:
+        if early is not None:           # started, then not used (a short or refused sweep)
+            early.close(wait=False)
         if own_client is not None:
             own_client.close()
         if store is not None:
@@ -442,6 +457,16 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
                        n_failed=n_failed, n_missing=n_lost, elapsed=time.perf_counter() - start,
                        columns=[s[0] for s in schema], backend=backend, errors=errors, provenance=record,
                        _data=data)
+
+
+def _joined(chunks):
+    """Chunk results (:func:`~ionocraft.sweep.executors.evaluate_chunk`) as one."""
+    if len(chunks) == 1:
+        return chunks[0]
+    return {"design_id": np.concatenate([c["design_id"] for c in chunks]),
+            "values": np.concatenate([c["values"] for c in chunks]),
+            "columns": {k: np.concatenate([c["columns"][k] for c in chunks]) for k in chunks[0]["columns"]},
+            "status": [x for c in chunks for x in c["status"]]}
 
 
 def _assemble(chunks, schema):

@@ -10,8 +10,11 @@ installed).
 
 Worker processes are started with the ``forkserver`` method (``spawn``
 where it is unavailable), never by forking this process: after the first
-chunks have run here, this process holds OpenMP threads (numba's parallel
-kernels), and forking a process that uses OpenMP is unsafe.
+chunks have run here, this process may hold threads (the simulation
+kernel's, BLAS's, OpenMP's), and forking a process with threads is unsafe.  The server
+starts with single-threaded BLAS (the pool uses the cores already), and a
+:class:`WorkerPool` asks for its workers from a background thread, so that
+this process can compute chunks while a cold server boots (about 0.3 s).
 """
 
 from __future__ import annotations
@@ -21,10 +24,12 @@ import os
 import pickle
 import signal
 import sys
+import threading
 import uuid
 from collections.abc import Mapping
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import forkserver
 
 import cloudpickle
 import numpy as np
@@ -33,7 +38,7 @@ from ..errors import IonocraftError
 from ..model.vehicle import vehicle_from_spec
 from .metrics import DesignBatch, compute_metrics
 
-__all__ = ["pack_sweep", "evaluate_chunk", "run_pool", "run_dask"]
+__all__ = ["pack_sweep", "evaluate_chunk", "run_pool", "run_dask", "start_pool_server", "WorkerPool"]
 
 _WORKER_CACHE = {}
 
@@ -136,6 +141,17 @@ def _pool_task(ids):
     return evaluate_chunk(_POOL_PAYLOAD, ids)
 
 
+def _pool_ready():
+    """The first task of each worker: done as soon as the worker runs."""
+    return True
+
+
+#: Environment of the worker processes' server when it starts (unless already set): single-threaded
+#: BLAS.  The pool already uses the cores, and the libraries' threads (OpenBLAS busy-waits) on top
+#: of every worker made an analysis sweep on 2 workers and 2 cores twice as slow.
+_SERVER_ENVIRONMENT = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 def _pool_context():
     """A multiprocessing context that never forks this process (it may hold OpenMP threads).
 
@@ -151,7 +167,79 @@ def _pool_context():
     return ctx
 
 
-def run_pool(payload, chunks, handle, nproc, retries=2):
+def start_pool_server():
+    """Start the server the local worker processes are forked from, if it is not running.
+
+    It boots (a new interpreter importing ionocraft, about 0.3 s) while this
+    process goes on, so calling this as soon as a sweep will use a process
+    pool hides that time; :func:`run_pool` calls it in any case.  The server
+    and so the workers start with single-threaded BLAS (the environment
+    variables of ``_SERVER_ENVIRONMENT`` that are not already set); this
+    process's environment is left as it was.  Nothing happens where the
+    ``forkserver`` start method does not exist.
+    """
+    ctx = _pool_context()
+    if ctx.get_start_method() != "forkserver":      # pragma: no cover
+        return
+    added = [k for k in _SERVER_ENVIRONMENT if k not in os.environ]
+    try:
+        for k in added:
+            os.environ[k] = _SERVER_ENVIRONMENT[k]
+        forkserver.ensure_running()
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+class WorkerPool:
+    """Local worker processes for one sweep, started in the background.
+
+    Creating it returns at once: a thread asks the server (see
+    :func:`start_pool_server`) for the `nproc` workers, which blocks while
+    the server boots, so this process can compute meanwhile.
+    :meth:`running` says when the first worker has started.  Give it to
+    :func:`run_pool`, or :meth:`close` it when it is not used.
+
+    Parameters
+    ----------
+    payload : tuple
+        From :func:`pack_sweep`.
+    nproc : int
+        Worker processes.
+    """
+
+    def __init__(self, payload, nproc):
+        self.nproc = int(nproc)
+        threads = max(1, (os.cpu_count() or 1) // self.nproc)
+        start_pool_server()
+        self.executor = ProcessPoolExecutor(max_workers=self.nproc, mp_context=_pool_context(),
+                                            initializer=_init_worker, initargs=(payload, threads, dict(os.environ)))
+        self._started = []
+        self._thread = threading.Thread(target=self._start, name="ionocraft-pool-start", daemon=True)
+        self._thread.start()
+
+    def _start(self):
+        try:
+            for _ in range(self.nproc):
+                self._started.append(self.executor.submit(_pool_ready))
+        except (BrokenProcessPool, RuntimeError):      # broken, or closed meanwhile: run_pool sees it
+            pass
+
+    def running(self):
+        """True once a worker process runs (or the pool failed to start one)."""
+        started = list(self._started)
+        return any(f.done() for f in started) or (not self._thread.is_alive() and len(started) < self.nproc)
+
+    def wait_started(self):
+        """Wait until every worker has been asked for (the server has booted)."""
+        self._thread.join()
+
+    def close(self, wait=True):
+        """Stop the workers (cancelling what they have not started)."""
+        self.executor.shutdown(wait=wait, cancel_futures=True)
+
+
+def run_pool(payload, chunks, handle, nproc, retries=2, local=False, pool=None):
     """Run chunks on a local process pool; a lost pool is restarted for the unfinished chunks.
 
     Parameters
@@ -167,6 +255,15 @@ def run_pool(payload, chunks, handle, nproc, retries=2):
         Worker processes.
     retries : int, optional
         New pools started for the chunks of a lost one (default 2).
+    local : bool, optional
+        Compute chunks in this process too (the last ones, with
+        :func:`evaluate_chunk`) until the first worker process runs, so
+        that the workers' start (forked from a server that may still be
+        booting) is not idle time.  Default False: every chunk runs in a
+        worker.
+    pool : WorkerPool, optional
+        Workers started beforehand (with `nproc` processes) for the first
+        attempt; closed here.
 
     Returns
     -------
@@ -183,16 +280,19 @@ def run_pool(payload, chunks, handle, nproc, retries=2):
             break
         failed = []
         queue = list(pending)
-        threads = max(1, (os.cpu_count() or 1) // nproc)
-        pool = ProcessPoolExecutor(max_workers=nproc, mp_context=_pool_context(), initializer=_init_worker,
-                                   initargs=(payload, threads, dict(os.environ)))
+        if pool is None:
+            pool = WorkerPool(payload, nproc)
         futures = {}
         broken = False
         try:
+            while local and queue and not pool.running():
+                handle(evaluate_chunk(payload, queue.pop()))      # from the end: the workers take the front
+            pool.wait_started()
+            executor = pool.executor
             while futures or (queue and not broken):
                 while queue and not broken and len(futures) < 2 * nproc:
                     try:
-                        fut = pool.submit(_pool_task, queue[0])
+                        fut = executor.submit(_pool_task, queue[0])
                     except BrokenProcessPool:
                         broken = True
                         break
@@ -212,9 +312,10 @@ def run_pool(payload, chunks, handle, nproc, retries=2):
                     handle(result)
             failed.extend(queue)           # not started on a broken pool: retry on a new one
         except KeyboardInterrupt:
-            pool.shutdown(wait=False, cancel_futures=True)
+            pool.close(wait=False)
             raise
-        pool.shutdown(wait=True, cancel_futures=True)
+        pool.close()
+        pool = None
         pending = failed
     return pending, errors[:5]
 

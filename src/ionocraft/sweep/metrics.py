@@ -45,7 +45,7 @@ from ..errors import IonocraftError, ParameterError
 from ..model.linearization import batch_jacobians
 from ..model.thruster import current_for_thrust, voltage_for_thrust
 from ..model.trim import batch_hover_trim
-from ..model.vehicle import batch_vehicles
+from ..model.vehicle import batch_vehicles, distinct_rows
 from ..simulation import simulate
 
 __all__ = ["Metric", "MetricValues", "DesignBatch", "register_metric", "unregister_metric", "get_metric",
@@ -382,6 +382,9 @@ class DesignBatch:
     linearization : tuple of numpy.ndarray
         Hover (A, B), shapes (n, 12, 12) and (n, 12, N); NaN where hover is
         infeasible.
+    hover_linearization : tuple
+        The distinct hover linearizations and each design's index into them
+        (computed once per distinct system).
     """
 
     def __init__(self, vehicle, names, values, ids=None, model="paper"):
@@ -418,13 +421,39 @@ class DesignBatch:
     @property
     def linearization(self):
         if "linearization" not in self._cache:
-            trim = self.hover
-            thrust = np.where(trim.feasible[:, None], trim.thrust, 0.0)
-            a, b = batch_jacobians(self.vehicles, thrust, model=self.model)
-            a[~trim.feasible] = np.nan
-            b[~trim.feasible] = np.nan
+            a_d, b_d, index = self.hover_linearization
+            ok = index >= 0
+            a = np.full((self.n,) + a_d.shape[1:], np.nan)
+            b = np.full((self.n,) + b_d.shape[1:], np.nan)
+            a[ok] = a_d[index[ok]]
+            b[ok] = b_d[index[ok]]
             self._cache["linearization"] = (a, b)
         return self._cache["linearization"]
+
+    @property
+    def hover_linearization(self):
+        """The distinct hover linearizations of the batch: ``(A, B, index)``.
+
+        ``A[index[i]]``, ``B[index[i]]`` is the linearization of design i
+        (bit for bit what :attr:`linearization` holds), ``index[i] = -1``
+        where hover is infeasible.  Designs whose Jacobian inputs (hover
+        thrust, allocation matrix, mass, gravity, inertia, damping: what
+        :func:`~ionocraft.model.linearization.batch_jacobians` reads) are the
+        same bit for bit share one linearization, as designs that differ only
+        in their thrust limits do, so metrics of (A, B) computed on the distinct
+        systems and expanded with `index` are exact.
+        """
+        if "hover_linearization" not in self._cache:
+            trim, bv = self.hover, self.vehicles
+            ok = np.flatnonzero(trim.feasible)
+            key = np.concatenate([trim.thrust[ok], bv.allocation_matrix()[ok].reshape(ok.size, 6 * bv.n_thrusters),
+                                  bv.mass[ok, None], bv.gravity[ok, None], bv.inertia[ok], bv.damping[ok]], axis=1)
+            first, inverse = distinct_rows(key)
+            a, b = batch_jacobians(bv.subset(ok[first]), trim.thrust[ok[first]], model=self.model)
+            index = np.full(self.n, -1, dtype=np.int64)
+            index[ok] = inverse
+            self._cache["hover_linearization"] = (a, b, index)
+        return self._cache["hover_linearization"]
 
     def hover_errors(self):
         """Per design: None where hover is feasible, else why not (for metrics that need the trim)."""
@@ -455,6 +484,9 @@ class DesignBatch:
         if "linearization" in self._cache:
             a, b = self._cache["linearization"]
             out._cache["linearization"] = (a[index], b[index])
+        if "hover_linearization" in self._cache:
+            a, b, which = self._cache["hover_linearization"]
+            out._cache["hover_linearization"] = (a, b, which[index])
         return out
 
 
@@ -547,10 +579,10 @@ def compute_metrics(batch, metrics):
     for m in metrics:
         for col, dtype in m.columns:
             columns[col] = np.full(n, None, dtype=object) if dtype == "str" else np.full(n, np.nan)
-    reasons = [[] for _ in range(n)]
+    reasons = {}                 # design -> its failures, in the order they occur
     vb = batch.vehicles
-    for i in np.flatnonzero(~vb.valid):
-        reasons[i].append(vb.errors[i])
+    for i in np.flatnonzero(~vb.valid).tolist():
+        reasons.setdefault(i, []).append(vb.errors[i])
     vidx = np.flatnonzero(vb.valid)
     sub = batch if vidx.size == n else batch.subset(vidx)
     for m in metrics:
@@ -588,8 +620,11 @@ def compute_metrics(batch, metrics):
             columns[c][vidx] = cols[c]
         for j, err in enumerate(errors):
             if err:
-                reasons[vidx[j]].append((m.name, str(err).replace("\n", " ")[:_MAX_REASON]))
-    return columns, [_status(r) for r in reasons]
+                reasons.setdefault(int(vidx[j]), []).append((m.name, str(err).replace("\n", " ")[:_MAX_REASON]))
+    status = ["ok"] * n
+    for i, r in reasons.items():
+        status[i] = _status(r)
+    return columns, status
 
 
 def _status(reasons):
@@ -637,8 +672,11 @@ def _hover_power_factor(batch):
                  description="Kalman rank of the hover linearization (scaled staircase of "
                              "ionocraft.analysis.linear_controllability)")
 def _controllability_rank(batch):
-    a, b = batch.linearization
-    rank = batch_controllability_rank(a, b).astype(float)
+    a, b, index = batch.hover_linearization
+    ok = index >= 0
+    rank = np.full(batch.n, np.nan)
+    if a.shape[0]:
+        rank[ok] = batch_controllability_rank(a, b)[index[ok]]
     rank[rank < 0] = np.nan
     return MetricValues({"controllability_rank": rank}, batch.hover_errors())
 
@@ -666,16 +704,15 @@ GRAMIAN_HORIZON = 1.0
                  description=f"finite-horizon ({GRAMIAN_HORIZON:g} s) controllability Gramian of the hover "
                              "linearization: smallest eigenvalue, trace, log-determinant (-inf: singular)")
 def _gramian(batch):
-    a, b = batch.linearization
-    errors = batch.hover_errors()
-    ok = np.flatnonzero([e is None for e in errors])
+    a, b, index = batch.hover_linearization
+    ok = np.flatnonzero(index >= 0)            # hover feasible: no error
     out = {c: np.full(batch.n, np.nan) for c in ("gramian_min_eig", "gramian_trace", "gramian_log_det")}
     if ok.size:
-        g = gramian(a[ok], b[ok], GRAMIAN_HORIZON)
-        out["gramian_min_eig"][ok] = g.min_eigenvalue
-        out["gramian_trace"][ok] = g.trace
-        out["gramian_log_det"][ok] = g.log_det
-    return MetricValues(out, errors)
+        g = gramian(a, b, GRAMIAN_HORIZON)
+        out["gramian_min_eig"][ok] = g.min_eigenvalue[index[ok]]
+        out["gramian_trace"][ok] = g.trace[index[ok]]
+        out["gramian_log_det"][ok] = g.log_det[index[ok]]
+    return MetricValues(out, batch.hover_errors())
 
 
 @register_metric("hover_power", columns=("hover_power", "hover_current", "hover_voltage"), batched=True,

@@ -7,15 +7,18 @@ to its output with the sweep's provenance (:mod:`ionocraft.io.outputs`):
   file starts with a ``# ionocraft provenance: {...}`` comment line (read it
   with ``pandas.read_csv(path, comment="#")``);
 * ``.parquet``: each chunk is a small Parquet file in ``OUT.parts/``,
-  written atomically (a Parquet file is only readable once closed), the
-  provenance in the schema metadata (key ``ionocraft_provenance``).
+  written atomically (a Parquet file is only readable once closed), plainly
+  (no compression, dictionaries or statistics: it is rewritten at the end),
+  the provenance in the schema metadata (key ``ionocraft_provenance``).
 
 On resume it checks that an existing output belongs to the same sweep (same
 columns, the same parameter values for every design id it holds, the same
 provenance) and reports the design ids it holds; a torn last CSV line (a
 process killed while writing) is dropped.  When every design is done
 :meth:`SweepStore.finalize` rewrites the output sorted by ``design_id``
-with each design exactly once (atomically) and removes the parts.
+with each design exactly once (atomically) and removes the parts (the
+parts written by this run are taken from memory, and parts that are
+disjoint ranges of design ids are joined without a sort).
 
 :func:`read_results` and :func:`read_provenance` read a finished output.
 
@@ -199,6 +202,7 @@ class SweepStore:
         self.resumed = bool(resume and exists)
         self._fh = None
         self.n_written = 0
+        self._tables = {}           # Parquet parts written by this run: path -> (table, designs failed)
 
     # ----- provenance
     def _check_provenance(self, old, where):
@@ -357,12 +361,16 @@ class SweepStore:
         else:
             import pyarrow.parquet as pq
 
-            table = _with_provenance(_arrow_table(chunk, self.schema), self.record)
+            table = _arrow_table(chunk, self.schema)
             first = int(chunk["design_id"][0]) if len(chunk["design_id"]) else 0
             final = os.path.join(self.parts, f"part-{first:012d}-{uuid.uuid4().hex[:8]}.parquet")
             tmp = os.path.join(self.parts, "." + os.path.basename(final))
-            pq.write_table(table, tmp)
+            # parts are rewritten into the output at the end: written plainly (no compression,
+            # dictionaries or statistics), about half the time, and kept here for finalize
+            pq.write_table(_with_provenance(table, self.record), tmp, compression="none", use_dictionary=False,
+                           write_statistics=False)
             os.replace(tmp, final)
+            self._tables[final] = (table, sum(1 for x in chunk["status"] if x != "ok"))
         self.n_written += len(chunk["design_id"])
 
     def close(self):
@@ -408,13 +416,30 @@ class SweepStore:
         import pyarrow.parquet as pq
 
         files = self._parquet_files()
-        tables = [pq.read_table(f) for f in files]
-        table = pa.concat_tables(tables) if tables else _arrow_table(_empty_chunk(self.schema), self.schema)
+        tables, failed = [], []
+        for f in files:
+            table, n_failed = self._tables.get(f) or (pq.ParquetFile(f).read().replace_schema_metadata(None), None)
+            tables.append(table)
+            failed.append(n_failed)
+        # Usually the parts are disjoint ranges of design ids: in the order of their first id they are
+        # the sorted output as they stand.  Otherwise (a resumed sweep that computed a design again)
+        # the first occurrence of each id, in file order, is kept.
+        order = sorted((i for i, t in enumerate(tables) if t.num_rows),
+                       key=lambda i: tables[i].column("design_id")[0].as_py())
+        table = (pa.concat_tables([tables[i] for i in order]) if order
+                 else _arrow_table(_empty_chunk(self.schema), self.schema))
         ids = table.column("design_id").to_numpy()
-        _, first = np.unique(ids, return_index=True)     # sorted ids, first occurrence of each
-        table = _with_provenance(table.take(pa.array(first)).replace_schema_metadata(None), self.record)
+        if ids.size > 1 and not np.all(ids[1:] > ids[:-1]):
+            table = pa.concat_tables(tables)
+            _, first = np.unique(table.column("design_id").to_numpy(), return_index=True)
+            table = table.take(pa.array(first))
+            failed = [None]
+        table = _with_provenance(table, self.record)
         atomic_write(self.path, lambda tmp: pq.write_table(table, tmp))
         shutil.rmtree(self.parts, ignore_errors=True)
+        self._tables.clear()
+        if all(n is not None for n in failed):
+            return int(sum(failed))
         status = table.column("status").to_pylist()
         return sum(1 for s in status if s != "ok")
 
