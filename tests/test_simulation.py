@@ -609,3 +609,39 @@ def test_a_step_too_long_for_the_controller_is_said():
     assert ok.fastest_pole == pytest.approx(fastest) and not any("dt =" in w for w in ok.summary()["warnings"])
     bad = simulate(v, "yaw-step", duration=1.0, dt=0.01)
     assert any("is long for this controller" in w and "dt |lambda| = 1.65" in w for w in bad.summary()["warnings"])
+
+
+@pytest.mark.parametrize("scenario", ["yaw-step", "bracket-yaw"])
+def test_vehicles_one_by_one_equal_the_batched_kernel(monkeypatch, scenario):
+    """A short run of many vehicles whose batched kernel is not compiled flies them one at a time
+    through the one-vehicle variant: the same bits as the batched variant (noise, mismatch, schedules)."""
+    from ionocraft.simulation import kernel
+
+    designs = [load_vehicle("paper-ehdav", {"alpha": a}) for a in np.linspace(0.25, 0.45, 70)]
+    unc = Uncertainty(thrust_gain_std=0.05, mass_std=0.05, sensor_noise_std=[1e-4] * 12)
+    kwargs = dict(uncertainty=unc, seed=4, model="rigid_body", progress=False)
+    if scenario == "yaw-step":
+        kwargs["duration"] = 0.3
+    with kernel.prefer_batched():
+        batched = simulate(designs, scenario, **kwargs)
+    calls = []
+    one_by_one = kernel._one_by_one
+    monkeypatch.setattr(kernel, "_ready", lambda dispatcher, args: False)
+    monkeypatch.setattr(kernel, "_one_by_one", lambda *a: calls.append(1) or one_by_one(*a))
+    alone = simulate(designs, scenario, **kwargs)
+    assert calls, "the one-by-one path was not taken"
+    for name in ("states", "thrust_commanded", "thrust_applied", "saturated_time", "run_time"):
+        np.testing.assert_array_equal(getattr(alone, name), getattr(batched, name))
+    assert alone.stop_reason == batched.stop_reason
+
+
+def test_long_runs_and_sweeps_compile_the_batched_kernel(monkeypatch):
+    from ionocraft.simulation import kernel
+
+    monkeypatch.setattr(kernel, "_ready", lambda dispatcher, args: False)
+    monkeypatch.setattr(kernel, "_one_by_one", lambda *a: pytest.fail("one by one"))
+    monkeypatch.setattr(kernel, "BATCH_COMPILE_WORK", 1000)
+    simulate(EHDAV, "hover-recovery", duration=0.1, n_vehicles=20, progress=False)      # 2,000 vehicle-steps
+    monkeypatch.setattr(kernel, "BATCH_COMPILE_WORK", 10**12)
+    with kernel.prefer_batched():
+        simulate(EHDAV, "hover-recovery", duration=0.1, n_vehicles=20, progress=False)

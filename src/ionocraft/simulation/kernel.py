@@ -64,6 +64,7 @@ from contextlib import contextmanager
 
 import numba
 import numpy as np
+from numba.core.compiler_lock import global_compiler_lock
 
 from ..control.law import ACTUATION_CODES, Controller, make_law
 from ..model.dynamics import _make_models
@@ -514,16 +515,118 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
     args = (state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every, attitude_limit)
     n = state.shape[1]
     variant = (int(plant.model), _ACTUATION_NAMES[int(ctrl.actuation)], bool(ctrl.has_noise))
-    run = _runner(1 if n == 1 else 0, *variant)
-    threads = 1 if n == 1 else max(1, min(-(-n // BLOCK), int(numba.config.NUMBA_NUM_THREADS)))
+    single = _runner(1, *variant)
+    if n == 1:
+        with _compile_options():
+            single(0, 1, 0, *args)
+        return
+    threads = max(1, min(-(-n // BLOCK), int(numba.config.NUMBA_NUM_THREADS)))
+    batched = _runner(0, *variant)
+    first = (0, threads, 0) + args
     with _compile_options():
-        if threads == 1:
-            run(0, 1, 0, *args)
+        # a run in one call (no progress chunks) that is too short to pay for compiling the batched
+        # variant flies its vehicles one by one, unless the batched variant is compiled already
+        whole = step0 == 0 and n_steps >= total_steps
+        if whole and not _PREFER_BATCHED and n * total_steps < BATCH_COMPILE_WORK and not _ready(batched, first):
+            _one_by_one(single, n, threads, args)
             return
-        run.compile(tuple(run.typeof_pyval(a) for a in (0, threads, 0) + args))   # once, before the threads
+        if threads == 1:
+            batched(0, 1, 0, *args)
+            return
+        batched.compile(tuple(batched.typeof_pyval(a) for a in first))   # once, before the threads
     # threads share the blocks (the compiled loop releases the GIL); blocks i, i + threads, ... each
     with ThreadPoolExecutor(threads) as pool:
-        for job in [pool.submit(run, i, threads, 0, *args) for i in range(threads)]:
+        for job in [pool.submit(batched, i, threads, 0, *args) for i in range(threads)]:
+            job.result()
+
+
+#: Vehicle-steps of a run from which the batched variant is compiled when numba has not cached it yet
+#: (about 7 s here): below, a run made in one kernel call (no progress bar) flies its vehicles one
+#: after another through the one-vehicle variant (compiled in about 4 s, the one a first simulation
+#: compiles) at about half the batched rate per core, which is sooner in total.  Both round
+#: identically: the results are the same bits either way.
+BATCH_COMPILE_WORK = 40_000_000
+
+
+_PREFER_BATCHED = False
+
+
+@contextmanager
+def prefer_batched():
+    """Within it, runs of many vehicles use the batched variant even when it must be compiled first.
+
+    For work made of many short runs (a sweep's chunks): each is too short to
+    pay for the compilation, all of them together are not.  The numbers are
+    the same either way.
+    """
+    global _PREFER_BATCHED
+    old, _PREFER_BATCHED = _PREFER_BATCHED, True
+    try:
+        yield
+    finally:
+        _PREFER_BATCHED = old
+
+
+def _ready(dispatcher, args):
+    """Whether `dispatcher` runs `args` without compiling: compiled in this process, or in numba's cache.
+
+    A cached version is loaded (as the call would).  Any failure of this
+    look-up (numba internals) answers False: the caller then decides by the
+    size of the work, with the same results.
+    """
+    try:
+        sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+        if sig in dispatcher.overloads:
+            return True
+        with global_compiler_lock:
+            cres = dispatcher._cache.load_overload(sig, dispatcher.targetctx)
+            if cres is None:
+                return False
+            dispatcher.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
+            dispatcher.add_overload(cres)
+        return True
+    except Exception:                   # noqa: BLE001 - a hint only
+        return False
+
+
+def _vehicle(ctrl, plant, out, state, i):
+    """Vehicle i alone: the controller, plant and records of :func:`simulate_kernel` for (12, 1) layouts."""
+    def one(a):
+        return np.ascontiguousarray(a[..., i:i + 1])
+
+    c = ctrl._replace(**{f: one(getattr(ctrl, f)) for f in _CONTROLLER_ARRAYS})
+    p = plant._replace(params=one(plant.params), alloc=one(plant.alloc))
+    o = Records(*(a[i:i + 1] for a in out))
+    return c, p, o, np.ascontiguousarray(state[:, i:i + 1])
+
+
+#: Controller fields with a vehicle axis (the last).
+_CONTROLLER_ARRAYS = ("x_ref", "K", "feed_forward", "min_thrust", "max_thrust", "thrust_gain", "electrics",
+                      "noise_std")
+
+
+def _one_by_one(single, n, threads, args):
+    """The vehicles one at a time through the one-vehicle variant, shared by `threads` threads.
+
+    Each keeps its global index (``vehicle_offset``: noise stream, schedule
+    column), so the numbers equal the batched variant's.
+    """
+    state, ctrl, schedule, plant, out = args[:5]
+    rest = args[5:]
+
+    def fly(first):
+        for i in range(first, n, threads):
+            c, p, o, x = _vehicle(ctrl, plant, out, state, i)
+            single(0, 1, i, x, c, schedule, p, o, *rest)
+            state[:, i] = x[:, 0]
+
+    c, p, o, x = _vehicle(ctrl, plant, out, state, 0)
+    single.compile(tuple(single.typeof_pyval(a) for a in (0, 1, 0, x, c, schedule, p, o) + rest))
+    if threads == 1:
+        fly(0)
+        return
+    with ThreadPoolExecutor(threads) as pool:
+        for job in [pool.submit(fly, t) for t in range(threads)]:
             job.result()
 
 
