@@ -142,7 +142,10 @@ def main(argv=None):
 
     # warm up the compiled kernels (compilation is cached on disk after the first run)
     simulate(vehicle, scen, duration=0.1, controllers=ctrl)
-    simulate(vehicle, scen, duration=0.1, controllers=ctrl, n_vehicles=2)
+    from ionocraft.simulation.kernel import prefer_batched
+
+    with prefer_batched():                   # the batched variant too (a short run would fly one by one)
+        simulate(vehicle, scen, duration=0.1, controllers=ctrl, n_vehicles=2)
 
     # ---------------------------------------------------------------- single vehicle
     t_ours, res = best_of(lambda: simulate(vehicle, scen, duration=DURATION, dt=DT, controllers=ctrl), 5)
