@@ -45,7 +45,7 @@ N_ALPHA, N_ARM = 141, 70
 
 def _designs(n_designs):
     """A (n, 12, 12), B (n, 12, 4), Q (12, 12), R (n, 4, 4) of the sweep's paper-ehdav grid."""
-    from ionocraft.control.lqr import DEFAULT_EXCURSIONS, default_weights
+    from ionocraft.control.lqr import DEFAULT_EXCURSIONS, _bryson_input_weights, default_weights
     from ionocraft.model.linearization import batch_jacobians
     from ionocraft.model.states import STATE_NAMES
     from ionocraft.model.trim import batch_hover_trim
@@ -64,13 +64,8 @@ def _designs(n_designs):
     q = np.diag([1.0 / DEFAULT_EXCURSIONS[name] ** 2 for name in STATE_NAMES])
     # R of default_weights for all designs at once
     thrust = trim.thrust
-    lo, hi = bv.min_thrust, bv.max_thrust
-    headroom = np.minimum(np.where(np.isfinite(hi), hi - thrust, np.inf), np.where(np.isfinite(lo), thrust - lo, np.inf))
-    headroom = np.where(np.isfinite(headroom) & (headroom > 0), headroom,
-                        np.maximum(np.abs(thrust), (bv.weight / bv.n_thrusters)[:, None]))
-    r = np.zeros(thrust.shape + thrust.shape[-1:])
-    idx = np.arange(thrust.shape[1])
-    r[:, idx, idx] = 1.0 / headroom ** 2
+    r_diag = _bryson_input_weights(thrust, bv.min_thrust, bv.max_thrust, bv.weight)
+    r = r_diag[:, :, None] * np.eye(thrust.shape[1])
 
     class _Trim:
         def __init__(self, thrust):

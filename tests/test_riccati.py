@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ionocraft.control.lqr import DEFAULT_EXCURSIONS, default_weights
+from ionocraft.control.lqr import DEFAULT_EXCURSIONS, _bryson_input_weights, default_weights
 from ionocraft.control.riccati import batch_lqr_gain
 from ionocraft.errors import ParameterError
 from ionocraft.model.states import STATE_NAMES
@@ -74,13 +74,8 @@ def _sweep_designs(n_alpha=15, n_arm=12):
 def _batch_r(bv, thrust):
     """default_weights' R for every design at once."""
     lo, hi = np.moveaxis(bv.thrust_limits, -1, 0)
-    headroom = np.minimum(np.where(np.isfinite(hi), hi - thrust, np.inf), np.where(np.isfinite(lo), thrust - lo, np.inf))
-    headroom = np.where(np.isfinite(headroom) & (headroom > 0), headroom,
-                        np.maximum(np.abs(thrust), (bv.weight / bv.n_thrusters)[:, None]))
-    r = np.zeros(thrust.shape + thrust.shape[-1:])
-    idx = np.arange(thrust.shape[1])
-    r[:, idx, idx] = 1.0 / headroom ** 2
-    return r
+    r_diag = _bryson_input_weights(thrust, lo, hi, bv.weight)
+    return r_diag[:, :, None] * np.eye(thrust.shape[1])
 
 
 class _Trim:
