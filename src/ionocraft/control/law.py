@@ -47,7 +47,7 @@ from ..errors import ParameterError
 from ..model.states import N_STATES
 from ..model.thruster import make_supply_law
 
-__all__ = ["ACTUATION_CODES", "Controller", "controller", "make_law", "LAW"]
+__all__ = ["ACTUATION_CODES", "LAW", "PER_VEHICLE_FIELDS", "Controller", "controller", "make_law"]
 
 #: Actuation codes of :attr:`Controller.actuation`.
 ACTUATION_CODES = {"thrust": 0, "voltage": 1, "current": 2}
@@ -69,6 +69,11 @@ Controller = namedtuple("Controller", [
     "has_noise",      # bool: any noise_std != 0
     "seed",           # numpy.uint64: seed of the sensor noise
 ])
+
+
+#: The :class:`Controller` fields with a vehicle axis (the last); the others are shared.
+PER_VEHICLE_FIELDS = ("x_ref", "K", "feed_forward", "min_thrust", "max_thrust", "thrust_gain", "electrics",
+                      "noise_std")
 
 
 def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_gain=None, electrics=None,

@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..analysis.linear_controllability import batch_controllability_rank
-from ..control.law import controller
+from ..control.law import PER_VEHICLE_FIELDS, controller
 from ..control.lqr import batch_hover_lqr, hover_lqr
 from ..errors import IonocraftError, ParameterError
 from ..io.outputs import (
@@ -1342,10 +1342,6 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
     return out.saturated_steps, out.saturated_any_steps, out.steps_done, out.stop_code
 
 
-#: Controller fields with a vehicle axis (the last).
-_PER_VEHICLE = ("x_ref", "K", "feed_forward", "min_thrust", "max_thrust", "thrust_gain", "electrics", "noise_std")
-
-
 def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, record_every,
                   attitude_limit, out_x, out_ucmd, out_uapp, rtol, atol, progress, expected):
     """One solve_ivp over the whole horizon (restarted only when a vehicle diverges)."""
@@ -1369,7 +1365,7 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
 
     def subset(idx):
         """The controller and plant of vehicles idx (contiguous copies)."""
-        pick = {name: np.ascontiguousarray(getattr(ctrl, name)[..., idx]) for name in _PER_VEHICLE}
+        pick = {name: np.ascontiguousarray(getattr(ctrl, name)[..., idx]) for name in PER_VEHICLE_FIELDS}
         return (ctrl._replace(**pick),
                 plant._replace(params=np.ascontiguousarray(plant.params[:, idx]),
                                alloc=np.ascontiguousarray(plant.alloc[..., idx])))

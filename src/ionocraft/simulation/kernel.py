@@ -66,7 +66,7 @@ import numba
 import numpy as np
 from numba.core.compiler_lock import global_compiler_lock
 
-from ..control.law import ACTUATION_CODES, Controller, make_law
+from ..control.law import ACTUATION_CODES, PER_VEHICLE_FIELDS, Controller, make_law
 from ..model.dynamics import _make_models
 
 _inline = numba.njit(inline="always", cache=True)
@@ -594,15 +594,10 @@ def _vehicle(ctrl, plant, out, state, i):
     def one(a):
         return np.ascontiguousarray(a[..., i:i + 1])
 
-    c = ctrl._replace(**{f: one(getattr(ctrl, f)) for f in _CONTROLLER_ARRAYS})
+    c = ctrl._replace(**{f: one(getattr(ctrl, f)) for f in PER_VEHICLE_FIELDS})
     p = plant._replace(params=one(plant.params), alloc=one(plant.alloc))
     o = Records(*(a[i:i + 1] for a in out))
     return c, p, o, np.ascontiguousarray(state[:, i:i + 1])
-
-
-#: Controller fields with a vehicle axis (the last).
-_CONTROLLER_ARRAYS = ("x_ref", "K", "feed_forward", "min_thrust", "max_thrust", "thrust_gain", "electrics",
-                      "noise_std")
 
 
 def _one_by_one(single, n, threads, args):
