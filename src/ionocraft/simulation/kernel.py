@@ -14,7 +14,10 @@ constants, so a run compiles only the code it executes (the first
 ``ionocraft simulate`` after install compiles one variant in about 4 s; one
 function with every branch took 7.5 s, and the Monte Carlo path's numba
 ``prange`` loop another 10 s).  Variants are made on first use
-(:func:`_runner`) and cached by numba like the rest.  The dynamics are the
+(:func:`_runner`) and cached by numba like the rest.  A short run of many
+vehicles whose batched variant is not compiled yet flies them one by one
+through the one-vehicle variant (:data:`BATCH_COMPILE_WORK`,
+:func:`prefer_batched`): the same bits, sooner than compiling first.  The dynamics are the
 package's single model source (:func:`ionocraft.model.dynamics._make_models`,
 the ``*_trig`` cores) compiled here: there is no second implementation of
 the physics.
