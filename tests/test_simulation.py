@@ -619,7 +619,7 @@ def test_vehicles_one_by_one_equal_the_batched_kernel(monkeypatch, scenario):
 
     designs = [load_vehicle("paper-ehdav", {"alpha": a}) for a in np.linspace(0.25, 0.45, 70)]
     unc = Uncertainty(thrust_gain_std=0.05, mass_std=0.05, sensor_noise_std=[1e-4] * 12)
-    kwargs = dict(uncertainty=unc, seed=4, model="rigid_body", progress=False)
+    kwargs = {"uncertainty": unc, "seed": 4, "model": "rigid_body", "progress": False}
     if scenario == "yaw-step":
         kwargs["duration"] = 0.3
     with kernel.prefer_batched():
@@ -645,3 +645,18 @@ def test_long_runs_and_sweeps_compile_the_batched_kernel(monkeypatch):
     monkeypatch.setattr(kernel, "BATCH_COMPILE_WORK", 10**12)
     with kernel.prefer_batched():
         simulate(EHDAV, "hover-recovery", duration=0.1, n_vehicles=20, progress=False)
+
+
+def test_kernel_cache_names_follow_the_sources_it_compiles(monkeypatch):
+    """numba's cache checks only kernel.py: the law's and the model's sources are in the cached names."""
+    from pathlib import Path
+
+    from ionocraft.simulation import kernel
+
+    tag = kernel._compiled_sources_tag()
+    assert kernel._runner(1, 0, "thrust", False).py_func.__qualname__.endswith(tag)
+    assert kernel.closed_loop_rhs.py_func.__qualname__.endswith(tag)
+    real = Path.read_bytes
+    for name in ("law.py", "dynamics.py", "airframe.py", "thruster.py"):
+        monkeypatch.setattr(Path, "read_bytes", lambda self, n=name: real(self) + (b"#" if self.name == n else b""))
+        assert kernel._compiled_sources_tag() != tag

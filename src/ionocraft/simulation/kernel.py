@@ -58,19 +58,47 @@ imported here only.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import types
 from collections import namedtuple
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
+from pathlib import Path
 
 import numba
 import numpy as np
 from numba.core.compiler_lock import global_compiler_lock
 
 from ..control.law import ACTUATION_CODES, PER_VEHICLE_FIELDS, Controller, make_law
+from ..io.cache import package_sources
 from ..model.dynamics import _make_models
+
+
+def _compiled_sources_tag():
+    """A short hash of the sources the kernel compiles besides this file.
+
+    numba's cache checks only the file of a cached function: an edited
+    control law or model would otherwise run as its old compiled code.  The
+    tag is part of the cached functions' names, so a change of any of these
+    files compiles the kernel anew.
+    """
+    digest = hashlib.sha256()
+    for path in package_sources("control/law.py", "model/dynamics.py", "model/airframe.py", "model/thruster.py",
+                                "model/states.py"):
+        digest.update(Path(path).read_bytes())
+    return digest.hexdigest()[:10]
+
+
+_TAG = _compiled_sources_tag()
+
+
+def _named(fn, name):
+    """`fn` renamed to `name` plus the sources' tag (numba keeps one cache index per name)."""
+    fn.__name__ = fn.__qualname__ = f"{name}_{_TAG}"
+    return fn
+
 
 _inline = numba.njit(inline="always", cache=True)
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)
@@ -441,9 +469,8 @@ def _make_block_runner(fixed_nb, model, actuation, noise):
     # process (the cache would never hit).  The cells left are the integers fixed_nb and block.
     namespace = dict(globals(), _variant_control=_LAWS[key], _variant_derivative=_DERIVATIVES[model])
     fn = types.FunctionType(run_blocks.__code__, namespace, name, run_blocks.__defaults__, run_blocks.__closure__)
-    fn.__qualname__ = name
     fn.__doc__ = run_blocks.__doc__
-    return numba.njit(cache=True, nogil=True)(fn)
+    return numba.njit(cache=True, nogil=True)(_named(fn, name))
 
 
 _RUNNERS = {}
@@ -628,7 +655,6 @@ def _one_by_one(single, n, threads, args):
             job.result()
 
 
-@numba.njit(cache=True)
 def closed_loop_thrust(states, step, s_row, ctrl, schedule, vid, out_cmd, out_app, out_limited):
     """Commanded/applied thrust and limit flags of the control law at given states (12, n).
 
@@ -643,7 +669,9 @@ def closed_loop_thrust(states, step, s_row, ctrl, schedule, vid, out_cmd, out_ap
     _law(ctrl, schedule, states, t, step, s_row, vid, nb, err, out_cmd, out_app, out_limited)
 
 
-@numba.njit(cache=True)
+closed_loop_thrust = numba.njit(cache=True)(_named(closed_loop_thrust, "closed_loop_thrust"))
+
+
 def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
     """Closed-loop state derivative (12, n) with the control evaluated at the states (adaptive path).
 
@@ -662,3 +690,6 @@ def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
     _trig(states, t, nb)
     _control(ctrl, schedule, states, t, step, s_row, vid, nb, plant.alloc, err, u_cmd, u_app, lim, w)
     _derivative(plant.model, states, t, w, plant.params, out, nb)
+
+
+closed_loop_rhs = numba.njit(cache=True)(_named(closed_loop_rhs, "closed_loop_rhs"))
