@@ -146,7 +146,11 @@ def _simulation_sweep(vehicle, n_designs, n_baseline, workers):
     ids = np.linspace(0, n - 1, min(n_baseline, n)).astype(np.int64)
     values = spec.design_values(ids)
     designs = [vehicle.with_parameters(dict(zip(spec.parameter_names, row))) for row in values]
-    simulate(designs[0], "hover-recovery", duration=2.0)            # warm-up: compiled kernels
+    from ionocraft.simulation.kernel import prefer_batched
+
+    simulate(designs[0], "hover-recovery", duration=2.0)            # warm-up: compiled kernels,
+    with prefer_batched():                                          # the batched one too (numba's disk cache)
+        simulate(designs[:2], "hover-recovery", duration=2.0)
     start = time.perf_counter()
     plain = [simulate(v, "hover-recovery", duration=2.0).summary() for v in designs]
     loop_s = time.perf_counter() - start

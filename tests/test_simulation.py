@@ -635,7 +635,7 @@ def test_vehicles_one_by_one_equal_the_batched_kernel(monkeypatch, scenario):
     assert alone.stop_reason == batched.stop_reason
 
 
-def test_long_runs_and_sweeps_compile_the_batched_kernel(monkeypatch):
+def test_long_runs_and_many_short_ones_compile_the_batched_kernel(monkeypatch):
     from ionocraft.simulation import kernel
 
     monkeypatch.setattr(kernel, "_ready", lambda dispatcher, args: False)
@@ -645,6 +645,9 @@ def test_long_runs_and_sweeps_compile_the_batched_kernel(monkeypatch):
     monkeypatch.setattr(kernel, "BATCH_COMPILE_WORK", 10**12)
     with kernel.prefer_batched():
         simulate(EHDAV, "hover-recovery", duration=0.1, n_vehicles=20, progress=False)
+    # a process that has spent BATCH_COMPILE_SECONDS flying short runs one by one compiles the batched variant
+    monkeypatch.setitem(kernel._ONE_BY_ONE, "seconds", kernel.BATCH_COMPILE_SECONDS)
+    simulate(EHDAV, "hover-recovery", duration=0.1, n_vehicles=20, progress=False)
 
 
 def test_kernel_cache_names_follow_the_sources_it_compiles(monkeypatch):

@@ -17,7 +17,8 @@ function with every branch took 7.5 s, and the Monte Carlo path's numba
 (:func:`_runner`) and cached by numba like the rest.  A short run of many
 vehicles whose batched variant is not compiled yet flies them one by one
 through the one-vehicle variant (:data:`BATCH_COMPILE_WORK`,
-:func:`prefer_batched`): the same bits, sooner than compiling first.  The dynamics are the
+:data:`BATCH_COMPILE_SECONDS`, :func:`prefer_batched`): the same bits,
+sooner than compiling first.  The dynamics are the
 package's single model source (:func:`ionocraft.model.dynamics._make_models`,
 the ``*_trig`` cores) compiled here: there is no second implementation of
 the physics.
@@ -61,6 +62,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import time
 import types
 from collections import namedtuple
 from concurrent.futures import ThreadPoolExecutor
@@ -557,8 +559,11 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
         # a run in one call (no progress chunks) that is too short to pay for compiling the batched
         # variant flies its vehicles one by one, unless the batched variant is compiled already
         whole = step0 == 0 and n_steps >= total_steps
-        if whole and not _PREFER_BATCHED and n * total_steps < BATCH_COMPILE_WORK and not _ready(batched, first):
+        if (whole and not _PREFER_BATCHED and n * total_steps < BATCH_COMPILE_WORK
+                and _ONE_BY_ONE["seconds"] < BATCH_COMPILE_SECONDS and not _ready(batched, first)):
+            start = time.perf_counter()
             _one_by_one(single, n, threads, args)
+            _ONE_BY_ONE["seconds"] += time.perf_counter() - start
             return
         if threads == 1:
             batched(0, 1, 0, *args)
@@ -576,6 +581,11 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
 #: compiles) at about half the batched rate per core, which is sooner in total.  Both round
 #: identically: the results are the same bits either way.
 BATCH_COMPILE_WORK = 40_000_000
+#: Seconds of one-by-one runs after which a process compiles the batched variant anyway (about its
+#: compile time: many short runs, e.g. a long sweep's chunks, then pay for it; a short sweep does not).
+BATCH_COMPILE_SECONDS = 6.0
+#: Time this process has spent in one-by-one runs of many vehicles.
+_ONE_BY_ONE = {"seconds": 0.0}
 
 
 _PREFER_BATCHED = False
@@ -585,9 +595,10 @@ _PREFER_BATCHED = False
 def prefer_batched():
     """Within it, runs of many vehicles use the batched variant even when it must be compiled first.
 
-    For work made of many short runs (a sweep's chunks): each is too short to
-    pay for the compilation, all of them together are not.  The numbers are
-    the same either way.
+    For work known to be made of many short runs (each too short to pay for
+    the compilation, all of them together not); without it a process
+    compiles the batched variant once its one-by-one runs have taken
+    :data:`BATCH_COMPILE_SECONDS`.  The numbers are the same either way.
     """
     global _PREFER_BATCHED
     old, _PREFER_BATCHED = _PREFER_BATCHED, True

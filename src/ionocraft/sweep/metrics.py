@@ -754,8 +754,6 @@ _SIM_BATCH = 1000
                              "(ionocraft.simulation): settling time (s, empty if not settled), fraction of the "
                              "time a thruster saturates, largest |pitch| or |roll| (rad); a diverging run fails")
 def _closed_loop(batch):
-    from ..simulation.kernel import prefer_batched  # numba: imported where it is used
-
     errors = batch.hover_errors()
     a, b = batch.linearization
     rank = batch_controllability_rank(a, b)
@@ -769,9 +767,10 @@ def _closed_loop(batch):
         vehicles = [batch.vehicle(int(j)) for j in idx]
         # the hover LQRs of all designs in one batched Riccati solve, from the batch's trim and Jacobians
         controllers = batch_hover_lqr(vehicles, thrust[idx], a[idx], b[idx], model=batch.model)
-        with prefer_batched():          # many chunks of short runs: the batched kernel pays
-            res = simulate(vehicles, CLOSED_LOOP_SCENARIO, duration=CLOSED_LOOP_DURATION, model=batch.model,
-                           controllers=controllers, progress=False)
+        # each chunk is a short run: the kernel flies it one by one until the sweep has run long enough
+        # in this process to pay for compiling its batched variant (the same numbers either way)
+        res = simulate(vehicles, CLOSED_LOOP_SCENARIO, duration=CLOSED_LOOP_DURATION, model=batch.model,
+                       controllers=controllers, progress=False)
         # the figures of the runs' summaries, computed for all vehicles at once
         figures = res.vehicle_metrics()
         for k, j in enumerate(idx):
