@@ -626,6 +626,7 @@ def test_vehicles_one_by_one_equal_the_batched_kernel(monkeypatch, scenario):
         batched = simulate(designs, scenario, **kwargs)
     calls = []
     one_by_one = kernel._one_by_one
+    monkeypatch.setitem(kernel._ONE_BY_ONE, "seconds", 0.0)         # whatever this process flew before
     monkeypatch.setattr(kernel, "_ready", lambda dispatcher, args: False)
     monkeypatch.setattr(kernel, "_one_by_one", lambda *a: calls.append(1) or one_by_one(*a))
     alone = simulate(designs, scenario, **kwargs)
@@ -639,6 +640,7 @@ def test_long_runs_and_many_short_ones_compile_the_batched_kernel(monkeypatch):
     from ionocraft.simulation import kernel
 
     monkeypatch.setattr(kernel, "_ready", lambda dispatcher, args: False)
+    monkeypatch.setitem(kernel._ONE_BY_ONE, "seconds", 0.0)
     monkeypatch.setattr(kernel, "_one_by_one", lambda *a: pytest.fail("one by one"))
     monkeypatch.setattr(kernel, "BATCH_COMPILE_WORK", 1000)
     simulate(EHDAV, "hover-recovery", duration=0.1, n_vehicles=20, progress=False)      # 2,000 vehicle-steps

@@ -561,9 +561,7 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
         whole = step0 == 0 and n_steps >= total_steps
         if (whole and not _PREFER_BATCHED and n * total_steps < BATCH_COMPILE_WORK
                 and _ONE_BY_ONE["seconds"] < BATCH_COMPILE_SECONDS and not _ready(batched, first)):
-            start = time.perf_counter()
             _one_by_one(single, n, threads, args)
-            _ONE_BY_ONE["seconds"] += time.perf_counter() - start
             return
         if threads == 1:
             batched(0, 1, 0, *args)
@@ -658,12 +656,14 @@ def _one_by_one(single, n, threads, args):
 
     c, p, o, x = _vehicle(ctrl, plant, out, state, 0)
     single.compile(tuple(single.typeof_pyval(a) for a in (0, 1, 0, x, c, schedule, p, o) + rest))
+    start = time.perf_counter()                     # the flying only, not the compilation
     if threads == 1:
         fly(0)
-        return
-    with ThreadPoolExecutor(threads) as pool:
-        for job in [pool.submit(fly, t) for t in range(threads)]:
-            job.result()
+    else:
+        with ThreadPoolExecutor(threads) as pool:
+            for job in [pool.submit(fly, t) for t in range(threads)]:
+                job.result()
+    _ONE_BY_ONE["seconds"] += time.perf_counter() - start
 
 
 def closed_loop_thrust(states, step, s_row, ctrl, schedule, vid, out_cmd, out_app, out_limited):
