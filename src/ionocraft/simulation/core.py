@@ -149,7 +149,7 @@ def _wrap(angle):
 
 
 #: Vehicles per chunk of :meth:`SimulationResult.vehicle_metrics` (arrays of chunk x records x 12).
-_METRICS_CHUNK = 256
+_METRICS_CHUNK = 32
 
 
 def _ordinal(k):
@@ -499,18 +499,22 @@ class SimulationResult:
             any_finite = finite.any(axis=1)
             last = finite.shape[1] - 1 - np.argmax(finite[:, ::-1], axis=1)
             inside = self._inside(slice(lo, hi))
-            for k in np.flatnonzero(any_finite):
-                i = lo + k
-                row = int(last[k])
-                out["final_position_error_m"][i] = np.linalg.norm(self.states[i, row, pos] - self.reference[i, pos])
-                out["max_abs_yaw_error_rad"][i] = np.nanmax(yaw_err[i])
-                out["final_abs_yaw_error_rad"][i] = yaw_err[i, row]
-                out["max_abs_attitude_rad"][i] = np.nanmax(np.abs(self.states[i][:, pa]))
-                if completed[i]:
-                    settle = self._settled_after(inside[k])
-                    out["settling_time_s"][i] = np.nan if settle is None else settle
-                    # target_check: completed, and every band holds at the last (finite) sample
-                    reached[i] = bool(inside[k, row])
+            ks = np.flatnonzero(any_finite)
+            i, rows = lo + ks, last[ks]
+            for v, row in zip(i, rows):
+                out["final_position_error_m"][v] = np.linalg.norm(self.states[v, row, pos] - self.reference[v, pos])
+            out["max_abs_yaw_error_rad"][i] = np.nanmax(yaw_err[i], axis=1)
+            out["final_abs_yaw_error_rad"][i] = yaw_err[i, rows]
+            out["max_abs_attitude_rad"][i] = np.nanmax(np.abs(self.states[i][:, :, pa]), axis=(1, 2))
+            done = ks[completed[i]]
+            held = inside[done]
+            # settled after the sample that follows the last one outside a band (0 if none), if the last holds
+            outside_last = held.shape[1] - 1 - np.argmax(~held[:, ::-1], axis=1)
+            never_out = held.all(axis=1)
+            settle = np.where(never_out, 0.0, self.time[np.minimum(outside_last + 1, held.shape[1] - 1)])
+            out["settling_time_s"][lo + done] = np.where(held[:, -1], settle, np.nan)
+            # target_check: completed, and every band holds at the last (finite) sample
+            reached[lo + done] = inside[done, last[done]]
         out["saturated_fraction"] = self.saturated_any_time / np.maximum(self.run_time, 1e-300)
         out["target_reached"] = reached
         out["stop_reason"] = np.array(self.stop_reason)
