@@ -561,7 +561,7 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
         whole = step0 == 0 and n_steps >= total_steps
         if (whole and not _PREFER_BATCHED and n * total_steps < BATCH_COMPILE_WORK
                 and _ONE_BY_ONE["seconds"] < BATCH_COMPILE_SECONDS and not _ready(batched, first)):
-            _one_by_one(single, n, threads, args)
+            _one_by_one(single, n, max(1, min(n, int(numba.config.NUMBA_NUM_THREADS))), args)
             return
         if threads == 1:
             batched(0, 1, 0, *args)
