@@ -51,7 +51,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..analysis.linear_controllability import batch_controllability_rank
 from ..control.law import PER_VEHICLE_FIELDS, controller
 from ..control.lqr import batch_hover_lqr, hover_lqr
 from ..errors import IonocraftError, ParameterError
@@ -949,23 +948,20 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
 def _batched_lqrs(vehicles, model):
     """Default hover LQRs of distinct vehicles in one batched Riccati solve, by ``id(vehicle)``.
 
-    Empty for fewer than two distinct vehicles, or when one cannot hover or
-    is not controllable: :func:`~ionocraft.control.lqr.hover_lqr`, one per
-    vehicle, then designs them (and raises its usual errors).
+    Empty for fewer than two distinct vehicles, or when one cannot hover, is
+    not controllable or has no Riccati solution: :func:`~ionocraft.control.lqr.hover_lqr`,
+    one per vehicle, then designs them (and raises its usual errors).
     """
     distinct = list({id(v): v for v in vehicles}.values())
     if len(distinct) < 2 or len({v.n_thrusters for v in distinct}) > 1:
         return {}
     try:
         trims = [hover_trim(v) for v in distinct]
-    except IonocraftError:
+        lin = [jacobians(v, t.state, t.thrust, model) for v, t in zip(distinct, trims)]
+        ctrls = batch_hover_lqr(distinct, np.array([t.thrust for t in trims]), np.array([x[0] for x in lin]),
+                                np.array([x[1] for x in lin]), model=model)
+    except IonocraftError:          # cannot hover, not controllable, no Riccati solution: one by one
         return {}
-    lin = [jacobians(v, t.state, t.thrust, model) for v, t in zip(distinct, trims)]
-    a = np.array([x[0] for x in lin])
-    b = np.array([x[1] for x in lin])
-    if np.any(batch_controllability_rank(a, b) != N_STATES):
-        return {}
-    ctrls = batch_hover_lqr(distinct, np.array([t.thrust for t in trims]), a, b, model=model)
     return {id(v): c for v, c in zip(distinct, ctrls)}
 
 
