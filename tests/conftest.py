@@ -13,6 +13,20 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _compiled_kernel():
+    """The suite runs the compiled kernel: no interpreted first runs (their tests switch them on).
+
+    A fresh checkout would otherwise spend up to INTERPRET_SECONDS per kernel variant interpreting before
+    compiling it anyway; the interpreted path gives the same bits (test_simulation checks it).
+    """
+    from ionocraft.simulation import kernel
+
+    old, kernel.INTERPRET_SECONDS = kernel.INTERPRET_SECONDS, 0.0
+    yield
+    kernel.INTERPRET_SECONDS = old
+
+
 @pytest.fixture
 def hexacopter_path():
     return EXAMPLES / "hexacopter.toml"

@@ -636,6 +636,65 @@ def test_vehicles_one_by_one_equal_the_batched_kernel(monkeypatch, scenario):
     assert alone.stop_reason == batched.stop_reason
 
 
+@pytest.mark.parametrize("scenario, kwargs", [
+    ("yaw-step", {"duration": 0.4}),
+    ("hover-recovery", {"duration": 0.3, "model": "rigid_body", "seed": 3, "sensor_noise_std": [2e-4] * 12,
+                        "thrust_gain": [1.05, 0.97, 1.0, 1.02]}),
+    ("yaw-step", {"duration": 0.3, "actuation": "current", "vehicle": "berkeley-2018"}),
+    ("bracket-yaw", {"duration": 0.06, "dt": 2e-4, "model": "rigid_body"}),  # open-loop schedule, hold "none"
+    ("hover-recovery", {"duration": 0.3, "attitude_limit": 0.05}),       # stops on the attitude limit
+])
+def test_an_interpreted_first_run_equals_the_compiled_kernel(monkeypatch, tmp_path, scenario, kwargs):
+    """While its variant is not compiled, a short one-vehicle run is made by CPython from the kernel's own
+    source (sooner than compiling): the same bits as the compiled kernel, for noise, mismatch, supply
+    actuation, an open-loop schedule evaluated at every stage and a vehicle that stops."""
+    from ionocraft.simulation import kernel
+
+    kwargs = dict(kwargs)
+    vehicle = load_vehicle(kwargs.pop("vehicle", "paper-ehdav"), {"alpha": 0.3})
+    monkeypatch.setenv("IONOCRAFT_CACHE_DIR", str(tmp_path))
+    compiled = simulate(vehicle, scenario, progress=False, **kwargs)        # INTERPRET_SECONDS = 0 (conftest)
+    monkeypatch.setattr(kernel, "INTERPRET_SECONDS", 60.0)
+    monkeypatch.setattr(kernel, "_ready", lambda dispatcher, args: False)
+    monkeypatch.setattr(kernel, "_INTERPRETED", {})
+    interpreted = simulate(vehicle, scenario, progress=False, **kwargs)
+    assert kernel._INTERPRETED, "the interpreted path was not taken"
+    for name in ("states", "thrust_commanded", "thrust_applied", "saturated_time", "run_time"):
+        np.testing.assert_array_equal(getattr(interpreted, name), getattr(compiled, name))
+    assert interpreted.stop_reason == compiled.stop_reason
+    if "attitude_limit" in kwargs:
+        assert compiled.stop_reason[0].startswith("diverged: pitch or roll")
+
+
+def test_interpreted_runs_end_once_they_have_cost_a_compilation(monkeypatch, tmp_path):
+    """The interpreted seconds of a variant are summed on disk; past INTERPRET_SECONDS it is compiled."""
+    import json
+
+    from ionocraft.simulation import kernel
+
+    monkeypatch.setenv("IONOCRAFT_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(kernel, "INTERPRET_SECONDS", 60.0)
+    monkeypatch.setattr(kernel, "_ready", lambda dispatcher, args: False)
+    monkeypatch.setattr(kernel, "_INTERPRETED", {})
+    simulate(EHDAV, "yaw-step", duration=0.2, progress=False)
+    (log,) = tmp_path.glob("kernel-interpreted-*.json")
+    spent = json.loads(log.read_text())["seconds"]
+    assert 0.0 < spent < 60.0
+    simulate(EHDAV, "yaw-step", duration=0.2, progress=False)
+    assert json.loads(log.read_text())["seconds"] > spent                # summed over runs
+    # budget spent: compiled (no interpreted run: the log is not touched)
+    monkeypatch.setattr(kernel, "INTERPRET_SECONDS", json.loads(log.read_text())["seconds"])
+    monkeypatch.setattr(kernel, "_INTERPRETED", {})
+    simulate(EHDAV, "yaw-step", duration=0.2, progress=False)
+    assert not kernel._INTERPRETED
+    # a run expected to take longer than the budget alone is compiled too, and so is one with nowhere to count
+    monkeypatch.setattr(kernel, "INTERPRET_SECONDS", 60.0)
+    assert not kernel._interpret_instead((0, "thrust", False), None, (), work=10**9)
+    monkeypatch.setattr(kernel, "_interpreted_log", lambda variant: None)
+    simulate(EHDAV, "yaw-step", duration=0.2, progress=False)
+    assert not kernel._INTERPRETED
+
+
 def test_long_runs_and_many_short_ones_compile_the_batched_kernel(monkeypatch):
     from ionocraft.simulation import kernel
 

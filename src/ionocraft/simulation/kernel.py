@@ -11,14 +11,19 @@ loops over vehicles that the compiler vectorizes.
 The loop is compiled per *variant*: block size (one vehicle, or blocks),
 model, actuation and whether sensor noise is drawn are compile-time
 constants, so a run compiles only the code it executes (the first
-``ionocraft simulate`` after install compiles one variant in about 4 s; one
+``ionocraft simulate`` after install would compile one variant in about 5 s; one
 function with every branch took 7.5 s, and the Monte Carlo path's numba
 ``prange`` loop another 10 s).  Variants are made on first use
 (:func:`_runner`) and cached by numba like the rest.  A short run of many
 vehicles whose batched variant is not compiled yet flies them one by one
 through the one-vehicle variant (:data:`BATCH_COMPILE_WORK`,
 :data:`BATCH_COMPILE_SECONDS`, :func:`prefer_batched`): the same bits,
-sooner than compiling first.  The dynamics are the
+sooner than compiling first; a short run of one vehicle whose variant is not
+compiled is run by CPython from the same source (:func:`_interpret_instead`:
+the same bits again, 1.1 s for the first ``ionocraft simulate`` instead of
+5 s of compilation) until such runs have cost a compilation.  The one-vehicle
+variant's helpers are inlined by LLVM, the blocks' by numba (whose inlining
+lets their loops vectorize, see :data:`LLVM_MEMORY_CHECKS`).  The dynamics are the
 package's single model source (:func:`ionocraft.model.dynamics._make_models`,
 the ``*_trig`` cores) compiled here: there is no second implementation of
 the physics.
@@ -69,12 +74,13 @@ from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 
+import llvmlite.binding
 import numba
 import numpy as np
 from numba.core.compiler_lock import global_compiler_lock
 
 from ..control.law import ACTUATION_CODES, PER_VEHICLE_FIELDS, Controller, make_law
-from ..io.cache import package_sources
+from ..io.cache import cache_path, package_sources, read_cached, write_cached
 from ..model.dynamics import _make_models
 
 
@@ -101,6 +107,17 @@ def _named(fn, name):
     fn.__name__ = fn.__qualname__ = f"{name}_{_TAG}"
     return fn
 
+
+#: LLVM's run-time alias checks allowed per vectorized loop (LLVM's default: 8).  Every array of the
+#: kernel is made inside it, but LLVM cannot prove that two of them do not overlap, so a loop over the
+#: block's vehicles that reads and writes many rows vectorizes only behind run-time checks that they do
+#: not; with the default the model and trigonometry loops stayed scalar (15.3 M vehicle-steps/s; 21.4 M
+#: vectorized, ``benchmarks/bench_simulate.py``).  A loop whose rows did overlap would run its scalar
+#: version: the semantics are LLVM's either way, and so are the bits (no fast-math: a vector operation
+#: rounds as the scalar one).  The setting is the process's LLVM's; it only widens what may vectorize.
+LLVM_MEMORY_CHECKS = 1024
+llvmlite.binding.set_option("", f"-runtime-memory-check-threshold={LLVM_MEMORY_CHECKS}")
+llvmlite.binding.set_option("", f"-vectorize-memory-check-threshold={LLVM_MEMORY_CHECKS}")
 
 _inline = numba.njit(inline="always", cache=True)
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)
@@ -151,7 +168,7 @@ def _trig_shifted(x0, t0, x1, t1, nb):
     sin d = d (1 - d^2/6 (1 - d^2/20 (1 - d^2/42 (1 - d^2/72)))): the Taylor
     series to d^8 and d^9, truncation below 3e-17 for |d| <= SMALL_ANGLE.
     """
-    worst = 0.0
+    big = 0                 # increments beyond the series' range (an integer count, not a max: the loop vectorizes)
     for a in range(3):
         idx = 6 + 2 * a
         for b in range(nb):
@@ -163,8 +180,8 @@ def _trig_shifted(x0, t0, x1, t1, nb):
             s0 = t0[2 * a + 1, b]
             t1[2 * a, b] = c0 * cd - s0 * sd
             t1[2 * a + 1, b] = s0 * cd + c0 * sd
-            worst = max(worst, d2)
-    if not (worst <= SMALL_ANGLE * SMALL_ANGLE):
+            big += 0 if d2 <= SMALL_ANGLE * SMALL_ANGLE else 1
+    if big > 0:
         for a in range(3):
             idx = 6 + 2 * a
             for b in range(nb):
@@ -286,6 +303,52 @@ def _block_controller(c, v0, nb):
 _LAWS = {}
 #: what a variant of the block loop calls: bound in each variant's own globals (see _make_block_runner)
 _variant_control = _variant_derivative = None
+
+
+def _is_compiled(value):
+    return isinstance(value, numba.core.registry.CPUDispatcher)
+
+
+def _referenced_names(code):
+    """Global names that a code object (and the code objects nested in it) reads."""
+    names = set(code.co_names)
+    for const in code.co_consts:
+        if isinstance(const, types.CodeType):
+            names |= _referenced_names(const)
+    return names
+
+
+def _rebuilt(fn, make, memo):
+    """A copy of `fn` whose compiled helpers are rebuilt from their sources by `make`, recursively.
+
+    `fn` is a Python function or a numba dispatcher; every dispatcher it
+    reads (a global or a closure cell) is replaced by ``make(copy)``, where
+    ``copy`` is the helper's Python function rebuilt the same way, so the
+    whole call tree is the one source under another compilation:
+    ``make=None`` leaves the copies as Python (the interpreted kernel), a
+    decorator such as ``numba.njit(forceinline=True)`` compiles them with
+    other options.  The copy of `fn` itself is returned undecorated; `memo`
+    maps the helpers already rebuilt.
+    """
+    py = fn.py_func if _is_compiled(fn) else fn
+    if id(py) in memo:
+        return memo[id(py)]
+
+    def swap(value):
+        if not _is_compiled(value):
+            return value
+        copy = _rebuilt(value, make, memo)
+        return copy if make is None else make(copy)
+
+    namespace = dict(py.__globals__)
+    for name in _referenced_names(py.__code__) & namespace.keys():
+        namespace[name] = swap(namespace[name])
+    closure = None if py.__closure__ is None else tuple(types.CellType(swap(cell.cell_contents))
+                                                        for cell in py.__closure__)
+    copy = types.FunctionType(py.__code__, namespace, py.__name__, py.__defaults__, closure)
+    copy.__qualname__, copy.__doc__ = py.__qualname__, py.__doc__
+    memo[id(py)] = copy
+    return copy
 
 
 def _make_block_runner(fixed_nb, model, actuation, noise):
@@ -472,7 +535,15 @@ def _make_block_runner(fixed_nb, model, actuation, noise):
     namespace = dict(globals(), _variant_control=_LAWS[key], _variant_derivative=_DERIVATIVES[model])
     fn = types.FunctionType(run_blocks.__code__, namespace, name, run_blocks.__defaults__, run_blocks.__closure__)
     fn.__doc__ = run_blocks.__doc__
-    return numba.njit(cache=True, nogil=True)(_named(fn, name))
+    if fixed_nb == 1:
+        # One vehicle: the helpers compiled as functions of their own that LLVM inlines, instead of
+        # numba's inlining of their IR (which copies it per call): the first simulation after install
+        # compiles in 5.1 s instead of 6.2 here, and runs as fast (3.4 M steps/s).  The blocks keep
+        # numba's inlining, under which their loops vectorize (22 M vehicle-steps/s; 14 M with LLVM's).
+        fn = _rebuilt(fn, numba.njit(forceinline=True, error_model="numpy"), {})
+    # error_model="numpy": a float division by zero gives inf/nan instead of raising; Python's check is
+    # an early exit of every loop that divides (the model's / mass, / inertia), which keeps it scalar
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(_named(fn, name))
 
 
 _RUNNERS = {}
@@ -549,6 +620,9 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
     variant = (int(plant.model), _ACTUATION_NAMES[int(ctrl.actuation)], bool(ctrl.has_noise))
     single = _runner(1, *variant)
     if n == 1:
+        whole = step0 == 0 and n_steps >= total_steps
+        if whole and _interpret_instead(variant, single, (0, 1, 0) + args, total_steps * (2 if hold == 1 else 1)):
+            return
         with _compile_options():
             single(0, 1, 0, *args)
         return
@@ -604,6 +678,62 @@ def prefer_batched():
         yield
     finally:
         _PREFER_BATCHED = old
+
+
+#: Steps per second of the one-vehicle loop run by CPython (:func:`_interpret_instead`; 5,400 here)
+#: with the control evaluated once per step (hold = 0; with hold = 1, at every stage, about half).
+INTERPRETED_STEPS_PER_SECOND = 5000.0
+#: Seconds of interpreted runs of a variant, summed over the runs of this machine, after which the
+#: variant is compiled (about its compilation time, 5 s here): a ski-rental rule.
+INTERPRET_SECONDS = 5.0
+
+
+def _interpreted_log(variant):
+    """The file that sums a variant's interpreted seconds for the numba cache in use (None: no cache)."""
+    # numba's cache folder: NUMBA_CACHE_DIR, else the __pycache__ beside this file (each checkout its own)
+    key = ("one-vehicle kernel", variant, _TAG, str(numba.config.CACHE_DIR), str(Path(__file__).resolve().parent))
+    path = cache_path("kernel-interpreted", key, package_sources("simulation/kernel.py"), packages=("numba",))
+    if path is None or not os.access(path.parent if path.parent.exists() else path.parent.parent, os.W_OK):
+        return None
+    return path
+
+
+def _interpret_instead(variant, dispatcher, args, work):
+    """Run a one-vehicle simulation by CPython instead of compiling for it, if that is sooner.
+
+    The kernel is plain Python: the same functions run interpreted
+    (:func:`_rebuilt` without a compiler) give the same bits as compiled, at
+    about :data:`INTERPRETED_STEPS_PER_SECOND`.  The first simulation after
+    install (6,000 steps: 1.1 s interpreted, against 5 s to compile) is run
+    so while the variant is not compiled and the interpreted seconds of this
+    variant on this machine (kept in the results cache, per numba cache
+    folder) stay within :data:`INTERPRET_SECONDS`; after that the variant is
+    compiled, once.  `work` is the run's steps (twice as many with the
+    control at every stage).  Returns whether the run was made.
+    """
+    expected = work / INTERPRETED_STEPS_PER_SECOND
+    if expected > INTERPRET_SECONDS or _ready(dispatcher, args):
+        return False
+    path = _interpreted_log(variant)
+    if path is None:
+        return False                    # nowhere to count: compile, as without this rule
+    record = read_cached(path, valid=lambda r: float(r["seconds"]) >= 0.0)
+    spent = float(record["seconds"]) if record else 0.0
+    if spent + expected > INTERPRET_SECONDS:
+        return False
+    if variant not in _INTERPRETED:
+        _INTERPRETED[variant] = _rebuilt(dispatcher, None, {})
+    start = time.perf_counter()
+    # NumPy scalars warn where the compiled code is silent: the noise hash's intended uint64
+    # wrap-around, and inf/nan of a diverging vehicle (stopped by the kernel's own check)
+    with np.errstate(all="ignore"):
+        _INTERPRETED[variant](*args)
+    write_cached(path, {"seconds": spent + time.perf_counter() - start})
+    return True
+
+
+#: the interpreted one-vehicle loops (:func:`_interpret_instead`), by variant
+_INTERPRETED = {}
 
 
 def _ready(dispatcher, args):
