@@ -42,6 +42,7 @@ NOT_RUN = {
     "python benchmarks/bench_simulate.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_sweep.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_cli.py": "a benchmark (minutes of timing), run by hand: see docs",
+    "python benchmarks/bench_stlc.py": "a benchmark (timing), run by hand: see docs",
 }
 
 _PLACEHOLDER = re.compile(r"\.\.\.|\[|\b[A-Z][A-Z0-9_]{2,}\b")
@@ -299,6 +300,20 @@ EXPECT = {
          and r.json()["n_brackets"] == 829 and r.json()["n_pruned"] == 760
          and abs(r.json()["rank_margin"]["smallest_accepted"] - 0.0016716) < 1e-6),
     "ionocraft lie paper-ehdav --depth 3 --json": (0, _lie_json(12, {"0": 4, "1": 8, "2": 10, "3": 12}, [])),
+    "ionocraft lie --system examples/systems/square-drift.toml --stlc":
+        (0, lambda r: "rank 2 of 2 (accessible)" in r.out and "small-time locally controllable: no" in r.out),
+    "ionocraft lie --system examples/systems/cube-drift.toml --stlc --json":
+        (0, lambda r: r.json()["stlc"] == "yes" and r.json()["stlc_condition"] == "sussmann"
+         and r.json()["accessibility_rank"] == 2),
+    "ionocraft lie --system examples/systems/kinematic-car.toml --stlc --set l=0.5 --state heading=0.3":
+        (0, lambda r: "rank 4 of 4" in r.out and "controllable: yes (driftless" in r.out),
+    "ionocraft lie paper-ehdav --stlc": (0, lambda r: "controllable: yes (the linearization is controllable" in r.out),
+    "ionocraft lie paper-ehdav --set alpha=0 --stlc":
+        (0, lambda r: "controllable: no (not accessible: yaw" in r.out),
+    "ionocraft lie paper-ehdav --set alpha=0 --model rigid_body --stlc":
+        (0, lambda r: "controllable: no (not accessible: body_rate_z" in r.out),
+    "ionocraft lie paper-ehdav --set alpha=0 --set J1=8e-10 --model rigid_body --stlc":
+        (0, lambda r: "controllable: yes (Sussmann's condition (theta = 0.75)" in r.out),
     # docs/sweeps.md
     'ionocraft sweep paper-ehdav --grid alpha=0.05:0.6:12 --sample "mass=normal(67e-6, 3e-6)" '
     '--sample "J3=uniform(0.9e-9, 1.1e-9)" --samples 200 --metrics acai,hover_power_factor --out mc.csv '

@@ -77,13 +77,14 @@ from ..errors import ParameterError
 from ..io.cache import cached_json, package_sources
 from ..io.progress import check_work
 from ..model.dynamics import PARAMETER_ARGS, model_function
-from ..model.linearization import MODEL_SOURCES, symbolic_model
+from ..model.linearization import MODEL_SOURCES, jacobians, symbolic_model
 from ..model.states import N_STATES, STATE_NAMES, WRENCH_NAMES
 from ..model.trim import hover_state
 from .conserved import format_linear, structural_invariants
 from .control_affine import control_affine_form, operating_wrench
 from .linear_controllability import _ruiz
 from .lyndon import bracket_text, lyndon_brackets, lyndon_count
+from .stlc import BracketTrees, stlc_verdict
 from .taylor import TaylorField, TaylorSeries, clean_field, taylor_ring
 
 __all__ = [
@@ -323,6 +324,16 @@ class AccessibilityResult:
     conserved: list = field(default_factory=list)
     strong: bool = False
     vehicle_name: str = ""
+    stlc_verdict: object = None
+
+    @property
+    def stlc(self):
+        """``'yes'``, ``'no'`` or ``'undecided'`` when asked (``stlc=True``), else None."""
+        return None if self.stlc_verdict is None else self.stlc_verdict.verdict
+
+    @property
+    def stlc_reason(self):
+        return None if self.stlc_verdict is None else self.stlc_verdict.reason
 
     def summary(self):
         """Readable multi-line summary."""
@@ -357,6 +368,8 @@ class AccessibilityResult:
             lines.append("  structural invariants (no thruster changes them):")
             for q in self.conserved:
                 lines.append("    " + q.describe())
+        if self.stlc_verdict is not None:
+            lines.append(f"  small-time locally controllable: {self.stlc} ({self.stlc_reason})")
         return "\n".join(lines)
 
     def to_dict(self):
@@ -386,6 +399,7 @@ class AccessibilityResult:
             "n_pruned": self.n_pruned,
             "seconds": self.seconds,
             "conserved": [q.to_dict() for q in self.conserved],
+            **({} if self.stlc_verdict is None else self.stlc_verdict.to_dict()),
         }
 
 
@@ -399,7 +413,7 @@ _SECONDS_PER_BRACKET = 1e-3
 
 
 def accessibility(vehicle, model="paper", depth=DEFAULT_DEPTH, state=None, thrust=None, rtol=None, strong=False,
-                  conserved=True, progress=None, allow_long=False):
+                  conserved=True, progress=None, allow_long=False, stlc=False):
     """Lie-algebra rank condition: the accessibility distribution at a state.
 
     Parameters
@@ -430,6 +444,12 @@ def accessibility(vehicle, model="paper", depth=DEFAULT_DEPTH, state=None, thrus
     allow_long : bool, optional
         Run a bracket count estimated (:func:`lyndon_count`, about 1 ms a
         bracket) to take longer than :data:`ionocraft.io.progress.LONG_SECONDS`.
+    stlc : bool, optional
+        Also decide small-time local controllability at the state
+        (:func:`ionocraft.analysis.stlc.stlc_verdict`: the linearization,
+        the structural invariants, Sussmann's conditions); the result's
+        ``stlc``, ``stlc_reason`` ... fields.  Needs an equilibrium (the
+        hover trim).
 
     Returns
     -------
@@ -461,6 +481,7 @@ def accessibility(vehicle, model="paper", depth=DEFAULT_DEPTH, state=None, thrus
     n_in = vehicle.n_thrusters
     names = ["f"] + [f"g{i + 1}" for i in range(n_in)]
     fields = {}
+    trees = {}            # word -> bracket tree (the STLC test renames the inputs in them)
     columns = []          # (bracket depth = letters - 1, text, value, bound)
     n_pruned = 0
     basis = lyndon_brackets(n_in + 1, length)
@@ -468,6 +489,7 @@ def accessibility(vehicle, model="paper", depth=DEFAULT_DEPTH, state=None, thrus
         if progress is not None and count % 1000 == 0:
             progress(count, len(basis))
         need = length - len(word)         # Taylor order this bracket must keep
+        trees[word] = word[0] if left is None else (trees[left], trees[right])
         if left is None:
             fld = base[names[word[0]]]
         else:
@@ -541,10 +563,35 @@ def accessibility(vehicle, model="paper", depth=DEFAULT_DEPTH, state=None, thrus
         rank_by_depth=rank_by_depth, first_depth=first_depth, new_directions=new_directions,
         missing_states=missing_states, missing_directions=missing_dirs, n_brackets=len(basis),
         n_pruned=n_pruned, seconds=seconds, strong=strong, vehicle_name=vehicle.name)
-    if conserved and rank < n:
+    if (conserved or stlc) and rank < n:
         found = structural_invariants(vehicle, model=model, thrust=form.thrust, missing=result)
         object.__setattr__(result, "conserved", found)
+    if stlc:
+        object.__setattr__(result, "stlc_verdict", _vehicle_stlc(form, x0, base, fields, trees, basis, names, rows,
+                                                                 rtol, depth, rank, result.conserved))
+        object.__setattr__(result, "seconds", time.perf_counter() - start)
     return result
+
+
+def _vehicle_stlc(form, x0, base, fields, trees, basis, names, rows, rtol, depth, rank, conserved):
+    """The STLC verdict of a vehicle from its Taylor fields (see :func:`ionocraft.analysis.stlc.stlc_verdict`)."""
+    length = depth + 1
+    seeded = {i: base[name] for i, name in enumerate(names)}
+    evaluator = BracketTrees(seeded, lambda a, b, order: lie_bracket(a, b, order=order), lambda fld: fld.value,
+                             length, is_zero=lambda fld: fld.is_zero())
+    for word, tree in trees.items():
+        if len(word) > 1:
+            evaluator.seed(tree, fields[word])
+    a, b = jacobians(form.vehicle, x0, form.thrust, model=form.model)
+    invariant = None
+    if conserved:
+        q = conserved[0]
+        invariant = (f"{q.name} = {q.expression} is {q.kind} and no thruster changes it, so the states "
+                     f"{', '.join(q.explains) or q.name} are never reached")
+    brackets = [(word, trees[word], bracket_text(word, names)) for word, _, _ in basis]
+    return stlc_verdict(n=N_STATES, n_inputs=len(names) - 1, brackets=brackets, trees=evaluator, A=a, B=b,
+                        rows=rows, rtol=rtol, depth=depth, accessibility_rank=rank, names=names,
+                        drift_at_point=base["f"].value, invariant=invariant)
 
 
 def _complement(q):

@@ -104,9 +104,9 @@ def positive_int(text):
     return value
 
 
-def add_vehicle_arguments(parser):
-    """VEHICLE positional and repeatable ``--set NAME=VALUE``."""
-    parser.add_argument("vehicle", metavar="VEHICLE",
+def add_vehicle_arguments(parser, optional=False):
+    """VEHICLE positional (`optional`: may be left out, e.g. for ``lie --system``) and repeatable ``--set``."""
+    parser.add_argument("vehicle", metavar="VEHICLE", nargs="?" if optional else None,
                         help="preset name (see 'ionocraft presets') or path of a vehicle .toml file")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
                         help="override a vehicle parameter (repeatable); VALUE is a number or an "

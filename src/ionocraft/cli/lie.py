@@ -22,7 +22,14 @@ _DEFAULT_DEPTH = 4      # = ionocraft.analysis.lie.DEFAULT_DEPTH
 
 
 def add_arguments(parser):
-    add_vehicle_arguments(parser)
+    add_vehicle_arguments(parser, optional=True)
+    parser.add_argument("--system", metavar="FILE", default=None,
+                        help="a control-affine system file (TOML: states, drift, inputs, optional point and "
+                             "parameters; examples/systems/) instead of a vehicle; --set overrides its "
+                             "parameters and --state its point")
+    parser.add_argument("--stlc", action="store_true",
+                        help="also decide small-time local controllability at the point (yes / no / undecided, "
+                             "with the condition and bracket that decided)")
     add_model_argument(parser)
     add_json_argument(parser)
     parser.add_argument("--depth", type=int, default=_DEFAULT_DEPTH, metavar="K",
@@ -90,14 +97,48 @@ def run(args):
                              f"got {args.depth}")
     if args.rtol is not None and not 0 < args.rtol < 1:
         raise ParameterError(f"--rtol must be between 0 and 1, got {args.rtol}")
+    if args.system is not None:
+        return _run_system(args)
+    if args.vehicle is None:
+        raise ParameterError("give a VEHICLE (preset name or .toml file) or --system FILE")
     vehicle = load_from_args(args)
     state = _state_from_args(args.state)
     progress = _Progress(args.progress)
     try:
         result = accessibility(vehicle, model=args.model, depth=args.depth, state=state, rtol=args.rtol,
-                               strong=args.strong, progress=progress, allow_long=args.yes)
+                               strong=args.strong, progress=progress, allow_long=args.yes, stlc=args.stlc)
     finally:
         progress.close()
+    if args.json:
+        print_json(result.to_dict())
+    else:
+        print(result.summary())
+    return 0
+
+
+def _run_system(args):
+    """``lie --system FILE``: any control-affine system (:mod:`ionocraft.analysis.systems`)."""
+    from ..analysis.systems import load_system, system_accessibility
+    from ..errors import ParameterError
+
+    if args.vehicle is not None:
+        raise ParameterError("give either a VEHICLE or --system FILE, not both")
+    if args.model != "paper":
+        raise ParameterError("--model applies to vehicles; a system file states its own equations")
+    if args.strong:
+        raise ParameterError("--strong applies to vehicles")
+    system = load_system(args.system)
+    if args.overrides or args.state:
+        tables = {}
+        for option, items in (("--set", args.overrides), ("--state", args.state)):
+            tables[option] = {}
+            for item in items:
+                name, sep, value = (t.strip() for t in item.partition("="))
+                if not sep or not name or not value:
+                    raise ParameterError(f"{option} expects NAME=VALUE, got {item!r}")
+                tables[option][name] = value
+        system = system.with_values(parameters=tables["--set"], point=tables["--state"])
+    result = system_accessibility(system, depth=args.depth, rtol=args.rtol, stlc=args.stlc)
     if args.json:
         print_json(result.to_dict())
     else:
