@@ -314,6 +314,15 @@ EXPECT = {
         (0, lambda r: "controllable: no (not accessible: body_rate_z" in r.out),
     "ionocraft lie paper-ehdav --set alpha=0 --set J1=8e-10 --model rigid_body --stlc":
         (0, lambda r: "controllable: yes (Sussmann's condition (theta = 0.75)" in r.out),
+    # docs/observability.md
+    "ionocraft observe paper-ehdav --sensors gyro,accelerometer":
+        (1, lambda r: "rank 3 of 12 (NOT observable)" in r.out),
+    "ionocraft observe examples/paper-ehdav-drag.toml --sensors gyro,accelerometer --nonlinear":
+        (1, lambda r: "rank 8 of 12" in r.out and "unobservable states: x, y, z, yaw" in r.out),
+    "ionocraft observe paper-ehdav --sensors gyro,accelerometer,position,magnetometer --json":
+        (0, lambda r: r.json()["observability_rank"] == 12 and r.json()["unobservable_states"] == []),
+    "ionocraft observe paper-ehdav --sensors gyro,accelerometer,position,magnetometer":
+        (0, lambda r: "rank 12 of 12 (observable)" in r.out),
     # docs/sweeps.md
     'ionocraft sweep paper-ehdav --grid alpha=0.05:0.6:12 --sample "mass=normal(67e-6, 3e-6)" '
     '--sample "J3=uniform(0.9e-9, 1.1e-9)" --samples 200 --metrics acai,hover_power_factor --out mc.csv '

@@ -92,6 +92,7 @@ __all__ = [
     "DEFAULT_DEPTH",
     "DEFAULT_RTOL",
     "taylor_fields",
+    "taylor_state",
     "lie_bracket",
     "AccessibilityResult",
     "accessibility",
@@ -167,7 +168,40 @@ def _model_variables(model):
     return tuple(found)
 
 
-def taylor_fields(form, state=None, order=3, wrench=False):
+def taylor_state(x0, variables, order):
+    """The 12 state components at `x0` for Taylor arithmetic: series in `variables` (state indices), floats elsewhere.
+
+    Parameters
+    ----------
+    x0 : numpy.ndarray, shape (12,)
+    variables : sequence of int
+        The states that are ring variables (their deviations from `x0`).
+    order : int
+        Truncation order.
+
+    Returns
+    -------
+    ring : TaylorRing
+    args : list
+        One entry per state: a :class:`~ionocraft.analysis.taylor.TaylorSeries` or a float.
+    """
+    variables = list(variables)
+    ring = taylor_ring(len(variables), order)
+    args = []
+    for i in range(N_STATES):
+        if i in variables:
+            j = variables.index(i)
+            coef = np.zeros(ring.size[-1])
+            coef[0] = x0[i]
+            if order >= 1:
+                coef[1 + j] = 1.0       # degree-1 monomials follow the constant, variable order
+            args.append(TaylorSeries(ring, coef, np.abs(coef)))
+        else:
+            args.append(float(x0[i]))
+    return ring, args
+
+
+def taylor_fields(form, state=None, order=3, wrench=False, variables=None):
     """Taylor expansions of the drift and input fields at a state.
 
     The model source (:func:`ionocraft.model.dynamics.model_function`, NumPy
@@ -186,6 +220,9 @@ def taylor_fields(form, state=None, order=3, wrench=False):
     wrench : bool, optional
         If True, also return the six body-wrench fields (force x, y, z;
         torque roll x, pitch y, yaw z).
+    variables : sequence of int, optional
+        The states to expand in (default: those the model depends on;
+        positions never are).
 
     Returns
     -------
@@ -199,19 +236,8 @@ def taylor_fields(form, state=None, order=3, wrench=False):
     x0 = hover_state() if state is None else np.asarray(state, dtype=float)
     if x0.shape != (N_STATES,) or not np.all(np.isfinite(x0)):
         raise ParameterError(f"state must be 12 finite numbers ({', '.join(STATE_NAMES)}), got {x0!r}")
-    variables = _model_variables(form.model)
-    ring = taylor_ring(len(variables), order)
-    args = []
-    for i in range(N_STATES):
-        if i in variables:
-            j = variables.index(i)
-            coef = np.zeros(ring.size[-1])
-            coef[0] = x0[i]
-            if order >= 1:
-                coef[1 + j] = 1.0       # degree-1 monomials follow the constant, variable order
-            args.append(TaylorSeries(ring, coef, np.abs(coef)))
-        else:
-            args.append(float(x0[i]))
+    variables = _model_variables(form.model) if variables is None else tuple(int(i) for i in variables)
+    ring, args = taylor_state(x0, variables, order)
     v = form.vehicle
     params = [float(p) for p in (v.mass, *v.inertia, *v.damping, v.gravity)]
     assert len(params) == len(PARAMETER_ARGS)
