@@ -70,12 +70,12 @@ def test_rank_equals_the_observability_matrix_by_svd(sensors):
     blocks = [res.C]
     for _ in range(11):
         blocks.append(blocks[-1] @ A)
-    O = np.vstack(blocks)
-    scale = np.maximum(np.abs(O).max(axis=0), 1e-300)            # column scaling: units
-    O = O / scale
-    O = O[np.any(O != 0, axis=1)]
-    O = O / np.linalg.norm(O, axis=1, keepdims=True)
-    sv = np.linalg.svd(O, compute_uv=False)
+    obs = np.vstack(blocks)
+    scale = np.maximum(np.abs(obs).max(axis=0), 1e-300)            # column scaling: units
+    obs = obs / scale
+    obs = obs[np.any(obs != 0, axis=1)]
+    obs = obs / np.linalg.norm(obs, axis=1, keepdims=True)
+    sv = np.linalg.svd(obs, compute_uv=False)
     assert res.rank == int(np.sum(sv > 1e-9 * sv[0]))
 
 
@@ -87,11 +87,11 @@ def test_nonlinear_test_contains_the_linear_one():
     A, _ = jacobians(v)
     for j, r in res.rank_by_order.items():
         blocks = [res.C @ np.linalg.matrix_power(A, i) for i in range(j + 1)]
-        O = np.vstack(blocks)
-        O = O / np.maximum(np.abs(O).max(axis=0), 1e-300)
-        O = O[np.any(O != 0, axis=1)]
-        O = O / np.linalg.norm(O, axis=1, keepdims=True)
-        sv = np.linalg.svd(O, compute_uv=False)
+        obs = np.vstack(blocks)
+        obs = obs / np.maximum(np.abs(obs).max(axis=0), 1e-300)
+        obs = obs[np.any(obs != 0, axis=1)]
+        obs = obs / np.linalg.norm(obs, axis=1, keepdims=True)
+        sv = np.linalg.svd(obs, compute_uv=False)
         assert r == int(np.sum(sv > 1e-9 * sv[0])), j
     assert res.nonlinear_unobservable_states == ["yaw"]
 
