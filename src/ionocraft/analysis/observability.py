@@ -142,7 +142,8 @@ class ObservabilityResult:
                     f"lambda = {p['eigenvalue']['real']:.4g}{p['eigenvalue']['imag']:+.4g}j" for p in bad))
         if self.nonlinear_rank is not None:
             lines.append(f"  nonlinear (gradients of L_f^j h, j <= {self.nonlinear_order}): "
-                         f"rank {self.nonlinear_rank} of {self.n_states}; by order " + ", ".join(f"{k}: {v}" for k, v in self.rank_by_order.items()))
+                         f"rank {self.nonlinear_rank} of {self.n_states}; by order "
+                         + ", ".join(f"{k}: {v}" for k, v in self.rank_by_order.items()))
             if self.nonlinear_unobservable_states:
                 lines.append("  still unobservable: " + ", ".join(self.nonlinear_unobservable_states))
         return "\n".join(lines)
