@@ -120,3 +120,17 @@ def test_cli(cli):
                           (("--sensors", ""), "at least one sensor")):
         r = cli("observe", "paper-ehdav", *args)
         assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_sweep_metrics_observability_rank_and_stlc(tmp_path):
+    from ionocraft.sweep import SweepSpec, read_results, run_sweep
+
+    spec = SweepSpec.from_strings(grids=["alpha=-0.2:0.2:3"])
+    out = tmp_path / "obs.csv"
+    run_sweep(load_vehicle("paper-ehdav"), spec, ["observability_rank", "stlc"], str(out), workers=1,
+              model="rigid_body")
+    data = read_results(str(out))
+    order = np.argsort(data["alpha"])
+    assert list(np.asarray(data["observability_rank"])[order]) == [3, 3, 3]
+    assert list(np.asarray(data["stlc"])[order]) == ["yes", "no", "yes"]          # alpha = 0: body yaw rate kept
+    assert list(np.asarray(data["accessibility_rank"])[order]) == [12, 11, 12]

@@ -748,6 +748,29 @@ CLOSED_LOOP_DURATION = 2.0
 _SIM_BATCH = 1000
 
 
+#: Sensors of the ``observability_rank`` metric: the IMU an ionocraft carries (docs/observability.md).
+OBSERVABILITY_SENSORS = ("gyro", "accelerometer")
+
+
+@register_metric("observability_rank", columns={"observability_rank": "int"}, units="",
+                 description="observability rank at hover from the onboard IMU (gyro, accelerometer): "
+                             "ionocraft.analysis.observability, the controllability test on (A^T, C^T)")
+def _observability_rank(vehicle, model="paper"):
+    from ..analysis.observability import observability
+
+    return observability(vehicle, OBSERVABILITY_SENSORS, model=model).rank
+
+
+@register_metric("stlc", columns={"stlc": "str", "accessibility_rank": "int"}, units={"stlc": "", "accessibility_rank": ""},
+                 description="small-time local controllability at hover (yes / no / undecided) and the Lie-algebra "
+                             "accessibility rank, brackets of depth <= 4 (ionocraft.analysis.stlc; 0.1-0.4 s a design)")
+def _stlc(vehicle, model="paper"):
+    from ..analysis.lie import accessibility
+
+    res = accessibility(vehicle, model=model, depth=4, stlc=True)
+    return {"stlc": res.stlc, "accessibility_rank": res.rank}
+
+
 @register_metric("closed_loop", columns=("settling_time", "saturation_fraction", "max_attitude"), batched=True,
                  units={"settling_time": "s", "saturation_fraction": "", "max_attitude": "rad"},
                  description=f"hover LQR, {CLOSED_LOOP_DURATION:g} s of the '{CLOSED_LOOP_SCENARIO}' scenario "
