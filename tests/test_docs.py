@@ -205,7 +205,8 @@ def _monte_carlo(run):
             and prov["settings"]["n_vehicles"] == 1000 and "Monte Carlo: 1000 of 1000 completed" in summary)
 
 
-_ALL_OK = {s: "ok" for s in ("vehicle", "analysis", "sizing", "authority", "tilt", "accessibility", "simulation")}
+_ALL_OK = {s: "ok" for s in ("vehicle", "analysis", "sizing", "authority", "tilt", "accessibility", "observability",
+                              "simulation")}
 
 #: Documented command -> (exit status, check of what the docs say about its output).
 EXPECT = {

@@ -102,7 +102,7 @@ def reports(tmp_path_factory):
     assert res.returncode == 0, res.stderr
     data = json.loads(res.stdout)
     last = res.stderr.strip().splitlines()[-1]                # progress on stderr, JSON alone on stdout
-    assert last.startswith("report paper-ehdav:") and "7/7" in last and "Simulated scenarios" in last, res.stderr
+    assert last.startswith("report paper-ehdav:") and "8/8" in last and "Simulated scenarios" in last, res.stderr
     assert "\r" not in res.stderr                              # a log gets lines, not a redrawn bar
     text = pathlib.Path(data["report"]).read_text(encoding="utf-8")
     out["ehdav"] = (load_vehicle("paper-ehdav"), text, parse(text), data)
@@ -205,6 +205,11 @@ def test_numbers_agree_with_the_modules(reports):
     assert "yaw_dot" in f["accessibility"] and "conserved" in f["accessibility"]
     assert "'rigid_body' model: rank 11 of 12, missing yaw_dot" in f["accessibility"]
     assert "yaw (first at depth 3)" in f["accessibility"]
+    # the STLC verdict, and the observability table (the presets have no drag: the IMU sees the rates only)
+    assert "small-time locally controllable" in e["accessibility"] and "yes: the linearization" in e["accessibility"]
+    assert "no: not accessible" in f["accessibility"]
+    assert "onboard IMU (gyro, accelerometer): rank 3 of 12" in e["observability"]
+    assert "IMU + position + magnetometer" in e["observability"] and "12 of 12" in e["observability"]
 
 
 def test_simulations(reports):
@@ -235,9 +240,9 @@ def test_cannot_hover_still_reports_the_reason(reports):
     assert "cannot hover" in reason
     status = {s["id"]: s["status"] for s in data["sections"]}
     assert status == {"vehicle": "ok", "analysis": "partial", "sizing": "ok", "authority": "ok", "tilt": "ok",
-                      "accessibility": "failed", "simulation": "partial"}
+                      "accessibility": "failed", "observability": "failed", "simulation": "partial"}
     txt = page.section_text
-    for sid in ("analysis", "accessibility", "simulation"):
+    for sid in ("analysis", "accessibility", "observability", "simulation"):
         assert reason in txt[sid], sid
     assert "cannot hover: " + reason.split("cannot hover: ", 1)[1] in txt["sizing"]   # the verdict, without the name
     assert "rank drops iff alpha = 0" in txt["analysis"]         # the symbolic part needs no hover
@@ -266,7 +271,7 @@ def test_escaping_and_skipped_tilt(tmp_path):
     assert page.section_status["tilt"] == "skipped"
     assert "no parameter named alpha" in page.section_text["tilt"]
     assert "has direct yaw torque and no tilt parameter alpha" in page.section_text["simulation"]
-    assert [s.status for s in rep.sections if s.id != "tilt"] == ["ok"] * 6
+    assert [s.status for s in rep.sections if s.id != "tilt"] == ["ok"] * 7
 
 
 def test_sections_degrade_independently(tmp_path, monkeypatch):

@@ -22,8 +22,12 @@ Sections, in order (:data:`SECTIONS`):
 5. **Best tilt** (:func:`ionocraft.analysis.tilt.tilt_sweep`, only for a vehicle with
    a parameter named ``alpha``): the sweep figure and the best alpha.
 6. **Nonlinear accessibility** (:func:`ionocraft.analysis.lie.accessibility`): rank,
-   the brackets that add directions, missing states, conserved quantities.
-7. **Simulated scenarios** (:func:`ionocraft.simulation.simulate`):
+   the brackets that add directions, missing states, conserved quantities,
+   the small-time local controllability verdict (:mod:`ionocraft.analysis.stlc`).
+7. **Observability** (:func:`ionocraft.analysis.observability.observability`):
+   the observability rank at hover and the unobservable states for the
+   onboard IMU and five larger sensor sets.
+8. **Simulated scenarios** (:func:`ionocraft.simulation.simulate`):
    hover-recovery, position-step and yaw-step under the hover LQR (on the
    controllable subsystem when the linearization is uncontrollable, and the
    report says so), and the open-loop ``bracket-yaw`` maneuver (``rigid_body``

@@ -19,6 +19,7 @@ import numpy as np
 from ..analysis.authority import acai, authority, failure_analysis
 from ..analysis.lie import accessibility
 from ..analysis.linear_controllability import controllability, rank_conditions
+from ..analysis.observability import observability
 from ..analysis.paper import thrust_equations
 from ..analysis.sizing import format_si, size_vehicle
 from ..analysis.summary import analyze
@@ -68,6 +69,7 @@ SECTIONS = (
     ("authority", "Control authority"),
     ("tilt", "Best tilt"),
     ("accessibility", "Nonlinear accessibility"),
+    ("observability", "Observability"),
     ("simulation", "Simulated scenarios"),
 )
 
@@ -521,7 +523,7 @@ def _section_accessibility(ctx, sec):
         sec.status = "failed"
         sec.reason = f"the brackets are evaluated at the hover trim, and there is none: {one_line(hover_error)}"
         return
-    res = accessibility(v, model=ctx.model, depth=ctx.lie_depth)
+    res = accessibility(v, model=ctx.model, depth=ctx.lie_depth, stlc=True)
     outcome = (f"rank {res.rank} of {res.n_states}: " + ("locally accessible (the Lie-algebra rank condition holds)"
                if res.accessible else "NOT accessible: " + ", ".join(res.missing_states) + " never reached"))
     ctx.facts["accessibility"] = f"{outcome} ({ctx.model} model, depth <= {res.depth})"
@@ -535,6 +537,7 @@ def _section_accessibility(ctx, sec):
                  ("rank margin", f"smallest accepted {fmt(res.smallest_accepted, 2)}, largest rejected "
                                  f"{fmt(res.largest_rejected, 2)}"),
                  ("rank by depth", ", ".join(f"{d}: {r}" for d, r in res.rank_by_depth.items())),
+                 ("small-time locally controllable", f"{res.stlc}: {res.stlc_reason}"),
                  ("first depth per state", ", ".join(f"{n} {d if d is not None else '-'}"
                                                      for n, d in res.first_depth.items()))]))
     rows = [[d["depth"], d["bracket"], ", ".join(d["states"]), ", ".join(d["new_component"])]
@@ -568,7 +571,45 @@ def _section_accessibility(ctx, sec):
         sec.add(paragraph(text + "."))
 
 
-# --------------------------------------------------------------------------- 7. simulation
+# --------------------------------------------------------------------------- 7. observability
+
+#: Sensor sets of the report's observability table.
+_SENSOR_SETS = (
+    ("onboard IMU", ("gyro", "accelerometer")),
+    ("IMU + magnetometer", ("gyro", "accelerometer", "magnetometer")),
+    ("IMU + altimeter", ("gyro", "accelerometer", "altimeter")),
+    ("IMU + position", ("gyro", "accelerometer", "position")),
+    ("IMU + position + magnetometer", ("gyro", "accelerometer", "position", "magnetometer")),
+    ("motion capture (position, attitude)", ("position", "attitude")),
+)
+
+
+def _section_observability(ctx, sec):
+    hover_error = ctx.hover()[1]
+    if hover_error is not None:
+        sec.status = "failed"
+        sec.reason = f"observability is tested at the hover trim, and there is none: {one_line(hover_error)}"
+        return
+    rows, results = [], []
+    for label, sensors in _SENSOR_SETS:
+        res = observability(ctx.vehicle, sensors, model=ctx.model)
+        results.append(res)
+        rows.append([label, ", ".join(sensors), f"{res.rank} of {res.n_states}",
+                     ", ".join(res.unobservable_states) or "none"])
+    imu = results[0]
+    outcome = (f"onboard IMU (gyro, accelerometer): rank {imu.rank} of {imu.n_states}"
+               + ("" if imu.observable else "; unobservable: " + ", ".join(imu.unobservable_states)))
+    ctx.facts["observability"] = f"{outcome} ({ctx.model} model, at hover)"
+    sec.add(verdict(outcome, good=imu.observable),
+            paragraph("Which states the sensors tell apart in the hover linearization: the controllability test of "
+                      "the dual pair (A^T, C^T), C = dh/dx at hover (ionocraft observe; docs/observability.md). "
+                      "Without translational drag the accelerometer reads only the thrust, so an IMU alone sees the "
+                      "rates; with drag it also sees velocity and tilt. No onboard sensor reads the position or, "
+                      "without a magnetometer, the heading."),
+            table(["sensors", "outputs", "observability rank", "unobservable states"], rows))
+
+
+# --------------------------------------------------------------------------- 8. simulation
 
 def _yaw_row(vehicle):
     return cleaned_allocation(vehicle)[WRENCH_NAMES.index("torque_yaw_z")]
@@ -699,5 +740,6 @@ SECTION_FUNCS = {
     "authority": _section_authority,
     "tilt": _section_tilt,
     "accessibility": _section_accessibility,
+    "observability": _section_observability,
     "simulation": _section_simulation,
 }
