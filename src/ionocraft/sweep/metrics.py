@@ -761,7 +761,8 @@ def _observability_rank(vehicle, model="paper"):
     return observability(vehicle, OBSERVABILITY_SENSORS, model=model).rank
 
 
-@register_metric("stlc", columns={"stlc": "str", "accessibility_rank": "int"}, units={"stlc": "", "accessibility_rank": ""},
+@register_metric("stlc", columns={"stlc": "str", "accessibility_rank": "int"},
+                 units={"stlc": "", "accessibility_rank": ""},
                  description="small-time local controllability at hover (yes / no / undecided) and the Lie-algebra "
                              "accessibility rank, brackets of depth <= 4 (ionocraft.analysis.stlc; 0.1-0.4 s a design)")
 def _stlc(vehicle, model="paper"):
