@@ -215,18 +215,25 @@ def _unit(v):
     return v / norm if norm > 0 else v
 
 
+def accept(q, v, rtol):
+    """Gram-Schmidt step of the rank tests: (q extended by `v` if its unit vector is farther than `rtol` from
+    the span of the orthonormal columns `q`, that distance)."""
+    s = _unit(v)
+    if not np.any(s):
+        return q, 0.0
+    r = s - q @ (q.T @ s)
+    r = r - q @ (q.T @ r)
+    dist = float(np.linalg.norm(r))
+    if dist > rtol and q.shape[1] < q.shape[0]:
+        q = np.hstack([q, (r / dist)[:, None]])
+    return q, dist
+
+
 def _span(vectors, n, rtol):
     """Orthonormal basis (n, r) of the span of the unit-normalized `vectors` (distance test with `rtol`)."""
     q = np.zeros((n, 0))
     for v in vectors:
-        s = _unit(v)
-        if not np.any(s):
-            continue
-        r = s - q @ (q.T @ s)
-        r = r - q @ (q.T @ r)
-        dist = float(np.linalg.norm(r))
-        if dist > rtol and q.shape[1] < n:
-            q = np.hstack([q, (r / dist)[:, None]])
+        q, _ = accept(q, v, rtol)
     return q
 
 
@@ -347,7 +354,7 @@ def stlc_verdict(*, n, n_inputs, brackets, trees, A, B, rows=None, rtol=1e-9, de
         q = np.zeros((n, 0))
         spanned_at = None
         for w in good:
-            q = _span([values[w]], n, rtol) if q.shape[1] == 0 else _extend(q, values[w], rtol)
+            q, _ = accept(q, values[w], rtol)
             if q.shape[1] == n:
                 spanned_at = deg(w)
                 break
@@ -385,14 +392,3 @@ def stlc_verdict(*, n, n_inputs, brackets, trees, A, B, rows=None, rtol=1e-9, de
     answer, reason, bracket = failure
     return verdict(answer, reason, "depth", bracket=bracket)
 
-
-def _extend(q, v, rtol):
-    s = _unit(v)
-    if not np.any(s):
-        return q
-    r = s - q @ (q.T @ s)
-    r = r - q @ (q.T @ r)
-    dist = float(np.linalg.norm(r))
-    if dist > rtol and q.shape[1] < q.shape[0]:
-        q = np.hstack([q, (r / dist)[:, None]])
-    return q

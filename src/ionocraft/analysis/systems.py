@@ -40,15 +40,15 @@ from __future__ import annotations
 import math
 import os
 import time
-import tomllib
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import ParameterError
 from ..model.expressions import CONSTANTS, FUNCTIONS, evaluate
+from ..model.vehicle import read_toml
 from .lyndon import bracket_text, lyndon_brackets, lyndon_count
-from .stlc import BracketTrees, stlc_verdict, word_tree
+from .stlc import BracketTrees, accept, stlc_verdict, word_tree
 
 __all__ = ["ControlAffineSystem", "control_affine_system", "load_system", "system_accessibility",
            "SystemAccessibilityResult", "SYSTEM_KEYS", "MAX_DEPTH"]
@@ -194,8 +194,7 @@ def control_affine_system(states, drift, inputs, point=None, parameters=None, na
             raise ParameterError(f"parameter {key}: {exc}") from None
     symbols = tuple(sp.Symbol(s, real=True) for s in names)
     scope = dict(zip(names, symbols))
-    scope.update({k: sp.nsimplify(v, rational=True) if float(v).is_integer() or len(repr(v)) < 12 else sp.Float(v)
-                  for k, v in params.items()})
+    scope.update({k: sp.nsimplify(v, rational=True) for k, v in params.items()})     # exact: zeros stay zeros
     n = len(names)
 
     def expression(value, where):
@@ -277,19 +276,7 @@ def load_system(path):
     ControlAffineSystem
     """
     label = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ParameterError(f"system file {label} not found") from None
-    except IsADirectoryError:
-        raise ParameterError(f"system file {label} is a directory, not a TOML file") from None
-    except PermissionError:
-        raise ParameterError(f"system file {label} cannot be read (permission denied)") from None
-    except UnicodeDecodeError:
-        raise ParameterError(f"system file {label} is not UTF-8 text") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"system file {label} is not valid TOML: {exc}") from None
+    data = read_toml(path, label, what="system file", error=ParameterError)
     unknown = sorted(set(data) - set(SYSTEM_KEYS))
     if unknown:
         raise ParameterError(f"system file {label}: unknown key(s) {', '.join(unknown)}; allowed: "
@@ -447,12 +434,9 @@ def system_accessibility(system, depth=4, rtol=None, stlc=False):
         for dd, text, v in columns:
             if dd != d or not np.any(v):
                 continue
-            s = v / np.linalg.norm(v)
-            r = s - q @ (q.T @ s)
-            r = r - q @ (q.T @ r)
-            dist = float(np.linalg.norm(r))
-            if dist > rtol and q.shape[1] < n:
-                q = np.hstack([q, (r / dist)[:, None]])
+            before = q.shape[1]
+            q, _ = accept(q, v, rtol)
+            if q.shape[1] > before:
                 new_directions.append({"depth": d, "bracket": text,
                                        "value": {system.states[i]: float(v[i]) for i in range(n) if v[i] != 0}})
         rank_by_depth[d] = q.shape[1]

@@ -77,6 +77,7 @@ __all__ = [
     "available_presets",
     "preset_path",
     "parse_assignments",
+    "read_toml",
     "DEFAULT_GRAVITY",
     "INERTIA_RTOL",
     "inertia_triangle_violations",
@@ -452,20 +453,36 @@ def preset_path(name):
     return path
 
 
-def _read_toml(path, label):
+def read_toml(path, label, what="vehicle file", error=VehicleFileError):
+    """The tables of a TOML file; a missing, unreadable or malformed one raises `error` with one line.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    label : str
+        How the file is named in the message.
+    what : str, optional
+        What the file is (``"vehicle file"``, ``"system file"``).
+    error : type, optional
+        The exception raised (default :class:`~ionocraft.errors.VehicleFileError`).
+
+    Returns
+    -------
+    dict
+    """
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
     except FileNotFoundError:
-        raise VehicleFileError(f"vehicle file {label} not found") from None
+        raise error(f"{what} {label} not found") from None
     except IsADirectoryError:
-        raise VehicleFileError(f"vehicle file {label} is a directory, not a TOML file") from None
+        raise error(f"{what} {label} is a directory, not a TOML file") from None
     except PermissionError:
-        raise VehicleFileError(f"vehicle file {label} cannot be read (permission denied)") from None
+        raise error(f"{what} {label} cannot be read (permission denied)") from None
     except UnicodeDecodeError:
-        raise VehicleFileError(f"vehicle file {label} is not UTF-8 text") from None
+        raise error(f"{what} {label} is not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
-        raise VehicleFileError(f"vehicle file {label} is not valid TOML: {exc}") from None
+        raise error(f"{what} {label} is not valid TOML: {exc}") from None
 
 
 def load_vehicle(vehicle, overrides=None):
@@ -507,7 +524,7 @@ def load_vehicle(vehicle, overrides=None):
             f"unknown vehicle {text!r}: presets are {', '.join(available_presets())}, "
             "or give the path of a .toml file"
         )
-    spec = _read_toml(path, label)
+    spec = read_toml(path, label)
     try:
         return vehicle_from_spec(spec, overrides, source=source)
     except VehicleFileError as exc:

@@ -39,7 +39,9 @@ import numpy as np
 
 from ..analysis.authority import acai_from_allocation
 from ..analysis.gramian import gramian
+from ..analysis.lie import accessibility
 from ..analysis.linear_controllability import batch_controllability_rank
+from ..analysis.observability import observability
 from ..control.lqr import batch_hover_lqr
 from ..errors import IonocraftError, ParameterError
 from ..model.linearization import batch_jacobians
@@ -756,8 +758,6 @@ OBSERVABILITY_SENSORS = ("gyro", "accelerometer")
                  description="observability rank at hover from the onboard IMU (gyro, accelerometer): "
                              "ionocraft.analysis.observability, the controllability test on (A^T, C^T)")
 def _observability_rank(vehicle, model="paper"):
-    from ..analysis.observability import observability
-
     return observability(vehicle, OBSERVABILITY_SENSORS, model=model).rank
 
 
@@ -766,8 +766,6 @@ def _observability_rank(vehicle, model="paper"):
                  description="small-time local controllability at hover (yes / no / undecided) and the Lie-algebra "
                              "accessibility rank, brackets of depth <= 4 (ionocraft.analysis.stlc; 0.1-0.4 s a design)")
 def _stlc(vehicle, model="paper"):
-    from ..analysis.lie import accessibility
-
     res = accessibility(vehicle, model=model, depth=4, stlc=True)
     return {"stlc": res.stlc, "accessibility_rank": res.rank}
 
