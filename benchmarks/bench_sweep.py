@@ -218,6 +218,9 @@ def main(argv=None):
         reduced = None
         if len(metrics) > 3:
             reduced, _ = _engine(vehicle, spec, metrics[:3], args.workers, folder, "reduced")
+        # the same sweep again: the worker server this process booted for the first one is running now
+        # (the first sweep of a process, as a CLI sweep is, pays for booting it; the target is judged on it)
+        warm, _ = _engine(vehicle, spec, metrics, args.workers, folder, "warm")
     rate = res.n_computed / res.elapsed
     print(f"sweep engine ({res.backend}, Parquet output): {rate:,.0f} designs/s ({res.elapsed:.2f} s for "
           f"{res.n_computed} designs, {res.n_failed} failed: hover infeasible)")
@@ -225,6 +228,8 @@ def main(argv=None):
     print(f"ratio engine / plain loop: {ratio:.1f}")
     target = 100_000                # issue 12: 100,000 designs/s through the engine on 2 cores
     print(f"target >= {target:,} designs/s on 2 cores: {'met' if rate >= target else 'NOT met'}")
+    warm_rate = warm.n_computed / warm.elapsed
+    print(f"the same sweep again, worker server already running: {warm_rate:,.0f} designs/s ({warm.elapsed:.2f} s)")
     if reduced is not None:
         print(f"sweep engine without the Gramian ({', '.join(metrics[:3])}): "
               f"{reduced.n_computed / reduced.elapsed:,.0f} designs/s")
@@ -249,6 +254,7 @@ def main(argv=None):
                "plain_loop_designs_per_s": loop_rate, "plain_loop_timed_designs": len(ids),
                "plain_loop_extrapolated_seconds": n / loop_rate, "ratio": ratio,
                "target_designs_per_s": target, "target_met": rate >= target,
+               "engine_warm_server_designs_per_s": warm_rate,
                "engine_without_gramian_designs_per_s":
                    None if reduced is None else reduced.n_computed / reduced.elapsed,
                "core_microseconds_per_design": cores, "agreement": f"{agree}/{len(loop)}",
