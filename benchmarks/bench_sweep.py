@@ -184,7 +184,8 @@ def main(argv=None):
     parser.add_argument("--baseline", type=int, default=400, help="designs timed in the plain loop")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--sim-designs", type=int, default=10_000, help="designs of the simulation sweep (0: skip)")
-    parser.add_argument("--sim-baseline", type=int, default=40, help="designs timed in the plain simulation loop")
+    parser.add_argument("--sim-baseline", type=int, default=200,
+                        help="designs timed in the plain simulation loop (200: about 1 s; 40 varied by +-8%%)")
     args = parser.parse_args(argv)
 
     from ionocraft.model.vehicle import load_vehicle
