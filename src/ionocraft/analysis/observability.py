@@ -43,7 +43,7 @@ from ..model.sensors import check_sensors, output_names, sensor_outputs
 from ..model.states import N_STATES, STATE_NAMES
 from ..model.trim import hover_state, hover_trim
 from .control_affine import control_affine_form, operating_wrench
-from .lie import taylor_fields, taylor_state
+from .lie import DEFAULT_RTOL, taylor_fields, taylor_state
 from .linear_controllability import _ruiz, controllability
 from .taylor import CLEAN, TaylorSeries
 
@@ -53,7 +53,6 @@ __all__ = ["ObservabilityResult", "observability", "MAX_ORDER", "DEFAULT_ORDER"]
 MAX_ORDER = 5
 #: Default order of the nonlinear test.
 DEFAULT_ORDER = 4
-_RTOL = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -239,7 +238,7 @@ def observability(vehicle, sensors, model="paper", nonlinear=False, order=DEFAUL
         fld = taylor_fields(form, x0, order=top, variables=range(N_STATES))["f"]
         grads, by_order = [], {}
         current = h
-        nl_tol = _RTOL if rtol is None else float(rtol)
+        nl_tol = DEFAULT_RTOL if rtol is None else float(rtol)
         null = np.eye(N_STATES)
         for j in range(int(order) + 1):
             grads.extend(c[1:1 + N_STATES] for c, _ in current)

@@ -47,6 +47,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.expressions import CONSTANTS, FUNCTIONS, evaluate
 from ..model.vehicle import read_toml
+from .lie import DEFAULT_RTOL
 from .lyndon import bracket_text, lyndon_brackets, lyndon_count
 from .stlc import BracketTrees, accept, stlc_verdict, word_tree
 
@@ -59,7 +60,6 @@ SYSTEM_KEYS = ("name", "source", "states", "drift", "inputs", "point", "paramete
 MAX_DEPTH = 6
 #: Brackets computed at most (the Lyndon basis grows fast with the inputs).
 MAX_BRACKETS = 5000
-_RTOL = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -389,7 +389,7 @@ def system_accessibility(system, depth=4, rtol=None, stlc=False):
     if isinstance(depth, bool) or not isinstance(depth, (int, np.integer)) or not 0 <= depth <= MAX_DEPTH:
         raise ParameterError(f"depth must be an integer from 0 to {MAX_DEPTH}, got {depth!r}")
     depth = int(depth)
-    rtol = _RTOL if rtol is None else float(rtol)
+    rtol = DEFAULT_RTOL if rtol is None else float(rtol)
     if not 0 < rtol < 1:
         raise ParameterError(f"rtol must be between 0 and 1, got {rtol!r}")
     m = system.n_inputs
