@@ -114,7 +114,9 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
 
     def last(value, shape, default):
         arr = np.full(shape, default, dtype=float) if value is None else np.asarray(value, dtype=float)
-        return np.ascontiguousarray(np.moveaxis(np.broadcast_to(arr, (n,) + shape), 0, -1))
+        # always a writable copy: one vehicle's broadcast view is already contiguous but read-only, and the
+        # kernel compiled for read-only arrays is a second compilation of the same variant
+        return np.array(np.moveaxis(np.broadcast_to(arr, (n,) + shape), 0, -1), order="C")
 
     noise = last(noise_std, (N_STATES,), 0.0)
     return Controller(
