@@ -589,12 +589,14 @@ def accessibility(vehicle, model="paper", depth=DEFAULT_DEPTH, state=None, thrus
         rank_by_depth=rank_by_depth, first_depth=first_depth, new_directions=new_directions,
         missing_states=missing_states, missing_directions=missing_dirs, n_brackets=len(basis),
         n_pruned=n_pruned, seconds=seconds, strong=strong, vehicle_name=vehicle.name)
-    if (conserved or stlc) and rank < n:
+    found = []
+    if (conserved or stlc) and rank < n:            # the invariants are also the STLC test's proof of "no"
         found = structural_invariants(vehicle, model=model, thrust=form.thrust, missing=result)
+    if conserved:
         object.__setattr__(result, "conserved", found)
     if stlc:
         object.__setattr__(result, "stlc_verdict", _vehicle_stlc(form, x0, base, fields, trees, basis, names, rows,
-                                                                 rtol, depth, rank, result.conserved))
+                                                                 rtol, depth, rank, found))
         object.__setattr__(result, "seconds", time.perf_counter() - start)
     return result
 

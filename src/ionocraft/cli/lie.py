@@ -120,6 +120,7 @@ def _run_system(args):
     """``lie --system FILE``: any control-affine system (:mod:`ionocraft.analysis.systems`)."""
     from ..analysis.systems import load_system, system_accessibility
     from ..errors import ParameterError
+    from ..model.vehicle import parse_assignments
 
     if args.vehicle is not None:
         raise ParameterError("give either a VEHICLE or --system FILE, not both")
@@ -129,15 +130,8 @@ def _run_system(args):
         raise ParameterError("--strong applies to vehicles")
     system = load_system(args.system)
     if args.overrides or args.state:
-        tables = {}
-        for option, items in (("--set", args.overrides), ("--state", args.state)):
-            tables[option] = {}
-            for item in items:
-                name, sep, value = (t.strip() for t in item.partition("="))
-                if not sep or not name or not value:
-                    raise ParameterError(f"{option} expects NAME=VALUE, got {item!r}")
-                tables[option][name] = value
-        system = system.with_values(parameters=tables["--set"], point=tables["--state"])
+        system = system.with_values(parameters=parse_assignments(args.overrides),
+                                    point=parse_assignments(args.state, option="--state"))
     result = system_accessibility(system, depth=args.depth, rtol=args.rtol, stlc=args.stlc)
     if args.json:
         print_json(result.to_dict())

@@ -533,8 +533,8 @@ def load_vehicle(vehicle, overrides=None):
         raise VehicleError(f"{label}: {exc}") from None
 
 
-def parse_assignments(items):
-    """Parse ``NAME=VALUE`` strings (from ``--set``) into a dict.
+def parse_assignments(items, option="--set"):
+    """Parse ``NAME=VALUE`` strings (from ``--set``, or the command-line `option` named) into a dict.
 
     Values stay strings; they are evaluated (as numbers or safe expressions)
     when the vehicle is built.
@@ -543,6 +543,8 @@ def parse_assignments(items):
     ----------
     items : iterable of str
         Strings of the form ``NAME=VALUE``.
+    option : str, optional
+        The option named in the error message (default ``--set``).
 
     Returns
     -------
@@ -559,11 +561,11 @@ def parse_assignments(items):
     out = {}
     for item in items or ():
         if "=" not in item:
-            raise ParameterError(f"--set expects NAME=VALUE, got {item!r}")
+            raise ParameterError(f"{option} expects NAME=VALUE, got {item!r}")
         name, value = item.split("=", 1)
         name, value = name.strip(), value.strip()
         if not name or not value:
-            raise ParameterError(f"--set expects NAME=VALUE, got {item!r}")
+            raise ParameterError(f"{option} expects NAME=VALUE, got {item!r}")
         out[name] = value
     return out
 
