@@ -334,6 +334,19 @@ EXPECT = {
     "ionocraft sweep paper-ehdav --grid alpha=-0.5:0.5:41 --grid max_thrust=0.1e-3:0.6e-3:26 --out tilt.parquet "
     "--resume": (0, lambda r: _sweep(r, "tilt.parquet", 41 * 26, ["hover_feasible"])),
     "ionocraft sweep paper-ehdav --list-metrics": (0, lambda r: "closed_loop" in r.out and "acai" in r.out),
+    "ionocraft simulate paper-ehdav --thrust-file examples/thrust-roll-doublet.csv --model rigid_body":
+        (0, lambda r: "scenario open-loop-thrust (rigid_body model" in r.out and "stop reason: completed" in r.out),
+    # docs/control.md
+    "ionocraft simulate paper-ehdav --thrust-file examples/thrust-roll-doublet.csv --model rigid_body --plot "
+    "doublet.png --json":
+        (0, lambda r: r.json()["stop_reason"] == "completed" and _png(r, "doublet.png")
+         and abs(np.degrees(r.json()["max_abs_attitude"]) - 0.2046) < 1e-3
+         and abs(r.json()["final_state"]["roll"]) < 1e-12 and abs(r.json()["final_state"]["roll_dot"]) < 1e-12
+         and abs(r.json()["final_state"]["y_dot"] + 7.007e-4) < 1e-6
+         and r.json()["provenance"]["settings"]["thrust"]["rows"] == 7),
+    "ionocraft simulate paper-ehdav --scenario position-step --reference x=-0.05 --initial yaw=0.3 --json":
+        (0, lambda r: r.json()["target_reached"] and r.json()["reference"]["x"] == -0.05
+         and r.json()["reference"]["z"] == 0.05 and abs(r.json()["final_state"]["yaw"]) < 1e-6),
     # docs/thrusters.md (the shown output lines are compared too)
     "ionocraft size uw-2020": (0, lambda r: "3.03" in r.out),
     "ionocraft fit-iv examples/iv_example.csv --gap 500e-6":

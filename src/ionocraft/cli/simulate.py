@@ -28,9 +28,21 @@ _SCENARIOS = ("hover-recovery", "position-step", "yaw-step", "bracket-yaw")
 
 def add_arguments(parser):
     add_vehicle_arguments(parser)
-    parser.add_argument("--scenario", required=True, choices=_SCENARIOS,
+    parser.add_argument("--scenario", choices=_SCENARIOS,
                         help="hover-recovery, position-step, yaw-step (90 deg), or bracket-yaw "
-                             "(open-loop roll/pitch cycling, rigid_body model)")
+                             "(open-loop roll/pitch cycling, rigid_body model); or fly --thrust-file")
+    parser.add_argument("--thrust-file", metavar="FILE.csv",
+                        help="fly open loop with these thrust commands instead of a scenario: CSV with columns "
+                             "time_s, thrust_1_N ... thrust_M_N (each row held until the next; or the "
+                             "thrust_k_commanded_N columns of a --csv of one vehicle); starts at hover at the origin")
+    parser.add_argument("--thrust-interpolation", choices=("previous", "linear"), default="previous",
+                        help="between the rows of --thrust-file: hold the previous row (default) or interpolate")
+    parser.add_argument("--initial", action="append", default=[], metavar="STATE=VALUE",
+                        help="initial value of a state (SI: m, m/s, rad, rad/s) instead of the scenario's, "
+                             "repeatable")
+    parser.add_argument("--reference", action="append", default=[], metavar="STATE=VALUE",
+                        help="hover reference of a state (x, y, z in m, yaw in rad) instead of the scenario's, "
+                             "repeatable")
     add_model_argument(parser)
     parser.add_argument("--duration", type=positive_float, help="simulated time (s); default: the scenario's")
     parser.add_argument("--dt", type=positive_float, default=None,
@@ -97,6 +109,28 @@ def _assignments(items, what):
     return out
 
 
+def _state_values(items, option, base):
+    """`base` (12,) with the ``STATE=VALUE`` items of `option` set (any finite number, SI)."""
+    import math
+
+    from ..errors import ParameterError
+    from ..model.states import STATE_NAMES, state_index
+    from ..model.vehicle import parse_assignments
+
+    x = base.copy()
+    for name, text in parse_assignments(items, option).items():
+        if name not in STATE_NAMES:
+            raise ParameterError(f"{option}: unknown state {name!r}; states are {', '.join(STATE_NAMES)}")
+        try:
+            value = float(text)
+        except ValueError:
+            raise ParameterError(f"{option} {name}: {text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise ParameterError(f"{option} {name}: must be a finite number, got {text}")
+        x[state_index(name)] = value
+    return x
+
+
 def _noise(items):
     import numpy as np
 
@@ -124,11 +158,31 @@ def _check_outputs(args):
 
 
 def run(args):
+    from ..errors import ParameterError
     from ..model.states import state_index
     from ..simulation import Uncertainty, simulate
+    from ..simulation.scenarios import get_scenario
 
+    if (args.scenario is None) == (args.thrust_file is None):
+        raise ParameterError("simulate needs --scenario NAME or --thrust-file FILE.csv (one of them); scenarios: "
+                             + ", ".join(_SCENARIOS))
+    if args.thrust_file is not None and (args.q or args.r is not None or args.controllable_subsystem):
+        raise ParameterError("--thrust-file flies open loop: --q, --r and --controllable-subsystem do not apply")
     _check_outputs(args)
     vehicle = load_from_args(args)
+    thrust = None
+    if args.thrust_file is not None:
+        import numpy as np
+
+        from ..simulation.thrust_input import read_thrust_file
+
+        thrust = read_thrust_file(args.thrust_file, vehicle.n_thrusters, args.thrust_interpolation)
+        base_x0 = base_ref = np.zeros(12)
+    else:
+        scen = get_scenario(args.scenario)
+        base_x0, base_ref = scen.x0(), scen.x_ref()
+    initial = _state_values(args.initial, "--initial", base_x0) if args.initial else None
+    reference = _state_values(args.reference, "--reference", base_ref) if args.reference else None
     q = _assignments(args.q, "--q")
     for name in q:
         state_index(name)
@@ -136,7 +190,6 @@ def run(args):
                               inertia_std=args.inertia_std)
     damping = None
     if args.damping:
-        from ..errors import ParameterError
         from ..model.states import DAMPING_NAMES
 
         damping = vehicle.damping.copy()
@@ -144,7 +197,8 @@ def run(args):
             if name not in DAMPING_NAMES:
                 raise ParameterError(f"--damping: unknown axis {name!r}; axes are {', '.join(DAMPING_NAMES)}")
             damping[DAMPING_NAMES.index(name)] = value
-    result = simulate(vehicle, scenario=args.scenario, duration=args.duration, dt=args.dt, model=args.model,
+    result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
+                      duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,
                       sensor_noise_std=_noise(args.sensor_noise), uncertainty=uncertainty, seed=args.seed,
@@ -198,10 +252,13 @@ def _print_text(result, s):
     import math
 
     fin = s["final_state"]
+    thrust = s["provenance"]["settings"].get("thrust")
     hold = "" if s["method"] != "rk4" else (", control held over each step" if s["hold"] == "step"
                                              else ", control at every stage")
     lines = [f"{s['vehicle']}: scenario {s['scenario']} ({s['model']} model, {s['method']}{hold}, dt {s['dt']:g} s, "
              f"{s['duration']:g} s)",
+             *([f"  thrust: open loop from {thrust['source']} ({thrust['rows']} rows, {thrust['interpolation']} "
+                f"between rows)"] if thrust else []),
              f"  stop reason: {s['stop_reason']}",
              "  final state: " + ", ".join(f"{k} {v:+.4g}" for k, v in fin.items()),
              f"  max |yaw error| {math.degrees(s['max_abs_yaw_error'] or 0):.2f} deg, final "

@@ -82,7 +82,8 @@ from ..model.states import (
 from ..model.thruster import electrics_arrays
 from ..model.trim import hover_trim
 from ..model.vehicle import Vehicle
-from .scenarios import DEFAULT_SETTLING, get_scenario
+from .scenarios import DEFAULT_SETTLING, get_scenario, thrust_scenario
+from .thrust_input import ThrustInput
 
 __all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS", "estimate_work",
            "VEHICLE_METRICS"]
@@ -857,6 +858,24 @@ class _Schedule:
             self.column_design.append(index[id(v)])
         self.width = 1 if len(self.designs) == 1 else len(vehicles)
         self.breaks = sorted({t for v in self.designs for t in scenario.breaks(v)})
+        inp = scenario.thrust_input
+        #: the user's thrust function of the state, evaluated per step and vehicle (:meth:`state_table`)
+        self.state_input = inp if inp is not None and inp.state_dependent else None
+        if self.state_input is not None:
+            inp.n_thrusters = m
+
+    def state_table(self, t, states):
+        """Rows (2, M, N) for one kernel step at time t (s) from the states (12, N): f(t, state) per vehicle.
+
+        The second row (the step's end, used only for the final record) repeats the first; the
+        next step's table replaces it.
+        """
+        n = states.shape[1]
+        out = np.empty((2, self.m, n))
+        for i in range(n):
+            out[0, :, i] = self.state_input.thrust_at([t], state=states[:, i])[0]
+        out[1] = out[0]
+        return out
 
     def table(self, times):
         times = np.atleast_1d(np.asarray(times, dtype=float))
@@ -937,7 +956,10 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
                 fastest = max(fastest, float(np.max(np.abs(poles))))
     else:
         schedule = _Schedule(scenario, vehicles, m)
-        schedule.table([0.0])          # plan (and refuse a vehicle that cannot fly it) before the run
+        if schedule.state_input is None:
+            schedule.table([0.0])      # plan (and refuse a vehicle that cannot fly it) before the run
+        else:
+            schedule.state_table(0.0, np.ascontiguousarray(x0.T))   # a function that fails, fails before the run
     act = _electrics(vehicles, actuation, m)
     plant = {"mass": params[:, 0].copy(), "inertia": params[:, 1:4].copy(), "thrust_gain": gain.copy(),
              "damping": params[:, 4:10].copy(), "sensor_noise_std": noise.copy()}
@@ -965,13 +987,20 @@ def _batched_lqrs(vehicles, model):
     return {id(v): c for v, c in zip(distinct, ctrls)}
 
 
-def _stop_text(code, t, limit):
+def _stop_text(code, t, limits, model="paper"):
+    """The stop reason in words; `limits` (pitch, roll) in rad."""
     from .kernel import STOP_ATTITUDE, STOP_NONFINITE
 
+    pitch, roll = limits
     if code == STOP_NONFINITE:
         return f"diverged: non-finite state at t = {t:.4g} s"
     if code == STOP_ATTITUDE:
-        return f"diverged: pitch or roll beyond {math.degrees(limit):.0f} deg at t = {t:.4g} s"
+        if pitch == roll:
+            return f"diverged: pitch or roll beyond {math.degrees(pitch):.0f} deg at t = {t:.4g} s"
+        if math.isinf(roll) and model == "rigid_body" and pitch == math.pi / 2:
+            return f"stopped: pitch reached +-90 deg, where the Euler angles are singular, at t = {t:.4g} s"
+        return (f"stopped: pitch beyond {math.degrees(pitch):.0f} deg or roll beyond {math.degrees(roll):.0f} deg "
+                f"at t = {t:.4g} s")
     return "completed"
 
 
@@ -1079,12 +1108,12 @@ def _provenance(first, vehicles, scen, model, seed, settings):
 
 # --------------------------------------------------------------------------- API
 
-def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="paper", method="rk4",
+def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", method="rk4",
              hold=None, n_vehicles=1, controllers=None, Q=None, R=None, controllable_subsystem=False,
              initial_state=None, reference=None, thrust_gain=None, mass_scale=None, inertia_scale=None,
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
-             attitude_limit=math.pi / 2, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
-             allow_long=False):
+             attitude_limit=None, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
+             allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous"):
     """Simulate a scenario for one or many vehicles in closed loop.
 
     Parameters
@@ -1093,7 +1122,8 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
         One vehicle (repeated `n_vehicles` times, for Monte Carlo) or a list
         of designs (one simulated vehicle each).
     scenario : str or Scenario, optional
-        Name of a registered scenario (default ``'hover-recovery'``).
+        Name of a registered scenario (default ``'hover-recovery'``, or none
+        when `thrust` is given).
     duration : float, optional
         Simulated time (s); default the scenario's.
     dt : float, optional
@@ -1140,7 +1170,11 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
         Record every k-th step; default 1 when that keeps the records small,
         else the smallest k that keeps them under ~480 MB.
     attitude_limit : float, optional
-        Stop a vehicle whose pitch or roll exceeds this (rad), default pi/2.
+        Stop a vehicle whose |pitch| or |roll| exceeds this (rad).  Default
+        pi/2 for the scenarios; for an open-loop `thrust`, only where the
+        model's Euler angles are singular (the ``rigid_body`` model at
+        |pitch| = pi/2; never for the ``paper`` model, whose angles are
+        decoupled double integrators).
     yaw_frame : bool, optional
         Rotate horizontal position and velocity errors into the heading frame
         before the gain (default True), so the hover LQR works at any yaw.
@@ -1152,6 +1186,20 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
     allow_long : bool, optional
         Run even when the estimate exceeds :data:`ionocraft.io.progress.LONG_SECONDS`
         (``--yes``); a run that does not fit in memory is refused anyway.
+    thrust : array_like, callable or ThrustInput, optional
+        Fly open loop with these thrust commands (N) instead of a scenario:
+        an array (rows x thrusters; without `thrust_times` one row per step),
+        a function ``f(t)`` or ``f(t, state)`` returning the M thrusts, or a
+        :class:`~ionocraft.simulation.thrust_input.ThrustInput` (for example
+        from :func:`~ionocraft.simulation.thrust_input.read_thrust_file`).
+        The actuation (limits, supply, thrust mismatch) acts on them; the
+        run starts at hover at the origin unless `initial_state` says
+        otherwise.
+    thrust_times : array_like, optional
+        Time (s) of each row of a `thrust` array, from 0, increasing.
+    thrust_interpolation : {'previous', 'linear'}, optional
+        Between the rows of a `thrust` array: hold the previous row
+        (default, a zero-order hold) or interpolate linearly.
 
     Returns
     -------
@@ -1176,7 +1224,25 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
         raise ParameterError(f"hold must be 'step' or 'none', got {hold!r}")
     if actuation not in ACTUATIONS:
         raise ParameterError(f"unknown actuation {actuation!r}; allowed: {', '.join(ACTUATIONS)}")
-    scen = get_scenario(scenario)
+    thrust_input = None
+    if thrust is not None:
+        if scenario is not None:
+            raise ParameterError("give a scenario or an open-loop thrust, not both")
+        if controllers is not None or Q is not None or R is not None:
+            raise ParameterError("an open-loop thrust run has no controller: controllers, Q and R do not apply")
+        thrust_input = ThrustInput.of(thrust, thrust_times, thrust_interpolation)
+        if thrust_input.state_dependent:
+            if method != "rk4":
+                raise ParameterError("a thrust function of the state is evaluated once per step: use method 'rk4'")
+            if hold == "none":
+                raise ParameterError("a thrust function of the state is evaluated once per step: hold must be "
+                                     "'step'")
+            hold = "step"
+        scen = thrust_scenario(thrust_input, dt)
+    elif thrust_times is not None:
+        raise ParameterError("thrust_times goes with thrust (an array of thrust commands)")
+    else:
+        scen = get_scenario("hover-recovery" if scenario is None else scenario)
     if scen.model is not None and scen.model != model:
         raise ParameterError(f"scenario {scen.name!r} needs --model {scen.model}")
     open_loop = scen.controller != "lqr"
@@ -1197,6 +1263,24 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
             raise ParameterError(f"duration {duration} s is not a whole number of steps of {dt} s")
         total = int(math.ceil(steps))
     m = max(v.n_thrusters for v in listed) if listed is not None else first.n_thrusters
+    if thrust_input is not None:
+        if listed is not None and len({v.n_thrusters for v in listed}) > 1:
+            raise ParameterError("an open-loop thrust table needs designs with the same number of thrusters")
+        thrust_input.check(m, dt, duration)
+    if attitude_limit is None:
+        if thrust_input is not None:
+            pitch_limit = math.pi / 2 if model == "rigid_body" else math.inf
+            roll_limit = math.inf
+        else:
+            pitch_limit = roll_limit = math.pi / 2
+    else:
+        try:
+            pitch_limit = roll_limit = float(attitude_limit)
+        except (TypeError, ValueError):
+            raise ParameterError(f"attitude_limit must be a number (rad), got {attitude_limit!r}") from None
+        if not pitch_limit > 0:
+            raise ParameterError(f"attitude_limit must be > 0 rad, got {attitude_limit!r}")
+    limits_rad = (pitch_limit, roll_limit)
     if record_every is None:
         per_record = n * (N_STATES + 2 * m)
         record_every = _record_step(total, max(1, math.ceil((total + 1) * per_record / _MAX_RECORD_VALUES)))
@@ -1239,14 +1323,14 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
     if method == "rk4":
         sat_count, sat_any, steps_done, stop_code = _run_rk4(
             setup, n, m, total, dt, model, _HOLDS[hold], seed, yaw_frame, actuation, record_every,
-            attitude_limit, out_x, out_ucmd, out_uapp, show, seconds)
+            limits_rad, out_x, out_ucmd, out_uapp, show, seconds)
         run_time = steps_done * dt
     else:
         sat_count, sat_any, run_time, stop_code = _run_adaptive(
-            setup, n, m, total, dt, model, seed, yaw_frame, actuation, record_every, attitude_limit,
+            setup, n, m, total, dt, model, seed, yaw_frame, actuation, record_every, limits_rad,
             out_x, out_ucmd, out_uapp, rtol, atol, show, seconds)
     limits = np.stack([setup["lo"], setup["hi"]], axis=-1)
-    stop = [_stop_text(int(c), float(t), attitude_limit) for c, t in zip(stop_code, run_time)]
+    stop = [_stop_text(int(c), float(t), limits_rad, model) for c, t in zip(stop_code, run_time)]
     unc = uncertainty or Uncertainty()
     settings = {
         "scenario": scen.name, "scenario_description": scen.description, "controller": scen.controller,
@@ -1261,11 +1345,15 @@ def simulate(vehicle, scenario="hover-recovery", duration=None, dt=None, model="
         "reference": _digest(setup["x_ref"][0] if n == 1 else setup["x_ref"]), "actuation": actuation,
         "Q": _digest(Q), "R": _digest(R), "controllable_subsystem": bool(controllable_subsystem),
         "controllers": None if controllers is None else "given by the caller",
-        "attitude_limit": attitude_limit, "yaw_frame": bool(yaw_frame),
+        "attitude_limit": (pitch_limit if pitch_limit == roll_limit else
+                           {"pitch_rad": pitch_limit, "roll_rad": roll_limit}), "yaw_frame": bool(yaw_frame),
         "settling": scen.settling_text(),
     }
     if method == "adaptive":
         settings.update(rtol=rtol, atol=atol, solver="DOP853")
+    if thrust_input is not None:
+        settings["controller"] = "none (open-loop thrust)"
+        settings["thrust"] = thrust_input.provenance()
     record = _provenance(first, listed, scen, model, seed, settings)
     return SimulationResult(
         time=rec_time, states=out_x, thrust_commanded=out_ucmd, thrust_applied=out_uapp,
@@ -1313,7 +1401,7 @@ def _stage_times(a, b, dt, rows_per_step):
 
 
 def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, record_every,
-             attitude_limit, out_x, out_ucmd, out_uapp, progress, expected):
+             limits, out_x, out_ucmd, out_uapp, progress, expected):
     from .kernel import EXACT_TRIG_EVERY, Records, simulate_kernel
 
     ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, model)
@@ -1328,6 +1416,19 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
     # exact-trig period, so results do not depend on the chunking
     chunk = max(EXACT_TRIG_EVERY, -(-total // 50 // EXACT_TRIG_EVERY) * EXACT_TRIG_EVERY) if show else total
     rows_per_step = 3 if hold == 1 else 1
+    pitch_limit, roll_limit = limits
+    state_input = None if schedule is None else schedule.state_input
+    if state_input is not None:
+        # a thrust function of the state: one kernel step at a time, its row from the step's starting state
+        with progress_bar(total, "simulating", unit="step", show=show) as bar:
+            for a in range(total + 1):
+                table = schedule.state_table(a * dt, state)
+                simulate_kernel(state, ctrl, table, plant, out, step0=a, n_steps=1 if a < total else 0,
+                                total_steps=total, dt=dt, hold=hold, record_every=record_every,
+                                pitch_limit=pitch_limit, roll_limit=roll_limit)
+                if a < total:
+                    bar.update(1)
+        return out.saturated_steps, out.saturated_any_steps, out.steps_done, out.stop_code
     if schedule is not None:
         max_rows = _SCHEDULE_BYTES / (8 * m * schedule.width)
         chunk = min(chunk, max(EXACT_TRIG_EVERY, int(max_rows / rows_per_step) // EXACT_TRIG_EVERY * EXACT_TRIG_EVERY))
@@ -1337,13 +1438,13 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
             b = min(total, a + chunk)
             table = no_schedule if schedule is None else schedule.table(_stage_times(a, b, dt, rows_per_step))
             simulate_kernel(state, ctrl, table, plant, out, step0=a, n_steps=b - a, total_steps=total, dt=dt,
-                            hold=hold, record_every=record_every, attitude_limit=attitude_limit)
+                            hold=hold, record_every=record_every, pitch_limit=pitch_limit, roll_limit=roll_limit)
             bar.update(b - a)
     return out.saturated_steps, out.saturated_any_steps, out.steps_done, out.stop_code
 
 
 def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, record_every,
-                  attitude_limit, out_x, out_ucmd, out_uapp, rtol, atol, progress, expected):
+                  limits, out_x, out_ucmd, out_uapp, rtol, atol, progress, expected):
     """One solve_ivp over the whole horizon (restarted only when a vehicle diverges)."""
     from scipy.integrate import solve_ivp
 
@@ -1380,6 +1481,13 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
         eps = _INSIDE * (hi - lo)
         return schedule.table([min(max(t, lo + eps), hi - eps)])
 
+    bound = np.array(limits, dtype=float)           # |pitch|, |roll| limits (rad)
+    checked = np.isfinite(bound)
+
+    def margin(x):
+        """Per vehicle: the smallest distance (rad) of |pitch|, |roll| below their limits."""
+        return np.min(bound[checked] - np.abs(x[:, [6, 8]][:, checked]), axis=1)
+
     active = np.arange(n)
     x_start = setup["x0"].copy()
     t_start = 0.0
@@ -1401,15 +1509,14 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
                 return out.T.ravel()
 
             def attitude(t, y, idx=idx):
-                x = y.reshape(idx.size, N_STATES)
-                return attitude_limit - np.max(np.abs(x[:, [6, 8]]))
+                return float(np.min(margin(y.reshape(idx.size, N_STATES))))
 
             attitude.terminal = True
             slack = 1e-9 * record_every * dt
             in_seg = np.flatnonzero((rec_times >= t_start - slack) & (rec_times <= seg_hi + slack))
             t_eval = np.unique(np.clip(np.append(rec_times[in_seg], seg_hi), t_start, seg_hi))
             sol = solve_ivp(rhs, (t_start, seg_hi), x_start[idx].ravel(), method="DOP853", t_eval=t_eval,
-                            rtol=rtol, atol=atol, events=attitude)
+                            rtol=rtol, atol=atol, events=attitude if checked.any() else None)
             ys = sol.y.T.reshape(-1, idx.size, N_STATES)
             rec_index = np.round(sol.t / (record_every * dt)).astype(int)
             is_record = np.abs(sol.t - rec_times[np.minimum(rec_index, rec_times.size - 1)]) <= slack
@@ -1417,10 +1524,10 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
             if sol.status == 1 and sol.t_events[0].size:
                 t_hit = float(sol.t_events[0][0])
                 x_hit = sol.y_events[0][0].reshape(idx.size, N_STATES)
-                tilt = np.max(np.abs(x_hit[:, [6, 8]]), axis=1)
-                bad = tilt >= attitude_limit * (1 - 1e-9)
+                left = margin(x_hit)
+                bad = left <= 1e-9 * bound[checked].min()
                 if not bad.any():
-                    bad = tilt == tilt.max()
+                    bad = left == left.min()
                 stop_code[idx[bad]] = STOP_ATTITUDE
                 run_time[idx[bad]] = t_hit
                 x_start[idx] = x_hit

@@ -367,7 +367,7 @@ def _make_block_runner(fixed_nb, model, actuation, noise):
     block = fixed_nb if fixed_nb > 0 else BLOCK
 
     def run_blocks(first, stride, vehicle_offset, state, ctrl, schedule, plant, out, step0, n_steps, total_steps,
-                   dt, hold, record_every, attitude_limit):
+                   dt, hold, record_every, pitch_limit, roll_limit):
         """The time loop of blocks first, first + stride, ... (see :func:`simulate_kernel`).
 
         `vehicle_offset` is added to the vehicle indices that select the noise
@@ -506,7 +506,7 @@ def _make_block_runner(fixed_nb, model, actuation, noise):
                     code = 0
                     if not finite:
                         code = STOP_NONFINITE
-                    elif abs(x[6, b]) > attitude_limit or abs(x[8, b]) > attitude_limit:
+                    elif abs(x[6, b]) > pitch_limit or abs(x[8, b]) > roll_limit:
                         code = STOP_ATTITUDE
                     if code != 0:
                         stop_code[v0 + b] = code
@@ -577,7 +577,7 @@ def _runner(fixed_nb, model, actuation, noise):
 
 
 def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,
-                    attitude_limit):
+                    pitch_limit, roll_limit):
     """Advance N vehicles by `n_steps` RK4 steps of `dt` from global step `step0`.
 
     Parameters
@@ -605,8 +605,9 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
         Records are written at global steps that are multiples of it (index
         step // record_every), including the final step `total_steps`
         (state and control there, no step taken).
-    attitude_limit : float
-        A vehicle whose pitch or roll exceeds it (rad), or whose state becomes
+    pitch_limit, roll_limit : float
+        A vehicle whose |pitch| or |roll| exceeds its limit (rad; ``math.inf``
+        for none), or whose state becomes
         non-finite, stops (stop code 2 or 1); its later records stay NaN and
         `state` keeps its last finite state.
 
@@ -615,7 +616,8 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
     Chunk boundaries (`step0`) should be multiples of EXACT_TRIG_EVERY for
     results independent of chunking.
     """
-    args = (state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every, attitude_limit)
+    args = (state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every, float(pitch_limit),
+            float(roll_limit))
     n = state.shape[1]
     variant = (int(plant.model), _ACTUATION_NAMES[int(ctrl.actuation)], bool(ctrl.has_noise))
     single = _runner(1, *variant)

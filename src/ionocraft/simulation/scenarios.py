@@ -33,7 +33,8 @@ from ..control.planner import _planned, bracket_yaw_schedule
 from ..errors import ParameterError
 from ..model.states import N_STATES, state_index
 
-__all__ = ["Scenario", "SettlingBand", "SCENARIOS", "register_scenario", "get_scenario", "DEFAULT_SETTLING"]
+__all__ = ["Scenario", "SettlingBand", "SCENARIOS", "register_scenario", "get_scenario", "DEFAULT_SETTLING",
+           "thrust_scenario"]
 
 
 def _state(**values):
@@ -151,6 +152,9 @@ class Scenario:
         jumps (the end of a maneuver): the adaptive method integrates up to
         each and restarts there, and the default step puts them on step
         boundaries.
+    thrust_input : ThrustInput or None
+        The user's open-loop thrust (``simulate(thrust=...)``) this scenario
+        was made for (:func:`thrust_scenario`); None for registered scenarios.
     """
 
     name: str
@@ -167,6 +171,7 @@ class Scenario:
     dt_for: object = None
     settling: tuple = DEFAULT_SETTLING
     breaks_for: object = None
+    thrust_input: object = None
 
     def breaks(self, vehicle):
         """Times (s) where the open-loop schedule of a vehicle jumps (empty when none)."""
@@ -236,6 +241,42 @@ def get_scenario(name):
     if name not in SCENARIOS:
         raise ParameterError(f"unknown scenario {name!r}; scenarios are: {', '.join(sorted(SCENARIOS))}")
     return SCENARIOS[name]
+
+
+def thrust_scenario(thrust_input, dt=None):
+    """The scenario of an open-loop run with the user's thrust (``simulate(thrust=...)``).
+
+    It starts and is referenced at level hover at the origin (the settling
+    rule measures the return there); its duration is the table's (its last
+    row's time, or one row per step) and must be given for a function.
+
+    Parameters
+    ----------
+    thrust_input : ThrustInput
+    dt : float, optional
+        The run's step (s), for a table with one row per step (default 1e-3).
+
+    Returns
+    -------
+    Scenario
+    """
+    step = 1e-3 if dt is None else float(dt)
+    inp = thrust_input
+    if inp.values is not None and inp.times is None:
+        duration = inp.values.shape[0] * step
+    else:
+        duration = inp.duration
+
+    def duration_for(vehicle):
+        if duration is None:
+            what = "a function" if inp.values is None else f"one row ({inp.source})"
+            raise ParameterError(f"an open-loop thrust given as {what} needs a duration (duration=, --duration)")
+        return duration
+
+    return Scenario(
+        name="open-loop-thrust", description=inp.describe(), duration=math.nan, controller="open-loop",
+        schedule=lambda vehicle, times: inp.schedule(vehicle, times, step), duration_for=duration_for,
+        dt=step, breaks_for=lambda vehicle: inp.breaks, settling=DEFAULT_SETTLING, thrust_input=inp)
 
 
 def _bracket_schedule(vehicle, times_s):
