@@ -347,6 +347,8 @@ EXPECT = {
     "ionocraft simulate paper-ehdav --scenario position-step --reference x=-0.05 --initial yaw=0.3 --json":
         (0, lambda r: r.json()["target_reached"] and r.json()["reference"]["x"] == -0.05
          and r.json()["reference"]["z"] == 0.05 and abs(r.json()["final_state"]["yaw"]) < 1e-6),
+    "ionocraft analyze paper-ehdav --controller lqr --no-symbolic":
+        (0, lambda r: r.out.count("95.0 deg       182 rad/s") == 4),
     # docs/thrusters.md (the shown output lines are compared too)
     "ionocraft size uw-2020": (0, lambda r: "3.03" in r.out),
     "ionocraft fit-iv examples/iv_example.csv --gap 500e-6":

@@ -15,6 +15,12 @@ def add_arguments(parser):
     add_json_argument(parser)
     parser.add_argument("--no-symbolic", dest="symbolic", action="store_false",
                         help="skip the symbolic rank condition (faster)")
+    parser.add_argument("--controller", choices=("lqr",),
+                        help="also the hover closed loop of this controller: poles, gain/phase/delay margins per "
+                             "thruster loop (broken at its input), peak sensitivity")
+    parser.add_argument("--controllable-subsystem", action="store_true",
+                        help="with --controller: if the linearization is uncontrollable, design on its "
+                             "controllable part")
 
 
 def run(args):
@@ -22,8 +28,20 @@ def run(args):
 
     vehicle = load_from_args(args)
     result = analyze(vehicle, model=args.model, symbolic=args.symbolic)
+    loops = None
+    if args.controller:
+        from ..control.loops import loop_analysis
+        from ..control.lqr import hover_lqr
+
+        design = hover_lqr(vehicle, model=args.model, controllable_subsystem=args.controllable_subsystem)
+        loops = loop_analysis(vehicle, args.controller, model=args.model, design=design)
     if args.json:
-        print_json(result.to_dict())
+        data = result.to_dict()
+        if loops is not None:
+            data["closed_loop"] = loops.to_dict()
+        print_json(data)
     else:
         print(result.text())
+        if loops is not None:
+            print(loops.text())
     return 0

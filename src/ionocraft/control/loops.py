@@ -1,0 +1,398 @@
+"""The hover closed loop as a linear system: poles, margins per thruster loop, peak sensitivity.
+
+For state feedback ``du = -K dx`` on the hover linearization ``dx' = A dx
++ B du`` the loop is broken at the plant input.  Per thruster j, with every
+other thruster's loop closed (loop at a time),
+
+    L_j(s) = K_j (s I - A + B_{-j} K_{-j})^{-1} B_j,
+
+and the classical margins of ``1 + k L_j``: the gain margins (the factors
+k < 1 and k > 1 on that thruster's command at which the loop becomes
+unstable), the phase margin (at every crossover ``|L_j(jw)| = 1``), the
+delay margin (phase margin over crossover frequency: the pure delay the
+loop tolerates, to compare with the simulator's step, over which the
+control is held), and the peak sensitivity ``max |1 / (1 + L_j(jw))|``.
+The peak of the multivariable input sensitivity ``(I + K (jw I - A)^{-1}
+B)^{-1}`` (its largest singular value) covers all thrusters at once.
+
+An LQR with ``R = r I`` has the return-difference inequality
+``sigma_min(I + L(jw)) >= 1``: input sensitivity peak <= 1, phase margin >=
+60 deg and gain margins [1/2, inf) in every loop (Safonov and Athans 1977):
+``tests/test_loops.py`` checks our numbers against that, and against
+python-control's ``stability_margins``.
+
+Frequencies come from a logarithmic grid spanning the closed-loop poles
+(four decades either side), each crossing refined by bisection on the exact
+frequency response.  NumPy only; :meth:`LoopAnalysis.system` gives the
+closed loop as a python-control ``StateSpace`` (imported there).
+
+>>> from ionocraft.model.vehicle import load_vehicle
+>>> loops = loop_analysis(load_vehicle("paper-ehdav"))
+>>> [round(m.phase_margin_deg) >= 60 for m in loops.margins]
+[True, True, True, True]
+>>> bool(loops.input_peak_sensitivity <= 1 + 1e-9)
+True
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..model.states import STATE_NAMES, input_names
+from .lqr import HoverLQR, hover_lqr
+
+__all__ = ["LoopAnalysis", "LoopMargins", "loop_analysis", "loop_margins"]
+
+#: Decades of the frequency grid below the slowest and above the fastest closed-loop pole.
+GRID_DECADES = 4.0
+#: Grid points per decade.
+POINTS_PER_DECADE = 200
+
+
+@dataclass(frozen=True)
+class LoopMargins:
+    """Margins of one thruster's loop, broken at its input with the others closed.
+
+    Attributes
+    ----------
+    input : str
+        ``thrust_j``.
+    gain_margin_up : float
+        Factor k > 1 on this thruster's command at which the loop becomes
+        unstable (inf: none).
+    gain_margin_down : float
+        Factor k < 1 at which it becomes unstable (0: none).
+    phase_margin_deg : float
+        Smallest phase margin over the crossovers (deg; inf: ``|L| != 1``
+        everywhere).
+    crossover_rad_s : float
+        Frequency of that crossover (rad/s; NaN: none).
+    delay_margin_s : float
+        Smallest phase margin / crossover frequency over the crossovers (s):
+        the input delay the loop tolerates (inf: no crossover).
+    peak_sensitivity : float
+        ``max_w |1 / (1 + L_j(jw))|`` (-).
+    peak_frequency_rad_s : float
+        Where it peaks (rad/s).
+    """
+
+    input: str
+    gain_margin_up: float
+    gain_margin_down: float
+    phase_margin_deg: float
+    crossover_rad_s: float
+    delay_margin_s: float
+    peak_sensitivity: float
+    peak_frequency_rad_s: float
+
+    def to_dict(self):
+        """JSON-ready (infinite values as None are left to the JSON writer)."""
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True, eq=False)
+class LoopAnalysis:
+    """The hover closed loop of a state-feedback design (:func:`loop_analysis`).
+
+    Attributes
+    ----------
+    controller : str
+    vehicle : str
+    A, B, K : numpy.ndarray
+        Hover linearization (12 x 12, 12 x M) and gain (M x 12) of the loop.
+    closed_loop_poles : numpy.ndarray of complex
+        Eigenvalues of ``A - B K`` (1/s), sorted by real part.
+    margins : list of LoopMargins
+        One per thruster.
+    input_peak_sensitivity : float
+        Peak over frequency of the largest singular value of the input
+        sensitivity ``(I + L)^{-1}``.
+    input_peak_frequency_rad_s : float
+    state_names : tuple of str
+    """
+
+    controller: str
+    vehicle: str
+    A: np.ndarray
+    B: np.ndarray
+    K: np.ndarray
+    closed_loop_poles: np.ndarray
+    margins: list
+    input_peak_sensitivity: float
+    input_peak_frequency_rad_s: float
+    state_names: tuple = STATE_NAMES
+
+    @property
+    def stable(self):
+        """True if every closed-loop pole has a negative real part (beyond rounding)."""
+        return self.stability == "stable"
+
+    @property
+    def stability(self):
+        """``'stable'``, ``'marginal'`` (poles on the imaginary axis, e.g. states left without feedback by
+        a controllable-subsystem design) or ``'unstable'``."""
+        poles = self.closed_loop_poles
+        tol = 1e-9 * max(1.0, float(np.max(np.abs(poles))))
+        worst = float(np.max(poles.real))
+        return "stable" if worst < -tol else ("marginal" if worst <= tol else "unstable")
+
+    def system(self):
+        """The closed loop as a python-control ``StateSpace``.
+
+        Input: a thrust disturbance at each thruster (N), ``dx' = (A - B K)
+        dx + B d``; outputs: the 12 states (named) and the M thrust
+        deviations ``-K dx`` (named ``thrust_j``).
+
+        Returns
+        -------
+        control.StateSpace
+        """
+        import control
+
+        a = self.A - self.B @ self.K
+        c = np.vstack([np.eye(self.A.shape[0]), -self.K])
+        d = np.zeros((c.shape[0], self.B.shape[1]))
+        names = input_names(self.B.shape[1])
+        return control.ss(a, self.B, c, d, states=list(self.state_names),
+                          inputs=[f"{n}_disturbance" for n in names], outputs=list(self.state_names) + names)
+
+    def to_dict(self):
+        """JSON-ready summary."""
+        poles = self.closed_loop_poles
+        return {
+            "controller": self.controller, "vehicle": self.vehicle, "stable": self.stable,
+            "stability": self.stability,
+            "closed_loop_poles": [{"real": float(p.real), "imag": float(p.imag)} for p in poles],
+            "slowest_pole_rad_s": float(np.min(np.abs(poles))), "fastest_pole_rad_s": float(np.max(np.abs(poles))),
+            "loops": [m.to_dict() for m in self.margins],
+            "input_peak_sensitivity": self.input_peak_sensitivity,
+            "input_peak_frequency_rad_s": self.input_peak_frequency_rad_s,
+        }
+
+    def text(self):
+        """Human-readable lines."""
+        poles = self.closed_loop_poles
+        damping = [(-p.real / abs(p)) if abs(p) > 0 else 1.0 for p in poles]
+        verdict = {"stable": "stable", "marginal": "marginally stable (poles on the imaginary axis)",
+                   "unstable": "UNSTABLE"}[self.stability]
+        lines = [f"closed loop at hover ({self.controller}): {verdict}; poles |s| {np.min(np.abs(poles)):.3g} to "
+                 f"{np.max(np.abs(poles)):.3g} rad/s, smallest damping ratio {min(damping):.3g}"]
+        if not self.stable:
+            lines.append("  margins and sensitivity: not defined, the closed loop is not asymptotically stable")
+            return "\n".join(lines)
+        lines.append("  loop broken at   gain margin (down, up)   phase margin   crossover    delay margin   peak |S|")
+        for m in self.margins:
+            down = f"{m.gain_margin_down:.3g}" if m.gain_margin_down > 0 else "0"
+            up = f"{m.gain_margin_up:.3g}" if math.isfinite(m.gain_margin_up) else "inf"
+            pm = f"{m.phase_margin_deg:.1f} deg" if math.isfinite(m.phase_margin_deg) else "inf"
+            wc = f"{m.crossover_rad_s:.3g} rad/s" if math.isfinite(m.crossover_rad_s) else "-"
+            dm = f"{1e3 * m.delay_margin_s:.3g} ms" if math.isfinite(m.delay_margin_s) else "inf"
+            lines.append(f"  {m.input:<16} {down + ', ' + up:<24} {pm:<14} {wc:<12} {dm:<14} "
+                         f"{m.peak_sensitivity:.3g}")
+        where = ("as the frequency grows" if math.isinf(self.input_peak_frequency_rad_s) else
+                 f"at {self.input_peak_frequency_rad_s:.3g} rad/s")
+        lines.append(f"  input sensitivity peak (all thrusters): {self.input_peak_sensitivity:.4g} {where}")
+        return "\n".join(lines)
+
+
+def _grid(poles):
+    """Log frequency grid (rad/s) over the closed-loop poles' magnitudes, GRID_DECADES either side."""
+    mags = np.abs(poles)
+    mags = mags[mags > 0]
+    lo, hi = (mags.min(), mags.max()) if mags.size else (1.0, 1.0)
+    a, b = math.log10(lo) - GRID_DECADES, math.log10(hi) + GRID_DECADES
+    return np.logspace(a, b, int(math.ceil((b - a) * POINTS_PER_DECADE)) + 1)
+
+
+def _siso_response(a, b, c, w):
+    """c (jw I - a)^{-1} b at the frequencies w (rad/s), complex (len(w),)."""
+    n = a.shape[0]
+    s = 1j * np.asarray(w, dtype=float)[:, None, None]
+    x = np.linalg.solve(s * np.eye(n) - a, np.broadcast_to(b.astype(complex), (len(w), n))[..., None])[..., 0]
+    return x @ c
+
+
+def _bisect(f, lo, hi, iterations=80):
+    """A sign change of the scalar f on [lo, hi] (log-frequency bisection)."""
+    flo = f(lo)
+    for _ in range(iterations):
+        mid = math.sqrt(lo * hi)
+        fm = f(mid)
+        if (fm > 0) == (flo > 0):
+            lo, flo = mid, fm
+        else:
+            hi = mid
+        if hi / lo - 1 < 1e-14:
+            break
+    return math.sqrt(lo * hi)
+
+
+def _peak(f, w):
+    """max of f over the grid w, refined by golden-section search between the neighbours of the best point.
+
+    A maximum at the grid's last point (a sensitivity that tends to its
+    supremum as the frequency grows) is reported at frequency inf.
+    """
+    values = f(w)
+    k = int(np.argmax(values))
+    if k == len(w) - 1:
+        return float(values[k]), math.inf
+    lo, hi = w[max(k - 1, 0)], w[min(k + 1, len(w) - 1)]
+    best_w, best = w[k], values[k]
+    a, b = math.log(lo), math.log(hi)
+    g = (math.sqrt(5) - 1) / 2
+    for _ in range(60):
+        c, d = b - g * (b - a), a + g * (b - a)
+        fc, fd = f(np.array([math.exp(c)]))[0], f(np.array([math.exp(d)]))[0]
+        if fc > fd:
+            b = d
+        else:
+            a = c
+        if b - a < 1e-12:
+            break
+    w_ref = math.exp(0.5 * (a + b))
+    v_ref = f(np.array([w_ref]))[0]
+    return (v_ref, w_ref) if v_ref > best else (best, best_w)
+
+
+def loop_margins(A, B, K, j, w=None):
+    """Margins of the loop broken at input `j`, the other inputs' loops closed.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    K : array_like, shape (m, n)
+        State feedback ``u = -K x``.
+    j : int
+        The input whose loop is broken (0-based).
+    w : array_like, optional
+        Frequency grid (rad/s); default from the closed-loop poles.
+
+    Returns
+    -------
+    LoopMargins
+    """
+    a, b, k = (np.asarray(x, dtype=float) for x in (A, B, K))
+    m = b.shape[1]
+    if not 0 <= j < m:
+        raise ParameterError(f"input index {j} out of range (0..{m - 1})")
+    others = [i for i in range(m) if i != j]
+    a_j = a - b[:, others] @ k[others]
+    b_j, k_j = b[:, j], k[j]
+    if w is None:
+        w = _grid(np.linalg.eigvals(a - b @ k))
+
+    def loop(freqs):
+        return _siso_response(a_j, b_j, k_j, np.atleast_1d(freqs))
+
+    values = loop(w)
+
+    # gain margins: where the Nyquist curve crosses the negative real axis (and at w = 0 if finite)
+    candidates = []
+    im = values.imag
+    for i in np.flatnonzero(np.sign(im[:-1]) * np.sign(im[1:]) < 0):
+        wx = _bisect(lambda x: loop([x])[0].imag, w[i], w[i + 1])
+        value = loop([wx])[0]
+        if value.real < 0:
+            candidates.append(-1.0 / value.real)
+    try:
+        l0 = float(-(k_j @ np.linalg.solve(a_j, b_j)))        # L_j(0) = K_j (-A_j)^{-1} B_j
+        if l0 < 0 and np.linalg.cond(a_j) < 1e12:
+            candidates.append(-1.0 / l0)
+    except np.linalg.LinAlgError:
+        pass
+
+    def stable_at(gain):
+        scale = np.ones(m)
+        scale[j] = gain
+        return bool(np.all(np.linalg.eigvals(a - (b * scale) @ k).real < 0))
+
+    up = [c for c in candidates if c > 1 and not stable_at(c * (1 + 1e-6))]
+    down = [c for c in candidates if c < 1 and not stable_at(c * (1 - 1e-6))]
+    gm_up = min(up) if up else math.inf
+    gm_down = max(down) if down else 0.0
+
+    # phase margins at the crossovers |L| = 1
+    mag = np.abs(values) - 1.0
+    pm, wc, delay = math.inf, math.nan, math.inf
+    for i in np.flatnonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0):
+        wx = _bisect(lambda x: abs(loop([x])[0]) - 1.0, w[i], w[i + 1])
+        phase = math.degrees(np.angle(loop([wx])[0]))            # (-180, 180]
+        margin = 180.0 + phase if phase <= 0 else phase - 180.0
+        margin = (margin + 180.0) % 360.0 - 180.0
+        if abs(margin) < abs(pm):
+            pm, wc = margin, wx
+        delay = min(delay, math.radians(margin) / wx if margin > 0 else 0.0)
+    # 1 / (1 + L_j) = 1 - K_j (sI - A + B K)^{-1} B_j: the closed loop, well conditioned at low frequency
+    a_cl = a - b @ k
+    peak, peak_w = _peak(lambda f: np.abs(1.0 - _siso_response(a_cl, b_j, k_j, f)), w)
+    names = input_names(m)
+    return LoopMargins(input=names[j], gain_margin_up=float(gm_up), gain_margin_down=float(gm_down),
+                       phase_margin_deg=float(pm), crossover_rad_s=float(wc), delay_margin_s=float(delay),
+                       peak_sensitivity=float(peak), peak_frequency_rad_s=float(peak_w))
+
+
+def _input_sensitivity_peak(a, b, k, w):
+    """max_w sigma_max((I + K (jw I - A)^{-1} B)^{-1}) and where.
+
+    Evaluated as ``I - K (jw I - A + B K)^{-1} B`` (the same matrix): near w = 0
+    the open loop ``K (jw I - A)^{-1} B`` of a chain of integrators is huge and
+    its return difference loses the small singular values to rounding.
+    """
+    n, m = a.shape[0], b.shape[1]
+    a_cl = a - b @ k
+
+    def sigma(freqs):
+        s = 1j * np.asarray(freqs, dtype=float)[:, None, None]
+        x = np.linalg.solve(s * np.eye(n) - a_cl, np.broadcast_to(b.astype(complex), (len(freqs), n, m)))
+        return np.linalg.svd(np.eye(m) - k @ x, compute_uv=False)[:, 0]
+
+    return _peak(sigma, w)
+
+
+def loop_analysis(vehicle, controller="lqr", model="paper", Q=None, R=None, design=None):
+    """Closed-loop poles, per-thruster margins and peak sensitivity of a vehicle's hover controller.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    controller : {'lqr'}, optional
+        The design analyzed (the hover LQR of :func:`~ionocraft.control.lqr.hover_lqr`).
+    model : {'paper', 'rigid_body'}, optional
+    Q, R : optional
+        LQR weights (see :func:`~ionocraft.control.lqr.hover_lqr`).
+    design : HoverLQR, optional
+        A design already made (its A, B and K are used).
+
+    Returns
+    -------
+    LoopAnalysis
+
+    Raises
+    ------
+    UncontrollableError
+        The hover linearization is not controllable (no LQR).
+    """
+    if controller not in LOOP_CONTROLLERS:
+        raise ParameterError(f"unknown controller {controller!r} for the loop analysis; known: "
+                             f"{', '.join(LOOP_CONTROLLERS)}")
+    ctrl = design if design is not None else hover_lqr(vehicle, Q=Q, R=R, model=model)
+    if not isinstance(ctrl, HoverLQR):
+        raise ParameterError("design must be a HoverLQR")
+    a, b, k = ctrl.A, ctrl.B, np.asarray(ctrl.K, dtype=float)
+    poles = np.linalg.eigvals(a - b @ k)
+    poles = poles[np.lexsort((poles.imag, poles.real))]
+    w = _grid(poles)
+    margins = [loop_margins(a, b, k, j, w) for j in range(b.shape[1])]
+    peak, peak_w = _input_sensitivity_peak(a, b, k, w)
+    return LoopAnalysis(controller=controller, vehicle=vehicle.name, A=a, B=b, K=k, closed_loop_poles=poles,
+                        margins=margins, input_peak_sensitivity=float(peak), input_peak_frequency_rad_s=float(peak_w))
+
+
+#: Controllers whose hover loop :func:`loop_analysis` knows.
+LOOP_CONTROLLERS = ("lqr",)
