@@ -16,7 +16,11 @@ Baselines (all written here in plain NumPy/SciPy):
   1 ms step: the same algorithm as ours, so it also checks agreement;
 * a straightforward numba RK4 of the same closed loop for one vehicle
   (arrays and NumPy expressions inside ``numba.njit``; kernel time only,
-  while ours is timed as the whole ``simulate`` call).
+  while ours is timed as the whole ``simulate`` call);
+* for the constrained allocation (``controller="lqr-allocation"``), our own
+  clipping LQR in the same run: N = 10,000 on the same hover recovery, and
+  on a yaw step at thrust-to-weight 1.5 with 5 % thrust and mass errors,
+  where the commands leave the limits (target: >= 50 % of the LQR's rate).
 
 Single-vehicle "steps" are output steps of 1 ms (10,000 for 10 s).  The
 NumPy RK4 is timed on the first 2 s (``--quick``: 0.5 s) and its rate,
@@ -146,6 +150,7 @@ def main(argv=None):
 
     with prefer_batched():                   # the batched variant too (a short run would fly one by one)
         simulate(vehicle, scen, duration=0.1, controllers=ctrl, n_vehicles=2)
+        simulate(vehicle, scen, duration=0.1, controllers=ctrl, n_vehicles=2, controller="lqr-allocation")
 
     # ---------------------------------------------------------------- single vehicle
     t_ours, res = best_of(lambda: simulate(vehicle, scen, duration=DURATION, dt=DT, controllers=ctrl), 5)
@@ -210,6 +215,38 @@ def main(argv=None):
     agreement = float(np.abs(res_b.states[:, record] - x).max())
     print(f"agreement, ours vs NumPy RK4 after {np_steps} steps: max |dx| = {agreement:.2e}")
 
+    # ---------------------------------------------------------------- constrained allocation
+    def alloc_batch():
+        return simulate(vehicle, scen, duration=DURATION, dt=DT, controllers=ctrl, n_vehicles=N_BATCH,
+                        record_every=100, progress=False, controller="lqr-allocation")
+
+    t_alloc, res_a = best_of(alloc_batch, 2)
+    alloc_rate = N_BATCH * steps / t_alloc
+    sat = float(np.mean(res_a.saturated_any_time / res_a.run_time))
+    print(f"ours, lqr-allocation, batched N = {N_BATCH}: {alloc_rate:,.0f} vehicle-steps/s ({t_alloc:.2f} s; "
+          f"{100 * sat:.2f} % of the steps saturated)")
+    print(f"ratio lqr-allocation / lqr, hover recovery: {alloc_rate / batched:.2f} (target >= 0.5)")
+    from ionocraft.simulation import Uncertainty
+
+    weak = load_vehicle("paper-ehdav", {"max_thrust": repr(1.5 * vehicle.weight / 4)})
+    unc = Uncertainty(thrust_gain_std=0.05, mass_std=0.05)
+    hard_steps = int(round(2.0 / DT))
+    rates = {}
+    for name in ("lqr", "lqr-allocation"):
+        def run(name=name):
+            return simulate(weak, "yaw-step", duration=2.0, dt=DT, n_vehicles=N_BATCH, uncertainty=unc, seed=1,
+                            record_every=100, progress=False, controller=name)
+
+        with prefer_batched():
+            run()                            # compile (cached after the first benchmark)
+        t_hard, res_h = best_of(run, 2)
+        rates[name] = N_BATCH * hard_steps / t_hard
+        hard_sat = float(np.mean(res_h.saturated_any_time / res_h.run_time))
+        print(f"ours, {name}, yaw step at thrust-to-weight 1.5, N = {N_BATCH}: {rates[name]:,.0f} vehicle-steps/s "
+              f"({t_hard:.2f} s; {100 * hard_sat:.2f} % of the steps saturated)")
+    hard_ratio = rates["lqr-allocation"] / rates["lqr"]
+    print(f"ratio lqr-allocation / lqr, saturating yaw step: {hard_ratio:.2f} (target >= 0.5)")
+
     targets = {"single_steps_per_s": 1_000_000, "batched_vehicle_steps_per_s": 10_000_000}
     figures = {
         "single_steps_per_s": single,
@@ -224,6 +261,11 @@ def main(argv=None):
         "single_vs_solve_ivp": single / ivp_rate,
         "batched_vs_numpy_rk4": batched / np_rate,
         "agreement_vs_numpy_rk4": agreement,
+        "allocation_vehicle_steps_per_s": alloc_rate,
+        "allocation_vs_lqr": alloc_rate / batched,
+        "allocation_saturating_vs_lqr": hard_ratio,
+        "allocation_saturating_vehicle_steps_per_s": rates["lqr-allocation"],
+        "allocation_target_met": bool(min(alloc_rate / batched, hard_ratio) >= 0.5),
         "targets_met": {k: bool(figures_v >= v) for (k, v), figures_v in
                         zip(targets.items(), (single, batched))},
     }

@@ -31,6 +31,10 @@ def add_arguments(parser):
     parser.add_argument("--scenario", choices=_SCENARIOS,
                         help="hover-recovery, position-step, yaw-step (90 deg), or bracket-yaw "
                              "(open-loop roll/pitch cycling, rigid_body model); or fly --thrust-file")
+    parser.add_argument("--controller", choices=("lqr", "lqr-allocation"), default="lqr",
+                        help="lqr: the hover LQR, each command clipped to its thruster's limits (default); "
+                             "lqr-allocation: a command beyond the limits goes through the constrained allocator "
+                             "(the admissible thrusts closest to the LQR's wrench, thrust and roll/pitch before yaw)")
     parser.add_argument("--thrust-file", metavar="FILE.csv",
                         help="fly open loop with these thrust commands instead of a scenario: CSV with columns "
                              "time_s, thrust_1_N ... thrust_M_N (each row held until the next; or the "
@@ -166,8 +170,10 @@ def run(args):
     if (args.scenario is None) == (args.thrust_file is None):
         raise ParameterError("simulate needs --scenario NAME or --thrust-file FILE.csv (one of them); scenarios: "
                              + ", ".join(_SCENARIOS))
-    if args.thrust_file is not None and (args.q or args.r is not None or args.controllable_subsystem):
-        raise ParameterError("--thrust-file flies open loop: --q, --r and --controllable-subsystem do not apply")
+    if args.thrust_file is not None and (args.q or args.r is not None or args.controllable_subsystem
+                                         or args.controller != "lqr"):
+        raise ParameterError("--thrust-file flies open loop: --controller, --q, --r and --controllable-subsystem "
+                             "do not apply")
     _check_outputs(args)
     vehicle = load_from_args(args)
     thrust = None
@@ -198,6 +204,7 @@ def run(args):
                 raise ParameterError(f"--damping: unknown axis {name!r}; axes are {', '.join(DAMPING_NAMES)}")
             damping[DAMPING_NAMES.index(name)] = value
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
+                      controller=args.controller,
                       duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,
@@ -255,8 +262,10 @@ def _print_text(result, s):
     thrust = s["provenance"]["settings"].get("thrust")
     hold = "" if s["method"] != "rk4" else (", control held over each step" if s["hold"] == "step"
                                              else ", control at every stage")
-    lines = [f"{s['vehicle']}: scenario {s['scenario']} ({s['model']} model, {s['method']}{hold}, dt {s['dt']:g} s, "
-             f"{s['duration']:g} s)",
+    ctrl = s["provenance"]["settings"].get("controller")
+    ctrl = f"{ctrl}, " if ctrl in ("lqr", "lqr-allocation") else ""
+    lines = [f"{s['vehicle']}: scenario {s['scenario']} ({ctrl}{s['model']} model, {s['method']}{hold}, "
+             f"dt {s['dt']:g} s, {s['duration']:g} s)",
              *([f"  thrust: open loop from {thrust['source']} ({thrust['rows']} rows, {thrust['interpolation']} "
                 f"between rows)"] if thrust else []),
              f"  stop reason: {s['stop_reason']}",

@@ -46,6 +46,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.states import N_STATES
 from ..model.thruster import make_supply_law
+from .allocation import make_allocator
 
 __all__ = ["ACTUATION_CODES", "LAW", "PER_VEHICLE_FIELDS", "Controller", "controller", "make_law"]
 
@@ -68,16 +69,18 @@ Controller = namedtuple("Controller", [
     "yaw_frame",      # bool: rotate horizontal errors into the heading frame
     "has_noise",      # bool: any noise_std != 0
     "seed",           # numpy.uint64: seed of the sensor noise
+    "alloc_H",        # (M, M, N) metric of the constrained allocation (ionocraft.control.allocation)
+    "allocate",       # bool: commands outside the thrust limits go through the allocator instead of clipping
 ])
 
 
 #: The :class:`Controller` fields with a vehicle axis (the last); the others are shared.
 PER_VEHICLE_FIELDS = ("x_ref", "K", "feed_forward", "min_thrust", "max_thrust", "thrust_gain", "electrics",
-                      "noise_std")
+                      "noise_std", "alloc_H")
 
 
 def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_gain=None, electrics=None,
-                noise_std=None, actuation="thrust", yaw_frame=True, seed=0):
+                noise_std=None, actuation="thrust", yaw_frame=True, seed=0, allocation_metric=None):
     """A :class:`Controller` from per-vehicle arrays (one vehicle, or N with the vehicle index first).
 
     Parameters
@@ -102,6 +105,10 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         Rotate horizontal errors into the heading frame (default True).
     seed : int, optional
         Seed of the sensor noise.
+    allocation_metric : array_like, shape ([N,] M, M), optional
+        The metric ``H`` of :func:`ionocraft.control.allocation.allocation_metric`:
+        commands outside the thrust limits are then allocated (projected onto
+        the limits in that metric) instead of clipped.  Default None: clip.
 
     Returns
     -------
@@ -125,7 +132,8 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         min_thrust=last(min_thrust, (m,), 0.0), max_thrust=last(max_thrust, (m,), 0.0),
         thrust_gain=last(thrust_gain, (m,), 1.0), electrics=last(electrics, (4, m), 0.0),
         noise_std=noise, actuation=ACTUATION_CODES[actuation], yaw_frame=bool(yaw_frame),
-        has_noise=bool(np.any(noise != 0)), seed=np.uint64(int(seed) % 2**64))
+        has_noise=bool(np.any(noise != 0)), seed=np.uint64(int(seed) % 2**64),
+        alloc_H=last(allocation_metric, (m, m), 0.0), allocate=allocation_metric is not None)
 
 
 def _mix64(z):
@@ -136,7 +144,7 @@ def _mix64(z):
     return z ^ (z >> np.uint64(31))
 
 
-def make_law(jit=None, actuation=None, noise=None):
+def make_law(jit=None, actuation=None, noise=None, allocate=None):
     """Instantiate the control law, each function decorated with `jit` (e.g. ``numba.njit``).
 
     Parameters
@@ -152,6 +160,10 @@ def make_law(jit=None, actuation=None, noise=None):
         Fix whether sensor noise is drawn (False: the noise code is left out
         of the compiled law; ``c.has_noise`` is then ignored); default None:
         read ``c.has_noise`` at each call.
+    allocate : {None, False, True}, optional
+        Fix whether commands outside the limits are allocated
+        (:mod:`ionocraft.control.allocation`) or clipped; default None: read
+        ``c.allocate`` at each call.
 
     Returns
     -------
@@ -185,6 +197,8 @@ def make_law(jit=None, actuation=None, noise=None):
     # a fixed value rules out, so a fixed law compiles only the code it runs
     fixed_actuation = -1 if actuation is None else ACTUATION_CODES[actuation]
     fixed_noise = -1 if noise is None else int(bool(noise))
+    fixed_allocate = -1 if allocate is None else int(bool(allocate))
+    project = make_allocator(jit)
     mix64 = wrap(_mix64)
     supply = make_supply_law(jit)
     drive_voltage = supply.voltage_drive
@@ -261,6 +275,56 @@ def make_law(jit=None, actuation=None, noise=None):
         return thrust_gain * f, limited
 
     @wrap
+    def allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited):
+        """The law with allocation: every command, then each vehicle's projected onto its limits, then actuated.
+
+        `limited` marks the thrusters whose command left the limits (the allocator acted), as clipping
+        marks them in :func:`control`.
+        """
+        K = c.K
+        u_ff = c.feed_forward
+        lo = c.min_thrust
+        hi = c.max_thrust
+        gain = c.thrust_gain
+        el = c.electrics
+        H = c.alloc_H
+        actuation = c.actuation
+        m = u_ff.shape[0]
+        n_rows = schedule.shape[0]
+        per_vehicle_schedule = schedule.shape[2] > 1
+        for j in range(m):
+            for b in range(nb):
+                u_cmd[j, b] = u_ff[j, b]
+            for s in range(12):
+                for b in range(nb):
+                    u_cmd[j, b] -= K[j, s, b] * err[s, b]
+            if n_rows > 0:
+                for b in range(nb):
+                    u_cmd[j, b] += schedule[r, j, vehicles[b] if per_vehicle_schedule else 0]
+        u_al = np.empty((m, nb))
+        status = np.empty(m, dtype=np.int64)
+        g = np.empty(m)
+        p = np.empty(m)
+        chol = np.empty((m, m))
+        for b in range(nb):
+            outside = False
+            for j in range(m):
+                if u_cmd[j, b] < lo[j, b] or u_cmd[j, b] > hi[j, b]:
+                    outside = True
+            if outside:
+                project(H, b, u_cmd, lo, hi, u_al, status, g, p, chol)
+            else:
+                for j in range(m):
+                    u_al[j, b] = u_cmd[j, b]
+        for j in range(m):
+            for b in range(nb):
+                f, lim = actuate(actuation, u_al[j, b], lo[j, b], hi[j, b], gain[j, b], el[0, j, b], el[1, j, b],
+                                 el[2, j, b], el[3, j, b])
+                u_app[j, b] = f
+                out = u_cmd[j, b] < lo[j, b] or u_cmd[j, b] > hi[j, b]
+                limited[j, b] = 1 if (lim or out) else 0
+
+    @wrap
     def control(c, schedule, x, trig, step, row, vehicles, nb, err, u_cmd, u_app, limited):
         """The law for columns 0 .. nb-1 (see :func:`make_law`)."""
         state_error(c, x, trig, step, vehicles, nb, err)
@@ -274,6 +338,13 @@ def make_law(jit=None, actuation=None, noise=None):
         n_rows = schedule.shape[0]
         r = row if row < n_rows else n_rows - 1
         per_vehicle_schedule = schedule.shape[2] > 1
+        if fixed_allocate < 0:
+            allocating = c.allocate
+        else:
+            allocating = fixed_allocate == 1
+        if allocating:
+            allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited)
+            return
         for j in range(u_ff.shape[0]):
             for b in range(nb):
                 u_cmd[j, b] = u_ff[j, b]

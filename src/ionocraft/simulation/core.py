@@ -51,7 +51,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..control.law import PER_VEHICLE_FIELDS, controller
+from ..control.allocation import allocation_metric
+from ..control.law import PER_VEHICLE_FIELDS
+from ..control.law import controller as make_controller
 from ..control.lqr import batch_hover_lqr, hover_lqr
 from ..errors import IonocraftError, ParameterError
 from ..io.outputs import (
@@ -85,10 +87,12 @@ from ..model.vehicle import Vehicle
 from .scenarios import DEFAULT_SETTLING, get_scenario, thrust_scenario
 from .thrust_input import ThrustInput
 
-__all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS", "estimate_work",
+__all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS", "CONTROLLERS", "estimate_work",
            "VEHICLE_METRICS"]
 
 METHODS = ("rk4", "adaptive")
+#: Feedback controllers of the scenarios (``simulate(controller=...)``, ``--controller``).
+CONTROLLERS = ("lqr", "lqr-allocation")
 ACTUATIONS = ("thrust", "voltage", "current")
 _HOLDS = {"step": 0, "none": 1}
 _MAX_RECORD_VALUES = 60_000_000      # float64 values kept in memory for the records (~480 MB)
@@ -1113,7 +1117,7 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
              initial_state=None, reference=None, thrust_gain=None, mass_scale=None, inertia_scale=None,
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
              attitude_limit=None, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
-             allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous"):
+             allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous", controller="lqr"):
     """Simulate a scenario for one or many vehicles in closed loop.
 
     Parameters
@@ -1200,6 +1204,13 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     thrust_interpolation : {'previous', 'linear'}, optional
         Between the rows of a `thrust` array: hold the previous row
         (default, a zero-order hold) or interpolate linearly.
+    controller : {'lqr', 'lqr-allocation'}, optional
+        How the feedback scenarios fly: ``'lqr'`` (default) clips each
+        thruster's LQR command to its limits; ``'lqr-allocation'`` sends a
+        command that leaves the limits through the constrained allocator of
+        :mod:`ionocraft.control.allocation` (the admissible thrusts closest
+        to the LQR's wrench, vertical force and roll/pitch torque before
+        yaw); inside the limits both fly the same numbers.
 
     Returns
     -------
@@ -1224,12 +1235,15 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         raise ParameterError(f"hold must be 'step' or 'none', got {hold!r}")
     if actuation not in ACTUATIONS:
         raise ParameterError(f"unknown actuation {actuation!r}; allowed: {', '.join(ACTUATIONS)}")
+    if controller not in CONTROLLERS:
+        raise ParameterError(f"unknown controller {controller!r}; controllers are: {', '.join(CONTROLLERS)}")
     thrust_input = None
     if thrust is not None:
         if scenario is not None:
             raise ParameterError("give a scenario or an open-loop thrust, not both")
-        if controllers is not None or Q is not None or R is not None:
-            raise ParameterError("an open-loop thrust run has no controller: controllers, Q and R do not apply")
+        if controllers is not None or Q is not None or R is not None or controller != "lqr":
+            raise ParameterError("an open-loop thrust run has no controller: controller, controllers, Q and R do "
+                                 "not apply")
         thrust_input = ThrustInput.of(thrust, thrust_times, thrust_interpolation)
         if thrust_input.state_dependent:
             if method != "rk4":
@@ -1245,6 +1259,8 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         scen = get_scenario("hover-recovery" if scenario is None else scenario)
     if scen.model is not None and scen.model != model:
         raise ParameterError(f"scenario {scen.name!r} needs --model {scen.model}")
+    if controller != "lqr" and scen.controller != "lqr":
+        raise ParameterError(f"scenario {scen.name!r} is open loop: controller {controller!r} does not apply")
     open_loop = scen.controller != "lqr"
     if hold is None:
         hold = "none" if open_loop else "step"
@@ -1315,6 +1331,8 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     setup = _setup(vehicles, scen, model, controllers, Q, R, controllable_subsystem, initial_state,
                    reference, thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed,
                    actuation)
+    if controller == "lqr-allocation":
+        setup["alloc_H"] = allocation_metric(setup["alloc"])
     rec_time = np.arange(n_rec) * record_every * dt
     out_x = np.full((n, n_rec, N_STATES), np.nan)
     out_ucmd = np.full((n, n_rec, m), np.nan)
@@ -1333,7 +1351,8 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     stop = [_stop_text(int(c), float(t), limits_rad, model) for c, t in zip(stop_code, run_time)]
     unc = uncertainty or Uncertainty()
     settings = {
-        "scenario": scen.name, "scenario_description": scen.description, "controller": scen.controller,
+        "scenario": scen.name, "scenario_description": scen.description,
+        "controller": controller if scen.controller == "lqr" else scen.controller,
         "duration": duration, "dt": dt, "steps": total, "record_every": record_every, "method": method,
         "hold": hold if method == "rk4" else "continuous", "n_vehicles": n,
         "uncertainty": {"thrust_gain_std": unc.thrust_gain_std, "mass_std": unc.mass_std,
@@ -1372,9 +1391,10 @@ def _kernel_layout(setup, seed, yaw_frame, actuation, model):
     def last(arr):
         return np.ascontiguousarray(np.moveaxis(arr, 0, -1))
 
-    ctrl = controller(setup["K"], setup["u_ff"], setup["lo"], setup["hi"], reference=setup["x_ref"],
-                      thrust_gain=setup["gain"], electrics=setup["act"], noise_std=setup["noise"], actuation=actuation,
-                      yaw_frame=yaw_frame, seed=seed)
+    ctrl = make_controller(setup["K"], setup["u_ff"], setup["lo"], setup["hi"], reference=setup["x_ref"],
+                           thrust_gain=setup["gain"], electrics=setup["act"], noise_std=setup["noise"],
+                           actuation=actuation, yaw_frame=yaw_frame, seed=seed,
+                           allocation_metric=setup.get("alloc_H"))
     return ctrl, Plant(model=MODEL_CODES[model], params=last(setup["params"]), alloc=last(setup["alloc"]))
 
 

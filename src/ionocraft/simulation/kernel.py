@@ -296,7 +296,7 @@ def _block_controller(c, v0, nb):
         min_thrust=_columns2(c.min_thrust, v0, nb), max_thrust=_columns2(c.max_thrust, v0, nb),
         thrust_gain=_columns2(c.thrust_gain, v0, nb), electrics=_columns3(c.electrics, v0, nb),
         noise_std=_columns2(c.noise_std, v0, nb), actuation=c.actuation, yaw_frame=c.yaw_frame,
-        has_noise=c.has_noise, seed=c.seed)
+        has_noise=c.has_noise, seed=c.seed, alloc_H=_columns3(c.alloc_H, v0, nb), allocate=c.allocate)
 
 
 #: laws by (actuation, noise), shared by the kernel variants
@@ -351,19 +351,20 @@ def _rebuilt(fn, make, memo):
     return copy
 
 
-def _make_block_runner(fixed_nb, model, actuation, noise):
+def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False):
     """The block time loop of one variant: block size, model code, actuation name, noise drawn or not.
 
     `fixed_nb` = 0 compiles for blocks of up to :data:`BLOCK` vehicles; a
     fixed block size (1: one vehicle, the whole of a one-vehicle run) is a
     compile-time constant, so the loops over the block vanish.  The model,
-    the actuation and the noise are compile-time constants too, so a variant
+    the actuation, the noise and the allocation are compile-time constants too, so a variant
     compiles only the code it runs (the first simulation after install
     compiles one variant, not all of them).  One source for all variants.
     """
-    key = (actuation, bool(noise))
+    key = (actuation, bool(noise), bool(allocate))
     if key not in _LAWS:
-        _LAWS[key] = _make_control(make_law(jit=_inline, actuation=actuation, noise=bool(noise)).control)
+        _LAWS[key] = _make_control(make_law(jit=_inline, actuation=actuation, noise=bool(noise),
+                                            allocate=bool(allocate)).control)
     block = fixed_nb if fixed_nb > 0 else BLOCK
 
     def run_blocks(first, stride, vehicle_offset, state, ctrl, schedule, plant, out, step0, n_steps, total_steps,
@@ -528,7 +529,8 @@ def _make_block_runner(fixed_nb, model, actuation, noise):
 
     model_name = {v: k for k, v in MODEL_CODES.items()}[model]
     # a name per variant: numba's cache keeps one index file per name
-    name = f"run_blocks_{fixed_nb or 'n'}_{model_name}_{actuation}{'_noise' if noise else ''}"
+    name = (f"run_blocks_{fixed_nb or 'n'}_{model_name}_{actuation}{'_noise' if noise else ''}"
+            f"{'_allocation' if allocate else ''}")
     # The variant's law and model are globals of its own namespace, not closure cells: numba's cache
     # keys a closure by the pickles of its cells, and a compiled function pickles differently in every
     # process (the cache would never hit).  The cells left are the integers fixed_nb and block.
@@ -568,9 +570,9 @@ def _compile_options():
         numba.config.OPT = old
 
 
-def _runner(fixed_nb, model, actuation, noise):
+def _runner(fixed_nb, model, actuation, noise, allocate=False):
     """The compiled block loop of a variant (made on first use; see :func:`_make_block_runner`)."""
-    key = (fixed_nb, int(model), actuation, bool(noise))
+    key = (fixed_nb, int(model), actuation, bool(noise), bool(allocate))
     if key not in _RUNNERS:
         _RUNNERS[key] = _make_block_runner(*key)
     return _RUNNERS[key]
@@ -619,7 +621,7 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
     args = (state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every, float(pitch_limit),
             float(roll_limit))
     n = state.shape[1]
-    variant = (int(plant.model), _ACTUATION_NAMES[int(ctrl.actuation)], bool(ctrl.has_noise))
+    variant = (int(plant.model), _ACTUATION_NAMES[int(ctrl.actuation)], bool(ctrl.has_noise), bool(ctrl.allocate))
     single = _runner(1, *variant)
     if n == 1:
         whole = step0 == 0 and n_steps >= total_steps
