@@ -15,7 +15,7 @@ def add_arguments(parser):
     add_json_argument(parser)
     parser.add_argument("--no-symbolic", dest="symbolic", action="store_false",
                         help="skip the symbolic rank condition (faster)")
-    parser.add_argument("--controller", choices=("lqr",),
+    parser.add_argument("--controller", choices=("lqr", "lqr-allocation", "lqr-integral"),
                         help="also the hover closed loop of this controller: poles, gain/phase/delay margins per "
                              "thruster loop (broken at its input), peak sensitivity")
     parser.add_argument("--controllable-subsystem", action="store_true",
@@ -33,7 +33,14 @@ def run(args):
         from ..control.loops import loop_analysis
         from ..control.lqr import hover_lqr
 
-        design = hover_lqr(vehicle, model=args.model, controllable_subsystem=args.controllable_subsystem)
+        design = None
+        if args.controller != "lqr-integral":
+            design = hover_lqr(vehicle, model=args.model, controllable_subsystem=args.controllable_subsystem)
+        elif args.controllable_subsystem:
+            from ..errors import ParameterError
+
+            raise ParameterError("--controllable-subsystem does not apply to lqr-integral (its integrals need "
+                                 "every state controllable)")
         loops = loop_analysis(vehicle, args.controller, model=args.model, design=design)
     if args.json:
         data = result.to_dict()

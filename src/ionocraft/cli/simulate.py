@@ -31,10 +31,11 @@ def add_arguments(parser):
     parser.add_argument("--scenario", choices=_SCENARIOS,
                         help="hover-recovery, position-step, yaw-step (90 deg), or bracket-yaw "
                              "(open-loop roll/pitch cycling, rigid_body model); or fly --thrust-file")
-    parser.add_argument("--controller", choices=("lqr", "lqr-allocation"), default="lqr",
+    parser.add_argument("--controller", choices=("lqr", "lqr-allocation", "lqr-integral"), default="lqr",
                         help="lqr: the hover LQR, each command clipped to its thruster's limits (default); "
                              "lqr-allocation: a command beyond the limits goes through the constrained allocator "
-                             "(the admissible thrusts closest to the LQR's wrench, thrust and roll/pitch before yaw)")
+                             "(the admissible thrusts closest to the LQR's wrench, thrust and roll/pitch before "
+                             "yaw); lqr-integral: the LQR with integral action on x, y, z, yaw (no steady offset)")
     parser.add_argument("--thrust-file", metavar="FILE.csv",
                         help="fly open loop with these thrust commands instead of a scenario: CSV with columns "
                              "time_s, thrust_1_N ... thrust_M_N (each row held until the next; or the "
@@ -263,7 +264,7 @@ def _print_text(result, s):
     hold = "" if s["method"] != "rk4" else (", control held over each step" if s["hold"] == "step"
                                              else ", control at every stage")
     ctrl = s["provenance"]["settings"].get("controller")
-    ctrl = f"{ctrl}, " if ctrl in ("lqr", "lqr-allocation") else ""
+    ctrl = f"{ctrl}, " if ctrl in ("lqr", "lqr-allocation", "lqr-integral") else ""
     lines = [f"{s['vehicle']}: scenario {s['scenario']} ({ctrl}{s['model']} model, {s['method']}{hold}, "
              f"dt {s['dt']:g} s, {s['duration']:g} s)",
              *([f"  thrust: open loop from {thrust['source']} ({thrust['rows']} rows, {thrust['interpolation']} "

@@ -71,16 +71,25 @@ Controller = namedtuple("Controller", [
     "seed",           # numpy.uint64: seed of the sensor noise
     "alloc_H",        # (M, M, N) metric of the constrained allocation (ionocraft.control.allocation)
     "allocate",       # bool: commands outside the thrust limits go through the allocator instead of clipping
+    "K_integral",     # (M, 4, N) gain from the integrals of the x, y, z, yaw errors to thrust deviation
+    "integral",       # (4, N) the integrals (m s, rad s), advanced in place once per step
+    "integral_step",  # (N,) int64: the global step the integrals were last advanced at (-1: never)
+    "integral_dt",    # float: the step (s) of the integration
+    "integrate",      # bool: integral action on
 ])
 
 
 #: The :class:`Controller` fields with a vehicle axis (the last); the others are shared.
 PER_VEHICLE_FIELDS = ("x_ref", "K", "feed_forward", "min_thrust", "max_thrust", "thrust_gain", "electrics",
-                      "noise_std", "alloc_H")
+                      "noise_std", "alloc_H", "K_integral", "integral", "integral_step")
+
+#: Rows of the state error the integral action integrates: x, y, z, yaw (ionocraft.control.lqr.INTEGRATED_STATES).
+INTEGRATED_ROWS = (0, 2, 4, 10)
 
 
 def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_gain=None, electrics=None,
-                noise_std=None, actuation="thrust", yaw_frame=True, seed=0, allocation_metric=None):
+                noise_std=None, actuation="thrust", yaw_frame=True, seed=0, allocation_metric=None,
+                integral_gain=None, dt=0.0):
     """A :class:`Controller` from per-vehicle arrays (one vehicle, or N with the vehicle index first).
 
     Parameters
@@ -109,6 +118,12 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         The metric ``H`` of :func:`ionocraft.control.allocation.allocation_metric`:
         commands outside the thrust limits are then allocated (projected onto
         the limits in that metric) instead of clipped.  Default None: clip.
+    integral_gain : array_like, shape ([N,] M, 4), optional
+        Integral action: gain from the integrals of the x, y, z and yaw
+        errors (m s, rad s) to thrust deviation; the integrals start at 0 and
+        advance by ``dt`` times the error once per step.  Default None: none.
+    dt : float, optional
+        The step (s) of the integral action.
 
     Returns
     -------
@@ -133,7 +148,10 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         thrust_gain=last(thrust_gain, (m,), 1.0), electrics=last(electrics, (4, m), 0.0),
         noise_std=noise, actuation=ACTUATION_CODES[actuation], yaw_frame=bool(yaw_frame),
         has_noise=bool(np.any(noise != 0)), seed=np.uint64(int(seed) % 2**64),
-        alloc_H=last(allocation_metric, (m, m), 0.0), allocate=allocation_metric is not None)
+        alloc_H=last(allocation_metric, (m, m), 0.0), allocate=allocation_metric is not None,
+        K_integral=last(integral_gain, (m, len(INTEGRATED_ROWS)), 0.0),
+        integral=np.zeros((len(INTEGRATED_ROWS), n)), integral_step=np.full(n, -1, dtype=np.int64),
+        integral_dt=float(dt), integrate=integral_gain is not None)
 
 
 def _mix64(z):
@@ -144,7 +162,7 @@ def _mix64(z):
     return z ^ (z >> np.uint64(31))
 
 
-def make_law(jit=None, actuation=None, noise=None, allocate=None):
+def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None):
     """Instantiate the control law, each function decorated with `jit` (e.g. ``numba.njit``).
 
     Parameters
@@ -164,6 +182,9 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None):
         Fix whether commands outside the limits are allocated
         (:mod:`ionocraft.control.allocation`) or clipped; default None: read
         ``c.allocate`` at each call.
+    integrate : {None, False, True}, optional
+        Fix whether the integral action runs; default None: read
+        ``c.integrate`` at each call.
 
     Returns
     -------
@@ -198,6 +219,7 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None):
     fixed_actuation = -1 if actuation is None else ACTUATION_CODES[actuation]
     fixed_noise = -1 if noise is None else int(bool(noise))
     fixed_allocate = -1 if allocate is None else int(bool(allocate))
+    fixed_integrate = -1 if integrate is None else int(bool(integrate))
     project = make_allocator(jit)
     mix64 = wrap(_mix64)
     supply = make_supply_law(jit)
@@ -275,7 +297,27 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None):
         return thrust_gain * f, limited
 
     @wrap
-    def allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited):
+    def integrate_errors(c, step, nb, err, limited):
+        """Advance each vehicle's integrals by dt x its error, once per step, unless a command was limited."""
+        xi = c.integral
+        last = c.integral_step
+        dt = c.integral_dt
+        m = limited.shape[0]
+        for b in range(nb):
+            if last[b] == step:
+                continue
+            last[b] = step
+            held = False                 # anti-windup: the last command of this vehicle met a limit
+            for j in range(m):
+                if limited[j, b] != 0:
+                    held = True
+            if held:
+                continue
+            for q in range(4):
+                xi[q, b] += dt * err[INTEGRATED_ROWS[q], b]
+
+    @wrap
+    def allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating):
         """The law with allocation: every command, then each vehicle's projected onto its limits, then actuated.
 
         `limited` marks the thrusters whose command left the limits (the allocator acted), as clipping
@@ -292,12 +334,18 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None):
         m = u_ff.shape[0]
         n_rows = schedule.shape[0]
         per_vehicle_schedule = schedule.shape[2] > 1
+        Ki = c.K_integral
+        xi = c.integral
         for j in range(m):
             for b in range(nb):
                 u_cmd[j, b] = u_ff[j, b]
             for s in range(12):
                 for b in range(nb):
                     u_cmd[j, b] -= K[j, s, b] * err[s, b]
+            if integrating:
+                for q in range(4):
+                    for b in range(nb):
+                        u_cmd[j, b] -= Ki[j, q, b] * xi[q, b]
             if n_rows > 0:
                 for b in range(nb):
                     u_cmd[j, b] += schedule[r, j, vehicles[b] if per_vehicle_schedule else 0]
@@ -342,15 +390,27 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None):
             allocating = c.allocate
         else:
             allocating = fixed_allocate == 1
+        if fixed_integrate < 0:
+            integrating = c.integrate
+        else:
+            integrating = fixed_integrate == 1
+        if integrating:
+            integrate_errors(c, step, nb, err, limited)
         if allocating:
-            allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited)
+            allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating)
             return
+        Ki = c.K_integral
+        xi = c.integral
         for j in range(u_ff.shape[0]):
             for b in range(nb):
                 u_cmd[j, b] = u_ff[j, b]
             for s in range(12):
                 for b in range(nb):
                     u_cmd[j, b] -= K[j, s, b] * err[s, b]
+            if integrating:
+                for q in range(4):
+                    for b in range(nb):
+                        u_cmd[j, b] -= Ki[j, q, b] * xi[q, b]
             if n_rows > 0:
                 for b in range(nb):
                     u_cmd[j, b] += schedule[r, j, vehicles[b] if per_vehicle_schedule else 0]

@@ -43,7 +43,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..model.states import STATE_NAMES, input_names
-from .lqr import HoverLQR, hover_lqr
+from .lqr import INTEGRATED_STATES, HoverLQR, hover_lqr, integral_hover_lqr
 
 __all__ = ["LoopAnalysis", "LoopMargins", "loop_analysis", "loop_margins"]
 
@@ -103,7 +103,8 @@ class LoopAnalysis:
     controller : str
     vehicle : str
     A, B, K : numpy.ndarray
-        Hover linearization (12 x 12, 12 x M) and gain (M x 12) of the loop.
+        Hover linearization (12 x 12, 12 x M) and gain (M x 12) of the loop
+        (16 states with integral action).
     closed_loop_poles : numpy.ndarray of complex
         Eigenvalues of ``A - B K`` (1/s), sorted by real part.
     margins : list of LoopMargins
@@ -144,8 +145,9 @@ class LoopAnalysis:
         """The closed loop as a python-control ``StateSpace``.
 
         Input: a thrust disturbance at each thruster (N), ``dx' = (A - B K)
-        dx + B d``; outputs: the 12 states (named) and the M thrust
-        deviations ``-K dx`` (named ``thrust_j``).
+        dx + B d``; outputs: the states (named; with integral action the
+        integrals too) and the M thrust deviations ``-K dx`` (named
+        ``thrust_j``).
 
         Returns
         -------
@@ -361,8 +363,11 @@ def loop_analysis(vehicle, controller="lqr", model="paper", Q=None, R=None, desi
     Parameters
     ----------
     vehicle : Vehicle
-    controller : {'lqr'}, optional
-        The design analyzed (the hover LQR of :func:`~ionocraft.control.lqr.hover_lqr`).
+    controller : {'lqr', 'lqr-allocation', 'lqr-integral'}, optional
+        The design analyzed: the hover LQR of :func:`~ionocraft.control.lqr.hover_lqr`
+        (``'lqr-allocation'`` flies the same loop while no limit is reached),
+        or with integral action (:func:`~ionocraft.control.lqr.integral_hover_lqr`:
+        16 states, the integrals of the x, y, z and yaw errors last).
     model : {'paper', 'rigid_body'}, optional
     Q, R : optional
         LQR weights (see :func:`~ionocraft.control.lqr.hover_lqr`).
@@ -381,18 +386,28 @@ def loop_analysis(vehicle, controller="lqr", model="paper", Q=None, R=None, desi
     if controller not in LOOP_CONTROLLERS:
         raise ParameterError(f"unknown controller {controller!r} for the loop analysis; known: "
                              f"{', '.join(LOOP_CONTROLLERS)}")
-    ctrl = design if design is not None else hover_lqr(vehicle, Q=Q, R=R, model=model)
+    if design is not None:
+        ctrl = design
+    elif controller == "lqr-integral":
+        ctrl = integral_hover_lqr(vehicle, Q=Q, R=R, model=model)
+    else:
+        ctrl = hover_lqr(vehicle, Q=Q, R=R, model=model)
     if not isinstance(ctrl, HoverLQR):
         raise ParameterError("design must be a HoverLQR")
-    a, b, k = ctrl.A, ctrl.B, np.asarray(ctrl.K, dtype=float)
+    if (controller == "lqr-integral") != (ctrl.K_integral is not None):
+        raise ParameterError(f"controller {controller!r} and the design given disagree on integral action")
+    a, b, k = ctrl.augmented()
     poles = np.linalg.eigvals(a - b @ k)
     poles = poles[np.lexsort((poles.imag, poles.real))]
     w = _grid(poles)
     margins = [loop_margins(a, b, k, j, w) for j in range(b.shape[1])]
     peak, peak_w = _input_sensitivity_peak(a, b, k, w)
+    names = STATE_NAMES + tuple(f"integral_{n}" for n in INTEGRATED_STATES) if a.shape[0] > len(STATE_NAMES) \
+        else STATE_NAMES
     return LoopAnalysis(controller=controller, vehicle=vehicle.name, A=a, B=b, K=k, closed_loop_poles=poles,
-                        margins=margins, input_peak_sensitivity=float(peak), input_peak_frequency_rad_s=float(peak_w))
+                        margins=margins, input_peak_sensitivity=float(peak), input_peak_frequency_rad_s=float(peak_w),
+                        state_names=names)
 
 
 #: Controllers whose hover loop :func:`loop_analysis` knows.
-LOOP_CONTROLLERS = ("lqr",)
+LOOP_CONTROLLERS = ("lqr", "lqr-allocation", "lqr-integral")

@@ -42,7 +42,26 @@ from ..model.trim import hover_trim
 from .law import LAW, controller
 from .riccati import batch_lqr_gain
 
-__all__ = ["HoverLQR", "hover_lqr", "batch_hover_lqr", "lqr_gain", "default_weights", "DEFAULT_EXCURSIONS"]
+__all__ = ["HoverLQR", "hover_lqr", "integral_hover_lqr", "batch_hover_lqr", "lqr_gain", "default_weights",
+           "DEFAULT_EXCURSIONS", "INTEGRATED_STATES", "DEFAULT_INTEGRAL_EXCURSIONS"]
+
+#: States whose error the integral action integrates (the hover equilibria are free in them).
+INTEGRATED_STATES = ("x", "y", "z", "yaw")
+#: Bryson's-rule excursions of the integrals (m s, rad s): each state's excursion times 1 s.
+DEFAULT_INTEGRAL_EXCURSIONS = {"x": 0.05, "y": 0.05, "z": 0.05, "yaw": 0.2}
+
+
+def _augment(a, b):
+    """A, B of the hover linearization with the integrators of :data:`INTEGRATED_STATES` appended."""
+    n, m = b.shape
+    k = len(INTEGRATED_STATES)
+    c = np.zeros((k, n))
+    for i, name in enumerate(INTEGRATED_STATES):
+        c[i, state_index(name)] = 1.0
+    a_aug = np.zeros((n + k, n + k))
+    a_aug[:n, :n] = a
+    a_aug[n:, :n] = c
+    return a_aug, np.vstack([b, np.zeros((k, m))])
 
 #: Bryson's-rule excursions (SI) per state for the default Q.
 DEFAULT_EXCURSIONS = {
@@ -72,6 +91,11 @@ class HoverLQR:
     model : str
     thrust_limits : numpy.ndarray, shape (N, 2), optional
         [min_thrust, max_thrust] per thruster (N) of the design vehicle; None: unlimited.
+    K_integral : numpy.ndarray, shape (N, 4), optional
+        Integral action (:func:`integral_hover_lqr`): gain from the integrals
+        of the x, y, z (m s) and yaw (rad s) errors (:data:`INTEGRATED_STATES`)
+        to thrust deviation; None: none.  ``closed_loop_eigenvalues`` are then
+        those of the 16-state augmented loop.
     """
 
     K: np.ndarray
@@ -84,6 +108,14 @@ class HoverLQR:
     uncontrolled_states: list
     model: str
     thrust_limits: np.ndarray = None
+    K_integral: np.ndarray = None
+
+    def augmented(self):
+        """``(A, B, K)`` of the loop with the integrators (16 states: the 12, then the integrals of
+        :data:`INTEGRATED_STATES`), or the 12-state loop without integral action."""
+        if self.K_integral is None:
+            return self.A, self.B, np.asarray(self.K, dtype=float)
+        return (*_augment(self.A, self.B), np.hstack([self.K, self.K_integral]))
 
     def thrust(self, state, reference=None, yaw_frame=True, clip=True):
         """The thrust (N) the simulator flies at a state (batched): the law of :mod:`ionocraft.control.law`.
@@ -386,3 +418,62 @@ def hover_lqr(vehicle, Q=None, R=None, model="paper", controllable_subsystem=Fal
     eig = np.linalg.eigvals(a - b @ k)
     return HoverLQR(K=k, hover_thrust=trim.thrust, Q=q, R=r, A=a, B=b, closed_loop_eigenvalues=eig,
                     uncontrolled_states=uncontrolled, model=model, thrust_limits=vehicle.thrust_limits)
+
+
+def integral_hover_lqr(vehicle, Q=None, R=None, model="paper", Q_integral=None):
+    """An LQR hover controller with integral action on x, y, z and yaw (no steady offset).
+
+    The hover linearization is augmented with the integrals of the errors of
+    :data:`INTEGRATED_STATES` (``xi' = C e``) and one LQR designed for the 16
+    states: ``du = -K e - K_integral xi``.  A constant thrust error, mass
+    error or disturbance force then leaves no steady position or yaw error,
+    where the plain LQR keeps one (the gain needed to hold it).  The simulator
+    integrates the errors once per step (forward Euler, in the heading frame
+    the gain sees) and stops integrating while a thruster's command is at a
+    limit (anti-windup).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    Q, R : optional
+        As in :func:`hover_lqr` (the 12 states' weights and the thrust weight).
+    model : {'paper', 'rigid_body'}, optional
+    Q_integral : dict, optional
+        Weights {state name: weight} of the integrals (1/(m s)^2, 1/(rad s)^2);
+        default Bryson's rule from :data:`DEFAULT_INTEGRAL_EXCURSIONS`.
+
+    Returns
+    -------
+    HoverLQR
+        With ``K_integral`` set.
+
+    Raises
+    ------
+    UncontrollableError
+        If the hover linearization is not controllable (the integrals of
+        uncontrollable states cannot be driven either).
+
+    >>> from ionocraft.model.vehicle import load_vehicle
+    >>> ctrl = integral_hover_lqr(load_vehicle("paper-ehdav"))
+    >>> ctrl.K_integral.shape, bool(np.all(ctrl.closed_loop_eigenvalues.real < 0))
+    ((4, 4), True)
+    """
+    base = hover_lqr(vehicle, Q=Q, R=R, model=model)
+    weights = dict(DEFAULT_INTEGRAL_EXCURSIONS)
+    qi = np.array([1.0 / weights[n] ** 2 for n in INTEGRATED_STATES])
+    for name, w in (Q_integral or {}).items():
+        if name not in INTEGRATED_STATES:
+            raise ParameterError(f"Q_integral: {name!r} is not integrated; integrated states: "
+                                 f"{', '.join(INTEGRATED_STATES)}")
+        if not (float(w) >= 0 and math.isfinite(float(w))):
+            raise ParameterError(f"Q_integral {name}: must be a finite number >= 0, got {w}")
+        qi[INTEGRATED_STATES.index(name)] = float(w)
+    a_aug, b_aug = _augment(base.A, base.B)
+    q_aug = np.zeros((a_aug.shape[0],) * 2)
+    q_aug[:N_STATES, :N_STATES] = base.Q
+    q_aug[N_STATES:, N_STATES:] = np.diag(qi)
+    k_aug = lqr_gain(a_aug, b_aug, q_aug, base.R)
+    eig = np.linalg.eigvals(a_aug - b_aug @ k_aug)
+    return HoverLQR(K=k_aug[:, :N_STATES], hover_thrust=base.hover_thrust, Q=q_aug, R=base.R, A=base.A, B=base.B,
+                    closed_loop_eigenvalues=eig, uncontrolled_states=[], model=model,
+                    thrust_limits=base.thrust_limits, K_integral=k_aug[:, N_STATES:])

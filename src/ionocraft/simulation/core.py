@@ -54,7 +54,7 @@ import numpy as np
 from ..control.allocation import allocation_metric
 from ..control.law import PER_VEHICLE_FIELDS
 from ..control.law import controller as make_controller
-from ..control.lqr import batch_hover_lqr, hover_lqr
+from ..control.lqr import INTEGRATED_STATES, batch_hover_lqr, hover_lqr, integral_hover_lqr
 from ..errors import IonocraftError, ParameterError
 from ..io.outputs import (
     atomic_write,
@@ -92,7 +92,7 @@ __all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS
 
 METHODS = ("rk4", "adaptive")
 #: Feedback controllers of the scenarios (``simulate(controller=...)``, ``--controller``).
-CONTROLLERS = ("lqr", "lqr-allocation")
+CONTROLLERS = ("lqr", "lqr-allocation", "lqr-integral")
 ACTUATIONS = ("thrust", "voltage", "current")
 _HOLDS = {"step": 0, "none": 1}
 _MAX_RECORD_VALUES = 60_000_000      # float64 values kept in memory for the records (~480 MB)
@@ -894,7 +894,8 @@ class _Schedule:
 
 
 def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem, initial_state, reference,
-           thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed, actuation):
+           thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed, actuation,
+           integral=False):
     """Per-vehicle arrays for the kernel."""
     n = len(vehicles)
     m = max(v.n_thrusters for v in vehicles)
@@ -941,19 +942,28 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
     u_ff = np.zeros((n, m))
     schedule = None
     fastest = 0.0                      # largest |closed-loop eigenvalue| (1/s) of the controllers
+    k_integral = np.zeros((n, m, len(INTEGRATED_STATES))) if integral else None
     if scenario.controller == "lqr":
         cache = {}
-        if controllers is None and Q is None and R is None:
+        if controllers is None and Q is None and R is None and not integral:
             cache = _batched_lqrs(vehicles, model)
         for i, v in enumerate(vehicles):
             if controllers is not None:
                 ctrl = controllers[i] if isinstance(controllers, (list, tuple)) else controllers
+                if integral and getattr(ctrl, "K_integral", None) is None:
+                    raise ParameterError("controller 'lqr-integral' needs controllers with integral action "
+                                         "(ionocraft.control.lqr.integral_hover_lqr)")
             else:
                 if id(v) not in cache:
-                    cache[id(v)] = hover_lqr(v, Q=Q, R=R, model=model,
-                                             controllable_subsystem=controllable_subsystem)
+                    if integral:
+                        cache[id(v)] = integral_hover_lqr(v, Q=Q, R=R, model=model)
+                    else:
+                        cache[id(v)] = hover_lqr(v, Q=Q, R=R, model=model,
+                                                 controllable_subsystem=controllable_subsystem)
                 ctrl = cache[id(v)]
             K[i, : v.n_thrusters] = ctrl.K
+            if integral:
+                k_integral[i, : v.n_thrusters] = ctrl.K_integral
             u_ff[i, : v.n_thrusters] = ctrl.hover_thrust
             poles = getattr(ctrl, "closed_loop_eigenvalues", None)
             if poles is not None and np.size(poles):
@@ -968,7 +978,8 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
     plant = {"mass": params[:, 0].copy(), "inertia": params[:, 1:4].copy(), "thrust_gain": gain.copy(),
              "damping": params[:, 4:10].copy(), "sensor_noise_std": noise.copy()}
     return dict(params=params, alloc=alloc, lo=lo, hi=hi, gain=gain, K=K, u_ff=u_ff, schedule=schedule,
-                noise=noise, x0=x0, x_ref=x_ref, act=act, m=m, plant=plant, fastest_pole=fastest)
+                noise=noise, x0=x0, x_ref=x_ref, act=act, m=m, plant=plant, fastest_pole=fastest,
+                K_integral=k_integral)
 
 
 def _batched_lqrs(vehicles, model):
@@ -1204,13 +1215,16 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     thrust_interpolation : {'previous', 'linear'}, optional
         Between the rows of a `thrust` array: hold the previous row
         (default, a zero-order hold) or interpolate linearly.
-    controller : {'lqr', 'lqr-allocation'}, optional
+    controller : {'lqr', 'lqr-allocation', 'lqr-integral'}, optional
         How the feedback scenarios fly: ``'lqr'`` (default) clips each
         thruster's LQR command to its limits; ``'lqr-allocation'`` sends a
         command that leaves the limits through the constrained allocator of
         :mod:`ionocraft.control.allocation` (the admissible thrusts closest
         to the LQR's wrench, vertical force and roll/pitch torque before
         yaw); inside the limits both fly the same numbers.
+        ``'lqr-integral'``: the LQR with integral action on x, y, z and yaw
+        (:func:`~ionocraft.control.lqr.integral_hover_lqr`; no steady offset
+        under thrust or mass errors; method ``'rk4'``), commands clipped.
 
     Returns
     -------
@@ -1261,6 +1275,11 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         raise ParameterError(f"scenario {scen.name!r} needs --model {scen.model}")
     if controller != "lqr" and scen.controller != "lqr":
         raise ParameterError(f"scenario {scen.name!r} is open loop: controller {controller!r} does not apply")
+    if controller == "lqr-integral" and method != "rk4":
+        raise ParameterError("controller 'lqr-integral' integrates its errors once per step: use method 'rk4'")
+    if controller == "lqr-integral" and controllable_subsystem:
+        raise ParameterError("controller 'lqr-integral' needs a controllable linearization: "
+                             "controllable_subsystem does not apply")
     open_loop = scen.controller != "lqr"
     if hold is None:
         hold = "none" if open_loop else "step"
@@ -1330,7 +1349,7 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     vehicles = listed if listed is not None else [first] * n
     setup = _setup(vehicles, scen, model, controllers, Q, R, controllable_subsystem, initial_state,
                    reference, thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed,
-                   actuation)
+                   actuation, integral=controller == "lqr-integral")
     if controller == "lqr-allocation":
         setup["alloc_H"] = allocation_metric(setup["alloc"])
     rec_time = np.arange(n_rec) * record_every * dt
@@ -1384,7 +1403,7 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         plant=setup["plant"], provenance=record, fastest_pole=setup["fastest_pole"])
 
 
-def _kernel_layout(setup, seed, yaw_frame, actuation, model):
+def _kernel_layout(setup, seed, yaw_frame, actuation, model, dt=0.0):
     """The kernel's controller and plant, structure-of-arrays layout (vehicle index last)."""
     from .kernel import MODEL_CODES, Plant
 
@@ -1394,7 +1413,7 @@ def _kernel_layout(setup, seed, yaw_frame, actuation, model):
     ctrl = make_controller(setup["K"], setup["u_ff"], setup["lo"], setup["hi"], reference=setup["x_ref"],
                            thrust_gain=setup["gain"], electrics=setup["act"], noise_std=setup["noise"],
                            actuation=actuation, yaw_frame=yaw_frame, seed=seed,
-                           allocation_metric=setup.get("alloc_H"))
+                           allocation_metric=setup.get("alloc_H"), integral_gain=setup.get("K_integral"), dt=dt)
     return ctrl, Plant(model=MODEL_CODES[model], params=last(setup["params"]), alloc=last(setup["alloc"]))
 
 
@@ -1424,7 +1443,7 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
              limits, out_x, out_ucmd, out_uapp, progress, expected):
     from .kernel import EXACT_TRIG_EVERY, Records, simulate_kernel
 
-    ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, model)
+    ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, model, dt)
     no_schedule = np.zeros((0, m, 1))
     state = np.array(setup["x0"].T, order="C")        # a copy: the kernel advances it in place
     out = Records(states=out_x, thrust_commanded=out_ucmd, thrust_applied=out_uapp,
