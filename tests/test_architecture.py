@@ -34,7 +34,7 @@ BASE = {"ionocraft", "errors", "units", "io"}
 
 #: libraries heavy enough to import only where used (SymPy alone costs ~0.5 s)
 HEAVY = {"sympy", "scipy", "control", "matplotlib", "numba", "dask", "distributed", "pyarrow",
-         "tqdm", "slycot", "PIL", "jinja2"}
+         "tqdm", "slycot", "PIL", "jinja2", "osqp"}
 
 
 def _module_name(path):

@@ -31,11 +31,14 @@ def add_arguments(parser):
     parser.add_argument("--scenario", choices=_SCENARIOS,
                         help="hover-recovery, position-step, yaw-step (90 deg), or bracket-yaw "
                              "(open-loop roll/pitch cycling, rigid_body model); or fly --thrust-file")
-    parser.add_argument("--controller", choices=("lqr", "lqr-allocation", "lqr-integral"), default="lqr",
+    parser.add_argument("--controller", choices=("lqr", "lqr-allocation", "lqr-integral", "mpc"), default="lqr",
                         help="lqr: the hover LQR, each command clipped to its thruster's limits (default); "
                              "lqr-allocation: a command beyond the limits goes through the constrained allocator "
                              "(the admissible thrusts closest to the LQR's wrench, thrust and roll/pitch before "
-                             "yaw); lqr-integral: the LQR with integral action on x, y, z, yaw (no steady offset)")
+                             "yaw); lqr-integral: the LQR with integral action on x, y, z, yaw (no steady offset); "
+                             "mpc: linear MPC at hover, thrust limits as hard constraints (OSQP)")
+    parser.add_argument("--mpc-horizon", type=positive_int, default=None, metavar="STEPS",
+                        help="prediction horizon of --controller mpc (steps of --dt; default 20)")
     parser.add_argument("--thrust-file", metavar="FILE.csv",
                         help="fly open loop with these thrust commands instead of a scenario: CSV with columns "
                              "time_s, thrust_1_N ... thrust_M_N (each row held until the next; or the "
@@ -205,7 +208,7 @@ def run(args):
                 raise ParameterError(f"--damping: unknown axis {name!r}; axes are {', '.join(DAMPING_NAMES)}")
             damping[DAMPING_NAMES.index(name)] = value
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
-                      controller=args.controller,
+                      controller=args.controller, mpc_horizon=args.mpc_horizon,
                       duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,
@@ -264,7 +267,7 @@ def _print_text(result, s):
     hold = "" if s["method"] != "rk4" else (", control held over each step" if s["hold"] == "step"
                                              else ", control at every stage")
     ctrl = s["provenance"]["settings"].get("controller")
-    ctrl = f"{ctrl}, " if ctrl in ("lqr", "lqr-allocation", "lqr-integral") else ""
+    ctrl = f"{ctrl}, " if ctrl in ("lqr", "lqr-allocation", "lqr-integral", "mpc") else ""
     lines = [f"{s['vehicle']}: scenario {s['scenario']} ({ctrl}{s['model']} model, {s['method']}{hold}, "
              f"dt {s['dt']:g} s, {s['duration']:g} s)",
              *([f"  thrust: open loop from {thrust['source']} ({thrust['rows']} rows, {thrust['interpolation']} "

@@ -55,6 +55,7 @@ from ..control.allocation import allocation_metric
 from ..control.law import PER_VEHICLE_FIELDS
 from ..control.law import controller as make_controller
 from ..control.lqr import INTEGRATED_STATES, batch_hover_lqr, hover_lqr, integral_hover_lqr
+from ..control.mpc import DEFAULT_HORIZON, HoverMPC     # OSQP itself is imported by HoverMPC, for MPC runs
 from ..errors import IonocraftError, ParameterError
 from ..io.outputs import (
     atomic_write,
@@ -92,7 +93,7 @@ __all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS
 
 METHODS = ("rk4", "adaptive")
 #: Feedback controllers of the scenarios (``simulate(controller=...)``, ``--controller``).
-CONTROLLERS = ("lqr", "lqr-allocation", "lqr-integral")
+CONTROLLERS = ("lqr", "lqr-allocation", "lqr-integral", "mpc")
 ACTUATIONS = ("thrust", "voltage", "current")
 _HOLDS = {"step": 0, "none": 1}
 _MAX_RECORD_VALUES = 60_000_000      # float64 values kept in memory for the records (~480 MB)
@@ -877,7 +878,7 @@ class _Schedule:
         n = states.shape[1]
         out = np.empty((2, self.m, n))
         for i in range(n):
-            out[0, :, i] = self.state_input.thrust_at([t], state=states[:, i])[0]
+            out[0, :, i] = self.state_input.thrust_at([t], state=states[:, i], vehicle=i)[0]
         out[1] = out[0]
         return out
 
@@ -980,6 +981,20 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
     return dict(params=params, alloc=alloc, lo=lo, hi=hi, gain=gain, K=K, u_ff=u_ff, schedule=schedule,
                 noise=noise, x0=x0, x_ref=x_ref, act=act, m=m, plant=plant, fastest_pole=fastest,
                 K_integral=k_integral)
+
+
+def _mpc_bank(vehicles, setup, dt, Q, R, model, yaw_frame, horizon):
+    """One HoverMPC per simulated vehicle (its own warm start), flown through the per-step feedback path.
+
+    The LQR gains of `setup` are zeroed: the MPC's thrust is the whole command.
+    """
+    bank = [HoverMPC(v, horizon=horizon, dt=dt, Q=Q, R=R, model=model, reference=setup["x_ref"][i],
+                     yaw_frame=yaw_frame) for i, v in enumerate(vehicles)]
+    inp = ThrustInput.per_vehicle([c.thrust for c in bank], source=f"mpc (horizon {horizon} steps)")
+    setup["K"][:] = 0.0
+    setup["u_ff"][:] = 0.0
+    setup["schedule"] = _Schedule(thrust_scenario(inp, dt), vehicles, setup["m"])
+    return bank
 
 
 def _batched_lqrs(vehicles, model):
@@ -1128,7 +1143,8 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
              initial_state=None, reference=None, thrust_gain=None, mass_scale=None, inertia_scale=None,
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
              attitude_limit=None, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
-             allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous", controller="lqr"):
+             allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous", controller="lqr",
+             mpc_horizon=None):
     """Simulate a scenario for one or many vehicles in closed loop.
 
     Parameters
@@ -1225,6 +1241,13 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         ``'lqr-integral'``: the LQR with integral action on x, y, z and yaw
         (:func:`~ionocraft.control.lqr.integral_hover_lqr`; no steady offset
         under thrust or mass errors; method ``'rk4'``), commands clipped.
+        ``'mpc'``: linear MPC at hover with the thrust limits as hard
+        constraints (:class:`~ionocraft.control.mpc.HoverMPC`, OSQP, one
+        warm-started QP per vehicle and step; method ``'rk4'``, control held
+        over each step, no sensor noise).
+    mpc_horizon : int, optional
+        Prediction steps of the MPC (default
+        :data:`ionocraft.control.mpc.DEFAULT_HORIZON`).
 
     Returns
     -------
@@ -1275,8 +1298,17 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         raise ParameterError(f"scenario {scen.name!r} needs --model {scen.model}")
     if controller != "lqr" and scen.controller != "lqr":
         raise ParameterError(f"scenario {scen.name!r} is open loop: controller {controller!r} does not apply")
-    if controller == "lqr-integral" and method != "rk4":
-        raise ParameterError("controller 'lqr-integral' integrates its errors once per step: use method 'rk4'")
+    if controller in ("lqr-integral", "mpc") and method != "rk4":
+        raise ParameterError(f"controller {controller!r} acts once per step: use method 'rk4'")
+    if mpc_horizon is not None and controller != "mpc":
+        raise ParameterError("mpc_horizon goes with controller 'mpc'")
+    if controller == "mpc":
+        if hold == "none":
+            raise ParameterError("controller 'mpc' acts once per step: hold must be 'step'")
+        hold = "step"
+        if controllers is not None or controllable_subsystem:
+            raise ParameterError("controller 'mpc' designs its own QP: controllers and controllable_subsystem do "
+                                 "not apply")
     if controller == "lqr-integral" and controllable_subsystem:
         raise ParameterError("controller 'lqr-integral' needs a controllable linearization: "
                              "controllable_subsystem does not apply")
@@ -1352,6 +1384,12 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
                    actuation, integral=controller == "lqr-integral")
     if controller == "lqr-allocation":
         setup["alloc_H"] = allocation_metric(setup["alloc"])
+    mpcs = None
+    if controller == "mpc":
+        if np.any(setup["noise"] != 0):
+            raise ParameterError("controller 'mpc' sees the true state: sensor noise is not modelled for it")
+        mpcs = _mpc_bank(vehicles, setup, dt, Q, R, model, yaw_frame,
+                         DEFAULT_HORIZON if mpc_horizon is None else mpc_horizon)
     rec_time = np.arange(n_rec) * record_every * dt
     out_x = np.full((n, n_rec, N_STATES), np.nan)
     out_ucmd = np.full((n, n_rec, m), np.nan)
@@ -1389,6 +1427,11 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     }
     if method == "adaptive":
         settings.update(rtol=rtol, atol=atol, solver="DOP853")
+    if mpcs is not None:
+        settings["mpc"] = {"horizon": mpcs[0].horizon, "solver": "OSQP", "qp_solves": sum(c.solves for c in mpcs),
+                           "osqp_iterations": sum(c.iterations for c in mpcs),
+                           "inaccurate_solves": sum(c.inaccurate for c in mpcs),
+                           "unpolished_solves": sum(c.unpolished for c in mpcs)}
     if thrust_input is not None:
         settings["controller"] = "none (open-loop thrust)"
         settings["thrust"] = thrust_input.provenance()

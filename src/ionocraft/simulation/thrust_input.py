@@ -84,7 +84,8 @@ class ThrustInput:
         the function's name).
     """
 
-    def __init__(self, *, times=None, values=None, function=None, interpolation="previous", source="array"):
+    def __init__(self, *, times=None, values=None, function=None, interpolation="previous", source="array",
+                 functions=None):
         if interpolation not in INTERPOLATIONS:
             raise ParameterError(f"unknown thrust interpolation {interpolation!r}; allowed: "
                                  f"{', '.join(INTERPOLATIONS)}")
@@ -93,7 +94,11 @@ class ThrustInput:
         self.function = function
         self.interpolation = interpolation
         self.source = source
-        self.state_dependent = function is not None and _takes_state(function)
+        #: one function f(t, state) per simulated vehicle (a controller with its own memory each, e.g. an MPC)
+        self.functions = None if functions is None else list(functions)
+        if self.functions is not None:
+            self.function = self.functions[0]
+        self.state_dependent = self.function is not None and (self.functions is not None or _takes_state(function))
         self.n_thrusters = None if values is None else int(values.shape[1])
 
     # ------------------------------------------------------------------ constructors
@@ -236,7 +241,25 @@ class ThrustInput:
                                      f"{steps} steps of {dt:g} s: give one row per step, or thrust_times")
 
     # ------------------------------------------------------------------ evaluation
-    def thrust_at(self, times, dt=None, state=None):
+    @classmethod
+    def per_vehicle(cls, functions, source):
+        """One feedback ``f(t, state)`` per simulated vehicle (vehicle i flies ``functions[i]``).
+
+        Parameters
+        ----------
+        functions : sequence of callable
+        source : str
+            Its name in the provenance.
+
+        Returns
+        -------
+        ThrustInput
+        """
+        if not functions or not all(callable(f) for f in functions):
+            raise ParameterError("per_vehicle needs one callable f(t, state) per vehicle")
+        return cls(functions=functions, source=source)
+
+    def thrust_at(self, times, dt=None, state=None, vehicle=0):
         """Thrust commands (N) at `times` (s), shape (len(times), M).
 
         Parameters
@@ -246,6 +269,8 @@ class ThrustInput:
             Step (s): needed by a table without times (row k at ``k dt``).
         state : array_like, shape (12,), optional
             The vehicle's state, for ``f(t, state)``.
+        vehicle : int, optional
+            The simulated vehicle (its own function, with :meth:`per_vehicle`).
 
         Returns
         -------
@@ -264,9 +289,10 @@ class ThrustInput:
             rows = np.clip(np.searchsorted(t, times, side="right") - 1, 0, t.size - 1)
             return self.values[rows]
         out = []
+        fn = self.function if self.functions is None else self.functions[vehicle]
         for ti in times.tolist():
             try:
-                value = self.function(ti, np.array(state, dtype=float)) if self.state_dependent else self.function(ti)
+                value = fn(ti, np.array(state, dtype=float)) if self.state_dependent else fn(ti)
             except ParameterError:
                 raise
             except Exception as exc:
