@@ -55,7 +55,7 @@ from ..control.allocation import allocation_metric
 from ..control.law import PER_VEHICLE_FIELDS
 from ..control.law import controller as make_controller
 from ..control.lqr import INTEGRATED_STATES, batch_hover_lqr, hover_lqr, integral_hover_lqr
-from ..control.mpc import DEFAULT_HORIZON, HoverMPC     # OSQP itself is imported by HoverMPC, for MPC runs
+from ..control.mpc import DEFAULT_HORIZON, HoverMPC  # OSQP itself is imported by HoverMPC, for MPC runs
 from ..errors import IonocraftError, ParameterError
 from ..io.outputs import (
     atomic_write,
