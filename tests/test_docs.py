@@ -43,6 +43,9 @@ NOT_RUN = {
     "python benchmarks/bench_sweep.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_cli.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_stlc.py": "a benchmark (timing), run by hand: see docs",
+    "python benchmarks/bench_mpc.py": "a benchmark (timing), run by hand: see docs",
+    "python examples/compare_controllers.py --n 1000 --mpc-n 50 --plot controllers.png":
+        "a Monte Carlo of about 5 minutes; tests/test_mpc.py runs the script on a few vehicles",
 }
 
 _PLACEHOLDER = re.compile(r"\.\.\.|\[|\b[A-Z][A-Z0-9_]{2,}\b")
@@ -182,6 +185,19 @@ def _report(run, folder, statuses=None):
         found = dict(re.findall(r'data-section="([a-z]+)" data-status="([a-z]+)"', text))
         ok = ok and all(found.get(k) == v for k, v in statuses.items())
     return ok
+
+
+def _acai_separates(path):
+    """docs/control.md: ACAI <= 0 never settles; relative ACAI >= 7.2 % always does, < 5.3 % never (16 designs)."""
+    from ionocraft.sweep import read_results
+
+    d = read_results(path)
+    settled = np.isfinite(d["settling_time"])
+    positive = d["acai"] > 0
+    rel = d["acai_relative"]
+    return (len(settled) == 399 and not np.any(settled & ~positive) and int(np.sum(~positive)) == 45
+            and int(np.sum(positive & ~settled)) == 16 and np.all(rel[positive & ~settled] < 0.053)
+            and np.min(rel[positive & settled]) > 0.0715)
 
 
 _MASS_COLUMN = "mass_kg"
@@ -336,6 +352,10 @@ EXPECT = {
     "ionocraft sweep paper-ehdav --list-metrics": (0, lambda r: "closed_loop" in r.out and "acai" in r.out),
     "ionocraft simulate paper-ehdav --thrust-file examples/thrust-roll-doublet.csv --model rigid_body":
         (0, lambda r: "scenario open-loop-thrust (rigid_body model" in r.out and "stop reason: completed" in r.out),
+    "ionocraft simulate paper-ehdav --scenario yaw-step --set max_thrust=0.25e-3 --controller mpc":
+        (0, lambda r: "(mpc, paper model" in r.out and "target reached: yes" in r.out),
+    "ionocraft analyze paper-ehdav --controller lqr":
+        (0, lambda r: "closed loop at hover (lqr): stable" in r.out and "95.0 deg" in r.out),
     # docs/control.md
     "ionocraft simulate paper-ehdav --thrust-file examples/thrust-roll-doublet.csv --model rigid_body --plot "
     "doublet.png --json":
@@ -349,6 +369,22 @@ EXPECT = {
          and r.json()["reference"]["z"] == 0.05 and abs(r.json()["final_state"]["yaw"]) < 1e-6),
     "ionocraft analyze paper-ehdav --controller lqr --no-symbolic":
         (0, lambda r: r.out.count("95.0 deg       182 rad/s") == 4),
+    "ionocraft simulate paper-ehdav --scenario yaw-step --set max_thrust=0.25e-3 --controller lqr-allocation "
+    "--duration 2 --json":
+        (0, lambda r: r.json()["target_reached"] and abs(r.json()["settling_time"] - 0.137) < 2e-3
+         and r.json()["provenance"]["settings"]["controller"] == "lqr-allocation"
+         and r.json()["saturated_fraction"] > 0.005),
+    "ionocraft simulate paper-ehdav --scenario yaw-step --set max_thrust=0.25e-3 --controller mpc --duration 2 --json":
+        (0, lambda r: r.json()["target_reached"] and abs(r.json()["settling_time"] - 0.133) < 2e-3
+         and r.json()["provenance"]["settings"]["mpc"]["horizon"] == 20
+         and r.json()["provenance"]["settings"]["mpc"]["inaccurate_solves"] == 0),
+    "ionocraft simulate paper-ehdav --scenario hover-recovery --mass-std 0.05 --thrust-gain-std 0.05 --n 100 "
+    "--controller lqr-integral --duration 10 --json":
+        (0, lambda r: r.json()["monte_carlo"]["completed"] == 100
+         and abs(r.json()["monte_carlo"]["final_position_error_m"]["median"] - 1.25e-6) < 0.1e-6),
+    "ionocraft sweep paper-ehdav --grid alpha=-0.5:0.5:21 --grid max_thrust=0.15e-3:0.6e-3:19 --metrics "
+    "hover_feasible,acai,closed_loop --out acai.csv --plot acai.png --plot-metric settling_time":
+        (0, lambda r: _png(r, "acai.png") and _acai_separates(r.file("acai.csv"))),
     # docs/thrusters.md (the shown output lines are compared too)
     "ionocraft size uw-2020": (0, lambda r: "3.03" in r.out),
     "ionocraft fit-iv examples/iv_example.csv --gap 500e-6":

@@ -110,3 +110,16 @@ def test_bad_mpc_requests(weak, cli):
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
     res = cli("simulate", "paper-ehdav", "--scenario", "yaw-step", "--mpc-horizon", "0")
     assert res.returncode == 2
+
+
+def test_the_controller_comparison_script_runs(tmp_path, capsys):
+    """examples/compare_controllers.py (the Monte Carlo table of docs/control.md), on a few vehicles."""
+    import runpy
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "compare_controllers.py"
+    main = runpy.run_path(str(script))["main"]
+    assert main(["--n", "4", "--mpc-n", "1", "--duration", "0.2", "--plot", str(tmp_path / "c.png")]) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert len(table) == 2 + 3 * 4 and table[2].startswith("| 1.5 | lqr | 4 | 100.0 % |")
+    assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
