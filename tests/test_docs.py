@@ -385,6 +385,11 @@ EXPECT = {
     "ionocraft sweep paper-ehdav --grid alpha=-0.5:0.5:21 --grid max_thrust=0.15e-3:0.6e-3:19 --metrics "
     "hover_feasible,acai,closed_loop --out acai.csv --plot acai.png --plot-metric settling_time":
         (0, lambda r: _png(r, "acai.png") and _acai_separates(r.file("acai.csv"))),
+    "ionocraft simulate paper-ehdav --scenario hover-recovery --actuator-time-constant 0.005 --json":
+        (0, lambda r: r.json()["target_reached"] and r.json()["provenance"]["settings"]["actuator"][0]
+         ["time_constant_s"] == 0.005),
+    "ionocraft simulate paper-ehdav --scenario hover-recovery --actuator-time-constant 0.02 --json":
+        (0, lambda r: r.json()["stop_reason"] == "diverged: pitch or roll beyond 90 deg at t = 0.134 s"),
     # docs/thrusters.md (the shown output lines are compared too)
     "ionocraft size uw-2020": (0, lambda r: "3.03" in r.out),
     "ionocraft fit-iv examples/iv_example.csv --gap 500e-6":

@@ -75,19 +75,16 @@ def test_kernel_equals_the_linear_sampled_loop(vehicle):
     assert np.max(np.abs(run.states[0, -1] - x)) < 1e-4 * np.max(np.abs(x0))
 
 
-def test_integrals_survive_chunks_and_batches(vehicle):
-    """Progress chunks (the integrals written back between kernel calls) and batches give the same bits."""
-    unc = Uncertainty(thrust_gain_std=0.05, mass_std=0.05)
-    kw = dict(scenario="hover-recovery", duration=1.0, controller="lqr-integral", seed=2, uncertainty=unc)
-    whole = simulate(vehicle, n_vehicles=3, progress=False, **kw)
-    chunked = simulate(vehicle, n_vehicles=3, progress=True, **kw)
+def test_integrals_survive_chunks(vehicle):
+    """Progress chunks (kernel calls of part of the run) give the same bits: the integrals persist between calls.
+
+    Blocks of many vehicles write them back too: tests/test_actuators.py flies integral action with actuator
+    dynamics through the batched kernel (one compiled variant for both)."""
+    kw = dict(scenario="hover-recovery", duration=1.0, controller="lqr-integral", thrust_gain=[1.05, 0.97, 1.0, 1.02],
+              mass_scale=1.03)
+    whole = simulate(vehicle, progress=False, **kw)
+    chunked = simulate(vehicle, progress=True, **kw)
     assert np.array_equal(whole.states, chunked.states)
-    one = simulate(vehicle, scenario="hover-recovery", duration=1.0, controller="lqr-integral",
-                   thrust_gain=whole.plant["thrust_gain"][1], mass_scale=whole.plant["mass"][1] / vehicle.mass)
-    assert np.array_equal(one.states[0], whole.states[1])
-    again = simulate(vehicle, scenario="hover-recovery", duration=1.0, controller="lqr-integral", progress=True,
-                     thrust_gain=whole.plant["thrust_gain"][1], mass_scale=whole.plant["mass"][1] / vehicle.mass)
-    assert np.array_equal(one.states, again.states)
 
 
 def test_the_law_integrates_once_per_step_and_holds_at_a_limit():

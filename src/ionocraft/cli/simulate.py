@@ -79,6 +79,12 @@ def add_arguments(parser):
     parser.add_argument("--actuation", choices=("thrust", "voltage", "current"), default="thrust",
                         help="command thrust directly, or as each thruster's supply voltage or current "
                              "(needs [electrical] data)")
+    parser.add_argument("--actuator-time-constant", type=nonnegative_float, default=None, metavar="SECONDS",
+                        help="thrusters respond as a first-order lag with this time constant (s), instead of the "
+                             "vehicle file's [actuator] table (0: instantaneous)")
+    parser.add_argument("--thrust-rate-limit", type=positive_float, default=None, metavar="N_PER_S",
+                        help="largest rate of change of each thruster's thrust (N/s), instead of the vehicle "
+                             "file's [actuator] table")
     parser.add_argument("--controllable-subsystem", action="store_true",
                         help="if the linearization is uncontrollable, design the LQR on its controllable part")
     parser.add_argument("--q", action="append", default=[], metavar="STATE=WEIGHT",
@@ -191,6 +197,16 @@ def run(args):
     else:
         scen = get_scenario(args.scenario)
         base_x0, base_ref = scen.x0(), scen.x_ref()
+    actuator = None
+    if args.actuator_time_constant is not None or args.thrust_rate_limit is not None:
+        from ..model.actuators import ActuatorModel, actuator_model
+
+        file_model = actuator_model(vehicle) or ActuatorModel()
+        actuator = ActuatorModel(
+            time_constant=file_model.time_constant if args.actuator_time_constant is None
+            else args.actuator_time_constant,
+            rate_limit=file_model.rate_limit if args.thrust_rate_limit is None else args.thrust_rate_limit,
+            source="command line (--actuator-time-constant, --thrust-rate-limit)")
     initial = _state_values(args.initial, "--initial", base_x0) if args.initial else None
     reference = _state_values(args.reference, "--reference", base_ref) if args.reference else None
     q = _assignments(args.q, "--q")
@@ -208,7 +224,7 @@ def run(args):
                 raise ParameterError(f"--damping: unknown axis {name!r}; axes are {', '.join(DAMPING_NAMES)}")
             damping[DAMPING_NAMES.index(name)] = value
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
-                      controller=args.controller, mpc_horizon=args.mpc_horizon,
+                      controller=args.controller, mpc_horizon=args.mpc_horizon, actuator=actuator,
                       duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,

@@ -76,12 +76,20 @@ Controller = namedtuple("Controller", [
     "integral_step",  # (N,) int64: the global step the integrals were last advanced at (-1: never)
     "integral_dt",    # float: the step (s) of the integration
     "integrate",      # bool: integral action on
+    "lag_keep",       # (M, N) actuator lag: exp(-dt / tau), the part of the gap to the command a step leaves
+    "lag_average",    # (M, N) (tau / dt) (1 - exp(-dt / tau)): that part's mean over the step
+    "lag_max_step",   # (M, N) largest change of the delivered thrust in one step (N; inf: no rate limit)
+    "lag_thrust",     # (M, N) delivered thrust at the end of the last step advanced (N), in place
+    "lag_applied",    # (M, N) delivered thrust applied over that step (its mean, N), in place
+    "lag_step",       # (N,) int64: the global step the actuators were last advanced at (-1: never)
+    "lagged",         # bool: actuator dynamics on
 ])
 
 
 #: The :class:`Controller` fields with a vehicle axis (the last); the others are shared.
 PER_VEHICLE_FIELDS = ("x_ref", "K", "feed_forward", "min_thrust", "max_thrust", "thrust_gain", "electrics",
-                      "noise_std", "alloc_H", "K_integral", "integral", "integral_step")
+                      "noise_std", "alloc_H", "K_integral", "integral", "integral_step", "lag_keep", "lag_average",
+                      "lag_max_step", "lag_thrust", "lag_applied", "lag_step")
 
 #: Rows of the state error the integral action integrates: x, y, z, yaw (ionocraft.control.lqr.INTEGRATED_STATES).
 INTEGRATED_ROWS = (0, 2, 4, 10)
@@ -89,7 +97,7 @@ INTEGRATED_ROWS = (0, 2, 4, 10)
 
 def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_gain=None, electrics=None,
                 noise_std=None, actuation="thrust", yaw_frame=True, seed=0, allocation_metric=None,
-                integral_gain=None, dt=0.0):
+                integral_gain=None, dt=0.0, actuator=None):
     """A :class:`Controller` from per-vehicle arrays (one vehicle, or N with the vehicle index first).
 
     Parameters
@@ -123,7 +131,11 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         errors (m s, rad s) to thrust deviation; the integrals start at 0 and
         advance by ``dt`` times the error once per step.  Default None: none.
     dt : float, optional
-        The step (s) of the integral action.
+        The step (s) of the integral action and the actuator dynamics.
+    actuator : array_like, shape ([N,] 3, M), optional
+        Actuator dynamics per thruster: rows ``keep``, ``average``,
+        ``max_step`` of :meth:`ionocraft.model.actuators.ActuatorModel.step_factors`.
+        Default None: the delivered thrust is the command (after limits).
 
     Returns
     -------
@@ -151,7 +163,18 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         alloc_H=last(allocation_metric, (m, m), 0.0), allocate=allocation_metric is not None,
         K_integral=last(integral_gain, (m, len(INTEGRATED_ROWS)), 0.0),
         integral=np.zeros((len(INTEGRATED_ROWS), n)), integral_step=np.full(n, -1, dtype=np.int64),
-        integral_dt=float(dt), integrate=integral_gain is not None)
+        integral_dt=float(dt), integrate=integral_gain is not None,
+        **_lag_fields(last, actuator, m, n))
+
+
+def _lag_fields(last, actuator, m, n):
+    """The actuator fields of :class:`Controller` (``last`` puts the vehicle axis last)."""
+    factors = last(actuator, (3, m), 0.0)
+    if actuator is None:
+        factors[2] = np.inf
+    return dict(lag_keep=np.ascontiguousarray(factors[0]), lag_average=np.ascontiguousarray(factors[1]),
+                lag_max_step=np.ascontiguousarray(factors[2]), lag_thrust=np.zeros((m, n)),
+                lag_applied=np.zeros((m, n)), lag_step=np.full(n, -1, dtype=np.int64), lagged=actuator is not None)
 
 
 def _mix64(z):
@@ -162,7 +185,7 @@ def _mix64(z):
     return z ^ (z >> np.uint64(31))
 
 
-def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None):
+def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None, lag=None):
     """Instantiate the control law, each function decorated with `jit` (e.g. ``numba.njit``).
 
     Parameters
@@ -185,6 +208,9 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
     integrate : {None, False, True}, optional
         Fix whether the integral action runs; default None: read
         ``c.integrate`` at each call.
+    lag : {None, False, True}, optional
+        Fix whether the actuator dynamics run; default None: read
+        ``c.lagged`` at each call.
 
     Returns
     -------
@@ -220,6 +246,7 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
     fixed_noise = -1 if noise is None else int(bool(noise))
     fixed_allocate = -1 if allocate is None else int(bool(allocate))
     fixed_integrate = -1 if integrate is None else int(bool(integrate))
+    fixed_lag = -1 if lag is None else int(bool(lag))
     project = make_allocator(jit)
     mix64 = wrap(_mix64)
     supply = make_supply_law(jit)
@@ -317,7 +344,45 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
                 xi[q, b] += dt * err[INTEGRATED_ROWS[q], b]
 
     @wrap
-    def allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating):
+    def actuator_response(c, step, nb, u_app):
+        """u_app: the delivered thrusts (before the mismatch gain) -> the lagged mean over the step, times the gain.
+
+        Once per step and vehicle the actuators advance from their last delivered thrust toward these
+        targets (exact first-order lag, then the rate limit); a later call in the same step (an RK4
+        stage, a chunk's first step again) applies that step's mean again.
+        """
+        keep = c.lag_keep
+        average = c.lag_average
+        max_step = c.lag_max_step
+        state = c.lag_thrust
+        applied = c.lag_applied
+        last = c.lag_step
+        gain = c.thrust_gain
+        m = u_app.shape[0]
+        for b in range(nb):
+            if last[b] != step:
+                first = last[b] < 0
+                last[b] = step
+                for j in range(m):
+                    target = u_app[j, b]
+                    prev = target if first else state[j, b]
+                    gap = prev - target
+                    new = target + gap * keep[j, b]
+                    mean = target + gap * average[j, b]
+                    change = new - prev
+                    if change > max_step[j, b]:
+                        new = prev + max_step[j, b]
+                        mean = 0.5 * (prev + new)
+                    elif change < -max_step[j, b]:
+                        new = prev - max_step[j, b]
+                        mean = 0.5 * (prev + new)
+                    state[j, b] = new
+                    applied[j, b] = mean
+            for j in range(m):
+                u_app[j, b] = gain[j, b] * applied[j, b]
+
+    @wrap
+    def allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step):
         """The law with allocation: every command, then each vehicle's projected onto its limits, then actuated.
 
         `limited` marks the thrusters whose command left the limits (the allocator acted), as clipping
@@ -366,11 +431,13 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
                     u_al[j, b] = u_cmd[j, b]
         for j in range(m):
             for b in range(nb):
-                f, lim = actuate(actuation, u_al[j, b], lo[j, b], hi[j, b], gain[j, b], el[0, j, b], el[1, j, b],
-                                 el[2, j, b], el[3, j, b])
+                f, lim = actuate(actuation, u_al[j, b], lo[j, b], hi[j, b], 1.0 if lagging else gain[j, b],
+                                 el[0, j, b], el[1, j, b], el[2, j, b], el[3, j, b])
                 u_app[j, b] = f
                 out = u_cmd[j, b] < lo[j, b] or u_cmd[j, b] > hi[j, b]
                 limited[j, b] = 1 if (lim or out) else 0
+        if lagging:
+            actuator_response(c, step, nb, u_app)
 
     @wrap
     def control(c, schedule, x, trig, step, row, vehicles, nb, err, u_cmd, u_app, limited):
@@ -394,10 +461,14 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
             integrating = c.integrate
         else:
             integrating = fixed_integrate == 1
+        if fixed_lag < 0:
+            lagging = c.lagged
+        else:
+            lagging = fixed_lag == 1
         if integrating:
             integrate_errors(c, step, nb, err, limited)
         if allocating:
-            allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating)
+            allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step)
             return
         Ki = c.K_integral
         xi = c.integral
@@ -415,10 +486,12 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
                 for b in range(nb):
                     u_cmd[j, b] += schedule[r, j, vehicles[b] if per_vehicle_schedule else 0]
             for b in range(nb):
-                f, lim = actuate(actuation, u_cmd[j, b], lo[j, b], hi[j, b], gain[j, b], el[0, j, b], el[1, j, b],
-                                 el[2, j, b], el[3, j, b])
+                f, lim = actuate(actuation, u_cmd[j, b], lo[j, b], hi[j, b], 1.0 if lagging else gain[j, b],
+                                 el[0, j, b], el[1, j, b], el[2, j, b], el[3, j, b])
                 u_app[j, b] = f
                 limited[j, b] = 1 if lim else 0
+        if lagging:
+            actuator_response(c, step, nb, u_app)
 
     return SimpleNamespace(sensor_noise=sensor_noise, state_error=state_error, actuate=actuate, control=control)
 

@@ -72,6 +72,7 @@ from ..io.progress import (
     format_bytes,
     progress_bar,
 )
+from ..model.actuators import ActuatorModel, actuator_model
 from ..model.dynamics import check_model
 from ..model.linearization import jacobians
 from ..model.states import (
@@ -983,6 +984,19 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
                 K_integral=k_integral)
 
 
+def _actuators(vehicles, given):
+    """Per vehicle its ActuatorModel (the given one for all, else its file's ``[actuator]``, or None)."""
+    if given is not None:
+        if not isinstance(given, ActuatorModel):
+            raise ParameterError("actuator must be an ionocraft.model.actuators.ActuatorModel")
+        return [given]
+    models = {}
+    for v in vehicles:
+        if id(v) not in models:
+            models[id(v)] = actuator_model(v)
+    return [models[id(v)] for v in vehicles]
+
+
 def _mpc_bank(vehicles, setup, dt, Q, R, model, yaw_frame, horizon):
     """One HoverMPC per simulated vehicle (its own warm start), flown through the per-step feedback path.
 
@@ -1144,7 +1158,7 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
              attitude_limit=None, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
              allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous", controller="lqr",
-             mpc_horizon=None):
+             mpc_horizon=None, actuator=None):
     """Simulate a scenario for one or many vehicles in closed loop.
 
     Parameters
@@ -1248,6 +1262,12 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     mpc_horizon : int, optional
         Prediction steps of the MPC (default
         :data:`ionocraft.control.mpc.DEFAULT_HORIZON`).
+    actuator : ActuatorModel, optional
+        Thruster dynamics (:mod:`ionocraft.model.actuators`: first-order lag,
+        rate limit) for every vehicle, instead of the vehicle files'
+        ``[actuator]`` tables (default: those, or none).  With actuator
+        dynamics the control is held over each step (hold ``'step'``, method
+        ``'rk4'``).
 
     Returns
     -------
@@ -1313,9 +1333,18 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         raise ParameterError("controller 'lqr-integral' needs a controllable linearization: "
                              "controllable_subsystem does not apply")
     open_loop = scen.controller != "lqr"
+    first, n, listed = _vehicle_count(vehicle, n_vehicles)
+    actuators = _actuators(listed if listed is not None else [first], actuator)
+    if any(a is not None and a.active for a in actuators):
+        if method != "rk4":
+            raise ParameterError("actuator dynamics advance once per step: use method 'rk4'")
+        if hold == "none":
+            raise ParameterError("actuator dynamics advance once per step: hold must be 'step'")
+        hold = "step"
+    else:
+        actuators = None
     if hold is None:
         hold = "none" if open_loop else "step"
-    first, n, listed = _vehicle_count(vehicle, n_vehicles)
     duration_given = duration is not None
     duration = scen.default_duration(first) if duration is None else float(duration)
     dt = scen.default_dt(first) if dt is None else float(dt)
@@ -1384,6 +1413,14 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
                    actuation, integral=controller == "lqr-integral")
     if controller == "lqr-allocation":
         setup["alloc_H"] = allocation_metric(setup["alloc"])
+    if actuators is not None:
+        per = actuators * n if len(actuators) == 1 else actuators
+        factors = np.zeros((n, 3, m))
+        factors[:, 2, :] = np.inf
+        for i, a in enumerate(per):
+            if a is not None:
+                factors[i] = np.array(a.step_factors(dt))[:, None]
+        setup["actuator"] = factors
     mpcs = None
     if controller == "mpc":
         if np.any(setup["noise"] != 0):
@@ -1427,6 +1464,9 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     }
     if method == "adaptive":
         settings.update(rtol=rtol, atol=atol, solver="DOP853")
+    if actuators is not None:
+        distinct = {id(a): a for a in actuators if a is not None}
+        settings["actuator"] = [a.to_dict() for a in distinct.values()]
     if mpcs is not None:
         settings["mpc"] = {"horizon": mpcs[0].horizon, "solver": "OSQP", "qp_solves": sum(c.solves for c in mpcs),
                            "osqp_iterations": sum(c.iterations for c in mpcs),
@@ -1456,7 +1496,8 @@ def _kernel_layout(setup, seed, yaw_frame, actuation, model, dt=0.0):
     ctrl = make_controller(setup["K"], setup["u_ff"], setup["lo"], setup["hi"], reference=setup["x_ref"],
                            thrust_gain=setup["gain"], electrics=setup["act"], noise_std=setup["noise"],
                            actuation=actuation, yaw_frame=yaw_frame, seed=seed,
-                           allocation_metric=setup.get("alloc_H"), integral_gain=setup.get("K_integral"), dt=dt)
+                           allocation_metric=setup.get("alloc_H"), integral_gain=setup.get("K_integral"), dt=dt,
+                           actuator=setup.get("actuator"))
     return ctrl, Plant(model=MODEL_CODES[model], params=last(setup["params"]), alloc=last(setup["alloc"]))
 
 

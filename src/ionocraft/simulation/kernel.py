@@ -298,7 +298,10 @@ def _block_controller(c, v0, nb):
         noise_std=_columns2(c.noise_std, v0, nb), actuation=c.actuation, yaw_frame=c.yaw_frame,
         has_noise=c.has_noise, seed=c.seed, alloc_H=_columns3(c.alloc_H, v0, nb), allocate=c.allocate,
         K_integral=_columns3(c.K_integral, v0, nb), integral=_columns2(c.integral, v0, nb),
-        integral_step=c.integral_step[v0:v0 + nb].copy(), integral_dt=c.integral_dt, integrate=c.integrate)
+        integral_step=c.integral_step[v0:v0 + nb].copy(), integral_dt=c.integral_dt, integrate=c.integrate,
+        lag_keep=_columns2(c.lag_keep, v0, nb), lag_average=_columns2(c.lag_average, v0, nb),
+        lag_max_step=_columns2(c.lag_max_step, v0, nb), lag_thrust=_columns2(c.lag_thrust, v0, nb),
+        lag_applied=_columns2(c.lag_applied, v0, nb), lag_step=c.lag_step[v0:v0 + nb].copy(), lagged=c.lagged)
 
 
 #: laws by (actuation, noise), shared by the kernel variants
@@ -353,7 +356,7 @@ def _rebuilt(fn, make, memo):
     return copy
 
 
-def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integrate=False):
+def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integrate=False, lag=False):
     """The block time loop of one variant: block size, model code, actuation name, noise drawn or not.
 
     `fixed_nb` = 0 compiles for blocks of up to :data:`BLOCK` vehicles; a
@@ -363,10 +366,11 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
     compiles only the code it runs (the first simulation after install
     compiles one variant, not all of them).  One source for all variants.
     """
-    key = (actuation, bool(noise), bool(allocate), bool(integrate))
+    key = (actuation, bool(noise), bool(allocate), bool(integrate), bool(lag))
     if key not in _LAWS:
         _LAWS[key] = _make_control(make_law(jit=_inline, actuation=actuation, noise=bool(noise),
-                                            allocate=bool(allocate), integrate=bool(integrate)).control)
+                                            allocate=bool(allocate), integrate=bool(integrate),
+                                            lag=bool(lag)).control)
     block = fixed_nb if fixed_nb > 0 else BLOCK
 
     def run_blocks(first, stride, vehicle_offset, state, ctrl, schedule, plant, out, step0, n_steps, total_steps,
@@ -529,20 +533,31 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                     for j in range(12):
                         state[j, v0 + b] = x[j, b]
             if fixed_nb != 1:
-                # the block's integrals back into the caller's controller (one vehicle: c is that controller)
+                # the block's controller memory (integrals, actuator states) back into the caller's
+                # controller (one vehicle: c is that controller)
                 xi = c.integral
                 xi_step = c.integral_step
                 xi_all = ctrl.integral
                 xi_step_all = ctrl.integral_step
+                lag_u = c.lag_thrust
+                lag_a = c.lag_applied
+                lag_s = c.lag_step
+                lag_u_all = ctrl.lag_thrust
+                lag_a_all = ctrl.lag_applied
+                lag_s_all = ctrl.lag_step
                 for b in range(nb):
                     xi_step_all[v0 + b] = xi_step[b]
                     for q in range(xi.shape[0]):
                         xi_all[q, v0 + b] = xi[q, b]
+                    lag_s_all[v0 + b] = lag_s[b]
+                    for j in range(lag_u.shape[0]):
+                        lag_u_all[j, v0 + b] = lag_u[j, b]
+                        lag_a_all[j, v0 + b] = lag_a[j, b]
 
     model_name = {v: k for k, v in MODEL_CODES.items()}[model]
     # a name per variant: numba's cache keeps one index file per name
     name = (f"run_blocks_{fixed_nb or 'n'}_{model_name}_{actuation}{'_noise' if noise else ''}"
-            f"{'_allocation' if allocate else ''}{'_integral' if integrate else ''}")
+            f"{'_allocation' if allocate else ''}{'_integral' if integrate else ''}{'_lag' if lag else ''}")
     # The variant's law and model are globals of its own namespace, not closure cells: numba's cache
     # keys a closure by the pickles of its cells, and a compiled function pickles differently in every
     # process (the cache would never hit).  The cells left are the integers fixed_nb and block.
@@ -582,9 +597,9 @@ def _compile_options():
         numba.config.OPT = old
 
 
-def _runner(fixed_nb, model, actuation, noise, allocate=False, integrate=False):
+def _runner(fixed_nb, model, actuation, noise, allocate=False, integrate=False, lag=False):
     """The compiled block loop of a variant (made on first use; see :func:`_make_block_runner`)."""
-    key = (fixed_nb, int(model), actuation, bool(noise), bool(allocate), bool(integrate))
+    key = (fixed_nb, int(model), actuation, bool(noise), bool(allocate), bool(integrate), bool(lag))
     if key not in _RUNNERS:
         _RUNNERS[key] = _make_block_runner(*key)
     return _RUNNERS[key]
@@ -634,7 +649,7 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
             float(roll_limit))
     n = state.shape[1]
     variant = (int(plant.model), _ACTUATION_NAMES[int(ctrl.actuation)], bool(ctrl.has_noise), bool(ctrl.allocate),
-               bool(ctrl.integrate))
+               bool(ctrl.integrate), bool(ctrl.lagged))
     single = _runner(1, *variant)
     if n == 1:
         whole = step0 == 0 and n_steps >= total_steps

@@ -1,0 +1,118 @@
+"""Thruster dynamics (ionocraft.model.actuators): the lag and the rate limit against closed forms, in flight."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ionocraft.errors import ParameterError, VehicleFileError
+from ionocraft.model.actuators import ActuatorModel, actuator_model
+from ionocraft.model.trim import hover_trim
+from ionocraft.model.vehicle import load_vehicle
+from ionocraft.simulation import Uncertainty, simulate
+
+PRESET = Path(__file__).resolve().parents[1] / "src" / "ionocraft" / "presets" / "paper-ehdav.toml"
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return load_vehicle("paper-ehdav")
+
+
+def _file(tmp_path, table, name="lagged.toml"):
+    path = tmp_path / name
+    path.write_text(PRESET.read_text() + "\n[actuator]\n" + table + "\n")
+    return path
+
+
+def test_a_step_of_command_follows_the_exact_lag(vehicle):
+    """Command 10 % above hover from t = 10 ms: each step applies the mean of the exponential, and the climb
+    speed is the integral of the lagged thrust (the paper model, level: z'' = (sum of thrusts cos a - m g) / m)."""
+    u = hover_trim(vehicle).thrust
+    tau, dt = 0.005, 1e-3
+    run = simulate(vehicle, thrust=np.vstack([u, 1.1 * u]), thrust_times=[0.0, 0.01], duration=0.05,
+                   actuator=ActuatorModel(time_constant=tau))
+    applied = run.thrust_applied[0, :-1, 0]
+    k = np.arange(40)
+    c, u0 = 1.1 * u[0], u[0]
+    mean = c + (u0 - c) * np.exp(-k * dt / tau) * tau / dt * -np.expm1(-dt / tau)
+    assert np.allclose(applied[:10], u0, rtol=0, atol=1e-18)
+    assert np.allclose(applied[10:], mean, rtol=1e-12)
+    t_end = 0.04
+    impulse = c * t_end + (u0 - c) * tau * -np.expm1(-t_end / tau)            # integral of the lagged thrust
+    cos_a = math.cos(0.3)
+    z_dot = (4 * cos_a * impulse - vehicle.mass * vehicle.gravity * t_end) / vehicle.mass
+    assert run.state("z_dot")[0, -1] == pytest.approx(z_dot, rel=1e-9)
+
+
+def test_the_rate_limit_ramps(vehicle):
+    u = hover_trim(vehicle).thrust
+    rate = 2e-3                                                            # N/s: 2 uN per 1 ms step
+    run = simulate(vehicle, thrust=np.vstack([u, 1.2 * u]), thrust_times=[0.0, 0.01], duration=0.05,
+                   actuator=ActuatorModel(rate_limit=rate))
+    applied = run.thrust_applied[0, :-1, 0]
+    steps = np.diff(applied[10:26])
+    assert np.allclose(steps, rate * 1e-3, rtol=1e-9)                     # a ramp of 2 uN per step
+    assert applied[10] == pytest.approx(u[0] + 0.5 * rate * 1e-3, rel=1e-12)     # its first step's mean
+    assert applied[-1] == pytest.approx(1.2 * u[0], rel=1e-12)            # then the command (34 uN after 17 steps)
+    assert run.provenance["settings"]["actuator"] == [{"time_constant_s": 0.0, "rate_limit_N_per_s": rate,
+                                                        "source": "assumption"}]
+
+
+def test_a_lag_beyond_the_delay_margin_loses_the_hover_lqr(vehicle):
+    """The loop analysis gives a 9.1 ms delay margin: a 5 ms lag settles, 20 ms diverges (docs/control.md)."""
+    fast = simulate(vehicle, scenario="hover-recovery", actuator=ActuatorModel(time_constant=0.005))
+    slow = simulate(vehicle, scenario="hover-recovery", actuator=ActuatorModel(time_constant=0.02))
+    assert fast.summary(0)["target_reached"]
+    assert slow.stop_reason[0].startswith("diverged: pitch or roll beyond 90 deg")
+    none = simulate(vehicle, scenario="hover-recovery", actuator=ActuatorModel(time_constant=0.0))
+    plain = simulate(vehicle, scenario="hover-recovery")
+    assert np.array_equal(none.states, plain.states)                       # no dynamics: the same bits
+
+
+def test_controller_memory_survives_chunks_and_batches(vehicle):
+    """Actuator states and integrals (lqr-integral) persist across progress chunks and blocks of vehicles:
+    batched, chunked, and one vehicle alone give the same bits (one batched variant for both memories)."""
+    act = ActuatorModel(time_constant=0.004, rate_limit=0.02)
+    kw = dict(scenario="yaw-step", duration=0.6, actuator=act, seed=3, controller="lqr-integral",
+              uncertainty=Uncertainty(thrust_gain_std=0.05, mass_std=0.05))
+    whole = simulate(vehicle, n_vehicles=3, progress=False, **kw)
+    chunked = simulate(vehicle, n_vehicles=3, progress=True, **kw)
+    assert np.array_equal(whole.states, chunked.states)
+    alone = simulate(vehicle, scenario="yaw-step", duration=0.6, actuator=act, controller="lqr-integral",
+                     thrust_gain=whole.plant["thrust_gain"][2], mass_scale=whole.plant["mass"][2] / vehicle.mass)
+    assert np.array_equal(alone.states[0], whole.states[2])
+
+
+def test_vehicle_file_table_and_its_errors(tmp_path, cli):
+    path = _file(tmp_path, 'time_constant = 0.004   # s\nrate_limit = 0.05   # N/s\nsource = "assumption"')
+    v = load_vehicle(str(path))
+    assert actuator_model(v) == ActuatorModel(time_constant=0.004, rate_limit=0.05, source="assumption")
+    assert actuator_model(load_vehicle("paper-ehdav")) is None
+    run = simulate(v, scenario="hover-recovery", duration=0.2)
+    assert run.provenance["settings"]["actuator"][0]["time_constant_s"] == 0.004
+    for table, message in [('time_constant = -1\nsource = "assumption"', "must be a finite number of seconds >= 0"),
+                           ('time_constant = 0.01', "needs a source"),
+                           ('time_constant = "fast"\nsource = "x"', "must be a number (s)"),
+                           ('lag = 0.01\nsource = "x"', "unknown key 'lag'")]:
+        bad = _file(tmp_path, table, "bad.toml")
+        with pytest.raises(VehicleFileError, match=message.replace("(", r"\(").replace(")", r"\)")):
+            simulate(load_vehicle(str(bad)), scenario="hover-recovery", duration=0.1)
+        res = cli("simulate", bad, "--scenario", "hover-recovery", "--duration", "0.1", "--csv", tmp_path / "o.csv")
+        assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1 and message in res.stderr
+        assert not (tmp_path / "o.csv").exists()
+    res = cli("simulate", path, "--scenario", "hover-recovery", "--duration", "0.2", "--actuator-time-constant",
+              "0.02", "--json")
+    assert res.returncode == 0, res.stderr
+    act = json.loads(res.stdout)["provenance"]["settings"]["actuator"][0]
+    assert act["time_constant_s"] == 0.02 and act["rate_limit_N_per_s"] == 0.05       # the file's rate kept
+    with pytest.raises(ParameterError, match="use method 'rk4'"):
+        simulate(v, scenario="hover-recovery", method="adaptive")
+    with pytest.raises(ParameterError, match="hold must be 'step'"):
+        simulate(v, scenario="hover-recovery", hold="none")
+    with pytest.raises(ParameterError, match="rate_limit must be a number of N/s > 0"):
+        ActuatorModel(rate_limit=0.0)
