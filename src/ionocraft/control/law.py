@@ -324,6 +324,26 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         return thrust_gain * f, limited
 
     @wrap
+    def command_row(K, u_ff, Ki, xi, schedule, r, vehicles, nb, err, u_cmd, j, integrating):
+        """Thruster j's command: ``u_ff - K e`` (``- K_integral xi`` with integral action) plus the schedule row.
+
+        The Controller's arrays are passed in, read once by the caller (see above).
+        """
+        for b in range(nb):
+            u_cmd[j, b] = u_ff[j, b]
+        for s in range(12):
+            for b in range(nb):
+                u_cmd[j, b] -= K[j, s, b] * err[s, b]
+        if integrating:
+            for q in range(4):
+                for b in range(nb):
+                    u_cmd[j, b] -= Ki[j, q, b] * xi[q, b]
+        if schedule.shape[0] > 0:
+            per_vehicle_schedule = schedule.shape[2] > 1
+            for b in range(nb):
+                u_cmd[j, b] += schedule[r, j, vehicles[b] if per_vehicle_schedule else 0]
+
+    @wrap
     def integrate_errors(c, step, nb, err, limited):
         """Advance each vehicle's integrals by dt x its error, once per step, unless a command was limited."""
         xi = c.integral
@@ -397,23 +417,10 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         H = c.alloc_H
         actuation = c.actuation
         m = u_ff.shape[0]
-        n_rows = schedule.shape[0]
-        per_vehicle_schedule = schedule.shape[2] > 1
         Ki = c.K_integral
         xi = c.integral
         for j in range(m):
-            for b in range(nb):
-                u_cmd[j, b] = u_ff[j, b]
-            for s in range(12):
-                for b in range(nb):
-                    u_cmd[j, b] -= K[j, s, b] * err[s, b]
-            if integrating:
-                for q in range(4):
-                    for b in range(nb):
-                        u_cmd[j, b] -= Ki[j, q, b] * xi[q, b]
-            if n_rows > 0:
-                for b in range(nb):
-                    u_cmd[j, b] += schedule[r, j, vehicles[b] if per_vehicle_schedule else 0]
+            command_row(K, u_ff, Ki, xi, schedule, r, vehicles, nb, err, u_cmd, j, integrating)
         u_al = np.empty((m, nb))
         status = np.empty(m, dtype=np.int64)
         g = np.empty(m)
@@ -452,7 +459,6 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         actuation = c.actuation
         n_rows = schedule.shape[0]
         r = row if row < n_rows else n_rows - 1
-        per_vehicle_schedule = schedule.shape[2] > 1
         if fixed_allocate < 0:
             allocating = c.allocate
         else:
@@ -473,18 +479,7 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         Ki = c.K_integral
         xi = c.integral
         for j in range(u_ff.shape[0]):
-            for b in range(nb):
-                u_cmd[j, b] = u_ff[j, b]
-            for s in range(12):
-                for b in range(nb):
-                    u_cmd[j, b] -= K[j, s, b] * err[s, b]
-            if integrating:
-                for q in range(4):
-                    for b in range(nb):
-                        u_cmd[j, b] -= Ki[j, q, b] * xi[q, b]
-            if n_rows > 0:
-                for b in range(nb):
-                    u_cmd[j, b] += schedule[r, j, vehicles[b] if per_vehicle_schedule else 0]
+            command_row(K, u_ff, Ki, xi, schedule, r, vehicles, nb, err, u_cmd, j, integrating)
             for b in range(nb):
                 f, lim = actuate(actuation, u_cmd[j, b], lo[j, b], hi[j, b], 1.0 if lagging else gain[j, b],
                                  el[0, j, b], el[1, j, b], el[2, j, b], el[3, j, b])
