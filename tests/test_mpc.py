@@ -110,6 +110,9 @@ def test_bad_mpc_requests(weak, cli):
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
     res = cli("simulate", "paper-ehdav", "--scenario", "yaw-step", "--mpc-horizon", "0")
     assert res.returncode == 2
+    # one QP per vehicle and step is counted in the estimate: a long Monte Carlo asks for --yes first
+    res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--controller", "mpc", "--n", "200")
+    assert res.returncode == 2 and "pass --yes" in res.stderr and "min" in res.stderr
 
 
 def test_the_controller_comparison_script_runs(tmp_path, capsys):

@@ -109,6 +109,9 @@ _RK4_BATCH_RATE = 6e6                # vehicle-steps/s of a large batch, control
 _RK4_STAGE_FACTOR = 0.6              # control at every stage, or sensor noise: this times the rates above
 _RK4_OVERHEAD = 0.05                 # s per call
 _SCHEDULE_ROW_SECONDS = 5e-6         # s per open-loop schedule row and distinct vehicle
+_STEP_CALL_SECONDS = 1e-4            # s per kernel call of a run stepped once per step (feedback in Python)
+_FUNCTION_FEEDBACK_SECONDS = 1e-4    # s per vehicle-step of a user's thrust function of the state (a guess)
+_MPC_STEP_SECONDS = 2e-3             # s per vehicle-step of the MPC, horizon 20 (measured 0.9 ms: bench_mpc.py)
 _ADAPTIVE_PER_SIM_SECOND = 0.2       # s per vehicle and simulated second, no noise
 _ADAPTIVE_PER_NOISE_STEP = 0.02      # s per vehicle and noise step (the solver restarts at each)
 _ADAPTIVE_SCHEDULE_CALL = 3e-4       # s per open-loop schedule call (one per right-hand side)
@@ -1071,7 +1074,7 @@ def _record_step(total, needed):
 
 
 def estimate_work(n, m, total, n_rec, method="rk4", hold="step", open_loop=False, schedule_width=1,
-                  noise=False, duration=None):
+                  noise=False, duration=None, feedback_seconds=0.0):
     """Estimated peak memory (bytes) and run time (s) of a simulation, before anything is allocated.
 
     Parameters
@@ -1090,6 +1093,10 @@ def estimate_work(n, m, total, n_rec, method="rk4", hold="step", open_loop=False
         Sensor noise (slower kernel; the adaptive solver restarts at every noise step).
     duration : float, optional
         Simulated time (s), for the adaptive method.
+    feedback_seconds : float, optional
+        Seconds per vehicle and step of a feedback evaluated in Python once
+        per step (a thrust function of the state, the MPC's QP); the kernel
+        is then called once per step.
 
     Returns
     -------
@@ -1110,6 +1117,8 @@ def estimate_work(n, m, total, n_rec, method="rk4", hold="step", open_loop=False
         seconds = _RK4_OVERHEAD + n * total / rate
         if open_loop:
             seconds += ((3 if hold == "none" else 1) * total + 1) * schedule_width * _SCHEDULE_ROW_SECONDS
+        if feedback_seconds:
+            seconds += n * total * float(feedback_seconds) + total * _STEP_CALL_SECONDS
     else:
         sim = float(duration) if duration is not None else 0.0
         seconds = 0.5 + n * sim * _ADAPTIVE_PER_SIM_SECOND
@@ -1322,6 +1331,9 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         raise ParameterError(f"controller {controller!r} acts once per step: use method 'rk4'")
     if mpc_horizon is not None and controller != "mpc":
         raise ParameterError("mpc_horizon goes with controller 'mpc'")
+    if mpc_horizon is not None and (isinstance(mpc_horizon, bool) or not isinstance(mpc_horizon, (int, np.integer))
+                                    or mpc_horizon < 1):
+        raise ParameterError(f"MPC horizon must be a whole number of steps >= 1, got {mpc_horizon!r}")
     if controller == "mpc":
         if hold == "none":
             raise ParameterError("controller 'mpc' acts once per step: hold must be 'step'")
@@ -1394,7 +1406,14 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         has_noise = bool(np.any(np.asarray(noise_given, dtype=float) != 0))
     except (TypeError, ValueError):
         raise ParameterError("sensor_noise_std must be numbers (SI, one per state or one for all)") from None
-    nbytes, seconds = estimate_work(n, m, total, n_rec, method, hold, open_loop, width, has_noise, duration)
+    if controller == "mpc":
+        feedback = _MPC_STEP_SECONDS * (DEFAULT_HORIZON if mpc_horizon is None else int(mpc_horizon)) / 20
+    elif thrust_input is not None and thrust_input.state_dependent:
+        feedback = _FUNCTION_FEEDBACK_SECONDS
+    else:
+        feedback = 0.0
+    nbytes, seconds = estimate_work(n, m, total, n_rec, method, hold, open_loop, width, has_noise, duration,
+                                    feedback_seconds=feedback)
     record_bytes = 8.0 * n * n_rec * (N_STATES + 2 * m)
     what = f"simulating {n:,} vehicle{'s' if n > 1 else ''} x {total:,} steps of {dt:g} s"
     avail = available_memory()
