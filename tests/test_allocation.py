@@ -87,6 +87,10 @@ def test_metric_and_bad_input():
         allocation_metric(v.allocation_matrix(), priority=0)
     with pytest.raises(ParameterError, match=r"shape \(4,\)"):
         allocate(v, [1.0, 2.0])
+    with pytest.raises(ParameterError, match="finite"):
+        allocate(v, [np.nan, 0.0, 0.0, 0.0])
+    with pytest.raises(ParameterError, match="must be numbers"):
+        allocate(v, ["a"] * 4)
     assert PRIORITY == 1e3
 
 

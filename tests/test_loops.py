@@ -122,3 +122,8 @@ def test_cli_analyze_controller(cli):
     assert res.returncode == 0 and json.loads(res.stdout)["closed_loop"]["stability"] == "marginal"
     res = cli("analyze", "paper-ehdav", "--controller", "pid")
     assert res.returncode == 2 and "invalid choice" in res.stderr
+    res = cli("analyze", "paper-ehdav", "--controllable-subsystem")
+    assert res.returncode == 2 and "goes with --controller" in res.stderr
+    res = cli("analyze", "paper-ehdav", "--set", "alpha=0", "--controller", "lqr-integral", "--no-symbolic")
+    assert res.returncode == 2 and "integral action needs every state controllable" in res.stderr
+    assert "--controllable-subsystem" not in res.stderr

@@ -92,7 +92,7 @@ def test_bad_mpc_requests(weak, cli):
         simulate(weak, scenario="yaw-step", controller="mpc", sensor_noise_std=1e-4)
     with pytest.raises(ParameterError, match="horizon must be a whole number"):
         simulate(weak, scenario="yaw-step", controller="mpc", mpc_horizon=0)
-    with pytest.raises(ParameterError, match="mpc_horizon goes with"):
+    with pytest.raises(ParameterError, match=r"mpc_horizon \(--mpc-horizon\) goes with"):
         simulate(weak, scenario="yaw-step", mpc_horizon=5)
     with pytest.raises(ParameterError, match="hold must be 'step'"):
         simulate(weak, scenario="yaw-step", controller="mpc", hold="none")
@@ -101,6 +101,17 @@ def test_bad_mpc_requests(weak, cli):
     with pytest.raises(HoverInfeasibleError):          # no hover within the limits: nothing to predict around
         HoverMPC(load_vehicle("paper-ehdav", {"max_thrust": "1e-4"}), horizon=3)
     assert issubclass(MPCError, ParameterError)
+    mpc = HoverMPC(weak, horizon=3)
+    for state, message in [(np.zeros(11), "12 finite numbers"), ([np.nan] * 12, "not all finite"),
+                           (["a"] * 12, "must be 12 numbers")]:
+        with pytest.raises(ParameterError, match=message):
+            mpc.thrust(0.0, state)
+    with pytest.raises(ParameterError, match="reference must be 12"):
+        HoverMPC(weak, reference=np.zeros(3))
+    from ionocraft.errors import UncontrollableError
+
+    with pytest.raises(UncontrollableError, match="the MPC needs every state controllable"):
+        simulate(load_vehicle("paper-ehdav", {"alpha": "0"}), scenario="yaw-step", controller="mpc")
     res = cli("simulate", "paper-ehdav", "--scenario", "yaw-step", "--controller", "mpc", "--mpc-horizon", "5",
               "--duration", "0.3", "--json")
     assert res.returncode == 0, res.stderr

@@ -174,6 +174,12 @@ def test_cli_replays_a_csv_of_a_closed_loop_run(cli, tmp_path):
     assert np.max(np.abs(a[:, 1:13] - b[:, 1:13])) < 1e-6
 
 
+def test_open_loop_runs_warn_of_no_missed_target(cli, tmp_path):
+    """No controller pursues a reference in an open-loop run: no "target not reached" warnings, only stops."""
+    res = cli("simulate", "paper-ehdav", "--thrust-file", "examples/thrust-roll-doublet.csv", "--json")
+    assert res.returncode == 0 and res.stderr == "" and json.loads(res.stdout)["warnings"] == []
+
+
 def test_cli_initial_and_reference_override_the_scenario(cli):
     res = cli("simulate", "paper-ehdav", "--scenario", "position-step", "--reference", "x=-0.05",
               "--initial", "yaw=0.3", "--duration", "5", "--json")
@@ -193,6 +199,11 @@ def test_cli_initial_and_reference_override_the_scenario(cli):
     (["--thrust-file", "short.csv"], "needs columns thrust_1_N, thrust_2_N, thrust_3_N, thrust_4_N"),
     (["--scenario", "yaw-step", "--initial", "rol=1"], "unknown state 'rol'"),
     (["--scenario", "yaw-step", "--reference", "yaw=nan"], "must be a finite number"),
+    (["--scenario", "yaw-step", "--reference", "roll=0.1"], "a hover reference sets only x, y, z (m) and yaw"),
+    (["--thrust-file", "u.csv", "--controller", "lqr"], "--controller, --mpc-horizon, --q"),
+    (["--thrust-file", "u.csv", "--sensor-noise", "all=1e-4"], "an open-loop thrust run has none"),
+    (["--thrust-file", "late.csv"], "late.csv' line 4: the first time_s must be 0"),
+    (["--thrust-file", "back.csv"], "back.csv' line 5: time_s 0.1 s does not come after the line before's 0.2 s"),
 ])
 def test_cli_bad_thrust_input_one_line_exit_2_nothing_written(cli, tmp_path, monkeypatch, args, message):
     monkeypatch.chdir(tmp_path)
@@ -200,6 +211,9 @@ def test_cli_bad_thrust_input_one_line_exit_2_nothing_written(cli, tmp_path, mon
                                                                                        [0.1, 0, 0, 0, 0]])
     (tmp_path / "text.csv").write_text("# c\ntime_s,thrust_1_N,thrust_2_N,thrust_3_N,thrust_4_N\n0,1,abc,1,1\n")
     _write(tmp_path / "short.csv", ["time_s", "thrust_1_N"], [[0, 1e-4]])
+    header = ["time_s"] + [f"thrust_{k}_N" for k in range(1, 5)]
+    (tmp_path / "late.csv").write_text("# c\n# c\n" + ",".join(header) + "\n0.1,0,0,0,0\n")
+    _write(tmp_path / "back.csv", header, [[0, 0, 0, 0, 0], [0.2, 0, 0, 0, 0], [0.1, 0, 0, 0, 0]])
     res = cli("simulate", "paper-ehdav", *args, "--csv", tmp_path / "out.csv")
     assert res.returncode == 2
     assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1

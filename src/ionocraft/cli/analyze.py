@@ -25,7 +25,10 @@ def add_arguments(parser):
 
 def run(args):
     from ..analysis.summary import analyze
+    from ..errors import ParameterError
 
+    if args.controllable_subsystem and not args.controller:
+        raise ParameterError("--controllable-subsystem goes with --controller (it designs the controller)")
     vehicle = load_from_args(args)
     result = analyze(vehicle, model=args.model, symbolic=args.symbolic)
     loops = None
@@ -37,8 +40,6 @@ def run(args):
         if args.controller != "lqr-integral":
             design = hover_lqr(vehicle, model=args.model, controllable_subsystem=args.controllable_subsystem)
         elif args.controllable_subsystem:
-            from ..errors import ParameterError
-
             raise ParameterError("--controllable-subsystem does not apply to lqr-integral (its integrals need "
                                  "every state controllable)")
         loops = loop_analysis(vehicle, args.controller, model=args.model, design=design)

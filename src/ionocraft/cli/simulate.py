@@ -31,12 +31,13 @@ def add_arguments(parser):
     parser.add_argument("--scenario", choices=_SCENARIOS,
                         help="hover-recovery, position-step, yaw-step (90 deg), or bracket-yaw "
                              "(open-loop roll/pitch cycling, rigid_body model); or fly --thrust-file")
-    parser.add_argument("--controller", choices=("lqr", "lqr-allocation", "lqr-integral", "mpc"), default="lqr",
+    parser.add_argument("--controller", choices=("lqr", "lqr-allocation", "lqr-integral", "mpc"), default=None,
                         help="lqr: the hover LQR, each command clipped to its thruster's limits (default); "
                              "lqr-allocation: a command beyond the limits goes through the constrained allocator "
                              "(the admissible thrusts closest to the LQR's wrench, thrust and roll/pitch before "
                              "yaw); lqr-integral: the LQR with integral action on x, y, z, yaw (no steady offset); "
-                             "mpc: linear MPC at hover, thrust limits as hard constraints (OSQP)")
+                             "mpc: linear MPC at hover, thrust limits as hard constraints (OSQP; one QP per vehicle "
+                             "and step, about 1 ms each)")
     parser.add_argument("--mpc-horizon", type=positive_int, default=None, metavar="STEPS",
                         help="prediction horizon of --controller mpc (steps of --dt; default 20)")
     parser.add_argument("--thrust-file", metavar="FILE.csv",
@@ -123,6 +124,10 @@ def _assignments(items, what):
     return out
 
 
+#: States a hover reference cannot set (hover is level and at rest).
+_NOT_A_REFERENCE = ("x_dot", "y_dot", "z_dot", "pitch", "pitch_dot", "roll", "roll_dot", "yaw_dot")
+
+
 def _state_values(items, option, base):
     """`base` (12,) with the ``STATE=VALUE`` items of `option` set (any finite number, SI)."""
     import math
@@ -181,9 +186,9 @@ def run(args):
         raise ParameterError("simulate needs --scenario NAME or --thrust-file FILE.csv (one of them); scenarios: "
                              + ", ".join(_SCENARIOS))
     if args.thrust_file is not None and (args.q or args.r is not None or args.controllable_subsystem
-                                         or args.controller != "lqr"):
-        raise ParameterError("--thrust-file flies open loop: --controller, --q, --r and --controllable-subsystem "
-                             "do not apply")
+                                         or args.controller is not None or args.mpc_horizon is not None):
+        raise ParameterError("--thrust-file flies open loop: --controller, --mpc-horizon, --q, --r and "
+                             "--controllable-subsystem do not apply")
     _check_outputs(args)
     vehicle = load_from_args(args)
     thrust = None
@@ -208,6 +213,11 @@ def run(args):
             rate_limit=file_model.rate_limit if args.thrust_rate_limit is None else args.thrust_rate_limit,
             source="command line (--actuator-time-constant, --thrust-rate-limit)")
     initial = _state_values(args.initial, "--initial", base_x0) if args.initial else None
+    for item in args.reference:
+        name = item.split("=", 1)[0].strip()
+        if name in _NOT_A_REFERENCE:
+            raise ParameterError(f"--reference {name}: a hover reference sets only x, y, z (m) and yaw (rad); "
+                                 f"at hover every velocity, rate, pitch and roll is 0")
     reference = _state_values(args.reference, "--reference", base_ref) if args.reference else None
     q = _assignments(args.q, "--q")
     for name in q:
@@ -224,7 +234,7 @@ def run(args):
                 raise ParameterError(f"--damping: unknown axis {name!r}; axes are {', '.join(DAMPING_NAMES)}")
             damping[DAMPING_NAMES.index(name)] = value
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
-                      controller=args.controller, mpc_horizon=args.mpc_horizon, actuator=actuator,
+                      controller=args.controller or "lqr", mpc_horizon=args.mpc_horizon, actuator=actuator,
                       duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,

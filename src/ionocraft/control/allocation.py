@@ -231,8 +231,13 @@ def allocate(vehicle, thrust_command, priority=PRIORITY, regularization=REGULARI
         Thrusts within ``vehicle.thrust_limits``; a command inside them is
         returned unchanged.
     """
-    cmd = np.asarray(thrust_command, dtype=float)
+    try:
+        cmd = np.asarray(thrust_command, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError("thrust_command must be numbers (N)") from None
     m = vehicle.n_thrusters
+    if not np.all(np.isfinite(cmd)):
+        raise ParameterError("thrust_command must be finite numbers (N)")
     if cmd.shape[-1:] != (m,) or cmd.ndim > 2:
         raise ParameterError(f"thrust_command must have shape ({m},) or (n, {m}), got {cmd.shape}")
     c = np.ascontiguousarray(np.atleast_2d(cmd).T)

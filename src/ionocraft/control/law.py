@@ -316,7 +316,7 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
             code = fixed_actuation
         if code == 0:
             f = min(max(u, min_thrust), max_thrust)
-            limited = f != u
+            limited = not (min_thrust < u < max_thrust)       # clipped, or commanded right at a limit (MPC)
         elif code == 1:
             _, f, limited = drive_voltage(u, thrust_per_current, townsend_C, onset_voltage, max_voltage)
         else:

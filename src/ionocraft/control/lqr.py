@@ -458,7 +458,7 @@ def integral_hover_lqr(vehicle, Q=None, R=None, model="paper", Q_integral=None):
     >>> ctrl.K_integral.shape, bool(np.all(ctrl.closed_loop_eigenvalues.real < 0))
     ((4, 4), True)
     """
-    base = hover_lqr(vehicle, Q=Q, R=R, model=model)
+    base = full_state_lqr(vehicle, "integral action", Q=Q, R=R, model=model)
     weights = dict(DEFAULT_INTEGRAL_EXCURSIONS)
     qi = np.array([1.0 / weights[n] ** 2 for n in INTEGRATED_STATES])
     for name, w in (Q_integral or {}).items():
@@ -477,3 +477,50 @@ def integral_hover_lqr(vehicle, Q=None, R=None, model="paper", Q_integral=None):
     return HoverLQR(K=k_aug[:, :N_STATES], hover_thrust=base.hover_thrust, Q=q_aug, R=base.R, A=base.A, B=base.B,
                     closed_loop_eigenvalues=eig, uncontrolled_states=[], model=model,
                     thrust_limits=base.thrust_limits, K_integral=k_aug[:, N_STATES:])
+
+
+def full_state_lqr(vehicle, what, **kwargs):
+    """:func:`hover_lqr` for a design that needs every state controllable (`what` names it in the refusal).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    what : str
+        The design that needs it ("integral action", "the MPC").
+    **kwargs
+        Passed to :func:`hover_lqr` (Q, R, model).
+
+    Returns
+    -------
+    HoverLQR
+
+    Raises
+    ------
+    UncontrollableError
+        Naming the uncontrollable states, without the controllable-subsystem
+        way out (it does not apply to `what`).
+    """
+    try:
+        return hover_lqr(vehicle, **kwargs)
+    except UncontrollableError as exc:
+        raise needs_full_state(vehicle.name, exc, what) from None
+
+
+def needs_full_state(name, exc, what):
+    """The UncontrollableError of a design (`what`) that needs every state controllable, from hover_lqr's.
+
+    Parameters
+    ----------
+    name : str
+        The vehicle's name.
+    exc : UncontrollableError
+        hover_lqr's refusal (its states are kept).
+    what : str
+
+    Returns
+    -------
+    UncontrollableError
+    """
+    return UncontrollableError(f"{name}: the hover linearization is not controllable (uncontrollable: "
+                               f"{', '.join(exc.uncontrollable_states)}); {what} needs every state controllable",
+                               uncontrollable_states=exc.uncontrollable_states)

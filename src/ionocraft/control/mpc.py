@@ -40,7 +40,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.states import N_STATES
 from .law import LAW, controller
-from .lqr import hover_lqr
+from .lqr import full_state_lqr
 
 __all__ = ["DEFAULT_HORIZON", "HoverMPC", "MPCError"]
 
@@ -108,7 +108,7 @@ class HoverMPC:
         import scipy.sparse as sparse
         from scipy.linalg import solve_discrete_are
 
-        lqr = hover_lqr(vehicle, Q=Q, R=R, model=model)
+        lqr = full_state_lqr(vehicle, "the MPC", Q=Q, R=R, model=model)
         self.horizon = h = int(horizon)
         self.dt = float(dt)
         self.hover_thrust = np.asarray(lqr.hover_thrust, dtype=float)
@@ -142,7 +142,9 @@ class HoverMPC:
                            self._u, verbose=False, warm_starting=True, eps_abs=TOLERANCE, eps_rel=TOLERANCE,
                            polishing=True, max_iter=20000)
         self._solved = osqp.SolverStatus.OSQP_SOLVED
-        ref = np.zeros(N_STATES) if reference is None else np.asarray(reference, dtype=float)
+        ref = np.zeros(N_STATES) if reference is None else np.asarray(reference, dtype=float).reshape(-1)
+        if ref.shape != (N_STATES,) or not np.all(np.isfinite(ref)):
+            raise ParameterError(f"the MPC's reference must be {N_STATES} finite numbers (SI, paper order)")
         self._law = controller(np.zeros((m, N_STATES)), np.zeros(m), np.zeros(m), np.zeros(m), reference=ref,
                                yaw_frame=yaw_frame)
         self.solves = self.iterations = self.inaccurate = self.unpolished = 0
@@ -175,7 +177,14 @@ class HoverMPC:
         MPCError
             The QP is infeasible, or OSQP failed without an iterate.
         """
-        e0 = self.error(state)
+        try:
+            x = np.asarray(state, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ParameterError("the MPC's state must be 12 numbers (SI, paper order)") from None
+        if x.size != N_STATES or not np.all(np.isfinite(x)):
+            raise ParameterError(f"the MPC's state must be {N_STATES} finite numbers (SI, paper order), got "
+                                 f"{x.size} values{'' if np.all(np.isfinite(x)) else ', not all finite'}")
+        e0 = self.error(x)
         self._l[:self._n] = -e0
         self._u[:self._n] = -e0
         self._solver.update(l=self._l, u=self._u)

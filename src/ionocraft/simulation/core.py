@@ -54,9 +54,9 @@ import numpy as np
 from ..control.allocation import allocation_metric
 from ..control.law import PER_VEHICLE_FIELDS
 from ..control.law import controller as make_controller
-from ..control.lqr import INTEGRATED_STATES, batch_hover_lqr, hover_lqr, integral_hover_lqr
+from ..control.lqr import INTEGRATED_STATES, batch_hover_lqr, hover_lqr, integral_hover_lqr, needs_full_state
 from ..control.mpc import DEFAULT_HORIZON, HoverMPC  # OSQP itself is imported by HoverMPC, for MPC runs
-from ..errors import IonocraftError, ParameterError
+from ..errors import IonocraftError, ParameterError, UncontrollableError
 from ..io.outputs import (
     atomic_write,
     csv_provenance_lines,
@@ -433,6 +433,9 @@ class SimulationResult:
         fin = np.isfinite(yaw_err)
         att = np.abs(self.states[vehicle][:, [STATE_NAMES.index("pitch"), STATE_NAMES.index("roll")]])
         reached, warnings = self.target_check(vehicle)
+        if self.scenario == "open-loop-thrust":
+            # no controller pursues the reference: say only that the run stopped, not that a target was missed
+            warnings = [w for w in warnings if w.startswith("run stopped early")]
         if self.method == "rk4" and self.fastest_pole * self.dt > 0.5:
             tau = 1.0 / self.fastest_pole
             warnings = warnings + [f"dt = {self.dt:g} s is long for this controller: its fastest closed-loop mode "
@@ -1330,20 +1333,20 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     if controller in ("lqr-integral", "mpc") and method != "rk4":
         raise ParameterError(f"controller {controller!r} acts once per step: use method 'rk4'")
     if mpc_horizon is not None and controller != "mpc":
-        raise ParameterError("mpc_horizon goes with controller 'mpc'")
+        raise ParameterError("mpc_horizon (--mpc-horizon) goes with controller 'mpc' (--controller mpc)")
     if mpc_horizon is not None and (isinstance(mpc_horizon, bool) or not isinstance(mpc_horizon, (int, np.integer))
                                     or mpc_horizon < 1):
         raise ParameterError(f"MPC horizon must be a whole number of steps >= 1, got {mpc_horizon!r}")
     if controller == "mpc":
         if hold == "none":
-            raise ParameterError("controller 'mpc' acts once per step: hold must be 'step'")
+            raise ParameterError("controller 'mpc' acts once per step: hold must be 'step' (--hold step)")
         hold = "step"
         if controllers is not None or controllable_subsystem:
             raise ParameterError("controller 'mpc' designs its own QP: controllers and controllable_subsystem do "
                                  "not apply")
     if controller == "lqr-integral" and controllable_subsystem:
         raise ParameterError("controller 'lqr-integral' needs a controllable linearization: "
-                             "controllable_subsystem does not apply")
+                             "controllable_subsystem (--controllable-subsystem) does not apply")
     open_loop = scen.controller != "lqr"
     first, n, listed = _vehicle_count(vehicle, n_vehicles)
     actuators = _actuators(listed if listed is not None else [first], actuator)
@@ -1351,7 +1354,7 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         if method != "rk4":
             raise ParameterError("actuator dynamics advance once per step: use method 'rk4'")
         if hold == "none":
-            raise ParameterError("actuator dynamics advance once per step: hold must be 'step'")
+            raise ParameterError("actuator dynamics advance once per step: hold must be 'step' (--hold step)")
         hold = "step"
     else:
         actuators = None
@@ -1412,6 +1415,9 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         feedback = _FUNCTION_FEEDBACK_SECONDS
     else:
         feedback = 0.0
+    if thrust_input is not None and has_noise:
+        raise ParameterError("sensor noise acts through feedback, and an open-loop thrust run has none (a thrust "
+                             "function of the state sees the true state): drop the sensor noise")
     nbytes, seconds = estimate_work(n, m, total, n_rec, method, hold, open_loop, width, has_noise, duration,
                                     feedback_seconds=feedback)
     record_bytes = 8.0 * n * n_rec * (N_STATES + 2 * m)
@@ -1427,9 +1433,14 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         hint = "use fewer vehicles, a larger dt or a shorter duration"
     check_work(what, seconds=seconds, nbytes=nbytes, allow_long=allow_long, hint=hint)
     vehicles = listed if listed is not None else [first] * n
-    setup = _setup(vehicles, scen, model, controllers, Q, R, controllable_subsystem, initial_state,
-                   reference, thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed,
-                   actuation, integral=controller == "lqr-integral")
+    try:
+        setup = _setup(vehicles, scen, model, controllers, Q, R, controllable_subsystem, initial_state,
+                       reference, thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed,
+                       actuation, integral=controller == "lqr-integral")
+    except UncontrollableError as exc:
+        if controller != "mpc":
+            raise
+        raise needs_full_state(first.name, exc, "the MPC") from None
     if controller == "lqr-allocation":
         setup["alloc_H"] = allocation_metric(setup["alloc"])
     if actuators is not None:

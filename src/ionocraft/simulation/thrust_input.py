@@ -411,6 +411,13 @@ def read_thrust_file(path, n_thrusters, interpolation="previous"):
             data[i, j] = value
     if data.shape[0] == 0:
         raise ParameterError(f"thrust file {name!r} has a header but no rows")
+    lines_of_rows = [numbered[i + 1][0] for i in range(data.shape[0])]
+    if data[0, 0] != 0.0:
+        raise ParameterError(f"thrust file {name!r} line {lines_of_rows[0]}: the first time_s must be 0 (the start "
+                             f"of the run), got {data[0, 0]:g} s")
+    for i in np.flatnonzero(np.diff(data[:, 0]) <= 0):
+        raise ParameterError(f"thrust file {name!r} line {lines_of_rows[i + 1]}: time_s {data[i + 1, 0]:g} s does "
+                             f"not come after the line before's {data[i, 0]:g} s (times must increase)")
     try:
         return ThrustInput.from_table(data[:, 1:], data[:, 0], interpolation, source=name)
     except ParameterError as exc:
