@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from ionocraft.control.law import LAW, controller
+from ionocraft.control.law import LAW, controller, option_view
 from ionocraft.control.loops import loop_analysis
 from ionocraft.control.lqr import INTEGRATED_STATES, hover_lqr, integral_hover_lqr, lqr_gain
 from ionocraft.errors import ParameterError, UncontrollableError
@@ -98,12 +98,12 @@ def test_the_law_integrates_once_per_step_and_holds_at_a_limit():
     none = np.zeros((0, 1, 1))
     for stage in range(3):               # three stages of step 0: integrated once
         LAW.control(c, none, x, trig, 0, 0, [0], 1, err, cmd, app, lim)
-    assert c.integral[0, 0] == pytest.approx(0.005) and cmd[0, 0] == pytest.approx(1.0 - 0.005)
+    assert option_view(c, 'integral')[0, 0] == pytest.approx(0.005) and cmd[0, 0] == pytest.approx(1.0 - 0.005)
     LAW.control(c, none, x, trig, 1, 0, [0], 1, err, cmd, app, lim)
-    assert c.integral[0, 0] == pytest.approx(0.010)
+    assert option_view(c, 'integral')[0, 0] == pytest.approx(0.010)
     lim[0, 0] = 1                        # the last command met a limit: anti-windup holds the integral
     LAW.control(c, none, x, trig, 2, 0, [0], 1, err, cmd, app, lim)
-    assert c.integral[0, 0] == pytest.approx(0.010)
+    assert option_view(c, 'integral')[0, 0] == pytest.approx(0.010)
 
 
 def test_monte_carlo_offsets_vanish(vehicle):

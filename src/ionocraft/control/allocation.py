@@ -100,9 +100,11 @@ def make_allocator(jit=None):
     callable
         ``project(H, b, c, lo, hi, u, status, g, p, chol)``: for column `b`
         of the (M, n) arrays `c` (command), `lo`, `hi` (limits) writes
-        ``u[:, b]``, the minimizer of ``(u - c)^T H[:, :, b] (u - c)`` over
-        the box; `status` (M,) int, `g`, `p` (M,) and `chol` (M, M) are
-        scratch arrays.
+        ``u[:, b]``, the minimizer of ``(u - c)^T H (u - c)`` over the box,
+        ``H[i, j]`` read at row ``i M + j`` of the (>= M^2, n) array `H`
+        (the layout of :attr:`ionocraft.control.law.Controller.options`);
+        `status` (M,) int, `g`, `p` (M,) and `chol` (M, M) are scratch
+        arrays.
     """
     wrap = jit if jit is not None else (lambda f: f)
 
@@ -118,7 +120,7 @@ def make_allocator(jit=None):
                 nf += 1
         for r in range(nf):
             for s in range(r + 1):
-                acc = H[idx[r], idx[s], b]
+                acc = H[idx[r] * m + idx[s], b]
                 for t in range(s):
                     acc -= chol[r, t] * chol[s, t]
                 if r == s:
@@ -158,7 +160,7 @@ def make_allocator(jit=None):
             for i in range(m):
                 acc = 0.0
                 for j in range(m):
-                    acc += H[i, j, b] * (u[j, b] - c[j, b])
+                    acc += H[i * m + j, b] * (u[j, b] - c[j, b])
                 g[i] = acc
             if not solved:
                 solve_free(H, b, status, g, p, chol, m)
@@ -242,7 +244,7 @@ def allocate(vehicle, thrust_command, priority=PRIORITY, regularization=REGULARI
         raise ParameterError(f"thrust_command must have shape ({m},) or (n, {m}), got {cmd.shape}")
     c = np.ascontiguousarray(np.atleast_2d(cmd).T)
     n = c.shape[1]
-    h = np.repeat(allocation_metric(vehicle.allocation_matrix(), priority, regularization)[:, :, None], n, axis=2)
+    h = np.repeat(allocation_metric(vehicle.allocation_matrix(), priority, regularization).reshape(m * m, 1), n, axis=1)
     limits = vehicle.thrust_limits
     lo = np.repeat(limits[:, :1], n, axis=1)
     hi = np.repeat(limits[:, 1:], n, axis=1)

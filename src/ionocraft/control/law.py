@@ -69,27 +69,69 @@ Controller = namedtuple("Controller", [
     "yaw_frame",      # bool: rotate horizontal errors into the heading frame
     "has_noise",      # bool: any noise_std != 0
     "seed",           # numpy.uint64: seed of the sensor noise
-    "alloc_H",        # (M, M, N) metric of the constrained allocation (ionocraft.control.allocation)
-    "allocate",       # bool: commands outside the thrust limits go through the allocator instead of clipping
-    "K_integral",     # (M, 4, N) gain from the integrals of the x, y, z, yaw errors to thrust deviation
-    "integral",       # (4, N) the integrals (m s, rad s), advanced in place once per step
-    "integral_step",  # (N,) int64: the global step the integrals were last advanced at (-1: never)
+    "options",        # (P, N) the optional parts' numbers, rows laid out by option_rows(M) (see OPTION_PARTS)
+    "memory_step",    # (2, N) int64: the global step the integrals / the actuators were last advanced at (-1)
+    "features",       # int: FEATURE_ALLOCATE | FEATURE_INTEGRATE | FEATURE_LAG bits
     "integral_dt",    # float: the step (s) of the integration
-    "integrate",      # bool: integral action on
-    "lag_keep",       # (M, N) actuator lag: exp(-dt / tau), the part of the gap to the command a step leaves
-    "lag_average",    # (M, N) (tau / dt) (1 - exp(-dt / tau)): that part's mean over the step
-    "lag_max_step",   # (M, N) largest change of the delivered thrust in one step (N; inf: no rate limit)
-    "lag_thrust",     # (M, N) delivered thrust at the end of the last step advanced (N), in place
-    "lag_applied",    # (M, N) delivered thrust applied over that step (its mean, N), in place
-    "lag_step",       # (N,) int64: the global step the actuators were last advanced at (-1: never)
-    "lagged",         # bool: actuator dynamics on
 ])
+
+#: Bits of :attr:`Controller.features`: allocation (commands beyond the limits through the allocator),
+#: integral action, actuator dynamics.
+FEATURE_ALLOCATE, FEATURE_INTEGRATE, FEATURE_LAG = 1, 2, 4
+
+#: The parts of :attr:`Controller.options`, in row order, and their rows per thruster count M (one
+#: array, not one field each: every field is unpacked in every compiled function that takes the
+#: Controller, and 14 more of them made the first compilation of a simulation 1.2 s longer).
+OPTION_PARTS = (
+    ("alloc_H", "M * M rows: the metric H[i, j] of the constrained allocation at row i M + j"),
+    ("K_integral", "4 M rows: the integral gain K_integral[j, q] at row 4 j + q (N per m s or rad s)"),
+    ("integral", "4 rows: the integrals of the x, y, z, yaw errors (m s, rad s), advanced in place"),
+    ("lag_keep", "M rows: exp(-dt / tau), the part of the gap to the command a step leaves"),
+    ("lag_average", "M rows: (tau / dt) (1 - exp(-dt / tau)), that part's mean over the step"),
+    ("lag_max_step", "M rows: largest change of the delivered thrust in one step (N; inf: no rate limit)"),
+    ("lag_thrust", "M rows: delivered thrust at the end of the last step advanced (N), in place"),
+    ("lag_applied", "M rows: delivered thrust applied over that step (its mean, N), in place"),
+)
+
+
+def option_rows(m):
+    """First row of each part of :attr:`Controller.options` for M thrusters, and the row count (a dict)."""
+    sizes = {"alloc_H": m * m, "K_integral": 4 * m, "integral": 4, "lag_keep": m, "lag_average": m,
+             "lag_max_step": m, "lag_thrust": m, "lag_applied": m}
+    rows, at = {}, 0
+    for name, _ in OPTION_PARTS:
+        rows[name] = at
+        at += sizes[name]
+    rows["total"] = at
+    return rows
+
+
+def option_view(c, name):
+    """A part of a Controller's options as a NumPy view, vehicle axis last (interpreted use, tests).
+
+    Parameters
+    ----------
+    c : Controller
+    name : str
+        One of :data:`OPTION_PARTS` (``"integral"``, ``"alloc_H"``, ...).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``alloc_H`` (M, M, N), ``K_integral`` (M, 4, N), ``integral`` (4, N), the ``lag_*`` parts (M, N).
+    """
+    m = c.feed_forward.shape[0]
+    n = c.options.shape[1]
+    rows = option_rows(m)
+    shapes = {"alloc_H": (m, m), "K_integral": (m, 4), "integral": (4,)}
+    shape = shapes.get(name, (m,))
+    size = int(np.prod(shape))
+    return c.options[rows[name]:rows[name] + size].reshape(shape + (n,))
 
 
 #: The :class:`Controller` fields with a vehicle axis (the last); the others are shared.
 PER_VEHICLE_FIELDS = ("x_ref", "K", "feed_forward", "min_thrust", "max_thrust", "thrust_gain", "electrics",
-                      "noise_std", "alloc_H", "K_integral", "integral", "integral_step", "lag_keep", "lag_average",
-                      "lag_max_step", "lag_thrust", "lag_applied", "lag_step")
+                      "noise_std", "options", "memory_step")
 
 #: Rows of the state error the integral action integrates: x, y, z, yaw (ionocraft.control.lqr.INTEGRATED_STATES).
 INTEGRATED_ROWS = (0, 2, 4, 10)
@@ -160,21 +202,25 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         thrust_gain=last(thrust_gain, (m,), 1.0), electrics=last(electrics, (4, m), 0.0),
         noise_std=noise, actuation=ACTUATION_CODES[actuation], yaw_frame=bool(yaw_frame),
         has_noise=bool(np.any(noise != 0)), seed=np.uint64(int(seed) % 2**64),
-        alloc_H=last(allocation_metric, (m, m), 0.0), allocate=allocation_metric is not None,
-        K_integral=last(integral_gain, (m, len(INTEGRATED_ROWS)), 0.0),
-        integral=np.zeros((len(INTEGRATED_ROWS), n)), integral_step=np.full(n, -1, dtype=np.int64),
-        integral_dt=float(dt), integrate=integral_gain is not None,
-        **_lag_fields(last, actuator, m, n))
+        options=_options(last, m, n, allocation_metric, integral_gain, actuator),
+        memory_step=np.full((2, n), -1, dtype=np.int64), integral_dt=float(dt),
+        features=((FEATURE_ALLOCATE if allocation_metric is not None else 0)
+                  | (FEATURE_INTEGRATE if integral_gain is not None else 0)
+                  | (FEATURE_LAG if actuator is not None else 0)))
 
 
-def _lag_fields(last, actuator, m, n):
-    """The actuator fields of :class:`Controller` (``last`` puts the vehicle axis last)."""
+def _options(last, m, n, allocation_metric, integral_gain, actuator):
+    """:attr:`Controller.options` (``last`` puts the vehicle axis last): the optional parts' rows."""
+    rows = option_rows(m)
+    out = np.zeros((rows["total"], n))
+    out[rows["alloc_H"]:rows["alloc_H"] + m * m] = last(allocation_metric, (m, m), 0.0).reshape(m * m, n)
+    out[rows["K_integral"]:rows["K_integral"] + 4 * m] = last(integral_gain, (m, 4), 0.0).reshape(4 * m, n)
     factors = last(actuator, (3, m), 0.0)
     if actuator is None:
         factors[2] = np.inf
-    return dict(lag_keep=np.ascontiguousarray(factors[0]), lag_average=np.ascontiguousarray(factors[1]),
-                lag_max_step=np.ascontiguousarray(factors[2]), lag_thrust=np.zeros((m, n)),
-                lag_applied=np.zeros((m, n)), lag_step=np.full(n, -1, dtype=np.int64), lagged=actuator is not None)
+    for k, name in enumerate(("lag_keep", "lag_average", "lag_max_step")):
+        out[rows[name]:rows[name] + m] = factors[k]
+    return out
 
 
 def _mix64(z):
@@ -204,13 +250,13 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
     allocate : {None, False, True}, optional
         Fix whether commands outside the limits are allocated
         (:mod:`ionocraft.control.allocation`) or clipped; default None: read
-        ``c.allocate`` at each call.
+        ``c.features`` at each call.
     integrate : {None, False, True}, optional
         Fix whether the integral action runs; default None: read
-        ``c.integrate`` at each call.
+        ``c.features`` at each call.
     lag : {None, False, True}, optional
         Fix whether the actuator dynamics run; default None: read
-        ``c.lagged`` at each call.
+        ``c.features`` at each call.
 
     Returns
     -------
@@ -323,8 +369,40 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
             _, f, limited = drive_current(u, thrust_per_current, townsend_C, onset_voltage, max_voltage)
         return thrust_gain * f, limited
 
+    # The optional parts (integral action, allocation, actuator dynamics) are chosen here, in Python, when
+    # the law is made: a law made without one holds a no-op in its place, so the compiler never sees its
+    # code (a flag tested inside the compiled function left every part to type and lower: 25 s instead of
+    # 9 s to compile the adaptive path's law).  A part left to run time (None) tests the Controller's flag.
     @wrap
-    def command_row(K, u_ff, Ki, xi, schedule, r, vehicles, nb, err, u_cmd, j, integrating):
+    def no_integral_term(integrating, opt, m, u_cmd, j, nb):
+        """Nothing: the law has no integral action."""
+
+    @wrap
+    def add_integral_term(integrating, opt, m, u_cmd, j, nb):
+        """u_cmd[j] -= K_integral[j] xi (`integrating` true), or nothing (`opt`: Controller.options)."""
+        if integrating:
+            ki = m * m + 4 * j                 # option_rows: K_integral after alloc_H, then the integrals
+            xi = m * m + 4 * m
+            for q in range(4):
+                for b in range(nb):
+                    u_cmd[j, b] -= opt[ki + q, b] * opt[xi + q, b]
+
+    integral_term = no_integral_term if fixed_integrate == 0 else add_integral_term
+
+    @wrap
+    def instant_gain(lagging, gain):
+        """The mismatch gain applied with the command (no actuator dynamics)."""
+        return gain
+
+    @wrap
+    def lagged_gain(lagging, gain):
+        """1 when the actuators lag (the gain then acts after them, in actuator_response), else the gain."""
+        return 1.0 if lagging else gain
+
+    delivered_gain = instant_gain if fixed_lag == 0 else lagged_gain
+
+    @wrap
+    def command_row(K, u_ff, opt, schedule, r, vehicles, nb, err, u_cmd, j, integrating):
         """Thruster j's command: ``u_ff - K e`` (``- K_integral xi`` with integral action) plus the schedule row.
 
         The Controller's arrays are passed in, read once by the caller (see above).
@@ -334,10 +412,7 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         for s in range(12):
             for b in range(nb):
                 u_cmd[j, b] -= K[j, s, b] * err[s, b]
-        if integrating:
-            for q in range(4):
-                for b in range(nb):
-                    u_cmd[j, b] -= Ki[j, q, b] * xi[q, b]
+        integral_term(integrating, opt, u_ff.shape[0], u_cmd, j, nb)
         if schedule.shape[0] > 0:
             per_vehicle_schedule = schedule.shape[2] > 1
             for b in range(nb):
@@ -346,14 +421,15 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
     @wrap
     def integrate_errors(c, step, nb, err, limited):
         """Advance each vehicle's integrals by dt x its error, once per step, unless a command was limited."""
-        xi = c.integral
-        last = c.integral_step
+        opt = c.options
+        m = c.feed_forward.shape[0]
+        xi = m * m + 4 * m                    # the integrals' first row (option_rows)
+        last = c.memory_step
         dt = c.integral_dt
-        m = limited.shape[0]
         for b in range(nb):
-            if last[b] == step:
+            if last[0, b] == step:
                 continue
-            last[b] = step
+            last[0, b] = step
             held = False                 # anti-windup: the last command of this vehicle met a limit
             for j in range(m):
                 if limited[j, b] != 0:
@@ -361,7 +437,7 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
             if held:
                 continue
             for q in range(4):
-                xi[q, b] += dt * err[INTEGRATED_ROWS[q], b]
+                opt[xi + q, b] += dt * err[INTEGRATED_ROWS[q], b]
 
     @wrap
     def actuator_response(c, step, nb, u_app):
@@ -371,35 +447,61 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         targets (exact first-order lag, then the rate limit); a later call in the same step (an RK4
         stage, a chunk's first step again) applies that step's mean again.
         """
-        keep = c.lag_keep
-        average = c.lag_average
-        max_step = c.lag_max_step
-        state = c.lag_thrust
-        applied = c.lag_applied
-        last = c.lag_step
+        opt = c.options
+        last = c.memory_step
         gain = c.thrust_gain
         m = u_app.shape[0]
+        keep = m * m + 4 * m + 4              # option_rows: lag_keep, lag_average, lag_max_step, lag_thrust,
+        average = keep + m                    # lag_applied, M rows each
+        max_step = keep + 2 * m
+        state = keep + 3 * m
+        applied = keep + 4 * m
         for b in range(nb):
-            if last[b] != step:
-                first = last[b] < 0
-                last[b] = step
+            if last[1, b] != step:
+                first = last[1, b] < 0
+                last[1, b] = step
                 for j in range(m):
                     target = u_app[j, b]
-                    prev = target if first else state[j, b]
+                    prev = target if first else opt[state + j, b]
                     gap = prev - target
-                    new = target + gap * keep[j, b]
-                    mean = target + gap * average[j, b]
+                    new = target + gap * opt[keep + j, b]
+                    mean = target + gap * opt[average + j, b]
                     change = new - prev
-                    if change > max_step[j, b]:
-                        new = prev + max_step[j, b]
+                    if change > opt[max_step + j, b]:
+                        new = prev + opt[max_step + j, b]
                         mean = 0.5 * (prev + new)
-                    elif change < -max_step[j, b]:
-                        new = prev - max_step[j, b]
+                    elif change < -opt[max_step + j, b]:
+                        new = prev - opt[max_step + j, b]
                         mean = 0.5 * (prev + new)
-                    state[j, b] = new
-                    applied[j, b] = mean
+                    opt[state + j, b] = new
+                    opt[applied + j, b] = mean
             for j in range(m):
-                u_app[j, b] = gain[j, b] * applied[j, b]
+                u_app[j, b] = gain[j, b] * opt[applied + j, b]
+
+    @wrap
+    def no_step_memory(c, step, nb, a, b):
+        """Nothing: the law has no integrator (or no actuator dynamics)."""
+
+    @wrap
+    def integrate_if(c, step, nb, err, limited):
+        """integrate_errors when the Controller asks for integral action."""
+        if c.features & FEATURE_INTEGRATE:
+            integrate_errors(c, step, nb, err, limited)
+
+    @wrap
+    def respond_if(c, step, nb, u_app, unused):
+        """actuator_response when the Controller has actuator dynamics."""
+        if c.features & FEATURE_LAG:
+            actuator_response(c, step, nb, u_app)
+
+    @wrap
+    def respond(c, step, nb, u_app, unused):
+        """actuator_response (the law always has actuator dynamics)."""
+        actuator_response(c, step, nb, u_app)
+
+    integrate_step = (no_step_memory if fixed_integrate == 0 else
+                      integrate_errors if fixed_integrate == 1 else integrate_if)
+    actuator_step = no_step_memory if fixed_lag == 0 else (respond if fixed_lag == 1 else respond_if)
 
     @wrap
     def allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step):
@@ -414,13 +516,11 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         hi = c.max_thrust
         gain = c.thrust_gain
         el = c.electrics
-        H = c.alloc_H
+        opt = c.options
         actuation = c.actuation
         m = u_ff.shape[0]
-        Ki = c.K_integral
-        xi = c.integral
         for j in range(m):
-            command_row(K, u_ff, Ki, xi, schedule, r, vehicles, nb, err, u_cmd, j, integrating)
+            command_row(K, u_ff, opt, schedule, r, vehicles, nb, err, u_cmd, j, integrating)
         u_al = np.empty((m, nb))
         status = np.empty(m, dtype=np.int64)
         g = np.empty(m)
@@ -432,19 +532,40 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
                 if u_cmd[j, b] < lo[j, b] or u_cmd[j, b] > hi[j, b]:
                     outside = True
             if outside:
-                project(H, b, u_cmd, lo, hi, u_al, status, g, p, chol)
+                project(opt, b, u_cmd, lo, hi, u_al, status, g, p, chol)
             else:
                 for j in range(m):
                     u_al[j, b] = u_cmd[j, b]
         for j in range(m):
             for b in range(nb):
-                f, lim = actuate(actuation, u_al[j, b], lo[j, b], hi[j, b], 1.0 if lagging else gain[j, b],
+                f, lim = actuate(actuation, u_al[j, b], lo[j, b], hi[j, b], delivered_gain(lagging, gain[j, b]),
                                  el[0, j, b], el[1, j, b], el[2, j, b], el[3, j, b])
                 u_app[j, b] = f
                 out = u_cmd[j, b] < lo[j, b] or u_cmd[j, b] > hi[j, b]
                 limited[j, b] = 1 if (lim or out) else 0
-        if lagging:
-            actuator_response(c, step, nb, u_app)
+        actuator_step(c, step, nb, u_app, 0)
+
+    @wrap
+    def never_allocate(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step):
+        """False: the law clips (no allocation)."""
+        return False
+
+    @wrap
+    def always_allocate(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step):
+        """The allocating law; True."""
+        allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step)
+        return True
+
+    @wrap
+    def allocate_if(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step):
+        """The allocating law when the Controller asks for it (True), else False."""
+        if c.features & FEATURE_ALLOCATE:
+            allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step)
+            return True
+        return False
+
+    allocation = (never_allocate if fixed_allocate == 0 else
+                  always_allocate if fixed_allocate == 1 else allocate_if)
 
     @wrap
     def control(c, schedule, x, trig, step, row, vehicles, nb, err, u_cmd, u_app, limited):
@@ -459,34 +580,21 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         actuation = c.actuation
         n_rows = schedule.shape[0]
         r = row if row < n_rows else n_rows - 1
-        if fixed_allocate < 0:
-            allocating = c.allocate
-        else:
-            allocating = fixed_allocate == 1
-        if fixed_integrate < 0:
-            integrating = c.integrate
-        else:
-            integrating = fixed_integrate == 1
-        if fixed_lag < 0:
-            lagging = c.lagged
-        else:
-            lagging = fixed_lag == 1
-        if integrating:
-            integrate_errors(c, step, nb, err, limited)
-        if allocating:
-            allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step)
+        features = c.features
+        integrating = (features & FEATURE_INTEGRATE) != 0
+        lagging = (features & FEATURE_LAG) != 0
+        integrate_step(c, step, nb, err, limited)
+        if allocation(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step):
             return
-        Ki = c.K_integral
-        xi = c.integral
+        opt = c.options
         for j in range(u_ff.shape[0]):
-            command_row(K, u_ff, Ki, xi, schedule, r, vehicles, nb, err, u_cmd, j, integrating)
+            command_row(K, u_ff, opt, schedule, r, vehicles, nb, err, u_cmd, j, integrating)
             for b in range(nb):
-                f, lim = actuate(actuation, u_cmd[j, b], lo[j, b], hi[j, b], 1.0 if lagging else gain[j, b],
+                f, lim = actuate(actuation, u_cmd[j, b], lo[j, b], hi[j, b], delivered_gain(lagging, gain[j, b]),
                                  el[0, j, b], el[1, j, b], el[2, j, b], el[3, j, b])
                 u_app[j, b] = f
                 limited[j, b] = 1 if lim else 0
-        if lagging:
-            actuator_response(c, step, nb, u_app)
+        actuator_step(c, step, nb, u_app, 0)
 
     return SimpleNamespace(sensor_noise=sensor_noise, state_error=state_error, actuate=actuate, control=control)
 

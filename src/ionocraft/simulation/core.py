@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..control.allocation import allocation_metric
-from ..control.law import PER_VEHICLE_FIELDS
+from ..control.law import FEATURE_ALLOCATE, PER_VEHICLE_FIELDS
 from ..control.law import controller as make_controller
 from ..control.lqr import INTEGRATED_STATES, batch_hover_lqr, hover_lqr, integral_hover_lqr, needs_full_state
 from ..control.mpc import DEFAULT_HORIZON, HoverMPC  # OSQP itself is imported by HoverMPC, for MPC runs
@@ -1601,14 +1601,10 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
     """One solve_ivp over the whole horizon (restarted only when a vehicle diverges)."""
     from scipy.integrate import solve_ivp
 
-    from .kernel import (
-        STOP_ATTITUDE,
-        STOP_NONFINITE,
-        closed_loop_rhs,
-        closed_loop_thrust,
-    )
+    from .kernel import STOP_ATTITUDE, STOP_NONFINITE, adaptive_functions
 
     ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, model)
+    closed_loop_rhs, closed_loop_thrust = adaptive_functions(bool(ctrl.features & FEATURE_ALLOCATE))
     no_schedule = np.zeros((0, m, 1))
     schedule = setup["schedule"]
     stop_code = np.zeros(n, dtype=np.int64)

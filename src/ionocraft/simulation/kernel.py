@@ -79,7 +79,15 @@ import numba
 import numpy as np
 from numba.core.compiler_lock import global_compiler_lock
 
-from ..control.law import ACTUATION_CODES, PER_VEHICLE_FIELDS, Controller, make_law
+from ..control.law import (
+    ACTUATION_CODES,
+    FEATURE_ALLOCATE,
+    FEATURE_INTEGRATE,
+    FEATURE_LAG,
+    PER_VEHICLE_FIELDS,
+    Controller,
+    make_law,
+)
 from ..io.cache import cache_path, package_sources, read_cached, write_cached
 from ..model.dynamics import _make_models
 
@@ -121,8 +129,10 @@ llvmlite.binding.set_option("", f"-vectorize-memory-check-threshold={LLVM_MEMORY
 
 _inline = numba.njit(inline="always", cache=True)
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)
-#: the law with the actuation and noise read at run time (the adaptive path's helpers)
-_law = make_law(jit=_inline).control
+#: the law with the actuation and noise read at run time (the adaptive path's helpers); no allocation,
+#: integral action or actuator dynamics (the adaptive path refuses the last two; allocation has its own
+#: copy, :func:`adaptive_functions`): their code is left out, so it compiles as fast as before them
+_law = make_law(jit=_inline, allocate=False, integrate=False, lag=False).control
 
 MODEL_CODES = {"paper": 0, "rigid_body": 1}
 _ACTUATION_NAMES = {code: name for name, code in ACTUATION_CODES.items()}
@@ -288,20 +298,46 @@ def _columns3(src, v0, nb):
     return out
 
 
+#: Whether a variant's blocks copy (and write back) the controller's options (allocation, integral action,
+#: actuator dynamics): a global of each variant's own namespace (a compile-time constant; a variant without
+#: them passes the caller's arrays, which its law never reads, and compiles no copy loops).
+_COPY_OPTIONS = False
+
+
 @_inline
 def _block_controller(c, v0, nb):
     """Contiguous copies of vehicles v0 .. v0+nb-1 of the controller (unit stride over vehicles)."""
+    options = c.options
+    memory_step = c.memory_step
+    if _COPY_OPTIONS:
+        options = _columns2(c.options, v0, nb)
+        memory_step = np.empty((2, nb), dtype=np.int64)
+        for i in range(2):
+            for b in range(nb):
+                memory_step[i, b] = c.memory_step[i, v0 + b]
     return Controller(
         x_ref=_columns2(c.x_ref, v0, nb), K=_columns3(c.K, v0, nb), feed_forward=_columns2(c.feed_forward, v0, nb),
         min_thrust=_columns2(c.min_thrust, v0, nb), max_thrust=_columns2(c.max_thrust, v0, nb),
         thrust_gain=_columns2(c.thrust_gain, v0, nb), electrics=_columns3(c.electrics, v0, nb),
         noise_std=_columns2(c.noise_std, v0, nb), actuation=c.actuation, yaw_frame=c.yaw_frame,
-        has_noise=c.has_noise, seed=c.seed, alloc_H=_columns3(c.alloc_H, v0, nb), allocate=c.allocate,
-        K_integral=_columns3(c.K_integral, v0, nb), integral=_columns2(c.integral, v0, nb),
-        integral_step=c.integral_step[v0:v0 + nb].copy(), integral_dt=c.integral_dt, integrate=c.integrate,
-        lag_keep=_columns2(c.lag_keep, v0, nb), lag_average=_columns2(c.lag_average, v0, nb),
-        lag_max_step=_columns2(c.lag_max_step, v0, nb), lag_thrust=_columns2(c.lag_thrust, v0, nb),
-        lag_applied=_columns2(c.lag_applied, v0, nb), lag_step=c.lag_step[v0:v0 + nb].copy(), lagged=c.lagged)
+        has_noise=c.has_noise, seed=c.seed, options=options, memory_step=memory_step, features=c.features,
+        integral_dt=c.integral_dt)
+
+
+@_inline
+def _write_back(c, ctrl, v0, nb):
+    """The block's controller memory (integrals, actuator states: all its options) back into the caller's."""
+    if _COPY_OPTIONS:
+        opt = c.options
+        opt_all = ctrl.options
+        steps = c.memory_step
+        steps_all = ctrl.memory_step
+        for i in range(opt.shape[0]):
+            for b in range(nb):
+                opt_all[i, v0 + b] = opt[i, b]
+        for i in range(2):
+            for b in range(nb):
+                steps_all[i, v0 + b] = steps[i, b]
 
 
 #: laws by (actuation, noise), shared by the kernel variants
@@ -533,26 +569,7 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                     for j in range(12):
                         state[j, v0 + b] = x[j, b]
             if fixed_nb != 1:
-                # the block's controller memory (integrals, actuator states) back into the caller's
-                # controller (one vehicle: c is that controller)
-                xi = c.integral
-                xi_step = c.integral_step
-                xi_all = ctrl.integral
-                xi_step_all = ctrl.integral_step
-                lag_u = c.lag_thrust
-                lag_a = c.lag_applied
-                lag_s = c.lag_step
-                lag_u_all = ctrl.lag_thrust
-                lag_a_all = ctrl.lag_applied
-                lag_s_all = ctrl.lag_step
-                for b in range(nb):
-                    xi_step_all[v0 + b] = xi_step[b]
-                    for q in range(xi.shape[0]):
-                        xi_all[q, v0 + b] = xi[q, b]
-                    lag_s_all[v0 + b] = lag_s[b]
-                    for j in range(lag_u.shape[0]):
-                        lag_u_all[j, v0 + b] = lag_u[j, b]
-                        lag_a_all[j, v0 + b] = lag_a[j, b]
+                _write_back(c, ctrl, v0, nb)      # (one vehicle: c is the caller's controller itself)
 
     model_name = {v: k for k, v in MODEL_CODES.items()}[model]
     # a name per variant: numba's cache keeps one index file per name
@@ -561,7 +578,17 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
     # The variant's law and model are globals of its own namespace, not closure cells: numba's cache
     # keys a closure by the pickles of its cells, and a compiled function pickles differently in every
     # process (the cache would never hit).  The cells left are the integers fixed_nb and block.
-    namespace = dict(globals(), _variant_control=_LAWS[key], _variant_derivative=_DERIVATIVES[model])
+    # the block copy and write-back of this variant, with its own compile-time flags
+    helpers = {"_COPY_OPTIONS": bool(allocate or integrate or lag)}
+    helper_ns = dict(globals(), **helpers)
+
+    def variant_of(fn):
+        py = fn.py_func
+        copy = types.FunctionType(py.__code__, helper_ns, py.__name__, py.__defaults__, py.__closure__)
+        return _inline(copy)
+
+    namespace = dict(globals(), _variant_control=_LAWS[key], _variant_derivative=_DERIVATIVES[model],
+                     _block_controller=variant_of(_block_controller), _write_back=variant_of(_write_back), **helpers)
     fn = types.FunctionType(run_blocks.__code__, namespace, name, run_blocks.__defaults__, run_blocks.__closure__)
     fn.__doc__ = run_blocks.__doc__
     if fixed_nb == 1:
@@ -648,8 +675,9 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
     args = (state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every, float(pitch_limit),
             float(roll_limit))
     n = state.shape[1]
-    variant = (int(plant.model), _ACTUATION_NAMES[int(ctrl.actuation)], bool(ctrl.has_noise), bool(ctrl.allocate),
-               bool(ctrl.integrate), bool(ctrl.lagged))
+    features = int(ctrl.features)
+    variant = (int(plant.model), _ACTUATION_NAMES[int(ctrl.actuation)], bool(ctrl.has_noise),
+               bool(features & FEATURE_ALLOCATE), bool(features & FEATURE_INTEGRATE), bool(features & FEATURE_LAG))
     single = _runner(1, *variant)
     if n == 1:
         whole = step0 == 0 and n_steps >= total_steps
@@ -866,3 +894,36 @@ def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
 
 
 closed_loop_rhs = numba.njit(cache=True)(_named(closed_loop_rhs, "closed_loop_rhs"))
+
+#: the adaptive path's functions with allocation (made on first use)
+_ADAPTIVE = {}
+
+
+def adaptive_functions(allocate=False):
+    """``(closed_loop_rhs, closed_loop_thrust)`` for the adaptive path, with the allocator if `allocate`.
+
+    Parameters
+    ----------
+    allocate : bool, optional
+        The law sends commands beyond the limits through the allocator
+        (:mod:`ionocraft.control.allocation`); its copies are compiled on
+        first use.
+
+    Returns
+    -------
+    tuple of numba dispatchers
+    """
+    if not allocate:
+        return closed_loop_rhs, closed_loop_thrust
+    if "allocation" not in _ADAPTIVE:
+        law = make_law(jit=_inline, allocate=True, integrate=False, lag=False).control
+        namespace = dict(globals(), _law=law, _control=_make_control(law))
+        made = []
+        for fn in (closed_loop_rhs, closed_loop_thrust):
+            py = fn.py_func
+            name = py.__name__.rsplit("_", 1)[0] + "_allocation"
+            copy = types.FunctionType(py.__code__, namespace, name, py.__defaults__, py.__closure__)
+            copy.__doc__ = py.__doc__
+            made.append(numba.njit(cache=True)(_named(copy, name)))
+        _ADAPTIVE["allocation"] = tuple(made)
+    return _ADAPTIVE["allocation"]
