@@ -369,14 +369,11 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
             _, f, limited = drive_current(u, thrust_per_current, townsend_C, onset_voltage, max_voltage)
         return thrust_gain * f, limited
 
-    # The optional parts (integral action, allocation, actuator dynamics) are chosen here, in Python, when
-    # the law is made: a law made without one holds a no-op in its place, so the compiler never sees its
-    # code (a flag tested inside the compiled function left every part to type and lower: 25 s instead of
-    # 9 s to compile the adaptive path's law).  A part left to run time (None) tests the Controller's flag.
-    @wrap
-    def no_integral_term(integrating, opt, m, u_cmd, j, nb):
-        """Nothing: the law has no integral action."""
-
+    # The optional parts (integral action, allocation, actuator dynamics) sit behind tests of the
+    # constants fixed_integrate, fixed_allocate, fixed_lag themselves (closure constants: numba prunes
+    # the branches a fixed value rules out, so a law made without a part never compiles its code).  A
+    # test on a local variable that holds them is not pruned: with those, the adaptive path's law
+    # compiled in 25 s instead of 9 s.  A part left to run time (-1) tests the Controller's features.
     @wrap
     def add_integral_term(integrating, opt, m, u_cmd, j, nb):
         """u_cmd[j] -= K_integral[j] xi (`integrating` true), or nothing (`opt`: Controller.options)."""
@@ -386,20 +383,6 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
             for q in range(4):
                 for b in range(nb):
                     u_cmd[j, b] -= opt[ki + q, b] * opt[xi + q, b]
-
-    integral_term = no_integral_term if fixed_integrate == 0 else add_integral_term
-
-    @wrap
-    def instant_gain(lagging, gain):
-        """The mismatch gain applied with the command (no actuator dynamics)."""
-        return gain
-
-    @wrap
-    def lagged_gain(lagging, gain):
-        """1 when the actuators lag (the gain then acts after them, in actuator_response), else the gain."""
-        return 1.0 if lagging else gain
-
-    delivered_gain = instant_gain if fixed_lag == 0 else lagged_gain
 
     @wrap
     def command_row(K, u_ff, opt, schedule, r, vehicles, nb, err, u_cmd, j, integrating):
@@ -412,7 +395,8 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         for s in range(12):
             for b in range(nb):
                 u_cmd[j, b] -= K[j, s, b] * err[s, b]
-        integral_term(integrating, opt, u_ff.shape[0], u_cmd, j, nb)
+        if fixed_integrate != 0:
+            add_integral_term(integrating, opt, u_ff.shape[0], u_cmd, j, nb)
         if schedule.shape[0] > 0:
             per_vehicle_schedule = schedule.shape[2] > 1
             for b in range(nb):
@@ -479,31 +463,6 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
                 u_app[j, b] = gain[j, b] * opt[applied + j, b]
 
     @wrap
-    def no_step_memory(c, step, nb, a, b):
-        """Nothing: the law has no integrator (or no actuator dynamics)."""
-
-    @wrap
-    def integrate_if(c, step, nb, err, limited):
-        """integrate_errors when the Controller asks for integral action."""
-        if c.features & FEATURE_INTEGRATE:
-            integrate_errors(c, step, nb, err, limited)
-
-    @wrap
-    def respond_if(c, step, nb, u_app, unused):
-        """actuator_response when the Controller has actuator dynamics."""
-        if c.features & FEATURE_LAG:
-            actuator_response(c, step, nb, u_app)
-
-    @wrap
-    def respond(c, step, nb, u_app, unused):
-        """actuator_response (the law always has actuator dynamics)."""
-        actuator_response(c, step, nb, u_app)
-
-    integrate_step = (no_step_memory if fixed_integrate == 0 else
-                      integrate_errors if fixed_integrate == 1 else integrate_if)
-    actuator_step = no_step_memory if fixed_lag == 0 else (respond if fixed_lag == 1 else respond_if)
-
-    @wrap
     def allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step):
         """The law with allocation: every command, then each vehicle's projected onto its limits, then actuated.
 
@@ -538,34 +497,18 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
                     u_al[j, b] = u_cmd[j, b]
         for j in range(m):
             for b in range(nb):
-                f, lim = actuate(actuation, u_al[j, b], lo[j, b], hi[j, b], delivered_gain(lagging, gain[j, b]),
-                                 el[0, j, b], el[1, j, b], el[2, j, b], el[3, j, b])
+                g_jb = gain[j, b]
+                if fixed_lag != 0:
+                    if lagging:
+                        g_jb = 1.0            # the gain acts after the actuators (actuator_response)
+                f, lim = actuate(actuation, u_al[j, b], lo[j, b], hi[j, b], g_jb, el[0, j, b], el[1, j, b],
+                                 el[2, j, b], el[3, j, b])
                 u_app[j, b] = f
                 out = u_cmd[j, b] < lo[j, b] or u_cmd[j, b] > hi[j, b]
                 limited[j, b] = 1 if (lim or out) else 0
-        actuator_step(c, step, nb, u_app, 0)
-
-    @wrap
-    def never_allocate(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step):
-        """False: the law clips (no allocation)."""
-        return False
-
-    @wrap
-    def always_allocate(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step):
-        """The allocating law; True."""
-        allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step)
-        return True
-
-    @wrap
-    def allocate_if(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step):
-        """The allocating law when the Controller asks for it (True), else False."""
-        if c.features & FEATURE_ALLOCATE:
-            allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step)
-            return True
-        return False
-
-    allocation = (never_allocate if fixed_allocate == 0 else
-                  always_allocate if fixed_allocate == 1 else allocate_if)
+        if fixed_lag != 0:
+            if lagging:
+                actuator_response(c, step, nb, u_app)
 
     @wrap
     def control(c, schedule, x, trig, step, row, vehicles, nb, err, u_cmd, u_app, limited):
@@ -581,20 +524,30 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         n_rows = schedule.shape[0]
         r = row if row < n_rows else n_rows - 1
         features = c.features
-        integrating = (features & FEATURE_INTEGRATE) != 0
-        lagging = (features & FEATURE_LAG) != 0
-        integrate_step(c, step, nb, err, limited)
-        if allocation(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step):
-            return
+        integrating = fixed_integrate == 1 or (fixed_integrate < 0 and (features & FEATURE_INTEGRATE) != 0)
+        lagging = fixed_lag == 1 or (fixed_lag < 0 and (features & FEATURE_LAG) != 0)
+        if fixed_integrate != 0:
+            if integrating:
+                integrate_errors(c, step, nb, err, limited)
+        if fixed_allocate != 0:
+            if fixed_allocate == 1 or (features & FEATURE_ALLOCATE) != 0:
+                allocated(c, schedule, r, vehicles, nb, err, u_cmd, u_app, limited, integrating, lagging, step)
+                return
         opt = c.options
         for j in range(u_ff.shape[0]):
             command_row(K, u_ff, opt, schedule, r, vehicles, nb, err, u_cmd, j, integrating)
             for b in range(nb):
-                f, lim = actuate(actuation, u_cmd[j, b], lo[j, b], hi[j, b], delivered_gain(lagging, gain[j, b]),
-                                 el[0, j, b], el[1, j, b], el[2, j, b], el[3, j, b])
+                g_jb = gain[j, b]
+                if fixed_lag != 0:
+                    if lagging:
+                        g_jb = 1.0            # the gain acts after the actuators (actuator_response)
+                f, lim = actuate(actuation, u_cmd[j, b], lo[j, b], hi[j, b], g_jb, el[0, j, b], el[1, j, b],
+                                 el[2, j, b], el[3, j, b])
                 u_app[j, b] = f
                 limited[j, b] = 1 if lim else 0
-        actuator_step(c, step, nb, u_app, 0)
+        if fixed_lag != 0:
+            if lagging:
+                actuator_response(c, step, nb, u_app)
 
     return SimpleNamespace(sensor_noise=sensor_noise, state_error=state_error, actuate=actuate, control=control)
 
