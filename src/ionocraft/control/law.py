@@ -403,6 +403,26 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
                 u_cmd[j, b] += schedule[r, j, vehicles[b] if per_vehicle_schedule else 0]
 
     @wrap
+    def actuate_row(actuation, lo, hi, gain, el, sent, u_cmd, j, nb, u_app, limited, lagging, mark_outside):
+        """Thruster j: the thrust that `sent` (M, n) commands, through the actuation, into u_app and limited.
+
+        The Controller's arrays are passed in, read once by the caller.  With actuator dynamics the
+        mismatch gain waits for actuator_response.  `mark_outside` also marks a command u_cmd beyond the
+        thrust limits as limited (the allocator moved it inside them).
+        """
+        for b in range(nb):
+            g_jb = gain[j, b]
+            if fixed_lag != 0:
+                if lagging:
+                    g_jb = 1.0            # the gain acts after the actuators (actuator_response)
+            f, lim = actuate(actuation, sent[j, b], lo[j, b], hi[j, b], g_jb, el[0, j, b], el[1, j, b],
+                             el[2, j, b], el[3, j, b])
+            u_app[j, b] = f
+            if mark_outside:
+                lim = lim or u_cmd[j, b] < lo[j, b] or u_cmd[j, b] > hi[j, b]
+            limited[j, b] = 1 if lim else 0
+
+    @wrap
     def integrate_errors(c, step, nb, err, limited):
         """Advance each vehicle's integrals by dt x its error, once per step, unless a command was limited."""
         opt = c.options
@@ -496,16 +516,7 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
                 for j in range(m):
                     u_al[j, b] = u_cmd[j, b]
         for j in range(m):
-            for b in range(nb):
-                g_jb = gain[j, b]
-                if fixed_lag != 0:
-                    if lagging:
-                        g_jb = 1.0            # the gain acts after the actuators (actuator_response)
-                f, lim = actuate(actuation, u_al[j, b], lo[j, b], hi[j, b], g_jb, el[0, j, b], el[1, j, b],
-                                 el[2, j, b], el[3, j, b])
-                u_app[j, b] = f
-                out = u_cmd[j, b] < lo[j, b] or u_cmd[j, b] > hi[j, b]
-                limited[j, b] = 1 if (lim or out) else 0
+            actuate_row(actuation, lo, hi, gain, el, u_al, u_cmd, j, nb, u_app, limited, lagging, True)
         if fixed_lag != 0:
             if lagging:
                 actuator_response(c, step, nb, u_app)
@@ -536,15 +547,7 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         opt = c.options
         for j in range(u_ff.shape[0]):
             command_row(K, u_ff, opt, schedule, r, vehicles, nb, err, u_cmd, j, integrating)
-            for b in range(nb):
-                g_jb = gain[j, b]
-                if fixed_lag != 0:
-                    if lagging:
-                        g_jb = 1.0            # the gain acts after the actuators (actuator_response)
-                f, lim = actuate(actuation, u_cmd[j, b], lo[j, b], hi[j, b], g_jb, el[0, j, b], el[1, j, b],
-                                 el[2, j, b], el[3, j, b])
-                u_app[j, b] = f
-                limited[j, b] = 1 if lim else 0
+            actuate_row(actuation, lo, hi, gain, el, u_cmd, u_cmd, j, nb, u_app, limited, lagging, False)
         if fixed_lag != 0:
             if lagging:
                 actuator_response(c, step, nb, u_app)
