@@ -390,6 +390,11 @@ EXPECT = {
          ["time_constant_s"] == 0.005),
     "ionocraft simulate paper-ehdav --scenario hover-recovery --actuator-time-constant 0.02 --json":
         (0, lambda r: r.json()["stop_reason"] == "diverged: pitch or roll beyond 90 deg at t = 0.134 s"),
+    "ionocraft simulate paper-ehdav --scenario position-step --waypoints examples/waypoints-square.csv --duration 6 "
+    "--path-plot square.png --json":
+        (0, lambda r: r.json()["target_reached"] and _png(r, "square.png")
+         and abs(r.json()["final_state"]["yaw"] - 2 * np.pi) < 1e-6 and abs(r.json()["final_state"]["x"]) < 1e-5
+         and len(r.json()["provenance"]["settings"]["waypoints"]["waypoints"]) == 6),
     # docs/thrusters.md (the shown output lines are compared too)
     "ionocraft size uw-2020": (0, lambda r: "3.03" in r.out),
     "ionocraft fit-iv examples/iv_example.csv --gap 500e-6":

@@ -218,3 +218,42 @@ def test_cli_bad_thrust_input_one_line_exit_2_nothing_written(cli, tmp_path, mon
     assert res.returncode == 2
     assert message in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert "Traceback" not in res.stderr and not (tmp_path / "out.csv").exists()
+
+
+def test_waypoints_move_the_reference(vehicle, tmp_path, cli):
+    """Each waypoint is held from its time: the run equals consecutive runs that each start where the last
+    ended with the next reference (the kernel's chunks switch x_ref), and its target is the last waypoint."""
+    from ionocraft.simulation.reference import Waypoints, read_waypoint_file
+
+    wp = Waypoints.from_table([0.0, 1.0], [{"x": 0.0}, {"x": 0.05, "yaw": 0.5}])
+    run = simulate(vehicle, scenario="position-step", waypoints=wp, duration=2.0)
+    first = simulate(vehicle, scenario="position-step", reference=wp.states[0], duration=1.0)
+    second = simulate(vehicle, scenario="position-step", reference=wp.states[1], duration=1.0,
+                      initial_state=first.states[0, -1])
+    assert np.allclose(run.states[0, :1001], first.states[0], rtol=0, atol=1e-15)
+    assert np.allclose(run.states[0, 1000:], second.states[0], rtol=0, atol=1e-12)
+    assert run.reference[0, 0] == 0.05 and run.summary(0)["target_reached"]
+    assert run.provenance["settings"]["waypoints"]["waypoints"][1]["yaw"] == 0.5
+    batch = simulate(vehicle, scenario="position-step", waypoints=wp, duration=2.0, n_vehicles=2, progress=True)
+    assert np.allclose(batch.states[1], run.states[0], rtol=0, atol=1e-12)
+    (tmp_path / "w.csv").write_text("# c\ntime_s,x_m,yaw_rad\n0,0,0\n1,0.05,0.5\n")
+    assert np.array_equal(read_waypoint_file(tmp_path / "w.csv").states, wp.states)
+    res = cli("simulate", "paper-ehdav", "--scenario", "position-step", "--waypoints", tmp_path / "w.csv", "--json")
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    assert data["duration"] == 1.0 and data["reference"]["x"] == 0.05        # the last waypoint's time and place
+    for text, message in [("time_s,x_m,roll_rad\n0,0,0\n", "unknown column 'roll_rad'"),
+                          ("time_s\n0\n", "no reference column"),
+                          ("time_s,x_m\n0,0\n0,1\n", "line 3: time_s 0 s does not come after")]:
+        (tmp_path / "bad.csv").write_text(text)
+        res = cli("simulate", "paper-ehdav", "--scenario", "position-step", "--waypoints", tmp_path / "bad.csv")
+        assert res.returncode == 2 and message in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    with pytest.raises(ParameterError, match="not both"):
+        simulate(vehicle, scenario="position-step", waypoints=wp, reference=np.zeros(12))
+    with pytest.raises(ParameterError, match="method 'rk4'"):
+        simulate(vehicle, scenario="position-step", waypoints=wp, method="adaptive")
+    with pytest.raises(ParameterError, match="sets only x, y, z"):
+        Waypoints.from_table([0.0], [{"roll": 0.1}])
+    with pytest.raises(ParameterError, match="not a whole number of steps"):
+        simulate(vehicle, scenario="position-step", waypoints=Waypoints.from_table([0, 0.0005, 1], [{}] * 3),
+                 dt=1e-3, duration=1.0)

@@ -46,6 +46,10 @@ def add_arguments(parser):
                              "thrust_k_commanded_N columns of a --csv of one vehicle); starts at hover at the origin")
     parser.add_argument("--thrust-interpolation", choices=("previous", "linear"), default="previous",
                         help="between the rows of --thrust-file: hold the previous row (default) or interpolate")
+    parser.add_argument("--waypoints", metavar="FILE.csv",
+                        help="a moving hover reference instead of the scenario's: CSV with time_s and any of x_m, "
+                             "y_m, z_m, yaw_rad, each row held until the next; the run lasts until the last row's "
+                             "time (unless --duration)")
     parser.add_argument("--initial", action="append", default=[], metavar="STATE=VALUE",
                         help="initial value of a state (SI: m, m/s, rad, rad/s) instead of the scenario's, "
                              "repeatable")
@@ -219,6 +223,13 @@ def run(args):
             raise ParameterError(f"--reference {name}: a hover reference sets only x, y, z (m) and yaw (rad); "
                                  f"at hover every velocity, rate, pitch and roll is 0")
     reference = _state_values(args.reference, "--reference", base_ref) if args.reference else None
+    waypoints = None
+    if args.waypoints is not None:
+        if args.reference:
+            raise ParameterError("give --reference or --waypoints, not both")
+        from ..simulation.reference import read_waypoint_file
+
+        waypoints = read_waypoint_file(args.waypoints)
     q = _assignments(args.q, "--q")
     for name in q:
         state_index(name)
@@ -235,6 +246,7 @@ def run(args):
             damping[DAMPING_NAMES.index(name)] = value
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
                       controller=args.controller or "lqr", mpc_horizon=args.mpc_horizon, actuator=actuator,
+                      waypoints=waypoints,
                       duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,

@@ -87,6 +87,7 @@ from ..model.thruster import electrics_arrays
 from ..model.trim import hover_trim
 from ..model.vehicle import Vehicle
 from .scenarios import DEFAULT_SETTLING, get_scenario, thrust_scenario
+from .reference import Waypoints
 from .thrust_input import ThrustInput
 
 __all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS", "CONTROLLERS", "estimate_work",
@@ -1170,7 +1171,7 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
              attitude_limit=None, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
              allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous", controller="lqr",
-             mpc_horizon=None, actuator=None):
+             mpc_horizon=None, actuator=None, waypoints=None):
     """Simulate a scenario for one or many vehicles in closed loop.
 
     Parameters
@@ -1280,6 +1281,13 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         ``[actuator]`` tables (default: those, or none).  With actuator
         dynamics the control is held over each step (hold ``'step'``, method
         ``'rk4'``).
+    waypoints : Waypoints or array_like, shape (K, 13), optional
+        A moving hover reference (:mod:`ionocraft.simulation.reference`):
+        each row a time (s) then the 12 reference states (only x, y, z, yaw
+        nonzero), held from its time; instead of the scenario's reference.
+        The duration defaults to the last waypoint's time; its target is the
+        last waypoint.  Feedback scenarios with the LQR controllers, method
+        ``'rk4'``.
 
     Returns
     -------
@@ -1304,6 +1312,24 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         raise ParameterError(f"hold must be 'step' or 'none', got {hold!r}")
     if actuation not in ACTUATIONS:
         raise ParameterError(f"unknown actuation {actuation!r}; allowed: {', '.join(ACTUATIONS)}")
+    if waypoints is not None:
+        if not isinstance(waypoints, Waypoints):
+            try:
+                table = np.asarray(waypoints, dtype=float)
+            except (TypeError, ValueError):
+                raise ParameterError("waypoints must be a Waypoints or rows of (time, 12 states)") from None
+            if table.ndim != 2 or table.shape[1] != 1 + N_STATES:
+                raise ParameterError(f"waypoints must have rows of a time and {N_STATES} states, got shape "
+                                     f"{table.shape}")
+            waypoints = Waypoints.from_table(table[:, 0], table[:, 1:])
+        if reference is not None:
+            raise ParameterError("give a reference or waypoints, not both")
+        if thrust is not None or controller == "mpc" or method != "rk4":
+            raise ParameterError("waypoints move the reference of the LQR controllers: they need a feedback "
+                                 "scenario, a controller other than 'mpc' and method 'rk4'")
+        reference = waypoints.states[0]
+        if duration is None and waypoints.duration is not None:
+            duration = waypoints.duration
     if controller not in CONTROLLERS:
         raise ParameterError(f"unknown controller {controller!r}; controllers are: {', '.join(CONTROLLERS)}")
     thrust_input = None
@@ -1443,6 +1469,10 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         raise needs_full_state(first.name, exc, "the MPC") from None
     if controller == "lqr-allocation":
         setup["alloc_H"] = allocation_metric(setup["alloc"])
+    if waypoints is not None:
+        if scen.controller != "lqr":
+            raise ParameterError(f"scenario {scen.name!r} is open loop: waypoints do not apply")
+        setup["waypoints"] = waypoints
     if actuators is not None:
         per = actuators * n if len(actuators) == 1 else actuators
         factors = np.zeros((n, 3, m))
@@ -1471,6 +1501,8 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         sat_count, sat_any, run_time, stop_code = _run_adaptive(
             setup, n, m, total, dt, model, seed, yaw_frame, actuation, record_every, limits_rad,
             out_x, out_ucmd, out_uapp, rtol, atol, show, seconds)
+    if waypoints is not None:
+        setup["x_ref"] = np.tile(waypoints.states[-1], (n, 1))    # the run's target: the last waypoint
     limits = np.stack([setup["lo"], setup["hi"]], axis=-1)
     stop = [_stop_text(int(c), float(t), limits_rad, model) for c, t in zip(stop_code, run_time)]
     unc = uncertainty or Uncertainty()
@@ -1494,6 +1526,8 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     }
     if method == "adaptive":
         settings.update(rtol=rtol, atol=atol, solver="DOP853")
+    if waypoints is not None:
+        settings["waypoints"] = waypoints.provenance()
     if actuators is not None:
         distinct = {id(a): a for a in actuators if a is not None}
         settings["actuator"] = [a.to_dict() for a in distinct.values()]
@@ -1586,9 +1620,15 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
         max_rows = _SCHEDULE_BYTES / (8 * m * schedule.width)
         chunk = min(chunk, max(EXACT_TRIG_EVERY, int(max_rows / rows_per_step) // EXACT_TRIG_EVERY * EXACT_TRIG_EVERY))
     chunk = max(int(chunk), 1)
+    waypoints = setup.get("waypoints")
+    starts = set(range(0, total, chunk))
+    if waypoints is not None:
+        starts.update(waypoints.steps(dt, total))      # the reference changes between kernel calls
+    starts = sorted(starts)
     with progress_bar(total, "simulating", unit="step", show=show) as bar:
-        for a in range(0, total, chunk):
-            b = min(total, a + chunk)
+        for a, b in zip(starts, starts[1:] + [total]):
+            if waypoints is not None:
+                ctrl.x_ref[:] = waypoints.reference_at(a * dt + _INSIDE * dt)[:, None]
             table = no_schedule if schedule is None else schedule.table(_stage_times(a, b, dt, rows_per_step))
             simulate_kernel(state, ctrl, table, plant, out, step0=a, n_steps=b - a, total_steps=total, dt=dt,
                             hold=hold, record_every=record_every, pitch_limit=pitch_limit, roll_limit=roll_limit)

@@ -356,70 +356,103 @@ def read_thrust_file(path, n_thrusters, interpolation="previous"):
         Missing or unreadable file, missing columns, a cell that is not a
         number, times that do not start at 0 or do not increase.
     """
+    def columns(name, header):
+        if "vehicle" in header:
+            raise ParameterError(f"thrust file {name!r} holds several vehicles (a 'vehicle' column): write one "
+                                 f"vehicle (ionocraft simulate --csv of a single run)")
+        names = [f"thrust_{k}_N" for k in range(1, n_thrusters + 1)]
+        if not all(n in header for n in names):
+            commanded = [f"thrust_{k}_commanded_N" for k in range(1, n_thrusters + 1)]
+            if all(n in header for n in commanded):
+                names = commanded
+            else:
+                given = [h for h in header if h.startswith("thrust_") and h.endswith("_N")
+                         and not h.endswith(("_commanded_N", "_applied_N"))]
+                raise ParameterError(f"thrust file {name!r} needs columns {', '.join(names)} (the vehicle has "
+                                     f"{n_thrusters} thrusters); it has "
+                                     f"{', '.join(given) if given else 'no thrust columns'}")
+        extra = [h for h in header if h.startswith("thrust_") and h.endswith("_N") and h not in names
+                 and not h.endswith(("_commanded_N", "_applied_N"))]
+        if extra:
+            raise ParameterError(f"thrust file {name!r} has columns for more thrusters ({', '.join(extra)}) than "
+                                 f"the vehicle's {n_thrusters}")
+        return names
+
     name = os.fspath(path)
-    if not os.path.isfile(name):
-        raise ParameterError(f"thrust file {name!r} does not exist")
-    try:
-        with open(name, encoding="utf-8", newline="") as fh:
-            numbered = [(k, line) for k, line in enumerate(fh, 1) if line.strip() and not line.lstrip().startswith("#")]
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"cannot read thrust file {name!r}: {exc}") from None
-    lines = [line for _, line in numbered]
-    if not lines:
-        raise ParameterError(f"thrust file {name!r} is empty: it needs a header (time_s, thrust_1_N, ...) and rows")
-    rows = list(csv.reader(lines))
-    header = [h.strip() for h in rows[0]]
-    if "vehicle" in header:
-        raise ParameterError(f"thrust file {name!r} holds several vehicles (a 'vehicle' column): write one "
-                             f"vehicle (ionocraft simulate --csv of a single run)")
-    if "time_s" not in header:
-        raise ParameterError(f"thrust file {name!r} has no 'time_s' column; its header must be time_s, "
-                             f"{', '.join(f'thrust_{k}_N' for k in range(1, n_thrusters + 1))}")
-    names = [f"thrust_{k}_N" for k in range(1, n_thrusters + 1)]
-    if not all(n in header for n in names):
-        commanded = [f"thrust_{k}_commanded_N" for k in range(1, n_thrusters + 1)]
-        if all(n in header for n in commanded):
-            names = commanded
-        else:
-            given = [h for h in header if h.startswith("thrust_") and h.endswith("_N")
-                     and not h.endswith(("_commanded_N", "_applied_N"))]
-            raise ParameterError(f"thrust file {name!r} needs columns {', '.join(names)} (the vehicle has "
-                                 f"{n_thrusters} thrusters); it has "
-                                 f"{', '.join(given) if given else 'no thrust columns'}")
-    extra = [h for h in header if h.startswith("thrust_") and h.endswith("_N") and h not in names
-             and not h.endswith(("_commanded_N", "_applied_N"))]
-    if extra:
-        raise ParameterError(f"thrust file {name!r} has columns for more thrusters ({', '.join(extra)}) than the "
-                             f"vehicle's {n_thrusters}")
-    cols = [header.index("time_s")] + [header.index(n) for n in names]
-    data = np.empty((len(rows) - 1, len(cols)))
-    if len(rows) != len(numbered):
-        raise ParameterError(f"thrust file {name!r}: a quoted value spans lines; write one row per line")
-    for i, row in enumerate(rows[1:]):
-        line = numbered[i + 1][0]
-        if len(row) != len(header):
-            raise ParameterError(f"thrust file {name!r} line {line}: {len(row)} values for {len(header)} columns")
-        for j, c in enumerate(cols):
-            text = row[c].strip()
-            try:
-                value = float(text)
-            except ValueError:
-                raise ParameterError(f"thrust file {name!r} line {line}, column {header[c]}: {text!r} is not a "
-                                     f"number") from None
-            if not math.isfinite(value):
-                raise ParameterError(f"thrust file {name!r} line {line}, column {header[c]}: {text} is not finite")
-            data[i, j] = value
-    if data.shape[0] == 0:
-        raise ParameterError(f"thrust file {name!r} has a header but no rows")
-    lines_of_rows = [numbered[i + 1][0] for i in range(data.shape[0])]
-    if data[0, 0] != 0.0:
-        raise ParameterError(f"thrust file {name!r} line {lines_of_rows[0]}: the first time_s must be 0 (the start "
-                             f"of the run), got {data[0, 0]:g} s")
-    for i in np.flatnonzero(np.diff(data[:, 0]) <= 0):
-        raise ParameterError(f"thrust file {name!r} line {lines_of_rows[i + 1]}: time_s {data[i + 1, 0]:g} s does "
-                             f"not come after the line before's {data[i, 0]:g} s (times must increase)")
+    times, data, _ = read_timed_csv(path, "thrust file", columns,
+                                    "time_s, " + ", ".join(f"thrust_{k}_N" for k in range(1, n_thrusters + 1)))
+    data = np.column_stack([times, data])
     try:
         return ThrustInput.from_table(data[:, 1:], data[:, 0], interpolation, source=name)
     except ParameterError as exc:
         raise ParameterError(f"thrust file {name!r}: {exc}") from None
 
+
+
+def read_timed_csv(path, what, columns, expected_header):
+    """The rows of a CSV with a ``time_s`` column (from 0, strictly increasing) and the columns `columns` picks.
+
+    Lines starting with ``#`` are comments; every error names the file, the line and the column.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    what : str
+        What the file is, for the messages ("thrust file", "waypoint file").
+    columns : callable
+        ``columns(name, header) -> list of column names`` to read (raising
+        ParameterError for a header that lacks them).
+    expected_header : str
+        The header to suggest for an empty file or one without ``time_s``.
+
+    Returns
+    -------
+    times : numpy.ndarray, shape (K,)
+    values : numpy.ndarray, shape (K, C)
+        The chosen columns, in the order `columns` gave them.
+    names : list of str
+    """
+    name = os.fspath(path)
+    if not os.path.isfile(name):
+        raise ParameterError(f"{what} {name!r} does not exist")
+    try:
+        with open(name, encoding="utf-8", newline="") as fh:
+            numbered = [(k, line) for k, line in enumerate(fh, 1) if line.strip() and not line.lstrip().startswith("#")]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"cannot read {what} {name!r}: {exc}") from None
+    lines = [line for _, line in numbered]
+    if not lines:
+        raise ParameterError(f"{what} {name!r} is empty: it needs a header ({expected_header}) and rows")
+    rows = list(csv.reader(lines))
+    header = [h.strip() for h in rows[0]]
+    if "time_s" not in header:
+        raise ParameterError(f"{what} {name!r} has no 'time_s' column; its header must be {expected_header}")
+    names = columns(name, header)
+    cols = [header.index("time_s")] + [header.index(n) for n in names]
+    if len(rows) != len(numbered):
+        raise ParameterError(f"{what} {name!r}: a quoted value spans lines; write one row per line")
+    data = np.empty((len(rows) - 1, len(cols)))
+    for i, row in enumerate(rows[1:]):
+        line = numbered[i + 1][0]
+        if len(row) != len(header):
+            raise ParameterError(f"{what} {name!r} line {line}: {len(row)} values for {len(header)} columns")
+        for j, c in enumerate(cols):
+            text = row[c].strip()
+            try:
+                value = float(text)
+            except ValueError:
+                raise ParameterError(f"{what} {name!r} line {line}, column {header[c]}: {text!r} is not a "
+                                     f"number") from None
+            if not math.isfinite(value):
+                raise ParameterError(f"{what} {name!r} line {line}, column {header[c]}: {text} is not finite")
+            data[i, j] = value
+    if data.shape[0] == 0:
+        raise ParameterError(f"{what} {name!r} has a header but no rows")
+    lines_of_rows = [numbered[i + 1][0] for i in range(data.shape[0])]
+    if data[0, 0] != 0.0:
+        raise ParameterError(f"{what} {name!r} line {lines_of_rows[0]}: the first time_s must be 0 (the start "
+                             f"of the run), got {data[0, 0]:g} s")
+    for i in np.flatnonzero(np.diff(data[:, 0]) <= 0):
+        raise ParameterError(f"{what} {name!r} line {lines_of_rows[i + 1]}: time_s {data[i + 1, 0]:g} s does "
+                             f"not come after the line before's {data[i, 0]:g} s (times must increase)")
+    return data[:, 0], data[:, 1:], names
