@@ -116,3 +116,36 @@ def test_vehicle_file_table_and_its_errors(tmp_path, cli):
         simulate(v, scenario="hover-recovery", hold="none")
     with pytest.raises(ParameterError, match="rate_limit must be a number of N/s > 0"):
         ActuatorModel(rate_limit=0.0)
+
+
+def test_wind_acts_through_the_drag(tmp_path, cli):
+    """Open loop at hover thrust, level: x_dot = w (1 - exp(-d t / m)); the LQR keeps an offset, integral
+    action none; the vehicle file's [wind] table, the CLI option and their errors."""
+    from ionocraft.model.environment import wind_velocity
+
+    drag = load_vehicle(str(PRESET.parents[3] / "examples" / "paper-ehdav-drag.toml"))
+    u = hover_trim(drag).thrust
+    run = simulate(drag, thrust=np.tile(u, (500, 1)), wind=[0.1, 0.0, 0.0])
+    d, m = drag.damping[0], drag.mass
+    assert np.max(np.abs(run.state("x_dot")[0] - 0.1 * -np.expm1(-d * run.time / m))) < 1e-12
+    lqr = simulate(drag, "hover-recovery", wind=[0.1, 0, 0], duration=10.0)
+    pi = simulate(drag, "hover-recovery", wind=[0.1, 0, 0], duration=10.0, controller="lqr-integral")
+    assert lqr.summary(0)["final_state"]["x"] == pytest.approx(8.6e-4, rel=0.01)
+    assert abs(pi.summary(0)["final_state"]["x"]) < 1e-5
+    calm = simulate(load_vehicle("paper-ehdav"), "hover-recovery", wind=[5.0, 0, 0], duration=0.5)
+    plain = simulate(load_vehicle("paper-ehdav"), "hover-recovery", duration=0.5)
+    assert np.array_equal(calm.states, plain.states)                     # no damping: no wind felt
+    path = tmp_path / "windy.toml"
+    path.write_text((PRESET.parents[3] / "examples" / "paper-ehdav-drag.toml").read_text()
+                    + '\n[wind]\nvelocity = [0.1, 0, 0]   # m/s\nsource = "assumption"\n')
+    windy = load_vehicle(str(path))
+    assert wind_velocity(windy).tolist() == [0.1, 0.0, 0.0]
+    from_file = simulate(windy, "hover-recovery", duration=10.0)
+    assert from_file.summary(0)["final_state"]["x"] == pytest.approx(lqr.summary(0)["final_state"]["x"], rel=1e-12)
+    res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--wind", "0.1,0", "--duration", "0.1")
+    assert res.returncode == 2 and "three finite numbers" in res.stderr
+    res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--wind", "a,b,c", "--duration", "0.1")
+    assert res.returncode == 2 and "three numbers" in res.stderr
+    path.write_text(PRESET.read_text() + '\n[wind]\nvelocity = [0.1, 0]\nsource = "x"\n')
+    res = cli("simulate", path, "--scenario", "hover-recovery", "--duration", "0.1")
+    assert res.returncode == 2 and "velocity must be three finite numbers" in res.stderr

@@ -395,6 +395,11 @@ EXPECT = {
         (0, lambda r: r.json()["target_reached"] and _png(r, "square.png")
          and abs(r.json()["final_state"]["yaw"] - 2 * np.pi) < 1e-6 and abs(r.json()["final_state"]["x"]) < 1e-5
          and len(r.json()["provenance"]["settings"]["waypoints"]["waypoints"]) == 6),
+    "ionocraft simulate examples/paper-ehdav-drag.toml --scenario hover-recovery --wind 0.1,0,0 --duration 10 "
+    "--controller lqr-integral --json":
+        (0, lambda r: abs(r.json()["final_state"]["x"]) < 1e-5
+         and abs(r.json()["final_state"]["pitch"] + 3.04e-3) < 0.02e-3
+         and r.json()["provenance"]["settings"]["wind_m_per_s"] == [0.1, 0.0, 0.0]),
     # docs/thrusters.md (the shown output lines are compared too)
     "ionocraft size uw-2020": (0, lambda r: "3.03" in r.out),
     "ionocraft fit-iv examples/iv_example.csv --gap 500e-6":

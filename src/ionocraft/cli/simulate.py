@@ -90,6 +90,9 @@ def add_arguments(parser):
     parser.add_argument("--thrust-rate-limit", type=positive_float, default=None, metavar="N_PER_S",
                         help="largest rate of change of each thruster's thrust (N/s), instead of the vehicle "
                              "file's [actuator] table")
+    parser.add_argument("--wind", metavar="VX,VY,VZ", default=None,
+                        help="steady wind velocity (m/s, world frame), acting through the drag (damping) terms, "
+                             "instead of the vehicle file's [wind] table")
     parser.add_argument("--controllable-subsystem", action="store_true",
                         help="if the linearization is uncontrollable, design the LQR on its controllable part")
     parser.add_argument("--q", action="append", default=[], metavar="STATE=WEIGHT",
@@ -216,6 +219,17 @@ def run(args):
             else args.actuator_time_constant,
             rate_limit=file_model.rate_limit if args.thrust_rate_limit is None else args.thrust_rate_limit,
             source="command line (--actuator-time-constant, --thrust-rate-limit)")
+    wind = None
+    if args.wind is not None:
+        import math
+
+        parts = [p.strip() for p in args.wind.split(",")]
+        try:
+            wind = [float(p) for p in parts]
+        except ValueError:
+            raise ParameterError(f"--wind expects three numbers VX,VY,VZ (m/s), got {args.wind!r}") from None
+        if len(wind) != 3 or not all(math.isfinite(w) for w in wind):
+            raise ParameterError(f"--wind expects three finite numbers VX,VY,VZ (m/s), got {args.wind!r}")
     initial = _state_values(args.initial, "--initial", base_x0) if args.initial else None
     for item in args.reference:
         name = item.split("=", 1)[0].strip()
@@ -246,7 +260,7 @@ def run(args):
             damping[DAMPING_NAMES.index(name)] = value
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
                       controller=args.controller or "lqr", mpc_horizon=args.mpc_horizon, actuator=actuator,
-                      waypoints=waypoints,
+                      waypoints=waypoints, wind=wind,
                       duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,

@@ -74,6 +74,7 @@ from ..io.progress import (
 )
 from ..model.actuators import ActuatorModel, actuator_model
 from ..model.dynamics import check_model
+from ..model.environment import wind_velocity
 from ..model.linearization import jacobians
 from ..model.states import (
     DAMPING_NAMES,
@@ -86,8 +87,8 @@ from ..model.states import (
 from ..model.thruster import electrics_arrays
 from ..model.trim import hover_trim
 from ..model.vehicle import Vehicle
-from .scenarios import DEFAULT_SETTLING, get_scenario, thrust_scenario
 from .reference import Waypoints
+from .scenarios import DEFAULT_SETTLING, get_scenario, thrust_scenario
 from .thrust_input import ThrustInput
 
 __all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS", "CONTROLLERS", "estimate_work",
@@ -991,6 +992,25 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
                 K_integral=k_integral)
 
 
+def _winds(vehicles, given, n):
+    """Wind velocity (n, 3) m/s: the given one(s), else each vehicle file's ``[wind]`` (0 without)."""
+    if given is not None:
+        try:
+            out = _per_vehicle(given, n, (3,), "wind")
+        except ValueError:
+            raise ParameterError("wind must be numbers (m/s, world frame x, y, z)") from None
+        if not np.all(np.isfinite(out)):
+            raise ParameterError("wind must be finite numbers (m/s, world frame x, y, z)")
+        return out
+    cache = {}
+    out = np.zeros((n, 3))
+    for i, v in enumerate(vehicles):
+        if id(v) not in cache:
+            cache[id(v)] = wind_velocity(v)
+        out[i] = cache[id(v)]
+    return out
+
+
 def _actuators(vehicles, given):
     """Per vehicle its ActuatorModel (the given one for all, else its file's ``[actuator]``, or None)."""
     if given is not None:
@@ -1171,7 +1191,7 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
              attitude_limit=None, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
              allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous", controller="lqr",
-             mpc_horizon=None, actuator=None, waypoints=None):
+             mpc_horizon=None, actuator=None, waypoints=None, wind=None):
     """Simulate a scenario for one or many vehicles in closed loop.
 
     Parameters
@@ -1288,6 +1308,12 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         The duration defaults to the last waypoint's time; its target is the
         last waypoint.  Feedback scenarios with the LQR controllers, method
         ``'rk4'``.
+    wind : array_like, shape (3,) or (N, 3), optional
+        Steady wind velocity (m/s, world frame x, y, z) instead of the
+        vehicle files' ``[wind]`` tables (:mod:`ionocraft.model.environment`);
+        it acts through the drag (damping) terms, on the airspeed: a vehicle
+        without translational damping feels none.  The controllers are
+        designed in still air.
 
     Returns
     -------
@@ -1469,6 +1495,7 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         raise needs_full_state(first.name, exc, "the MPC") from None
     if controller == "lqr-allocation":
         setup["alloc_H"] = allocation_metric(setup["alloc"])
+    setup["wind"] = _winds(vehicles, wind, n)
     if waypoints is not None:
         if scen.controller != "lqr":
             raise ParameterError(f"scenario {scen.name!r} is open loop: waypoints do not apply")
@@ -1528,6 +1555,8 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         settings.update(rtol=rtol, atol=atol, solver="DOP853")
     if waypoints is not None:
         settings["waypoints"] = waypoints.provenance()
+    if np.any(setup["wind"] != 0):
+        settings["wind_m_per_s"] = _digest(setup["wind"][0] if n == 1 else setup["wind"])
     if actuators is not None:
         distinct = {id(a): a for a in actuators if a is not None}
         settings["actuator"] = [a.to_dict() for a in distinct.values()]
@@ -1562,7 +1591,8 @@ def _kernel_layout(setup, seed, yaw_frame, actuation, model, dt=0.0):
                            actuation=actuation, yaw_frame=yaw_frame, seed=seed,
                            allocation_metric=setup.get("alloc_H"), integral_gain=setup.get("K_integral"), dt=dt,
                            actuator=setup.get("actuator"))
-    return ctrl, Plant(model=MODEL_CODES[model], params=last(setup["params"]), alloc=last(setup["alloc"]))
+    return ctrl, Plant(model=MODEL_CODES[model], params=last(setup["params"]), alloc=last(setup["alloc"]),
+                       wind=last(setup["wind"]))
 
 
 #: Open-loop schedules are evaluated this fraction of dt inside each step (start and end stages), so a
@@ -1658,6 +1688,7 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
         pick = {name: np.ascontiguousarray(getattr(ctrl, name)[..., idx]) for name in PER_VEHICLE_FIELDS}
         return (ctrl._replace(**pick),
                 plant._replace(params=np.ascontiguousarray(plant.params[:, idx]),
+                               wind=np.ascontiguousarray(plant.wind[:, idx]),
                                alloc=np.ascontiguousarray(plant.alloc[..., idx])))
 
     breaks = [b for b in (schedule.breaks if schedule is not None else []) if 0 < b < t_end]

@@ -139,8 +139,9 @@ _ACTUATION_NAMES = {code: name for name, code in ACTUATION_CODES.items()}
 STOP_COMPLETED, STOP_NONFINITE, STOP_ATTITUDE = 0, 1, 2
 
 #: The plant of N vehicles: model code (:data:`MODEL_CODES`), parameters (11, N) in the order of
-#: :data:`ionocraft.model.dynamics.PARAMETER_ARGS`, allocation (6, M, N) from thrust (N) to body wrench.
-Plant = namedtuple("Plant", ["model", "params", "alloc"])
+#: :data:`ionocraft.model.dynamics.PARAMETER_ARGS`, allocation (6, M, N) from thrust (N) to body wrench,
+#: wind (3, N): the air's velocity (m/s, world frame), on which the drag (damping) terms act.
+Plant = namedtuple("Plant", ["model", "params", "alloc", "wind"])
 
 #: Outputs of :func:`simulate_kernel` (vehicle index first): recorded states (N, R, 12), commanded and
 #: applied thrust (N, R, M), steps with a limit acting per thruster (N, M) and on any thruster (N,),
@@ -206,9 +207,10 @@ def _make_derivative(rhs):
     `t` holds the cos/sin of the angles, `w` the body wrench, `p` the parameters.
     """
 
-    def derivative(x, t, w, p, out, nb):
+    def derivative(x, t, w, p, air, out, nb):
         for b in range(nb):
-            r = rhs(x[1, b], x[3, b], x[5, b], x[7, b], x[9, b], x[11, b],
+            # the drag acts on the airspeed: ground velocity minus the wind's (air, world frame, m/s)
+            r = rhs(x[1, b] - air[0, b], x[3, b] - air[1, b], x[5, b] - air[2, b], x[7, b], x[9, b], x[11, b],
                     t[0, b], t[1, b], t[2, b], t[3, b], t[4, b], t[5, b],
                     w[0, b], w[1, b], w[2, b], w[3, b], w[4, b], w[5, b],
                     p[0, b], p[1, b], p[2, b], p[3, b], p[4, b], p[5, b], p[6, b], p[7, b],
@@ -239,12 +241,12 @@ _derivative_rigid = _DERIVATIVES[MODEL_CODES["rigid_body"]]
 
 
 @_inline
-def _derivative(model, x, t, w, p, out, nb):
+def _derivative(model, x, t, w, p, air, out, nb):
     """out = f(x) for the block with the model chosen at run time (the adaptive path)."""
     if model == 0:
-        _derivative_paper(x, t, w, p, out, nb)
+        _derivative_paper(x, t, w, p, air, out, nb)
     else:
-        _derivative_rigid(x, t, w, p, out, nb)
+        _derivative_rigid(x, t, w, p, air, out, nb)
 
 
 def _make_control(law):
@@ -446,9 +448,11 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
             if fixed_nb == 1:
                 p = plant.params
                 al = plant.alloc
+                air = plant.wind
             else:
                 p = _columns2(plant.params, v0, nb)
                 al = _columns3(plant.alloc, v0, nb)
+                air = _columns2(plant.wind, v0, nb)
             # explicit loops, not NumPy calls: each NumPy function is one more compilation on first use
             x = np.empty((12, nb))
             for j in range(12):
@@ -519,7 +523,7 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                                     any_lim += lim[j, b]
                                 if any_lim > 0:
                                     sat_any[v0 + b] += 1
-                    _variant_derivative(sx, st, w, p, kk[stage], nb)
+                    _variant_derivative(sx, st, w, p, air, kk[stage], nb)
                 if finished:
                     break
                 k1 = kk[0]
@@ -824,7 +828,7 @@ def _vehicle(ctrl, plant, out, state, i):
         return np.ascontiguousarray(a[..., i:i + 1])
 
     c = ctrl._replace(**{f: one(getattr(ctrl, f)) for f in PER_VEHICLE_FIELDS})
-    p = plant._replace(params=one(plant.params), alloc=one(plant.alloc))
+    p = plant._replace(params=one(plant.params), alloc=one(plant.alloc), wind=one(plant.wind))
     o = Records(*(a[i:i + 1] for a in out))
     return c, p, o, np.ascontiguousarray(state[:, i:i + 1])
 
@@ -890,7 +894,7 @@ def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
     lim = np.zeros((m, nb), dtype=np.int64)
     _trig(states, t, nb)
     _control(ctrl, schedule, states, t, step, s_row, vid, nb, plant.alloc, err, u_cmd, u_app, lim, w)
-    _derivative(plant.model, states, t, w, plant.params, out, nb)
+    _derivative(plant.model, states, t, w, plant.params, plant.wind, out, nb)
 
 
 closed_loop_rhs = numba.njit(cache=True)(_named(closed_loop_rhs, "closed_loop_rhs"))
