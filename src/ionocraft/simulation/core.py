@@ -1674,7 +1674,8 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
     from .kernel import STOP_ATTITUDE, STOP_NONFINITE, adaptive_functions
 
     ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, model)
-    closed_loop_rhs, closed_loop_thrust = adaptive_functions(bool(ctrl.features & FEATURE_ALLOCATE))
+    closed_loop_rhs, closed_loop_thrust = adaptive_functions(bool(ctrl.features & FEATURE_ALLOCATE), actuation,
+                                                             bool(ctrl.has_noise))
     no_schedule = np.zeros((0, m, 1))
     schedule = setup["schedule"]
     stop_code = np.zeros(n, dtype=np.int64)

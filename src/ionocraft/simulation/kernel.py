@@ -903,15 +903,18 @@ closed_loop_rhs = numba.njit(cache=True)(_named(closed_loop_rhs, "closed_loop_rh
 _ADAPTIVE = {}
 
 
-def adaptive_functions(allocate=False):
+def adaptive_functions(allocate=False, actuation="thrust", noise=False):
     """``(closed_loop_rhs, closed_loop_thrust)`` for the adaptive path, with the allocator if `allocate`.
 
     Parameters
     ----------
     allocate : bool, optional
         The law sends commands beyond the limits through the allocator
-        (:mod:`ionocraft.control.allocation`); its copies are compiled on
-        first use.
+        (:mod:`ionocraft.control.allocation`); its copies, with the
+        actuation and the noise fixed (a smaller compilation), are compiled
+        on first use.
+    actuation : {'thrust', 'voltage', 'current'}, optional
+    noise : bool, optional
 
     Returns
     -------
@@ -919,15 +922,17 @@ def adaptive_functions(allocate=False):
     """
     if not allocate:
         return closed_loop_rhs, closed_loop_thrust
-    if "allocation" not in _ADAPTIVE:
-        law = make_law(jit=_inline, allocate=True, integrate=False, lag=False).control
+    key = ("allocation", actuation, bool(noise))
+    if key not in _ADAPTIVE:
+        law = make_law(jit=_inline, actuation=actuation, noise=bool(noise), allocate=True, integrate=False,
+                       lag=False).control
         namespace = dict(globals(), _law=law, _control=_make_control(law))
         made = []
         for fn in (closed_loop_rhs, closed_loop_thrust):
             py = fn.py_func
-            name = py.__name__.rsplit("_", 1)[0] + "_allocation"
+            name = py.__name__.rsplit("_", 1)[0] + f"_allocation_{actuation}{'_noise' if noise else ''}"
             copy = types.FunctionType(py.__code__, namespace, name, py.__defaults__, py.__closure__)
             copy.__doc__ = py.__doc__
             made.append(numba.njit(cache=True)(_named(copy, name)))
-        _ADAPTIVE["allocation"] = tuple(made)
-    return _ADAPTIVE["allocation"]
+        _ADAPTIVE[key] = tuple(made)
+    return _ADAPTIVE[key]
