@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 from ..errors import ParameterError, VehicleFileError
 
-__all__ = ["ACTUATOR_KEYS", "ActuatorModel", "actuator_model"]
+__all__ = ["ACTUATOR_KEYS", "ActuatorModel", "actuator_model", "sourced_table"]
 
 #: Keys of the ``[actuator]`` table and their units.
 ACTUATOR_KEYS = {"time_constant": "s", "rate_limit": "N/s", "source": ""}
@@ -98,6 +98,42 @@ class ActuatorModel:
                 "source": self.source}
 
 
+def sourced_table(vehicle, name, keys):
+    """A vehicle file's optional ``[name]`` table of the given keys and a required ``source`` (None without one).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    name : str
+        The table ("actuator", "wind").
+    keys : mapping of str to str
+        Its keys and their units (``source`` among them).
+
+    Returns
+    -------
+    dict or None
+
+    Raises
+    ------
+    VehicleFileError
+        Not a table, an unknown key, or no ``source``.
+    """
+    table = getattr(vehicle, "spec", {}).get(name)
+    if table is None:
+        return None
+    where = f"{vehicle.name}: [{name}]"
+    if not isinstance(table, dict):
+        raise VehicleFileError(f"{where} must be a table with keys "
+                               + ", ".join(f"{k} ({u})" if u else k for k, u in keys.items()))
+    unknown = sorted(set(table) - set(keys))
+    if unknown:
+        raise VehicleFileError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(keys)}")
+    source = table.get("source")
+    if not isinstance(source, str) or not source.strip():
+        raise VehicleFileError(f"{where} needs a source: a reference, or the word \"assumption\"")
+    return table
+
+
 def actuator_model(vehicle):
     """The ``[actuator]`` table of a vehicle's file as an :class:`ActuatorModel` (None without one).
 
@@ -114,19 +150,11 @@ def actuator_model(vehicle):
     VehicleFileError
         An unknown key, a value that is not a number, or no ``source``.
     """
-    table = getattr(vehicle, "spec", {}).get("actuator")
+    table = sourced_table(vehicle, "actuator", ACTUATOR_KEYS)
     if table is None:
         return None
     where = f"{vehicle.name}: [actuator]"
-    if not isinstance(table, dict):
-        raise VehicleFileError(f"{where} must be a table with keys "
-                               + ", ".join(f"{k} ({u})" if u else k for k, u in ACTUATOR_KEYS.items()))
-    unknown = sorted(set(table) - set(ACTUATOR_KEYS))
-    if unknown:
-        raise VehicleFileError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(ACTUATOR_KEYS)}")
-    source = table.get("source")
-    if not isinstance(source, str) or not source.strip():
-        raise VehicleFileError(f"{where} needs a source: a reference, or the word \"assumption\"")
+    source = table["source"]
     values = {}
     for key in ("time_constant", "rate_limit"):
         if key in table:

@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from ..errors import VehicleFileError
+from .actuators import sourced_table
 
 __all__ = ["WIND_KEYS", "wind_velocity"]
 
@@ -47,18 +48,10 @@ def wind_velocity(vehicle):
     VehicleFileError
         An unknown key, a velocity that is not three finite numbers, or no ``source``.
     """
-    table = getattr(vehicle, "spec", {}).get("wind")
+    table = sourced_table(vehicle, "wind", WIND_KEYS)
     if table is None:
         return np.zeros(3)
     where = f"{vehicle.name}: [wind]"
-    if not isinstance(table, dict):
-        raise VehicleFileError(f"{where} must be a table with keys velocity (m/s, world frame [x, y, z]), source")
-    unknown = sorted(set(table) - set(WIND_KEYS))
-    if unknown:
-        raise VehicleFileError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(WIND_KEYS)}")
-    source = table.get("source")
-    if not isinstance(source, str) or not source.strip():
-        raise VehicleFileError(f"{where} needs a source: a reference, or the word \"assumption\"")
     value = table.get("velocity")
     if (not isinstance(value, list) or len(value) != 3
             or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in value)):
