@@ -130,6 +130,25 @@ def test_ehdav_designs_are_the_papers_plus_layout():
         assert trim.margin[i] == pytest.approx(vals["max_thrust"][i] - f[i], rel=1e-9)
 
 
+def test_batch_hover_messages_are_the_single_designs_messages():
+    """Each infeasible design's message is hover_trim's, also where designs share it (computed once per group)."""
+    vals = _ehdav_designs(60, seed=7)
+    # repeat the thrust-and-limit rows with other arm lengths: the same message, written once
+    vals = {k: np.concatenate([x, x]) for k, x in vals.items()}
+    vals["arm"][60:] = vals["arm"][:60] * 1.5
+    v = load_vehicle("paper-ehdav")
+    bv = batch_vehicles(v, vals)
+    trim = batch_hover_trim(bv)
+    bad = np.flatnonzero(~trim.feasible)
+    assert bad.size > 10
+    for i in bad:
+        with pytest.raises(HoverInfeasibleError) as info:
+            hover_trim(bv.vehicle(int(i)))
+        assert trim.errors[i] == str(info.value)
+    shared = [i for i in bad if i < 60 and i + 60 in bad and trim.unique[i]]
+    assert shared and all(trim.errors[i] == trim.errors[i + 60] for i in shared)
+
+
 def test_a_design_is_the_single_vehicle_of_the_same_values():
     """Design i of the batch is the vehicle with_parameters builds (sin/cos: NumPy and math agree)."""
     vals = _ehdav_designs(30, seed=4)

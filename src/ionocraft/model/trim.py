@@ -368,20 +368,27 @@ def batch_hover_trim(vehicles):
     margin = np.where(feasible, clipped, np.where(level & bv.valid, dist, np.nan))
     errors = [None] * n
     bad = np.flatnonzero(~feasible)
-    # plain floats for the messages of unique trims (one list conversion, not one per design)
-    limits_of = dict(zip(bad.tolist(), np.stack([lo[bad], hi[bad]], axis=2).tolist()))
-    thrust_of = dict(zip(bad.tolist(), u0[bad].tolist()))
+    # The message of a unique trim depends only on its thrust, limits and tolerance: one message per
+    # distinct row of them (designs that differ in arm length, say, share it), from plain floats.
+    text_bad = bad[bv.valid[bad] & level[bad] & unique[bad]]
+    if text_bad.size:
+        rows = np.concatenate([u0[text_bad], lo[text_bad], hi[text_bad], tol[text_bad]], axis=1)
+        first_bad, group = distinct_rows(rows)
+        messages = [f"{bv.name} cannot hover: " + "; ".join(_violations(limits, thrust, t))
+                    for thrust, limits, t in zip(u0[text_bad[first_bad]].tolist(),
+                                                 np.stack([lo, hi], axis=2)[text_bad[first_bad]].tolist(),
+                                                 tol[text_bad[first_bad], 0].tolist())]
+        for i, g in zip(text_bad.tolist(), group.tolist()):
+            errors[i] = messages[g]
     for i in bad:
+        if errors[i] is not None:
+            continue
         if not bv.valid[i]:
             errors[i] = bv.errors[i]
             continue
         if not level[i]:
             wrench = alloc[i] @ u0[i] - np.array([0.0, 0.0, weight[i], 0.0, 0.0, 0.0])
             errors[i] = _level_message(bv.name, weight[i], wrench)
-            continue
-        if unique[i]:
-            problems = _violations(limits_of[i], thrust_of[i], tol[i, 0])
-            errors[i] = f"{bv.name} cannot hover: " + "; ".join(problems)
             continue
         try:     # redundant thrusters: the single-design LP decides
             trim = hover_trim(bv.vehicle(i))

@@ -620,12 +620,22 @@ def compute_metrics(batch, metrics):
                     errors[j] = _reason(exc)
         for c in m.column_names:
             columns[c][vidx] = cols[c]
-        for j, err in enumerate(errors):
-            if err:
-                reasons.setdefault(int(vidx[j]), []).append((m.name, str(err).replace("\n", " ")[:_MAX_REASON]))
+        cleaned = {}              # designs that fail alike share one message object: clean it once
+        failing = [j for j, err in enumerate(errors) if err]
+        for j, design in zip(failing, vidx[failing].tolist()):
+            err = errors[j]
+            text = cleaned.get(id(err))
+            if text is None:
+                text = cleaned[id(err)] = str(err).replace("\n", " ")[:_MAX_REASON]
+            reasons.setdefault(design, []).append((m.name, text))
     status = ["ok"] * n
+    joined = {}
     for i, r in reasons.items():
-        status[i] = _status(r)
+        key = tuple(r)
+        text = joined.get(key)
+        if text is None:
+            text = joined[key] = _status(r)
+        status[i] = text
     return columns, status
 
 
