@@ -354,9 +354,20 @@ EXPECT = {
         (0, lambda r: "scenario open-loop-thrust (rigid_body model" in r.out and "stop reason: completed" in r.out),
     "ionocraft simulate paper-ehdav --scenario yaw-step --set max_thrust=0.25e-3 --controller mpc":
         (0, lambda r: "(mpc, paper model" in r.out and "target reached: yes" in r.out),
+    "ionocraft simulate paper-ehdav --scenario flip --model quaternion --controller geometric":
+        (0, lambda r: "(geometric, quaternion model" in r.out and "max tilt (body z from up) 177.3 deg" in r.out
+         and "target reached: yes; settling time: 0.45 s" in r.out),
     "ionocraft analyze paper-ehdav --controller lqr":
         (0, lambda r: "closed loop at hover (lqr): stable" in r.out and "95.0 deg" in r.out),
     # docs/control.md
+    "ionocraft simulate paper-ehdav --scenario flip --model quaternion --controller geometric --plot flip.png "
+    "--json":
+        (0, lambda r: r.json()["stop_reason"] == "completed" and _png(r, "flip.png")
+         and abs(np.degrees(r.json()["max_tilt"]) - 177.32) < 0.01 and r.json()["settling_time"] == 0.45
+         and abs(r.json()["provenance"]["settings"]["maneuver"]["duration_s"] - 0.1112) < 1e-4),
+    "ionocraft simulate paper-ehdav --scenario roll-recovery --model quaternion --controller geometric":
+        (0, lambda r: "target reached: yes; settling time: 0.525 s" in r.out
+         and "max tilt (body z from up) 120.0 deg" in r.out),
     "ionocraft simulate paper-ehdav --thrust-file examples/thrust-roll-doublet.csv --model rigid_body --plot "
     "doublet.png --json":
         (0, lambda r: r.json()["stop_reason"] == "completed" and _png(r, "doublet.png")

@@ -123,7 +123,8 @@ def test_airframe_gyroscopic_torque_is_the_cross_product():
     w, inertia = np.array([0.3, -1.2, 0.8]), np.array([1e-7, 2e-7, 3.5e-7])
     np.testing.assert_allclose(airframe.gyroscopic_torque(*w, *inertia), np.cross(w, inertia * w), rtol=1e-14)
     assert set(airframe.make_kinematics()) == {"rotate_body_to_world", "body_rates", "body_rate_coupling",
-                                               "euler_rates", "gyroscopic_torque"}
+                                               "euler_rates", "gyroscopic_torque", "rotate_by_quaternion",
+                                               "quaternion_rate"}
 
 
 def _reference_rigid_body(t, y, torque, inertia):

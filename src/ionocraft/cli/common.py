@@ -113,10 +113,15 @@ def add_vehicle_arguments(parser, optional=False):
                              "arithmetic expression such as 1e-6, pi/12 or 10*deg")
 
 
-def add_model_argument(parser):
-    """``--model paper|rigid_body``."""
-    from ..model.dynamics import MODELS
+def add_model_argument(parser, simulation=False):
+    """``--model paper|rigid_body`` (`simulation`: also ``quaternion``)."""
+    from ..model.dynamics import MODELS, SIMULATION_MODELS
 
+    if simulation:
+        parser.add_argument("--model", choices=SIMULATION_MODELS, default="paper",
+                            help="dynamic model (default: paper); rigid_body stops at pitch 90 deg, quaternion "
+                                 "(the rigid body with a unit quaternion) flies any attitude and flips")
+        return
     parser.add_argument("--model", choices=MODELS, default="paper",
                         help="dynamic model (default: paper)")
 

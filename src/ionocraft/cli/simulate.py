@@ -23,21 +23,25 @@ COMMAND = "simulate"
 HELP = "simulate a scenario (LQR at hover, thrust limits, Monte Carlo) and plot or export it"
 ORDER = 40
 
-_SCENARIOS = ("hover-recovery", "position-step", "yaw-step", "bracket-yaw")
+_SCENARIOS = ("hover-recovery", "position-step", "yaw-step", "bracket-yaw", "roll-recovery", "flip")
 
 
 def add_arguments(parser):
     add_vehicle_arguments(parser)
     parser.add_argument("--scenario", choices=_SCENARIOS,
-                        help="hover-recovery, position-step, yaw-step (90 deg), or bracket-yaw "
-                             "(open-loop roll/pitch cycling, rigid_body model); or fly --thrust-file")
-    parser.add_argument("--controller", choices=("lqr", "lqr-allocation", "lqr-integral", "mpc"), default=None,
+                        help="hover-recovery, position-step, yaw-step (90 deg), bracket-yaw "
+                             "(open-loop roll/pitch cycling, rigid_body model), roll-recovery (from 120 deg of "
+                             "roll, quaternion model) or flip (a full pitch turn, quaternion model, --controller "
+                             "geometric); or fly --thrust-file")
+    parser.add_argument("--controller", choices=("lqr", "lqr-allocation", "lqr-integral", "mpc", "geometric"),
+                        default=None,
                         help="lqr: the hover LQR, each command clipped to its thruster's limits (default); "
                              "lqr-allocation: a command beyond the limits goes through the constrained allocator "
                              "(the admissible thrusts closest to the LQR's wrench, thrust and roll/pitch before "
                              "yaw); lqr-integral: the LQR with integral action on x, y, z, yaw (no steady offset); "
                              "mpc: linear MPC at hover, thrust limits as hard constraints (OSQP; one QP per vehicle "
-                             "and step, about 1 ms each)")
+                             "and step, about 1 ms each); geometric: the SO(3) controller of Lee et al. 2010 "
+                             "(--model quaternion; any attitude, through the allocator)")
     parser.add_argument("--mpc-horizon", type=positive_int, default=None, metavar="STEPS",
                         help="prediction horizon of --controller mpc (steps of --dt; default 20)")
     parser.add_argument("--thrust-file", metavar="FILE.csv",
@@ -56,7 +60,7 @@ def add_arguments(parser):
     parser.add_argument("--reference", action="append", default=[], metavar="STATE=VALUE",
                         help="hover reference of a state (x, y, z in m, yaw in rad) instead of the scenario's, "
                              "repeatable")
-    add_model_argument(parser)
+    add_model_argument(parser, simulation=True)
     parser.add_argument("--duration", type=positive_float, help="simulated time (s); default: the scenario's")
     parser.add_argument("--dt", type=positive_float, default=None,
                         help="RK4 step and control period (s); default the scenario's (1e-3; bracket-yaw: at most "
@@ -319,7 +323,7 @@ def _print_text(result, s):
     hold = "" if s["method"] != "rk4" else (", control held over each step" if s["hold"] == "step"
                                              else ", control at every stage")
     ctrl = s["provenance"]["settings"].get("controller")
-    ctrl = f"{ctrl}, " if ctrl in ("lqr", "lqr-allocation", "lqr-integral", "mpc") else ""
+    ctrl = f"{ctrl}, " if ctrl in ("lqr", "lqr-allocation", "lqr-integral", "mpc", "geometric") else ""
     lines = [f"{s['vehicle']}: scenario {s['scenario']} ({ctrl}{s['model']} model, {s['method']}{hold}, "
              f"dt {s['dt']:g} s, {s['duration']:g} s)",
              *([f"  thrust: open loop from {thrust['source']} ({thrust['rows']} rows, {thrust['interpolation']} "
@@ -329,6 +333,8 @@ def _print_text(result, s):
              f"  max |yaw error| {math.degrees(s['max_abs_yaw_error'] or 0):.2f} deg, final "
              f"{math.degrees(s['final_abs_yaw_error'] or 0):.2f} deg; max |pitch|, |roll| "
              f"{math.degrees(s['max_abs_attitude'] or 0):.2f} deg",
+             *([f"  max tilt (body z from up) {math.degrees(s['max_tilt']):.1f} deg"]
+               if s.get("max_tilt") is not None else []),
              f"  target reached: {'yes' if s['target_reached'] else 'NO'}; settling time: "
              + (f"{s['settling_time']:.4g} s" if s["settling_time"] is not None else "not settled"),
              f"  ({s['settling_definition']})",

@@ -18,7 +18,13 @@ to world, z up; body rates ``w = E(roll, pitch) [roll', pitch', yaw']``::
     w_y = pitch' cos(roll) + yaw' sin(roll) cos(pitch)
     w_z = -pitch' sin(roll) + yaw' cos(roll) cos(pitch)
 
-singular at pitch = +-90 deg.
+singular at pitch = +-90 deg.  The attitude as a unit quaternion ``q = (w, x,
+y, z)`` (scalar first, Hamilton product, body to world: ``v_world = q v_body
+q*``) has no singular attitude; :func:`quaternion_from_euler` and
+:func:`euler_from_quaternion` convert in the same z-y-x convention
+(``q = q_z(yaw) q_y(pitch) q_x(roll)``), :func:`rotate_by_quaternion` and
+:func:`quaternion_rate` (``q' = q (0, w) / 2``, body rates) are its
+kinematics.
 
 >>> import numpy as np
 >>> w = body_rates(np.cos(0.2), np.sin(0.2), np.cos(0.1), np.sin(0.1), 0.3, -0.4, 0.5)
@@ -38,6 +44,10 @@ __all__ = [
     "gyroscopic_torque",
     "make_kinematics",
     "rotation_body_to_world",
+    "rotate_by_quaternion",
+    "quaternion_rate",
+    "quaternion_from_euler",
+    "euler_from_quaternion",
 ]
 
 
@@ -151,9 +161,58 @@ def gyroscopic_torque(rate_x, rate_y, rate_z, inertia_x, inertia_y, inertia_z):
             (inertia_y - inertia_x) * rate_x * rate_y)
 
 
+def rotate_by_quaternion(qw, qx, qy, qz, vx, vy, vz):
+    """``q v q*``: a body vector in world axes, the attitude a unit quaternion (scalar first).
+
+    The rotation matrix of :func:`rotate_body_to_world` written in the
+    quaternion's components (for a unit quaternion they are the same
+    rotation); only ``+ - *``.
+
+    Parameters
+    ----------
+    qw, qx, qy, qz : float, array or expression
+        Unit quaternion, body to world.
+    vx, vy, vz : float, array or expression
+        A vector in body axes.
+
+    Returns
+    -------
+    tuple of 3
+        Its world components.
+    """
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz = qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    return ((1.0 - 2.0 * (yy + zz)) * vx + 2.0 * (xy - wz) * vy + 2.0 * (xz + wy) * vz,
+            2.0 * (xy + wz) * vx + (1.0 - 2.0 * (xx + zz)) * vy + 2.0 * (yz - wx) * vz,
+            2.0 * (xz - wy) * vx + 2.0 * (yz + wx) * vy + (1.0 - 2.0 * (xx + yy)) * vz)
+
+
+def quaternion_rate(qw, qx, qy, qz, rate_x, rate_y, rate_z):
+    """``q' = q (0, w) / 2``: the quaternion's derivative under body rates w (rad/s).
+
+    Parameters
+    ----------
+    qw, qx, qy, qz : float, array or expression
+        Attitude quaternion, body to world, scalar first.
+    rate_x, rate_y, rate_z : float, array or expression
+        Body rates about x (roll), y (pitch), z (yaw) (rad/s).
+
+    Returns
+    -------
+    tuple of 4
+        ``qw', qx', qy', qz'`` (1/s).
+    """
+    return (0.5 * (-qx * rate_x - qy * rate_y - qz * rate_z),
+            0.5 * (qw * rate_x + qy * rate_z - qz * rate_y),
+            0.5 * (qw * rate_y + qz * rate_x - qx * rate_z),
+            0.5 * (qw * rate_z + qx * rate_y - qy * rate_x))
+
+
 _FUNCTIONS = {"rotate_body_to_world": rotate_body_to_world, "body_rates": body_rates,
               "body_rate_coupling": body_rate_coupling, "euler_rates": euler_rates,
-              "gyroscopic_torque": gyroscopic_torque}
+              "gyroscopic_torque": gyroscopic_torque, "rotate_by_quaternion": rotate_by_quaternion,
+              "quaternion_rate": quaternion_rate}
 
 
 def make_kinematics(jit=None):
@@ -171,7 +230,8 @@ def make_kinematics(jit=None):
     -------
     dict
         Name (``rotate_body_to_world``, ``body_rates``, ``body_rate_coupling``,
-        ``euler_rates``, ``gyroscopic_torque``) to function.
+        ``euler_rates``, ``gyroscopic_torque``, ``rotate_by_quaternion``,
+        ``quaternion_rate``) to function.
     """
     if jit is None:
         return dict(_FUNCTIONS)
@@ -200,3 +260,65 @@ def rotation_body_to_world(pitch, roll, yaw):
     # column j is R e_j (x 1 and + 0 are exact: the entries of the rotation itself)
     columns = [np.stack(rotate_body_to_world(*trig, *e), -1) for e in np.eye(3)]
     return np.stack(columns, -1)
+
+
+def quaternion_from_euler(roll, pitch, yaw):
+    """The unit quaternion (scalar first) of ``R = Rz(yaw) Ry(pitch) Rx(roll)``, vectorized.
+
+    Parameters
+    ----------
+    roll, pitch, yaw : float or array_like
+        Euler angles (rad), z-y-x as everywhere in the package.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 4)
+        ``(w, x, y, z)`` with ``w >= 0`` for |angles| within pi (the product
+        ``q_z(yaw) q_y(pitch) q_x(roll)``).
+
+    >>> q = quaternion_from_euler(0.0, np.pi / 2, 0.0)
+    >>> [round(float(c), 12) for c in q]
+    [0.707106781187, 0.0, 0.707106781187, 0.0]
+    """
+    roll, pitch, yaw = np.broadcast_arrays(*(0.5 * np.asarray(a, dtype=float) for a in (roll, pitch, yaw)))
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    return np.stack([cy * cp * cr + sy * sp * sr,
+                     cy * cp * sr - sy * sp * cr,
+                     cy * sp * cr + sy * cp * sr,
+                     sy * cp * cr - cy * sp * sr], axis=-1)
+
+
+def euler_from_quaternion(q):
+    """z-y-x Euler angles (roll, pitch, yaw) of attitude quaternions, vectorized.
+
+    Pitch in [-pi/2, pi/2], roll and yaw in (-pi, pi].  At pitch = +-pi/2
+    (gimbal lock) only roll - yaw (or roll + yaw) is defined: yaw is then
+    reported as 0.  The quaternion need not be normalized.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        ``(w, x, y, z)``, body to world.
+
+    Returns
+    -------
+    roll, pitch, yaw : numpy.ndarray, shape (...)
+
+    >>> r, p, y = euler_from_quaternion(quaternion_from_euler(0.3, -0.2, 2.5))
+    >>> [round(float(a), 12) for a in (r, p, y)]
+    [0.3, -0.2, 2.5]
+    """
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    r20 = 2.0 * (x * z - w * y)                     # R[2, 0] = -sin(pitch)
+    pitch = np.arcsin(np.clip(-r20, -1.0, 1.0))
+    lock = np.abs(r20) > 1.0 - 1e-12
+    roll = np.arctan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+    yaw = np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+    # gimbal lock, pitch = +-pi/2: R[0, 1] = +-sin(roll -+ yaw), R[1, 1] = cos(roll -+ yaw); yaw := 0
+    up = np.where(r20 < 0, 1.0, -1.0)
+    locked_roll = np.arctan2(up * 2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z))
+    roll = np.where(lock, locked_roll, roll)
+    yaw = np.where(lock, 0.0, yaw)
+    return roll, pitch, yaw

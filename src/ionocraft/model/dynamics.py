@@ -25,6 +25,17 @@ The rotation and the Euler kinematics are those of
 
 Both linearize to the same A and B at hover.
 
+``quaternion`` (simulation only)
+    The rigid body of ``rigid_body`` with the attitude a unit quaternion and
+    body rates as states (13, :data:`ionocraft.model.states.QUATERNION_STATE_NAMES`):
+    no attitude is singular, so it flies through pitch = +-90 deg and flips.
+    The same translation and Euler equations (one helper each); only the
+    rotation and the attitude kinematics are the quaternion's
+    (:func:`ionocraft.model.airframe.rotate_by_quaternion`,
+    :func:`~ionocraft.model.airframe.quaternion_rate`).
+    :func:`quaternion_state_derivative` evaluates it,
+    :func:`quaternion_state` and :func:`euler_state` convert states.
+
 >>> import numpy as np
 >>> x = np.zeros((2, 12)); w = np.array([[0, 0, 9.81e-3, 0, 0, 0]] * 2)
 >>> xdot = state_derivative(x, w, mass=1e-3, inertia=[1e-9, 1e-9, 2e-9],
@@ -41,8 +52,8 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import ParameterError
-from .airframe import make_kinematics
-from .states import N_STATES, STATE_NAMES
+from .airframe import body_rates, euler_from_quaternion, euler_rates, make_kinematics, quaternion_from_euler
+from .states import N_STATES, QUATERNION_STATE_NAMES, STATE_NAMES
 
 __all__ = [
     "MODELS",
@@ -53,10 +64,16 @@ __all__ = [
     "state_derivative",
     "vehicle_derivative",
     "symbolic_derivative",
+    "SIMULATION_MODELS",
+    "quaternion_state_derivative",
+    "quaternion_state",
+    "euler_state",
 ]
 
-#: Names of the dynamic models.
+#: Names of the dynamic models (12 states, the analysis models).
 MODELS = ("paper", "rigid_body")
+#: The models a simulation can fly: the analysis models and the 13-state ``quaternion`` model.
+SIMULATION_MODELS = MODELS + ("quaternion",)
 
 #: Argument order of the scalar model functions (after the 12 states and 6 wrench components).
 PARAMETER_ARGS = ("mass", "inertia_x", "inertia_y", "inertia_z",
@@ -87,16 +104,34 @@ def _make_models(sin, cos, jit=None):
     rotate, body_rates = kin["rotate_body_to_world"], kin["body_rates"]
     body_rate_coupling, euler_rates = kin["body_rate_coupling"], kin["euler_rates"]
     gyroscopic_torque = kin["gyroscopic_torque"]
+    rotate_q, quaternion_rate = kin["rotate_by_quaternion"], kin["quaternion_rate"]
+
+    @wrap
+    def world_acceleration(x_dot, y_dot, z_dot, f_world_x, f_world_y, f_world_z,
+                           mass, damping_x, damping_y, damping_z, gravity):
+        # m a = F_world - B v - m g e_z (eq. 25 with linear drag)
+        acc_x = (f_world_x - damping_x * x_dot) / mass
+        acc_y = (f_world_y - damping_y * y_dot) / mass
+        acc_z = (f_world_z - damping_z * z_dot) / mass - gravity
+        return acc_x, acc_y, acc_z
 
     @wrap
     def translation(x_dot, y_dot, z_dot, cp, sp, cr, sr, cy, sy, fx, fy, fz,
                     mass, damping_x, damping_y, damping_z, gravity):
         # R = Rz(yaw) Ry(pitch) Rx(roll), eq. 5, applied to the body force (eq. 25).
         f_world_x, f_world_y, f_world_z = rotate(cp, sp, cr, sr, cy, sy, fx, fy, fz)
-        acc_x = (f_world_x - damping_x * x_dot) / mass
-        acc_y = (f_world_y - damping_y * y_dot) / mass
-        acc_z = (f_world_z - damping_z * z_dot) / mass - gravity
-        return acc_x, acc_y, acc_z
+        return world_acceleration(x_dot, y_dot, z_dot, f_world_x, f_world_y, f_world_z,
+                                  mass, damping_x, damping_y, damping_z, gravity)
+
+    @wrap
+    def euler_equations(rate_x, rate_y, rate_z, torque_x, torque_y, torque_z, inertia_x, inertia_y, inertia_z,
+                        damping_roll, damping_pitch, damping_yaw):
+        # Euler's equations with linear damping on body rates: J w' = tau - w x J w - D w.
+        gyro_x, gyro_y, gyro_z = gyroscopic_torque(rate_x, rate_y, rate_z, inertia_x, inertia_y, inertia_z)
+        rate_x_dot = (torque_x - gyro_x - damping_roll * rate_x) / inertia_x
+        rate_y_dot = (torque_y - gyro_y - damping_pitch * rate_y) / inertia_y
+        rate_z_dot = (torque_z - gyro_z - damping_yaw * rate_z) / inertia_z
+        return rate_x_dot, rate_y_dot, rate_z_dot
 
     def paper_trig(x_dot, y_dot, z_dot, pitch_dot, roll_dot, yaw_dot, cp, sp, cr, sr, cy, sy,
                    fx, fy, fz, torque_x, torque_y, torque_z,
@@ -117,11 +152,9 @@ def _make_models(sin, cos, jit=None):
                                           mass, damping_x, damping_y, damping_z, gravity)
         # Body rates from Euler-angle rates (z-y-x): w = E(roll, pitch) eta_dot.
         rate_x, rate_y, rate_z = body_rates(cp, sp, cr, sr, pitch_dot, roll_dot, yaw_dot)
-        # Euler's equations with linear damping on body rates.
-        gyro_x, gyro_y, gyro_z = gyroscopic_torque(rate_x, rate_y, rate_z, inertia_x, inertia_y, inertia_z)
-        rate_x_dot = (torque_x - gyro_x - damping_roll * rate_x) / inertia_x
-        rate_y_dot = (torque_y - gyro_y - damping_pitch * rate_y) / inertia_y
-        rate_z_dot = (torque_z - gyro_z - damping_yaw * rate_z) / inertia_z
+        rate_x_dot, rate_y_dot, rate_z_dot = euler_equations(rate_x, rate_y, rate_z, torque_x, torque_y, torque_z,
+                                                             inertia_x, inertia_y, inertia_z,
+                                                             damping_roll, damping_pitch, damping_yaw)
         # E_dot eta_dot, the part of w_dot that does not involve eta_ddot.
         c_x, c_y, c_z = body_rate_coupling(cp, sp, cr, sr, pitch_dot, roll_dot, yaw_dot)
         # eta_ddot = E^-1 (w_dot - E_dot eta_dot).
@@ -155,7 +188,22 @@ def _make_models(sin, cos, jit=None):
         return (x_dot, acc_x, y_dot, acc_y, z_dot, acc_z,
                 pitch_dot, pitch_dd, roll_dot, roll_dd, yaw_dot, yaw_dd)
 
-    return {"paper": paper, "rigid_body": rigid_body,
+    def quaternion(x, y, z, x_dot, y_dot, z_dot, qw, qx, qy, qz, rate_x, rate_y, rate_z,
+                   fx, fy, fz, torque_x, torque_y, torque_z,
+                   mass, inertia_x, inertia_y, inertia_z, damping_x, damping_y, damping_z,
+                   damping_roll, damping_pitch, damping_yaw, gravity):
+        # the rigid body of ``rigid_body`` with the attitude a unit quaternion: no singular attitude
+        f_world_x, f_world_y, f_world_z = rotate_q(qw, qx, qy, qz, fx, fy, fz)
+        acc_x, acc_y, acc_z = world_acceleration(x_dot, y_dot, z_dot, f_world_x, f_world_y, f_world_z,
+                                                 mass, damping_x, damping_y, damping_z, gravity)
+        qw_dot, qx_dot, qy_dot, qz_dot = quaternion_rate(qw, qx, qy, qz, rate_x, rate_y, rate_z)
+        rate_x_dot, rate_y_dot, rate_z_dot = euler_equations(rate_x, rate_y, rate_z, torque_x, torque_y, torque_z,
+                                                             inertia_x, inertia_y, inertia_z,
+                                                             damping_roll, damping_pitch, damping_yaw)
+        return (x_dot, y_dot, z_dot, acc_x, acc_y, acc_z, qw_dot, qx_dot, qy_dot, qz_dot,
+                rate_x_dot, rate_y_dot, rate_z_dot)
+
+    return {"paper": paper, "rigid_body": rigid_body, "quaternion": quaternion,
             "paper_trig": paper_trig, "rigid_body_trig": rigid_body_trig}
 
 
@@ -232,17 +280,18 @@ def model_function(model, backend="numpy"):
 
     Parameters
     ----------
-    model : {'paper', 'rigid_body'}
+    model : {'paper', 'rigid_body', 'quaternion'}
     backend : {'numpy', 'math', 'sympy'}
         ``math`` gives plain-float functions suitable for ``numba.njit``.
 
     Returns
     -------
     callable
-        ``f(*state12, *wrench6, *parameters)`` returning a 12-tuple; the
+        ``f(*state12, *wrench6, *parameters)`` returning a 12-tuple (the
+        ``quaternion`` model: 13 states in, 13 derivatives out); the
         parameter order is :data:`PARAMETER_ARGS`.
     """
-    return _models(backend)[check_model(model)]
+    return _models(backend)[model if model == "quaternion" else check_model(model)]
 
 
 def state_derivative(state, wrench, mass, inertia, damping, gravity, model="paper"):
@@ -270,7 +319,7 @@ def state_derivative(state, wrench, mass, inertia, damping, gravity, model="pape
     numpy.ndarray, shape (..., 12)
         Time derivative of the state.
     """
-    fn = model_function(model, "numpy")
+    fn = model_function(check_model(model), "numpy")
     state = check_state(state)
     wrench = np.asarray(wrench, dtype=float)
     if wrench.shape[-1:] != (6,):
@@ -322,5 +371,103 @@ def symbolic_derivative(model, state, wrench, mass, inertia, damping, gravity):
     """
     import sympy
 
-    fn = model_function(model, "sympy")
+    fn = model_function(check_model(model), "sympy")
     return sympy.Matrix(fn(*state, *wrench, mass, *inertia, *damping, gravity))
+
+
+def quaternion_state_derivative(state, wrench, mass, inertia, damping, gravity, wind=None):
+    """Derivative of the ``quaternion`` model's state for a batch of vehicles (NumPy).
+
+    Parameters
+    ----------
+    state : array_like, shape (..., 13)
+        :data:`ionocraft.model.states.QUATERNION_STATE_NAMES` (SI; the
+        quaternion is used as given, not normalized).
+    wrench : array_like, shape (..., 6)
+        Body force (N) and body torque (N m).
+    mass : float or array_like, shape (...)
+        Mass (kg).
+    inertia : array_like, shape (..., 3)
+        Principal inertia about body x, y, z (kg m^2).
+    damping : array_like, shape (..., 6)
+        Damping x, y, z (N s/m), roll, pitch, yaw (N m s/rad, on body rates).
+    gravity : float or array_like, shape (...)
+        Gravitational acceleration (m/s^2).
+    wind : array_like, shape (..., 3), optional
+        Air velocity (m/s, world frame): the drag acts on the airspeed.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 13)
+
+    >>> x = quaternion_state(np.zeros(12))
+    >>> xdot = quaternion_state_derivative(x, [0, 0, 9.81e-3, 0, 0, 0], 1e-3, [1e-9, 1e-9, 2e-9], np.zeros(6), 9.81)
+    >>> bool(np.abs(xdot).max() < 1e-12)
+    True
+    """
+    fn = model_function("quaternion", "numpy")
+    state = np.asarray(state, dtype=float)
+    if state.shape[-1:] != (len(QUATERNION_STATE_NAMES),):
+        raise ParameterError(f"a quaternion-model state has {len(QUATERNION_STATE_NAMES)} components "
+                             f"({', '.join(QUATERNION_STATE_NAMES)}), got shape {state.shape}")
+    wrench = np.asarray(wrench, dtype=float)
+    if wrench.shape[-1:] != (6,):
+        raise ParameterError(f"wrench must have 6 components, got shape {wrench.shape}")
+    comps = list(np.moveaxis(state, -1, 0))
+    if wind is not None:
+        air = np.moveaxis(np.asarray(wind, dtype=float), -1, 0)
+        comps[3:6] = [comps[3 + i] - air[i] for i in range(3)]     # the drag sees the airspeed
+    inertia = np.asarray(inertia, dtype=float)
+    damping = np.asarray(damping, dtype=float)
+    args = (*comps, *np.moveaxis(wrench, -1, 0), np.asarray(mass, dtype=float),
+            *np.moveaxis(inertia, -1, 0), *np.moveaxis(damping, -1, 0), np.asarray(gravity, dtype=float))
+    out = list(fn(*args))
+    if wind is not None:
+        out[0:3] = [np.moveaxis(state, -1, 0)[3 + i] for i in range(3)]   # position moves with the ground speed
+    shape = np.broadcast_shapes(*(np.shape(a) for a in args))
+    return np.stack([np.broadcast_to(c, shape) for c in out], axis=-1)
+
+
+def quaternion_state(state):
+    """The ``quaternion`` model's state (..., 13) of paper states (..., 12): same pose and motion.
+
+    Parameters
+    ----------
+    state : array_like, shape (..., 12)
+        Paper order; the Euler-angle rates become body rates.  Roll and yaw
+        come back (:func:`euler_state`) in (-pi, pi], pitch in [-pi/2, pi/2].
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 13)
+    """
+    x = check_state(state)
+    c = np.moveaxis(x, -1, 0)
+    pitch, roll, yaw = c[6], c[8], c[10]
+    q = quaternion_from_euler(roll, pitch, yaw)
+    rates = body_rates(np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll), c[7], c[9], c[11])
+    return np.concatenate([np.stack([c[0], c[2], c[4], c[1], c[3], c[5]], axis=-1), q,
+                           np.stack(np.broadcast_arrays(*rates), axis=-1)], axis=-1)
+
+
+def euler_state(state):
+    """Paper states (..., 12) of ``quaternion``-model states (..., 13): Euler angles and their rates.
+
+    Parameters
+    ----------
+    state : array_like, shape (..., 13)
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 12)
+        The Euler-angle rates divide by cos(pitch): infinite at pitch =
+        +-90 deg, where the Euler angles are singular (the quaternion is not).
+    """
+    x = np.asarray(state, dtype=float)
+    c = np.moveaxis(x, -1, 0)
+    roll, pitch, yaw = euler_from_quaternion(np.moveaxis(c[6:10], 0, -1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pitch_dot, roll_dot, yaw_dot = euler_rates(np.cos(pitch), np.sin(pitch), np.cos(roll), np.sin(roll),
+                                                   c[10], c[11], c[12])
+    return np.stack(np.broadcast_arrays(c[0], c[3], c[1], c[4], c[2], c[5], pitch, pitch_dot, roll, roll_dot,
+                                        yaw, yaw_dot), axis=-1)

@@ -28,6 +28,8 @@ __all__ = [
     "DAMPING_UNITS",
     "state_index",
     "input_names",
+    "QUATERNION_STATE_NAMES",
+    "QUATERNION_STATE_UNITS",
 ]
 
 STATE_NAMES = (
@@ -39,6 +41,14 @@ STATE_UNITS = (
     "rad", "rad/s", "rad", "rad/s", "rad", "rad/s",
 )
 N_STATES = len(STATE_NAMES)
+
+#: The state of the ``quaternion`` model: world position and velocity, the attitude quaternion
+#: (body to world, scalar first) and the body rates about x (roll), y (pitch), z (yaw).
+QUATERNION_STATE_NAMES = (
+    "x", "y", "z", "x_dot", "y_dot", "z_dot", "quaternion_w", "quaternion_x", "quaternion_y", "quaternion_z",
+    "roll_rate_body", "pitch_rate_body", "yaw_rate_body",
+)
+QUATERNION_STATE_UNITS = ("m", "m", "m", "m/s", "m/s", "m/s", "", "", "", "", "rad/s", "rad/s", "rad/s")
 
 #: Rows of the allocation matrix: body force and body torque about the centre of mass.
 WRENCH_NAMES = ("force_x", "force_y", "force_z", "torque_roll_x", "torque_pitch_y", "torque_yaw_z")

@@ -52,6 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..control.allocation import allocation_metric
+from ..control.geometric import geometric_controller
 from ..control.law import FEATURE_ALLOCATE, PER_VEHICLE_FIELDS
 from ..control.law import controller as make_controller
 from ..control.lqr import INTEGRATED_STATES, batch_hover_lqr, hover_lqr, integral_hover_lqr, needs_full_state
@@ -73,13 +74,15 @@ from ..io.progress import (
     progress_bar,
 )
 from ..model.actuators import ActuatorModel, actuator_model
-from ..model.dynamics import check_model
+from ..model.dynamics import SIMULATION_MODELS
 from ..model.environment import wind_velocity
 from ..model.linearization import jacobians
 from ..model.states import (
     DAMPING_NAMES,
     DAMPING_UNITS,
     N_STATES,
+    QUATERNION_STATE_NAMES,
+    QUATERNION_STATE_UNITS,
     STATE_NAMES,
     STATE_UNITS,
     input_names,
@@ -87,6 +90,7 @@ from ..model.states import (
 from ..model.thruster import electrics_arrays
 from ..model.trim import hover_trim
 from ..model.vehicle import Vehicle
+from .quaternion import run_quaternion, tilt_angle
 from .reference import Waypoints
 from .scenarios import DEFAULT_SETTLING, get_scenario, thrust_scenario
 from .thrust_input import ThrustInput
@@ -96,7 +100,7 @@ __all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS
 
 METHODS = ("rk4", "adaptive")
 #: Feedback controllers of the scenarios (``simulate(controller=...)``, ``--controller``).
-CONTROLLERS = ("lqr", "lqr-allocation", "lqr-integral", "mpc")
+CONTROLLERS = ("lqr", "lqr-allocation", "lqr-integral", "mpc", "geometric")
 ACTUATIONS = ("thrust", "voltage", "current")
 _HOLDS = {"step": 0, "none": 1}
 _MAX_RECORD_VALUES = 60_000_000      # float64 values kept in memory for the records (~480 MB)
@@ -225,6 +229,10 @@ class SimulationResult:
         hover linearization ``A - B K`` (0 for open loop); the summary warns
         when ``dt`` is long against it (``dt |lambda| > 0.5``), where the
         digital controller no longer approximates the continuous design.
+    attitude : numpy.ndarray, shape (N, R, 7), or None
+        The ``quaternion`` model only: the attitude quaternion (w, x, y, z,
+        body to world) and the body rates about x, y, z (rad/s) at each
+        record (the Euler angles in `states` come from it).
     """
 
     time: np.ndarray
@@ -251,6 +259,7 @@ class SimulationResult:
     plant: dict = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
     fastest_pole: float = 0.0
+    attitude: np.ndarray | None = None
 
     @property
     def n_vehicles(self):
@@ -483,7 +492,21 @@ class SimulationResult:
             "settling_time": self.settling_time(vehicle),
             "settling_definition": self.settling_definition(vehicle),
             "settling_bands": bands,
+            **({} if self.attitude is None else {"max_tilt": self.max_tilt(vehicle)}),
         }
+
+    def max_tilt(self, vehicle=0):
+        """Largest angle (rad) between the body z axis and up over the records (quaternion model; else None).
+
+        Parameters
+        ----------
+        vehicle : int, optional
+        """
+        if self.attitude is None:
+            return None
+        q = self.attitude[vehicle, :, :4]
+        ok = np.all(np.isfinite(q), axis=1)
+        return float(tilt_angle(q[ok]).max()) if ok.any() else None
 
     def vehicle_metrics(self):
         """Per-vehicle derived figures (:data:`VEHICLE_METRICS`) as arrays of shape (N,).
@@ -605,6 +628,9 @@ class SimulationResult:
         names = self.input_names
         header = ["time_s"] + [f"{n}_{u.replace('/', '_per_')}" for n, u in zip(STATE_NAMES, STATE_UNITS)] \
             + [f"{n}_commanded_N" for n in names] + [f"{n}_applied_N" for n in names]
+        if self.attitude is not None:       # the quaternion model's own attitude states
+            header += [n if not u else f"{n}_{u.replace('/', '_per_')}"
+                       for n, u in zip(QUATERNION_STATE_NAMES[6:], QUATERNION_STATE_UNITS[6:])]
         if vehicle is not None:
             if not 0 <= int(vehicle) < self.n_vehicles:
                 raise ParameterError(f"vehicle index {vehicle} out of range (0..{self.n_vehicles - 1})")
@@ -625,6 +651,8 @@ class SimulationResult:
                                   expected_seconds=expected) as bar:
                     for i in which:
                         cols = [self.time, self.states[i], self.thrust_commanded[i], self.thrust_applied[i]]
+                        if self.attitude is not None:
+                            cols.append(self.attitude[i])
                         data = np.column_stack(cols)
                         if long:
                             fmt = ["%d"] + ["%.10g"] * data.shape[1]
@@ -709,6 +737,9 @@ class SimulationResult:
             "model": np.array(self.model), "method": np.array(self.method), "hold": np.array(self.hold),
             "dt": np.array(self.dt), "record_every": np.array(self.record_every),
         }
+        if self.attitude is not None:
+            members["attitude"] = self.attitude
+            members["attitude_names"] = np.array(QUATERNION_STATE_NAMES[6:])
         for name, arr in self.plant.items():
             members[f"plant_{name}"] = arr
         for name in VEHICLE_METRICS:
@@ -741,8 +772,9 @@ class SimulationResult:
         p95, max], rows ``statistics_metrics``, columns
         ``statistics_columns``), ``monte_carlo`` (the JSON of
         :meth:`monte_carlo_summary`), ``settling_definition`` and
-        ``provenance`` (JSON strings).  Loadable with ``numpy.load`` (no
-        pickles).
+        ``provenance`` (JSON strings); the quaternion model adds
+        ``attitude`` (N, R, 7: quaternion w, x, y, z and body rates) and
+        ``attitude_names``.  Loadable with ``numpy.load`` (no pickles).
 
         Parameters
         ----------
@@ -905,8 +937,8 @@ class _Schedule:
 
 def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem, initial_state, reference,
            thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed, actuation,
-           integral=False):
-    """Per-vehicle arrays for the kernel."""
+           integral=False, design_lqr=True):
+    """Per-vehicle arrays for the kernel (`design_lqr` False: a feedback scenario without the LQR, K = 0)."""
     n = len(vehicles)
     m = max(v.n_thrusters for v in vehicles)
     rng = np.random.default_rng(seed)
@@ -953,7 +985,9 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
     schedule = None
     fastest = 0.0                      # largest |closed-loop eigenvalue| (1/s) of the controllers
     k_integral = np.zeros((n, m, len(INTEGRATED_STATES))) if integral else None
-    if scenario.controller == "lqr":
+    if scenario.controller == "lqr" and not design_lqr:
+        pass                            # the geometric controller: no LQR, the law allocates its command
+    elif scenario.controller == "lqr":
         cache = {}
         if controllers is None and Q is None and R is None and not integral:
             cache = _batched_lqrs(vehicles, model)
@@ -1331,7 +1365,15 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     HoverInfeasibleError
         The vehicle cannot hover.
     """
-    check_model(model)
+    if model not in SIMULATION_MODELS:
+        raise ParameterError(f"unknown model {model!r}; models are: {', '.join(SIMULATION_MODELS)}")
+    quaternion = model == "quaternion"
+    if controller == "geometric" and not quaternion:
+        raise ParameterError("controller 'geometric' acts on the attitude as a rotation: it flies the quaternion "
+                             "model (--model quaternion)")
+    if quaternion:
+        _check_quaternion_options(method, hold, controller, controllers, waypoints, actuator, thrust, mpc_horizon)
+        hold = "step"
     if method not in METHODS:
         raise ParameterError(f"unknown method {method!r}; methods are: {', '.join(METHODS)}")
     if hold is not None and hold not in _HOLDS:
@@ -1380,6 +1422,9 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         scen = get_scenario("hover-recovery" if scenario is None else scenario)
     if scen.model is not None and scen.model != model:
         raise ParameterError(f"scenario {scen.name!r} needs --model {scen.model}")
+    if scen.flown_by is not None and controller != scen.flown_by:
+        raise ParameterError(f"scenario {scen.name!r} is flown by the {scen.flown_by} controller: add "
+                             f"--controller {scen.flown_by}")
     if controller != "lqr" and scen.controller != "lqr":
         raise ParameterError(f"scenario {scen.name!r} is open loop: controller {controller!r} does not apply")
     if controller in ("lqr-integral", "mpc") and method != "rk4":
@@ -1430,7 +1475,9 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         if listed is not None and len({v.n_thrusters for v in listed}) > 1:
             raise ParameterError("an open-loop thrust table needs designs with the same number of thrusters")
         thrust_input.check(m, dt, duration)
-    if attitude_limit is None:
+    if attitude_limit is None and quaternion:
+        pitch_limit = roll_limit = math.inf        # no attitude is singular: only a non-finite state stops a run
+    elif attitude_limit is None:
         if thrust_input is not None:
             pitch_limit = math.pi / 2 if model == "rigid_body" else math.inf
             roll_limit = math.inf
@@ -1486,15 +1533,20 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     check_work(what, seconds=seconds, nbytes=nbytes, allow_long=allow_long, hint=hint)
     vehicles = listed if listed is not None else [first] * n
     try:
-        setup = _setup(vehicles, scen, model, controllers, Q, R, controllable_subsystem, initial_state,
-                       reference, thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed,
-                       actuation, integral=controller == "lqr-integral")
+        setup = _setup(vehicles, scen, "rigid_body" if quaternion else model, controllers, Q, R,
+                       controllable_subsystem, initial_state, reference, thrust_gain, mass_scale, inertia_scale,
+                       damping, sensor_noise_std, uncertainty, seed, actuation,
+                       integral=controller == "lqr-integral", design_lqr=controller != "geometric")
     except UncontrollableError as exc:
         if controller != "mpc":
             raise
         raise needs_full_state(first.name, exc, "the MPC") from None
-    if controller == "lqr-allocation":
+    if controller in ("lqr-allocation", "geometric"):
         setup["alloc_H"] = allocation_metric(setup["alloc"])
+    geometric = maneuver = None
+    if controller == "geometric":
+        geometric = geometric_controller(vehicles)
+        maneuver = scen.maneuver(geometric) if scen.maneuver is not None else None
     setup["wind"] = _winds(vehicles, wind, n)
     if waypoints is not None:
         if scen.controller != "lqr":
@@ -1519,7 +1571,14 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     out_ucmd = np.full((n, n_rec, m), np.nan)
     out_uapp = np.full((n, n_rec, m), np.nan)
     show = progress
-    if method == "rk4":
+    out_attitude = None
+    if quaternion:
+        out_attitude = np.full((n, n_rec, 7), np.nan)
+        sat_count, sat_any, steps_done, stop_code = _run_quaternion(
+            setup, n, m, total, dt, seed, yaw_frame, actuation, record_every, geometric, maneuver,
+            out_x, out_ucmd, out_uapp, out_attitude, show, seconds)
+        run_time = steps_done * dt
+    elif method == "rk4":
         sat_count, sat_any, steps_done, stop_code = _run_rk4(
             setup, n, m, total, dt, model, _HOLDS[hold], seed, yaw_frame, actuation, record_every,
             limits_rad, out_x, out_ucmd, out_uapp, show, seconds)
@@ -1568,6 +1627,12 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     if thrust_input is not None:
         settings["controller"] = "none (open-loop thrust)"
         settings["thrust"] = thrust_input.provenance()
+    if geometric is not None:
+        settings["geometric"] = geometric.to_dict()
+    if maneuver is not None:
+        settings["maneuver"] = {"kind": "flip (full turn about body pitch, minimum jerk)",
+                                "start_s": maneuver.start, "duration_s": maneuver.duration,
+                                "angle_rad": maneuver.angle}
     record = _provenance(first, listed, scen, model, seed, settings)
     return SimulationResult(
         time=rec_time, states=out_x, thrust_commanded=out_ucmd, thrust_applied=out_uapp,
@@ -1576,7 +1641,40 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         scenario=scen.name, model=model, method=method, dt=dt,
         vehicle_names=[v.name for v in vehicles], yaw_target=scen.yaw_target, initial_state=setup["x0"],
         hold=hold if method == "rk4" else "continuous", record_every=record_every, settling=scen.settling,
-        plant=setup["plant"], provenance=record, fastest_pole=setup["fastest_pole"])
+        plant=setup["plant"], provenance=record, fastest_pole=setup["fastest_pole"], attitude=out_attitude)
+
+
+def _check_quaternion_options(method, hold, controller, controllers, waypoints, actuator, thrust, mpc_horizon):
+    """One line for what the quaternion model's runner does not do (yet), before any work."""
+    if method != "rk4":
+        raise ParameterError("the quaternion model is integrated by fixed-step RK4: use method 'rk4'")
+    if hold == "none":
+        raise ParameterError("the quaternion model holds the control over each step: hold must be 'step'")
+    if controller in ("lqr-integral", "mpc") or mpc_horizon is not None:
+        raise ParameterError(f"controller {controller!r} is not available in the quaternion model; use lqr, "
+                             "lqr-allocation or geometric")
+    if controller == "geometric" and controllers is not None:
+        raise ParameterError("controller 'geometric' designs its own gains: controllers does not apply")
+    if waypoints is not None:
+        raise ParameterError("waypoints are not available in the quaternion model yet; use --model rigid_body")
+    if actuator is not None:
+        raise ParameterError("actuator dynamics are not available in the quaternion model yet")
+    if thrust is not None and callable(thrust):
+        raise ParameterError("a thrust function is not available in the quaternion model; give a thrust table")
+
+
+def _run_quaternion(setup, n, m, total, dt, seed, yaw_frame, actuation, record_every, geometric, maneuver,
+                    out_x, out_ucmd, out_uapp, out_attitude, progress, expected):
+    from .kernel import law_function
+
+    ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, "rigid_body", dt)
+    law = law_function(allocate=bool(ctrl.features & FEATURE_ALLOCATE), actuation=actuation,
+                       noise=bool(ctrl.has_noise), work=n * total)
+    show = progress if progress is not None else expected > AUTO_SECONDS
+    return run_quaternion(ctrl, plant.params, setup["alloc"], setup["wind"], setup["x0"], total, dt, record_every,
+                          law, geometric=geometric, reference=setup["x_ref"], maneuver=maneuver,
+                          schedule=setup["schedule"], out_x=out_x, out_ucmd=out_ucmd, out_uapp=out_uapp,
+                          out_attitude=out_attitude, progress=show)
 
 
 def _kernel_layout(setup, seed, yaw_frame, actuation, model, dt=0.0):

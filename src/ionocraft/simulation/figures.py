@@ -34,6 +34,7 @@ from ..io.outputs import (
 from ..model.airframe import rotation_body_to_world
 from ..model.states import STATE_NAMES
 from ..units import display_unit, scale_axis
+from .quaternion import tilt_angle
 
 __all__ = ["plot_time_series", "plot_path_3d", "animate", "frame_indices"]
 
@@ -155,14 +156,27 @@ def plot_time_series(result, path=None, vehicle=0, provenance=None, time_window=
         att_ref.append(math.degrees(ref[j]))
         axes[1].plot(t, att[-1], style, label=name)
         axes[1].axhline(att_ref[-1], color=style, ls=":", lw=0.8)
+    if result.attitude is not None:
+        # the quaternion model: the tilt from upright (no singular attitude), and body rates, since the
+        # Euler-angle rates are unbounded at pitch +-90 deg
+        tilt = np.degrees(tilt_angle(result.attitude[i, :, :4]))
+        att.append(tilt)
+        axes[1].plot(t, tilt, "k", lw=1.0, label="tilt")
     axes[1].set_ylabel("attitude (deg)")
     _min_span(axes[1], np.r_[np.ravel(att), att_ref], _ANGLE_FLOOR)
-    axes[1].legend(loc="upper right", ncol=3, fontsize=9)
+    axes[1].legend(loc="upper right", ncol=4 if result.attitude is not None else 3, fontsize=9)
     rates = []
-    for name, style in (("pitch_dot", "C0"), ("roll_dot", "C1"), ("yaw_dot", "C2")):
-        rates.append(x[:, STATE_NAMES.index(name)])
-        axes[2].plot(t, rates[-1], style, label=name)
-    axes[2].set_ylabel("angular rates (rad/s)")
+    if result.attitude is not None:
+        for k, (name, style) in enumerate((("roll_rate_body", "C1"), ("pitch_rate_body", "C0"),
+                                           ("yaw_rate_body", "C2"))):
+            rates.append(result.attitude[i, :, 4 + k])
+            axes[2].plot(t, rates[-1], style, label=name)
+        axes[2].set_ylabel("body rates (rad/s)")
+    else:
+        for name, style in (("pitch_dot", "C0"), ("roll_dot", "C1"), ("yaw_dot", "C2")):
+            rates.append(x[:, STATE_NAMES.index(name)])
+            axes[2].plot(t, rates[-1], style, label=name)
+        axes[2].set_ylabel("angular rates (rad/s)")
     _min_span(axes[2], np.ravel(rates), _RATE_FLOOR)
     axes[2].legend(loc="upper right", ncol=3, fontsize=9)
     limits = result.thrust_limits[i]

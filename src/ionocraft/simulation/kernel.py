@@ -936,3 +936,47 @@ def adaptive_functions(allocate=False, actuation="thrust", noise=False):
             made.append(numba.njit(cache=True)(_named(copy, name)))
         _ADAPTIVE[key] = tuple(made)
     return _ADAPTIVE[key]
+
+
+#: Vehicle-steps up to which :func:`law_function` interprets a law that is not compiled yet.
+LAW_INTERPRET_WORK = 20_000
+_INTERPRETED_LAWS = {}
+
+
+def law_function(allocate=False, actuation="thrust", noise=False, work=0):
+    """The control law at given states, ``closed_loop_thrust`` (see it), for a runner outside the kernel.
+
+    Compiled (with the allocator if `allocate`, see :func:`adaptive_functions`)
+    when it is compiled or in numba's cache already, or when the run's
+    `work` (vehicle-steps) exceeds :data:`LAW_INTERPRET_WORK`; otherwise the
+    same source interpreted by CPython (:func:`_rebuilt`: the same bits,
+    without the seconds of a first compilation).
+
+    Parameters
+    ----------
+    allocate : bool, optional
+    actuation : {'thrust', 'voltage', 'current'}, optional
+    noise : bool, optional
+    work : int, optional
+        Vehicle-steps of the run.
+
+    Returns
+    -------
+    callable
+    """
+    compiled = adaptive_functions(allocate, actuation, noise)[1]
+    if work > LAW_INTERPRET_WORK or compiled.signatures or _cached_any(compiled):
+        return compiled
+    key = (bool(allocate), actuation, bool(noise))
+    if key not in _INTERPRETED_LAWS:
+        _INTERPRETED_LAWS[key] = _rebuilt(compiled, None, {})
+    return _INTERPRETED_LAWS[key]
+
+
+def _cached_any(dispatcher):
+    """Whether numba's disk cache holds a compiled version of `dispatcher` (any signature)."""
+    try:
+        index = dispatcher._cache._cache_file._load_index()
+        return bool(index)
+    except Exception:                   # noqa: BLE001 - a hint only
+        return False

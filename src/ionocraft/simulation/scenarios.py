@@ -17,7 +17,7 @@ sample; the settling time is the first time after which every band holds
 until the end.
 
 >>> sorted(SCENARIOS)
-['bracket-yaw', 'hover-recovery', 'position-step', 'yaw-step']
+['bracket-yaw', 'flip', 'hover-recovery', 'position-step', 'roll-recovery', 'yaw-step']
 >>> print(get_scenario("yaw-step").settling_text())
 yaw error within 2 % of the initial yaw error (floor 1 mrad)
 """
@@ -29,9 +29,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..control.geometric import geometric_controller
 from ..control.planner import _planned, bracket_yaw_schedule
 from ..errors import ParameterError
 from ..model.states import N_STATES, state_index
+from .quaternion import flip_maneuver
 
 __all__ = ["Scenario", "SettlingBand", "SCENARIOS", "register_scenario", "get_scenario", "DEFAULT_SETTLING",
            "thrust_scenario"]
@@ -155,6 +157,11 @@ class Scenario:
     thrust_input : ThrustInput or None
         The user's open-loop thrust (``simulate(thrust=...)``) this scenario
         was made for (:func:`thrust_scenario`); None for registered scenarios.
+    flown_by : str or None
+        The controller the scenario needs (``'geometric'`` for a flip), or None.
+    maneuver : callable or None
+        ``maneuver(geometric_controller) -> FlipManeuver``: an attitude
+        maneuver the geometric controller flies in its attitude mode.
     """
 
     name: str
@@ -172,6 +179,8 @@ class Scenario:
     settling: tuple = DEFAULT_SETTLING
     breaks_for: object = None
     thrust_input: object = None
+    flown_by: str | None = None
+    maneuver: object = None
 
     def breaks(self, vehicle):
         """Times (s) where the open-loop schedule of a vehicle jumps (empty when none)."""
@@ -345,4 +354,48 @@ register_scenario(Scenario(
     breaks_for=_bracket_breaks,
     settling=(SettlingBand(("yaw",), "each", 0.02, 1e-3, "yaw"),
               SettlingBand(("pitch", "roll"), "each", 0.0, 1e-3, "level attitude")),
+))
+
+
+# --------------------------------------------------------------------------- any attitude (quaternion model)
+
+def _recovery_time(vehicle):
+    """25 position-loop time constants of the default geometric controller, a whole number of 0.1 s."""
+    w_p = float(geometric_controller([vehicle]).position_frequency[0])
+    return math.ceil(25.0 / w_p / 0.1 - 1e-9) * 0.1
+
+
+def _flip(controller):
+    return flip_maneuver(controller)
+
+
+def _flip_duration(vehicle):
+    """Hover, the flip, and the recovery time after it."""
+    flip = _flip(geometric_controller([vehicle]))
+    return math.ceil((flip.start + flip.duration) / 0.1 - 1e-9) * 0.1 + _recovery_time(vehicle)
+
+
+#: Settling rule of the large-attitude scenarios: level within 10 mrad, back within 5 mm of the origin.
+_LEVEL_AND_HOME = (SettlingBand(("x", "y", "z"), "each", 0.0, 5e-3, "position"),
+                   SettlingBand(("pitch", "roll", "yaw"), "each", 0.0, 1e-2, "attitude"))
+
+register_scenario(Scenario(
+    name="roll-recovery",
+    description="recover level hover at the origin from a 120 degree roll at rest (quaternion model)",
+    duration=2.0,
+    initial_state={"roll": 2 * math.pi / 3},
+    model="quaternion",
+    duration_for=_recovery_time,
+    settling=_LEVEL_AND_HOME,
+))
+register_scenario(Scenario(
+    name="flip",
+    description="a full turn about the body pitch axis through pitch 90 degrees and inverted, then back to hover "
+                "at the origin (quaternion model, geometric controller)",
+    duration=2.0,
+    model="quaternion",
+    flown_by="geometric",
+    maneuver=_flip,
+    duration_for=_flip_duration,
+    settling=_LEVEL_AND_HOME,
 ))
