@@ -149,3 +149,93 @@ def test_wind_acts_through_the_drag(tmp_path, cli):
     path.write_text(PRESET.read_text() + '\n[wind]\nvelocity = [0.1, 0]\nsource = "x"\n')
     res = cli("simulate", path, "--scenario", "hover-recovery", "--duration", "0.1")
     assert res.returncode == 2 and "velocity must be three finite numbers" in res.stderr
+
+
+def test_a_gust_acts_through_the_drag_as_the_convolution_of_its_shape(tmp_path, cli):
+    """Open loop at hover thrust: m v' = -d (v - w(t)) with the 1-cosine gust w, so v is the convolution of w
+    with (d/m) exp(-d t/m): SciPy's quad of it is the independent route for every integrator."""
+    from scipy.integrate import quad
+
+    from ionocraft.model.environment import Gust, gust_factor, wind_gust
+
+    drag = load_vehicle(str(PRESET.parents[3] / "examples" / "paper-ehdav-drag.toml"))
+    u = hover_trim(drag).thrust
+    rate = drag.damping[0] / drag.mass
+    gust = Gust(velocity=(0.2, 0.0, 0.0), start=0.1, duration=0.2)
+
+    def exact(t):
+        return quad(lambda s: rate * math.exp(-rate * (t - s)) * 0.2 * gust_factor(s, 0.1, 0.2), 0.0, t,
+                    points=[0.1, 0.3], limit=200, epsabs=1e-15, epsrel=1e-13)[0]
+
+    runs = {"rk4": simulate(drag, thrust=np.tile(u, (500, 1)), gust=gust),
+            "adaptive": simulate(drag, thrust=np.tile(u, (500, 1)), gust=gust, method="adaptive"),
+            "quaternion": simulate(drag, thrust=np.tile(u, (500, 1)), gust=gust, model="quaternion")}
+    want = np.array([exact(t) for t in runs["rk4"].time])
+    assert want.max() > 5e-3
+    for name, run in runs.items():
+        assert np.max(np.abs(run.state("x_dot")[0] - want)) < 2e-12, name
+    assert runs["rk4"].provenance["settings"]["gust"][0]["duration_s"] == 0.2
+    np.testing.assert_array_equal(gust.at(0.2), [0.2, 0.0, 0.0])
+    # no gust: the very same run as before gusts existed (the kernel's gust-free path)
+    calm = simulate(drag, "hover-recovery", duration=0.2, gust=Gust())
+    assert np.array_equal(calm.states, simulate(drag, "hover-recovery", duration=0.2).states)
+    # the vehicle file's [wind] table and the CLI
+    path = tmp_path / "gusty.toml"
+    path.write_text((PRESET.parents[3] / "examples" / "paper-ehdav-drag.toml").read_text()
+                    + '\n[wind]\ngust_velocity = [0.2, 0, 0]   # m/s\ngust_start = 0.1   # s\n'
+                      'gust_duration = 0.2   # s\nsource = "assumption"\n')
+    gusty = load_vehicle(str(path))
+    assert wind_gust(gusty) == gust
+    from_file = simulate(gusty, thrust=np.tile(u, (500, 1)))
+    assert np.array_equal(from_file.states, runs["rk4"].states)
+    res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--gust", "0.1,0,0", "--duration", "0.1")
+    assert res.returncode == 2 and "--gust needs --gust-duration" in res.stderr
+    res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--gust-start", "0.1", "--duration", "0.1")
+    assert res.returncode == 2 and "go with --gust" in res.stderr
+    res = cli("simulate", path, "--scenario", "hover-recovery", "--gust", "0.1,0,0", "--gust-duration", "0.05",
+              "--gust-start", "0.02", "--duration", "0.1", "--json")
+    assert res.returncode == 0 and json.loads(res.stdout)["provenance"]["settings"]["gust"][0]["start_s"] == 0.02
+    path.write_text(PRESET.read_text() + '\n[wind]\ngust_velocity = [0.1, 0, 0]\ngust_duration = -1\nsource = "x"\n')
+    res = cli("simulate", path, "--scenario", "hover-recovery", "--duration", "0.1")
+    assert res.returncode == 2 and "gust duration must be >= 0 s" in res.stderr
+    with pytest.raises(ParameterError, match="three finite numbers"):
+        Gust(velocity=(0.1, 0.0), duration=0.1)
+
+
+@pytest.mark.parametrize("slew", [1e4, 2e5])
+def test_a_voltage_slew_limit_ramps_the_supply_and_the_thrust_is_its_exact_mean(slew, cli):
+    """A 20 % thrust step through the voltage supply of berkeley-2018: the voltage ramps at the slew rate, then
+    holds; each step applies the mean of k C V (V - V0) over it, SciPy's quad of the ramp to 1e-12."""
+    from scipy.integrate import quad
+
+    from ionocraft.model.thruster import corona_thrust, corona_voltage, electrics_arrays
+
+    v = load_vehicle("berkeley-2018")
+    u = hover_trim(v).thrust
+    e = electrics_arrays(v)
+    run = simulate(v, thrust=np.vstack([u, 1.2 * u]), thrust_times=[0.0, 0.01], duration=0.03, actuation="voltage",
+                   actuator=ActuatorModel(voltage_slew_rate=slew))
+    k, townsend, onset = e.thrust_per_current[0], e.townsend_C[0], e.onset_voltage[0]
+    va, vb = corona_voltage(u[0], townsend, onset, k), corona_voltage(1.2 * u[0], townsend, onset, k)
+
+    def volt(t):
+        return va if t < 0.01 else min(va + slew * (t - 0.01), vb)
+
+    dt = 1e-3
+    want = [quad(lambda t: corona_thrust(volt(t), townsend, onset, k), i * dt, (i + 1) * dt, points=[0.01 + (vb - va)
+                 / slew] if i * dt < 0.01 + (vb - va) / slew < (i + 1) * dt else None, epsabs=1e-18,
+                 epsrel=1e-14)[0] / dt for i in range(30)]
+    np.testing.assert_allclose(run.thrust_applied[0, :-1, 0], want, rtol=1e-12)
+    assert run.thrust_applied[0, 10, 0] < 1.2 * u[0] * (1 - 1e-3)          # the ramp did slow the step
+    assert run.provenance["settings"]["actuator"][0]["voltage_slew_rate_V_per_s"] == slew
+    with pytest.raises(ParameterError, match="fly with --actuation voltage"):
+        simulate(v, thrust=np.vstack([u, 1.2 * u]), thrust_times=[0.0, 0.01], duration=0.03,
+                 actuator=ActuatorModel(voltage_slew_rate=slew))
+    with pytest.raises(ParameterError, match="voltage_slew_rate must be a number of V/s > 0"):
+        ActuatorModel(voltage_slew_rate=-1.0)
+    res = cli("simulate", "berkeley-2018", "--scenario", "hover-recovery", "--voltage-slew-rate", str(slew),
+              "--controllable-subsystem", "--duration", "0.05")
+    assert res.returncode == 2 and "fly with --actuation voltage" in res.stderr
+    res = cli("simulate", "berkeley-2018", "--scenario", "hover-recovery", "--voltage-slew-rate", str(slew),
+              "--controllable-subsystem", "--actuation", "voltage", "--duration", "0.05", "--json")
+    assert res.returncode == 0 and json.loads(res.stdout)["stop_reason"] == "completed"

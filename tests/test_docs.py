@@ -365,6 +365,15 @@ EXPECT = {
         (0, lambda r: r.json()["stop_reason"] == "completed" and _png(r, "flip.png")
          and abs(np.degrees(r.json()["max_tilt"]) - 177.32) < 0.01 and r.json()["settling_time"] == 0.45
          and abs(r.json()["provenance"]["settings"]["maneuver"]["duration_s"] - 0.1112) < 1e-4),
+    "ionocraft simulate examples/paper-ehdav-drag.toml --scenario position-step --reference x=0 --reference z=0 "
+    "--gust 0.5,0,0 --gust-start 0.5 --gust-duration 0.5 --duration 3 --plot gust.png --json":
+        (0, lambda r: r.json()["target_reached"] and _png(r, "gust.png")
+         and abs(r.json()["max_abs_attitude"] - 0.015158) < 1e-5
+         and r.json()["provenance"]["settings"]["gust"][0]["velocity_m_per_s"] == [0.5, 0.0, 0.0]),
+    "ionocraft simulate berkeley-2018 --scenario hover-recovery --controllable-subsystem --actuation voltage "
+    "--voltage-slew-rate 2e4 --json":
+        (0, lambda r: r.json()["stop_reason"] == "completed" and abs(r.json()["max_abs_attitude"] - 0.19446) < 1e-4
+         and r.json()["provenance"]["settings"]["actuator"][0]["voltage_slew_rate_V_per_s"] == 2e4),
     "ionocraft simulate paper-ehdav --scenario roll-recovery --model quaternion --controller geometric":
         (0, lambda r: "target reached: yes; settling time: 0.525 s" in r.out
          and "max tilt (body z from up) 120.0 deg" in r.out),

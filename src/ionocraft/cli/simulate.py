@@ -94,9 +94,19 @@ def add_arguments(parser):
     parser.add_argument("--thrust-rate-limit", type=positive_float, default=None, metavar="N_PER_S",
                         help="largest rate of change of each thruster's thrust (N/s), instead of the vehicle "
                              "file's [actuator] table")
+    parser.add_argument("--voltage-slew-rate", type=positive_float, default=None, metavar="V_PER_S",
+                        help="largest rate of change of each EHD supply's voltage (V/s; with --actuation voltage "
+                             "or current), instead of the vehicle file's [actuator] table")
     parser.add_argument("--wind", metavar="VX,VY,VZ", default=None,
                         help="steady wind velocity (m/s, world frame), acting through the drag (damping) terms, "
                              "instead of the vehicle file's [wind] table")
+    parser.add_argument("--gust", metavar="VX,VY,VZ", default=None,
+                        help="a 1-cosine gust with this peak velocity (m/s, world frame) on top of the wind, "
+                             "from --gust-start for --gust-duration, instead of the vehicle file's [wind] gust")
+    parser.add_argument("--gust-start", type=nonnegative_float, default=None, metavar="SECONDS",
+                        help="when the --gust begins (s; default 0)")
+    parser.add_argument("--gust-duration", type=positive_float, default=None, metavar="SECONDS",
+                        help="how long the --gust lasts (s; required with --gust)")
     parser.add_argument("--controllable-subsystem", action="store_true",
                         help="if the linearization is uncontrollable, design the LQR on its controllable part")
     parser.add_argument("--q", action="append", default=[], metavar="STATE=WEIGHT",
@@ -214,7 +224,8 @@ def run(args):
         scen = get_scenario(args.scenario)
         base_x0, base_ref = scen.x0(), scen.x_ref()
     actuator = None
-    if args.actuator_time_constant is not None or args.thrust_rate_limit is not None:
+    if (args.actuator_time_constant is not None or args.thrust_rate_limit is not None
+            or args.voltage_slew_rate is not None):
         from ..model.actuators import ActuatorModel, actuator_model
 
         file_model = actuator_model(vehicle) or ActuatorModel()
@@ -222,18 +233,20 @@ def run(args):
             time_constant=file_model.time_constant if args.actuator_time_constant is None
             else args.actuator_time_constant,
             rate_limit=file_model.rate_limit if args.thrust_rate_limit is None else args.thrust_rate_limit,
-            source="command line (--actuator-time-constant, --thrust-rate-limit)")
-    wind = None
-    if args.wind is not None:
-        import math
+            voltage_slew_rate=(file_model.voltage_slew_rate if args.voltage_slew_rate is None
+                               else args.voltage_slew_rate),
+            source="command line (--actuator-time-constant, --thrust-rate-limit, --voltage-slew-rate)")
+    wind = None if args.wind is None else _velocity(args.wind, "--wind")
+    gust = None
+    if args.gust is not None:
+        if args.gust_duration is None:
+            raise ParameterError("--gust needs --gust-duration SECONDS (and --gust-start SECONDS, default 0)")
+        from ..model.environment import Gust
 
-        parts = [p.strip() for p in args.wind.split(",")]
-        try:
-            wind = [float(p) for p in parts]
-        except ValueError:
-            raise ParameterError(f"--wind expects three numbers VX,VY,VZ (m/s), got {args.wind!r}") from None
-        if len(wind) != 3 or not all(math.isfinite(w) for w in wind):
-            raise ParameterError(f"--wind expects three finite numbers VX,VY,VZ (m/s), got {args.wind!r}")
+        gust = Gust(velocity=_velocity(args.gust, "--gust"), start=args.gust_start or 0.0,
+                    duration=args.gust_duration)
+    elif args.gust_start is not None or args.gust_duration is not None:
+        raise ParameterError("--gust-start and --gust-duration go with --gust VX,VY,VZ")
     initial = _state_values(args.initial, "--initial", base_x0) if args.initial else None
     for item in args.reference:
         name = item.split("=", 1)[0].strip()
@@ -264,7 +277,7 @@ def run(args):
             damping[DAMPING_NAMES.index(name)] = value
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
                       controller=args.controller or "lqr", mpc_horizon=args.mpc_horizon, actuator=actuator,
-                      waypoints=waypoints, wind=wind,
+                      waypoints=waypoints, wind=wind, gust=gust,
                       duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,
@@ -309,6 +322,22 @@ def run(args):
     else:
         _print_text(result, summary)
     return 0
+
+
+def _velocity(text, option):
+    """Three finite numbers VX,VY,VZ (m/s) of an option, or a one-line error."""
+    import math
+
+    from ..errors import ParameterError
+
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise ParameterError(f"{option} expects three numbers VX,VY,VZ (m/s), got {text!r}") from None
+    if len(values) != 3 or not all(math.isfinite(w) for w in values):
+        raise ParameterError(f"{option} expects three finite numbers VX,VY,VZ (m/s), got {text!r}")
+    return values
 
 
 def _g(value):

@@ -91,13 +91,14 @@ OPTION_PARTS = (
     ("lag_max_step", "M rows: largest change of the delivered thrust in one step (N; inf: no rate limit)"),
     ("lag_thrust", "M rows: delivered thrust at the end of the last step advanced (N), in place"),
     ("lag_applied", "M rows: delivered thrust applied over that step (its mean, N), in place"),
+    ("lag_volt_step", "M rows: largest change of the EHD supply voltage in one step (V; inf: no slew limit)"),
 )
 
 
 def option_rows(m):
     """First row of each part of :attr:`Controller.options` for M thrusters, and the row count (a dict)."""
     sizes = {"alloc_H": m * m, "K_integral": 4 * m, "integral": 4, "lag_keep": m, "lag_average": m,
-             "lag_max_step": m, "lag_thrust": m, "lag_applied": m}
+             "lag_max_step": m, "lag_thrust": m, "lag_applied": m, "lag_volt_step": m}
     rows, at = {}, 0
     for name, _ in OPTION_PARTS:
         rows[name] = at
@@ -174,9 +175,11 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         advance by ``dt`` times the error once per step.  Default None: none.
     dt : float, optional
         The step (s) of the integral action and the actuator dynamics.
-    actuator : array_like, shape ([N,] 3, M), optional
+    actuator : array_like, shape ([N,] 4, M), optional
         Actuator dynamics per thruster: rows ``keep``, ``average``,
-        ``max_step`` of :meth:`ionocraft.model.actuators.ActuatorModel.step_factors`.
+        ``max_step``, ``max_volt_step`` of
+        :meth:`ionocraft.model.actuators.ActuatorModel.step_factors` (three
+        rows: no voltage slew limit).
         Default None: the delivered thrust is the command (after limits).
 
     Returns
@@ -215,10 +218,13 @@ def _options(last, m, n, allocation_metric, integral_gain, actuator):
     out = np.zeros((rows["total"], n))
     out[rows["alloc_H"]:rows["alloc_H"] + m * m] = last(allocation_metric, (m, m), 0.0).reshape(m * m, n)
     out[rows["K_integral"]:rows["K_integral"] + 4 * m] = last(integral_gain, (m, 4), 0.0).reshape(4 * m, n)
-    factors = last(actuator, (3, m), 0.0)
+    if actuator is not None and np.shape(actuator)[-2] == 3:       # no voltage slew limit given
+        actuator = np.asarray(actuator, dtype=float)
+        actuator = np.concatenate([actuator, np.full(actuator.shape[:-2] + (1, m), np.inf)], axis=-2)
+    factors = last(actuator, (4, m), 0.0)
     if actuator is None:
-        factors[2] = np.inf
-    for k, name in enumerate(("lag_keep", "lag_average", "lag_max_step")):
+        factors[2] = factors[3] = np.inf
+    for k, name in enumerate(("lag_keep", "lag_average", "lag_max_step", "lag_volt_step")):
         out[rows[name]:rows[name] + m] = factors[k]
     return out
 
@@ -298,6 +304,8 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
     supply = make_supply_law(jit)
     drive_voltage = supply.voltage_drive
     drive_current = supply.current_drive
+    corona_thrust = supply.corona_thrust
+    corona_voltage = supply.corona_voltage
 
     @wrap
     def sensor_noise(seed, vehicle, step, channel):
@@ -454,12 +462,14 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         opt = c.options
         last = c.memory_step
         gain = c.thrust_gain
+        el = c.electrics
         m = u_app.shape[0]
         keep = m * m + 4 * m + 4              # option_rows: lag_keep, lag_average, lag_max_step, lag_thrust,
-        average = keep + m                    # lag_applied, M rows each
+        average = keep + m                    # lag_applied, lag_volt_step, M rows each
         max_step = keep + 2 * m
         state = keep + 3 * m
         applied = keep + 4 * m
+        volt_step = keep + 5 * m
         for b in range(nb):
             if last[1, b] != step:
                 first = last[1, b] < 0
@@ -477,6 +487,23 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
                     elif change < -opt[max_step + j, b]:
                         new = prev - opt[max_step + j, b]
                         mean = 0.5 * (prev + new)
+                    dv = opt[volt_step + j, b]
+                    if dv < math.inf:
+                        # the EHD supply's voltage slews at dv per step toward its target, then holds: a
+                        # linear ramp of the voltage, over which the thrust k C V (V - V0) is quadratic in V
+                        # above onset, so Simpson's rule gives its mean exactly
+                        k, townsend, onset = el[0, j, b], el[1, j, b], el[2, j, b]
+                        v0 = corona_voltage(prev, townsend, onset, k)
+                        v1 = corona_voltage(new, townsend, onset, k)
+                        dv_need = v1 - v0 if v1 >= v0 else v0 - v1
+                        if dv_need > dv:                  # the ramp lasts the whole step
+                            v1 = v0 + dv if v1 > v0 else v0 - dv
+                            new = corona_thrust(v1, townsend, onset, k)
+                            mean = (prev + 4.0 * corona_thrust(0.5 * (v0 + v1), townsend, onset, k) + new) / 6.0
+                        elif dv_need > 0.0 and opt[keep + j, b] == 0.0:     # a ramp for part of it (no lag)
+                            part = dv_need / dv
+                            ramp = (prev + 4.0 * corona_thrust(0.5 * (v0 + v1), townsend, onset, k) + new) / 6.0
+                            mean = part * ramp + (1.0 - part) * new
                     opt[state + j, b] = new
                     opt[applied + j, b] = mean
             for j in range(m):

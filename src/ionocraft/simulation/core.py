@@ -47,6 +47,7 @@ import math
 import time
 import zipfile
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,7 +76,7 @@ from ..io.progress import (
 )
 from ..model.actuators import ActuatorModel, actuator_model
 from ..model.dynamics import SIMULATION_MODELS
-from ..model.environment import wind_velocity
+from ..model.environment import Gust, air_velocity, wind_gust, wind_velocity
 from ..model.linearization import jacobians
 from ..model.states import (
     DAMPING_NAMES,
@@ -1045,6 +1046,25 @@ def _winds(vehicles, given, n):
     return out
 
 
+def _gusts(vehicles, given, n):
+    """Gust rows (n, 5): peak velocity x, y, z (m/s), start, duration (s); the given Gust, else the files'."""
+    if given is not None:
+        if isinstance(given, Mapping):
+            given = Gust(**given)
+        if not isinstance(given, Gust):
+            raise ParameterError("gust must be an ionocraft.model.environment.Gust or a dict of velocity, start, "
+                                 "duration")
+        return np.tile(given.row(), (n, 1))
+    cache = {}
+    out = np.zeros((n, 5))
+    for i, v in enumerate(vehicles):
+        if id(v) not in cache:
+            g = wind_gust(v)
+            cache[id(v)] = np.zeros(5) if g is None else g.row()
+        out[i] = cache[id(v)]
+    return out
+
+
 def _actuators(vehicles, given):
     """Per vehicle its ActuatorModel (the given one for all, else its file's ``[actuator]``, or None)."""
     if given is not None:
@@ -1225,7 +1245,7 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
              attitude_limit=None, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
              allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous", controller="lqr",
-             mpc_horizon=None, actuator=None, waypoints=None, wind=None):
+             mpc_horizon=None, actuator=None, waypoints=None, wind=None, gust=None):
     """Simulate a scenario for one or many vehicles in closed loop.
 
     Parameters
@@ -1348,6 +1368,10 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         it acts through the drag (damping) terms, on the airspeed: a vehicle
         without translational damping feels none.  The controllers are
         designed in still air.
+    gust : Gust or dict, optional
+        A 1-cosine gust (:class:`ionocraft.model.environment.Gust`: peak
+        velocity m/s world, start, duration s) added to the wind at each RK4
+        stage's time, instead of the vehicle files' ``[wind]`` gust.
 
     Returns
     -------
@@ -1548,14 +1572,18 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         geometric = geometric_controller(vehicles)
         maneuver = scen.maneuver(geometric) if scen.maneuver is not None else None
     setup["wind"] = _winds(vehicles, wind, n)
+    setup["gust"] = _gusts(vehicles, gust, n)
     if waypoints is not None:
         if scen.controller != "lqr":
             raise ParameterError(f"scenario {scen.name!r} is open loop: waypoints do not apply")
         setup["waypoints"] = waypoints
     if actuators is not None:
         per = actuators * n if len(actuators) == 1 else actuators
-        factors = np.zeros((n, 3, m))
-        factors[:, 2, :] = np.inf
+        factors = np.zeros((n, 4, m))
+        factors[:, 2:, :] = np.inf
+        if actuation == "thrust" and any(a is not None and a.slew_limited for a in per):
+            raise ParameterError("a voltage slew limit acts on the EHD supply: fly with --actuation voltage (or "
+                                 "current), which needs the vehicle's [electrical] data")
         for i, a in enumerate(per):
             if a is not None:
                 factors[i] = np.array(a.step_factors(dt))[:, None]
@@ -1616,6 +1644,10 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         settings["waypoints"] = waypoints.provenance()
     if np.any(setup["wind"] != 0):
         settings["wind_m_per_s"] = _digest(setup["wind"][0] if n == 1 else setup["wind"])
+    if np.any(setup["gust"][:, 4] > 0):
+        rows = np.unique(setup["gust"], axis=0)
+        settings["gust"] = [{"velocity_m_per_s": r[:3].tolist(), "start_s": float(r[3]), "duration_s": float(r[4]),
+                             "shape": "1-cosine"} for r in rows]
     if actuators is not None:
         distinct = {id(a): a for a in actuators if a is not None}
         settings["actuator"] = [a.to_dict() for a in distinct.values()]
@@ -1671,7 +1703,8 @@ def _run_quaternion(setup, n, m, total, dt, seed, yaw_frame, actuation, record_e
     law = law_function(allocate=bool(ctrl.features & FEATURE_ALLOCATE), actuation=actuation,
                        noise=bool(ctrl.has_noise), work=n * total)
     show = progress if progress is not None else expected > AUTO_SECONDS
-    return run_quaternion(ctrl, plant.params, setup["alloc"], setup["wind"], setup["x0"], total, dt, record_every,
+    return run_quaternion(ctrl, plant.params, setup["alloc"], setup["wind"], setup["gust"], setup["x0"], total, dt,
+                          record_every,
                           law, geometric=geometric, reference=setup["x_ref"], maneuver=maneuver,
                           schedule=setup["schedule"], out_x=out_x, out_ucmd=out_ucmd, out_uapp=out_uapp,
                           out_attitude=out_attitude, progress=show)
@@ -1690,7 +1723,7 @@ def _kernel_layout(setup, seed, yaw_frame, actuation, model, dt=0.0):
                            allocation_metric=setup.get("alloc_H"), integral_gain=setup.get("K_integral"), dt=dt,
                            actuator=setup.get("actuator"))
     return ctrl, Plant(model=MODEL_CODES[model], params=last(setup["params"]), alloc=last(setup["alloc"]),
-                       wind=last(setup["wind"]))
+                       wind=last(setup["wind"]), gust=last(setup["gust"]))
 
 
 #: Open-loop schedules are evaluated this fraction of dt inside each step (start and end stages), so a
@@ -1788,9 +1821,14 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
         return (ctrl._replace(**pick),
                 plant._replace(params=np.ascontiguousarray(plant.params[:, idx]),
                                wind=np.ascontiguousarray(plant.wind[:, idx]),
+                               gust=np.ascontiguousarray(plant.gust[:, idx]),
                                alloc=np.ascontiguousarray(plant.alloc[..., idx])))
 
-    breaks = [b for b in (schedule.breaks if schedule is not None else []) if 0 < b < t_end]
+    gusty = bool(np.any(plant.gust[4] > 0))
+    # where the gust starts and ends (its second derivative jumps there): segment edges too
+    gust_edges = [e for s_, d_ in zip(plant.gust[3], plant.gust[4]) if d_ > 0 for e in (s_, s_ + d_)]
+    breaks = sorted({b for b in [*(schedule.breaks if schedule is not None else []), *gust_edges]
+                     if 0 < b < t_end})
     edges = [0.0, *breaks, t_end]
 
     def schedule_at(t, lo=0.0, hi=t_end):
@@ -1819,8 +1857,10 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
 
             def rhs(t, y, idx=idx, sub_ctrl=sub_ctrl, sub_plant=sub_plant, seg=(seg_lo, seg_hi)):
                 out = np.empty((N_STATES, idx.size))
+                at_t = sub_plant if not gusty else sub_plant._replace(
+                    wind=np.ascontiguousarray(air_velocity(sub_plant.wind, sub_plant.gust, t)))
                 closed_loop_rhs(np.ascontiguousarray(y.reshape(idx.size, N_STATES).T), min(int(t / dt), total), 0,
-                                sub_ctrl, schedule_at(t, *seg), sub_plant, idx.astype(np.int64),
+                                sub_ctrl, schedule_at(t, *seg), at_t, idx.astype(np.int64),
                                 out)
                 done = min(int(t / dt), total)
                 if done > bar.n:

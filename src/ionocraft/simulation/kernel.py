@@ -90,6 +90,7 @@ from ..control.law import (
 )
 from ..io.cache import cache_path, package_sources, read_cached, write_cached
 from ..model.dynamics import _make_models
+from ..model.environment import gust_factor
 
 
 def _compiled_sources_tag():
@@ -101,8 +102,8 @@ def _compiled_sources_tag():
     files compiles the kernel anew.
     """
     digest = hashlib.sha256()
-    for path in package_sources("control/law.py", "model/dynamics.py", "model/airframe.py", "model/thruster.py",
-                                "model/states.py"):
+    for path in package_sources("control/law.py", "control/allocation.py", "model/dynamics.py", "model/airframe.py",
+                                "model/thruster.py", "model/states.py", "model/environment.py"):
         digest.update(Path(path).read_bytes())
     return digest.hexdigest()[:10]
 
@@ -129,6 +130,7 @@ llvmlite.binding.set_option("", f"-vectorize-memory-check-threshold={LLVM_MEMORY
 
 _inline = numba.njit(inline="always", cache=True)
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)
+_gust_factor = _inline(gust_factor)
 #: the law with the actuation and noise read at run time (the adaptive path's helpers); no allocation,
 #: integral action or actuator dynamics (the adaptive path refuses the last two; allocation has its own
 #: copy, :func:`adaptive_functions`): their code is left out, so it compiles as fast as before them
@@ -140,8 +142,10 @@ STOP_COMPLETED, STOP_NONFINITE, STOP_ATTITUDE = 0, 1, 2
 
 #: The plant of N vehicles: model code (:data:`MODEL_CODES`), parameters (11, N) in the order of
 #: :data:`ionocraft.model.dynamics.PARAMETER_ARGS`, allocation (6, M, N) from thrust (N) to body wrench,
-#: wind (3, N): the air's velocity (m/s, world frame), on which the drag (damping) terms act.
-Plant = namedtuple("Plant", ["model", "params", "alloc", "wind"])
+#: wind (3, N): the air's steady velocity (m/s, world frame), on which the drag (damping) terms act;
+#: gust (5, N): a 1-cosine gust's peak velocity x, y, z (m/s, world), start and duration (s; 0: none),
+#: added to the wind at each RK4 stage's time (:func:`ionocraft.model.environment.gust_factor`).
+Plant = namedtuple("Plant", ["model", "params", "alloc", "wind", "gust"])
 
 #: Outputs of :func:`simulate_kernel` (vehicle index first): recorded states (N, R, 12), commanded and
 #: applied thrust (N, R, M), steps with a limit acting per thruster (N, M) and on any thruster (N,),
@@ -199,6 +203,15 @@ def _trig_shifted(x0, t0, x1, t1, nb):
                 if not (abs(x1[idx, b] - x0[idx, b]) <= SMALL_ANGLE):
                     t1[2 * a, b] = math.cos(x1[idx, b])
                     t1[2 * a + 1, b] = math.sin(x1[idx, b])
+
+
+@_inline
+def _air_at(air, gust, t, out, nb):
+    """out = the air's velocity at time t: the steady wind plus the gust's share (columns 0 .. nb-1)."""
+    for b in range(nb):
+        g = _gust_factor(t, gust[3, b], gust[4, b])
+        for j in range(3):
+            out[j, b] = air[j, b] + g * gust[j, b]
 
 
 def _make_derivative(rhs):
@@ -449,10 +462,17 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                 p = plant.params
                 al = plant.alloc
                 air = plant.wind
+                gu = plant.gust
             else:
                 p = _columns2(plant.params, v0, nb)
                 al = _columns3(plant.alloc, v0, nb)
                 air = _columns2(plant.wind, v0, nb)
+                gu = _columns2(plant.gust, v0, nb)
+            gusty = False
+            for b in range(nb):
+                if gu[4, b] > 0.0:
+                    gusty = True
+            air_t = np.empty((3, nb))
             # explicit loops, not NumPy calls: each NumPy function is one more compilation on first use
             x = np.empty((12, nb))
             for j in range(12):
@@ -523,7 +543,11 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                                     any_lim += lim[j, b]
                                 if any_lim > 0:
                                     sat_any[v0 + b] += 1
-                    _variant_derivative(sx, st, w, p, air, kk[stage], nb)
+                    if gusty:
+                        _air_at(air, gu, k * dt + (0.0 if stage == 0 else (dt if stage == 3 else half)), air_t, nb)
+                        _variant_derivative(sx, st, w, p, air_t, kk[stage], nb)
+                    else:
+                        _variant_derivative(sx, st, w, p, air, kk[stage], nb)
                 if finished:
                     break
                 k1 = kk[0]
@@ -828,7 +852,8 @@ def _vehicle(ctrl, plant, out, state, i):
         return np.ascontiguousarray(a[..., i:i + 1])
 
     c = ctrl._replace(**{f: one(getattr(ctrl, f)) for f in PER_VEHICLE_FIELDS})
-    p = plant._replace(params=one(plant.params), alloc=one(plant.alloc), wind=one(plant.wind))
+    p = plant._replace(params=one(plant.params), alloc=one(plant.alloc), wind=one(plant.wind),
+                       gust=one(plant.gust))
     o = Records(*(a[i:i + 1] for a in out))
     return c, p, o, np.ascontiguousarray(state[:, i:i + 1])
 

@@ -39,6 +39,7 @@ from ..control.geometric import geometric_thrust
 from ..errors import ParameterError
 from ..io.progress import progress_bar
 from ..model.dynamics import euler_state, model_function, quaternion_state
+from ..model.environment import air_velocity
 
 __all__ = ["FlipManeuver", "flip_maneuver", "run_quaternion", "tilt_angle"]
 
@@ -135,7 +136,8 @@ def tilt_angle(quaternion):
     return np.arccos(np.clip(1.0 - 2.0 * (x * x + y * y), -1.0, 1.0))
 
 
-def run_quaternion(ctrl, params, alloc, wind, x0, total, dt, record_every, law, *, geometric=None, reference=None,
+def run_quaternion(ctrl, params, alloc, wind, gust, x0, total, dt, record_every, law, *, geometric=None,
+                   reference=None,
                    maneuver=None, schedule=None, out_x, out_ucmd, out_uapp, out_attitude, progress=False):
     """RK4 of the ``quaternion`` model for N vehicles under the control law (see the module).
 
@@ -148,7 +150,9 @@ def run_quaternion(ctrl, params, alloc, wind, x0, total, dt, record_every, law, 
     alloc : numpy.ndarray, shape (N, 6, M)
         Plant allocation matrices (thrust to body wrench).
     wind : numpy.ndarray, shape (N, 3)
-        Air velocity (m/s, world).
+        Steady air velocity (m/s, world).
+    gust : numpy.ndarray, shape (N, 5)
+        1-cosine gust per vehicle: peak velocity x, y, z (m/s), start, duration (s; 0: none).
     x0 : numpy.ndarray, shape (N, 12)
         Initial paper states.
     total : int
@@ -184,7 +188,9 @@ def run_quaternion(ctrl, params, alloc, wind, x0, total, dt, record_every, law, 
     m = ctrl.feed_forward.shape[0]
     model = model_function("quaternion", "numpy")
     plant = [np.ascontiguousarray(row) for row in params]      # PARAMETER_ARGS, each (N,)
-    air = [np.ascontiguousarray(c) for c in np.asarray(wind, dtype=float).T]
+    steady = np.ascontiguousarray(np.asarray(wind, dtype=float).T)             # (3, N)
+    gust_rows = np.ascontiguousarray(np.asarray(gust, dtype=float).T)         # (5, N)
+    gusty = bool(np.any(gust_rows[4] > 0))
     alloc_t = np.ascontiguousarray(np.transpose(alloc, (1, 2, 0)))          # (6, M, N)
     x = np.ascontiguousarray(quaternion_state(x0).T)            # (13, N): components first
     vid = np.arange(n, dtype=np.int64)
@@ -202,9 +208,10 @@ def run_quaternion(ctrl, params, alloc, wind, x0, total, dt, record_every, law, 
     else:
         law_ctrl = ctrl
 
-    def derivative(state, wrench):
+    def derivative(state, wrench, t):
         # the model's one source on component arrays; the drag acts on the airspeed, the position
         # moves with the ground speed (as quaternion_state_derivative)
+        air = air_velocity(steady, gust_rows, t) if gusty else steady
         comps = list(state)
         ground = comps[3:6]
         comps[3:6] = [ground[i] - air[i] for i in range(3)]
@@ -237,10 +244,10 @@ def run_quaternion(ctrl, params, alloc, wind, x0, total, dt, record_every, law, 
             sat[active] += lim.T[active]
             sat_any[active] += lim.T[active].any(axis=1)
             wrench = list((alloc_t * u_app[None]).sum(axis=1))            # body wrench (6 x (N,))
-            k1 = derivative(x, wrench)
-            k2 = derivative(x + 0.5 * dt * k1, wrench)
-            k3 = derivative(x + 0.5 * dt * k2, wrench)
-            k4 = derivative(x + dt * k3, wrench)
+            k1 = derivative(x, wrench, t)
+            k2 = derivative(x + 0.5 * dt * k1, wrench, t + 0.5 * dt)
+            k3 = derivative(x + 0.5 * dt * k2, wrench, t + 0.5 * dt)
+            k4 = derivative(x + dt * k3, wrench, t + dt)
             new = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             new[6:10] /= np.sqrt((new[6:10] ** 2).sum(axis=0))
             finite = np.isfinite(new).all(axis=0)
