@@ -44,6 +44,9 @@ NOT_RUN = {
     "python benchmarks/bench_cli.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_stlc.py": "a benchmark (timing), run by hand: see docs",
     "python benchmarks/bench_mpc.py": "a benchmark (timing), run by hand: see docs",
+    "ionocraft design berkeley-2018 --vary alpha=0:60*deg --vary max_voltage=1800:2100 --maximize acai --minimize "
+    "hover_power --constraint \"controllability_rank>=12\" --points 8 --plot pareto.png":
+        "about 30 s of optimizations; tests/test_design.py checks a Pareto front against a dense grid",
     "python examples/compare_controllers.py --n 1000 --mpc-n 50 --plot controllers.png":
         "a Monte Carlo of about 5 minutes; tests/test_mpc.py runs the script on a few vehicles",
 }
@@ -354,6 +357,14 @@ EXPECT = {
         (0, lambda r: "scenario open-loop-thrust (rigid_body model" in r.out and "stop reason: completed" in r.out),
     "ionocraft simulate paper-ehdav --scenario yaw-step --set max_thrust=0.25e-3 --controller mpc":
         (0, lambda r: "(mpc, paper model" in r.out and "target reached: yes" in r.out),
+    "ionocraft design paper-ehdav --vary alpha=0:1.2 --maximize acai --constraint \"controllability_rank>=12\"":
+        (0, lambda r: "alpha = 0.85360566" in r.out and r.out.strip().splitlines()[-1] == "--set alpha=0.8536056599"),
+    "ionocraft design paper-ehdav --vary alpha=0:1.2 --maximize acai --constraint \"controllability_rank>=12\" "
+    "--plot best-tilt.png":
+        (0, lambda r: _png(r, "best-tilt.png") and "--set alpha=0.8536056599" in r.out),
+    "ionocraft design berkeley-2018 --set max_voltage=1814.918 --vary alpha=0:80*deg --maximize acai --constraint "
+    "\"controllability_rank>=12\"":
+        (0, lambda r: "alpha = 0.4073822" in r.out and "controllability_rank>=12: 12 (holds)" in r.out),
     "ionocraft simulate paper-ehdav --scenario flip --model quaternion --controller geometric":
         (0, lambda r: "(geometric, quaternion model" in r.out and "max tilt (body z from up) 177.3 deg" in r.out
          and "target reached: yes; settling time: 0.45 s" in r.out),

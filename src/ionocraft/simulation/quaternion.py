@@ -208,10 +208,20 @@ def run_quaternion(ctrl, params, alloc, wind, gust, x0, total, dt, record_every,
     else:
         law_ctrl = ctrl
 
+    one = n == 1
+    scalar_model = model_function("quaternion", "math")
+    scalar_plant = [float(p[0]) for p in plant] if one else None
+
     def derivative(state, wrench, t):
-        # the model's one source on component arrays; the drag acts on the airspeed, the position
-        # moves with the ground speed (as quaternion_state_derivative)
+        # the model's one source on component arrays (one vehicle: on floats, its math instance, which
+        # rounds as NumPy does); the drag acts on the airspeed, the position moves with the ground speed
         air = air_velocity(steady, gust_rows, t) if gusty else steady
+        if one:
+            comps = [float(c) for c in state[:, 0]]
+            ground = comps[3:6]
+            comps[3:6] = [ground[i] - float(air[i][0]) for i in range(3)]
+            out = scalar_model(*comps, *(float(w[0]) for w in wrench), *scalar_plant)
+            return np.array((*ground, *out[3:]))[:, None]
         comps = list(state)
         ground = comps[3:6]
         comps[3:6] = [ground[i] - air[i] for i in range(3)]

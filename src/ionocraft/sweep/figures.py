@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["plot_map", "plot_spread", "plot_sweep", "column_units", "FIGURE_FORMATS"]
+__all__ = ["plot_map", "plot_spread", "plot_sweep", "plot_design", "plot_pareto", "column_units", "FIGURE_FORMATS"]
 
 from .metrics import column_units  # noqa: E402  (re-exported: the units the figures use)
 
@@ -71,6 +71,7 @@ from ..units import axis_label as _label  # noqa: E402
 from ..units import display_unit as _display_unit  # noqa: E402
 from ..units import scale_axis as _scale_axis  # noqa: E402
 from .metrics import metric_units
+from .optimize import DesignProblem, constraint_values, parse_constraint
 from .storage import read_results
 
 
@@ -457,3 +458,114 @@ def plot_sweep(data, path, spec, metric=None, units=None, provenance=None):
         raise ParameterError("nothing to plot: the sweep varies no parameter")
     plot_spread(data, axes[0], metric, path, units=units, provenance=provenance)
     return "spread"
+
+
+# --------------------------------------------------------------------------- design optimization
+
+def plot_design(optimum, vehicle, path, n_slice=201, model="paper"):
+    """The optimum of :func:`~ionocraft.sweep.optimize.optimize_design`: slices through it and convergence.
+
+    One panel per varied parameter (up to three): the objective along that
+    parameter's bounds with the others at the optimum (designs that break a
+    constraint drawn grey), the optimum marked; a last panel, the best
+    feasible objective per generation.
+
+    Parameters
+    ----------
+    optimum : DesignOptimum
+    vehicle : Vehicle
+        The base design the optimization varied.
+    path : str or os.PathLike
+    n_slice : int, optional
+        Designs per slice (default 201).
+    model : str, optional
+        Model of the linearization-based metrics (the optimization's).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.figure import Figure
+
+    _check_path(path)
+    names = list(optimum.parameters)[:3]
+    units = metric_units()
+    params = vehicle.parameters
+    fig = Figure(figsize=(7.6, 2.6 * (len(names) + 1)), layout="constrained")
+    axes = fig.subplots(len(names) + 1, 1)
+    constraints = [parse_constraint(c["text"]) for c in optimum.constraints]
+    problem = DesignProblem(vehicle, optimum.bounds, [optimum.objective] + [c[0] for c in constraints], model)
+    lows = np.array([c[1] for c in constraints] + [1.0])
+    highs = np.array([c[2] for c in constraints] + [np.inf])
+    best = np.array([optimum.parameters[n] for n in problem.names])
+    obj_unit = units.get(optimum.objective)
+    for ax, name in zip(axes, names):
+        j = problem.names.index(name)
+        lo, hi = optimum.bounds[name]
+        xs = np.linspace(lo, hi, n_slice)
+        x = np.tile(best, (n_slice, 1))
+        x[:, j] = xs
+        cols, ok = problem.evaluate(x)
+        g = constraint_values(cols, ok, constraints, optimum.objective)
+        good = np.all((g >= lows[:, None]) & (g <= highs[:, None]), axis=0)
+        y = cols[optimum.objective]
+        factor, shown = _display_unit(obj_unit, y[good] if good.any() else y)
+        unit_x = getattr(params.get(name), "unit", None)
+        fx, sx = _display_unit(unit_x if unit_x not in (None, "-") else None, xs)
+        ax.plot(xs, np.where(good, y, np.nan), "C0", label="constraints hold")
+        ax.plot(xs, np.where(good, np.nan, y), color=_INFEASIBLE_COLOUR, label="a constraint fails")
+        ax.plot([best[j]], [optimum.value], "o", color="C3", label=f"optimum {name} = {best[j]:.6g}")
+        ax.set_xlabel(_label(name, sx))
+        ax.set_ylabel(_label(optimum.objective, shown))
+        _scale_axis(ax.xaxis, fx)
+        _scale_axis(ax.yaxis, factor)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    hist = np.asarray(optimum.history, dtype=float)
+    ax = axes[-1]
+    gen = np.arange(1, hist.size + 1)
+    factor, shown = _display_unit(obj_unit, hist[np.isfinite(hist)] if np.isfinite(hist).any() else [1.0])
+    ax.plot(gen, hist, "C0.-")
+    ax.set_xlabel("generation")
+    ax.set_ylabel(_label(f"best {optimum.objective}", shown))
+    _scale_axis(ax.yaxis, factor)
+    ax.grid(alpha=0.3)
+    axes[0].set_title(f"{vehicle.name}: {'maximize' if optimum.sense == 'max' else 'minimize'} "
+                      f"{optimum.objective} ({optimum.evaluations} designs evaluated)", fontsize="medium")
+    _save(fig, path, optimum.provenance)
+    return fig
+
+
+def plot_pareto(front, path):
+    """A Pareto front: the second objective against the first, each design labelled with its parameters.
+
+    Parameters
+    ----------
+    front : ParetoFront
+    path : str or os.PathLike
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    _check_path(path)
+    (f1, s1), (f2, s2) = front.objectives
+    units = metric_units()
+    x = np.array([p.metrics[f2] for p in front.points])
+    y = np.array([p.metrics[f1] for p in front.points])
+    fig, ax = _new_figure()
+    fx, sx = _display_unit(units.get(f2), x)
+    fy, sy = _display_unit(units.get(f1), y)
+    ax.plot(x, y, "C0o-", label="Pareto-optimal designs")
+    for p, a, b in zip(front.points, x, y):
+        ax.annotate(", ".join(f"{k} {v:.3g}" for k, v in p.parameters.items()), (a, b), fontsize="x-small",
+                    xytext=(4, -10), textcoords="offset points")
+    ax.set_xlabel(_label(f"{f2} ({'less' if s2 == 'min' else 'more'} is better)", sx))
+    ax.set_ylabel(_label(f"{f1} ({'more' if s1 == 'max' else 'less'} is better)", sy))
+    _scale_axis(ax.xaxis, fx)
+    _scale_axis(ax.yaxis, fy)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    ax.set_title(f"{f1} against {f2}: {len(front.points)} non-dominated designs", fontsize="medium")
+    _save(fig, path, front.provenance)
+    return fig

@@ -1,0 +1,123 @@
+"""``ionocraft design VEHICLE --vary NAME=LO:HI --maximize METRIC``: the best design, or a Pareto front."""
+
+from __future__ import annotations
+
+COMMAND = "design"
+HELP = "which design to build: optimize vehicle parameters for a metric under constraints, or a Pareto front"
+ORDER = 57
+EPILOG = ("objectives and constraints are sweep metric columns (ionocraft sweep --list-metrics); one --maximize or\n"
+          "--minimize optimizes (SciPy differential evolution on the batched metrics, then a Nelder-Mead polish),\n"
+          "two give the Pareto front (epsilon-constraint method).  The result ends with the --set line of the\n"
+          "optimum.  exit status: 0 found, 2 bad input or no design that satisfies the constraints;\n"
+          "conventions of every command: ionocraft --help")
+
+from .common import (
+    add_json_argument,
+    add_model_argument,
+    add_vehicle_arguments,
+    check_figure,
+    load_from_args,
+    print_json,
+)
+
+
+def add_arguments(parser):
+    add_vehicle_arguments(parser)
+    parser.add_argument("--vary", action="append", default=[], metavar="NAME=LO:HI",
+                        help="a parameter to optimize within [LO, HI] (numbers or expressions such as 80*deg; "
+                             "NAME alone: the vehicle file's range), repeatable")
+    parser.add_argument("--maximize", action="append", default=[], metavar="COLUMN",
+                        help="objective to maximize (a metric column: acai, acai_relative, thrust_to_weight, ...)")
+    parser.add_argument("--minimize", action="append", default=[], metavar="COLUMN",
+                        help="objective to minimize (hover_power, hover_power_factor, settling_time, ...)")
+    parser.add_argument("--constraint", action="append", default=[], metavar="EXPR",
+                        help="COLUMN>=VALUE, COLUMN<=VALUE or COLUMN==VALUE (e.g. controllability_rank>=12, "
+                             "hover_voltage<=2000), or a yes/no column (hover_feasible), repeatable")
+    parser.add_argument("--points", type=int, default=12, metavar="N",
+                        help="levels of the second objective for a Pareto front (default 12)")
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the optimizer (default 0)")
+    parser.add_argument("--popsize", type=int, default=15, metavar="K",
+                        help="population per varied parameter (default 15)")
+    parser.add_argument("--maxiter", type=int, default=200, metavar="G", help="generations at most (default 200)")
+    add_model_argument(parser)
+    parser.add_argument("--plot", default=None, metavar="FILE",
+                        help="figure: slices through the optimum and convergence, or the Pareto front")
+    add_json_argument(parser)
+
+
+def run(args):
+    from ..errors import ParameterError
+    from ..sweep.optimize import optimize_design, pareto_front, parse_bounds
+
+    objectives = [(c, "max") for c in args.maximize] + [(c, "min") for c in args.minimize]
+    if not objectives:
+        raise ParameterError("design needs an objective: --maximize COLUMN or --minimize COLUMN")
+    if len(objectives) > 2:
+        raise ParameterError("design takes one objective (the optimum) or two (the Pareto front), not "
+                             f"{len(objectives)}")
+    if args.plot:
+        check_figure(args.plot)
+    vehicle = load_from_args(args)
+    bounds = parse_bounds(vehicle, args.vary)
+    if len(objectives) == 1:
+        (objective, sense), = objectives
+        best = optimize_design(vehicle, bounds, objective, sense, args.constraint, model=args.model,
+                               seed=args.seed, popsize=args.popsize, maxiter=args.maxiter)
+        written = None
+        if args.plot:
+            from ..sweep.figures import plot_design
+
+            plot_design(best, vehicle, args.plot, model=args.model)
+            written = args.plot
+        if args.json:
+            out = best.to_dict()
+            out["plot"] = written
+            print_json(out)
+        else:
+            _print_optimum(vehicle, best, written)
+        return 0
+    front = pareto_front(vehicle, bounds, objectives, args.constraint, model=args.model, seed=args.seed,
+                         n_points=args.points, popsize=args.popsize, maxiter=args.maxiter)
+    written = None
+    if args.plot:
+        from ..sweep.figures import plot_pareto
+
+        plot_pareto(front, args.plot)
+        written = args.plot
+    if args.json:
+        out = front.to_dict()
+        out["plot"] = written
+        print_json(out)
+    else:
+        _print_front(vehicle, front, written)
+    return 0
+
+
+def _print_optimum(vehicle, best, written):
+    lines = [f"{vehicle.name}: {'maximize' if best.sense == 'max' else 'minimize'} {best.objective} over "
+             + ", ".join(f"{k} in [{lo:.6g}, {hi:.6g}]" for k, (lo, hi) in best.bounds.items())]
+    for name, value in best.parameters.items():
+        lines.append(f"  {name} = {value:.8g}")
+    lines.append(f"  {best.objective} = {best.value:.8g}")
+    for c in best.constraints:
+        lines.append(f"  constraint {c['text']}: {c['value']:.6g} ({'holds' if c['satisfied'] else 'FAILS'})"
+                     if c["value"] is not None else f"  constraint {c['text']}: no value")
+    lines.append(f"  ({best.evaluations} designs evaluated; {best.message})")
+    if written:
+        lines.append(f"  wrote {written}")
+    lines.append(best.set_line())
+    print("\n".join(lines))
+
+
+def _print_front(vehicle, front, written):
+    (f1, _), (f2, _) = front.objectives
+    names = list(front.points[0].parameters) if front.points else []
+    header = names + [f1, f2]
+    lines = [f"{vehicle.name}: Pareto front of {f1} and {f2} ({len(front.points)} non-dominated designs)",
+             "  " + "  ".join(f"{h:>14}" for h in header)]
+    for p in front.points:
+        row = [p.parameters[n] for n in names] + [p.metrics[f1], p.metrics[f2]]
+        lines.append("  " + "  ".join(f"{v:>14.6g}" for v in row))
+    if written:
+        lines.append(f"  wrote {written}")
+    print("\n".join(lines))
