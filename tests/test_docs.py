@@ -365,6 +365,14 @@ EXPECT = {
     "ionocraft design berkeley-2018 --set max_voltage=1814.918 --vary alpha=0:80*deg --maximize acai --constraint "
     "\"controllability_rank>=12\"":
         (0, lambda r: "alpha = 0.4073822" in r.out and "controllability_rank>=12: 12 (holds)" in r.out),
+    "ionocraft sweep paper-ehdav --sample \"mass=truncnormal(67e-6, 5e-6, 50e-6, 90e-6)\" --sample "
+    "\"alpha=uniform(0.1, 0.7)\" --samples 256 --sampling sobol --metrics acai,hover_feasible --out doe.csv":
+        (0, lambda r: _sweep(r, "doe.csv", 256, ["acai", "hover_feasible"])),
+    "ionocraft design paper-ehdav --sensitivity acai --uncertain \"mass=truncnormal(67e-6, 5e-6, 50e-6, 90e-6)\" "
+    "--uncertain \"arm=uniform(0.008, 0.012)\" --uncertain \"alpha=uniform(0.1, 0.7)\" --uncertain "
+    "\"max_thrust=uniform(0.3e-3, 0.6e-3)\" --plot sobol.png":
+        (0, lambda r: _png(r, "sobol.png") and "alpha            0.698 [ 0.623,  0.781]   0.762" in r.out
+         and "6144 designs" in r.out),
     "ionocraft simulate paper-ehdav --scenario flip --model quaternion --controller geometric":
         (0, lambda r: "(geometric, quaternion model" in r.out and "max tilt (body z from up) 177.3 deg" in r.out
          and "target reached: yes; settling time: 0.45 s" in r.out),

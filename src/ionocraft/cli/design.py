@@ -33,6 +33,14 @@ def add_arguments(parser):
     parser.add_argument("--constraint", action="append", default=[], metavar="EXPR",
                         help="COLUMN>=VALUE, COLUMN<=VALUE or COLUMN==VALUE (e.g. controllability_rank>=12, "
                              "hover_voltage<=2000), or a yes/no column (hover_feasible), repeatable")
+    parser.add_argument("--sensitivity", default=None, metavar="COLUMN",
+                        help="instead of optimizing: Sobol' first- and total-order indices of this metric column "
+                             "to the --uncertain parameters (scipy.stats.sobol_indices)")
+    parser.add_argument("--uncertain", action="append", default=[], metavar="NAME=DIST(...)",
+                        help="an uncertain parameter for --sensitivity: uniform(lo, hi), normal(mean, std), "
+                             "truncnormal(mean, std, lo, hi) or lognormal(median, sigma), repeatable")
+    parser.add_argument("--samples", type=int, default=1024, metavar="N",
+                        help="base sample size of --sensitivity, a power of 2 (N (d + 2) designs; default 1024)")
     parser.add_argument("--points", type=int, default=12, metavar="N",
                         help="levels of the second objective for a Pareto front (default 12)")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the optimizer (default 0)")
@@ -50,6 +58,8 @@ def run(args):
     from ..sweep.optimize import optimize_design, pareto_front, parse_bounds
 
     objectives = [(c, "max") for c in args.maximize] + [(c, "min") for c in args.minimize]
+    if args.sensitivity is not None or args.uncertain:
+        return _sensitivity(args, objectives)
     if not objectives:
         raise ParameterError("design needs an objective: --maximize COLUMN or --minimize COLUMN")
     if len(objectives) > 2:
@@ -121,3 +131,32 @@ def _print_front(vehicle, front, written):
     if written:
         lines.append(f"  wrote {written}")
     print("\n".join(lines))
+
+
+def _sensitivity(args, objectives):
+    from ..errors import ParameterError
+    from ..sweep.sensitivity import sobol_sensitivity
+
+    if args.sensitivity is None:
+        raise ParameterError("--uncertain goes with --sensitivity COLUMN")
+    if objectives or args.vary or args.constraint:
+        raise ParameterError("--sensitivity takes --uncertain parameters, not --vary, --maximize, --minimize or "
+                             "--constraint")
+    if args.plot:
+        check_figure(args.plot)
+    vehicle = load_from_args(args)
+    result = sobol_sensitivity(vehicle, args.uncertain, args.sensitivity, n=args.samples, seed=args.seed,
+                               model=args.model)
+    written = None
+    if args.plot:
+        from ..sweep.figures import plot_sensitivity
+
+        plot_sensitivity(result, args.plot)
+        written = args.plot
+    if args.json:
+        out = result.to_dict()
+        out["plot"] = written
+        print_json(out)
+    else:
+        print(result.text() + (f"\n  wrote {written}" if written else ""))
+    return 0

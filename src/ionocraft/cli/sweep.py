@@ -32,10 +32,15 @@ def add_arguments(parser):
                         help="grid axis over a vehicle parameter (repeatable; axes multiply): COUNT evenly "
                              "spaced values from START to STOP inclusive, or NAME=V1,V2,...")
     parser.add_argument("--sample", action="append", default=[], metavar="NAME=DIST(...)",
-                        help="sampled parameter (repeatable): uniform(lo, hi) or normal(mean, std); "
-                             "each grid point is combined with the same --samples draws")
+                        help="sampled parameter (repeatable): uniform(lo, hi), normal(mean, std), "
+                             "truncnormal(mean, std, lo, hi) (bounded: a mass that stays positive) or "
+                             "lognormal(median, sigma); each grid point is combined with the same --samples draws")
     parser.add_argument("--samples", type=int, default=None, metavar="N", help="number of Monte Carlo draws")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
+    parser.add_argument("--sampling", choices=("random", "lhs", "sobol"), default="random",
+                        help="how the --samples draws are made: independent random draws (default), a Latin "
+                             "hypercube, or a scrambled Sobol sequence (N a power of 2), through each "
+                             "distribution's inverse CDF")
     parser.add_argument("--metrics", default=",".join(DEFAULT_METRICS), metavar="A,B,...",
                         help=f"metrics to compute (default {','.join(DEFAULT_METRICS)}; "
                              "see --list-metrics)")
@@ -103,7 +108,8 @@ def run(args):
                              "--sample NAME=DIST(...) with --samples N (one vehicle's numbers: ionocraft "
                              "analyze, authority, size)")
     base = parse_assignments(args.overrides)
-    spec = SweepSpec.from_strings(grids=args.grid, samples=args.sample, n_samples=args.samples, seed=args.seed)
+    spec = SweepSpec.from_strings(grids=args.grid, samples=args.sample, n_samples=args.samples, seed=args.seed,
+                                  sampling=args.sampling)
     clash = [n for n in spec.parameter_names if n in base]
     if clash:
         raise ParameterError(f"parameter {clash[0]!r} is given by --set and swept; drop one of them")

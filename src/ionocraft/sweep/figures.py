@@ -36,12 +36,14 @@ atomically, with the provenance record embedded).
 from __future__ import annotations
 
 import os
+import textwrap
 
 import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["plot_map", "plot_spread", "plot_sweep", "plot_design", "plot_pareto", "column_units", "FIGURE_FORMATS"]
+__all__ = ["plot_map", "plot_spread", "plot_sweep", "plot_design", "plot_pareto", "plot_sensitivity", "column_units",
+           "FIGURE_FORMATS"]
 
 from .metrics import column_units  # noqa: E402  (re-exported: the units the figures use)
 
@@ -568,4 +570,41 @@ def plot_pareto(front, path):
     ax.legend(fontsize="small")
     ax.set_title(f"{f1} against {f2}: {len(front.points)} non-dominated designs", fontsize="medium")
     _save(fig, path, front.provenance)
+    return fig
+
+
+def plot_sensitivity(result, path):
+    """Sobol' first- and total-order indices as bars with their 95 % bootstrap intervals.
+
+    Parameters
+    ----------
+    result : SensitivityResult
+    path : str or os.PathLike
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    _check_path(path)
+    fig, ax = _new_figure((7.6, 4.8))
+    d = len(result.names)
+    x = np.arange(d)
+    w = 0.38
+    for k, (values, interval, label, colour) in enumerate(
+            ((result.first_order, result.first_order_interval, "first order S_i (alone)", "C0"),
+             (result.total_order, result.total_order_interval, "total order S_Ti (with interactions)", "C1"))):
+        err = np.abs(np.stack([values - interval[:, 0], interval[:, 1] - values]))
+        ax.bar(x + (k - 0.5) * w, values, w, yerr=err, capsize=3, color=colour, label=label)
+    ax.set_xticks(x, [f"{n}\n" + textwrap.fill(dist, 16) for n, dist in zip(result.names, result.distributions)],
+                  fontsize="x-small")
+    ax.set_ylabel("share of the variance of " + result.metric + " (-)")
+    top = float(np.nanmax(np.r_[result.total_order_interval[:, 1], result.first_order_interval[:, 1], 0.1]))
+    ax.set_ylim(min(0.0, float(np.nanmin(result.first_order_interval[:, 0]))), min(1.05, top * 1.1) if top < 1 else
+                top * 1.05)
+    ax.axhline(0.0, color="0.3", lw=0.8)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize="small")
+    ax.set_title(f"Sobol' indices of {result.metric} ({result.n * (d + 2)} designs, 95 % bootstrap intervals)",
+                 fontsize="medium")
+    _save(fig, path, result.provenance)
     return fig

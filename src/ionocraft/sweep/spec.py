@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import math
 import re
 from dataclasses import dataclass
 
@@ -42,7 +43,12 @@ __all__ = ["GridAxis", "SampleAxis", "SweepSpec", "SpecError", "parse_grid", "pa
 DEFAULT_METRICS = ("hover_feasible", "controllability_rank", "hover_power_factor")
 
 #: Distributions a sampled parameter may follow, with their argument names.
-DISTRIBUTIONS = {"uniform": ("lo", "hi"), "normal": ("mean", "std")}
+DISTRIBUTIONS = {"uniform": ("lo", "hi"), "normal": ("mean", "std"), "truncnormal": ("mean", "std", "lo", "hi"),
+                 "lognormal": ("median", "sigma")}
+
+#: How the draws of the sampled parameters are made: independent random draws, a Latin hypercube, or a
+#: scrambled Sobol sequence (scipy.stats.qmc), mapped through each distribution's inverse CDF.
+SAMPLINGS = ("random", "lhs", "sobol")
 
 #: Largest number of designs a spec may describe.
 MAX_DESIGNS = 10**10
@@ -87,9 +93,12 @@ class SampleAxis:
     Attributes
     ----------
     name : str
-    distribution : {'uniform', 'normal'}
+    distribution : {'uniform', 'normal', 'truncnormal', 'lognormal'}
     arguments : tuple of float
-        ``(lo, hi)`` for uniform, ``(mean, std)`` for normal.
+        ``(lo, hi)`` for uniform, ``(mean, std)`` for normal, ``(mean, std,
+        lo, hi)`` for a normal truncated to [lo, hi] (a mass that stays
+        positive), ``(median, sigma)`` for a log-normal (sigma of the
+        logarithm: a positive parameter with a relative spread).
     """
 
     name: str
@@ -109,10 +118,41 @@ class SampleAxis:
         rng : numpy.random.Generator
         size : int
         """
-        a, b = self.arguments
+        a, b = self.arguments[:2]
         if self.distribution == "uniform":
             return rng.uniform(a, b, size)
-        return rng.normal(a, b, size)
+        if self.distribution == "normal":
+            return rng.normal(a, b, size)
+        if self.distribution == "lognormal":
+            return rng.lognormal(math.log(a), b, size)
+        return self.ppf(rng.uniform(0.0, 1.0, size))
+
+    def frozen(self):
+        """The distribution as a frozen ``scipy.stats`` distribution (with ``ppf``, for samplers)."""
+        from scipy import stats
+
+        args = self.arguments
+        if self.distribution == "uniform":
+            return stats.uniform(loc=args[0], scale=args[1] - args[0])
+        if self.distribution == "normal":
+            return stats.norm(loc=args[0], scale=args[1])
+        if self.distribution == "lognormal":
+            return stats.lognorm(s=args[1], scale=args[0])
+        mean, std, lo, hi = args
+        return stats.truncnorm((lo - mean) / std, (hi - mean) / std, loc=mean, scale=std)
+
+    def ppf(self, u):
+        """Values at probabilities u (the inverse CDF), array_like in (0, 1).
+
+        Parameters
+        ----------
+        u : array_like
+        """
+        u = np.asarray(u, dtype=float)
+        if self.distribution == "uniform":
+            lo, hi = self.arguments
+            return lo + u * (hi - lo)
+        return self.frozen().ppf(u)
 
 
 def _split_name(text, option, form):
@@ -236,7 +276,8 @@ def parse_sample(text):
     >>> parse_sample("mass=normal(67e-6, 2e-6)")
     SampleAxis(name='mass', distribution='normal', arguments=(6.7e-05, 2e-06))
     """
-    form = "NAME=uniform(lo, hi) or NAME=normal(mean, std)"
+    form = ("NAME=uniform(lo, hi), NAME=normal(mean, std), NAME=truncnormal(mean, std, lo, hi) or "
+            "NAME=lognormal(median, sigma)")
     name, rest = _split_name(text, "--sample", form)
     where = f"--sample {text!r}"
     match = _CALL.match(rest)
@@ -244,7 +285,8 @@ def parse_sample(text):
         raise SpecError(f"{where}: expected {form}")
     dist, inner = match.group(1), match.group(2)
     if dist not in DISTRIBUTIONS:
-        raise SpecError(f"{where}: unknown distribution {dist!r}; use uniform(lo, hi) or normal(mean, std)")
+        raise SpecError(f"{where}: unknown distribution {dist!r}; use uniform(lo, hi), normal(mean, std), "
+                        "truncnormal(mean, std, lo, hi) or lognormal(median, sigma)")
     arg_names = DISTRIBUTIONS[dist]
     parts = _split_arguments(inner) if inner.strip() else []
     if len(parts) != len(arg_names):
@@ -253,8 +295,14 @@ def parse_sample(text):
     args = tuple(_number(p, f"{where} {an}") for p, an in zip(parts, arg_names))
     if dist == "uniform" and not args[0] < args[1]:
         raise SpecError(f"{where}: uniform(lo, hi) needs lo < hi, got lo = {args[0]:.6g}, hi = {args[1]:.6g}")
-    if dist == "normal" and not args[1] > 0:
-        raise SpecError(f"{where}: normal(mean, std) needs std > 0, got {args[1]:.6g}")
+    if dist in ("normal", "truncnormal") and not args[1] > 0:
+        raise SpecError(f"{where}: {dist} needs std > 0, got {args[1]:.6g}")
+    if dist == "truncnormal" and not args[2] < args[3]:
+        raise SpecError(f"{where}: truncnormal(mean, std, lo, hi) needs lo < hi, got lo = {args[2]:.6g}, "
+                        f"hi = {args[3]:.6g}")
+    if dist == "lognormal" and not (args[0] > 0 and args[1] > 0):
+        raise SpecError(f"{where}: lognormal(median, sigma) needs median > 0 and sigma > 0, got "
+                        f"{args[0]:.6g}, {args[1]:.6g}")
     return SampleAxis(name=name, distribution=dist, arguments=args)
 
 
@@ -272,6 +320,8 @@ class SweepSpec:
         Seed of the generator the draws come from.
     draws : numpy.ndarray, shape (n_samples, len(samples))
         The drawn values, one column per sampled parameter.
+    sampling : {'random', 'lhs', 'sobol'}
+        How the draws were made (:data:`SAMPLINGS`).
     """
 
     grids: tuple
@@ -279,9 +329,10 @@ class SweepSpec:
     n_samples: int
     seed: int
     draws: np.ndarray
+    sampling: str = "random"
 
     @classmethod
-    def from_strings(cls, grids=(), samples=(), n_samples=None, seed=0):
+    def from_strings(cls, grids=(), samples=(), n_samples=None, seed=0, sampling="random"):
         """Build a spec from command-line style strings.
 
         Parameters
@@ -294,16 +345,19 @@ class SweepSpec:
             Number of draws; required when `samples` is not empty.
         seed : int, optional
             Seed of the random generator (default 0).
+        sampling : {'random', 'lhs', 'sobol'}, optional
+            Independent draws (default), a Latin hypercube or a scrambled
+            Sobol sequence.
 
         Returns
         -------
         SweepSpec
         """
         return cls.build([parse_grid(g) for g in grids], [parse_sample(s) for s in samples],
-                         n_samples=n_samples, seed=seed)
+                         n_samples=n_samples, seed=seed, sampling=sampling)
 
     @classmethod
-    def build(cls, grids=(), samples=(), n_samples=None, seed=0):
+    def build(cls, grids=(), samples=(), n_samples=None, seed=0, sampling="random"):
         """Build a spec from parsed axes.
 
         Parameters
@@ -314,11 +368,15 @@ class SweepSpec:
             Number of draws; required when `samples` is not empty.
         seed : int, optional
             Seed of the random generator (default 0).
+        sampling : {'random', 'lhs', 'sobol'}, optional
+            How the draws are made (default independent random draws).
 
         Returns
         -------
         SweepSpec
         """
+        if sampling not in SAMPLINGS:
+            raise SpecError(f"--sampling must be one of {', '.join(SAMPLINGS)}, got {sampling!r}")
         grids, samples = tuple(grids), tuple(samples)
         names = [g.name for g in grids] + [s.name for s in samples]
         for name in names:
@@ -341,10 +399,22 @@ class SweepSpec:
             total *= len(g.values)
         if total > MAX_DESIGNS:
             raise SpecError(f"the sweep has {total} designs; at most {MAX_DESIGNS} are allowed")
-        rng = np.random.default_rng(int(seed))
-        draws = (np.stack([s.draw(rng, n) for s in samples], axis=1) if samples
-                 else np.zeros((1, 0)))
-        return cls(grids=grids, samples=samples, n_samples=n, seed=int(seed), draws=draws)
+        if sampling != "random" and not samples:
+            raise SpecError("--sampling goes with --sample NAME=DIST(...) and --samples N")
+        if sampling == "random":
+            rng = np.random.default_rng(int(seed))
+            draws = (np.stack([s.draw(rng, n) for s in samples], axis=1) if samples
+                     else np.zeros((1, 0)))
+        else:
+            from scipy.stats import qmc
+
+            if sampling == "sobol" and n & (n - 1):
+                raise SpecError(f"--sampling sobol needs --samples a power of 2 (its balance properties), got {n}")
+            engine = (qmc.LatinHypercube(d=len(samples), seed=int(seed)) if sampling == "lhs"
+                      else qmc.Sobol(d=len(samples), scramble=True, seed=int(seed)))
+            u = engine.random(n)
+            draws = np.stack([s.ppf(u[:, j]) for j, s in enumerate(samples)], axis=1)
+        return cls(grids=grids, samples=samples, n_samples=n, seed=int(seed), draws=draws, sampling=sampling)
 
     @functools.cached_property
     def _grid_arrays(self):
@@ -399,7 +469,8 @@ class SweepSpec:
     def describe(self):
         """Readable one-line summary of the spec."""
         parts = [g.describe() for g in self.grids] + [s.describe() for s in self.samples]
-        tail = f" x {self.n_samples} draws (seed {self.seed})" if self.samples else ""
+        how = "" if self.sampling == "random" else f", {'Latin hypercube' if self.sampling == 'lhs' else 'Sobol'}"
+        tail = f" x {self.n_samples} draws (seed {self.seed}{how})" if self.samples else ""
         return (f"{self.n_designs} designs: " + "; ".join(parts) + tail) if parts \
             else "1 design (no --grid or --sample)"
 
@@ -424,11 +495,13 @@ class SweepSpec:
         return {"grids": grids,
                 "samples": [{"name": s.name, "distribution": s.distribution, "arguments": list(s.arguments)}
                             for s in self.samples],
-                "n_samples": self.n_samples, "seed": self.seed, "n_designs": self.n_designs}
+                "n_samples": self.n_samples, "seed": self.seed, "n_designs": self.n_designs,
+                **({} if self.sampling == "random" else {"sampling": self.sampling})}
 
     def to_dict(self):
         """JSON-ready description of the spec."""
         return {"grids": [{"name": g.name, "values": list(g.values)} for g in self.grids],
                 "samples": [{"name": s.name, "distribution": s.distribution, "arguments": list(s.arguments)}
                             for s in self.samples],
-                "n_samples": self.n_samples, "seed": self.seed, "n_designs": self.n_designs}
+                "n_samples": self.n_samples, "seed": self.seed, "n_designs": self.n_designs,
+                **({} if self.sampling == "random" else {"sampling": self.sampling})}
