@@ -373,6 +373,13 @@ EXPECT = {
     "\"max_thrust=uniform(0.3e-3, 0.6e-3)\" --plot sobol.png":
         (0, lambda r: _png(r, "sobol.png") and "alpha            0.698 [ 0.623,  0.781]   0.762" in r.out
          and "6144 designs" in r.out),
+    "ionocraft design paper-ehdav --set max_thrust=0.18e-3 --spread \"mass*=truncnormal(1, 0.1, 0.5, 1.5)\" --spread "
+    "\"alpha+=normal(0, 0.05)\" --spread \"max_thrust*=normal(1, 0.05)\"":
+        (0, lambda r: "hovers within the limits: 65.43 %" in r.out
+         and "positively controllable (hover, rank 12, ACAI > 0): 65.43 %" in r.out),
+    "ionocraft design paper-ehdav --vary alpha=0:1.2 --maximize acai --spread \"alpha+=normal(0, 0.05)\" --spread "
+    "\"mass*=normal(1, 0.05)\" --spread \"max_thrust*=normal(1, 0.05)\" --quantile 0.05":
+        (0, lambda r: "alpha = 0.7634613" in r.out and "5 % quantile over 256 perturbed vehicles" in r.out),
     "ionocraft simulate paper-ehdav --scenario flip --model quaternion --controller geometric":
         (0, lambda r: "(geometric, quaternion model" in r.out and "max tilt (body z from up) 177.3 deg" in r.out
          and "target reached: yes; settling time: 0.45 s" in r.out),

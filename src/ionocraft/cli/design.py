@@ -41,6 +41,19 @@ def add_arguments(parser):
                              "truncnormal(mean, std, lo, hi) or lognormal(median, sigma), repeatable")
     parser.add_argument("--samples", type=int, default=1024, metavar="N",
                         help="base sample size of --sensitivity, a power of 2 (N (d + 2) designs; default 1024)")
+    parser.add_argument("--spread", action="append", default=[], metavar="NAME+=DIST|NAME*=DIST",
+                        help="manufacturing spread: an error added to a parameter (alpha+=normal(0, 0.02)) or a "
+                             "factor (mass*=normal(1, 0.03)), repeatable; alone (no --vary): the probability "
+                             "that the design hovers and stays positively controllable; with --quantile: a "
+                             "robust optimization")
+    parser.add_argument("--quantile", type=float, default=None, metavar="Q",
+                        help="optimize the Q-quantile of the objective over the --spread (0.05: what 95 %% of "
+                             "the vehicles reach) instead of its nominal value")
+    parser.add_argument("--spread-samples", type=int, default=256, metavar="N",
+                        help="perturbed vehicles per design (common random numbers, a power of 2; default 256; "
+                             "alone: 1024)")
+    parser.add_argument("--metric", default=None, metavar="COLUMN",
+                        help="with --spread alone: also the 5 %% and 50 %% quantiles of this metric column")
     parser.add_argument("--points", type=int, default=12, metavar="N",
                         help="levels of the second objective for a Pareto front (default 12)")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the optimizer (default 0)")
@@ -60,6 +73,8 @@ def run(args):
     objectives = [(c, "max") for c in args.maximize] + [(c, "min") for c in args.minimize]
     if args.sensitivity is not None or args.uncertain:
         return _sensitivity(args, objectives)
+    if args.spread and not args.vary and not objectives:
+        return _robustness(args)
     if not objectives:
         raise ParameterError("design needs an objective: --maximize COLUMN or --minimize COLUMN")
     if len(objectives) > 2:
@@ -72,7 +87,9 @@ def run(args):
     if len(objectives) == 1:
         (objective, sense), = objectives
         best = optimize_design(vehicle, bounds, objective, sense, args.constraint, model=args.model,
-                               seed=args.seed, popsize=args.popsize, maxiter=args.maxiter)
+                               seed=args.seed, popsize=args.popsize, maxiter=args.maxiter,
+                               spread=args.spread or None, quantile=args.quantile,
+                               spread_samples=args.spread_samples)
         written = None
         if args.plot:
             from ..sweep.figures import plot_design
@@ -86,6 +103,8 @@ def run(args):
         else:
             _print_optimum(vehicle, best, written)
         return 0
+    if args.spread or args.quantile is not None:
+        raise ParameterError("a Pareto front takes no --spread or --quantile (optimize one objective for robustness)")
     front = pareto_front(vehicle, bounds, objectives, args.constraint, model=args.model, seed=args.seed,
                          n_points=args.points, popsize=args.popsize, maxiter=args.maxiter)
     written = None
@@ -108,7 +127,10 @@ def _print_optimum(vehicle, best, written):
              + ", ".join(f"{k} in [{lo:.6g}, {hi:.6g}]" for k, (lo, hi) in best.bounds.items())]
     for name, value in best.parameters.items():
         lines.append(f"  {name} = {value:.8g}")
-    lines.append(f"  {best.objective} = {best.value:.8g}")
+    robust = best.provenance.get("settings", {}).get("robust")
+    what = (f"{best.objective} ({100 * robust['quantile']:g} % quantile over {robust['spread_samples']} perturbed "
+            f"vehicles: {', '.join(robust['spreads'])})" if robust else best.objective)
+    lines.append(f"  {what} = {best.value:.8g}")
     for c in best.constraints:
         lines.append(f"  constraint {c['text']}: {c['value']:.6g} ({'holds' if c['satisfied'] else 'FAILS'})"
                      if c["value"] is not None else f"  constraint {c['text']}: no value")
@@ -159,4 +181,21 @@ def _sensitivity(args, objectives):
         print_json(out)
     else:
         print(result.text() + (f"\n  wrote {written}" if written else ""))
+    return 0
+
+
+def _robustness(args):
+    from ..errors import ParameterError
+    from ..sweep.robust import robustness
+
+    if args.quantile is not None or args.constraint:
+        raise ParameterError("--spread alone reports the design's robustness: --quantile and --constraint go with "
+                             "--vary and --maximize/--minimize")
+    vehicle = load_from_args(args)
+    n = args.spread_samples if args.spread_samples != 256 else 1024
+    result = robustness(vehicle, args.spread, n=n, seed=args.seed, metric=args.metric, model=args.model)
+    if args.json:
+        print_json(result.to_dict())
+    else:
+        print(f"{vehicle.name} " + result.text())
     return 0

@@ -42,8 +42,10 @@ from ..io.outputs import provenance
 from ..model.expressions import evaluate
 from ..model.vehicle import distinct_rows
 from .metrics import DesignBatch, compute_metrics, resolve_metrics
+from .robust import parse_spread, perturbations, perturbed_values
 
-__all__ = ["DesignOptimum", "ParetoFront", "DesignProblem", "constraint_values", "parse_bounds", "parse_constraint",
+__all__ = ["DesignOptimum", "ParetoFront", "DesignProblem", "RobustProblem", "constraint_values", "parse_bounds",
+           "parse_constraint",
            "optimize_design", "pareto_front"]
 
 #: Constraint operators and the bounds (lo, hi) they give on a column's value v.
@@ -275,6 +277,56 @@ class DesignProblem:
         return {c: np.asarray(v, dtype=float)[inverse] for c, v in cols.items()}, ok[inverse]
 
 
+class RobustProblem(DesignProblem):
+    """A DesignProblem whose objective column is a quantile over common spread perturbations of each design.
+
+    For a maximized objective the `quantile` level itself (5 %: 95 % of the perturbed vehicles do at least as
+    well), for a minimized one 1 - `quantile`; a perturbed vehicle whose metric fails counts at the bad end.
+    The constraints stay on the nominal designs.
+
+    Parameters
+    ----------
+    vehicle, bounds, columns, model
+        As for :class:`DesignProblem`.
+    objective : str
+    sense : {'max', 'min'}
+    spreads : sequence of Spread
+    draws : numpy.ndarray, shape (N, len(spreads))
+    quantile : float
+    """
+
+    def __init__(self, vehicle, bounds, columns, model, objective, sense, spreads, draws, quantile):
+        super().__init__(vehicle, bounds, columns, model)
+        self.objective, self.sense = objective, sense
+        self.spreads, self.draws, self.quantile = list(spreads), draws, float(quantile)
+        self.objective_metrics = resolve_metrics([objective])
+
+    def evaluate(self, x):
+        """Nominal columns, the objective replaced by its quantile over the perturbations; ok (S,).
+
+        Parameters
+        ----------
+        x : array_like, shape (S, D)
+        """
+        cols, ok = super().evaluate(x)
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        if x.shape[0] == 0:
+            return cols, ok
+        names, xp = perturbed_values(self.names, x, self.spreads, self.draws, self.vehicle)
+        self.evaluations += xp.shape[0]
+        pert, pert_ok = compute_metrics(DesignBatch(self.vehicle, names, xp, model=self.model),
+                                        self.objective_metrics)
+        good = np.array([s == "ok" for s in pert_ok], dtype=bool)
+        y = np.asarray(pert[self.objective], dtype=float)
+        bad_value = -np.inf if self.sense == "max" else np.inf
+        y = np.where(good & np.isfinite(y), y, bad_value).reshape(x.shape[0], self.draws.shape[0])
+        level = self.quantile if self.sense == "max" else 1.0 - self.quantile
+        robust = np.quantile(y, level, axis=1)
+        cols = dict(cols)
+        cols[self.objective] = np.where(np.isfinite(robust), robust, np.nan)
+        return cols, ok
+
+
 def constraint_values(cols, ok, constraints, objective):
     """Constraint values (M + 1, S): NaN or a failed design -> a value that violates its bounds.
 
@@ -436,7 +488,7 @@ def _check(sense, popsize, maxiter):
 
 
 def optimize_design(vehicle, bounds, objective, sense="max", constraints=(), model="paper", seed=0, popsize=15,
-                    maxiter=200, tol=1e-10, polish=True):
+                    maxiter=200, tol=1e-10, polish=True, spread=None, quantile=None, spread_samples=256):
     """The design within `bounds` that maximizes (or minimizes) a metric column subject to constraints.
 
     Parameters
@@ -461,7 +513,17 @@ def optimize_design(vehicle, bounds, objective, sense="max", constraints=(), mod
     tol : float, optional
         SciPy's relative convergence tolerance (default 1e-10).
     polish : bool, optional
-        Refine the best design by bounded Nelder-Mead (default True).
+        Refine the best design (default True).
+    spread : sequence of str, optional
+        Manufacturing spread (``alpha+=normal(0, 0.02)``, ``mass*=normal(1, 0.03)``:
+        :func:`ionocraft.sweep.robust.parse_spread`); with `quantile`, the
+        objective is its quantile over `spread_samples` common perturbations
+        of each design instead of its nominal value.
+    quantile : float, optional
+        In (0, 0.5]: 0.05 maximizes what 95 % of the perturbed vehicles reach
+        (minimizes what 95 % stay below).
+    spread_samples : int, optional
+        Perturbations per design, a power of 2 (default 256).
 
     Returns
     -------
@@ -479,13 +541,33 @@ def optimize_design(vehicle, bounds, objective, sense="max", constraints=(), mod
     else:
         bounds = parse_bounds(vehicle, [f"{k}={float(lo)!r}:{float(hi)!r}" for k, (lo, hi) in bounds.items()])
     parsed = [parse_constraint(c) if isinstance(c, str) else tuple(c) for c in constraints]
-    problem = DesignProblem(vehicle, bounds, [objective] + [c[0] for c in parsed], model)
+    columns = [objective] + [c[0] for c in parsed]
+    if (spread is None) != (quantile is None):
+        raise ParameterError("a robust objective needs both --quantile Q and at least one --spread")
+    if quantile is not None:
+        q = float(quantile)
+        if not 0 < q <= 0.5:
+            raise ParameterError(f"--quantile must lie in (0, 0.5] (0.05: what 95 % of the vehicles reach), got "
+                                 f"{quantile!r}")
+        spreads = [parse_spread(t) for t in spread]
+        if not spreads:
+            raise ParameterError("a robust objective needs at least one --spread")
+        for sp in spreads:
+            if sp.name not in vehicle.parameters:
+                raise ParameterError(f"--spread {sp.describe()}: unknown parameter {sp.name!r}")
+        problem = RobustProblem(vehicle, bounds, columns, model, objective, sense, spreads,
+                                perturbations(spreads, spread_samples, seed), q)
+    else:
+        problem = DesignProblem(vehicle, bounds, columns, model)
     best = _solve(problem, objective, sense, parsed, seed, popsize, maxiter, tol, polish)
     if not best.feasible:
         failed = [c["text"] for c in best.constraints if not c["satisfied"]] or [f"{objective} computable"]
         raise ParameterError(f"no design within the bounds satisfies {', '.join(failed)} (best found: "
                              f"{best.set_line()}); widen the bounds or relax the constraints")
     best.provenance = _provenance(vehicle, bounds, [(objective, sense)], parsed, model, seed, popsize, maxiter, tol)
+    if quantile is not None:
+        best.provenance["settings"]["robust"] = {"quantile": float(quantile), "spread_samples": int(spread_samples),
+                                                 "spreads": [sp.describe() for sp in problem.spreads]}
     return best
 
 
