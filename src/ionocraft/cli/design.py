@@ -90,39 +90,38 @@ def run(args):
                                seed=args.seed, popsize=args.popsize, maxiter=args.maxiter,
                                spread=args.spread or None, quantile=args.quantile,
                                spread_samples=args.spread_samples)
-        written = None
-        if args.plot:
-            from ..sweep.figures import plot_design
-
-            plot_design(best, vehicle, args.plot, model=args.model)
-            written = args.plot
-        if args.json:
-            out = best.to_dict()
-            out["plot"] = written
-            print_json(out)
-        else:
-            _print_optimum(vehicle, best, written)
-        return 0
+        return _finish(args, best, lambda path: _figures().plot_design(best, vehicle, path, model=args.model),
+                       lambda written: _optimum_text(vehicle, best, written))
     if args.spread or args.quantile is not None:
         raise ParameterError("a Pareto front takes no --spread or --quantile (optimize one objective for robustness)")
     front = pareto_front(vehicle, bounds, objectives, args.constraint, model=args.model, seed=args.seed,
                          n_points=args.points, popsize=args.popsize, maxiter=args.maxiter)
+    return _finish(args, front, lambda path: _figures().plot_pareto(front, path),
+                   lambda written: _front_text(vehicle, front, written))
+
+
+def _figures():
+    from ..sweep import figures
+
+    return figures
+
+
+def _finish(args, result, plot, text):
+    """Write --plot with ``plot(path)``, then print --json (the result's dict and the figure) or ``text(written)``."""
     written = None
     if args.plot:
-        from ..sweep.figures import plot_pareto
-
-        plot_pareto(front, args.plot)
+        plot(args.plot)
         written = args.plot
     if args.json:
-        out = front.to_dict()
+        out = result.to_dict()
         out["plot"] = written
         print_json(out)
     else:
-        _print_front(vehicle, front, written)
+        print(text(written))
     return 0
 
 
-def _print_optimum(vehicle, best, written):
+def _optimum_text(vehicle, best, written):
     lines = [f"{vehicle.name}: {'maximize' if best.sense == 'max' else 'minimize'} {best.objective} over "
              + ", ".join(f"{k} in [{lo:.6g}, {hi:.6g}]" for k, (lo, hi) in best.bounds.items())]
     for name, value in best.parameters.items():
@@ -138,10 +137,10 @@ def _print_optimum(vehicle, best, written):
     if written:
         lines.append(f"  wrote {written}")
     lines.append(best.set_line())
-    print("\n".join(lines))
+    return "\n".join(lines)
 
 
-def _print_front(vehicle, front, written):
+def _front_text(vehicle, front, written):
     (f1, _), (f2, _) = front.objectives
     names = list(front.points[0].parameters) if front.points else []
     header = names + [f1, f2]
@@ -152,7 +151,7 @@ def _print_front(vehicle, front, written):
         lines.append("  " + "  ".join(f"{v:>14.6g}" for v in row))
     if written:
         lines.append(f"  wrote {written}")
-    print("\n".join(lines))
+    return "\n".join(lines)
 
 
 def _sensitivity(args, objectives):
@@ -169,19 +168,8 @@ def _sensitivity(args, objectives):
     vehicle = load_from_args(args)
     result = sobol_sensitivity(vehicle, args.uncertain, args.sensitivity, n=args.samples, seed=args.seed,
                                model=args.model)
-    written = None
-    if args.plot:
-        from ..sweep.figures import plot_sensitivity
-
-        plot_sensitivity(result, args.plot)
-        written = args.plot
-    if args.json:
-        out = result.to_dict()
-        out["plot"] = written
-        print_json(out)
-    else:
-        print(result.text() + (f"\n  wrote {written}" if written else ""))
-    return 0
+    return _finish(args, result, lambda path: _figures().plot_sensitivity(result, path),
+                   lambda written: result.text() + (f"\n  wrote {written}" if written else ""))
 
 
 def _robustness(args):
@@ -191,6 +179,8 @@ def _robustness(args):
     if args.quantile is not None or args.constraint:
         raise ParameterError("--spread alone reports the design's robustness: --quantile and --constraint go with "
                              "--vary and --maximize/--minimize")
+    if args.plot:
+        raise ParameterError("--spread alone prints the design's robustness and draws no figure: drop --plot")
     vehicle = load_from_args(args)
     n = args.spread_samples if args.spread_samples != 256 else 1024
     result = robustness(vehicle, args.spread, n=n, seed=args.seed, metric=args.metric, model=args.model)

@@ -66,6 +66,7 @@ __all__ = [
     "symbolic_derivative",
     "SIMULATION_MODELS",
     "quaternion_state_derivative",
+    "quaternion_rhs",
     "quaternion_state",
     "euler_state",
 ]
@@ -414,18 +415,44 @@ def quaternion_state_derivative(state, wrench, mass, inertia, damping, gravity, 
     if wrench.shape[-1:] != (6,):
         raise ParameterError(f"wrench must have 6 components, got shape {wrench.shape}")
     comps = list(np.moveaxis(state, -1, 0))
-    if wind is not None:
-        air = np.moveaxis(np.asarray(wind, dtype=float), -1, 0)
-        comps[3:6] = [comps[3 + i] - air[i] for i in range(3)]     # the drag sees the airspeed
+    air = [0.0, 0.0, 0.0] if wind is None else list(np.moveaxis(np.asarray(wind, dtype=float), -1, 0))
     inertia = np.asarray(inertia, dtype=float)
     damping = np.asarray(damping, dtype=float)
-    args = (*comps, *np.moveaxis(wrench, -1, 0), np.asarray(mass, dtype=float),
-            *np.moveaxis(inertia, -1, 0), *np.moveaxis(damping, -1, 0), np.asarray(gravity, dtype=float))
-    out = list(fn(*args))
-    if wind is not None:
-        out[0:3] = [np.moveaxis(state, -1, 0)[3 + i] for i in range(3)]   # position moves with the ground speed
-    shape = np.broadcast_shapes(*(np.shape(a) for a in args))
+    params = (np.asarray(mass, dtype=float), *np.moveaxis(inertia, -1, 0), *np.moveaxis(damping, -1, 0),
+              np.asarray(gravity, dtype=float))
+    out = quaternion_rhs(fn, comps, list(np.moveaxis(wrench, -1, 0)), params, air)
+    shape = np.broadcast_shapes(*(np.shape(a) for a in (*comps, *params, *air, *np.moveaxis(wrench, -1, 0))))
     return np.stack([np.broadcast_to(c, shape) for c in out], axis=-1)
+
+
+def quaternion_rhs(fn, components, wrench, parameters, air):
+    """The quaternion model's 13 derivatives from components: the drag on the airspeed, the position on the ground.
+
+    The one place the wind enters the quaternion model (``quaternion_state_derivative`` and the simulator's
+    RK4 call it, on arrays or, for one vehicle, on floats with the ``math`` instance).
+
+    Parameters
+    ----------
+    fn : callable
+        ``model_function("quaternion", backend)``.
+    components : sequence of 13
+        The state's components.
+    wrench : sequence of 6
+        Body force and torque.
+    parameters : sequence of 11
+        :data:`PARAMETER_ARGS` values.
+    air : sequence of 3
+        The air's velocity (m/s, world).
+
+    Returns
+    -------
+    tuple of 13
+    """
+    ground = list(components[3:6])
+    comps = list(components)
+    comps[3:6] = [ground[i] - air[i] for i in range(3)]
+    out = fn(*comps, *wrench, *parameters)
+    return (*ground, *out[3:])
 
 
 def quaternion_state(state):

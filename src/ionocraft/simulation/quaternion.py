@@ -38,7 +38,7 @@ import numpy as np
 from ..control.geometric import geometric_thrust
 from ..errors import ParameterError
 from ..io.progress import progress_bar
-from ..model.dynamics import euler_state, model_function, quaternion_state
+from ..model.dynamics import euler_state, model_function, quaternion_rhs, quaternion_state
 from ..model.environment import air_velocity
 
 __all__ = ["FlipManeuver", "flip_maneuver", "run_quaternion", "tilt_angle"]
@@ -217,16 +217,9 @@ def run_quaternion(ctrl, params, alloc, wind, gust, x0, total, dt, record_every,
         # rounds as NumPy does); the drag acts on the airspeed, the position moves with the ground speed
         air = air_velocity(steady, gust_rows, t) if gusty else steady
         if one:
-            comps = [float(c) for c in state[:, 0]]
-            ground = comps[3:6]
-            comps[3:6] = [ground[i] - float(air[i][0]) for i in range(3)]
-            out = scalar_model(*comps, *(float(w[0]) for w in wrench), *scalar_plant)
-            return np.array((*ground, *out[3:]))[:, None]
-        comps = list(state)
-        ground = comps[3:6]
-        comps[3:6] = [ground[i] - air[i] for i in range(3)]
-        out = model(*comps, *wrench, *plant)
-        return np.array((*ground, *out[3:]))
+            return np.array(quaternion_rhs(scalar_model, [float(c) for c in state[:, 0]], [float(w[0]) for w in wrench],
+                                           scalar_plant, [float(a[0]) for a in air]))[:, None]
+        return np.array(quaternion_rhs(model, list(state), wrench, plant, list(air)))
 
     with progress_bar(total, "simulating (quaternion)", unit="step", show=progress) as bar, \
             np.errstate(all="ignore"):
