@@ -104,6 +104,8 @@ METHODS = ("rk4", "adaptive")
 CONTROLLERS = ("lqr", "lqr-allocation", "lqr-integral", "mpc", "geometric")
 ACTUATIONS = ("thrust", "voltage", "current")
 _HOLDS = {"step": 0, "none": 1}
+#: Conservative cost of the quaternion model's NumPy RK4 (s per step, and per vehicle-step).
+_QUATERNION_STEP_SECONDS, _QUATERNION_VEHICLE_SECONDS = 1.5e-3, 8e-5
 _MAX_RECORD_VALUES = 60_000_000      # float64 values kept in memory for the records (~480 MB)
 _SCHEDULE_BYTES = 64e6               # largest open-loop schedule table of one kernel chunk (bytes)
 
@@ -1543,6 +1545,8 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
                              "function of the state sees the true state): drop the sensor noise")
     nbytes, seconds = estimate_work(n, m, total, n_rec, method, hold, open_loop, width, has_noise, duration,
                                     feedback_seconds=feedback)
+    if quaternion:          # NumPy, not the compiled kernel (measured: 0.9 ms a step + 50 us a vehicle-step)
+        seconds = max(seconds, total * (_QUATERNION_STEP_SECONDS + _QUATERNION_VEHICLE_SECONDS * n))
     record_bytes = 8.0 * n * n_rec * (N_STATES + 2 * m)
     what = f"simulating {n:,} vehicle{'s' if n > 1 else ''} x {total:,} steps of {dt:g} s"
     avail = available_memory()
