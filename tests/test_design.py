@@ -95,3 +95,44 @@ def test_cli_design(tmp_path, cli):
         bad = cli("design", "paper-ehdav", *args)
         assert bad.returncode == 2 and msg in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "no.png").exists()
+
+
+def test_peeks_law_in_any_units_and_every_route_of_the_evaluator():
+    """V0 = E_c r ln(d / r), E_c = 31 kV/cm delta (1 + 0.308 / sqrt(delta r_cm)) computed in centimetres is the
+    module's SI value; the float, array and symbolic routes of the vehicle-file expressions agree."""
+    import sympy
+
+    from ionocraft.model.corona import peek_onset_voltage
+    from ionocraft.model.expressions import evaluate, evaluate_array
+
+    r_cm, d_cm, delta = 25e-4, 0.05, 0.9
+    field_v_per_cm = 31e3 * delta * (1 + 0.308 / np.sqrt(delta * r_cm))
+    by_hand = field_v_per_cm * r_cm * np.log(d_cm / r_cm)
+    assert peek_onset_voltage(25e-6, 500e-6, 0.9) == pytest.approx(by_hand, rel=1e-12)
+    text = "peek_onset(r, 500e-6, 0.9)"
+    assert evaluate(text, {"r": 25e-6}) == pytest.approx(by_hand, rel=1e-12)
+    assert evaluate_array(text, {"r": np.array([25e-6, 10e-6])})[0] == pytest.approx(by_hand, rel=1e-12)
+    assert float(evaluate(text, {"r": sympy.Rational(1, 40000)}, symbolic=True)) == pytest.approx(by_hand, rel=1e-12)
+
+
+def test_a_battery_mass_budget_and_the_endurance_it_buys():
+    """examples/berkeley-battery.toml: mass = airframe + supply + battery, onset by Peek's law; the endurance
+    metric is battery energy over the power drawn, and its optimum under thrust-to-weight >= 1.5 sits on that
+    constraint, the best of a dense grid."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "berkeley-battery.toml"
+    v = load_vehicle(str(path))
+    assert v.mass == pytest.approx(107e-6, rel=1e-12)
+    assert v.parameters["onset_voltage"].value == pytest.approx(1662.33, abs=0.01)
+    grid = np.linspace(1e-6, 250e-6, 2001)[:, None]
+    cols, ok = DesignProblem(v, {"battery_mass": None}, ["hover_endurance", "hover_power", "thrust_to_weight"],
+                             "paper").evaluate(grid)
+    want = grid[:, 0] * 7.2e5 / (cols["hover_power"] / 0.8 + 0.01)
+    np.testing.assert_allclose(cols["hover_endurance"], want, rtol=1e-12)
+    best = optimize_design(v, {"battery_mass": (1e-6, 250e-6)}, "hover_endurance",
+                           constraints=["thrust_to_weight>=1.5"])
+    allowed = cols["thrust_to_weight"] >= 1.5
+    assert best.metrics["thrust_to_weight"] == pytest.approx(1.5, rel=1e-6)
+    assert best.value >= cols["hover_endurance"][allowed].max() * (1 - 1e-12)
+    assert best.value == pytest.approx(23.33, rel=1e-3)

@@ -380,6 +380,9 @@ EXPECT = {
     "ionocraft design paper-ehdav --vary alpha=0:1.2 --maximize acai --spread \"alpha+=normal(0, 0.05)\" --spread "
     "\"mass*=normal(1, 0.05)\" --spread \"max_thrust*=normal(1, 0.05)\" --quantile 0.05":
         (0, lambda r: "alpha = 0.7634613" in r.out and "5 % quantile over 256 perturbed vehicles" in r.out),
+    "ionocraft design examples/berkeley-battery.toml --vary battery_mass=1e-6:250e-6 --maximize hover_endurance "
+    "--constraint \"thrust_to_weight>=1.5\"":
+        (0, lambda r: "battery_mass = 0.0001068736" in r.out and "hover_endurance = 23.330758" in r.out),
     "ionocraft simulate paper-ehdav --scenario flip --model quaternion --controller geometric":
         (0, lambda r: "(geometric, quaternion model" in r.out and "max tilt (body z from up) 177.3 deg" in r.out
          and "target reached: yes; settling time: 0.45 s" in r.out),

@@ -33,6 +33,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import ParameterError
+from .corona import make_peek
 
 __all__ = ["evaluate", "evaluate_array", "FUNCTIONS", "CONSTANTS", "names_in"]
 
@@ -51,8 +52,10 @@ _FUNCTIONS = {
     "radians": (math.radians, np.radians, lambda sp: (lambda x: x * sp.pi / 180)),
     "degrees": (math.degrees, np.degrees, lambda sp: (lambda x: x * 180 / sp.pi)),
     "abs": (abs, np.abs, lambda sp: sp.Abs),
+    # Peek's corona onset voltage (V) of a wire emitter: peek_onset(radius m, gap m, air density ratio)
+    "peek_onset": (make_peek(math.sqrt, math.log), make_peek(np.sqrt, np.log), lambda sp: make_peek(sp.sqrt, sp.log)),
 }
-_ARITY = {"atan2": 2}
+_ARITY = {"atan2": 2, "peek_onset": 3}
 
 FUNCTIONS = tuple(_FUNCTIONS)
 CONSTANTS = {"pi": math.pi, "e": math.e, "deg": math.pi / 180.0}

@@ -44,6 +44,8 @@ from ..analysis.linear_controllability import batch_controllability_rank
 from ..analysis.observability import observability
 from ..control.lqr import batch_hover_lqr
 from ..errors import IonocraftError, ParameterError
+from ..model.actuators import sourced_table
+from ..model.expressions import evaluate_array
 from ..model.linearization import batch_jacobians
 from ..model.thruster import current_for_thrust, voltage_for_thrust
 from ..model.trim import batch_hover_trim
@@ -751,6 +753,33 @@ def _hover_power(batch):
     out["hover_power"] = np.sum(voltage * current, axis=1)
     out["hover_current"] = np.sum(current, axis=1)
     out["hover_voltage"] = np.max(voltage, axis=1)
+    return MetricValues(out, errors)
+
+
+#: Keys of a vehicle file's ``[power]`` table (numbers or expressions of the parameters) and their units.
+POWER_KEYS = {"battery_energy": "J", "supply_efficiency": "-", "avionics_power": "W", "source": ""}
+
+
+@register_metric("hover_endurance", columns=("hover_endurance", "total_hover_power"), batched=True,
+                 units={"hover_endurance": "s", "total_hover_power": "W"},
+                 description="hover time (s) on the battery of the vehicle file's [power] table: battery_energy "
+                             "(J) / (hover_power / supply_efficiency + avionics_power), the power drawn from the "
+                             "battery (total_hover_power, W)")
+def _hover_endurance(batch):
+    out = {c: np.full(batch.n, np.nan) for c in ("hover_endurance", "total_hover_power")}
+    bv = batch.vehicles
+    table = sourced_table(bv, "power", POWER_KEYS)
+    errors = batch.hover_errors()
+    if table is None or "battery_energy" not in table:
+        return MetricValues(out, [err or f"{bv.name} has no [power] table with battery_energy (J), "
+                                         "supply_efficiency, avionics_power (W) and a source" for err in errors])
+    power = _hover_power(batch).values["hover_power"]
+    values = {k: evaluate_array(table.get(k, default), bv.parameters, size=batch.n)
+              for k, default in (("battery_energy", 0.0), ("supply_efficiency", 1.0), ("avionics_power", 0.0))}
+    drawn = power / values["supply_efficiency"] + values["avionics_power"]
+    out["total_hover_power"] = drawn
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out["hover_endurance"] = np.where(drawn > 0, values["battery_energy"] / drawn, np.nan)
     return MetricValues(out, errors)
 
 
