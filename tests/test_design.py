@@ -26,7 +26,7 @@ def test_the_optimizer_finds_the_tilt_that_ionocraft_tilt_finds(thrust_to_weight
     best = optimize_design(w, {"alpha": (0.0, np.radians(80))}, "acai", constraints=["controllability_rank>=12"])
     sweep = tilt_sweep(w, horizon=None)
     assert best.feasible and best.constraints[0]["value"] == 12
-    assert best.parameters["alpha"] == pytest.approx(sweep.best_alpha, abs=1e-7)
+    assert best.parameters["alpha"] == pytest.approx(sweep.best_alpha, abs=1e-7)     # tilt's Brent: xatol 5e-8
     assert best.value == pytest.approx(sweep.best_acai, rel=1e-8)
     assert best.value >= sweep.best_acai * (1 - 1e-12)
     assert best.set_line() == f"--set alpha={best.parameters['alpha']:.10g}"
@@ -65,7 +65,11 @@ def test_parsing_and_bad_input():
         (lambda: parse_bounds(v, []), "nothing to optimize"),
         (lambda: parse_constraint("acai >> 3"), "is not a number"),
         (lambda: parse_constraint("acai ~ 3"), "expected COLUMN OP VALUE"),
-        (lambda: optimize_design(v, {"alpha": (0, 1)}, "not_a_metric"), "unknown metric 'not_a_metric'"),
+        (lambda: optimize_design(v, {"alpha": (0, 1)}, "not_a_metric"), "unknown metric column 'not_a_metric'"),
+        (lambda: optimize_design(v, {"alpha": (0, 1)}, "gramian"), "unknown metric column 'gramian'; columns are: "
+                                                                   "acai, acai_relative"),
+        (lambda: parse_bounds(v, ["alpha=0:2"]), "alpha must stay strictly between -1.5708 and 1.5708"),
+        (lambda: parse_bounds(v, ["mass=-1:1"]), "mass must stay strictly between 0 and inf"),
         (lambda: optimize_design(v, {"alpha": (0, 1)}, "acai", constraints=["acai>=1"]), "no design within the "
                                                                                         "bounds satisfies acai>=1"),
         (lambda: optimize_design(v, {"alpha": (0, 1)}, "acai", sense="up"), "sense must be 'max' or 'min'"),

@@ -74,6 +74,8 @@ def test_sensitivity_bad_input_and_cli(cli, tmp_path):
                       ((["alpha=uniform(0, 1)", "mass=uniform(-1e-5, 1e-4)"], "acai"), "have no value of acai")]:
         with pytest.raises(ParameterError, match=msg):
             sobol_sensitivity(v, *args, n=64)
+    with pytest.raises(ParameterError, match="--uncertain 'alpha=uniform\\(1, 0\\)': uniform"):
+        sobol_sensitivity(v, ["alpha=uniform(1, 0)", "arm=uniform(0.008, 0.012)"], "acai", n=64)
     with pytest.raises(ParameterError, match="power of 2"):
         sobol_sensitivity(v, ["alpha=uniform(0, 1)", "mass=uniform(5e-5, 8e-5)"], "acai", n=100)
     out = tmp_path / "s.png"

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 COMMAND = "design"
-HELP = "which design to build: optimize vehicle parameters for a metric under constraints, or a Pareto front"
+HELP = ("which design to build: optimize vehicle parameters for a metric under constraints (robustly under "
+        "spread), a Pareto front, Sobol' sensitivity indices, or a design's robustness")
 ORDER = 57
 EPILOG = ("objectives and constraints are sweep metric columns (ionocraft sweep --list-metrics); one --maximize or\n"
-          "--minimize optimizes (SciPy differential evolution on the batched metrics, then a Nelder-Mead polish),\n"
+          "--minimize optimizes (SciPy differential evolution on the batched metrics, then a Brent or COBYQA polish),\n"
           "two give the Pareto front (epsilon-constraint method).  The result ends with the --set line of the\n"
           "optimum.  exit status: 0 found, 2 bad input or no design that satisfies the constraints;\n"
           "conventions of every command: ionocraft --help")
@@ -31,7 +32,8 @@ def add_arguments(parser):
     parser.add_argument("--minimize", action="append", default=[], metavar="COLUMN",
                         help="objective to minimize (hover_power, hover_power_factor, settling_time, ...)")
     parser.add_argument("--constraint", action="append", default=[], metavar="EXPR",
-                        help="COLUMN>=VALUE, COLUMN<=VALUE or COLUMN==VALUE (e.g. controllability_rank>=12, "
+                        help="COLUMN>=VALUE, COLUMN<=VALUE, COLUMN==VALUE (> and < as >= and <=; e.g. "
+                             "controllability_rank>=12, "
                              "hover_voltage<=2000), or a yes/no column (hover_feasible), repeatable")
     parser.add_argument("--sensitivity", default=None, metavar="COLUMN",
                         help="instead of optimizing: Sobol' first- and total-order indices of this metric column "
@@ -122,14 +124,19 @@ def _finish(args, result, plot, text):
 
 
 def _optimum_text(vehicle, best, written):
+    from ..sweep.metrics import metric_units
+
     lines = [f"{vehicle.name}: {'maximize' if best.sense == 'max' else 'minimize'} {best.objective} over "
              + ", ".join(f"{k} in [{lo:.6g}, {hi:.6g}]" for k, (lo, hi) in best.bounds.items())]
+    units = metric_units()
     for name, value in best.parameters.items():
-        lines.append(f"  {name} = {value:.8g}")
+        unit = getattr(vehicle.parameters.get(name), "unit", None)
+        lines.append(f"  {name} = {value:.8g}" + (f" {unit}" if unit and unit != "-" else ""))
     robust = best.provenance.get("settings", {}).get("robust")
     what = (f"{best.objective} ({100 * robust['quantile']:g} % quantile over {robust['spread_samples']} perturbed "
             f"vehicles: {', '.join(robust['spreads'])})" if robust else best.objective)
-    lines.append(f"  {what} = {best.value:.8g}")
+    unit = units.get(best.objective)
+    lines.append(f"  {what} = {best.value:.8g}" + (f"  (unit: {unit})" if unit else ""))
     for c in best.constraints:
         lines.append(f"  constraint {c['text']}: {c['value']:.6g} ({'holds' if c['satisfied'] else 'FAILS'})"
                      if c["value"] is not None else f"  constraint {c['text']}: no value")

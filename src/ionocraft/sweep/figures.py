@@ -36,7 +36,6 @@ atomically, with the provenance record embedded).
 from __future__ import annotations
 
 import os
-import textwrap
 
 import numpy as np
 
@@ -573,6 +572,14 @@ def plot_pareto(front, path):
     return fig
 
 
+def _wrapped(dist):
+    """``truncnormal(6.7e-05, 5e-06, 5e-05, 9e-05)`` on lines of at most two arguments (numbers kept whole)."""
+    name, _, args = dist.partition("(")
+    parts = args.rstrip(")").split(", ")
+    lines = [", ".join(parts[i:i + 2]) for i in range(0, len(parts), 2)]
+    return name + "(" + ",\n".join(lines) + ")"
+
+
 def plot_sensitivity(result, path):
     """Sobol' first- and total-order indices as bars with their 95 % bootstrap intervals.
 
@@ -595,7 +602,7 @@ def plot_sensitivity(result, path):
              (result.total_order, result.total_order_interval, "total order S_Ti (with interactions)", "C1"))):
         err = np.abs(np.stack([values - interval[:, 0], interval[:, 1] - values]))
         ax.bar(x + (k - 0.5) * w, values, w, yerr=err, capsize=3, color=colour, label=label)
-    ax.set_xticks(x, [f"{n}\n" + textwrap.fill(dist, 16) for n, dist in zip(result.names, result.distributions)],
+    ax.set_xticks(x, [f"{n}\n" + _wrapped(dist) for n, dist in zip(result.names, result.distributions)],
                   fontsize="x-small")
     ax.set_ylabel("share of the variance of " + result.metric + " (-)")
     top = float(np.nanmax(np.r_[result.total_order_interval[:, 1], result.first_order_interval[:, 1], 0.1]))

@@ -41,7 +41,7 @@ from ..errors import ParameterError
 from ..io.outputs import provenance
 from ..model.expressions import evaluate
 from ..model.vehicle import distinct_rows
-from .metrics import DesignBatch, compute_metrics, resolve_metrics
+from .metrics import DesignBatch, compute_metrics, get_metric, metric_names, resolve_metrics
 from .robust import parse_spread, perturbations, perturbed_values
 
 __all__ = ["DesignOptimum", "ParetoFront", "DesignProblem", "RobustProblem", "constraint_values", "parse_bounds",
@@ -112,6 +112,12 @@ def parse_bounds(vehicle, items):
             lo, hi = lo + pad, hi - pad
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ParameterError(f"--vary {item!r}: needs finite LO < HI, got {lo:.6g}:{hi:.6g}")
+        p = params[name]
+        if (p.lower is not None and lo <= p.lower) or (p.upper is not None and hi >= p.upper):
+            low = "-inf" if p.lower is None else f"{p.lower:.6g}"
+            high = "inf" if p.upper is None else f"{p.upper:.6g}"
+            raise ParameterError(f"--vary {item!r}: {name} must stay strictly between {low} and {high} (the vehicle "
+                                 f"file's range), got {lo:.6g}:{hi:.6g}")
         out[name] = (float(lo), float(hi))
     if not out:
         raise ParameterError("nothing to optimize: give at least one --vary NAME=LO:HI")
@@ -251,12 +257,11 @@ class DesignProblem:
         self.names = list(bounds)
         self.bounds = bounds
         self.model = model
-        self.metrics = resolve_metrics(columns)
-        known = {c for m in self.metrics for c in m.column_names}
+        every = {c: m for m in (get_metric(name) for name in metric_names()) for c in m.column_names}
         for c in columns:
-            if c not in known:
-                raise ParameterError(f"{c!r} is a metric, not one of its columns: name a column "
-                                     f"({', '.join(sorted(known))})")
+            if c not in every:
+                raise ParameterError(f"unknown metric column {c!r}; columns are: {', '.join(sorted(every))}")
+        self.metrics = resolve_metrics(columns)
         self.evaluations = 0
 
     def evaluate(self, x):

@@ -79,7 +79,7 @@ def parse_spread(text):
         raise ParameterError(f"--spread {text!r}: expected NAME+=DIST(...) (an error added to the value) or "
                              "NAME*=DIST(...) (a factor), e.g. alpha+=normal(0, 0.02) or mass*=normal(1, 0.03)")
     name, op, dist = m.groups()
-    return Spread(name=name, op=op, axis=parse_sample(f"{name}={dist}"))
+    return Spread(name=name, op=op, axis=parse_sample(f"{name}={dist}", f"--spread {text!r}:"))
 
 
 def perturbations(spreads, n, seed=0):

@@ -120,7 +120,7 @@ def sobol_sensitivity(vehicle, uncertain, metric, n=1024, seed=0, model="paper")
     """
     from scipy.stats import qmc, sobol_indices
 
-    axes = [u if isinstance(u, SampleAxis) else parse_sample(u) for u in uncertain]
+    axes = [u if isinstance(u, SampleAxis) else parse_sample(u, "--uncertain") for u in uncertain]
     names = [a.name for a in axes]
     if len(axes) < 2:
         raise ParameterError("sensitivity indices need at least two uncertain parameters (--uncertain, repeatable)")

@@ -254,12 +254,14 @@ def parse_grid(text):
     return GridAxis(name=name, values=values)
 
 
-def parse_sample(text):
+def parse_sample(text, option="--sample"):
     """Parse ``NAME=uniform(lo, hi)`` or ``NAME=normal(mean, std)``.
 
     Parameters
     ----------
     text : str
+    option : str, optional
+        The command-line option named in errors (default ``--sample``).
 
     Returns
     -------
@@ -278,8 +280,8 @@ def parse_sample(text):
     """
     form = ("NAME=uniform(lo, hi), NAME=normal(mean, std), NAME=truncnormal(mean, std, lo, hi) or "
             "NAME=lognormal(median, sigma)")
-    name, rest = _split_name(text, "--sample", form)
-    where = f"--sample {text!r}"
+    name, rest = _split_name(text, option, form)
+    where = f"{option} {text!r}"
     match = _CALL.match(rest)
     if not match:
         raise SpecError(f"{where}: expected {form}")
