@@ -88,3 +88,27 @@ def test_sensitivity_bad_input_and_cli(cli, tmp_path):
     bad = cli("design", "paper-ehdav", "--sensitivity", "acai", "--uncertain", "alpha=uniform(0.1, 0.7)",
               "--maximize", "acai")
     assert bad.returncode == 2 and "not --vary, --maximize" in bad.stderr
+
+
+def test_sensitivity_through_the_sweep_engine_with_provenance_and_resume(tmp_path, cli):
+    """--out runs the Saltelli designs through the sweep engine (worker processes here): the same indices as in
+    process, a file with provenance, and --resume of the same run reads it; another seed is refused."""
+    from ionocraft.sweep.storage import read_provenance
+
+    v = load_vehicle("paper-ehdav")
+    args = (["alpha=uniform(0.1, 0.7)", "arm=uniform(0.008, 0.012)"], "acai")
+    here = sobol_sensitivity(v, *args, n=64)
+    out = tmp_path / "s.csv"
+    engine = sobol_sensitivity(v, *args, n=64, out=str(out), workers=2)
+    np.testing.assert_array_equal(engine.first_order, here.first_order)
+    np.testing.assert_array_equal(engine.total_order_interval, here.total_order_interval)
+    prov = read_provenance(str(out))
+    assert prov["kind"] == "sweep" and prov["settings"]["spec"]["sampling"] == "saltelli"
+    assert prov["settings"]["spec"]["n_samples"] == 64 * 4
+    again = cli("design", "paper-ehdav", "--sensitivity", "acai", "--uncertain", args[0][0], "--uncertain",
+                args[0][1], "--samples", "64", "--out", str(out), "--resume", "--json")
+    assert again.returncode == 0, again.stderr
+    assert json.loads(again.stdout)["parameters"][0]["first_order"] == pytest.approx(here.first_order[0], abs=0)
+    other = cli("design", "paper-ehdav", "--sensitivity", "acai", "--uncertain", args[0][0], "--uncertain",
+                args[0][1], "--samples", "64", "--seed", "1", "--out", str(out), "--resume")
+    assert other.returncode == 2 and len(other.stderr.strip().splitlines()) == 1

@@ -43,6 +43,14 @@ def add_arguments(parser):
                              "truncnormal(mean, std, lo, hi) or lognormal(median, sigma), repeatable")
     parser.add_argument("--samples", type=int, default=1024, metavar="N",
                         help="base sample size of --sensitivity, a power of 2 (N (d + 2) designs; default 1024)")
+    parser.add_argument("--out", default=None, metavar="FILE",
+                        help="with --sensitivity: evaluate the designs through the sweep engine into FILE (.csv or "
+                             ".parquet, with provenance; --resume continues it, --workers / --scheduler as for "
+                             "ionocraft sweep)")
+    parser.add_argument("--resume", action="store_true", help="continue an interrupted --out file of the same run")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    parser.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes (with --out)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS", help="a Dask scheduler (with --out)")
     parser.add_argument("--spread", action="append", default=[], metavar="NAME+=DIST|NAME*=DIST",
                         help="manufacturing spread: an error added to a parameter (alpha+=normal(0, 0.02)) or a "
                              "factor (mass*=normal(1, 0.03)), repeatable; alone (no --vary): the probability "
@@ -75,6 +83,9 @@ def run(args):
     objectives = [(c, "max") for c in args.maximize] + [(c, "min") for c in args.minimize]
     if args.sensitivity is not None or args.uncertain:
         return _sensitivity(args, objectives)
+    if args.out or args.resume or args.overwrite or args.workers is not None or args.scheduler:
+        raise ParameterError("--out, --resume, --overwrite, --workers and --scheduler go with --sensitivity (an "
+                             "optimization runs in this process, in seconds)")
     if args.spread and not args.vary and not objectives:
         return _robustness(args)
     if not objectives:
@@ -174,7 +185,8 @@ def _sensitivity(args, objectives):
         check_figure(args.plot)
     vehicle = load_from_args(args)
     result = sobol_sensitivity(vehicle, args.uncertain, args.sensitivity, n=args.samples, seed=args.seed,
-                               model=args.model)
+                               model=args.model, out=args.out, resume=args.resume, overwrite=args.overwrite,
+                               workers=args.workers, scheduler=args.scheduler)
     return _finish(args, result, lambda path: _figures().plot_sensitivity(result, path),
                    lambda written: result.text() + (f"\n  wrote {written}" if written else ""))
 

@@ -37,10 +37,11 @@ def add_arguments(parser):
                              "lognormal(median, sigma); each grid point is combined with the same --samples draws")
     parser.add_argument("--samples", type=int, default=None, metavar="N", help="number of Monte Carlo draws")
     parser.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
-    parser.add_argument("--sampling", choices=("random", "lhs", "sobol"), default="random",
+    parser.add_argument("--sampling", choices=("random", "lhs", "sobol", "saltelli"), default="random",
                         help="how the --samples draws are made: independent random draws (default), a Latin "
-                             "hypercube, or a scrambled Sobol sequence (N a power of 2), through each "
-                             "distribution's inverse CDF")
+                             "hypercube, a scrambled Sobol sequence (N a power of 2), through each "
+                             "distribution's inverse CDF, or Saltelli's design for Sobol' indices (N (d + 2) "
+                             "draws for a base N)")
     parser.add_argument("--metrics", default=",".join(DEFAULT_METRICS), metavar="A,B,...",
                         help=f"metrics to compute (default {','.join(DEFAULT_METRICS)}; "
                              "see --list-metrics)")

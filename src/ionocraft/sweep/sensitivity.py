@@ -26,8 +26,9 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.outputs import provenance
+from .engine import run_sweep
 from .optimize import DesignProblem
-from .spec import SampleAxis, parse_sample
+from .spec import SampleAxis, SweepSpec, parse_sample
 
 __all__ = ["SensitivityResult", "sobol_sensitivity", "BOOTSTRAP_RESAMPLES"]
 
@@ -91,7 +92,8 @@ class SensitivityResult:
         return "\n".join(lines)
 
 
-def sobol_sensitivity(vehicle, uncertain, metric, n=1024, seed=0, model="paper"):
+def sobol_sensitivity(vehicle, uncertain, metric, n=1024, seed=0, model="paper", out=None, resume=False,
+                      overwrite=False, workers=None, scheduler=None, progress=None):
     """First- and total-order Sobol' indices of a metric column to uncertain parameters (see the module).
 
     Parameters
@@ -107,6 +109,16 @@ def sobol_sensitivity(vehicle, uncertain, metric, n=1024, seed=0, model="paper")
     seed : int, optional
         Seed of the Sobol' matrices and the bootstrap.
     model : str, optional
+    out : str or os.PathLike, optional
+        Evaluate the designs through the sweep engine into this file (CSV or
+        Parquet, with provenance; the spec's sampling is ``saltelli``).
+    resume, overwrite : bool, optional
+        As for :func:`ionocraft.sweep.run_sweep`.
+    workers : int, optional
+        Local worker processes of the sweep engine.
+    scheduler : str, optional
+        A Dask scheduler address.
+    progress : bool or None, optional
 
     Returns
     -------
@@ -118,7 +130,7 @@ def sobol_sensitivity(vehicle, uncertain, metric, n=1024, seed=0, model="paper")
         Fewer than two parameters, a parameter twice or unknown, n not a
         power of 2, or designs of the sample without a value of the metric.
     """
-    from scipy.stats import qmc, sobol_indices
+    from scipy.stats import sobol_indices
 
     axes = [u if isinstance(u, SampleAxis) else parse_sample(u, "--uncertain") for u in uncertain]
     names = [a.name for a in axes]
@@ -132,20 +144,23 @@ def sobol_sensitivity(vehicle, uncertain, metric, n=1024, seed=0, model="paper")
                              f"{', '.join(vehicle.parameters)}")
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 16 or n & (n - 1):
         raise ParameterError(f"the sample size must be a power of 2 >= 16, got {n!r}")
-    problem = DesignProblem(vehicle, {nm: None for nm in names}, [metric], model)
     d = len(axes)
-    # the matrices A and B of Saltelli's scheme: one scrambled Sobol' sequence of 2 d dimensions, A its first d
-    # columns and B the rest, through each distribution's inverse CDF; A_B(i) is A with column i from B
-    u = qmc.Sobol(d=2 * d, scramble=True, seed=int(seed)).random(int(n))
-    A = np.stack([a.ppf(u[:, i]) for i, a in enumerate(axes)], axis=1)
-    B = np.stack([a.ppf(u[:, d + i]) for i, a in enumerate(axes)], axis=1)
-    AB = np.repeat(A[None], d, axis=0)
-    for i in range(d):
-        AB[i, :, i] = B[:, i]
-    x = np.concatenate([A, B, AB.reshape(d * int(n), d)])
-    cols, ok = problem.evaluate(x)
-    y = cols[metric]
-    bad = ~ok | ~np.isfinite(y)
+    spec = SweepSpec.build(samples=axes, n_samples=int(n), seed=int(seed), sampling="saltelli")
+    x = spec.draws
+    if out is None and scheduler is None and workers is None:
+        cols, ok = DesignProblem(vehicle, {nm: None for nm in names}, [metric], model).evaluate(x)
+        y = cols[metric]
+        bad = ~ok | ~np.isfinite(y)
+        where = None
+    else:
+        # through the sweep engine: local processes or a Dask cluster, a provenance-stamped file, resume
+        run = run_sweep(vehicle, spec, [metric], out, resume=resume, overwrite=overwrite, workers=workers,
+                        scheduler=scheduler, model=model, progress=progress)
+        data = run.data()
+        order = np.argsort(data["design_id"])
+        y = np.asarray(data[metric], dtype=float)[order]
+        bad = ~np.isfinite(y) | (np.asarray(data["status"])[order] != "ok")
+        where = run.path
     if bad.any():
         example = ", ".join(f"{k}={v:.6g}" for k, v in zip(names, x[np.flatnonzero(bad)[0]]))
         raise ParameterError(f"{int(bad.sum())} designs of the sample have no value of {metric} (e.g. {example}): "
@@ -167,7 +182,8 @@ def sobol_sensitivity(vehicle, uncertain, metric, n=1024, seed=0, model="paper")
     record = provenance("sensitivity", vehicle=vehicle, model=model, seed=int(seed), settings={
         "metric": metric, "n": int(n), "uncertain": [a.describe() for a in axes],
         "estimator": "scipy.stats.sobol_indices (Saltelli 2010 first order, Jansen 1999 total)",
-        "bootstrap": {"confidence_level": 0.95, "n_resamples": BOOTSTRAP_RESAMPLES, "kind": "percentile"}})
+        "bootstrap": {"confidence_level": 0.95, "n_resamples": BOOTSTRAP_RESAMPLES, "kind": "percentile"},
+        "designs_file": None if where is None else str(where)})
     return SensitivityResult(
         metric=metric, names=names, distributions=[a.describe().split(" ~ ", 1)[1] for a in axes],
         first_order=np.asarray(res.first_order, dtype=float).reshape(-1),

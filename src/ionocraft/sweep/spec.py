@@ -46,9 +46,10 @@ DEFAULT_METRICS = ("hover_feasible", "controllability_rank", "hover_power_factor
 DISTRIBUTIONS = {"uniform": ("lo", "hi"), "normal": ("mean", "std"), "truncnormal": ("mean", "std", "lo", "hi"),
                  "lognormal": ("median", "sigma")}
 
-#: How the draws of the sampled parameters are made: independent random draws, a Latin hypercube, or a
-#: scrambled Sobol sequence (scipy.stats.qmc), mapped through each distribution's inverse CDF.
-SAMPLINGS = ("random", "lhs", "sobol")
+#: How the draws of the sampled parameters are made: independent random draws, a Latin hypercube, a
+#: scrambled Sobol sequence (scipy.stats.qmc), mapped through each distribution's inverse CDF, or
+#: Saltelli's design for Sobol' indices (:func:`saltelli_draws`: N (d + 2) draws for a base N).
+SAMPLINGS = ("random", "lhs", "sobol", "saltelli")
 
 #: Largest number of designs a spec may describe.
 MAX_DESIGNS = 10**10
@@ -308,6 +309,36 @@ def parse_sample(text, option="--sample"):
     return SampleAxis(name=name, distribution=dist, arguments=args)
 
 
+def saltelli_draws(samples, n, seed=0):
+    """Saltelli's design for Sobol' indices: A, B and the A_B(i), rows stacked, shape (N (d + 2), d).
+
+    A and B are the first and last d columns of one scrambled Sobol' sequence of 2 d dimensions
+    (``scipy.stats.qmc.Sobol``, `seed`), mapped through each distribution's inverse CDF; A_B(i) is A
+    with column i from B.  Rows ``0 .. N-1`` are A, ``N .. 2N-1`` B, then each A_B(i) in turn.
+
+    Parameters
+    ----------
+    samples : sequence of SampleAxis
+    n : int
+        Base size N, a power of 2.
+    seed : int, optional
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    from scipy.stats import qmc
+
+    d = len(samples)
+    u = qmc.Sobol(d=2 * d, scramble=True, seed=int(seed)).random(int(n))
+    a = np.stack([s.ppf(u[:, i]) for i, s in enumerate(samples)], axis=1)
+    b = np.stack([s.ppf(u[:, d + i]) for i, s in enumerate(samples)], axis=1)
+    ab = np.repeat(a[None], d, axis=0)
+    for i in range(d):
+        ab[i, :, i] = b[:, i]
+    return np.concatenate([a, b, ab.reshape(d * int(n), d)])
+
+
 @dataclass(frozen=True, eq=False)
 class SweepSpec:
     """The designs of a sweep: grid axes x sample draws.
@@ -407,6 +438,12 @@ class SweepSpec:
             rng = np.random.default_rng(int(seed))
             draws = (np.stack([s.draw(rng, n) for s in samples], axis=1) if samples
                      else np.zeros((1, 0)))
+        elif sampling == "saltelli":
+            if n < 16 or n & (n - 1):
+                raise SpecError(f"--sampling saltelli needs --samples N a power of 2 >= 16 (N (d + 2) designs), "
+                                f"got {n}")
+            draws = saltelli_draws(samples, n, int(seed))
+            n = draws.shape[0]
         else:
             from scipy.stats import qmc
 
@@ -471,7 +508,7 @@ class SweepSpec:
     def describe(self):
         """Readable one-line summary of the spec."""
         parts = [g.describe() for g in self.grids] + [s.describe() for s in self.samples]
-        how = "" if self.sampling == "random" else f", {'Latin hypercube' if self.sampling == 'lhs' else 'Sobol'}"
+        how = {"random": "", "lhs": ", Latin hypercube", "sobol": ", Sobol", "saltelli": ", Saltelli"}[self.sampling]
         tail = f" x {self.n_samples} draws (seed {self.seed}{how})" if self.samples else ""
         return (f"{self.n_designs} designs: " + "; ".join(parts) + tail) if parts \
             else "1 design (no --grid or --sample)"
