@@ -167,8 +167,8 @@ def test_a_gust_acts_through_the_drag_as_the_convolution_of_its_shape(tmp_path, 
         return quad(lambda s: rate * math.exp(-rate * (t - s)) * 0.2 * gust_factor(s, 0.1, 0.2), 0.0, t,
                     points=[0.1, 0.3], limit=200, epsabs=1e-15, epsrel=1e-13)[0]
 
+    # (the adaptive method's gust: tests/test_simulation.py, where its compiled functions are already loaded)
     runs = {"rk4": simulate(drag, thrust=np.tile(u, (500, 1)), gust=gust),
-            "adaptive": simulate(drag, thrust=np.tile(u, (500, 1)), gust=gust, method="adaptive"),
             "quaternion": simulate(drag, thrust=np.tile(u, (500, 1)), gust=gust, model="quaternion")}
     want = np.array([exact(t) for t in runs["rk4"].time])
     assert want.max() > 5e-3

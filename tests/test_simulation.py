@@ -66,6 +66,24 @@ def _plain_closed_loop(vehicle, x0, x_ref, duration, t_eval, model="paper"):
     return sol.y.T, thrust, k
 
 
+def test_the_adaptive_method_feels_a_gust_at_its_own_times():
+    """A 1-cosine gust on the drag variant, open loop at hover thrust: the adaptive method (segments broken at
+    the gust's ends, the wind at the solver's times) = the fixed-step RK4 of the kernel to 1e-12 m/s (both equal
+    SciPy's quadrature of the response: tests/test_actuators.py)."""
+    from pathlib import Path
+
+    from ionocraft.model.environment import Gust
+    from ionocraft.model.trim import hover_trim
+
+    drag = load_vehicle(str(Path(__file__).resolve().parents[1] / "examples" / "paper-ehdav-drag.toml"))
+    u = hover_trim(drag).thrust
+    gust = Gust(velocity=(0.2, 0.0, 0.0), start=0.1, duration=0.2)
+    rk4 = simulate(drag, thrust=np.tile(u, (500, 1)), gust=gust)
+    adaptive = simulate(drag, thrust=np.tile(u, (500, 1)), gust=gust, method="adaptive")
+    assert rk4.state("x_dot")[0].max() > 5e-3
+    assert np.max(np.abs(adaptive.state("x_dot")[0] - rk4.state("x_dot")[0])) < 2e-12
+
+
 @pytest.mark.parametrize("model", ["paper", "rigid_body"])
 def test_rk4_and_adaptive_converge_to_a_plain_closed_loop(model):
     """Both integrators against the closed loop written out in the test; no saturation here.
