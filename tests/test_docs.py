@@ -458,7 +458,21 @@ EXPECT = {
         (0, lambda r: _png(r, "iv.png") and "fit quality: good" in r.out),
 }
 
-COMMANDS = [c for c in documented_commands() if c[2] not in NOT_RUN]
+def _distinct(commands):
+    """Each distinct command once (a command the README and a topic page both show runs once, as a fresh clone
+    gives it the same output): its first place, the other places in the id, the shown lines of all of them."""
+    first = {}
+    for where, line, command, shown in commands:
+        if command not in first:
+            first[command] = [where, str(line), command, None if shown is None else list(shown)]
+        else:
+            first[command][1] += f"+{where}:{line}"
+            if shown is not None:
+                first[command][3] = (first[command][3] or []) + list(shown)
+    return [tuple(v) for v in first.values()]
+
+
+COMMANDS = _distinct(c for c in documented_commands() if c[2] not in NOT_RUN)
 
 
 def test_every_documented_command_has_an_expectation_and_no_stale_ones():
