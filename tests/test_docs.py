@@ -383,6 +383,8 @@ EXPECT = {
     "ionocraft design examples/berkeley-battery.toml --vary battery_mass=1e-6:250e-6 --maximize hover_endurance "
     "--constraint \"thrust_to_weight>=1.5\"":
         (0, lambda r: "battery_mass = 0.0001068736" in r.out and "hover_endurance = 23.330758" in r.out),
+    "ionocraft analyze paper-ehdav --mat hover.mat":
+        (0, lambda r: "wrote hover.mat" in r.out and r.file("hover.mat").stat().st_size > 0),
     "ionocraft simulate paper-ehdav --scenario flip --model quaternion --controller geometric":
         (0, lambda r: "(geometric, quaternion model" in r.out and "max tilt (body z from up) 177.3 deg" in r.out
          and "target reached: yes; settling time: 0.45 s" in r.out),

@@ -216,3 +216,29 @@ def test_compiled_jacobians_work_without_a_writable_cache(tmp_path):
     blocked.write_text("a file where the cache folder should be")
     result = _jacobians_in_process(blocked / "cache")
     assert result["sympy"] and result["jacobians"] == _jacobians_in_process(tmp_path / "ok")["jacobians"]
+
+
+def test_the_hover_linearization_exports_to_matlab(tmp_path, cli):
+    """ionocraft analyze --mat: scipy.io.loadmat reads back A, B, the hover point, names and units exactly."""
+    import json
+
+    from scipy.io import loadmat
+
+    from ionocraft.analysis.summary import analyze
+
+    path = tmp_path / "hover.mat"
+    res = cli("analyze", "paper-ehdav", "--set", "alpha=0", "--no-symbolic", "--mat", str(path), "--json")
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)["mat"] == str(path)
+    m = loadmat(str(path))
+    ref = analyze(load_vehicle("paper-ehdav", {"alpha": 0.0}), symbolic=False)
+    np.testing.assert_array_equal(m["A"], ref.A)
+    np.testing.assert_array_equal(m["B"], ref.B)
+    np.testing.assert_array_equal(m["u_hover"].ravel(), ref.trim.thrust)
+    assert [str(c[0][0]) for c in m["state_names"]] == list(STATE_NAMES)
+    assert [str(c[0][0]) for c in m["input_units"]] == ["N"] * 4
+    assert int(m["controllability_rank"][0, 0]) == 10
+    assert [str(c[0][0]) for c in m["uncontrollable_states"]] == ["yaw", "yaw_dot"]
+    assert json.loads(str(m["provenance"][0]))["vehicle"]["name"] == "paper-ehdav"
+    bad = cli("analyze", "paper-ehdav", "--mat", str(tmp_path / "x.txt"))
+    assert bad.returncode == 2 and ".mat" in bad.stderr and not (tmp_path / "x.txt").exists()

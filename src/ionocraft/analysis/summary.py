@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..io.cache import cached_json, package_sources, vehicle_key
-from ..io.outputs import jsonable
+from ..io.outputs import atomic_write, jsonable, provenance, provenance_json
 from ..model.dynamics import check_model
 from ..model.linearization import jacobians, symbolic_linearization
 from ..model.states import STATE_NAMES, STATE_UNITS, input_names
@@ -58,6 +58,46 @@ class Analysis:
     B: np.ndarray
     controllability: ControllabilityResult
     rank_condition: str | None = None
+
+    def to_mat(self, path):
+        """Write the hover linearization as a MATLAB/Octave ``.mat`` file (``scipy.io.savemat``, format 5).
+
+        Variables: ``A`` (12 x 12), ``B`` (12 x N, per N of thrust), ``x_hover`` (12 x 1), ``u_hover`` (N x 1,
+        N), ``state_names``, ``state_units``, ``input_names``, ``input_units`` (cell arrays of char),
+        ``controllability_rank``, ``uncontrollable_states`` (cell), ``vehicle``, ``model`` and ``provenance``
+        (the JSON record: command, vehicle, overrides, version).  In MATLAB: ``s = load('hover.mat');
+        sys = ss(s.A, s.B, eye(12), 0)``.  Written atomically.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+        """
+        from scipy.io import savemat
+
+        v = self.vehicle
+        record = provenance("linearization", vehicle=v, model=self.model,
+                            settings={"state_names": list(STATE_NAMES), "hover_thrust_N": self.trim.thrust.tolist()})
+
+        def cells(items):
+            out = np.empty((len(items), 1), dtype=object)
+            for i, item in enumerate(items):
+                out[i, 0] = str(item)
+            return out
+
+        data = {"A": self.A, "B": self.B, "x_hover": self.trim.state.reshape(-1, 1),
+                "u_hover": self.trim.thrust.reshape(-1, 1),
+                "state_names": cells(STATE_NAMES), "state_units": cells(STATE_UNITS),
+                "input_names": cells(input_names(v.n_thrusters)), "input_units": cells(["N"] * v.n_thrusters),
+                "controllability_rank": float(self.controllability.rank),
+                "uncontrollable_states": cells(self.controllability.uncontrollable_states),
+                "vehicle": v.name, "model": self.model, "provenance": provenance_json(record)}
+
+        def write(tmp):
+            with open(tmp, "wb") as fh:
+                savemat(fh, data, do_compression=True, oned_as="column")
+
+        atomic_write(path, write)
+        return str(path)
 
     def to_dict(self):
         """JSON-ready dictionary (the ``analyze --json`` output)."""

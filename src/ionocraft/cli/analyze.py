@@ -21,6 +21,9 @@ def add_arguments(parser):
     parser.add_argument("--controllable-subsystem", action="store_true",
                         help="with --controller: if the linearization is uncontrollable, design on its "
                              "controllable part")
+    parser.add_argument("--mat", default=None, metavar="FILE.mat",
+                        help="also write A, B, the hover state and thrust, state and input names and units, the rank "
+                             "and provenance as a MATLAB/Octave .mat file (scipy.io.savemat)")
 
 
 def run(args):
@@ -29,8 +32,13 @@ def run(args):
 
     if args.controllable_subsystem and not args.controller:
         raise ParameterError("--controllable-subsystem goes with --controller (it designs the controller)")
+    if args.mat:
+        from ..io.outputs import check_output_path
+
+        check_output_path(args.mat, "--mat", formats=("mat",))
     vehicle = load_from_args(args)
     result = analyze(vehicle, model=args.model, symbolic=args.symbolic)
+    written = result.to_mat(args.mat) if args.mat else None
     loops = None
     if args.controller:
         from ..control.loops import loop_analysis
@@ -47,9 +55,13 @@ def run(args):
         data = result.to_dict()
         if loops is not None:
             data["closed_loop"] = loops.to_dict()
+        if written:
+            data["mat"] = written
         print_json(data)
     else:
         print(result.text())
         if loops is not None:
             print(loops.text())
+        if written:
+            print(f"wrote {written}")
     return 0
