@@ -53,7 +53,8 @@ from ..model.vehicle import batch_vehicles, distinct_rows
 from ..simulation import simulate
 
 __all__ = ["Metric", "MetricValues", "DesignBatch", "register_metric", "unregister_metric", "get_metric",
-           "metric_names", "list_metrics", "resolve_metrics", "compute_metrics", "metric_units", "column_units", "DTYPES"]
+           "metric_names", "list_metrics", "resolve_metrics", "compute_metrics", "evaluate_designs", "metric_units",
+           "column_units", "DTYPES"]
 
 #: Column types a metric may declare.
 DTYPES = ("float", "int", "bool", "str")
@@ -496,6 +497,30 @@ class DesignBatch:
 
 # --------------------------------------------------------------------------- evaluation
 
+def evaluate_designs(vehicle, names, values, metrics, model="paper"):
+    """Metric columns and success flags of designs given as rows of parameter values (one batch).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    names : sequence of str
+        The parameters of the columns of `values`.
+    values : array_like, shape (n, len(names))
+    metrics : sequence of Metric
+    model : str, optional
+
+    Returns
+    -------
+    columns : dict of str to numpy.ndarray
+        Float columns, shape (n,) each.
+    ok : numpy.ndarray of bool, shape (n,)
+        The designs whose status is ``ok``.
+    """
+    cols, status = compute_metrics(DesignBatch(vehicle, names, values, model=model), metrics)
+    return ({c: np.asarray(v, dtype=float) for c, v in cols.items()},
+            np.array([st == "ok" for st in status], dtype=bool))
+
+
 def _reason(exc):
     text = str(exc).replace("\n", " ").strip() or type(exc).__name__
     if not isinstance(exc, IonocraftError):
@@ -735,6 +760,12 @@ def _gramian(batch):
                              "thruster voltage (V), from each thruster's [electrical] data (I = F mu/(beta d), "
                              "Townsend voltage)")
 def _hover_power(batch):
+    if "hover_power" not in batch._cache:          # (hover_endurance uses it too)
+        batch._cache["hover_power"] = _compute_hover_power(batch)
+    return batch._cache["hover_power"]
+
+
+def _compute_hover_power(batch):
     bv = batch.vehicles
     errors = batch.hover_errors()
     out = {c: np.full(batch.n, np.nan) for c in ("hover_power", "hover_current", "hover_voltage")}

@@ -41,7 +41,7 @@ from ..errors import ParameterError
 from ..io.outputs import provenance
 from ..model.expressions import evaluate
 from ..model.vehicle import distinct_rows
-from .metrics import DesignBatch, compute_metrics, get_metric, metric_names, resolve_metrics
+from .metrics import evaluate_designs, get_metric, metric_names, resolve_metrics
 from .robust import parse_spread, perturbations, perturbed_values
 
 __all__ = ["DesignOptimum", "ParetoFront", "DesignProblem", "RobustProblem", "constraint_values", "parse_bounds",
@@ -276,10 +276,8 @@ class DesignProblem:
             return {c: np.zeros(0) for m in self.metrics for c in m.column_names}, np.zeros(0, dtype=bool)
         self.evaluations += x.shape[0]
         first, inverse = distinct_rows(x)
-        batch = DesignBatch(self.vehicle, self.names, x[first], model=self.model)
-        cols, status = compute_metrics(batch, self.metrics)
-        ok = np.array([s == "ok" for s in status], dtype=bool)
-        return {c: np.asarray(v, dtype=float)[inverse] for c, v in cols.items()}, ok[inverse]
+        cols, ok = evaluate_designs(self.vehicle, self.names, x[first], self.metrics, self.model)
+        return {c: v[inverse] for c, v in cols.items()}, ok[inverse]
 
 
 class RobustProblem(DesignProblem):
@@ -319,10 +317,8 @@ class RobustProblem(DesignProblem):
             return cols, ok
         names, xp = perturbed_values(self.names, x, self.spreads, self.draws, self.vehicle)
         self.evaluations += xp.shape[0]
-        pert, pert_ok = compute_metrics(DesignBatch(self.vehicle, names, xp, model=self.model),
-                                        self.objective_metrics)
-        good = np.array([s == "ok" for s in pert_ok], dtype=bool)
-        y = np.asarray(pert[self.objective], dtype=float)
+        pert, good = evaluate_designs(self.vehicle, names, xp, self.objective_metrics, self.model)
+        y = pert[self.objective]
         bad_value = -np.inf if self.sense == "max" else np.inf
         y = np.where(good & np.isfinite(y), y, bad_value).reshape(x.shape[0], self.draws.shape[0])
         level = self.quantile if self.sense == "max" else 1.0 - self.quantile

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.outputs import provenance
-from .metrics import DesignBatch, compute_metrics, resolve_metrics
+from .metrics import evaluate_designs, resolve_metrics
 from .spec import parse_sample
 
 __all__ = ["Spread", "parse_spread", "perturbations", "robustness", "RobustnessResult", "POSITIVE_ACAI"]
@@ -175,12 +175,6 @@ class RobustnessResult:
         return "\n".join(lines)
 
 
-def _evaluate(vehicle, names, x, metrics, model):
-    batch = DesignBatch(vehicle, names, x, model=model)
-    cols, status = compute_metrics(batch, metrics)
-    return cols, np.array([s == "ok" for s in status], dtype=bool)
-
-
 def robustness(vehicle, spreads, n=1024, seed=0, metric=None, quantiles=(0.05, 0.5), model="paper", n_states=12):
     """Probability of hovering and of staying positively controllable under spread, and a metric's quantiles.
 
@@ -218,7 +212,7 @@ def robustness(vehicle, spreads, n=1024, seed=0, metric=None, quantiles=(0.05, 0
     draws = perturbations(spreads, n, seed)
     names, x = perturbed_values([], np.zeros((1, 0)), spreads, draws, vehicle)
     columns = ["hover_feasible", "controllability_rank", "acai"] + ([metric] if metric else [])
-    cols, ok = _evaluate(vehicle, names, x, resolve_metrics(columns), model)
+    cols, ok = evaluate_designs(vehicle, names, x, resolve_metrics(columns), model)
     hover = np.nan_to_num(cols["hover_feasible"]) == 1
     controllable = hover & (np.nan_to_num(cols["controllability_rank"]) >= n_states) & \
         (np.nan_to_num(cols["acai_relative"], nan=-1.0) > POSITIVE_ACAI)
