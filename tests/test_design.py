@@ -70,8 +70,8 @@ def test_parsing_and_bad_input():
                                                                    "acai, acai_relative"),
         (lambda: parse_bounds(v, ["alpha=0:2"]), "alpha must stay strictly between -1.5708 and 1.5708"),
         (lambda: parse_bounds(v, ["mass=-1:1"]), "mass must stay strictly between 0 and inf"),
-        (lambda: optimize_design(v, {"alpha": (0, 1)}, "acai", constraints=["acai>=1"]), "no design within the "
-                                                                                        "bounds satisfies acai>=1"),
+        (lambda: optimize_design(v, {"alpha": (0, 1)}, "acai", constraints=["acai>=1"], maxiter=5),
+         "no design within the bounds satisfies acai>=1"),
         (lambda: optimize_design(v, {"alpha": (0, 1)}, "acai", sense="up"), "sense must be 'max' or 'min'"),
         (lambda: pareto_front(v, {"alpha": (0, 1)}, [("acai", "max")]), "exactly two objectives"),
     ]
@@ -88,14 +88,13 @@ def test_cli_design(tmp_path, cli):
     d = json.loads(res.stdout)
     assert abs(d["parameters"]["alpha"] - 0.853606) < 1e-6 and d["plot"] == str(out) and out.stat().st_size > 0
     assert d["set"].startswith("--set alpha=0.8536") and d["provenance"]["kind"] == "design optimization"
-    text = cli("design", "paper-ehdav", "--vary", "alpha=0:1.2", "--maximize", "acai")
-    assert text.returncode == 0 and text.stdout.strip().splitlines()[-1].startswith("--set alpha=0.8536")
+    # (the text output of the same optimum, ending with its --set line: tests/test_docs.py)
     for args, msg in [(["--vary", "alpha=0:1.2"], "needs an objective"),
                       (["--vary", "alpha=0:1.2", "--maximize", "acai", "--minimize", "hover_power_factor",
                         "--minimize", "thrust_to_weight"], "one objective"),
                       (["--vary", "mass", "--maximize", "acai"], "give a range"),
-                      (["--vary", "alpha=0:1.2", "--maximize", "acai", "--constraint", "acai>=1", "--plot",
-                        str(tmp_path / "no.png")], "no design within the bounds")]:
+                      (["--vary", "alpha=0:1.2", "--maximize", "acai", "--constraint", "acai>=1", "--maxiter", "5",
+                        "--plot", str(tmp_path / "no.png")], "no design within the bounds")]:
         bad = cli("design", "paper-ehdav", *args)
         assert bad.returncode == 2 and msg in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "no.png").exists()
