@@ -237,7 +237,7 @@ def _mix64(z):
     return z ^ (z >> np.uint64(31))
 
 
-def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None, lag=None):
+def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None, lag=None, scalar_jit=None):
     """Instantiate the control law, each function decorated with `jit` (e.g. ``numba.njit``).
 
     Parameters
@@ -263,6 +263,12 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
     lag : {None, False, True}, optional
         Fix whether the actuator dynamics run; default None: read
         ``c.features`` at each call.
+    scalar_jit : callable, optional
+        Decorator of the functions of scalars only (the noise hash, one
+        command's actuation, the supply law); default `jit`.  The kernel's
+        batched variants inline the array functions' IR (their loops
+        vectorize) and leave the scalar ones to LLVM's inliner, which
+        compiles each once instead of once per call site.
 
     Returns
     -------
@@ -290,6 +296,7 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
         onset_voltage, max_voltage)`` is scalar.
     """
     wrap = jit if jit is not None else (lambda f: f)
+    scalar = scalar_jit if scalar_jit is not None else wrap
     if actuation is not None and actuation not in ACTUATION_CODES:
         raise ParameterError(f"unknown actuation {actuation!r}; known: {', '.join(ACTUATION_CODES)}")
     # compile-time constants (-1: read from the Controller at run time); numba prunes the branches
@@ -300,14 +307,14 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
     fixed_integrate = -1 if integrate is None else int(bool(integrate))
     fixed_lag = -1 if lag is None else int(bool(lag))
     project = make_allocator(jit)
-    mix64 = wrap(_mix64)
-    supply = make_supply_law(jit)
+    mix64 = scalar(_mix64)
+    supply = make_supply_law(scalar_jit if scalar_jit is not None else jit)
     drive_voltage = supply.voltage_drive
     drive_current = supply.current_drive
     corona_thrust = supply.corona_thrust
     corona_voltage = supply.corona_voltage
 
-    @wrap
+    @scalar
     def sensor_noise(seed, vehicle, step, channel):
         """Standard normal from a counter-based hash of (seed, vehicle, step, channel) (Box-Muller)."""
         h = mix64(seed ^ mix64(np.uint64(vehicle) * np.uint64(0x100000001B3)
@@ -360,7 +367,7 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
                 err[1, b] = cy * vx + sy * vy
                 err[3, b] = -sy * vx + cy * vy
 
-    @wrap
+    @scalar
     def actuate(actuation, u, min_thrust, max_thrust, thrust_gain, thrust_per_current, townsend_C, onset_voltage,
                 max_voltage):
         """(applied thrust (N), limited) of one thrust command u (N); the other arguments as in Controller."""

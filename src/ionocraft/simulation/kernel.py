@@ -129,6 +129,11 @@ llvmlite.binding.set_option("", f"-runtime-memory-check-threshold={LLVM_MEMORY_C
 llvmlite.binding.set_option("", f"-vectorize-memory-check-threshold={LLVM_MEMORY_CHECKS}")
 
 _inline = numba.njit(inline="always", cache=True)
+#: scalar helpers (no arrays: the model's right-hand side, the law's per-vehicle arithmetic): compiled
+#: once as functions of their own that LLVM inlines into each loop that calls them, instead of numba's
+#: inlining of their IR at every call site (numba deep-copies a callee's IR per call and per level of
+#: nesting, most of a batched variant's compile time); the loops over vehicles vectorize the same
+_scalar = numba.njit(forceinline=True, error_model="numpy")
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)
 _gust_factor = _inline(gust_factor)
 #: the law with the actuation and noise read at run time (the adaptive path's helpers); no allocation,
@@ -246,7 +251,7 @@ def _make_derivative(rhs):
 
 
 #: derivative per model code (:data:`MODEL_CODES`)
-_DERIVATIVES = {code: _make_derivative(_inline(_MODELS[f"{name}_trig"])) for name, code in MODEL_CODES.items()}
+_DERIVATIVES = {code: _make_derivative(_scalar(_MODELS[f"{name}_trig"])) for name, code in MODEL_CODES.items()}
 
 
 _derivative_paper = _DERIVATIVES[MODEL_CODES["paper"]]
@@ -419,7 +424,7 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
     """
     key = (actuation, bool(noise), bool(allocate), bool(integrate), bool(lag))
     if key not in _LAWS:
-        _LAWS[key] = _make_control(make_law(jit=_inline, actuation=actuation, noise=bool(noise),
+        _LAWS[key] = _make_control(make_law(jit=_inline, scalar_jit=_scalar, actuation=actuation, noise=bool(noise),
                                             allocate=bool(allocate), integrate=bool(integrate),
                                             lag=bool(lag)).control)
     block = fixed_nb if fixed_nb > 0 else BLOCK
@@ -472,7 +477,12 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
             for b in range(nb):
                 if gu[4, b] > 0.0:
                     gusty = True
+            # the air's velocity at the stage's time: the steady wind, plus the gust's share when there is one
+            # (one call of the derivative below, so numba inlines the model's code once per variant)
             air_t = np.empty((3, nb))
+            for j in range(3):
+                for b in range(nb):
+                    air_t[j, b] = air[j, b]
             # explicit loops, not NumPy calls: each NumPy function is one more compilation on first use
             x = np.empty((12, nb))
             for j in range(12):
@@ -545,9 +555,7 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                                     sat_any[v0 + b] += 1
                     if gusty:
                         _air_at(air, gu, k * dt + (0.0 if stage == 0 else (dt if stage == 3 else half)), air_t, nb)
-                        _variant_derivative(sx, st, w, p, air_t, kk[stage], nb)
-                    else:
-                        _variant_derivative(sx, st, w, p, air, kk[stage], nb)
+                    _variant_derivative(sx, st, w, p, air_t, kk[stage], nb)
                 if finished:
                     break
                 k1 = kk[0]
