@@ -258,6 +258,12 @@ EXPECT = {
     "ionocraft report paper-ehdav --out report/": (0, lambda r: _report(r, "report", _ALL_OK)),
     "ionocraft presets": (0, lambda r: all(n in r.out for n in ("paper-ehdav", "paper-quadcopter", "berkeley-2018",
                                                                 "uw-2020"))),
+    "ionocraft presets paper-ehdav --set alpha=0.4 --set mass=70e-6 --export my-ehdav.toml":
+        (0, lambda r: "alpha = 0.4 (was 0.3), mass = 7e-05 (was 6.7e-05)" in r.out
+         and 'source = "set by --set alpha=0.4 (was 0.3;' in r.file("my-ehdav.toml").read_text()),
+    "ionocraft presets paper-quadcopter --px4 quad.params":
+        (0, lambda r: "\tCA_ROTOR_COUNT\t4\t6" in r.file("quad.params").read_text()
+         and "\tCA_ROTOR0_AZ\t-1\t9" in r.file("quad.params").read_text()),
     # README: simulation
     "ionocraft simulate paper-ehdav --scenario yaw-step --set alpha=0.3 --json":
         (0, lambda r: r.json()["stop_reason"] == "completed" and r.json()["target_reached"]

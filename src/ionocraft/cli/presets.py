@@ -1,21 +1,40 @@
-"""``ionocraft presets``: the shipped vehicles and their parameters."""
+"""``ionocraft presets``: the shipped vehicles and their parameters, and a vehicle file written from one."""
 
 from __future__ import annotations
 
 COMMAND = "presets"
-HELP = "list the vehicle presets and their parameters"
+HELP = "list the vehicle presets and their parameters, or write one back as a file with --set applied"
 ORDER = 90
 
 
 def add_arguments(parser):
-    parser.add_argument("name", nargs="?", help="show one preset in full")
+    parser.add_argument("name", nargs="?", metavar="NAME",
+                        help="show one preset (or vehicle file) in full")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
+                        help="with --export: override a parameter (repeatable); VALUE is a number or an "
+                             "arithmetic expression such as 1e-6, pi/12 or 10*deg")
+    parser.add_argument("--export", metavar="FILE.toml",
+                        help="write NAME's vehicle file with every --set applied (comments, units and "
+                             "sources kept; the changed parameters' sources say what set them)")
+    parser.add_argument("--px4", metavar="FILE.params",
+                        help="write NAME's PX4 control-allocation parameters (CA_ROTOR_COUNT, CA_ROTORn_PX/PY/PZ, "
+                             "AX/AY/AZ, CT, KM in PX4's front-right-down frame) as a QGroundControl .params file")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
 def run(args):
-    from ..model.vehicle import available_presets, load_vehicle
-    from .common import print_json
+    from ..errors import ParameterError
+    from ..model.vehicle import available_presets, load_vehicle, parse_assignments
+    from .common import check_output, print_json
 
+    if args.export is not None or args.px4 is not None or args.overrides:
+        if not args.name:
+            raise ParameterError("--export, --px4 and --set need a preset name or a vehicle file: "
+                                 "ionocraft presets NAME --set NAME=VALUE --export FILE.toml")
+        if args.export is None and args.px4 is None:
+            raise ParameterError("--set needs --export FILE.toml or --px4 FILE.params here (to use the values in "
+                                 "a command, give --set to that command)")
+        return _export(args, load_vehicle, parse_assignments, check_output, print_json)
     names = [args.name] if args.name else available_presets()
     vehicles = [load_vehicle(n) for n in names]
     if args.json:
@@ -31,4 +50,40 @@ def run(args):
         else:
             params = ", ".join(f"{p.name}={p.value:.4g}" for p in v.parameters.values())
             print(f"{v.source:<20} {v.description}\n{'':<20} parameters: {params}")
+    return 0
+
+
+def _export(args, load_vehicle, parse_assignments, check_output, print_json):
+    from ..io.outputs import atomic_write, provenance
+    from ..model.export import export_vehicle_file, px4_params_text
+
+    check_output(args.export, "--export", formats=("toml",))
+    check_output(args.px4, "--px4", formats=("params",))
+    overrides = parse_assignments(args.overrides)
+    vehicle = load_vehicle(args.name, overrides)
+    report = {"base": args.name}
+    said = []
+    # both texts are made (and checked) before either file is written
+    px4_text = None if args.px4 is None else px4_params_text(
+        vehicle, provenance("px4 parameters", vehicle=vehicle, settings={"overrides": overrides}))
+    if args.export is not None:
+        record = provenance("vehicle file", vehicle=vehicle, settings={"overrides": overrides})
+        done = export_vehicle_file(vehicle, args.export, record=record)
+        changed = done["changed"]
+        report.update(path=done["path"], base_sha256=done["base_sha256"],
+                      changed={k: {"was": old, "now": new} for k, (old, new) in changed.items()})
+        what = ", ".join(f"{k} = {new:.6g} (was {old:.6g})" for k, (old, new) in changed.items()) or "no change"
+        said.append(f"wrote {done['path']}: {args.name} with {what}")
+    if px4_text is not None:
+        def write(tmp):
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write(px4_text)
+
+        atomic_write(args.px4, write)
+        report["px4"] = args.px4
+        said.append(f"wrote {args.px4}: PX4 control allocation of {vehicle.n_thrusters} rotors (FRD frame)")
+    if args.json:
+        print_json(report)
+        return 0
+    print("\n".join(said))
     return 0

@@ -45,7 +45,7 @@ from ..control.schedule import cycling_attitude, cycling_schedule, geometric_pha
 from ..errors import ParameterError
 from ..io.outputs import atomic_write, check_output_path, figure_formats, jsonable, provenance, save_figure
 from ..io.progress import progress_bar
-from ..model.dynamics import vehicle_derivative
+from ..model.dynamics import check_model, model_function
 from ..model.states import N_STATES, STATE_NAMES
 from ..model.vehicle import load_vehicle
 from .core import simulate
@@ -213,8 +213,15 @@ class ManeuverRun:
 def _integrate(vehicle, thrust_of, t_end, model, state0, samples, rtol, atol, breaks=()):
     from scipy.integrate import solve_ivp
 
+    # one state at a time: the model's scalar (math) instance on floats, not the NumPy one on arrays
+    # of shape (12,), whose per-call overhead was most of a sweep's time (the same equations)
+    fn = model_function(check_model(model), "math")
+    alloc = vehicle.allocation_matrix()
+    params = (float(vehicle.mass), *map(float, vehicle.inertia), *map(float, vehicle.damping), float(vehicle.gravity))
+
     def rhs(t, x):
-        return vehicle_derivative(vehicle, x, thrust_of(t, x), model)
+        wrench = alloc @ thrust_of(t, x)
+        return np.array(fn(*x.tolist(), *wrench.tolist(), *params))
 
     x = np.zeros(N_STATES) if state0 is None else np.asarray(state0, dtype=float).copy()
     edges = sorted({0.0, float(t_end), *[b for b in breaks if 0 < b < t_end]})

@@ -1,0 +1,193 @@
+"""Vehicle files written back from presets and files (``ionocraft presets NAME --set ... --export FILE``)."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import tomllib
+
+import numpy as np
+import pytest
+
+from ionocraft.errors import ParameterError
+from ionocraft.model.export import export_vehicle_file, vehicle_file_text
+from ionocraft.model.trim import hover_trim
+from ionocraft.model.vehicle import available_presets, load_vehicle, preset_path
+
+EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
+FILES = [*available_presets(), *sorted(str(p) for p in EXAMPLES.glob("*.toml"))]
+
+
+def _changed_value(vehicle):
+    """A new value for the vehicle's first plain parameter, inside its range."""
+    for name, p in vehicle.parameters.items():
+        if p.expression is None and np.isfinite(p.value) and p.value != 0:
+            new = p.value * 1.1
+            if (p.upper is None or new < p.upper) and (p.lower is None or new > p.lower):
+                return name, new
+    raise AssertionError("no parameter to change")
+
+
+@pytest.mark.parametrize("name", FILES)
+def test_every_preset_and_example_round_trips_with_an_override(tmp_path, name):
+    base = load_vehicle(name)
+    param, value = _changed_value(base)
+    out = tmp_path / "v.toml"
+    done = export_vehicle_file(name, out, {param: repr(value)})
+    back, want = load_vehicle(str(out)), base.with_parameters({param: value})
+    assert done["changed"] == {param: (base.parameters[param].value, value)}
+    assert back.parameter_values == want.parameter_values
+    np.testing.assert_array_equal(back.allocation_matrix(), want.allocation_matrix())
+    np.testing.assert_array_equal(back.thrust_limits, want.thrust_limits)
+    assert (back.mass, tuple(back.inertia)) == (want.mass, tuple(want.inertia))
+    text = out.read_text()
+    original = preset_path(name).read_text() if name in available_presets() else pathlib.Path(name).read_text()
+    # every comment line of the original is kept; the file starts with its provenance
+    comments = [line for line in original.splitlines() if line.lstrip().startswith("#")]
+    assert all(c in text.splitlines() for c in comments)
+    record = json.loads(text.split("# ionocraft provenance: ", 1)[1].splitlines()[0])
+    assert record["kind"] == "vehicle file" and record["settings"]["changed"][param]["now"] == value
+    if base.parameters[param].source:
+        assert back.parameters[param].source.startswith(f"set by --set {param}=")
+    if "mass" not in base.parameters or base.parameters["mass"].expression is None:
+        try:
+            assert hover_trim(back).thrust.tolist() == hover_trim(want).thrust.tolist()
+        except Exception as exc:      # a vehicle that cannot hover cannot, either way
+            with pytest.raises(type(exc)):
+                hover_trim(want)
+
+
+def test_a_derived_parameter_set_becomes_a_number_and_the_rest_follow():
+    path = str(EXAMPLES / "berkeley-battery.toml")
+    text, vehicle, changed = vehicle_file_text(path, {"battery_mass": "120e-6"})
+    spec = tomllib.loads(text)
+    assert spec["parameters"]["mass"]["value"] == "airframe_mass + supply_mass + battery_mass"   # still derived
+    assert vehicle.mass == pytest.approx(load_vehicle(path, {"battery_mass": "120e-6"}).mass, rel=0, abs=0)
+    text, vehicle, changed = vehicle_file_text(path, {"mass": "1e-4"})
+    assert tomllib.loads(text)["parameters"]["mass"]["value"] == 1e-4
+    assert "was airframe_mass + supply_mass + battery_mass" in tomllib.loads(text)["parameters"]["mass"]["source"]
+    _, same, none = vehicle_file_text("paper-ehdav")
+    assert none == {} and same.parameter_values == load_vehicle("paper-ehdav").parameter_values
+
+
+def test_top_level_numbers_are_written_in_place(tmp_path):
+    text, vehicle, changed = vehicle_file_text(str(EXAMPLES / "hexacopter.toml"), {"mass": "2.0", "gravity": "9.8"})
+    assert changed == {"mass": (1.5, 2.0), "gravity": (9.81, 9.8)}
+    spec = tomllib.loads(text)
+    assert (spec["mass"], spec["gravity"]) == (2.0, 9.8) and "# set by --set mass=2.0 (was 1.5)" in text
+
+
+def test_cli_export_and_its_errors(tmp_path, cli):
+    out = tmp_path / "sub" / "e.toml"
+    res = cli("presets", "berkeley-2018", "--set", "alpha=pi/8", "--export", out, "--json")
+    assert res.returncode == 0, res.stderr
+    d = json.loads(res.stdout)
+    assert d["changed"]["alpha"]["now"] == pytest.approx(np.pi / 8, rel=1e-15) and out.exists()
+    assert load_vehicle(str(out)).parameters["alpha"].value == load_vehicle("berkeley-2018",
+                                                                            {"alpha": "pi/8"}).parameters["alpha"].value
+    bad = tmp_path / "bad.toml"
+    for args, message in [(("--set", "alpha=1", "--export", bad), "need a preset name"),
+                          (("paper-ehdav", "--set", "alpha=1"), "--set needs --export"),
+                          (("paper-ehdav", "--set", "alpha=9", "--export", bad), "out of range"),
+                          (("paper-ehdav", "--set", "beta=1", "--export", bad), "unknown parameter 'beta'"),
+                          (("paper-ehdav", "--set", "alpha=__import__", "--export", bad), "alpha"),
+                          (("paper-ehdav", "--export", tmp_path / "x.csv"), "use .toml"),
+                          (("nope", "--export", bad), "unknown vehicle 'nope'")]:
+        res = cli("presets", *args)
+        assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1 and message in res.stderr, res.stderr
+        assert not bad.exists() and "Traceback" not in res.stderr
+
+
+def test_a_vehicle_not_from_a_file_is_refused():
+    from dataclasses import replace
+
+    with pytest.raises(ParameterError, match="not loaded from a preset or a file"):
+        vehicle_file_text(replace(load_vehicle("paper-ehdav"), source=None))
+
+
+# ----------------------------------------------------------------------------- PX4
+
+_PX4_QUAD_X = """
+name = "px4-generic-quad-x"
+mass = 1.0
+inertia = [0.01, 0.01, 0.02]
+# PX4's generic quadrotor X (docs: airframe file example; 4001_quad_x): rotor 0 front right and 1 rear
+# left spin counter-clockwise seen from above (KM +0.05), 2 front left and 3 rear right clockwise (KM -0.05).
+# Written in our front-left-up frame: front right is y < 0; a counter-clockwise rotor's reaction torque on
+# the body is clockwise seen from above, about -z (k = -0.05).
+[[thruster]]
+position = [0.15, -0.15, 0.0]
+direction = [0.0, 0.0, 1.0]
+reaction_torque = -0.05
+max_thrust = 6.5
+[[thruster]]
+position = [-0.15, 0.15, 0.0]
+direction = [0.0, 0.0, 1.0]
+reaction_torque = -0.05
+max_thrust = 6.5
+[[thruster]]
+position = [0.15, 0.15, 0.0]
+direction = [0.0, 0.0, 1.0]
+reaction_torque = 0.05
+max_thrust = 6.5
+[[thruster]]
+position = [-0.15, -0.15, 0.0]
+direction = [0.0, 0.0, 1.0]
+reaction_torque = 0.05
+max_thrust = 6.5
+"""
+
+#: PX4's documented generic quad X (``param set-default`` lines of its airframe file example; CT 6.5 and
+#: KM 0.05 are PX4's defaults)
+_PX4_DOCUMENTED = {"CA_ROTOR_COUNT": 4,
+                   "CA_ROTOR0_PX": 0.15, "CA_ROTOR0_PY": 0.15, "CA_ROTOR0_KM": 0.05,
+                   "CA_ROTOR1_PX": -0.15, "CA_ROTOR1_PY": -0.15, "CA_ROTOR1_KM": 0.05,
+                   "CA_ROTOR2_PX": 0.15, "CA_ROTOR2_PY": -0.15, "CA_ROTOR2_KM": -0.05,
+                   "CA_ROTOR3_PX": -0.15, "CA_ROTOR3_PY": 0.15, "CA_ROTOR3_KM": -0.05}
+
+
+def test_px4_parameters_of_px4s_own_quad_x_are_its_documented_ones(tmp_path, cli):
+    from ionocraft.model.export import read_px4_params
+
+    path = tmp_path / "quadx.toml"
+    path.write_text(_PX4_QUAD_X)
+    res = cli("presets", path, "--px4", tmp_path / "q.params")
+    assert res.returncode == 0, res.stderr
+    params = read_px4_params(tmp_path / "q.params")
+    for name, want in _PX4_DOCUMENTED.items():
+        assert params[name] == pytest.approx(want, rel=1e-7, abs=1e-12), name
+    assert all(params[f"CA_ROTOR{i}_AZ"] == -1.0 and params[f"CA_ROTOR{i}_CT"] == 6.5 for i in range(4))
+    assert params["CA_AIRFRAME"] == 0 and params["CA_R_REV"] == 0
+
+
+@pytest.mark.parametrize("name", ["paper-quadcopter", "paper-ehdav", "berkeley-2018",
+                                  str(EXAMPLES / "hexacopter.toml")])
+def test_px4s_effectiveness_of_the_exported_parameters_is_our_allocation_in_its_frame(tmp_path, cli, name):
+    """PX4's effectiveness (thrust CT axis, moment CT p x axis - CT KM axis, FRD) computed from the written
+    file = our allocation matrix times max_thrust, rotated by the half turn about x (FLU -> FRD)."""
+    from ionocraft.model.export import px4_effectiveness, read_px4_params
+
+    res = cli("presets", name, "--set", "alpha=0.35" if "alpha" in load_vehicle(name).parameters else
+              "mass=" + repr(load_vehicle(name).mass), "--px4", tmp_path / "v.params")
+    assert res.returncode == 0, res.stderr
+    v = load_vehicle(name, {"alpha": "0.35"} if "alpha" in load_vehicle(name).parameters else None)
+    got = px4_effectiveness(read_px4_params(tmp_path / "v.params"))
+    ours = v.allocation_matrix() * v.thrust_limits[:, 1]
+    t = np.diag([1.0, -1.0, -1.0])
+    want = np.vstack([t @ ours[3:], t @ ours[:3]])
+    np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-7 * np.abs(want).max())
+    text = (tmp_path / "v.params").read_text()
+    record = json.loads(text.split("# ionocraft provenance: ", 1)[1].splitlines()[0])
+    assert record["kind"] == "px4 parameters"
+
+
+def test_px4_refusals(tmp_path, cli):
+    many = tmp_path / "many.toml"
+    rotors = "".join(f"[[thruster]]\nposition = [{np.cos(a):.6f}, {np.sin(a):.6f}, 0.0]\ndirection = [0, 0, 1]\n"
+                     f"reaction_torque = {0.02 * (-1) ** k}\nmax_thrust = 2.0\n"
+                     for k, a in enumerate(np.linspace(0, 2 * np.pi, 14, endpoint=False)))
+    many.write_text(f'name = "many"\nmass = 1.0\ninertia = [0.1, 0.1, 0.2]\n{rotors}')
+    out = tmp_path / "m.params"
+    res = cli("presets", many, "--px4", out, "--export", tmp_path / "m.toml")
+    assert res.returncode == 2 and "at most 12 rotors" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert not out.exists() and not (tmp_path / "m.toml").exists()
