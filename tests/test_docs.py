@@ -39,6 +39,10 @@ NOT_RUN = {
     'python3 -m venv .venv && . .venv/bin/activate && pip install -e ".[test]" && ionocraft paper':
         "the install of the quick start: .ci/run runs it on a clean checkout (test_readme checks the block)",
     "python -m pytest -q": "the test command itself (.ci/run)",
+    "python -m build": "tests/test_package.py builds the wheel and sdist (without isolation, offline) and installs it",
+    "ruff check src tests benchmarks examples": ".ci/run runs it before the suite",
+    "pip install 'ionocraft[dask]'": "an install (the test extra has the dask extra; test_sweep_cli checks the "
+                                     "message without it)",
     "python benchmarks/bench_simulate.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_sweep.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_cli.py": "a benchmark (minutes of timing), run by hand: see docs",

@@ -160,3 +160,16 @@ def test_plot_spread_median_and_band(tmp_path):
         plot_spread(data, "alpha", "hover_margin", percentiles=(90, 10))
     with pytest.raises(Exception, match="not a column"):
         plot_spread(data, "arm", "hover_margin")
+
+
+def test_scheduler_without_dask_is_one_line_and_writes_nothing(cli, tmp_path, monkeypatch):
+    """Dask is an optional extra: --scheduler without it says how to install it; local sweeps need nothing."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "distributed", None)        # import distributed -> ImportError
+    out = tmp_path / "s.parquet"
+    res = cli("sweep", "paper-ehdav", "--grid", "alpha=0:0.5:3", "--out", out, "--scheduler", "tcp://127.0.0.1:1")
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert "pip install 'ionocraft[dask]'" in res.stderr and not out.exists()
+    res = cli("sweep", "paper-ehdav", "--grid", "alpha=0:0.5:3", "--out", out, "--workers", "1", "--no-progress")
+    assert res.returncode == 0 and len(read_results(out)["design_id"]) == 3

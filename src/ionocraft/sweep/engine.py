@@ -58,7 +58,7 @@ from ..io.outputs import provenance
 from ..io.progress import check_work, progress_bar
 from ..model.dynamics import check_model
 from ..model.vehicle import Vehicle, load_vehicle
-from .executors import WorkerPool, evaluate_chunk, pack_sweep, run_dask, run_pool
+from .executors import WorkerPool, dask_client_class, evaluate_chunk, pack_sweep, run_dask, run_pool
 from .metrics import column_units, resolve_metrics
 from .spec import DEFAULT_METRICS
 from .storage import SweepError, SweepStore, read_results
@@ -307,6 +307,8 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
         raise SweepError("--workers is for the local process pool; a Dask cluster brings its own workers")
     if client is not None and scheduler is not None:
         raise SweepError("give a Dask client or a scheduler address, not both")
+    if scheduler is not None:
+        dask_client_class()           # before anything is written: one line if Dask is not installed
     record = sweep_provenance(vehicle, spec, metric_list, model, call="ionocraft.sweep.run_sweep")
     if out is None:     # everything stays in memory: about three copies of every value
         check_work(f"a sweep of {spec.n_designs:,} designs kept in memory",
@@ -317,7 +319,7 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
     if store is not None:
         record = store.record
     if client is None and scheduler is not None:     # connect after the output is checked
-        from distributed import Client
+        Client = dask_client_class()
 
         try:
             own_client = client = Client(scheduler, timeout="10s")

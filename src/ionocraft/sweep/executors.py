@@ -37,10 +37,29 @@ import numpy as np
 from ..errors import IonocraftError
 from ..model.vehicle import vehicle_from_spec
 from .metrics import DesignBatch, compute_metrics
+from .storage import SweepError
 
 __all__ = ["pack_sweep", "evaluate_chunk", "run_pool", "run_dask", "start_pool_server", "WorkerPool"]
 
 _WORKER_CACHE = {}
+
+
+def dask_client_class():
+    """``distributed.Client``, or a one-line :class:`SweepError` saying how to install Dask.
+
+    Dask is an optional extra (``pip install 'ionocraft[dask]'``): only runs
+    on a cluster (``--scheduler``, ``client=``) need it.
+
+    Returns
+    -------
+    type
+    """
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SweepError("--scheduler needs Dask, which is not installed: pip install 'ionocraft[dask]' "
+                         "(without --scheduler the sweep runs on local worker processes)") from None
+    return Client
 
 
 def pack_sweep(vehicle, spec, metrics, model):
