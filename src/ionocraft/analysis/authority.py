@@ -45,6 +45,7 @@ from itertools import combinations
 import numpy as np
 
 from ..errors import HoverInfeasibleError, ParameterError
+from ..io.display import RichDisplay
 from ..model.expressions import evaluate
 from ..model.linearization import jacobians
 from ..model.states import STATE_NAMES, WRENCH_NAMES
@@ -125,7 +126,7 @@ def _acai_weights(normalized, length, weights):
 
 
 @dataclass(frozen=True, eq=False)
-class ACAIResult:
+class ACAIResult(RichDisplay):
     """Result of :func:`acai`.
 
     Attributes
@@ -161,6 +162,16 @@ class ACAIResult:
     reference_length: float | None
     hover_point: np.ndarray
     zonotope: Zonotope = field(repr=False)
+
+    def _display_title(self):
+        return f"available control authority index (ACAI, {self.space})"
+
+    def _display_rows(self):
+        rows = [("ACAI", self.value, ", ".join(u for u in self.units if u) if self.units else ""),
+                ("relative to the wrench set's size", self.relative_margin, ""),
+                ("hover point inside the attainable set", self.positive, "")]
+        rows += [(f"hover point {a}", h, u) for a, h, u in zip(self.axes, self.hover_point, self.units)]
+        return rows
 
     def space_dict(self):
         """The space the value is measured in: axes, units, weights, kind."""
@@ -619,7 +630,7 @@ def _violating_vector(zono, basis, names):
 # ---------------------------------------------------------------------- one vehicle
 
 @dataclass(frozen=True, eq=False)
-class AuthorityResult:
+class AuthorityResult(RichDisplay):
     """Result of :func:`authority`.
 
     Attributes
@@ -660,6 +671,17 @@ class AuthorityResult:
     positive: PositiveControllabilityResult | None
     positively_controllable: bool
     gramian: object = None
+
+    def _display_title(self):
+        return f"control authority of {self.vehicle_name} (model {self.model})"
+
+    def _display_rows(self):
+        return [("hover feasible", self.hover_feasible, ""),
+                ("ACAI", self.acai.value, ", ".join(u for u in self.acai.units if u)),
+                ("ACAI relative", self.acai.relative_margin, ""),
+                ("controllability rank", f"{self.controllability_rank} of {self.n_states}", ""),
+                ("positively controllable", self.positively_controllable, ""),
+                ("thrust efficiency per thruster", [float(e) for e in self.efficiency], "")]
 
     def to_dict(self):
         """JSON-ready dictionary (keys documented in docs/authority.md)."""

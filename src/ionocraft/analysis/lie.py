@@ -75,6 +75,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.cache import cached_json, package_sources
+from ..io.display import RichDisplay
 from ..io.progress import check_work
 from ..model.dynamics import PARAMETER_ARGS, model_function
 from ..model.linearization import MODEL_SOURCES, jacobians, symbolic_model
@@ -276,7 +277,7 @@ def taylor_fields(form, state=None, order=3, wrench=False, variables=None):
 # --------------------------------------------------------------------------- accessibility
 
 @dataclass(frozen=True, eq=False)
-class AccessibilityResult:
+class AccessibilityResult(RichDisplay):
     """Result of :func:`accessibility`.
 
     Attributes
@@ -351,6 +352,14 @@ class AccessibilityResult:
     strong: bool = False
     vehicle_name: str = ""
     stlc_verdict: object = None
+
+    def _display_title(self):
+        return f"nonlinear accessibility (Lie brackets to depth {self.depth}, model {self.model})"
+
+    def _display_rows(self):
+        return [("accessibility rank", f"{self.rank} of {self.n_states}", ""), ("accessible", self.accessible, ""),
+                ("rank by bracket depth", [f"{k}: {v}" for k, v in sorted(self.rank_by_depth.items())], ""),
+                ("missing states", list(self.missing_states), ""), ("seconds", self.seconds, "s")]
 
     @property
     def stlc(self):

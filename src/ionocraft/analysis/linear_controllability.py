@@ -46,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ParameterError
+from ..io.display import RichDisplay
 from ..model.states import STATE_NAMES
 from ..model.vehicle import distinct_rows
 
@@ -189,7 +190,7 @@ class PBHResult:
 
 
 @dataclass(frozen=True, eq=False)
-class ControllabilityResult:
+class ControllabilityResult(RichDisplay):
     """Result of :func:`controllability`.
 
     Attributes
@@ -239,6 +240,16 @@ class ControllabilityResult:
     controllable_basis: np.ndarray
     pbh: list = field(default_factory=list)
     state_scale: np.ndarray | None = None
+
+    def _display_title(self):
+        return "linear controllability (Kalman rank)"
+
+    def _display_rows(self):
+        return [("rank", f"{self.rank} of {self.n_states}", ""), ("controllable", self.controllable, ""),
+                ("uncontrollable states", list(self.uncontrollable_states), ""),
+                ("smallest singular value kept", self.smallest_kept, "scaled"),
+                ("largest singular value dropped", self.largest_dropped, "scaled"),
+                ("rank tolerance", self.tolerance, "scaled")]
 
     @property
     def controllable_dimension(self):

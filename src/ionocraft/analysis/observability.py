@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ParameterError
+from ..io.display import RichDisplay
 from ..model.linearization import jacobians
 from ..model.sensors import check_sensors, output_names, sensor_outputs
 from ..model.states import N_STATES, STATE_NAMES
@@ -56,7 +57,7 @@ DEFAULT_ORDER = 4
 
 
 @dataclass(frozen=True, eq=False)
-class ObservabilityResult:
+class ObservabilityResult(RichDisplay):
     """Result of :func:`observability`.
 
     Attributes
@@ -104,6 +105,17 @@ class ObservabilityResult:
     rank_by_order: dict = field(default_factory=dict)
     nonlinear_unobservable_states: list = field(default_factory=list)
     seconds: float = 0.0
+
+    def _display_title(self):
+        return f"observability of {self.vehicle_name} from {', '.join(self.sensors)} (model {self.model})"
+
+    def _display_rows(self):
+        rows = [("linear rank", f"{self.rank} of {self.n_states}", ""), ("observable", self.observable, ""),
+                ("unobservable states", list(self.unobservable_states), "")]
+        if self.nonlinear_rank is not None:
+            rows += [("nonlinear rank", f"{self.nonlinear_rank} of {self.n_states}", ""),
+                     ("nonlinear unobservable states", list(self.nonlinear_unobservable_states), "")]
+        return rows
 
     def to_dict(self):
         """JSON-ready dictionary."""

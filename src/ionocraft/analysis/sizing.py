@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import HoverInfeasibleError
+from ..io.display import RichDisplay
 from ..io.outputs import jsonable
 from ..model.thruster import vehicle_electrics
 from ..model.trim import hover_trim
@@ -123,7 +124,7 @@ def max_tilt_parameter(vehicle, name="alpha", tolerance=1e-10):
 
 
 @dataclass(frozen=True, eq=False)
-class SizingReport:
+class SizingReport(RichDisplay):
     """Result of :func:`size_vehicle`.  Arrays are per thruster (N,); NaN = unknown.
 
     Attributes
@@ -174,6 +175,20 @@ class SizingReport:
     tilt_parameter: str | None
     max_hover_alpha: float | None
     electrics: str
+
+    def _display_title(self):
+        return f"sizing of {self.vehicle.name}"
+
+    def _display_rows(self):
+        rows = [("can hover", self.can_hover, ""), ("verdict", self.verdict, ""),
+                ("thrust-to-weight", self.thrust_to_weight, "")]
+        if self.hover_power is not None:
+            rows += [("hover power, all thrusters", self.hover_power_total, "W"),
+                     ("hover current, all thrusters", self.hover_current_total, "A"),
+                     ("hover voltage per thruster", [float(x) for x in self.hover_voltage], "V")]
+        if self.max_hover_tilt is not None:
+            rows.append(("largest tilt that hovers", self.max_hover_tilt, "rad"))
+        return rows
 
     @property
     def weight(self):

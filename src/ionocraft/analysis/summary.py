@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..io.cache import cached_json, package_sources, vehicle_key
+from ..io.display import RichDisplay
 from ..io.outputs import atomic_write, jsonable, provenance, provenance_json
 from ..model.dynamics import check_model
 from ..model.linearization import jacobians, symbolic_linearization
@@ -36,7 +37,7 @@ __all__ = ["Analysis", "analyze", "format_matrix", "symbolic_rank_condition"]
 
 
 @dataclass(frozen=True, eq=False)
-class Analysis:
+class Analysis(RichDisplay):
     """Result of :func:`analyze`.
 
     Attributes
@@ -58,6 +59,21 @@ class Analysis:
     B: np.ndarray
     controllability: ControllabilityResult
     rank_condition: str | None = None
+
+    def _display_title(self):
+        return f"analysis of {self.vehicle.name} (model {self.model})"
+
+    def _display_rows(self):
+        c = self.controllability
+        names = [f"thrust_{i + 1}" for i in range(len(self.trim.thrust))]
+        rows = [("hover thrust " + n, u, "N") for n, u in zip(names, self.trim.thrust)]
+        rows += [("total thrust / weight", float(self.trim.thrust.sum()) / self.vehicle.weight, ""),
+                 ("controllability rank", f"{c.rank} of {c.n_states}", ""),
+                 ("controllable at hover", c.controllable, ""),
+                 ("uncontrollable states", list(c.uncontrollable_states), "")]
+        if self.rank_condition:
+            rows.append(("rank condition", self.rank_condition, ""))
+        return rows
 
     def to_mat(self, path):
         """Write the hover linearization as a MATLAB/Octave ``.mat`` file (``scipy.io.savemat``, format 5).

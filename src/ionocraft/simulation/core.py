@@ -59,6 +59,7 @@ from ..control.law import controller as make_controller
 from ..control.lqr import INTEGRATED_STATES, batch_hover_lqr, hover_lqr, integral_hover_lqr, needs_full_state
 from ..control.mpc import DEFAULT_HORIZON, HoverMPC  # OSQP itself is imported by HoverMPC, for MPC runs
 from ..errors import IonocraftError, ParameterError, UncontrollableError
+from ..io.display import RichDisplay
 from ..io.outputs import (
     atomic_write,
     csv_provenance_lines,
@@ -188,7 +189,7 @@ def _format_error(value, angle):
 
 
 @dataclass(eq=False)
-class SimulationResult:
+class SimulationResult(RichDisplay):
     """Named time series of a batch of simulated vehicles.
 
     Attributes
@@ -263,6 +264,35 @@ class SimulationResult:
     provenance: dict = field(default_factory=dict)
     fastest_pole: float = 0.0
     attitude: np.ndarray | None = None
+
+    def _display_title(self):
+        what = f"{self.n_vehicles:,} vehicles" if self.n_vehicles > 1 else self.summary(0)["vehicle"]
+        return f"simulation: {self.scenario or 'thrust input'} of {what} (model {self.model})"
+
+    def _display_rows(self):
+        if self.n_vehicles == 1:
+            s = self.summary(0)
+            return [("stop reason", s["stop_reason"], ""), ("run time", s["run_time"], "s"),
+                    ("target reached", s["target_reached"], ""), ("settling time", s["settling_time"], "s"),
+                    ("final position error", s["final_position_error"], "m"),
+                    ("largest |pitch|, |roll|", s["max_abs_attitude"], "rad"),
+                    ("final |yaw error|", s["final_abs_yaw_error"], "rad"),
+                    ("time saturated", s["saturated_fraction"], "fraction of steps"),
+                    ("warnings", list(s["warnings"]), "")]
+        mc = self.monte_carlo_summary()
+        rows = [("vehicles", mc["n_vehicles"], ""), ("completed", mc["completed"], ""),
+                ("target reached", mc["target_reached"], ""), ("settled", mc["settled"], ""),
+                ("stop reasons", [f"{k}: {v}" for k, v in mc["stop_reasons"].items()], "")]
+        for key, value in mc.items():
+            if isinstance(value, dict) and "median" in value:
+                name, _, unit = key.rpartition("_") if key.endswith(("_s", "_m", "_rad")) else (key, "", "")
+                fmt = [("-" if value[q] is None else f"{value[q]:.4g}") for q in ("median", "p5", "p95")]
+                label = (name or key).replace("_", " ")
+                rows.append((f"{label} median (p5 - p95)", f"{fmt[0]} ({fmt[1]} - {fmt[2]})", unit))
+        return rows
+
+    def _display_text(self):
+        return None
 
     @property
     def n_vehicles(self):

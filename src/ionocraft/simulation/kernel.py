@@ -393,13 +393,20 @@ def _rebuilt(fn, make, memo):
     """
     py = fn.py_func if _is_compiled(fn) else fn
     if id(py) in memo:
-        return memo[id(py)]
+        return memo[id(py)][1]
 
     def swap(value):
         if not _is_compiled(value):
             return value
         copy = _rebuilt(value, make, memo)
-        return copy if make is None else make(copy)
+        if make is None:
+            return copy
+        # one compiled helper per source function (and per memo): a helper that several functions call,
+        # or that several kernel variants share (the model, the trigonometry), is compiled once
+        key = id(value.py_func if _is_compiled(value) else value)
+        if len(memo[key]) == 2:
+            memo[key] = (*memo[key], make(copy))
+        return memo[key][2]
 
     namespace = dict(py.__globals__)
     for name in _referenced_names(py.__code__) & namespace.keys():
@@ -408,7 +415,7 @@ def _rebuilt(fn, make, memo):
                                                         for cell in py.__closure__)
     copy = types.FunctionType(py.__code__, namespace, py.__name__, py.__defaults__, closure)
     copy.__qualname__, copy.__doc__ = py.__qualname__, py.__doc__
-    memo[id(py)] = copy
+    memo[id(py)] = (py, copy)       # py kept alive: its id stays its own while the memo lives
     return copy
 
 
@@ -632,13 +639,17 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
         # numba's inlining of their IR (which copies it per call): the first simulation after install
         # compiles in 5.1 s instead of 6.2 here, and runs as fast (3.4 M steps/s).  The blocks keep
         # numba's inlining, under which their loops vectorize (22 M vehicle-steps/s; 14 M with LLVM's).
-        fn = _rebuilt(fn, numba.njit(forceinline=True, error_model="numpy"), {})
+        fn = _rebuilt(fn, _FORCEINLINE, _FORCEINLINE_MEMO)
     # error_model="numpy": a float division by zero gives inf/nan instead of raising; Python's check is
     # an early exit of every loop that divides (the model's / mass, / inertia), which keeps it scalar
     return numba.njit(cache=True, nogil=True, error_model="numpy")(_named(fn, name))
 
 
 _RUNNERS = {}
+#: the one-vehicle variants' helpers, compiled as functions of their own that LLVM inlines, and the
+#: helpers made so far (shared by the variants of this process: see _rebuilt)
+_FORCEINLINE = numba.njit(forceinline=True, error_model="numpy")
+_FORCEINLINE_MEMO = {}
 
 #: LLVM optimization level of the kernel's compilation: level 2 runs the same vectorized code as numba's
 #: default 3 here (13.1 M vehicle-steps/s both) and compiles the batched variant in 6.7 s instead of 8.9

@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ParameterError
+from ..io.display import RichDisplay
 from ..io.outputs import provenance
 from ..io.progress import check_work, progress_bar
 from ..model.dynamics import check_model
@@ -92,7 +93,7 @@ class SweepInterrupted(KeyboardInterrupt):
 
 
 @dataclass(frozen=True, eq=False)
-class SweepResult:
+class SweepResult(RichDisplay):
     """Summary of :func:`run_sweep`.
 
     Attributes
@@ -133,6 +134,15 @@ class SweepResult:
     errors: list = field(default_factory=list)
     provenance: dict = field(default_factory=dict, repr=False)
     _data: dict | None = field(default=None, repr=False)
+
+    def _display_title(self):
+        return f"sweep of {self.n_designs:,} designs ({self.backend})"
+
+    def _display_rows(self):
+        return [("designs computed", self.n_computed, ""), ("resumed from the file", self.n_resumed, ""),
+                ("failed (status column says why)", self.n_failed, ""), ("missing", self.n_missing, ""),
+                ("elapsed", self.elapsed, "s"), ("rate", self.rate, "designs/s"), ("columns", list(self.columns), ""),
+                ("file", self.path, "")]
 
     @property
     def complete(self):

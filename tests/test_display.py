@@ -1,0 +1,85 @@
+"""Rich display in notebooks: each result's ``_repr_markdown_`` is a well-formed table of its key numbers."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from ionocraft.io.display import format_value
+from ionocraft.model.vehicle import load_vehicle
+
+
+def _table(markdown):
+    """(title, {quantity: (value, unit)}) of a display; every row has the header's three cells."""
+    title = re.match(r"\*\*(.+)\*\*\n\n", markdown).group(1)
+    rows = [line for line in markdown.splitlines() if line.startswith("| ")]
+    assert rows[0] == "| quantity | value | unit |"
+    cells = {}
+    for line in rows[1:]:
+        parts = re.split(r"(?<!\\) \| ", line[2:-2])
+        assert len(parts) == 3, line
+        cells[parts[0].replace("\\|", "|")] = (parts[1], parts[2])
+    return title, cells
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return load_vehicle("paper-ehdav")
+
+
+def test_analysis_controllability_and_sizing(vehicle):
+    from ionocraft.analysis.sizing import size_vehicle
+    from ionocraft.analysis.summary import analyze
+
+    a = analyze(load_vehicle("paper-ehdav", {"alpha": 0.0}), symbolic=False)
+    title, cells = _table(a._repr_markdown_())
+    assert title == "analysis of paper-ehdav (model paper)"
+    assert cells["controllability rank"][0] == "10 of 12" and cells["controllable at hover"][0] == "no"
+    assert cells["uncontrollable states"][0] == format_value(list(a.controllability.uncontrollable_states))
+    assert cells["hover thrust thrust_1"] == (f"{a.trim.thrust[0]:.6g}", "N")
+    assert "<details><summary>full text</summary>" in a._repr_markdown_()       # the analyze text, folded
+    title, cells = _table(a.controllability._repr_markdown_())
+    assert cells["rank"][0] == "10 of 12"
+    s = size_vehicle(vehicle)
+    title, cells = _table(s._repr_markdown_())
+    assert cells["thrust-to-weight"][0] == f"{s.thrust_to_weight:.6g}" and cells["can hover"][0] == "yes"
+
+
+def test_authority_lie_and_observability(vehicle):
+    from ionocraft.analysis.authority import acai, authority
+    from ionocraft.analysis.lie import accessibility
+    from ionocraft.analysis.observability import observability
+
+    r = acai(vehicle)
+    _, cells = _table(r._repr_markdown_())
+    assert cells["ACAI"][0] == f"{r.value:.6g}"
+    au = authority(vehicle)
+    _, cells = _table(au._repr_markdown_())
+    assert cells["positively controllable"][0] == ("yes" if au.positively_controllable else "no")
+    lie = accessibility(load_vehicle("paper-ehdav", {"alpha": 0.0}), depth=2)
+    _, cells = _table(lie._repr_markdown_())
+    assert cells["accessibility rank"][0] == f"{lie.rank} of 12" and "missing states" in cells
+    obs = observability(vehicle, ["position", "attitude"])
+    _, cells = _table(obs._repr_markdown_())
+    assert cells["linear rank"][0] == f"{obs.rank} of 12"
+
+
+def test_simulation_and_sweep(vehicle, tmp_path):
+    from ionocraft.simulation import simulate
+    from ionocraft.simulation.core import Uncertainty
+    from ionocraft.sweep import SweepSpec, run_sweep
+
+    run = simulate(vehicle, "yaw-step", duration=0.3)
+    title, cells = _table(run._repr_markdown_())
+    assert title == "simulation: yaw-step of paper-ehdav (model paper)"
+    assert cells["settling time"] == (f"{run.summary(0)['settling_time']:.6g}", "s")
+    mc = simulate(vehicle, "hover-recovery", duration=0.2, n_vehicles=5, uncertainty=Uncertainty(mass_std=0.05))
+    _, cells = _table(mc._repr_markdown_())
+    assert cells["vehicles"][0] == "5" and cells["stop reasons"][0] == "completed: 5"
+    med = np.median(mc.vehicle_metrics()["final_position_error_m"])
+    assert cells["final position error median (p5 - p95)"][0].startswith(f"{med:.4g} (")
+    res = run_sweep(vehicle, SweepSpec.from_strings(grids=["alpha=0:0.5:6"]), out=tmp_path / "s.csv", workers=1)
+    _, cells = _table(res._repr_markdown_())
+    assert cells["designs computed"][0] == "6" and cells["file"][0].endswith("s.csv")
