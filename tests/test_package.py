@@ -65,7 +65,6 @@ def test_the_wheel_installed_in_a_fresh_venv_runs_the_paper_and_a_preset(dist, t
     assert res.returncode == 0, res.stderr[-3000:]
     script = env_dir / ("Scripts/ionocraft.exe" if os.name == "nt" else "bin/ionocraft")
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    env["IONOCRAFT_CACHE_DIR"] = str(tmp_path / "cache")
     where = subprocess.run([str(py), "-c", "import ionocraft; print(ionocraft.__file__)"], capture_output=True,
                            text=True, env=env, cwd=tmp_path, check=True).stdout.strip()
     assert Path(where).is_relative_to(site), where             # the wheel's copy, not the checkout

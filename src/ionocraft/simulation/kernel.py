@@ -139,7 +139,7 @@ _gust_factor = _inline(gust_factor)
 #: the law with the actuation and noise read at run time (the adaptive path's helpers); no allocation,
 #: integral action or actuator dynamics (the adaptive path refuses the last two; allocation has its own
 #: copy, :func:`adaptive_functions`): their code is left out, so it compiles as fast as before them
-_law = make_law(jit=_inline, allocate=False, integrate=False, lag=False).control
+_law = make_law(jit=_inline, scalar_jit=_scalar, allocate=False, integrate=False, lag=False).control
 
 MODEL_CODES = {"paper": 0, "rigid_body": 1}
 _ACTUATION_NAMES = {code: name for name, code in ACTUATION_CODES.items()}
@@ -968,8 +968,8 @@ def adaptive_functions(allocate=False, actuation="thrust", noise=False):
         return closed_loop_rhs, closed_loop_thrust
     key = ("allocation", actuation, bool(noise))
     if key not in _ADAPTIVE:
-        law = make_law(jit=_inline, actuation=actuation, noise=bool(noise), allocate=True, integrate=False,
-                       lag=False).control
+        law = make_law(jit=_inline, scalar_jit=_scalar, actuation=actuation, noise=bool(noise), allocate=True,
+                       integrate=False, lag=False).control
         namespace = dict(globals(), _law=law, _control=_make_control(law))
         made = []
         for fn in (closed_loop_rhs, closed_loop_thrust):
