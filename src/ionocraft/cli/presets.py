@@ -2,22 +2,20 @@
 
 from __future__ import annotations
 
+from .common import add_vehicle_arguments
+
 COMMAND = "presets"
 HELP = "list the vehicle presets and their parameters, or write one back as a file with --set applied"
 ORDER = 90
 
 
 def add_arguments(parser):
-    parser.add_argument("name", nargs="?", metavar="NAME",
-                        help="show one preset (or vehicle file) in full")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
-                        help="with --export: override a parameter (repeatable); VALUE is a number or an "
-                             "arithmetic expression such as 1e-6, pi/12 or 10*deg")
+    add_vehicle_arguments(parser, optional=True)      # VEHICLE (one preset or file in full) and --set
     parser.add_argument("--export", metavar="FILE.toml",
-                        help="write NAME's vehicle file with every --set applied (comments, units and "
+                        help="write VEHICLE's file with every --set applied (comments, units and "
                              "sources kept; the changed parameters' sources say what set them)")
     parser.add_argument("--px4", metavar="FILE.params",
-                        help="write NAME's PX4 control-allocation parameters (CA_ROTOR_COUNT, CA_ROTORn_PX/PY/PZ, "
+                        help="write VEHICLE's PX4 control-allocation parameters (CA_ROTOR_COUNT, CA_ROTORn_PX/PY/PZ, "
                              "AX/AY/AZ, CT, KM in PX4's front-right-down frame) as a QGroundControl .params file")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
@@ -28,14 +26,14 @@ def run(args):
     from .common import check_output, print_json
 
     if args.export is not None or args.px4 is not None or args.overrides:
-        if not args.name:
+        if not args.vehicle:
             raise ParameterError("--export, --px4 and --set need a preset name or a vehicle file: "
-                                 "ionocraft presets NAME --set NAME=VALUE --export FILE.toml")
+                                 "ionocraft presets VEHICLE --set NAME=VALUE --export FILE.toml")
         if args.export is None and args.px4 is None:
             raise ParameterError("--set needs --export FILE.toml or --px4 FILE.params here (to use the values in "
                                  "a command, give --set to that command)")
         return _export(args, load_vehicle, parse_assignments, check_output, print_json)
-    names = [args.name] if args.name else available_presets()
+    names = [args.vehicle] if args.vehicle else available_presets()
     vehicles = [load_vehicle(n) for n in names]
     if args.json:
         print_json({v.source: {"description": v.description,
@@ -45,7 +43,7 @@ def run(args):
                     for v in vehicles})
         return 0
     for v in vehicles:
-        if args.name:
+        if args.vehicle:
             print(v.describe())
         else:
             params = ", ".join(f"{p.name}={p.value:.4g}" for p in v.parameters.values())
@@ -60,8 +58,8 @@ def _export(args, load_vehicle, parse_assignments, check_output, print_json):
     check_output(args.export, "--export", formats=("toml",))
     check_output(args.px4, "--px4", formats=("params",))
     overrides = parse_assignments(args.overrides)
-    vehicle = load_vehicle(args.name, overrides)
-    report = {"base": args.name}
+    vehicle = load_vehicle(args.vehicle, overrides)
+    report = {"base": args.vehicle}
     said = []
     # both texts are made (and checked) before either file is written
     px4_text = None if args.px4 is None else px4_params_text(
@@ -73,7 +71,7 @@ def _export(args, load_vehicle, parse_assignments, check_output, print_json):
         report.update(path=done["path"], base_sha256=done["base_sha256"],
                       changed={k: {"was": old, "now": new} for k, (old, new) in changed.items()})
         what = ", ".join(f"{k} = {new:.6g} (was {old:.6g})" for k, (old, new) in changed.items()) or "no change"
-        said.append(f"wrote {done['path']}: {args.name} with {what}")
+        said.append(f"wrote {done['path']}: {args.vehicle} with {what}")
     if px4_text is not None:
         def write(tmp):
             with open(tmp, "w", encoding="utf-8") as fh:

@@ -95,7 +95,7 @@ def _number(value):
     return repr(float(value))
 
 
-def vehicle_file_text(vehicle, overrides=None, header=""):
+def vehicle_file_text(vehicle, overrides=None):
     """The TOML text of `vehicle`'s own file with `overrides` applied, checked by reading it back.
 
     Parameters
@@ -107,8 +107,6 @@ def vehicle_file_text(vehicle, overrides=None, header=""):
     overrides : mapping, optional
         Parameter name to value (number or expression string), as
         ``--set NAME=VALUE`` gives them.
-    header : str, optional
-        Comment text put first (each line prefixed with ``# ``).
 
     Returns
     -------
@@ -184,8 +182,7 @@ def vehicle_file_text(vehicle, overrides=None, header=""):
         if not done:
             raise ParameterError(f"cannot write {name} back into {label}: it is not a one-line entry of its "
                                  "[parameters] table or a top-level number")
-    head = "".join(f"# {line}".rstrip() + "\n" for line in header.splitlines()) if header else ""
-    out = head + "".join(lines)
+    out = "".join(lines)
     check = vehicle_from_spec(tomllib.loads(out), None, source=target.source)
     _same_vehicle(check, target, label)
     return out, check, changed
@@ -233,14 +230,13 @@ def export_vehicle_file(vehicle, path, overrides=None, record=None):
     if record is None:
         record = provenance("vehicle file", vehicle=target, call="ionocraft.model.export.export_vehicle_file")
     record = dict(record, settings=dict(record.get("settings") or {}, base=label, base_sha256=digest))
-    first, _, changed = vehicle_file_text(target)
+    body, _, changed = vehicle_file_text(target)
     lines = [f"Written by ionocraft from {label} (sha256 {digest[:16]}...)"]
     lines += ([f"{k} = {_number(new)} (was {_number(old)})" for k, (old, new) in changed.items()]
               or ["no parameter changed"])
     lines.append("ionocraft provenance: " + provenance_json(dict(record, settings=dict(
         record["settings"], changed={k: {"was": old, "now": new} for k, (old, new) in changed.items()}))))
-    text, _, _ = vehicle_file_text(target, header="\n".join(lines))
-    assert text.endswith(first)
+    text = "".join(f"# {line}".rstrip() + "\n" for line in lines) + body      # comments: the same vehicle
 
     def write(tmp):
         with open(tmp, "w", encoding="utf-8") as fh:

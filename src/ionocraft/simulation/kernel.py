@@ -403,7 +403,7 @@ def _rebuilt(fn, make, memo):
             return copy
         # one compiled helper per source function (and per memo): a helper that several functions call,
         # or that several kernel variants share (the model, the trigonometry), is compiled once
-        key = id(value.py_func if _is_compiled(value) else value)
+        key = id(value.py_func)
         if len(memo[key]) == 2:
             memo[key] = (*memo[key], make(copy))
         return memo[key][2]
