@@ -79,7 +79,8 @@ def test_simulation_and_sweep(vehicle, tmp_path):
     _, cells = _table(mc._repr_markdown_())
     assert cells["vehicles"][0] == "5" and cells["stop reasons"][0] == "completed: 5"
     med = np.median(mc.vehicle_metrics()["final_position_error_m"])
-    assert cells["final position error median (p5 - p95)"][0].startswith(f"{med:.4g} (")
+    assert cells["final position error: median (5 - 95 %)"][0].startswith(f"{med:.4g} (")
+    assert cells["final position error: median (5 - 95 %)"][1] == "m"
     res = run_sweep(vehicle, SweepSpec.from_strings(grids=["alpha=0:0.5:6"]), out=tmp_path / "s.csv", workers=1)
     _, cells = _table(res._repr_markdown_())
     assert cells["designs computed"][0] == "6" and cells["file"][0].endswith("s.csv")

@@ -66,7 +66,7 @@ def _export(args, load_vehicle, parse_assignments, check_output, print_json):
         vehicle, provenance("px4 parameters", vehicle=vehicle, settings={"overrides": overrides}))
     if args.export is not None:
         record = provenance("vehicle file", vehicle=vehicle, settings={"overrides": overrides})
-        done = export_vehicle_file(vehicle, args.export, record=record)
+        done = export_vehicle_file(load_vehicle(args.vehicle), args.export, overrides, record=record)
         changed = done["changed"]
         report.update(path=done["path"], base_sha256=done["base_sha256"],
                       changed={k: {"was": old, "now": new} for k, (old, new) in changed.items()})

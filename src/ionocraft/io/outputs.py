@@ -398,16 +398,17 @@ def check_output_path(path, option="output", formats=None, directory=False):
     existing = _nearest_existing(folder)
     if not os.path.isdir(existing):
         raise OutputPathError(f"{option} {text!r}: {existing!r} is a file, so the folder cannot be created")
-    what = "folder" if existing == folder else "folder (to create the output folder in)"
+    # what could not be done: write in the folder, or create the missing folders in the nearest existing one
+    what = (f"cannot write in the folder {existing!r}" if existing == folder else
+            f"cannot create the folder {folder!r} in {existing!r}")
     if not os.access(existing, os.W_OK | os.X_OK):
-        raise OutputPathError(f"{option} {text!r}: the {what} {existing!r} is not writable (permission denied)")
+        raise OutputPathError(f"{option} {text!r}: {what} (permission denied)")
     try:        # permissions are not everything (root, read-only or virtual file systems): really try
         fd, probe = tempfile.mkstemp(prefix=".ionocraft-check-", dir=existing)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise OutputPathError(f"{option} {text!r}: cannot write in the {what} {existing!r} "
-                              f"({exc.strerror or exc})") from None
+        raise OutputPathError(f"{option} {text!r}: {what} ({exc.strerror or exc})") from None
     return text
 
 

@@ -142,9 +142,10 @@ def vehicle_file_text(vehicle, overrides=None):
             changed[name] = (old.value, p.value)
     lines = text.splitlines(keepends=True)
     sections = _sections(lines)
+    typed = {k: str(v).strip() for k, v in (overrides or {}).items()}       # what the user wrote (pi/8)
     for name, (old_value, new_value) in changed.items():
         old_param = base.parameters[name]
-        how = f"set by --set {name}={_number(new_value)}"
+        how = f"set by --set {name}={typed.get(name, _number(new_value))}"
         was = f"was {old_param.expression}" if old_param.expression is not None else f"was {_number(old_value)}"
         done = False
         for i, line in enumerate(lines):
@@ -223,14 +224,15 @@ def export_vehicle_file(vehicle, path, overrides=None, record=None):
         ``{"path", "vehicle", "changed", "base_sha256"}``.
     """
     target = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
+    base_vehicle = target
     if overrides:
         target = target.with_parameters(overrides)
     _, label, base_text = _base(target)
     digest = hashlib.sha256(base_text.encode("utf-8")).hexdigest()
     if record is None:
         record = provenance("vehicle file", vehicle=target, call="ionocraft.model.export.export_vehicle_file")
-    record = dict(record, settings=dict(record.get("settings") or {}, base=label, base_sha256=digest))
-    body, _, changed = vehicle_file_text(target)
+    record = dict(record, settings=dict(record.get("settings") or {}, base=target.source, base_sha256=digest))
+    body, _, changed = vehicle_file_text(base_vehicle, overrides)
     lines = [f"Written by ionocraft from {label} (sha256 {digest[:16]}...)"]
     lines += ([f"{k} = {_number(new)} (was {_number(old)})" for k, (old, new) in changed.items()]
               or ["no parameter changed"])
@@ -366,8 +368,9 @@ def px4_params_text(vehicle, record=None):
     lines = [f"# PX4 control allocation of {vehicle.name} written by ionocraft "
              "(QGroundControl: Parameters > Tools > Load from file)",
              "# frame: ionocraft body x forward, y left, z up -> PX4 FRD: PX = x, PY = -y, PZ = -z; axis likewise;",
-             "# KM = -(ionocraft reaction_torque) (PX4: KM > 0 for a rotor spinning counter-clockwise seen from "
-             "above); CT = max_thrust (N at full command)"]
+             "# KM = -(ionocraft reaction_torque): our positive reaction torque turns the body counter-clockwise "
+             "seen from above, so its rotor spins clockwise, which PX4 writes KM < 0",
+             "# CT = max_thrust (N at full command: PX4's command is 0..1); PX4 ROTORn is ionocraft thruster n+1"]
     if record is not None:
         lines.append("# ionocraft provenance: " + provenance_json(record))
     lines.append("#")

@@ -270,25 +270,30 @@ class SimulationResult(RichDisplay):
         return f"simulation: {self.scenario or 'thrust input'} of {what} (model {self.model})"
 
     def _display_rows(self):
+        labels = {"final_position_error": ("final position error", "m"),
+                  "max_abs_yaw_error": ("largest |yaw error|", "rad"),
+                  "final_abs_yaw_error": ("final |yaw error|", "rad"),
+                  "max_abs_attitude": ("largest |pitch|, |roll|", "rad"),
+                  "settling_time": ("settling time", "s"),
+                  "saturated_fraction": ("steps at a thrust limit", "fraction")}
         if self.n_vehicles == 1:
             s = self.summary(0)
-            return [("stop reason", s["stop_reason"], ""), ("run time", s["run_time"], "s"),
-                    ("target reached", s["target_reached"], ""), ("settling time", s["settling_time"], "s"),
-                    ("final position error", s["final_position_error"], "m"),
-                    ("largest |pitch|, |roll|", s["max_abs_attitude"], "rad"),
-                    ("final |yaw error|", s["final_abs_yaw_error"], "rad"),
-                    ("time saturated", s["saturated_fraction"], "fraction of steps"),
-                    ("warnings", list(s["warnings"]), "")]
+            return [("stop reason", s["stop_reason"], ""), ("simulated time", s["run_time"], "s"),
+                    ("target reached", s["target_reached"], "")] + \
+                [(labels[k][0], s[k], labels[k][1]) for k in ("settling_time", "final_position_error",
+                                                             "max_abs_attitude", "max_abs_yaw_error",
+                                                             "final_abs_yaw_error", "saturated_fraction")] + \
+                [("warnings", list(s["warnings"]), "")]
         mc = self.monte_carlo_summary()
         rows = [("vehicles", mc["n_vehicles"], ""), ("completed", mc["completed"], ""),
                 ("target reached", mc["target_reached"], ""), ("settled", mc["settled"], ""),
                 ("stop reasons", [f"{k}: {v}" for k, v in mc["stop_reasons"].items()], "")]
         for key, value in mc.items():
             if isinstance(value, dict) and "median" in value:
-                name, _, unit = key.rpartition("_") if key.endswith(("_s", "_m", "_rad")) else (key, "", "")
+                base = key.rsplit("_", 1)[0] if key.endswith(("_s", "_m", "_rad")) else key
+                label, unit = labels.get(base, (base.replace("_", " "), ""))
                 fmt = [("-" if value[q] is None else f"{value[q]:.4g}") for q in ("median", "p5", "p95")]
-                label = (name or key).replace("_", " ")
-                rows.append((f"{label} median (p5 - p95)", f"{fmt[0]} ({fmt[1]} - {fmt[2]})", unit))
+                rows.append((f"{label}: median (5 - 95 %)", f"{fmt[0]} ({fmt[1]} - {fmt[2]})", unit))
         return rows
 
     def _display_text(self):
