@@ -24,6 +24,19 @@ def _table(markdown):
     return title, cells
 
 
+_PREFIX = {"p": 1e-12, "n": 1e-9, "µ": 1e-6, "u": 1e-6, "m": 1e-3, "": 1.0, "k": 1e3, "M": 1e6}
+
+
+def _si(cell, unit):
+    """A displayed (value, unit) back in SI (the unit written out independently of ionocraft.units)."""
+    value, shown = float(cell[0]), cell[1]
+    if shown == "deg":
+        return np.radians(value), "rad"
+    if shown.endswith(unit) and shown[:-len(unit)] in _PREFIX:
+        return value * _PREFIX[shown[:-len(unit)]], unit
+    return value, shown
+
+
 @pytest.fixture(scope="module")
 def vehicle():
     return load_vehicle("paper-ehdav")
@@ -38,7 +51,9 @@ def test_analysis_controllability_and_sizing(vehicle):
     assert title == "analysis of paper-ehdav (model paper)"
     assert cells["controllability rank"][0] == "10 of 12" and cells["controllable at hover"][0] == "no"
     assert cells["uncontrollable states"][0] == format_value(list(a.controllability.uncontrollable_states))
-    assert cells["hover thrust thrust_1"] == (f"{a.trim.thrust[0]:.6g}", "N")
+    value, unit = _si(cells["hover thrust thrust_1"], "N")
+    assert unit == "N" and value == pytest.approx(a.trim.thrust[0], rel=1e-5)
+    assert cells["hover thrust thrust_1"][1] == "mN"                     # 0.16 mN, not 0.000164 N
     assert "<details><summary>full text</summary>" in a._repr_markdown_()       # the analyze text, folded
     title, cells = _table(a.controllability._repr_markdown_())
     assert cells["rank"][0] == "10 of 12"
@@ -54,7 +69,7 @@ def test_authority_lie_and_observability(vehicle):
 
     r = acai(vehicle)
     _, cells = _table(r._repr_markdown_())
-    assert cells["ACAI"][0] == f"{r.value:.6g}"
+    assert cells["ACAI"][1] == "µN, µN m" and float(cells["ACAI"][0]) * 1e-6 == pytest.approx(r.value, rel=1e-5)
     au = authority(vehicle)
     _, cells = _table(au._repr_markdown_())
     assert cells["positively controllable"][0] == ("yes" if au.positively_controllable else "no")
@@ -74,7 +89,7 @@ def test_simulation_and_sweep(vehicle, tmp_path):
     run = simulate(vehicle, "yaw-step", duration=0.3)
     title, cells = _table(run._repr_markdown_())
     assert title == "simulation: yaw-step of paper-ehdav (model paper)"
-    assert cells["settling time"] == (f"{run.summary(0)['settling_time']:.6g}", "s")
+    assert _si(cells["settling time"], "s") == (pytest.approx(run.summary(0)["settling_time"], rel=1e-5), "s")
     mc = simulate(vehicle, "hover-recovery", duration=0.2, n_vehicles=5, uncertainty=Uncertainty(mass_std=0.05))
     _, cells = _table(mc._repr_markdown_())
     assert cells["vehicles"][0] == "5" and cells["stop reasons"][0] == "completed: 5"

@@ -167,7 +167,7 @@ class ACAIResult(RichDisplay):
         return f"available control authority index (ACAI, {self.space})"
 
     def _display_rows(self):
-        rows = [("ACAI", self.value, ", ".join(u for u in self.units if u) if self.units else ""),
+        rows = [("ACAI", self.value, ", ".join(dict.fromkeys(u for u in self.units if u))),
                 ("relative to the wrench set's size", self.relative_margin, ""),
                 ("hover point inside the attainable set", self.positive, "")]
         rows += [(f"hover point {a}", h, u) for a, h, u in zip(self.axes, self.hover_point, self.units)]
@@ -677,7 +677,7 @@ class AuthorityResult(RichDisplay):
 
     def _display_rows(self):
         return [("hover feasible", self.hover_feasible, ""),
-                ("ACAI", self.acai.value, ", ".join(u for u in self.acai.units if u)),
+                ("ACAI", self.acai.value, ", ".join(dict.fromkeys(u for u in self.acai.units if u))),
                 ("ACAI relative", self.acai.relative_margin, ""),
                 ("controllability rank", f"{self.controllability_rank} of {self.n_states}", ""),
                 ("positively controllable", self.positively_controllable, ""),

@@ -16,7 +16,7 @@ is folded below the table.  Jupyter calls ``_repr_markdown_``; plain
 <BLANKLINE>
 | quantity | value | unit |
 |---|---|---|
-| hover thrust | 0.00015 | N |
+| hover thrust | 0.15 | mN |
 | controllable | yes |  |
 <BLANKLINE>
 """
@@ -24,6 +24,8 @@ is folded below the table.  Jupyter calls ``_repr_markdown_``; plain
 from __future__ import annotations
 
 import math
+
+from ..units import display_unit
 
 __all__ = ["RichDisplay", "format_value", "markdown_table"]
 
@@ -59,22 +61,44 @@ def format_value(value):
     return f"{number:.6g}"
 
 
+def _shown(value, unit):
+    """(value, unit) in the unit a reader takes in at a glance (:func:`ionocraft.units.display_unit`):
+    mN instead of 0.00015 N, deg instead of rad; text and yes/no values as they are."""
+    numbers = value if isinstance(value, (list, tuple)) else [value]
+    if not unit or not numbers or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                          and type(v).__name__ != "bool_" for v in numbers):
+        return value, unit
+    factor, shown = display_unit(unit, [float(v) for v in numbers])
+    if factor == 1.0:
+        return value, shown
+    scaled = [float(v) * factor for v in numbers]
+    return (scaled if isinstance(value, (list, tuple)) else scaled[0]), shown
+
+
 def markdown_table(rows, header=("quantity", "value", "unit")):
-    """A Markdown table of `rows` (tuples as long as `header`).
+    """A Markdown table of ``(quantity, value, unit)`` rows, each value in a readable unit.
 
     Parameters
     ----------
     rows : iterable of tuple
+        ``(quantity, value, SI unit)``.
     header : tuple of str, optional
 
     Returns
     -------
     str
+
+    >>> print(markdown_table([("hover thrust", 1.5e-4, "N"), ("tilt", 0.3, "rad")]), end="")
+    | quantity | value | unit |
+    |---|---|---|
+    | hover thrust | 0.15 | mN |
+    | tilt | 17.1887 | deg |
     """
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in rows:
-        lines.append("| " + " | ".join(format_value(c) if k == 1 else str(c).replace("|", "\\|")
-                                       for k, c in enumerate(row)) + " |")
+    for quantity, value, unit in rows:
+        value, unit = _shown(value, unit)
+        cells = [str(quantity).replace("|", "\\|"), format_value(value), str(unit or "").replace("|", "\\|")]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
