@@ -175,6 +175,16 @@ def test_a_gust_acts_through_the_drag_as_the_convolution_of_its_shape(tmp_path, 
     for name, run in runs.items():
         assert np.max(np.abs(run.state("x_dot")[0] - want)) < 2e-12, name
     assert runs["rk4"].provenance["settings"]["gust"][0]["duration_s"] == 0.2
+    # its figure shades the gust's interval on every axis and says so
+    from ionocraft.simulation.figures import plot_time_series
+
+    fig = plot_time_series(runs["rk4"], tmp_path / "gust.png", time_window=None)
+    assert all(len(ax.patches) == 1 for ax in fig.axes[:4])
+    span = fig.axes[0].patches[0]
+    assert (span.get_x(), span.get_x() + span.get_width()) == (pytest.approx(0.1), pytest.approx(0.3))
+    assert "shaded: 1-cosine gust (0.2 m/s peak)" in fig._suptitle.get_text()
+    calm_fig = plot_time_series(simulate(drag, thrust=np.tile(u, (50, 1))), time_window=None)
+    assert all(len(ax.patches) == 0 for ax in calm_fig.axes)
     np.testing.assert_array_equal(gust.at(0.2), [0.2, 0.0, 0.0])
     # no gust: the very same run as before gusts existed (the kernel's gust-free path)
     calm = simulate(drag, "hover-recovery", duration=0.2, gust=Gust())

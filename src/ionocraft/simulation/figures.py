@@ -212,6 +212,14 @@ def plot_time_series(result, path=None, vehicle=0, provenance=None, time_window=
             raise ParameterError(f"time_window must be (start, stop) with stop > start, got {time_window!r}")
         axes[3].set_xlim(lo_t, hi_t)
         note = f"\nshown: {lo_t:.3g} s ≤ t ≤ {hi_t:.3g} s"
+    # a gust's interval shaded on every axis (the run's distinct gusts, from its provenance)
+    gusts = ((result.provenance or {}).get("settings") or {}).get("gust") or []
+    for g in gusts:
+        for ax in axes:
+            ax.axvspan(g["start_s"], g["start_s"] + g["duration_s"], color="0.88", lw=0, zorder=0)
+    if gusts:
+        peaks = ", ".join(f"{math.hypot(*g['velocity_m_per_s']):.3g} m/s" for g in gusts)
+        note += f"\nshaded: {gusts[0]['shape']} gust ({peaks} peak)"
     fig.suptitle(f"{result.vehicle_names[i]}: {result.scenario} ({result.model}, {result.method}), "
                  f"{result.stop_reason[i]}" + note, fontsize=11)
     _save(fig, path, _record(result, provenance))
