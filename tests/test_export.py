@@ -191,3 +191,13 @@ def test_px4_refusals(tmp_path, cli):
     res = cli("presets", many, "--px4", out, "--export", tmp_path / "m.toml")
     assert res.returncode == 2 and "at most 12 rotors" in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert not out.exists() and not (tmp_path / "m.toml").exists()
+
+
+def test_plain_entries_of_the_parameters_table_number_or_expression(tmp_path):
+    path = tmp_path / "hx.toml"
+    path.write_text((EXAMPLES / "hexacopter.toml").read_text().replace(
+        "[parameters]", '[parameters]\nspare = "arm + 0.06"\nplain = 0.3', 1))
+    text, _, changed = vehicle_file_text(str(path), {"spare": "0.5", "plain": "0.4"})
+    assert changed == {"spare": (pytest.approx(0.34), 0.5), "plain": (0.3, 0.4)}
+    assert "spare = 0.5  # set by --set spare=0.5 (was arm + 0.06)" in text
+    assert "plain = 0.4  # set by --set plain=0.4 (was 0.3)" in text

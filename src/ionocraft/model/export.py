@@ -133,7 +133,7 @@ def vehicle_file_text(vehicle, overrides=None):
     target = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
     if overrides:
         target = target.with_parameters(overrides)
-    path, label, text = _base(target)
+    _, label, text = _base(target)
     base = vehicle_from_spec(tomllib.loads(text), None, source=target.source)
     changed = {}
     for name, p in target.parameters.items():
@@ -158,26 +158,21 @@ def vehicle_file_text(vehicle, overrides=None):
             indent, eq, rest, newline = m.group(1), m.group(2), m.group(3), m.group(4) or ""
             value_text, comment = _split_comment(rest)
             note = f"# {how} ({was})" + (f"; {comment.lstrip('# ')}" if comment else "")
-            if where == "":
-                # a top-level number (mass, gravity); a string there names a parameter: not this line
-                if not isinstance(tomllib.loads(f"x = {value_text}")["x"], (int, float)):
-                    continue
-                lines[i] = f"{indent}{name}{eq}{_number(new_value)}  {note}{newline}"
-                done = True
-                break
             try:
                 entry = tomllib.loads(f"x = {value_text}")["x"]
             except tomllib.TOMLDecodeError:
                 break                     # a multi-line value: not placed here (refused below)
-            if isinstance(entry, dict):
+            if isinstance(entry, dict) and where == "parameters":
                 entry = dict(entry)
                 entry["value"] = float(new_value)
                 source = str(entry.get("source", "")).strip()
                 entry["source"] = f"{how} ({was}; {source})" if source else f"{how} ({was})"
                 body = ", ".join(f"{k} = {_toml_value(v)}" for k, v in entry.items())
                 lines[i] = f"{indent}{name}{eq}{{ {body} }}{' ' + comment.lstrip() if comment else ''}{newline}"
-            else:
+            elif where == "parameters" or isinstance(entry, (int, float)):
                 lines[i] = f"{indent}{name}{eq}{_number(new_value)}  {note}{newline}"
+            else:
+                continue                  # a top-level mass = "mass" names the parameter: not this line
             done = True
             break
         if not done:
