@@ -83,27 +83,52 @@ class TaylorRing:
             self.dfac.append(self.exps[src, j].astype(float))
             self.dcount.append([int(np.sum(self.degree[src] <= k + 1)) for k in range(order + 1)])
 
+        # grad as one gather: output column j * size[k] + ddst (per k) <- input column dsrc times dfac
+        self._grad_index = []
+        for k in range(order + 1):
+            m = self.size[k]
+            cnt = [self.dcount[j][k] for j in range(nv)]
+            self._grad_index.append((
+                np.concatenate([j * m + self.ddst[j][:c] for j, c in enumerate(cnt)]).astype(np.intp),
+                np.concatenate([self.dsrc[j][:c] for j, c in enumerate(cnt)]).astype(np.intp),
+                np.concatenate([self.dfac[j][:c] for j, c in enumerate(cnt)])))
+        self._pair_index = [(self.pa[:p].copy(), self.pb[:p].copy()) for p in self.pairs]
+        self._offsets = {}
+
+    def _offsets_for(self, rows, k):
+        """Flat bincount targets of `rows` rows of pair products of degree <= k (cached)."""
+        key = (rows, k)
+        found = self._offsets.get(key)
+        if found is None:
+            m, p = self.size[k], self.pairs[k]
+            found = (np.arange(rows)[:, None] * m + self.pc[None, :p]).ravel()
+            if len(self._offsets) < 64:
+                self._offsets[key] = found
+        return found
+
     def accumulate(self, values, k):
         """Sum pair products `values` (..., pairs[k]) into coefficients (..., size[k])."""
         m, p = self.size[k], self.pairs[k]
         lead = values.shape[:-1]
         flat = values.reshape(-1, p)
         rows = flat.shape[0]
-        offsets = (np.arange(rows)[:, None] * m + self.pc[None, :p]).ravel()
-        return np.bincount(offsets, weights=flat.ravel(), minlength=rows * m).reshape(lead + (m,))
+        return np.bincount(self._offsets_for(rows, k), weights=flat.ravel(),
+                           minlength=rows * m).reshape(lead + (m,))
 
     def mul(self, a, b, k):
         """Product of coefficient arrays (broadcast over leading dims), truncated to degree k."""
-        p = self.pairs[k]
-        return self.accumulate(a[..., self.pa[:p]] * b[..., self.pb[:p]], k)
+        pa, pb = self._pair_index[k]
+        return self.accumulate(a[..., pa] * b[..., pb], k)
 
     def grad(self, coef, k):
         """All first derivatives of `coef` (..., >= size[k+1]): array (nv, ..., size[k])."""
-        out = np.zeros((self.nv,) + coef.shape[:-1] + (self.size[k],))
-        for j in range(self.nv):
-            c = self.dcount[j][k]
-            out[j][..., self.ddst[j][:c]] = coef[..., self.dsrc[j][:c]] * self.dfac[j][:c]
-        return out
+        dst, src, fac = self._grad_index[k]
+        lead = coef.shape[:-1]
+        flat = coef.reshape(-1, coef.shape[-1])
+        out = np.zeros((flat.shape[0], self.nv * self.size[k]))
+        out[:, dst] = flat[:, src] * fac
+        out = out.reshape((flat.shape[0], self.nv, self.size[k]))
+        return np.moveaxis(out, 1, 0).reshape((self.nv,) + lead + (self.size[k],))
 
 
 @lru_cache(maxsize=32)
@@ -176,8 +201,12 @@ class TaylorSeries:
         if not isinstance(other, TaylorSeries):
             s = float(other)
             return TaylorSeries(self.ring, self.coef * s, self.mag * abs(s))
-        k = self.ring.order
-        return TaylorSeries(self.ring, self.ring.mul(self.coef, other.coef, k), self.ring.mul(self.mag, other.mag, k))
+        ring = self.ring
+        k = ring.order
+        pa, pb = ring._pair_index[k]
+        both = np.stack((self.coef[pa] * other.coef[pb], self.mag[pa] * other.mag[pb]))
+        coef, mag = ring.accumulate(both, k)      # one bincount for the value and its bound
+        return TaylorSeries(ring, coef, mag)
 
     __rmul__ = __mul__
 
