@@ -737,7 +737,7 @@ def test_kernel_cache_names_follow_the_sources_it_compiles(monkeypatch):
 
     tag = kernel._compiled_sources_tag()
     assert kernel._runner(1, 0, "thrust", False).py_func.__qualname__.endswith(tag)
-    assert kernel.closed_loop_rhs.py_func.__qualname__.endswith(tag)
+    assert kernel.adaptive_functions()[0].py_func.__qualname__.endswith(tag)
     real = Path.read_bytes
     for name in ("law.py", "dynamics.py", "airframe.py", "thruster.py"):
         monkeypatch.setattr(Path, "read_bytes", lambda self, n=name: real(self) + (b"#" if self.name == n else b""))

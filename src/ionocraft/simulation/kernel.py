@@ -136,10 +136,9 @@ _inline = numba.njit(inline="always", cache=True)
 _scalar = numba.njit(forceinline=True, error_model="numpy")
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)
 _gust_factor = _inline(gust_factor)
-#: the law with the actuation and noise read at run time (the adaptive path's helpers); no allocation,
-#: integral action or actuator dynamics (the adaptive path refuses the last two; allocation has its own
-#: copy, :func:`adaptive_functions`): their code is left out, so it compiles as fast as before them
-_law = make_law(jit=_inline, scalar_jit=_scalar, allocate=False, integrate=False, lag=False).control
+#: the law and the control that the adaptive path's functions call: bound in each pair's own globals to
+#: those of the one-vehicle variant with the same options (:func:`adaptive_functions`)
+_law = _control = None
 
 MODEL_CODES = {"paper": 0, "rigid_body": 1}
 _ACTUATION_NAMES = {code: name for name, code in ACTUATION_CODES.items()}
@@ -291,9 +290,6 @@ def _make_control(law):
     return _inline(control)
 
 
-#: the control with the actuation and noise read at run time
-_control = _make_control(_law)
-
 
 # --------------------------------------------------------------------------- kernels
 
@@ -360,8 +356,19 @@ def _write_back(c, ctrl, v0, nb):
                 steps_all[i, v0 + b] = steps[i, b]
 
 
-#: laws by (actuation, noise), shared by the kernel variants
+#: (law, control) by (actuation, noise, allocate, integrate, lag), shared by the kernel variants and the
+#: adaptive path's functions
 _LAWS = {}
+
+
+def _law_and_control(actuation, noise, allocate, integrate, lag):
+    """The law (:func:`ionocraft.control.law.make_law`) with these options fixed, and its control (cached)."""
+    key = (actuation, bool(noise), bool(allocate), bool(integrate), bool(lag))
+    if key not in _LAWS:
+        law = make_law(jit=_inline, scalar_jit=_scalar, actuation=actuation, noise=bool(noise),
+                       allocate=bool(allocate), integrate=bool(integrate), lag=bool(lag)).control
+        _LAWS[key] = (law, _make_control(law))
+    return _LAWS[key]
 #: what a variant of the block loop calls: bound in each variant's own globals (see _make_block_runner)
 _variant_control = _variant_derivative = None
 
@@ -430,10 +437,6 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
     compiles one variant, not all of them).  One source for all variants.
     """
     key = (actuation, bool(noise), bool(allocate), bool(integrate), bool(lag))
-    if key not in _LAWS:
-        _LAWS[key] = _make_control(make_law(jit=_inline, scalar_jit=_scalar, actuation=actuation, noise=bool(noise),
-                                            allocate=bool(allocate), integrate=bool(integrate),
-                                            lag=bool(lag)).control)
     block = fixed_nb if fixed_nb > 0 else BLOCK
 
     def run_blocks(first, stride, vehicle_offset, state, ctrl, schedule, plant, out, step0, n_steps, total_steps,
@@ -630,7 +633,7 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
         copy = types.FunctionType(py.__code__, helper_ns, py.__name__, py.__defaults__, py.__closure__)
         return _inline(copy)
 
-    namespace = dict(globals(), _variant_control=_LAWS[key], _variant_derivative=_DERIVATIVES[model],
+    namespace = dict(globals(), _variant_control=_law_and_control(*key)[1], _variant_derivative=_DERIVATIVES[model],
                      _block_controller=variant_of(_block_controller), _write_back=variant_of(_write_back), **helpers)
     fn = types.FunctionType(run_blocks.__code__, namespace, name, run_blocks.__defaults__, run_blocks.__closure__)
     fn.__doc__ = run_blocks.__doc__
@@ -918,7 +921,7 @@ def closed_loop_thrust(states, step, s_row, ctrl, schedule, vid, out_cmd, out_ap
     _law(ctrl, schedule, states, t, step, s_row, vid, nb, err, out_cmd, out_app, out_limited)
 
 
-closed_loop_thrust = numba.njit(cache=True)(_named(closed_loop_thrust, "closed_loop_thrust"))
+_closed_loop_thrust_py = closed_loop_thrust
 
 
 def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
@@ -941,10 +944,30 @@ def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
     _derivative(plant.model, states, t, w, plant.params, plant.wind, out, nb)
 
 
-closed_loop_rhs = numba.njit(cache=True)(_named(closed_loop_rhs, "closed_loop_rhs"))
+_closed_loop_rhs_py = closed_loop_rhs
 
-#: the adaptive path's functions with allocation (made on first use)
+#: the adaptive path's functions, by (allocation, actuation, noise) (made on first use)
 _ADAPTIVE = {}
+
+
+def _adaptive_pair(namespace, suffix):
+    """``(closed_loop_rhs, closed_loop_thrust)`` compiled with the law and control of `namespace`.
+
+    Their helpers (the law, the control, the model, the trigonometry) are
+    compiled once as functions of their own that LLVM inlines
+    (:func:`_rebuilt` with :data:`_FORCEINLINE`, the memo the one-vehicle
+    kernel variants share), so the two functions, and a one-vehicle variant
+    of the same process, do not each compile a copy of the law's IR (the
+    allocating pair compiled in 48 s instead of 15 here).
+    """
+    made = []
+    for py in (_closed_loop_rhs_py, _closed_loop_thrust_py):
+        name = py.__name__
+        copy = types.FunctionType(py.__code__, namespace, name, py.__defaults__, py.__closure__)
+        copy.__doc__ = py.__doc__
+        copy = _rebuilt(copy, _FORCEINLINE, _FORCEINLINE_MEMO)
+        made.append(numba.njit(cache=True)(_named(copy, name + suffix)))
+    return tuple(made)
 
 
 def adaptive_functions(allocate=False, actuation="thrust", noise=False):
@@ -964,21 +987,13 @@ def adaptive_functions(allocate=False, actuation="thrust", noise=False):
     -------
     tuple of numba dispatchers
     """
-    if not allocate:
-        return closed_loop_rhs, closed_loop_thrust
-    key = ("allocation", actuation, bool(noise))
+    key = (actuation, bool(noise), bool(allocate))
     if key not in _ADAPTIVE:
-        law = make_law(jit=_inline, scalar_jit=_scalar, actuation=actuation, noise=bool(noise), allocate=True,
-                       integrate=False, lag=False).control
-        namespace = dict(globals(), _law=law, _control=_make_control(law))
-        made = []
-        for fn in (closed_loop_rhs, closed_loop_thrust):
-            py = fn.py_func
-            name = py.__name__.rsplit("_", 1)[0] + f"_allocation_{actuation}{'_noise' if noise else ''}"
-            copy = types.FunctionType(py.__code__, namespace, name, py.__defaults__, py.__closure__)
-            copy.__doc__ = py.__doc__
-            made.append(numba.njit(cache=True)(_named(copy, name)))
-        _ADAPTIVE[key] = tuple(made)
+        # the law of the one-vehicle kernel variant with the same options: its compiled helpers are shared
+        law, control = _law_and_control(actuation, noise, allocate, False, False)
+        namespace = dict(globals(), _law=law, _control=control)
+        _ADAPTIVE[key] = _adaptive_pair(namespace, f"_{actuation}{'_noise' if noise else ''}"
+                                                   f"{'_allocation' if allocate else ''}")
     return _ADAPTIVE[key]
 
 
