@@ -40,7 +40,9 @@ NOT_RUN = {
         "the install of the quick start: .ci/run runs it on a clean checkout (test_readme checks the block)",
     "python -m pytest -q": "the test command itself (.ci/run)",
     "python -m build": "tests/test_package.py builds the wheel and sdist (without isolation, offline) and installs it",
-    "ruff check src tests benchmarks examples": ".ci/run runs it before the suite",
+    "ruff check src tests benchmarks examples docs": ".ci/run runs it before the suite",
+    "python -m sphinx -W --keep-going -b html docs docs/_build/html":
+        "tests/test_docs_site.py builds the site (into a temporary folder) and opens it in headless Chromium",
     "pip install 'ionocraft[dask]'": "an install (the test extra has the dask extra; test_sweep_cli checks the "
                                      "message without it)",
     "python benchmarks/bench_simulate.py": "a benchmark (minutes of timing), run by hand: see docs",

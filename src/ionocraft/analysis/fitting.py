@@ -126,7 +126,7 @@ NOISE_MODELS = ("auto", "absolute", "relative")
 POOR_FIT_P = 0.01
 #: A negative current or thrust is accepted as noise around zero down to this many noise levels.
 NEGATIVE_NOISE_SIGMAS = 8.0
-#: Smallest absolute current noise, as a fraction of the largest |current| (a rounding floor that
+#: Smallest absolute current noise, as a fraction of the largest ``|current|`` (a rounding floor that
 #: keeps the weights finite when the points below onset read exactly zero).
 NOISE_FLOOR = 1e-9
 

@@ -706,7 +706,7 @@ def cleaned_allocation(vehicle):
 
     Entries below the rounding error of their formation (16 eps for a
     direction component, ``16 eps (|r| + |k|)`` for a torque of a thruster
-    at distance |r| with reaction coefficient k) are structural zeros that
+    at distance ``|r|`` with reaction coefficient k) are structural zeros that
     trigonometry missed (``cos(pi/2) = 6e-17``); left in, they would give a
     flat attainable set a spurious thickness.
 

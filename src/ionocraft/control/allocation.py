@@ -6,7 +6,7 @@ torque x (roll), torque y (pitch), torque z (yaw)) of the allocation
 matrix.  When the command ``u_c`` leaves the thrust box ``[min_thrust,
 max_thrust]`` (an ion thruster only pushes), clipping each thruster
 changes every component of the wrench at once.  The allocator instead
-solves, per vehicle and control step, the weighted least-squares problem
+solves, per vehicle and control step, the weighted least-squares problem::
 
     min_u  sum_k p_k (a_k . (u - u_c))^2 / |a_k|^2 + gamma |u - u_c|^2,   min_thrust <= u <= max_thrust,
 

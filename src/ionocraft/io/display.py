@@ -88,6 +88,8 @@ def markdown_table(rows, header=("quantity", "value", "unit")):
     -------
     str
 
+    Examples
+    --------
     >>> print(markdown_table([("hover thrust", 1.5e-4, "N"), ("tilt", 0.3, "rad")]), end="")
     | quantity | value | unit |
     |---|---|---|

@@ -273,7 +273,7 @@ def quaternion_from_euler(roll, pitch, yaw):
     Returns
     -------
     numpy.ndarray, shape (..., 4)
-        ``(w, x, y, z)`` with ``w >= 0`` for |angles| within pi (the product
+        ``(w, x, y, z)`` with ``w >= 0`` for ``|angles|`` within pi (the product
         ``q_z(yaw) q_y(pitch) q_x(roll)``).
 
     >>> q = quaternion_from_euler(0.0, np.pi / 2, 0.0)

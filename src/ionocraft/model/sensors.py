@@ -9,18 +9,18 @@ and kinematics come from :mod:`ionocraft.model.airframe` (``R = Rz(yaw)
 Ry(pitch) Rx(roll)``, body to world), the accelerations from the dynamic
 model itself (:func:`ionocraft.model.dynamics.model_function`).
 
-========== ========================================= =========================================
-sensor     outputs                                    equation
-========== ========================================= =========================================
-gyro       ``rate_x, rate_y, rate_z`` (rad/s)         body angular rates, ``w = E(roll, pitch) eta_dot``
-accelerometer ``specific_force_x/y/z`` (m/s^2)        ``R^T (a + g e_z)``: the thrust and drag per mass
-                                                      in the body frame (gravity alone reads nothing)
-magnetometer ``heading`` (rad)                        yaw (the heading of the body x axis)
-altimeter  ``altitude`` (m)                           z
-position   ``position_x/y/z`` (m)                     x, y, z (motion capture, GPS)
-attitude   ``tracked_pitch/roll/yaw`` (rad)           pitch, roll, yaw (an external tracker)
-flow       ``flow_x, flow_y`` (m/s)                   the body-frame horizontal velocity ``(R^T v)_x, _y``
-========== ========================================= =========================================
+============= ===================================== ===============================================================
+sensor        outputs                               equation
+============= ===================================== ===============================================================
+gyro          ``rate_x, rate_y, rate_z`` (rad/s)    body angular rates, ``w = E(roll, pitch) eta_dot``
+accelerometer ``specific_force_x/y/z`` (m/s^2)      ``R^T (a + g e_z)``: the thrust and drag per mass
+                                                    in the body frame (gravity alone reads nothing)
+magnetometer  ``heading`` (rad)                     yaw (the heading of the body x axis)
+altimeter     ``altitude`` (m)                      z
+position      ``position_x/y/z`` (m)                x, y, z (motion capture, GPS)
+attitude      ``tracked_pitch/roll/yaw`` (rad)      pitch, roll, yaw (an external tracker)
+flow          ``flow_x, flow_y`` (m/s)              the body-frame horizontal velocity ``(R^T v)_x, _y``
+============= ===================================== ===============================================================
 
 >>> import numpy as np
 >>> from ionocraft.model.vehicle import load_vehicle

@@ -1339,10 +1339,10 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         Record every k-th step; default 1 when that keeps the records small,
         else the smallest k that keeps them under ~480 MB.
     attitude_limit : float, optional
-        Stop a vehicle whose |pitch| or |roll| exceeds this (rad).  Default
+        Stop a vehicle whose ``|pitch|`` or ``|roll|`` exceeds this (rad).  Default
         pi/2 for the scenarios; for an open-loop `thrust`, only where the
         model's Euler angles are singular (the ``rigid_body`` model at
-        |pitch| = pi/2; never for the ``paper`` model, whose angles are
+        ``|pitch| = pi/2``; never for the ``paper`` model, whose angles are
         decoupled double integrators).
     yaw_frame : bool, optional
         Rotate horizontal position and velocity errors into the heading frame

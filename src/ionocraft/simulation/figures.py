@@ -239,7 +239,7 @@ def _equal_box(points, floor=_POSITION_FLOOR):
 
 
 def plot_path_3d(result, path=None, max_vehicles=50, provenance=None):
-    """3D path of the simulated vehicles (start o, end x, reference *), equal scale on the three axes.
+    """3D path of the simulated vehicles (start ``o``, end ``x``, reference ``*``), equal scale on the three axes.
 
     Parameters
     ----------

@@ -712,7 +712,7 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
         step // record_every), including the final step `total_steps`
         (state and control there, no step taken).
     pitch_limit, roll_limit : float
-        A vehicle whose |pitch| or |roll| exceeds its limit (rad; ``math.inf``
+        A vehicle whose ``|pitch|`` or ``|roll|`` exceeds its limit (rad; ``math.inf``
         for none), or whose state becomes
         non-finite, stops (stop code 2 or 1); its later records stay NaN and
         `state` keeps its last finite state.

@@ -69,6 +69,8 @@ def parse_spread(text):
     -------
     Spread
 
+    Examples
+    --------
     >>> parse_spread("mass*=normal(1, 0.03)").describe()
     'mass *= normal(1, 0.03)'
     """
