@@ -9,7 +9,9 @@ ORDER = 57
 EPILOG = ("objectives and constraints are sweep metric columns (ionocraft sweep --list-metrics); one --maximize or\n"
           "--minimize optimizes (SciPy differential evolution on the batched metrics, then a Brent or COBYQA polish),\n"
           "two give the Pareto front (epsilon-constraint method).  The result ends with the --set line of the\n"
-          "optimum.  exit status: 0 found, 2 bad input or no design that satisfies the constraints;\n"
+          "optimum.  --out FILE.jsonl runs each generation through the sweep engine (--workers, --scheduler) and\n"
+          "keeps the evaluated designs; --resume replays them and goes on.\n"
+          "exit status: 0 found, 2 bad input or no design that satisfies the constraints;\n"
           "conventions of every command: ionocraft --help")
 
 from .common import (
@@ -44,13 +46,16 @@ def add_arguments(parser):
     parser.add_argument("--samples", type=int, default=1024, metavar="N",
                         help="base sample size of --sensitivity, a power of 2 (N (d + 2) designs; default 1024)")
     parser.add_argument("--out", default=None, metavar="FILE",
-                        help="with --sensitivity: evaluate the designs through the sweep engine into FILE (.csv or "
-                             ".parquet, with provenance; --resume continues it, --workers / --scheduler as for "
-                             "ionocraft sweep)")
-    parser.add_argument("--resume", action="store_true", help="continue an interrupted --out file of the same run")
+                        help="evaluate the designs through the sweep engine and keep them in FILE, with "
+                             "provenance: an optimization's evaluated designs (.jsonl; --resume replays them and goes "
+                             "on), --sensitivity's sample (.csv or .parquet; --resume completes it); --workers / "
+                             "--scheduler as for ionocraft sweep")
+    parser.add_argument("--resume", action="store_true", help="continue from an --out file of the same run")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
-    parser.add_argument("--workers", type=int, default=None, metavar="N", help="local worker processes (with --out)")
-    parser.add_argument("--scheduler", default=None, metavar="ADDRESS", help="a Dask scheduler (with --out)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="local worker processes of the sweep engine (default every core)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run the sweep engine's chunks on this Dask scheduler")
     parser.add_argument("--spread", action="append", default=[], metavar="NAME+=DIST|NAME*=DIST",
                         help="manufacturing spread: an error added to a parameter (alpha+=normal(0, 0.02)) or a "
                              "factor (mass*=normal(1, 0.03)), repeatable; alone (no --vary): the probability "
@@ -83,10 +88,11 @@ def run(args):
     objectives = [(c, "max") for c in args.maximize] + [(c, "min") for c in args.minimize]
     if args.sensitivity is not None or args.uncertain:
         return _sensitivity(args, objectives)
-    if args.out or args.resume or args.overwrite or args.workers is not None or args.scheduler:
-        raise ParameterError("--out, --resume, --overwrite, --workers and --scheduler go with --sensitivity (an "
-                             "optimization runs in this process, in seconds)")
+    engine = args.out or args.resume or args.overwrite or args.workers is not None or args.scheduler
     if args.spread and not args.vary and not objectives:
+        if engine:
+            raise ParameterError("--spread alone runs in this process: --out, --resume, --overwrite, --workers and "
+                                 "--scheduler go with an optimization or --sensitivity")
         return _robustness(args)
     if not objectives:
         raise ParameterError("design needs an objective: --maximize COLUMN or --minimize COLUMN")
@@ -97,20 +103,35 @@ def run(args):
         check_figure(args.plot)
     vehicle = load_from_args(args)
     bounds = parse_bounds(vehicle, args.vary)
-    if len(objectives) == 1:
-        (objective, sense), = objectives
-        best = optimize_design(vehicle, bounds, objective, sense, args.constraint, model=args.model,
-                               seed=args.seed, popsize=args.popsize, maxiter=args.maxiter,
-                               spread=args.spread or None, quantile=args.quantile,
-                               spread_samples=args.spread_samples)
-        return _finish(args, best, lambda path: _figures().plot_design(best, vehicle, path, model=args.model),
-                       lambda written: _optimum_text(vehicle, best, written))
-    if args.spread or args.quantile is not None:
+    if len(objectives) == 2 and (args.spread or args.quantile is not None):
         raise ParameterError("a Pareto front takes no --spread or --quantile (optimize one objective for robustness)")
-    front = pareto_front(vehicle, bounds, objectives, args.constraint, model=args.model, seed=args.seed,
-                         n_points=args.points, popsize=args.popsize, maxiter=args.maxiter)
-    return _finish(args, front, lambda path: _figures().plot_pareto(front, path),
-                   lambda written: _front_text(vehicle, front, written))
+    evaluator = None
+    if engine:
+        if (args.resume or args.overwrite) and not args.out:
+            raise ParameterError("--resume and --overwrite go with --out FILE.jsonl (the file of evaluated designs)")
+        from ..sweep.evaluations import EngineEvaluator
+
+        evaluator = EngineEvaluator(vehicle, model=args.model, out=args.out, resume=args.resume,
+                                    overwrite=args.overwrite, workers=args.workers, scheduler=args.scheduler)
+    try:
+        if len(objectives) == 1:
+            (objective, sense), = objectives
+            result = optimize_design(vehicle, bounds, objective, sense, args.constraint, model=args.model,
+                                     seed=args.seed, popsize=args.popsize, maxiter=args.maxiter,
+                                     spread=args.spread or None, quantile=args.quantile,
+                                     spread_samples=args.spread_samples, evaluator=evaluator)
+        else:
+            result = pareto_front(vehicle, bounds, objectives, args.constraint, model=args.model, seed=args.seed,
+                                  n_points=args.points, popsize=args.popsize, maxiter=args.maxiter,
+                                  evaluator=evaluator)
+    finally:
+        if evaluator is not None:
+            evaluator.close()
+    if len(objectives) == 1:
+        return _finish(args, result, lambda path: _figures().plot_design(result, vehicle, path, model=args.model),
+                       lambda written: _optimum_text(vehicle, result, written))
+    return _finish(args, result, lambda path: _figures().plot_pareto(result, path),
+                   lambda written: _front_text(vehicle, result, written))
 
 
 def _figures():
@@ -152,6 +173,10 @@ def _optimum_text(vehicle, best, written):
         lines.append(f"  constraint {c['text']}: {c['value']:.6g} ({'holds' if c['satisfied'] else 'FAILS'})"
                      if c["value"] is not None else f"  constraint {c['text']}: no value")
     lines.append(f"  ({best.evaluations} designs evaluated; {best.message})")
+    ev = best.provenance.get("settings", {}).get("evaluations")
+    if ev:
+        lines.append(f"  (sweep engine: {ev['computed']} computed, {ev['read_from_file']} read from "
+                     f"{ev['file'] or 'no file'}, {ev['reused']} evaluations reused)")
     if written:
         lines.append(f"  wrote {written}")
     lines.append(best.set_line())

@@ -250,10 +250,16 @@ class DesignProblem:
     columns : sequence of str
         Metric columns needed (objective and constraints).
     model : str
+    evaluator : callable, optional
+        ``evaluator(names, values, metrics) -> (columns, ok)`` for a batch
+        of designs, such as an :class:`ionocraft.sweep.evaluations.EngineEvaluator`
+        (the sweep engine, a resumable file of evaluations); default
+        :func:`~ionocraft.sweep.metrics.evaluate_designs` in this process.
     """
 
-    def __init__(self, vehicle, bounds, columns, model):
+    def __init__(self, vehicle, bounds, columns, model, evaluator=None):
         self.vehicle = vehicle
+        self.evaluator = evaluator
         self.names = list(bounds)
         self.bounds = bounds
         self.model = model
@@ -263,6 +269,12 @@ class DesignProblem:
                 raise ParameterError(f"unknown metric column {c!r}; columns are: {', '.join(sorted(every))}")
         self.metrics = resolve_metrics(columns)
         self.evaluations = 0
+
+    def run(self, names, values, metrics):
+        """Columns and ok of distinct designs `values` (rows) of parameters `names`, by the evaluator."""
+        if self.evaluator is not None:
+            return self.evaluator(names, values, metrics)
+        return evaluate_designs(self.vehicle, names, values, metrics, self.model)
 
     def evaluate(self, x):
         """Columns (dict of (S,)) and ok (S,) for designs x (S, D).
@@ -276,7 +288,7 @@ class DesignProblem:
             return {c: np.zeros(0) for m in self.metrics for c in m.column_names}, np.zeros(0, dtype=bool)
         self.evaluations += x.shape[0]
         first, inverse = distinct_rows(x)
-        cols, ok = evaluate_designs(self.vehicle, self.names, x[first], self.metrics, self.model)
+        cols, ok = self.run(self.names, x[first], self.metrics)
         return {c: v[inverse] for c, v in cols.items()}, ok[inverse]
 
 
@@ -296,10 +308,12 @@ class RobustProblem(DesignProblem):
     spreads : sequence of Spread
     draws : numpy.ndarray, shape (N, len(spreads))
     quantile : float
+    evaluator : callable, optional
+        As for :class:`DesignProblem` (it evaluates the perturbed vehicles too).
     """
 
-    def __init__(self, vehicle, bounds, columns, model, objective, sense, spreads, draws, quantile):
-        super().__init__(vehicle, bounds, columns, model)
+    def __init__(self, vehicle, bounds, columns, model, objective, sense, spreads, draws, quantile, evaluator=None):
+        super().__init__(vehicle, bounds, columns, model, evaluator)
         self.objective, self.sense = objective, sense
         self.spreads, self.draws, self.quantile = list(spreads), draws, float(quantile)
         self.objective_metrics = resolve_metrics([objective])
@@ -317,7 +331,7 @@ class RobustProblem(DesignProblem):
             return cols, ok
         names, xp = perturbed_values(self.names, x, self.spreads, self.draws, self.vehicle)
         self.evaluations += xp.shape[0]
-        pert, good = evaluate_designs(self.vehicle, names, xp, self.objective_metrics, self.model)
+        pert, good = self.run(names, xp, self.objective_metrics)
         y = pert[self.objective]
         bad_value = -np.inf if self.sense == "max" else np.inf
         y = np.where(good & np.isfinite(y), y, bad_value).reshape(x.shape[0], self.draws.shape[0])
@@ -489,7 +503,8 @@ def _check(sense, popsize, maxiter):
 
 
 def optimize_design(vehicle, bounds, objective, sense="max", constraints=(), model="paper", seed=0, popsize=15,
-                    maxiter=200, tol=1e-10, polish=True, spread=None, quantile=None, spread_samples=256):
+                    maxiter=200, tol=1e-10, polish=True, spread=None, quantile=None, spread_samples=256,
+                    evaluator=None):
     """The design within `bounds` that maximizes (or minimizes) a metric column subject to constraints.
 
     Parameters
@@ -525,6 +540,11 @@ def optimize_design(vehicle, bounds, objective, sense="max", constraints=(), mod
         (minimizes what 95 % stay below).
     spread_samples : int, optional
         Perturbations per design, a power of 2 (default 256).
+    evaluator : EngineEvaluator, optional
+        Evaluate each generation through the sweep engine (local worker
+        processes or a Dask cluster) and keep the evaluated designs in a
+        resumable file (:class:`ionocraft.sweep.evaluations.EngineEvaluator`);
+        default: in this process.  The same numbers either way.
 
     Returns
     -------
@@ -557,15 +577,16 @@ def optimize_design(vehicle, bounds, objective, sense="max", constraints=(), mod
             if sp.name not in vehicle.parameters:
                 raise ParameterError(f"--spread {sp.describe()}: unknown parameter {sp.name!r}")
         problem = RobustProblem(vehicle, bounds, columns, model, objective, sense, spreads,
-                                perturbations(spreads, spread_samples, seed), q)
+                                perturbations(spreads, spread_samples, seed), q, evaluator=evaluator)
     else:
-        problem = DesignProblem(vehicle, bounds, columns, model)
+        problem = DesignProblem(vehicle, bounds, columns, model, evaluator=evaluator)
     best = _solve(problem, objective, sense, parsed, seed, popsize, maxiter, tol, polish)
     if not best.feasible:
         failed = [c["text"] for c in best.constraints if not c["satisfied"]] or [f"{objective} computable"]
         raise ParameterError(f"no design within the bounds satisfies {', '.join(failed)} (best found: "
                              f"{best.set_line()}); widen the bounds or relax the constraints")
     best.provenance = _provenance(vehicle, bounds, [(objective, sense)], parsed, model, seed, popsize, maxiter, tol)
+    _record_evaluator(best.provenance, evaluator)
     if quantile is not None:
         best.provenance["settings"]["robust"] = {"quantile": float(quantile), "spread_samples": int(spread_samples),
                                                  "spreads": [sp.describe() for sp in problem.spreads]}
@@ -573,7 +594,7 @@ def optimize_design(vehicle, bounds, objective, sense="max", constraints=(), mod
 
 
 def pareto_front(vehicle, bounds, objectives, constraints=(), model="paper", seed=0, n_points=12, popsize=15,
-                 maxiter=200, tol=1e-10):
+                 maxiter=200, tol=1e-10, evaluator=None):
     """Pareto-optimal designs of two objectives by the epsilon-constraint method (see the module).
 
     Parameters
@@ -587,7 +608,7 @@ def pareto_front(vehicle, bounds, objectives, constraints=(), model="paper", see
     seed : int, optional
     n_points : int, optional
         Levels of the second objective (default 12; the front has at most as many points).
-    popsize, maxiter, tol : optional
+    popsize, maxiter, tol, evaluator : optional
         As in :func:`optimize_design`.
 
     Returns
@@ -605,7 +626,7 @@ def pareto_front(vehicle, bounds, objectives, constraints=(), model="paper", see
     if not isinstance(bounds, dict):
         bounds = parse_bounds(vehicle, bounds)
     parsed = [parse_constraint(c) if isinstance(c, str) else tuple(c) for c in constraints]
-    problem = DesignProblem(vehicle, bounds, [f1, f2] + [c[0] for c in parsed], model)
+    problem = DesignProblem(vehicle, bounds, [f1, f2] + [c[0] for c in parsed], model, evaluator=evaluator)
     ends = []
     for objective, sense in ((f2, s2), (f1, s1)):       # the second objective's best, then the first's
         best = _solve(problem, objective, sense, parsed, seed, popsize, maxiter, tol, True)
@@ -633,6 +654,7 @@ def pareto_front(vehicle, bounds, objectives, constraints=(), model="paper", see
     record = _provenance(vehicle, bounds, objectives, parsed, model, seed, popsize, maxiter, tol)
     record["settings"]["n_points"] = int(n_points)
     record["settings"]["method"] = "epsilon-constraint over differential evolution"
+    _record_evaluator(record, evaluator)
     return ParetoFront(objectives=[list(o) for o in objectives], points=kept, provenance=record)
 
 
@@ -656,6 +678,17 @@ def _dominates(q, p, objectives):
 def _same(q, p, objectives):
     return all(abs(q.metrics[c] - p.metrics[c]) <= 1e-9 * max(abs(q.metrics[c]), abs(p.metrics[c]), 1e-300)
                for c, _ in objectives)
+
+
+def _record_evaluator(record, evaluator):
+    """Say in the record where the designs were evaluated (the file of evaluations, what was reused)."""
+    if evaluator is None or not hasattr(evaluator, "n_computed"):
+        return
+    store = getattr(evaluator, "store", None)
+    record["settings"]["evaluations"] = {
+        "engine": "ionocraft.sweep.engine.run_sweep", "file": store.path if store is not None else None,
+        "read_from_file": int(evaluator.n_read), "computed": int(evaluator.n_computed),
+        "reused": int(evaluator.n_reused), "backends": sorted(getattr(evaluator, "backends", ()))}
 
 
 def _provenance(vehicle, bounds, objectives, constraints, model, seed, popsize, maxiter, tol):
