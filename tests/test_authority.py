@@ -452,3 +452,28 @@ def test_cli_authority_bad_input(cli, args, pattern):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr
     assert pattern in lines[0]
+
+
+def test_designs_that_share_their_attainable_set_get_the_bits_of_their_own(monkeypatch):
+    """acai_from_allocation computes each distinct zonotope's facets once (a sweep over mass): the same bits
+    as every design on its own, inside and outside (negative ACAI, the projection) and normalized."""
+    from ionocraft.analysis import authority
+    from ionocraft.model.vehicle import batch_vehicles
+
+    rng = np.random.default_rng(5)
+    v = load_vehicle("paper-ehdav")
+    n = 600
+    params = {"alpha": np.repeat(rng.uniform(-0.6, 0.6, n // 6), 6),
+              "max_thrust": np.repeat(rng.uniform(0.1e-3, 0.6e-3, n // 6), 6),
+              "mass": rng.uniform(40e-6, 150e-6, n)}           # outside the set for the heavy ones
+    bv = batch_vehicles(v, params)
+    args = (bv.allocation_matrix(), bv.min_thrust, bv.max_thrust, bv.weight)
+    shared = [authority.acai_from_allocation(*args), authority.acai_from_allocation(*args, normalized=True,
+                                                                                     reference_length=0.01)]
+    monkeypatch.setattr(authority, "_DISTINCT_FROM", 10 ** 9)          # every design its own zonotope
+    alone = [authority.acai_from_allocation(*args), authority.acai_from_allocation(*args, normalized=True,
+                                                                                    reference_length=0.01)]
+    for s, a in zip(shared, alone):
+        for x, y in zip(s, a):
+            np.testing.assert_array_equal(x, y)
+    assert np.any(shared[0][0] < 0) and np.any(shared[0][0] > 0)

@@ -39,6 +39,7 @@ enumeration of every single (or double) failure with ACAI and verdict.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from itertools import combinations
 
@@ -50,6 +51,7 @@ from ..model.expressions import evaluate
 from ..model.linearization import jacobians
 from ..model.states import STATE_NAMES, WRENCH_NAMES
 from ..model.trim import hover_trim, hover_wrench
+from ..model.vehicle import distinct_rows
 from ..units import format_si
 from .gramian import gramian
 from .linear_controllability import controllability
@@ -79,6 +81,11 @@ __all__ = [
     "yaw_torque_authority",
     "RTOL",
 ]
+
+#: Batch size from which :func:`acai_from_allocation` looks for designs that share their attainable set, and
+#: the share of distinct sets below which it computes each set's facets once (the same bits either way).
+_DISTINCT_FROM = 64
+_DISTINCT_SHARE = 0.5
 
 #: Relative margin below which an interior point counts as on the boundary
 #: (in row-equilibrated coordinates, see
@@ -287,9 +294,26 @@ def acai_from_allocation(allocation, lower, upper, weight, normalized=False, ref
         inv = 1.0 / length
         w = np.stack(np.broadcast_arrays(np.ones_like(inv), inv, inv, inv), axis=-1)
         w = np.broadcast_to(w, np.broadcast_shapes(w.shape, mg.shape + (4,)))
-    zono = zonotope_from_limits(a * w[..., :, None], lower, upper)
+    aw = a * w[..., :, None]
+    lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     point = np.zeros(w.shape)
     point[..., 0] = mg * w[..., 0]
+    batch = np.broadcast_shapes(aw.shape[:-2], lo.shape[:-1], hi.shape[:-1], point.shape[:-1])
+    n = math.prod(batch)
+    if n >= _DISTINCT_FROM:
+        # designs that share the attainable set (a sweep over mass, inertia, damping): its facets once each
+        aw = np.broadcast_to(aw, batch + aw.shape[-2:]).reshape((n,) + aw.shape[-2:])
+        lo = np.broadcast_to(lo, batch + lo.shape[-1:]).reshape(n, -1)
+        hi = np.broadcast_to(hi, batch + hi.shape[-1:]).reshape(n, -1)
+        first, inverse = distinct_rows(np.concatenate([aw.reshape(n, -1), lo, hi], axis=1))
+        if first.size <= _DISTINCT_SHARE * n:
+            distinct = zonotope_from_limits(aw[first], lo[first], hi[first])
+            distinct.facet_candidates()
+            distinct.rank()
+            zono = distinct.take(inverse)
+            p = np.broadcast_to(point, batch + point.shape[-1:]).reshape(n, -1)
+            return (zono.signed_distance(p).reshape(batch), zono.relative_signed_distance(p).reshape(batch))
+    zono = zonotope_from_limits(aw, lo, hi)
     return zono.signed_distance(point), zono.relative_signed_distance(point)
 
 

@@ -266,6 +266,31 @@ class Zonotope:
                 self._cache["rank"] = _generator_rank(g)
         return self._cache["rank"]
 
+    def take(self, index):
+        """The zonotopes at `index` of a one-dimensional batch, with what was computed of them (facets, rank).
+
+        For a batch with repeated zonotopes (designs that differ only in
+        where the point is, such as a sweep over mass): compute the facets
+        of each distinct zonotope once, then expand.
+
+        Parameters
+        ----------
+        index : array_like of int
+            Batch entries, repeats allowed.
+
+        Returns
+        -------
+        Zonotope
+            Batch shape ``index.shape``.
+        """
+        if len(self.batch_shape) != 1:
+            raise ParameterError(f"take works on a one-dimensional batch; this one has shape {self.batch_shape}")
+        index = np.asarray(index, dtype=np.intp)
+        out = Zonotope(self.center[index], self.generators[index], self.axes, self.units)
+        for key, value in self._cache.items():
+            out._cache[key] = tuple(v[index] for v in value) if isinstance(value, tuple) else value[index]
+        return out
+
     def full_dimensional(self):
         """True where the zonotope has an interior (rank d), batched."""
         return self.rank() == self.dimension
