@@ -44,7 +44,7 @@ smartquotes = False      # quotes in commands and code stay the ones a shell nee
 # the API reference: one page per module, from the docstrings
 autosummary_generate = True
 autosummary_imported_members = False
-autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": False}
+autodoc_default_options = {"members": True}     # no "Bases: object" lines: the classes stand alone
 autodoc_typehints = "none"                 # the numpydoc sections state the types
 numpydoc_show_class_members = False        # autosummary lists them; numpydoc would list them twice
 numpydoc_class_members_toctree = False
@@ -60,5 +60,6 @@ suppress_warnings = ["myst.header", "misc.highlighting_failure"]
 html_theme = "alabaster"          # Sphinx's own theme: no extra dependency, and the quickest build here
 html_title = f"ionocraft {release}"
 html_theme_options = {"page_width": "1180px", "sidebar_width": "250px", "description": "EHD aerial vehicles"}
+html_sidebars = {"**": ["about.html", "searchfield.html", "navigation.html", "localtoc.html"]}
 html_static_path = ["_static"]
 html_js_files = ["images-loaded.js"]     # marks loaded images for the suite's Chromium check

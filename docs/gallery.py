@@ -39,10 +39,12 @@ FIGURES = [
      "(docs/control.md)."),
     ("path.png", "The path in 3-D",
      "ionocraft simulate paper-ehdav --scenario position-step --path-plot path.png",
-     "The path of a position step in 3-D, start and end marked (docs/control.md)."),
+     "The path of a position step in 3-D, from the start (o) to the reference (*), equal scale on the three "
+     "axes (docs/control.md)."),
     ("iv.png", "Townsend's law fitted to I-V data",
      "ionocraft fit-iv examples/iv_example.csv --gap 500e-6 --plot iv.png",
-     "Corona current against voltage and the fitted I = C V (V - V0) (docs/thrusters.md)."),
+     "Townsend's law fitted to corona current against voltage, I = C V (V - V0), and the thrust against the "
+     "current with its fitted slope k (T = k I) (docs/thrusters.md)."),
     ("design.png", "An optimized design",
      "ionocraft design paper-ehdav --vary alpha=0:1.2 --maximize acai --constraint controllability_rank>=12 "
      "--plot design.png",

@@ -107,7 +107,8 @@ def test_cli_out_and_resume(tmp_path, cli):
     assert d["provenance"]["settings"]["evaluations"]["computed"] > 0
     res = cli(*args, "--resume")
     assert res.returncode == 0, res.stderr
-    assert "(sweep engine: 0 computed," in res.stdout and d["set"] in res.stdout
+    assert "(sweep engine: 0 designs computed, " in res.stdout and d["set"] in res.stdout
+    assert f"answered from {out} ({d['provenance']['settings']['evaluations']['computed']} designs" in res.stdout
     for extra, msg in [([], "already exists; resume it"), (["--resume", "--overwrite"], "exclude each other")]:
         bad = cli(*args, *extra)
         assert bad.returncode == 2 and msg in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
@@ -135,3 +136,37 @@ def test_generations_on_a_dask_cluster_give_the_same_optimum(vehicle, tmp_path):
             EngineEvaluator(vehicle, scheduler=cluster.scheduler_address, workers=2)
     _same(best, local)
     assert all(b.startswith("dask") for b in ev.backends) and ev.n_computed > 0
+
+
+def test_an_interrupted_optimization_says_what_is_saved_and_a_bad_line_is_refused(vehicle, tmp_path, monkeypatch,
+                                                                                   capsys):
+    from ionocraft.cli import main
+    from ionocraft.sweep import evaluations
+
+    path = tmp_path / "deep" / "e.jsonl"                  # missing folders are created
+    calls = []
+    real = evaluations.run_sweep
+
+    def interrupted_third_batch(*a, **k):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(evaluations, "run_sweep", interrupted_third_batch)
+    argv = ["design", "paper-ehdav", "--vary", "alpha=0:1.2", "--maximize", "acai", "--out", str(path)]
+    assert main(argv) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    saved = len(path.read_text().splitlines()) - 1
+    assert len(err) == 1 and f"{saved} evaluated designs are saved in {path}; run the same command with --resume" \
+        in err[0] and saved > 0
+    monkeypatch.setattr(evaluations, "run_sweep", real)
+    assert main(argv + ["--resume"]) == 0
+    out = capsys.readouterr().out
+    assert f"({saved} designs in it before this run)" in out and "--set alpha=0.8536056599" in out
+    lines = path.read_text().splitlines()
+    row = json.loads(lines[1])
+    row["status"] = "weird"
+    path.write_text("\n".join([lines[0], json.dumps(row)] + lines[2:]) + "\n")
+    assert main(argv + ["--resume"]) == 2
+    assert "line 2 is not an evaluated design" in capsys.readouterr().err

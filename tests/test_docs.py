@@ -376,12 +376,12 @@ EXPECT = {
         (0, lambda r: _png(r, "best-tilt.png") and "--set alpha=0.8536056599" in r.out),
     "ionocraft design paper-ehdav --vary alpha=0:1.2 --maximize acai --constraint \"controllability_rank>=12\" "
     "--out evaluations.jsonl":
-        (0, lambda r: "--set alpha=0.8536056599" in r.out and "(sweep engine: 750 computed, 0 read" in r.out
+        (0, lambda r: "--set alpha=0.8536056599" in r.out and "(sweep engine: 750 designs computed, 0 evaluations answered from evaluations.jsonl" in r.out
          and len(r.file("evaluations.jsonl").read_text().splitlines()) == 751),
     # (in a fresh folder: a resume without a file computes everything; tests/test_design_engine.py replays one)
     "ionocraft design paper-ehdav --vary alpha=0:1.2 --maximize acai --constraint \"controllability_rank>=12\" "
     "--out evaluations.jsonl --resume":
-        (0, lambda r: "--set alpha=0.8536056599" in r.out and "(sweep engine: 750 computed" in r.out),
+        (0, lambda r: "--set alpha=0.8536056599" in r.out and "(sweep engine: 750 designs computed" in r.out),
     "ionocraft design berkeley-2018 --set max_voltage=1814.918 --vary alpha=0:80*deg --maximize acai --constraint "
     "\"controllability_rank>=12\"":
         (0, lambda r: "alpha = 0.4073822" in r.out and "controllability_rank>=12: 12 (holds)" in r.out),

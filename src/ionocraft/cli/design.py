@@ -14,7 +14,10 @@ EPILOG = ("objectives and constraints are sweep metric columns (ionocraft sweep 
           "exit status: 0 found, 2 bad input or no design that satisfies the constraints;\n"
           "conventions of every command: ionocraft --help")
 
+import sys
+
 from .common import (
+    EXIT_INTERRUPTED,
     add_json_argument,
     add_model_argument,
     add_vehicle_arguments,
@@ -50,10 +53,14 @@ def add_arguments(parser):
                              "provenance: an optimization's evaluated designs (.jsonl; --resume replays them and goes "
                              "on), --sensitivity's sample (.csv or .parquet; --resume completes it); --workers / "
                              "--scheduler as for ionocraft sweep")
-    parser.add_argument("--resume", action="store_true", help="continue from an --out file of the same run")
+    parser.add_argument("--resume", action="store_true",
+                        help="reuse what --out holds: an optimization's designs evaluated before (a file of the same "
+                             "vehicle and model: another objective or a Pareto front may share it), "
+                             "--sensitivity's unfinished sample")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
-                        help="local worker processes of the sweep engine (default every core)")
+                        help="local worker processes of the sweep engine (default every core); an optimization "
+                             "given it (or --out, --scheduler) runs its generations through the engine")
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="run the sweep engine's chunks on this Dask scheduler")
     parser.add_argument("--spread", action="append", default=[], metavar="NAME+=DIST|NAME*=DIST",
@@ -124,6 +131,18 @@ def run(args):
             result = pareto_front(vehicle, bounds, objectives, args.constraint, model=args.model, seed=args.seed,
                                   n_points=args.points, popsize=args.popsize, maxiter=args.maxiter,
                                   evaluator=evaluator)
+    except KeyboardInterrupt:
+        if evaluator is None or evaluator.store is None:
+            raise
+        evaluator.close()
+        saved = len(evaluator.store.rows)
+        if saved == 0:
+            print("ionocraft design: interrupted before any design was evaluated; nothing was written",
+                  file=sys.stderr)
+        else:
+            print(f"ionocraft design: interrupted: {saved} evaluated designs are saved in {args.out}; run the same "
+                  "command with --resume to replay them and go on", file=sys.stderr)
+        return EXIT_INTERRUPTED
     finally:
         if evaluator is not None:
             evaluator.close()
@@ -157,6 +176,7 @@ def _finish(args, result, plot, text):
 
 def _optimum_text(vehicle, best, written):
     from ..sweep.metrics import metric_units
+    from ..sweep.optimize import engine_text
 
     lines = [f"{vehicle.name}: {'maximize' if best.sense == 'max' else 'minimize'} {best.objective} over "
              + ", ".join(f"{k} in [{lo:.6g}, {hi:.6g}]" for k, (lo, hi) in best.bounds.items())]
@@ -173,10 +193,9 @@ def _optimum_text(vehicle, best, written):
         lines.append(f"  constraint {c['text']}: {c['value']:.6g} ({'holds' if c['satisfied'] else 'FAILS'})"
                      if c["value"] is not None else f"  constraint {c['text']}: no value")
     lines.append(f"  ({best.evaluations} designs evaluated; {best.message})")
-    ev = best.provenance.get("settings", {}).get("evaluations")
-    if ev:
-        lines.append(f"  (sweep engine: {ev['computed']} computed, {ev['read_from_file']} read from "
-                     f"{ev['file'] or 'no file'}, {ev['reused']} evaluations reused)")
+    engine = engine_text(best.provenance)
+    if engine:
+        lines.append(f"  ({engine})")
     if written:
         lines.append(f"  wrote {written}")
     lines.append(best.set_line())
@@ -184,6 +203,8 @@ def _optimum_text(vehicle, best, written):
 
 
 def _front_text(vehicle, front, written):
+    from ..sweep.optimize import engine_text
+
     (f1, _), (f2, _) = front.objectives
     names = list(front.points[0].parameters) if front.points else []
     header = names + [f1, f2]
@@ -192,6 +213,9 @@ def _front_text(vehicle, front, written):
     for p in front.points:
         row = [p.parameters[n] for n in names] + [p.metrics[f1], p.metrics[f2]]
         lines.append("  " + "  ".join(f"{v:>14.6g}" for v in row))
+    engine = engine_text(front.provenance)
+    if engine:
+        lines.append(f"  ({engine})")
     if written:
         lines.append(f"  wrote {written}")
     return "\n".join(lines)

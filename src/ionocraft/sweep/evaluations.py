@@ -146,6 +146,8 @@ class EvaluationStore:
         for number, line in enumerate(lines[1:-1], start=2):
             try:
                 row = json.loads(line)
+                if row["status"] not in ("ok", "failed") or not isinstance(row["columns"], dict):
+                    raise ValueError("status")
                 key = (tuple(row["names"]), np.asarray(row["values"], dtype=float).tobytes())
                 self.rows[key] = ({c: (math.nan if v is None else float(v)) for c, v in row["columns"].items()},
                                   row["status"] == "ok")
@@ -175,6 +177,7 @@ class EvaluationStore:
         """
         if self._fh is None:
             if self._fresh:
+                os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)   # missing folders
                 self._fh = open(self.path, "wb")
                 self._fh.write((json.dumps({RECORD_KEY: self.record}, sort_keys=True, allow_nan=False) + "\n")
                                .encode())
@@ -232,8 +235,10 @@ class EngineEvaluator:
         Designs evaluated by the engine in this run.
     n_read : int
         Designs read from `out` (resume).
-    n_reused : int
-        Evaluations answered from the file or from earlier batches of this run.
+    n_from_file : int
+        Evaluations answered by designs read from `out`.
+    n_repeats : int
+        Evaluations answered by designs this run computed in an earlier batch.
     backends : set of str
         Where the engine ran the chunks (``serial``: this process; ``processes (2)``; a Dask cluster).
     """
@@ -261,11 +266,15 @@ class EngineEvaluator:
         self._memory = {}
         self.n_computed = 0
         self.n_read = self.store.n_read if self.store is not None else 0
-        self.n_reused = 0
+        self.n_from_file = self.n_repeats = 0
 
     def _lookup(self, names, row):
+        """(columns, ok, where) of a design evaluated before: 'file' (read from `out`), 'run', or None."""
+        key = (tuple(names), row.tobytes())
+        if key in self._memory:
+            return (*self._memory[key], "run")
         found = self.store.lookup(names, row) if self.store is not None else None
-        return found if found is not None else self._memory.get((tuple(names), row.tobytes()))
+        return None if found is None else (*found, "file")
 
     def __call__(self, names, values, metrics):
         """Metric columns (dict of (S,)) and ok (S,) of designs (rows of `values`).
@@ -282,7 +291,12 @@ class EngineEvaluator:
         columns = [c for m in metrics for c in m.column_names]
         found = [self._lookup(names, row) for row in values]
         missing = [i for i, f in enumerate(found) if f is None or any(c not in f[0] for c in columns)]
-        self.n_reused += values.shape[0] - len(missing)
+        for i, f in enumerate(found):
+            if f is not None and i not in set(missing):
+                if f[2] == "file":
+                    self.n_from_file += 1
+                else:
+                    self.n_repeats += 1
         if missing:
             x = values[missing]
             # the batch as a sweep of explicit designs: one sampled axis per parameter, the draws given
@@ -305,8 +319,8 @@ class EngineEvaluator:
             if self.store is not None:
                 self.store.append(names, x, cols, ok)
             for k, i in enumerate(missing):
-                found[i] = ({c: float(cols[c][k]) for c in columns}, bool(ok[k]))
-                self._memory[(names, values[i].tobytes())] = found[i]
+                found[i] = ({c: float(cols[c][k]) for c in columns}, bool(ok[k]), "run")
+                self._memory[(names, values[i].tobytes())] = found[i][:2]
         out = {c: np.array([f[0][c] for f in found], dtype=float) for c in columns}
         return out, np.array([f[1] for f in found], dtype=bool)
 

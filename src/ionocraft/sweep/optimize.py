@@ -680,6 +680,28 @@ def _same(q, p, objectives):
                for c, _ in objectives)
 
 
+def engine_text(record):
+    """One line on where an optimization's designs were evaluated (empty without the sweep engine).
+
+    Parameters
+    ----------
+    record : dict
+        The result's provenance record.
+
+    Returns
+    -------
+    str
+    """
+    ev = record.get("settings", {}).get("evaluations")
+    if not ev:
+        return ""
+    text = f"sweep engine: {ev['computed']} designs computed"
+    if ev["file"]:
+        text += (f", {ev['answered_from_file']} evaluations answered from {ev['file']} ({ev['designs_in_file']} "
+                 "designs in it before this run)")
+    return text + f", {ev['repeats_of_earlier_batches']} repeats of designs of earlier batches"
+
+
 def _record_evaluator(record, evaluator):
     """Say in the record where the designs were evaluated (the file of evaluations, what was reused)."""
     if evaluator is None or not hasattr(evaluator, "n_computed"):
@@ -687,8 +709,9 @@ def _record_evaluator(record, evaluator):
     store = getattr(evaluator, "store", None)
     record["settings"]["evaluations"] = {
         "engine": "ionocraft.sweep.engine.run_sweep", "file": store.path if store is not None else None,
-        "read_from_file": int(evaluator.n_read), "computed": int(evaluator.n_computed),
-        "reused": int(evaluator.n_reused), "backends": sorted(getattr(evaluator, "backends", ()))}
+        "computed": int(evaluator.n_computed), "designs_in_file": int(evaluator.n_read),
+        "answered_from_file": int(evaluator.n_from_file), "repeats_of_earlier_batches": int(evaluator.n_repeats),
+        "backends": sorted(getattr(evaluator, "backends", ()))}
 
 
 def _provenance(vehicle, bounds, objectives, constraints, model, seed, popsize, maxiter, tol):
