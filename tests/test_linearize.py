@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import sympy
@@ -242,3 +244,36 @@ def test_the_hover_linearization_exports_to_matlab(tmp_path, cli):
     assert json.loads(str(m["provenance"][0]))["vehicle"]["name"] == "paper-ehdav"
     bad = cli("analyze", "paper-ehdav", "--mat", str(tmp_path / "x.txt"))
     assert bad.returncode == 2 and ".mat" in bad.stderr and not (tmp_path / "x.txt").exists()
+
+
+OCTAVE = "/usr/bin/octave-cli"
+
+
+@pytest.mark.skipif(not os.path.exists(OCTAVE), reason=f"{OCTAVE} not installed (Debian package 'octave'; "
+                    ".ci/run installs it)")
+def test_octave_reads_the_matlab_export(tmp_path, cli):
+    """GNU Octave (MATLAB's file format, another reader than SciPy) loads --mat: A and B to the bit (hex of
+    every double), the names as cell arrays of strings, the rank, and the rank of A computed there."""
+    import subprocess
+
+    from ionocraft.analysis.summary import analyze
+
+    path = tmp_path / "hover.mat"
+    assert cli("analyze", "paper-ehdav", "--no-symbolic", "--mat", str(path)).returncode == 0
+    script = (f"s = load('{path}'); printf('%s\\n', num2hex(s.A(:))'); printf('#\\n'); "
+              "printf('%s\\n', num2hex(s.B(:))'); printf('#\\n'); printf('%s\\n', s.state_names{:}); printf('#\\n'); "
+              "printf('%s\\n', s.input_units{:}); printf('#\\n'); printf('%d %d\\n', s.controllability_rank, rank(s.A));")
+    res = subprocess.run([OCTAVE, "--no-gui", "--quiet", "--no-window-system", "--eval", script],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    a_hex, b_hex, names, units, ranks = res.stdout.split("#\n")
+    ref = analyze(load_vehicle("paper-ehdav"), symbolic=False)
+
+    def doubles(text, shape):
+        raw = b"".join(bytes.fromhex(h) for h in text.split())
+        return np.frombuffer(raw, dtype=">f8").reshape(shape[::-1]).T      # Octave's column order
+
+    np.testing.assert_array_equal(doubles(a_hex, ref.A.shape), ref.A)
+    np.testing.assert_array_equal(doubles(b_hex, ref.B.shape), ref.B)
+    assert names.split() == list(STATE_NAMES) and units.split() == ["N"] * 4
+    assert ranks.split() == ["12", str(np.linalg.matrix_rank(ref.A))]
