@@ -477,3 +477,32 @@ def test_designs_that_share_their_attainable_set_get_the_bits_of_their_own(monke
         for x, y in zip(s, a):
             np.testing.assert_array_equal(x, y)
     assert np.any(shared[0][0] < 0) and np.any(shared[0][0] > 0)
+
+
+def test_eigenspace_pivots_are_lapacks_on_the_vehicles():
+    """real_eigenspaces' pivoted QR (NumPy, Businger-Golub) picks LAPACK's pivots (scipy.linalg.qr with
+    pivoting) on the hover linearization of every preset and example, both models."""
+    import glob
+
+    from scipy.linalg import qr
+
+    from ionocraft.analysis.authority import _pivot_columns
+    from ionocraft.errors import HoverInfeasibleError
+    from ionocraft.model.trim import hover_trim
+    from ionocraft.model.vehicle import available_presets
+
+    checked = 0
+    for name in available_presets() + sorted(glob.glob("examples/*.toml")):
+        v = load_vehicle(name)
+        try:
+            trim = hover_trim(v)
+        except HoverInfeasibleError:
+            continue
+        for model in ("paper", "rigid_body"):
+            a, _ = jacobians(v, trim.state, trim.thrust, model=model)
+            _, s, vt = np.linalg.svd(a.T)
+            k = int(np.sum(s <= 1000 * a.shape[0] * np.finfo(float).eps * np.linalg.norm(a, 1)))
+            basis = vt[a.shape[0] - k:]
+            assert np.array_equal(np.sort(_pivot_columns(basis, k)), np.sort(qr(basis, pivoting=True)[2][:k]))
+            checked += 1
+    assert checked >= 10

@@ -412,6 +412,39 @@ def parse_efficiency(items, n_thrusters):
 
 # ---------------------------------------------------------------------- Brammer
 
+def _pivot_columns(m, k):
+    """The first `k` column pivots of a QR factorization with column pivoting of `m` (Businger and Golub).
+
+    The selection rule of LAPACK's ``dgeqp3`` (``scipy.linalg.qr(m, pivoting=True)``): each step takes the
+    column with the largest norm after the columns taken before are projected out.  Between columns of equal
+    norm (a symmetric vehicle's) rounding decides, in LAPACK too: on every preset and example vehicle the
+    pivots are LAPACK's (``tests/test_authority.py``); where they are not, the basis is another of the same
+    eigenspace, in the same reduced echelon form.
+    Here in NumPy, for the few columns of an eigenspace basis: SciPy's linear algebra takes longer to
+    import than the whole ``ionocraft authority`` answer.
+
+    Parameters
+    ----------
+    m : numpy.ndarray, shape (k, n)
+    k : int
+
+    Returns
+    -------
+    numpy.ndarray of int, shape (k,)
+    """
+    r = np.array(m, dtype=float)
+    taken = []
+    for _ in range(k):
+        norms = np.einsum("ij,ij->j", r, r)
+        norms[taken] = -1.0
+        p = int(np.argmax(norms))
+        taken.append(p)
+        q = r[:, p] / np.sqrt(norms[p])
+        r = r - np.outer(q, q @ r)
+        r = r - np.outer(q, q @ r)           # twice is enough (Kahan): the projection stays orthogonal
+    return np.array(taken, dtype=int)
+
+
 def real_eigenspaces(A):
     """Real eigenvalues of A^T and an eigenvector basis for each.
 
@@ -434,8 +467,6 @@ def real_eigenspaces(A):
     list of (float, numpy.ndarray)
         ``(eigenvalue, V)`` with V of shape (n, k), k >= 1.
     """
-    from scipy.linalg import qr
-
     a = np.asarray(A, dtype=float)
     if a.ndim != 2 or a.shape[0] != a.shape[1]:
         raise ParameterError(f"A must be square, got shape {a.shape}")
@@ -474,8 +505,7 @@ def real_eigenspaces(A):
         if k == 0:
             continue
         basis = vt[n - k:].T                                   # (n, k) orthonormal
-        _, _, piv = qr(basis.T, pivoting=True)
-        pivots = np.sort(piv[:k])
+        pivots = np.sort(_pivot_columns(basis.T, k))
         basis = basis @ np.linalg.inv(basis[pivots, :])        # identity on the pivot rows
         basis[np.abs(basis) <= 1e-12] = 0.0
         if any(abs(v - value) <= 1e-9 * max(abs(value), 1.0) for v, _ in spaces):
