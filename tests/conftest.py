@@ -27,6 +27,34 @@ def _compiled_kernel():
     kernel.INTERPRET_SECONDS = old
 
 
+#: Debian's headless Chromium (``.ci/run`` installs it), for the tests that open rendered pages.
+CHROMIUM = "/usr/bin/chromium"
+
+
+@pytest.fixture(scope="session")
+def chromium_dom():
+    """``dom(path)``: the DOM headless Chromium renders for a local HTML file, after its scripts ran.
+
+    Skips the test (with how to install it) where Chromium is not installed.
+    """
+    import tempfile
+
+    if not os.path.exists(CHROMIUM):
+        pytest.skip(f"{CHROMIUM} not installed (Debian package 'chromium'; .ci/run installs it)")
+
+    def dom(path):
+        with tempfile.TemporaryDirectory(prefix="ionocraft-chromium-") as profile:
+            cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                   "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                   f"--user-data-dir={profile}", "--dump-dom", "--virtual-time-budget=5000",
+                   pathlib.Path(path).resolve().as_uri()]
+            res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stderr[-2000:]
+        return res.stdout
+
+    return dom
+
+
 @pytest.fixture
 def hexacopter_path():
     return EXAMPLES / "hexacopter.toml"

@@ -13,17 +13,14 @@ and headless Chromium (where Debian's ``chromium`` is installed, as
 from __future__ import annotations
 
 import html
-import os
 import pathlib
 import re
 import subprocess
 import sys
-import tempfile
 
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-CHROMIUM = "/usr/bin/chromium"
 
 sys.path.insert(0, str(ROOT / "docs"))
 import gallery  # noqa: E402
@@ -94,22 +91,9 @@ def test_gallery_refuses_a_failing_command(tmp_path):
     assert not (tmp_path / "index.md").exists()
 
 
-def _chromium_dom(path):
-    with tempfile.TemporaryDirectory(prefix="ionocraft-chromium-") as profile:
-        cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-               "--disable-background-networking", "--disable-component-update", "--disable-sync",
-               f"--user-data-dir={profile}", "--dump-dom", "--virtual-time-budget=5000",
-               pathlib.Path(path).resolve().as_uri()]
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr[-2000:]
-    return res.stdout
-
-
-@pytest.mark.skipif(not os.path.exists(CHROMIUM), reason=f"{CHROMIUM} not installed (Debian package 'chromium'; "
-                    ".ci/run installs it)")
 @pytest.mark.parametrize("page, at_least", [("index.html", 0), ("_gallery/index.html", len(gallery.FIGURES))])
-def test_chromium_renders_the_pages_and_loads_their_images(site, page, at_least):
-    dom = _chromium_dom(site / page)
+def test_chromium_renders_the_pages_and_loads_their_images(site, page, at_least, chromium_dom):
+    dom = chromium_dom(site / page)
     body = re.search(r"<body[^>]*>", dom)
     assert body, dom[:500]
     attrs = dict(re.findall(r'([\w-]+)="([^"]*)"', body.group(0)))

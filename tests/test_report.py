@@ -19,8 +19,6 @@ import json
 import os
 import pathlib
 import re
-import subprocess
-import tempfile
 from html.parser import HTMLParser
 
 import numpy as np
@@ -31,7 +29,6 @@ from ionocraft.model.vehicle import load_vehicle
 from ionocraft.report import SECTIONS, build_report
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-CHROMIUM = "/usr/bin/chromium"
 VARIANTS = {"ehdav": {}, "flat": {"alpha": 0.0}, "nohover": {"max_thrust": 1e-4}}
 
 
@@ -351,23 +348,10 @@ def test_bad_input_one_line(cli, tmp_path):
         build_report(load_vehicle("paper-ehdav"), tmp_path, filename="../x.html")
 
 
-def _chromium_dom(path):
-    with tempfile.TemporaryDirectory(prefix="ionocraft-chromium-") as profile:
-        cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-               "--disable-background-networking", "--disable-component-update", "--disable-sync",
-               f"--user-data-dir={profile}", "--dump-dom", "--virtual-time-budget=5000",
-               pathlib.Path(path).resolve().as_uri()]
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr[-2000:]
-    return res.stdout
-
-
-@pytest.mark.skipif(not os.path.exists(CHROMIUM), reason=f"{CHROMIUM} not installed (Debian package 'chromium'; "
-                    ".ci/run installs it)")
 @pytest.mark.parametrize("name", list(VARIANTS))
-def test_chromium_loads_every_figure(reports, name):
+def test_chromium_loads_every_figure(reports, name, chromium_dom):
     data = reports[name][3]
-    dom = _chromium_dom(data["report"])
+    dom = chromium_dom(data["report"])
     body = re.search(r"<body[^>]*>", dom)
     assert body, dom[:500]
     attrs = dict(re.findall(r'([\w-]+)="([^"]*)"', body.group(0)))

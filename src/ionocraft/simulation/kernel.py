@@ -369,6 +369,8 @@ def _law_and_control(actuation, noise, allocate, integrate, lag):
                        allocate=bool(allocate), integrate=bool(integrate), lag=bool(lag)).control
         _LAWS[key] = (law, _make_control(law))
     return _LAWS[key]
+
+
 #: what a variant of the block loop calls: bound in each variant's own globals (see _make_block_runner)
 _variant_control = _variant_derivative = None
 
@@ -910,7 +912,7 @@ def _one_by_one(single, n, threads, args):
 def closed_loop_thrust(states, step, s_row, ctrl, schedule, vid, out_cmd, out_app, out_limited):
     """Commanded/applied thrust and limit flags of the control law at given states (12, n).
 
-    Same layout as :func:`simulate_kernel`; outputs (M, n).  `step` selects
+    The source that :func:`adaptive_functions` compiles with a law.  Same layout as :func:`simulate_kernel`; outputs (M, n).  `step` selects
     the sensor noise, `s_row` the schedule row; `vid` are the vehicles'
     global indices (noise stream, per-vehicle schedule column).
     """
@@ -921,11 +923,12 @@ def closed_loop_thrust(states, step, s_row, ctrl, schedule, vid, out_cmd, out_ap
     _law(ctrl, schedule, states, t, step, s_row, vid, nb, err, out_cmd, out_app, out_limited)
 
 
-_closed_loop_thrust_py = closed_loop_thrust
 
 
 def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
     """Closed-loop state derivative (12, n) with the control evaluated at the states (adaptive path).
+
+    The source that :func:`adaptive_functions` compiles with a law.
 
     `step` selects the sensor noise (piecewise constant over each dt), `s_row`
     the row of `schedule` (the adaptive path passes the
@@ -944,9 +947,8 @@ def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
     _derivative(plant.model, states, t, w, plant.params, plant.wind, out, nb)
 
 
-_closed_loop_rhs_py = closed_loop_rhs
-
-#: the adaptive path's functions, by (allocation, actuation, noise) (made on first use)
+#: the adaptive path's compiled (closed_loop_rhs, closed_loop_thrust), by (actuation, noise, allocate), made on
+#: first use
 _ADAPTIVE = {}
 
 
@@ -958,10 +960,10 @@ def _adaptive_pair(namespace, suffix):
     (:func:`_rebuilt` with :data:`_FORCEINLINE`, the memo the one-vehicle
     kernel variants share), so the two functions, and a one-vehicle variant
     of the same process, do not each compile a copy of the law's IR (the
-    allocating pair compiled in 48 s instead of 15 here).
+    allocating pair compiled in 48 s instead of 19 here).
     """
     made = []
-    for py in (_closed_loop_rhs_py, _closed_loop_thrust_py):
+    for py in (closed_loop_rhs, closed_loop_thrust):
         name = py.__name__
         copy = types.FunctionType(py.__code__, namespace, name, py.__defaults__, py.__closure__)
         copy.__doc__ = py.__doc__

@@ -118,12 +118,12 @@ class EvaluationStore:
             raise SweepError(f"{self.path} already exists; resume it to reuse its evaluated designs (--resume, "
                              "resume=True in Python) or replace it (--overwrite, overwrite=True)")
         self.rows = {}
+        self._complete_bytes = 0        # where appends start in an existing file (after its last complete line)
         if resume and exists:
             self._read()
         self.n_read = len(self.rows)
         self._fh = None
         self._fresh = not (resume and exists)
-        self._complete_bytes = getattr(self, "_complete_bytes", 0)
 
     def _read(self):
         with open(self.path, "rb") as fh:
@@ -291,12 +291,10 @@ class EngineEvaluator:
         columns = [c for m in metrics for c in m.column_names]
         found = [self._lookup(names, row) for row in values]
         missing = [i for i, f in enumerate(found) if f is None or any(c not in f[0] for c in columns)]
-        for i, f in enumerate(found):
-            if f is not None and i not in set(missing):
-                if f[2] == "file":
-                    self.n_from_file += 1
-                else:
-                    self.n_repeats += 1
+        todo = set(missing)
+        answered = [f[2] for i, f in enumerate(found) if i not in todo]
+        self.n_from_file += answered.count("file")
+        self.n_repeats += answered.count("run")
         if missing:
             x = values[missing]
             # the batch as a sweep of explicit designs: one sampled axis per parameter, the draws given
