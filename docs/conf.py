@@ -40,6 +40,7 @@ root_doc = "index"
 exclude_patterns = ["_build", "_generated_gallery", "Thumbs.db", ".DS_Store"]
 templates_path = ["_templates"]
 smartquotes = False      # quotes in commands and code stay the ones a shell needs when copied
+default_role = "autolink"    # `name` in a docstring links to the object where it resolves (as NumPy's docs)
 
 # the API reference: one page per module, from the docstrings
 autosummary_generate = True
