@@ -45,7 +45,7 @@ default_role = "autolink"    # `name` in a docstring links to the object where i
 # the API reference: one page per module, from the docstrings
 autosummary_generate = True
 autosummary_imported_members = False
-autodoc_default_options = {"members": True}     # no "Bases: object" lines: the classes stand alone
+autodoc_default_options = {"members": True, "ignore-module-all": True}     # no "Bases: object" lines: the classes stand alone
 autodoc_typehints = "none"                 # the numpydoc sections state the types
 numpydoc_show_class_members = False        # autosummary lists them; numpydoc would list them twice
 numpydoc_class_members_toctree = False

@@ -1,6 +1,6 @@
 """The analysis layer: what a design can do (imports only the model and the base).
 
-- :mod:`~ionocraft.analysis.summary`: :func:`analyze`, the paper's analysis of one vehicle.
+- :mod:`~ionocraft.analysis.summary`: :func:`~ionocraft.analysis.summary.analyze`, the paper's analysis of one vehicle.
 - :mod:`~ionocraft.analysis.linear_controllability`: Kalman rank, PBH, Kalman decomposition, symbolic rank
   conditions; natively batched (one design is n = 1).
 - :mod:`~ionocraft.analysis.gramian`: finite-horizon controllability Gramian.

@@ -229,7 +229,7 @@ def taylor_fields(form, state=None, order=3, wrench=False, variables=None):
     -------
     dict
         ``'f'`` and ``'g1' ... 'gN'`` (and ``'force_x' ... 'torque_yaw_z'``
-        when `wrench` is True) to :class:`TaylorField`.
+        when `wrench` is True) to :class:`~ionocraft.analysis.taylor.TaylorField`.
     """
     order = int(order)
     if order < 0:
@@ -477,7 +477,7 @@ def accessibility(vehicle, model="paper", depth=DEFAULT_DEPTH, state=None, thrus
         Called as ``progress(done, total)`` every 1000 brackets (long runs:
         many thrusters at depth 4 or 5).
     allow_long : bool, optional
-        Run a bracket count estimated (:func:`lyndon_count`, about 1 ms a
+        Run a bracket count estimated (:func:`~ionocraft.analysis.lyndon.lyndon_count`, about 1 ms a
         bracket) to take longer than :data:`ionocraft.io.progress.LONG_SECONDS`.
     stlc : bool, optional
         Also decide small-time local controllability at the state

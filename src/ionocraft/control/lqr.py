@@ -124,7 +124,7 @@ class HoverLQR:
         reference``, its yaw wrapped to ``[-pi, pi)`` and, with `yaw_frame`,
         its horizontal position and velocity rotated into the heading frame;
         then clipped to :attr:`thrust_limits`.  This is the thrust that
-        :func:`ionocraft.simulation.simulate` records for the thrust
+        :func:`~ionocraft.simulation.core.simulate` records for the thrust
         actuation without sensor noise or thrust mismatch.  Interpreted
         Python, one state at a time: for a few states.
 

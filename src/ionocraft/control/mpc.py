@@ -20,7 +20,7 @@ its answer (one solve of the active set's KKT system: the moves to 1e-9
 relative, against 2e-3 at OSQP's tolerance alone, 1e-5).
 
 One :class:`HoverMPC` per simulated vehicle (its own warm start) evaluates
-``thrust(t, state)`` for :func:`ionocraft.simulation.simulate` with
+``thrust(t, state)`` for :func:`~ionocraft.simulation.core.simulate` with
 ``controller="mpc"``; the kernel then applies the actuation as for any
 command.
 

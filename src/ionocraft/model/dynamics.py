@@ -209,7 +209,7 @@ def _make_models(sin, cos, jit=None):
 
 
 def check_model(model):
-    """Return `model` if it is a known model name, else raise :class:`ParameterError`.
+    """Return `model` if it is a known model name, else raise :class:`~ionocraft.errors.ParameterError`.
 
     Parameters
     ----------

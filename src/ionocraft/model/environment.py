@@ -11,7 +11,7 @@
 
 The wind acts through the drag (damping) terms of the model: the damping
 force is ``-d (v - w(t))`` on the airspeed instead of ``-d v`` (in the
-simulator's kernel; :func:`ionocraft.simulation.simulate`, ``--wind``,
+simulator's kernel; :func:`~ionocraft.simulation.core.simulate`, ``--wind``,
 ``--gust``).  The gust is the "1-cosine" discrete gust of the airworthiness
 standards (MIL-F-8785C 3.7.5, EASA CS-25.341): ``w(t) = w_steady + g(t)
 w_gust`` with ``g = (1 - cos(2 pi (t - t0) / T)) / 2`` for ``t0 <= t <= t0 +

@@ -57,6 +57,7 @@ _FUNCTIONS = {
 }
 _ARITY = {"atan2": 2, "peek_onset": 3}
 
+#: The functions an expression may call (``sin``, ``sqrt``, ``peek_onset``, ...).
 FUNCTIONS = tuple(_FUNCTIONS)
 CONSTANTS = {"pi": math.pi, "e": math.e, "deg": math.pi / 180.0}
 
@@ -109,7 +110,7 @@ def _walk(tree, value, names, route):
     """Evaluate a parsed expression on one route: ``'float'``, ``'array'`` or ``'symbolic'``.
 
     The float route raises Python's arithmetic errors (the caller turns them
-    into :class:`ParameterError`); the array route, under ``np.errstate``,
+    into :class:`~ionocraft.errors.ParameterError`); the array route, under ``np.errstate``,
     gives NaN or inf where a design's value is not a real number.
     """
     if route == "symbolic":

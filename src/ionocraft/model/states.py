@@ -32,14 +32,18 @@ __all__ = [
     "QUATERNION_STATE_UNITS",
 ]
 
+#: The 12 states of the ``paper`` and ``rigid_body`` models, in the paper's order: world position,
+#: velocity, and the pitch, roll, yaw angles and their rates.
 STATE_NAMES = (
     "x", "x_dot", "y", "y_dot", "z", "z_dot",
     "pitch", "pitch_dot", "roll", "roll_dot", "yaw", "yaw_dot",
 )
+#: SI unit of each of :data:`STATE_NAMES`.
 STATE_UNITS = (
     "m", "m/s", "m", "m/s", "m", "m/s",
     "rad", "rad/s", "rad", "rad/s", "rad", "rad/s",
 )
+#: Number of states (12).
 N_STATES = len(STATE_NAMES)
 
 #: The state of the ``quaternion`` model: world position and velocity, the attitude quaternion

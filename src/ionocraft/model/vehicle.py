@@ -140,7 +140,7 @@ class Parameter:
     expression: str | None = None
 
     def check(self, value):
-        """Raise :class:`ParameterError` if `value` is outside the open range."""
+        """Raise :class:`~ionocraft.errors.ParameterError` if `value` is outside the open range."""
         if self.lower is not None and not value > self.lower:
             raise ParameterError(self._range_message(value))
         if self.upper is not None and not value < self.upper:

@@ -1,6 +1,6 @@
 """One self-contained HTML report of a vehicle (``ionocraft report``).
 
-:func:`build_report` (:mod:`ionocraft.report.build`) runs the sections of
+:func:`~ionocraft.report.build.build_report` runs the sections of
 :mod:`ionocraft.report.sections` and renders the page with the templates of
 :mod:`ionocraft.report.html`.
 """

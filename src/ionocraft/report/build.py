@@ -4,7 +4,7 @@
 to say about it and writes a single HTML file that needs nothing else to open
 (no network, no other file): CSS inline, figures as base64 PNG ``data:`` URIs,
 and a Content-Security-Policy that forbids the page from loading anything.
-Sections, in order (:data:`SECTIONS`):
+Sections, in order (:data:`~ionocraft.report.sections.SECTIONS`):
 
 1. **Vehicle**: rigid-body data, parameters with units, ranges and sources,
    thrusters, allocation matrix.
@@ -27,7 +27,7 @@ Sections, in order (:data:`SECTIONS`):
 7. **Observability** (:func:`ionocraft.analysis.observability.observability`):
    the observability rank at hover and the unobservable states for the
    onboard IMU and five larger sensor sets.
-8. **Simulated scenarios** (:func:`ionocraft.simulation.simulate`):
+8. **Simulated scenarios** (:func:`~ionocraft.simulation.core.simulate`):
    hover-recovery, position-step and yaw-step under the hover LQR (on the
    controllable subsystem when the linearization is uncontrollable, and the
    report says so), and the open-loop ``bracket-yaw`` maneuver (``rigid_body``
@@ -199,7 +199,7 @@ def build_report(vehicle, out_dir, model="paper", filename="report.html", tilt_g
         Name of the HTML file inside `out_dir` (default ``report.html``).
     tilt_grid : tuple, optional
         ``(start, stop, count)`` of the alpha sweep in rad (default
-        :data:`DEFAULT_TILT_GRID`, clipped to alpha's allowed range).
+        :data:`~ionocraft.report.sections.DEFAULT_TILT_GRID`, clipped to alpha's allowed range).
     lie_depth : int, optional
         Largest Lie-bracket depth of the accessibility test (default 4).
     symbolic : bool, optional

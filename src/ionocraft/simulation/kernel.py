@@ -140,6 +140,7 @@ _gust_factor = _inline(gust_factor)
 #: those of the one-vehicle variant with the same options (:func:`adaptive_functions`)
 _law = _control = None
 
+#: The kernel's code of each dynamic model (a compile-time constant of a variant).
 MODEL_CODES = {"paper": 0, "rigid_body": 1}
 _ACTUATION_NAMES = {code: name for name, code in ACTUATION_CODES.items()}
 STOP_COMPLETED, STOP_NONFINITE, STOP_ATTITUDE = 0, 1, 2

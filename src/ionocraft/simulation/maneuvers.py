@@ -16,7 +16,7 @@ amplitude, ``A(xi_roll, xi_pitch) [[f, g_roll], [f, g_pitch]](x0)`` where
 plan that turns 90 degrees in a whole number of cycles, against an LQR yaw
 step of the angled-thruster vehicle (``control.lqr`` on the hover
 linearization, Bryson weights, thrusts clipped, the ``yaw-step`` scenario of
-:func:`ionocraft.simulation.simulate` with its adaptive method on the
+:func:`~ionocraft.simulation.core.simulate` with its adaptive method on the
 ``rigid_body`` model): time to turn, peak roll and pitch, thrust impulse
 ``int sum_i F_i dt`` (N s) and, where the vehicle file has thruster
 electrics, electrical energy (J).

@@ -61,7 +61,7 @@ def _takes_state(fn):
 
 
 class ThrustInput:
-    """Open-loop thrust commands (N) for :func:`ionocraft.simulation.simulate` (``thrust=``).
+    """Open-loop thrust commands (N) for :func:`~ionocraft.simulation.core.simulate` (``thrust=``).
 
     Make one with :meth:`from_table`, :meth:`from_function` or
     :func:`read_thrust_file`; ``simulate`` also accepts the array or the

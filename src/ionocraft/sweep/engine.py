@@ -155,7 +155,7 @@ class SweepResult(RichDisplay):
         return self.n_computed / self.elapsed if self.elapsed > 0 else float("nan")
 
     def data(self):
-        """The results as a dict of column name to NumPy array (see :func:`read_results`)."""
+        """The results as a dict of column name to NumPy array (see :func:`~ionocraft.sweep.storage.read_results`)."""
         if self._data is not None:
             return self._data
         return read_results(self.path)
@@ -258,8 +258,8 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
         The designs (see :mod:`ionocraft.sweep.spec`).
     metrics : str or sequence, optional
         Metric names (comma-separated string or list; names or column
-        names, see :mod:`ionocraft.sweep.metrics`) or :class:`Metric`
-        objects.  Default :data:`DEFAULT_METRICS`.
+        names, see :mod:`ionocraft.sweep.metrics`) or :class:`~ionocraft.sweep.metrics.Metric`
+        objects.  Default :data:`~ionocraft.sweep.spec.DEFAULT_METRICS`.
     out : str or os.PathLike, optional
         Output file, ``.csv`` or ``.parquet`` (missing folders are created).
         Without it the results are kept in memory (``result.data()``).

@@ -45,7 +45,7 @@ _WORKER_CACHE = {}
 
 
 def dask_client_class():
-    """``distributed.Client``, or a one-line :class:`SweepError` saying how to install Dask.
+    """``distributed.Client``, or a one-line :class:`~ionocraft.sweep.storage.SweepError` saying how to install Dask.
 
     Dask is an optional extra (``pip install 'ionocraft[dask]'``): only runs
     on a cluster (``--scheduler``, ``client=``) need it.

@@ -184,7 +184,7 @@ def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30, units=N
         (sampled parameters).
     units : mapping of str to str, optional
         Unit of each column (``""`` dimensionless), e.g. the vehicle's
-        parameter units (:func:`column_units`); metric units default to the
+        parameter units (:func:`~ionocraft.sweep.metrics.column_units`); metric units default to the
         metric registry's, then to ``provenance["settings"]["units"]``.
     provenance : dict, optional
         Provenance record embedded in the file (see

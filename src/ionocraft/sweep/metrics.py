@@ -241,8 +241,8 @@ def column_units(vehicle, metrics=None):
     Returns
     -------
     dict of str to str
-        For the `units` argument of :func:`plot_map`, :func:`plot_spread`
-        and :func:`plot_sweep`.
+        For the `units` argument of :func:`~ionocraft.sweep.figures.plot_map`,
+        :func:`~ionocraft.sweep.figures.plot_spread` and :func:`~ionocraft.sweep.figures.plot_sweep`.
     """
     out = {name: p.unit for name, p in vehicle.parameters.items() if getattr(p, "unit", None) is not None}
     if metrics is None:

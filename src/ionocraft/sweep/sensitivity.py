@@ -113,7 +113,7 @@ def sobol_sensitivity(vehicle, uncertain, metric, n=1024, seed=0, model="paper",
         Evaluate the designs through the sweep engine into this file (CSV or
         Parquet, with provenance; the spec's sampling is ``saltelli``).
     resume, overwrite : bool, optional
-        As for :func:`ionocraft.sweep.run_sweep`.
+        As for :func:`~ionocraft.sweep.engine.run_sweep`.
     workers : int, optional
         Local worker processes of the sweep engine.
     scheduler : str, optional
