@@ -514,8 +514,9 @@ def plot_design(optimum, vehicle, path, n_slice=201, model="paper"):
         unit_x = getattr(params.get(name), "unit", None)
         fx, sx = _display_unit(unit_x if unit_x not in (None, "-") else None, xs)
         ax.plot(xs, np.where(good, y, np.nan), "C0", label="constraints hold")
-        if np.any(~good & np.isfinite(y)):             # drawn (and in the legend) only where there is one
-            ax.plot(xs, np.where(good, np.nan, y), color=_INFEASIBLE_COLOUR, label="a constraint fails")
+        if np.any(~good & np.isfinite(y)):             # drawn (and in the legend) only where there is one;
+            ax.plot(xs, np.where(good, np.nan, y), ".-", color=_INFEASIBLE_COLOUR, markersize=4,  # dots: an
+                    label="a constraint fails")                                                 # isolated design
         shown_best = f"{fx * best[j]:.6g}" + (f" {sx}" if sx else "")
         ax.plot([best[j]], [optimum.value], "o", color="C3", label=f"optimum {name} = {shown_best}")
         ax.set_xlabel(_label(name, sx))
