@@ -58,7 +58,8 @@ def _export(args, load_vehicle, parse_assignments, check_output, print_json):
     check_output(args.export, "--export", formats=("toml",))
     check_output(args.px4, "--px4", formats=("params",))
     overrides = parse_assignments(args.overrides)
-    vehicle = load_vehicle(args.vehicle, overrides)
+    base = load_vehicle(args.vehicle)
+    vehicle = base.with_parameters(overrides) if overrides else base
     report = {"base": args.vehicle}
     said = []
     # both texts are made (and checked) before either file is written
@@ -66,7 +67,7 @@ def _export(args, load_vehicle, parse_assignments, check_output, print_json):
         vehicle, provenance("px4 parameters", vehicle=vehicle, settings={"overrides": overrides}))
     if args.export is not None:
         record = provenance("vehicle file", vehicle=vehicle, settings={"overrides": overrides})
-        done = export_vehicle_file(load_vehicle(args.vehicle), args.export, overrides, record=record)
+        done = export_vehicle_file(base, args.export, overrides, record=record)
         changed = done["changed"]
         report.update(path=done["path"], base_sha256=done["base_sha256"],
                       changed={k: {"was": old, "now": new} for k, (old, new) in changed.items()})

@@ -130,10 +130,19 @@ def vehicle_file_text(vehicle, overrides=None):
     >>> 'alpha = { value = 0.4,' in text
     True
     """
-    target = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
-    if overrides:
-        target = target.with_parameters(overrides)
+    target = _target(vehicle, overrides)
     _, label, text = _base(target)
+    return _written_text(target, overrides, label, text)
+
+
+def _target(vehicle, overrides):
+    """The vehicle to write: `vehicle` (loaded if a name or path) with `overrides` applied."""
+    target = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
+    return target.with_parameters(overrides) if overrides else target
+
+
+def _written_text(target, overrides, label, text):
+    """:func:`vehicle_file_text` of `target`, whose base file `label` holds `text` (read once by the caller)."""
     base = vehicle_from_spec(tomllib.loads(text), None, source=target.source)
     changed = {}
     for name, p in target.parameters.items():
@@ -218,16 +227,13 @@ def export_vehicle_file(vehicle, path, overrides=None, record=None):
     dict
         ``{"path", "vehicle", "changed", "base_sha256"}``.
     """
-    target = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
-    base_vehicle = target
-    if overrides:
-        target = target.with_parameters(overrides)
+    target = _target(vehicle, overrides)
     _, label, base_text = _base(target)
     digest = hashlib.sha256(base_text.encode("utf-8")).hexdigest()
     if record is None:
         record = provenance("vehicle file", vehicle=target, call="ionocraft.model.export.export_vehicle_file")
     record = dict(record, settings=dict(record.get("settings") or {}, base=target.source, base_sha256=digest))
-    body, _, changed = vehicle_file_text(base_vehicle, overrides)
+    body, _, changed = _written_text(target, overrides, label, base_text)
     lines = [f"Written by ionocraft from {label} (sha256 {digest[:16]}...)"]
     lines += ([f"{k} = {_number(new)} (was {_number(old)})" for k, (old, new) in changed.items()]
               or ["no parameter changed"])
