@@ -24,6 +24,9 @@ is folded below the table.  Jupyter calls ``_repr_markdown_``; plain
 from __future__ import annotations
 
 import math
+import numbers
+
+import numpy as np
 
 from ..units import display_unit
 
@@ -46,11 +49,11 @@ def format_value(value):
     """
     if value is None:
         return "-"
-    if isinstance(value, bool) or type(value).__name__ == "bool_":
+    if isinstance(value, (bool, np.bool_)):
         return "yes" if value else "no"
     if isinstance(value, (list, tuple)):
         return ", ".join(format_value(v) for v in value) if value else "none"
-    if isinstance(value, (int,)) or type(value).__name__.startswith("int"):
+    if isinstance(value, numbers.Integral):
         return f"{int(value):,}"
     try:
         number = float(value)
@@ -64,14 +67,14 @@ def format_value(value):
 def _shown(value, unit):
     """(value, unit) in the unit a reader takes in at a glance (:func:`ionocraft.units.display_unit`):
     mN instead of 0.00015 N, deg instead of rad; text and yes/no values as they are."""
-    numbers = value if isinstance(value, (list, tuple)) else [value]
-    if not unit or not numbers or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                                          and type(v).__name__ != "bool_" for v in numbers):
+    values = value if isinstance(value, (list, tuple)) else [value]
+    if not unit or not values or not all(isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+                                         for v in values):
         return value, unit
-    factor, shown = display_unit(unit, [float(v) for v in numbers])
+    factor, shown = display_unit(unit, [float(v) for v in values])
     if factor == 1.0:
         return value, shown
-    scaled = [float(v) * factor for v in numbers]
+    scaled = [float(v) * factor for v in values]
     return (scaled if isinstance(value, (list, tuple)) else scaled[0]), shown
 
 
