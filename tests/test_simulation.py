@@ -742,3 +742,30 @@ def test_kernel_cache_names_follow_the_sources_it_compiles(monkeypatch):
     for name in ("law.py", "dynamics.py", "airframe.py", "thruster.py"):
         monkeypatch.setattr(Path, "read_bytes", lambda self, n=name: real(self) + (b"#" if self.name == n else b""))
         assert kernel._compiled_sources_tag() != tag
+
+
+def test_kernel_helpers_are_compiled_for_compiled_callers_only():
+    """The helpers LLVM inlines are compiled without CPython/C wrappers (seconds of a first compilation): a
+    compiled caller runs them; a call from Python raises instead of jumping to a wrapper that is not there."""
+    import numba
+
+    from ionocraft.simulation import kernel
+
+    def twice_plus_one(x):
+        return 2.0 * x + 1.0
+
+    helper = kernel._scalar(twice_plus_one)
+
+    @numba.njit
+    def caller(x):
+        return helper(x) - 1.0
+
+    assert caller(3.0) == 6.0
+    (cres,) = helper.overloads.values()
+    assert cres.fndesc.llvm_cpython_wrapper_name not in cres.library.get_llvm_str()
+    with pytest.raises(TypeError, match="compiled code only"):
+        helper(3.0)
+    # the one-vehicle variant's helpers are such dispatchers too (the memo shared by the variants)
+    kernel._runner(1, 0, "thrust", False).py_func       # made (not compiled) on first use
+    made = [entry[2] for entry in kernel._FORCEINLINE_MEMO.values() if len(entry) == 3]
+    assert made and all(isinstance(d, kernel._CompiledCallersOnly) for d in made)

@@ -129,11 +129,40 @@ llvmlite.binding.set_option("", f"-runtime-memory-check-threshold={LLVM_MEMORY_C
 llvmlite.binding.set_option("", f"-vectorize-memory-check-threshold={LLVM_MEMORY_CHECKS}")
 
 _inline = numba.njit(inline="always", cache=True)
-#: scalar helpers (no arrays: the model's right-hand side, the law's per-vehicle arithmetic): compiled
-#: once as functions of their own that LLVM inlines into each loop that calls them, instead of numba's
-#: inlining of their IR at every call site (numba deep-copies a callee's IR per call and per level of
-#: nesting, most of a batched variant's compile time); the loops over vehicles vectorize the same
-_scalar = numba.njit(forceinline=True, error_model="numpy")
+
+
+class _CompiledCallersOnly(numba.core.registry.CPUDispatcher):
+    """A numba dispatcher for compiled callers only: made without a CPython or C wrapper.
+
+    numba lowers and optimizes both wrappers for every function it
+    compiles, though a helper that LLVM inlines into the kernel never runs
+    them: 1.3 s of the 6.4 s that a one-vehicle variant took to compile
+    (first Monte Carlo after install).  Without a wrapper there is nothing
+    that Python could call (numba would jump to address 0), so a call from
+    Python raises instead; the interpreted kernel calls the helpers' Python
+    copies (:func:`_rebuilt`).
+    """
+
+    def __call__(self, *args, **kwargs):
+        raise TypeError(f"{self.py_func.__qualname__} is compiled for calls from compiled code only "
+                        "(no CPython wrapper); call its py_func from Python")
+
+
+def _scalar(fn):
+    """`fn` compiled as a function of its own that LLVM inlines into its compiled callers (no wrappers).
+
+    For the scalar helpers (no arrays: the model's right-hand side, the
+    law's per-vehicle arithmetic), and for all helpers of the one-vehicle
+    variants: compiled once each, instead of numba's inlining of their IR at
+    every call site (numba deep-copies a callee's IR per call and per level
+    of nesting, most of a batched variant's compile time); the loops over
+    vehicles vectorize the same.  A :class:`_CompiledCallersOnly`.
+    """
+    return _CompiledCallersOnly(py_func=fn, locals={}, targetoptions={
+        "nopython": True, "boundscheck": None, "forceinline": True, "error_model": "numpy",
+        "no_cpython_wrapper": True, "no_cfunc_wrapper": True})
+
+
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)
 _gust_factor = _inline(gust_factor)
 #: the law and the control that the adaptive path's functions call: bound in each pair's own globals to
@@ -654,7 +683,7 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
 _RUNNERS = {}
 #: the one-vehicle variants' helpers, compiled as functions of their own that LLVM inlines, and the
 #: helpers made so far (shared by the variants of this process: see _rebuilt)
-_FORCEINLINE = numba.njit(forceinline=True, error_model="numpy")
+_FORCEINLINE = _scalar
 _FORCEINLINE_MEMO = {}
 
 #: LLVM optimization level of the kernel's compilation: level 2 runs the same vectorized code as numba's
