@@ -404,11 +404,34 @@ def test_distinct_rows_groups_bit_for_bit(monkeypatch):
     x[1, 0, 0] = np.nextafter(x[1, 0, 0], np.inf)         # one ulp from its twins
     for forced in (False, True):
         if forced:                         # every row hashes alike: the bitwise check alone separates them
-            monkeypatch.setattr(module, "_hash_weights", lambda k: np.zeros(k))
+            monkeypatch.setattr(module, "_hash_multipliers", lambda k: np.zeros(k, dtype=np.uint64))
         first, inverse = distinct_rows(x)
         assert np.array_equal(x[first][inverse].view(np.uint64), x.view(np.uint64))
         assert len(first) == len(np.unique(x.reshape(300, -1).view(np.uint64), axis=0))
     assert distinct_rows(np.zeros((0, 4)))[0].size == 0
+
+
+def test_distinct_rows_hash_tells_apart_rows_an_ulp_apart():
+    """The hash is of the bits: rows that differ by one ulp in one or two entries (where a weighted sum of
+    the values rounds alike: a mass scaled out of an allocation) are told apart without the exact sort,
+    which returns the rows in their own order (the fast path: every hash once)."""
+    from ionocraft.model.vehicle import distinct_rows
+
+    base = np.random.default_rng(7).uniform(1e-3, 2.0, 25)
+    rows = [base]
+    for j in range(25):
+        for direction in (np.inf, -np.inf):
+            up = base.copy()
+            up[j] = np.nextafter(up[j], direction)
+            rows.append(up)
+            two = up.copy()
+            two[(j + 7) % 25] = np.nextafter(two[(j + 7) % 25], -direction)
+            rows.append(two)
+    x = np.array(rows)
+    assert len(np.unique(x.view(np.uint64), axis=0)) == len(x)
+    first, inverse = distinct_rows(x)
+    np.testing.assert_array_equal(first, np.arange(len(x)))
+    np.testing.assert_array_equal(inverse, np.arange(len(x)))
 
 
 def test_batch_trim_of_repeated_designs_is_each_designs_trim():

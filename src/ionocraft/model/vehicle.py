@@ -1136,18 +1136,19 @@ def batch_vehicles(vehicle, values):
                     source=vehicle.source, base=vehicle)
 
 
-def _hash_weights(k):
-    """k fixed weights in [1, 2) (the hash of :func:`distinct_rows`)."""
-    return np.random.default_rng(20240612).uniform(1.0, 2.0, k)
+def _hash_multipliers(k):
+    """k fixed odd 64-bit integers (the hash of :func:`distinct_rows`)."""
+    return np.random.default_rng(20240612).integers(0, 2**63, k, dtype=np.uint64) * np.uint64(2) + np.uint64(1)
 
 
 def distinct_rows(x):
     """The bit-for-bit distinct rows of an array, for computing each distinct design once.
 
-    Rows are grouped by a hash (a fixed weighted sum of each row) and every
-    row is then compared bit for bit with its group's first row; the rows
-    that differ (a collision: signed zeros, NaN, rounding) are grouped by an
-    exact sort of their bits.  So
+    Rows are grouped by a hash of their bits (each 64-bit word times a fixed
+    odd integer, summed modulo 2**64: rows that differ in one word never
+    share it) and every row is then compared bit for bit with its group's
+    first row; the rows that differ (a collision, by chance) are grouped by
+    an exact sort of their bits.  So
     ``x[first][inverse]`` equals `x` bit for bit, and a function applied row by
     row to ``x[first]`` and expanded with `inverse` gives exactly what it gives
     on `x`.
@@ -1173,14 +1174,15 @@ def distinct_rows(x):
     x = x.reshape(n, math.prod(x.shape[1:]))
     if n < 2:
         return np.arange(n), np.arange(n)
-    # a weighted sum of each row (einsum, not BLAS: a large matrix-vector product starts BLAS threads)
-    with np.errstate(all="ignore"):
-        key = np.einsum("ij,j->i", x, _hash_weights(x.shape[1]))
+    # a hash of the bits, not a weighted sum of the values: a sum loses the last bits of its terms, and
+    # designs whose rows differ only there (a mass scaled out to rounding) all went to the exact sort
+    bits = x.view(np.uint64)
+    # (einsum, not BLAS: no BLAS for integers, and a large float matrix-vector product starts BLAS threads)
+    key = np.einsum("ij,j->i", bits, _hash_multipliers(x.shape[1]))
     _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
     if first.size == n:                 # every hash once: every row distinct
         return np.arange(n), np.arange(n)
     inverse = inverse.reshape(n)
-    bits = x.view(np.uint64)
     differ = np.flatnonzero(np.any(bits != bits[first[inverse]], axis=1))
     if differ.size:                     # rows that share a hash but not their bits: grouped exactly
         _, more, again = np.unique(bits[differ], axis=0, return_index=True, return_inverse=True)
