@@ -359,3 +359,41 @@ def test_parquet_parts_out_of_order_or_repeated_finalize_sorted_once(tmp_path):
         assert n_failed == 3 == sum(1 for s in data["status"] if s != "ok")
         if parts[0][0] == 6:
             assert data["thrust_to_weight"].tolist() == [1, 1, 1, 2, 2, 2, 0, 0, 0]
+
+
+_HEAP_PROBE = textwrap.dedent("""
+    import sys
+    import numpy as np
+    {setup}
+    def in_heap(a):
+        addr = a.ctypes.data
+        for line in open("/proc/self/maps"):
+            if line.rstrip().endswith("[heap]"):
+                lo, hi = (int(x, 16) for x in line.split()[0].split("-"))
+                if lo <= addr < hi:
+                    return True
+        return False
+    print(in_heap(np.ones(1 << 20)))          # an 8 MB array: the heap, or pages of its own
+""")
+
+
+@pytest.mark.skipif(not (sys.platform.startswith("linux") and os.path.exists("/proc/self/maps")
+                         and os.confstr("CS_GNU_LIBC_VERSION")), reason="glibc's malloc on Linux")
+def test_the_allocator_keeps_freed_arrays_in_our_processes():
+    """tune_allocator (the CLI's process, each sweep worker): arrays up to 32 MB come from the heap, so a
+    chunk reuses the memory the last one freed instead of faulting in fresh pages (sweep chunks ~25 %
+    faster); a process that did not call it (a library user's) keeps glibc's defaults."""
+    def probe(setup):
+        out = subprocess.run([sys.executable, "-c", _HEAP_PROBE.format(setup=setup)], capture_output=True, text=True,
+                             check=True)
+        return out.stdout.split()
+
+    assert probe("") == ["False"]
+    assert probe("from ionocraft.io.allocator import tune_allocator; print(tune_allocator(), tune_allocator())") \
+        == ["True", "True", "True"]
+    # a sweep worker tunes its process when it starts
+    worker = ("from ionocraft.model.vehicle import load_vehicle; from ionocraft.sweep import SweepSpec, executors; "
+              "from ionocraft.sweep.metrics import resolve_metrics; "
+              "executors._init_worker(executors.pack_sweep(load_vehicle('paper-ehdav'), "
+              "SweepSpec.from_strings(grids=['alpha=0:0.5:3']), resolve_metrics(['hover_feasible']), 'paper'))")
+    assert probe(worker) == ["True"]

@@ -63,6 +63,7 @@ def build_parser():
 def main(argv=None):
     """Entry point of the ``ionocraft`` console script; returns the exit code."""
     from ..errors import IonocraftError
+    from ..io.allocator import tune_allocator
     from ..io.outputs import set_command
 
     parser = build_parser()
@@ -71,6 +72,8 @@ def main(argv=None):
     if not args.command:
         parser.print_help()
         return 2
+    if argv is None:
+        tune_allocator()            # the console script's own process (not a main() called from Python)
     try:
         return int(args._run(args) or 0)
     except IonocraftError as exc:

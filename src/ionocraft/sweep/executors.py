@@ -35,6 +35,7 @@ import cloudpickle
 import numpy as np
 
 from ..errors import IonocraftError
+from ..io.allocator import tune_allocator
 from ..model.vehicle import vehicle_from_spec
 from .metrics import DesignBatch, compute_metrics
 from .storage import SweepError
@@ -148,6 +149,7 @@ def _init_worker(payload, threads=1, environ=None):
             sys.modules["numba"].set_num_threads(min(threads, sys.modules["numba"].config.NUMBA_NUM_THREADS))
         except (ValueError, AttributeError):
             pass
+    tune_allocator()                # freed arrays kept for the next chunk (ionocraft.io.allocator)
     _WORKER_CACHE.clear()
     _unpack(payload)
     _POOL_PAYLOAD = payload
