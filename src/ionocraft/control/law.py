@@ -69,7 +69,8 @@ Controller = namedtuple("Controller", [
     "yaw_frame",      # bool: rotate horizontal errors into the heading frame
     "has_noise",      # bool: any noise_std != 0
     "seed",           # numpy.uint64: seed of the sensor noise
-    "options",        # (P, N) the optional parts' numbers, rows laid out by option_rows(M) (see OPTION_PARTS)
+    "options",        # (P, N) the optional parts' numbers, rows laid out by option_rows(M) (see OPTION_PARTS);
+                      # (0, N) when features is 0 (nothing reads them then: 48 MB for 100,000 vehicles)
     "memory_step",    # (2, N) int64: the global step the integrals / the actuators were last advanced at (-1)
     "features",       # int: FEATURE_ALLOCATE | FEATURE_INTEGRATE | FEATURE_LAG bits
     "integral_dt",    # float: the step (s) of the integration
@@ -124,6 +125,8 @@ def option_view(c, name):
     m = c.feed_forward.shape[0]
     n = c.options.shape[1]
     rows = option_rows(m)
+    if c.options.shape[0] != rows["total"]:
+        raise ValueError(f"this controller has no optional parts (features 0): no {name!r} in its options")
     shapes = {"alloc_H": (m, m), "K_integral": (m, 4), "integral": (4,)}
     shape = shapes.get(name, (m,))
     size = int(np.prod(shape))
@@ -198,6 +201,9 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         return np.array(np.moveaxis(np.broadcast_to(arr, (n,) + shape), 0, -1), order="C")
 
     noise = last(noise_std, (N_STATES,), 0.0)
+    features = ((FEATURE_ALLOCATE if allocation_metric is not None else 0)
+                | (FEATURE_INTEGRATE if integral_gain is not None else 0)
+                | (FEATURE_LAG if actuator is not None else 0))
     return Controller(
         x_ref=last(reference, (N_STATES,), 0.0), K=last(K, (m, N_STATES), 0.0),
         feed_forward=last(feed_forward, (m,), 0.0),
@@ -205,11 +211,8 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         thrust_gain=last(thrust_gain, (m,), 1.0), electrics=last(electrics, (4, m), 0.0),
         noise_std=noise, actuation=ACTUATION_CODES[actuation], yaw_frame=bool(yaw_frame),
         has_noise=bool(np.any(noise != 0)), seed=np.uint64(int(seed) % 2**64),
-        options=_options(last, m, n, allocation_metric, integral_gain, actuator),
-        memory_step=np.full((2, n), -1, dtype=np.int64), integral_dt=float(dt),
-        features=((FEATURE_ALLOCATE if allocation_metric is not None else 0)
-                  | (FEATURE_INTEGRATE if integral_gain is not None else 0)
-                  | (FEATURE_LAG if actuator is not None else 0)))
+        options=_options(last, m, n, allocation_metric, integral_gain, actuator) if features else np.zeros((0, n)),
+        memory_step=np.full((2, n), -1, dtype=np.int64), integral_dt=float(dt), features=features)
 
 
 def _options(last, m, n, allocation_metric, integral_gain, actuator):

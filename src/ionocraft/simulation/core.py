@@ -320,12 +320,15 @@ class SimulationResult(RichDisplay):
 
     def yaw_error(self, vehicle=None):
         """Yaw minus reference yaw, wrapped to (-pi, pi]: shape (N, R), or (R,) for one vehicle."""
-        j = STATE_NAMES.index("yaw")
         if vehicle is None:
-            err = self.states[:, :, j] - self.reference[:, None, j]
-        else:
-            err = self.states[vehicle, :, j] - self.reference[vehicle, j]
-        return _wrap(err)
+            return self._yaw_errors(slice(None))
+        j = STATE_NAMES.index("yaw")
+        return _wrap(self.states[vehicle, :, j] - self.reference[vehicle, j])
+
+    def _yaw_errors(self, vehicles):
+        """:meth:`yaw_error` of the vehicles of a slice, shape (n, R)."""
+        j = STATE_NAMES.index("yaw")
+        return _wrap(self.states[vehicles, :, j] - self.reference[vehicles, None, j])
 
     def _last_row(self, vehicle):
         rows = self.states[vehicle]
@@ -565,11 +568,12 @@ class SimulationResult(RichDisplay):
         reached = np.zeros(n, dtype=bool)
         pos = [STATE_NAMES.index(s) for s in ("x", "y", "z")]
         pa = [STATE_NAMES.index("pitch"), STATE_NAMES.index("roll")]
-        yaw_err = np.abs(self.yaw_error())
         completed = np.array([r == "completed" for r in self.stop_reason], dtype=bool)
         for lo in range(0, n, _METRICS_CHUNK):
             # vehicles lo .. hi-1 at once: the bands of :meth:`_bands` over a slice, the same arithmetic
+            # (and the yaw errors of the slice only: those of 100,000 vehicles were 240 MB of temporaries)
             hi = min(n, lo + _METRICS_CHUNK)
+            yaw_err = np.abs(self._yaw_errors(slice(lo, hi)))
             finite = np.all(np.isfinite(self.states[lo:hi]), axis=2)
             any_finite = finite.any(axis=1)
             last = finite.shape[1] - 1 - np.argmax(finite[:, ::-1], axis=1)
@@ -578,8 +582,8 @@ class SimulationResult(RichDisplay):
             i, rows = lo + ks, last[ks]
             for v, row in zip(i, rows):
                 out["final_position_error_m"][v] = np.linalg.norm(self.states[v, row, pos] - self.reference[v, pos])
-            out["max_abs_yaw_error_rad"][i] = np.nanmax(yaw_err[i], axis=1)
-            out["final_abs_yaw_error_rad"][i] = yaw_err[i, rows]
+            out["max_abs_yaw_error_rad"][i] = np.nanmax(yaw_err[ks], axis=1)
+            out["final_abs_yaw_error_rad"][i] = yaw_err[ks, rows]
             out["max_abs_attitude_rad"][i] = np.nanmax(np.abs(self.states[i][:, :, pa]), axis=(1, 2))
             done = ks[completed[i]]
             held = inside[done]
@@ -1742,15 +1746,24 @@ def _run_quaternion(setup, n, m, total, dt, seed, yaw_frame, actuation, record_e
     law = law_function(allocate=bool(ctrl.features & FEATURE_ALLOCATE), actuation=actuation,
                        noise=bool(ctrl.has_noise), work=n * total)
     show = progress if progress is not None else expected > AUTO_SECONDS
-    return run_quaternion(ctrl, plant.params, setup["alloc"], setup["wind"], setup["gust"], setup["x0"], total, dt,
-                          record_every,
-                          law, geometric=geometric, reference=setup["x_ref"], maneuver=maneuver,
-                          schedule=setup["schedule"], out_x=out_x, out_ucmd=out_ucmd, out_uapp=out_uapp,
-                          out_attitude=out_attitude, progress=show)
+    return run_quaternion(ctrl, plant.params, np.moveaxis(plant.alloc, -1, 0), setup["wind"], setup["gust"],
+                          setup["x0"], total, dt, record_every, law, geometric=geometric, reference=setup["x_ref"],
+                          maneuver=maneuver, schedule=setup["schedule"], out_x=out_x, out_ucmd=out_ucmd,
+                          out_uapp=out_uapp, out_attitude=out_attitude, progress=show)
+
+
+#: Arrays of a run's setup that only the kernel layout reads: :func:`_kernel_layout` takes them out of the
+#: setup (the result keeps its own copies of what it reports: the plant dict, the reference, the limits),
+#: so that their vehicle-first copies do not stay beside the layout's during the run (about 1.2 kB per vehicle:
+#: 114 MB of the peak memory of 100,000 vehicles).
+_LAID_OUT = ("K", "u_ff", "gain", "act", "noise", "params", "alloc", "alloc_H", "K_integral", "actuator")
 
 
 def _kernel_layout(setup, seed, yaw_frame, actuation, model, dt=0.0):
-    """The kernel's controller and plant, structure-of-arrays layout (vehicle index last)."""
+    """The kernel's controller and plant, structure-of-arrays layout (vehicle index last).
+
+    The arrays of :data:`_LAID_OUT` leave `setup` (they are in the layout now).
+    """
     from .kernel import MODEL_CODES, Plant
 
     def last(arr):
@@ -1761,8 +1774,11 @@ def _kernel_layout(setup, seed, yaw_frame, actuation, model, dt=0.0):
                            actuation=actuation, yaw_frame=yaw_frame, seed=seed,
                            allocation_metric=setup.get("alloc_H"), integral_gain=setup.get("K_integral"), dt=dt,
                            actuator=setup.get("actuator"))
-    return ctrl, Plant(model=MODEL_CODES[model], params=last(setup["params"]), alloc=last(setup["alloc"]),
-                       wind=last(setup["wind"]), gust=last(setup["gust"]))
+    plant = Plant(model=MODEL_CODES[model], params=last(setup["params"]), alloc=last(setup["alloc"]),
+                  wind=last(setup["wind"]), gust=last(setup["gust"]))
+    for key in _LAID_OUT:
+        setup.pop(key, None)
+    return ctrl, plant
 
 
 #: Open-loop schedules are evaluated this fraction of dt inside each step (start and end stages), so a
