@@ -116,9 +116,10 @@ def test_a_vehicle_that_cannot_hover_is_never_exit_0(cli, args, status):
         assert res.stdout == "" and len(res.stderr.strip().splitlines()) == 1 and "cannot hover" in res.stderr
 
 
-def test_the_console_script_tunes_its_allocator_and_main_from_python_does_not(monkeypatch, capsys):
-    """The ``ionocraft`` process is ours: it keeps freed arrays for reuse (ionocraft.io.allocator); main()
-    called with arguments from someone's Python leaves their process's allocator alone."""
+def test_the_console_script_tunes_its_allocator_for_sweeps_only(monkeypatch, capsys):
+    """The ``ionocraft`` process is ours: for the commands that set TUNE_ALLOCATOR (sweep, design) it keeps
+    freed arrays for reuse (ionocraft.io.allocator); others (a simulation's peak memory) and main() called
+    with arguments from someone's Python leave the allocator alone."""
     import sys
 
     from ionocraft.cli import main
@@ -126,9 +127,12 @@ def test_the_console_script_tunes_its_allocator_and_main_from_python_does_not(mo
 
     calls = []
     monkeypatch.setattr(allocator, "tune_allocator", lambda: calls.append(1) or True)
-    assert main(["presets"]) == 0
+    assert main(["sweep", "paper-ehdav", "--list-metrics"]) == 0
     assert calls == []
     monkeypatch.setattr(sys, "argv", ["ionocraft", "presets"])
+    assert main() == 0
+    assert calls == []
+    monkeypatch.setattr(sys, "argv", ["ionocraft", "sweep", "paper-ehdav", "--list-metrics"])
     assert main() == 0
     assert calls == [1]
     capsys.readouterr()

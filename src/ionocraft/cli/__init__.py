@@ -4,7 +4,10 @@ Each subcommand lives in its own module of this package: it defines
 ``COMMAND`` (the name), ``HELP`` (one line), ``ORDER`` (position in the help
 listing) and two functions, ``add_arguments(parser)`` and
 ``run(args) -> int``.  Modules are discovered, so adding a command is adding
-a file.  Command modules import nothing heavy at module level.  Every
+a file.  Command modules import nothing heavy at module level.  A command whose
+module sets ``TUNE_ALLOCATOR = True`` runs with
+:func:`ionocraft.io.allocator.tune_allocator` applied to the console
+script's process.  Every
 :class:`~ionocraft.errors.IonocraftError` (and an unreadable or unwritable
 file) becomes one line on stderr and exit code 2.
 """
@@ -56,7 +59,7 @@ def build_parser():
                            epilog=getattr(module, "EPILOG", None) or "exit status and conventions: ionocraft --help",
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         module.add_arguments(p)
-        p.set_defaults(_run=module.run)
+        p.set_defaults(_run=module.run, _tune_allocator=bool(getattr(module, "TUNE_ALLOCATOR", False)))
     return parser
 
 
@@ -72,8 +75,11 @@ def main(argv=None):
     if not args.command:
         parser.print_help()
         return 2
-    if argv is None:
-        tune_allocator()            # the console script's own process (not a main() called from Python)
+    if argv is None and args._tune_allocator:
+        # the console script's own process (not a main() called from Python), for the commands that make
+        # and free many mid-sized arrays (sweeps, design optimization); a simulation's peak memory is
+        # left as it is
+        tune_allocator()
     try:
         return int(args._run(args) or 0)
     except IonocraftError as exc:

@@ -6,6 +6,8 @@ COMMAND = "design"
 HELP = ("which design to build: optimize vehicle parameters for a metric under constraints (robustly under "
         "spread), a Pareto front, Sobol' sensitivity indices, or a design's robustness")
 ORDER = 57
+#: batched analysis in this process (the optimizer's generations): ionocraft.io.allocator
+TUNE_ALLOCATOR = True
 EPILOG = ("objectives and constraints are sweep metric columns (ionocraft sweep --list-metrics); one --maximize or\n"
           "--minimize optimizes (SciPy differential evolution on the batched metrics, then a Brent or COBYQA polish),\n"
           "two give the Pareto front (epsilon-constraint method).  The result ends with the --set line of the\n"

@@ -5,6 +5,8 @@ from __future__ import annotations
 COMMAND = "sweep"
 HELP = "design sweep / Monte Carlo over vehicle parameters, metrics per design to CSV or Parquet"
 ORDER = 70
+#: batched analysis in this process too (the probes, small sweeps): ionocraft.io.allocator
+TUNE_ALLOCATOR = True
 
 import sys
 

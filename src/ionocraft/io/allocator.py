@@ -12,10 +12,13 @@ process).  :func:`tune_allocator` sets the thresholds once per process:
 blocks up to :data:`MMAP_THRESHOLD_BYTES` come from the heap, and up to
 :data:`TRIM_THRESHOLD_BYTES` of its free top stay with the process.
 
-It is called where the process is ours: the ``ionocraft`` command and the
-sweep engine's worker processes.  A library call in someone else's
-process leaves their allocator alone.  Elsewhere than glibc (macOS, musl)
-it does nothing.
+It is called where the process is ours and the work is of that kind: the
+sweep engine's worker processes, and the ``ionocraft sweep`` and
+``ionocraft design`` commands (their ``TUNE_ALLOCATOR``).  Not for
+``simulate``: kept memory would add to the peak of a large Monte Carlo
+(1.98 GB for 100,000 vehicles x 10 s, records every 100 steps), for no
+speed measured.  A library call in someone else's process leaves their
+allocator alone.  Elsewhere than glibc (macOS, musl) it does nothing.
 """
 
 from __future__ import annotations
