@@ -6,6 +6,7 @@ on its own line; the last line is one JSON object.
 
     python benchmarks/bench_simulate.py            # full run (about a minute)
     python benchmarks/bench_simulate.py --quick    # smaller baselines, same figures
+    python benchmarks/bench_simulate.py --memory   # peak memory of 100,000 vehicles (about a minute) only
 
 Baselines (all written here in plain NumPy/SciPy):
 
@@ -22,6 +23,13 @@ Baselines (all written here in plain NumPy/SciPy):
   on a yaw step at thrust-to-weight 1.5 with 5 % thrust and mass errors,
   where the commands leave the limits (target: >= 50 % of the LQR's rate).
 
+``--memory`` runs ``ionocraft simulate`` of N = 100,000 vehicles for 10 s
+(hover recovery, 5 % mass spread, records every 100 steps) as a process
+of its own and reports its peak resident memory (the kernel's maximum
+resident set size), against the 2 GB target and against the records the
+result must hold (N x 101 samples x 20 float64: 1.6 GB), the baseline
+nothing can go below.
+
 Single-vehicle "steps" are output steps of 1 ms (10,000 for 10 s).  The
 NumPy RK4 is timed on the first 2 s (``--quick``: 0.5 s) and its rate,
 which does not depend on the horizon, is reported.
@@ -31,6 +39,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
+import subprocess
 import sys
 import time
 
@@ -133,10 +144,47 @@ def best_of(fn, repeat):
     return min(times), out
 
 
+#: The peak-memory run of issue 12: vehicles, seconds, records every this many 1 ms steps, target (bytes).
+MEMORY_RUN = (100_000, 10.0, 100, 2e9)
+
+
+def peak_memory():
+    """Peak resident memory of the large Monte Carlo (a process of its own) and the records it must keep."""
+    n, seconds, every, target = MEMORY_RUN
+    cmd = [sys.executable, "-m", "ionocraft", "simulate", "paper-ehdav", "--scenario", "hover-recovery", "--n", str(n),
+           "--duration", str(seconds), "--record-every", str(every), "--mass-std", "0.05", "--json"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    t0 = time.perf_counter()
+    out = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False,
+                         env=dict(os.environ))
+    elapsed = time.perf_counter() - t0
+    if out.returncode not in (0, 1):
+        raise SystemExit(f"{' '.join(cmd)} failed ({out.returncode}): {out.stderr.strip()[-300:]}")
+    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss      # KiB on Linux
+    if peak_kib <= before:
+        raise SystemExit("the run's peak is not above an earlier child's: run --memory on its own")
+    samples = int(round(seconds / DT)) // every + 1
+    records = n * samples * (12 + 4 + 4) * 8
+    peak = peak_kib * 1024
+    print(f"peak memory of {n:,} vehicles x {seconds:g} s, records every {every} steps: {peak / 1e9:.3f} GB "
+          f"({peak / 2**30:.3f} GiB; {elapsed:.0f} s)")
+    print(f"the records the result holds ({samples} samples x 20 float64 per vehicle): {records / 1e9:.3f} GB; "
+          f"ratio peak / records: {peak / records:.2f}")
+    print(f"target <= {target / 1e9:g} GB: {'met' if peak <= target else 'NOT met'} (ratio {target / peak:.3f})")
+    print(json.dumps({"benchmark": "simulate_memory", "vehicles": n, "seconds": seconds, "record_every": every,
+                      "peak_bytes": peak, "records_bytes": records, "peak_over_records": peak / records,
+                      "target_bytes": target, "target_met": bool(peak <= target), "elapsed_s": elapsed}))
+    return 0
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="shorter baselines (for a smoke run)")
+    parser.add_argument("--memory", action="store_true",
+                        help="only the peak memory of 100,000 vehicles x 10 s (a process of its own, about a minute)")
     args = parser.parse_args(argv)
+    if args.memory:
+        return peak_memory()
     vehicle = load_vehicle("paper-ehdav")
     ctrl = hover_lqr(vehicle)
     scen = get_scenario("hover-recovery")

@@ -46,6 +46,7 @@ NOT_RUN = {
     "pip install 'ionocraft[dask]'": "an install (the test extra has the dask extra; test_sweep_cli checks the "
                                      "message without it)",
     "python benchmarks/bench_simulate.py": "a benchmark (minutes of timing), run by hand: see docs",
+    "python benchmarks/bench_simulate.py --memory": "a benchmark (a minute of 100,000 vehicles), run by hand",
     "python benchmarks/bench_sweep.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_cli.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_stlc.py": "a benchmark (timing), run by hand: see docs",
