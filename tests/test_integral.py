@@ -106,6 +106,28 @@ def test_the_law_integrates_once_per_step_and_holds_at_a_limit():
     assert option_view(c, 'integral')[0, 0] == pytest.approx(0.010)
 
 
+def test_a_controller_without_optional_parts_holds_no_option_rows():
+    """Without allocation, integral action or actuator dynamics (features 0) nothing reads the options:
+    they have no rows (48 MB less for 100,000 vehicles), the law runs as before, and asking for a part
+    says there is none."""
+    k = np.zeros((1, 12))
+    c = controller(k, [1.0], [0.0], [2.0])
+    with_integral = controller(k, [1.0], [0.0], [2.0], integral_gain=np.zeros((1, 4)), dt=0.01)
+    assert c.features == 0 and c.options.shape == (0, 1)
+    assert with_integral.options.shape[1] == 1 and with_integral.options.shape[0] > 0
+    x = np.zeros((12, 1))
+    x[0, 0] = 0.5
+    trig = np.array([[1.0], [0.0]] * 3)
+    outputs = []
+    for ctrl in (c, with_integral):
+        err, cmd, app = np.empty((12, 1)), np.empty((1, 1)), np.empty((1, 1))
+        LAW.control(ctrl, np.zeros((0, 1, 1)), x, trig, 0, 0, [0], 1, err, cmd, app, np.zeros((1, 1), dtype=np.int64))
+        outputs.append(cmd.copy())
+    np.testing.assert_array_equal(outputs[0], outputs[1])       # a zero integral gain commands the same
+    with pytest.raises(ValueError, match="no optional parts"):
+        option_view(c, "integral")
+
+
 def test_monte_carlo_offsets_vanish(vehicle):
     unc = Uncertainty(thrust_gain_std=0.05, mass_std=0.05)
     lqr = simulate(vehicle, scenario="hover-recovery", n_vehicles=50, uncertainty=unc, duration=10.0, seed=1)

@@ -674,16 +674,15 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
         # numba's inlining of their IR (which copies it per call): the first simulation after install
         # compiles in 5.1 s instead of 6.2 here, and runs as fast (3.4 M steps/s).  The blocks keep
         # numba's inlining, under which their loops vectorize (22 M vehicle-steps/s; 14 M with LLVM's).
-        fn = _rebuilt(fn, _FORCEINLINE, _FORCEINLINE_MEMO)
+        fn = _rebuilt(fn, _scalar, _FORCEINLINE_MEMO)
     # error_model="numpy": a float division by zero gives inf/nan instead of raising; Python's check is
     # an early exit of every loop that divides (the model's / mass, / inertia), which keeps it scalar
     return numba.njit(cache=True, nogil=True, error_model="numpy")(_named(fn, name))
 
 
 _RUNNERS = {}
-#: the one-vehicle variants' helpers, compiled as functions of their own that LLVM inlines, and the
-#: helpers made so far (shared by the variants of this process: see _rebuilt)
-_FORCEINLINE = _scalar
+#: the one-vehicle variants' helpers made so far (:func:`_scalar`, shared by the variants of this process:
+#: see _rebuilt)
 _FORCEINLINE_MEMO = {}
 
 #: LLVM optimization level of the kernel's compilation: level 2 runs the same vectorized code as numba's
@@ -987,7 +986,7 @@ def _adaptive_pair(namespace, suffix):
 
     Their helpers (the law, the control, the model, the trigonometry) are
     compiled once as functions of their own that LLVM inlines
-    (:func:`_rebuilt` with :data:`_FORCEINLINE`, the memo the one-vehicle
+    (:func:`_rebuilt` with :func:`_scalar`, the memo the one-vehicle
     kernel variants share), so the two functions, and a one-vehicle variant
     of the same process, do not each compile a copy of the law's IR (the
     allocating pair compiled in 48 s instead of 19 here).
@@ -997,7 +996,7 @@ def _adaptive_pair(namespace, suffix):
         name = py.__name__
         copy = types.FunctionType(py.__code__, namespace, name, py.__defaults__, py.__closure__)
         copy.__doc__ = py.__doc__
-        copy = _rebuilt(copy, _FORCEINLINE, _FORCEINLINE_MEMO)
+        copy = _rebuilt(copy, _scalar, _FORCEINLINE_MEMO)
         made.append(numba.njit(cache=True)(_named(copy, name + suffix)))
     return tuple(made)
 
