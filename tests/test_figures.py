@@ -370,3 +370,23 @@ def test_report_figures_legible_and_compact():
     raw = io.BytesIO()
     fig.savefig(raw, format="png", dpi=_DPI)
     assert len(png) < 0.7 * len(raw.getvalue())
+
+
+def test_map_star_marks_the_best_controllable_design(tmp_path):
+    """A cost whose best value lies where the rank drops (hover power factor 1 at alpha = 0, no yaw
+    authority) is starred at the best design of full rank, and the legend says so."""
+    from ionocraft.sweep import SweepSpec, read_results, run_sweep
+
+    spec = SweepSpec.from_strings(grids=["alpha=-0.5:0.5:11", "max_thrust=0.2e-3:0.6e-3:5"])
+    out = tmp_path / "tilt.csv"
+    run_sweep(EHDAV, spec, ["hover_feasible", "controllability_rank", "hover_power_factor"], out)
+    data = read_results(out)
+    fig = plot_map(data, "alpha", "max_thrust", "hover_power_factor", units=column_units(EHDAV))
+    star = [line for line in fig.axes[0].get_lines() if line.get_marker() == "*"][0]
+    ok = (data["hover_feasible"] == 1) & (data["controllability_rank"] >= 12)
+    best = np.min(data["hover_power_factor"][ok])
+    assert np.min(data["hover_power_factor"][data["hover_feasible"] == 1]) < best        # the trap is there
+    at = ok & (data["hover_power_factor"] == best)
+    assert star.get_xdata()[0] in data["alpha"][at] and abs(star.get_xdata()[0]) > 0
+    notes = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert any(n.startswith("best design of rank 12: hover_power_factor") for n in notes)

@@ -161,7 +161,8 @@ def run(args):
         print(f"wrote {result.path}: {held}{of} designs ({result.n_computed} computed now, "
               f"{result.n_resumed} already there, {result.n_failed} failed"
               + ("" if result.complete else f", {result.n_missing} missing")
-              + f") in {result.elapsed:.2f} s ({result.rate:,.0f} designs/s, {result.backend})")
+              + f") in {result.elapsed:.2f} s"
+              + (f" ({result.rate:,.0f} designs/s, {result.backend})" if result.n_computed else ""))
         if figure:
             print(f"figure: {args.plot} ({kind})")
         elif args.plot and not result.complete:

@@ -14,7 +14,8 @@ and, for the authority metrics such as the ACAI or the Gramian, of full
 Kalman rank): the infeasible cells are drawn grey and their values (an ACAI
 of -3e-4 next to feasible values of 3e-6) do not stretch the scale.  The best
 feasible design (largest metric; smallest for costs such as hover power or
-settling time) is marked with a star and its value.
+settling time), among the controllable ones when the sweep has the rank, is
+marked with a star and its value.
 
 :func:`plot_spread` draws a metric against one parameter: the median and a
 percentile band (default 5-95 %) of the designs at each value (grid values,
@@ -193,6 +194,8 @@ def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30, units=N
         Mark the best feasible cell: its largest value (``'max'``), smallest
         (``'min'``), or ``'auto'`` (smallest for costs such as
         ``hover_power``, ``settling_time``; largest otherwise); None: no mark.
+        Where the data has ``controllability_rank``, the cell is chosen among
+        those of full rank (the legend then says so).
     log : bool, optional
         Logarithmic colour scale; default when the feasible values are
         positive and span more than three decades.
@@ -270,9 +273,12 @@ def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30, units=N
     _scale_axis(bar.ax.yaxis, factor_m)
     handles = []
     can_contour = xc.size >= 2 and yc.size >= 2
-    if "controllability_rank" in data and can_contour:
+    controllable_cell = np.ones(shape, dtype=bool)
+    if "controllability_rank" in data:
         rank = _column(data, "controllability_rank", "metric")
         frac = per_cell(np.where(np.isfinite(rank), (rank >= n_states).astype(float), np.nan), np.mean)
+        controllable_cell = frac >= 0.5
+    if "controllability_rank" in data and can_contour:
         if np.nanmin(frac, initial=1.0) < 0.5 <= np.nanmax(frac, initial=0.0):
             ax.contourf(xc, yc, np.ma.masked_invalid(frac), levels=[-0.01, 0.5], colors="none", hatches=["//"])
             ax.contour(xc, yc, np.ma.masked_invalid(frac), levels=[0.5], colors="red", linestyles="--",
@@ -297,15 +303,23 @@ def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30, units=N
     direction = best
     if best == "auto":
         direction = "min" if metric in _SMALLER_IS_BETTER else "max"
-    if direction is not None and shown_values.size:
-        flat = np.where(np.isfinite(grid), grid, np.inf if direction == "min" else -np.inf).ravel()
+    # the star: the best of the designs one would build, the controllable ones where the rank is known (a
+    # hover power factor of 1 at alpha = 0 is the best value of an uncontrollable design)
+    candidates = np.isfinite(grid) & controllable_cell
+    only_controllable = bool(candidates.any() and (np.isfinite(grid) & ~controllable_cell).any())
+    if not candidates.any():
+        candidates = np.isfinite(grid)
+    if direction is not None and candidates.any():
+        flat = np.where(candidates, grid, np.inf if direction == "min" else -np.inf).ravel()
         k = int(np.argmin(flat) if direction == "min" else np.argmax(flat))
         by, bx = divmod(k, xc.size)
         ax.plot([xc[bx]], [yc[by]], marker="*", markersize=16, color="white", markeredgecolor="black",
                 markeredgewidth=1.2, linestyle="none", zorder=5)
         what = "best design" if counts.max() <= 1 else "best cell (median)"
+        if only_controllable:
+            what += f" of rank {n_states}"
         value = grid[by, bx]
-        ties = int(np.sum(np.abs(grid[np.isfinite(grid)] - value) <= 1e-9 * max(abs(value), 1e-300))) - 1
+        ties = int(np.sum(np.abs(grid[candidates] - value) <= 1e-9 * max(abs(value), 1e-300))) - 1
         notes.append(Line2D([], [], marker="*", markersize=12, color="white", markeredgecolor="black",
                             linestyle="none",
                             label=f"{what}: {metric} = {_fmt_value(grid[by, bx], factor_m, unit_m)} at "
