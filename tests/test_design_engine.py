@@ -10,6 +10,7 @@ with a provenance record, and a resumed run replays them from the file
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -104,7 +105,16 @@ def test_cli_out_and_resume(tmp_path, cli):
     first = cli(*args, "--json")
     assert first.returncode == 0, first.stderr
     d = json.loads(first.stdout)
-    assert d["provenance"]["settings"]["evaluations"]["computed"] > 0
+    ev = d["provenance"]["settings"]["evaluations"]
+    assert ev["computed"] > 0
+    # the optimizer's count and the engine's add up: the rest repeated a design of their own batch
+    text = cli(*args[:-4], "--out", str(tmp_path / "again.jsonl"), "--workers", "1")
+    assert text.returncode == 0, text.stderr
+    told = int(re.search(r"\((\d+) designs evaluated;", text.stdout).group(1))
+    line = re.search(r"sweep engine: (\d+) designs computed, (\d+) evaluations answered from .*? before this run\), "
+                     r"(\d+) repeats of designs of earlier batches(?:, (\d+) repeats within a batch)?\)", text.stdout)
+    assert line, text.stdout
+    assert told == sum(int(g or 0) for g in line.groups())
     res = cli(*args, "--resume")
     assert res.returncode == 0, res.stderr
     assert "(sweep engine: 0 designs computed, " in res.stdout and d["set"] in res.stdout

@@ -195,7 +195,7 @@ def _optimum_text(vehicle, best, written):
         lines.append(f"  constraint {c['text']}: {c['value']:.6g} ({'holds' if c['satisfied'] else 'FAILS'})"
                      if c["value"] is not None else f"  constraint {c['text']}: no value")
     lines.append(f"  ({best.evaluations} designs evaluated; {best.message})")
-    engine = engine_text(best.provenance)
+    engine = engine_text(best.provenance, best.evaluations)
     if engine:
         lines.append(f"  ({engine})")
     if written:

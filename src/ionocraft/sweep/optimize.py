@@ -680,13 +680,17 @@ def _same(q, p, objectives):
                for c, _ in objectives)
 
 
-def engine_text(record):
+def engine_text(record, evaluations=None):
     """One line on where an optimization's designs were evaluated (empty without the sweep engine).
 
     Parameters
     ----------
     record : dict
         The result's provenance record.
+    evaluations : int, optional
+        The optimizer's count of designs asked for (``Optimum.evaluations``):
+        those beyond the engine's counts repeated a design of their own
+        batch, which was evaluated once (said, so that the counts add up).
 
     Returns
     -------
@@ -699,7 +703,10 @@ def engine_text(record):
     if ev["file"]:
         text += (f", {ev['answered_from_file']} evaluations answered from {ev['file']} ({ev['designs_in_file']} "
                  "designs in it before this run)")
-    return text + f", {ev['repeats_of_earlier_batches']} repeats of designs of earlier batches"
+    text += f", {ev['repeats_of_earlier_batches']} repeats of designs of earlier batches"
+    within = (0 if evaluations is None else
+              int(evaluations) - ev["computed"] - ev["answered_from_file"] - ev["repeats_of_earlier_batches"])
+    return text + (f", {within} repeats within a batch" if within > 0 else "")
 
 
 def _record_evaluator(record, evaluator):
