@@ -58,6 +58,23 @@ def test_monte_carlo_json(cli):
     for key in ("final_position_error_m", "max_abs_yaw_error_rad", "settling_time_s", "saturated_fraction"):
         assert set(mc[key]) >= {"median", "p5", "p95", "max"}
     assert mc["n_vehicles"] == 20 and mc["completed"] == 20
+    d = json.loads(res.stdout)
+    assert d["vehicle_index"] == 0 and d["n_vehicles"] == 20         # the top-level keys are vehicle 0's
+
+
+def test_monte_carlo_run_wide_warnings_are_not_vehicle_0s(cli):
+    """Thinned records apply to every vehicle: said once, without the 'vehicle 0:' of vehicle 0's own
+    warnings (its target), on stderr; the JSON's warnings (vehicle 0's summary) keep it."""
+    res = cli("simulate", "paper-ehdav", "--scenario", "yaw-step", "--set", "alpha=0", "--controllable-subsystem",
+              "--duration", "1", "--n", "3", "--record-every", "10", "--json")
+    assert res.returncode == 0, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert "warning: vehicle 0: yaw target not reached: final error 90.0 deg (band 1.8 deg)" in lines
+    thinned = [line for line in lines if "records thinned" in line]
+    assert thinned == ["warning: records thinned to every 10th step (0.01 s): settling time, peaks and final values "
+                       "are taken on those samples"]
+    d = json.loads(res.stdout)
+    assert d["warnings"][-1] == thinned[0].removeprefix("warning: ")
 
 
 def test_target_not_reached_warns(cli):

@@ -308,12 +308,17 @@ def run(args):
             written.append(args.animate)
     summary = result.summary(0)
     if result.n_vehicles > 1:
+        # the keys above are vehicle 0's (one draw of the batch); the batch's are under monte_carlo
+        summary["vehicle_index"] = 0
+        summary["n_vehicles"] = result.n_vehicles
         summary["monte_carlo"] = result.monte_carlo_summary()
     summary["files"] = written
     summary["provenance"] = result.provenance
     warnings = list(summary["warnings"])
     if result.n_vehicles > 1:
-        warnings = [f"vehicle 0: {w}" for w in warnings] + summary["monte_carlo"]["warnings"]
+        run_wide = result.run_warnings()
+        warnings = ([f"vehicle 0: {w}" for w in warnings if w not in run_wide] + run_wide
+                    + summary["monte_carlo"]["warnings"])
     for warning in warnings:
         print(f"warning: {warning}", file=sys.stderr)
     sys.stderr.flush()

@@ -488,16 +488,7 @@ class SimulationResult(RichDisplay):
         if self.scenario == "open-loop-thrust":
             # no controller pursues the reference: say only that the run stopped, not that a target was missed
             warnings = [w for w in warnings if w.startswith("run stopped early")]
-        if self.method == "rk4" and self.fastest_pole * self.dt > 0.5:
-            tau = 1.0 / self.fastest_pole
-            warnings = warnings + [f"dt = {self.dt:g} s is long for this controller: its fastest closed-loop mode "
-                                   f"has a time constant of {tau:.3g} s (dt |lambda| = {self.fastest_pole * self.dt:.3g} "
-                                   f"> 0.5), so the run shows the sampling, not the design; use dt <= "
-                                   f"{0.2 * tau:.2g} s"]
-        if self.record_every > 1:
-            every = self.record_every * self.dt
-            warnings = warnings + [f"records thinned to every {_ordinal(self.record_every)} step ({every:.3g} s): settling "
-                                   f"time, peaks and final values are taken on those samples"]
+        warnings = warnings + self.run_warnings()
         last = self._last_row(vehicle)
         bands = []
         for band, limit, series in self._bands(vehicle):
@@ -535,6 +526,26 @@ class SimulationResult(RichDisplay):
             "settling_bands": bands,
             **({} if self.attitude is None else {"max_tilt": self.max_tilt(vehicle)}),
         }
+
+    def run_warnings(self):
+        """Warnings about the whole run, the same for every vehicle (a long dt, thinned records).
+
+        Returns
+        -------
+        list of str
+            Also at the end of each :meth:`summary`'s ``warnings``.
+        """
+        warnings = []
+        if self.method == "rk4" and self.fastest_pole * self.dt > 0.5:
+            tau = 1.0 / self.fastest_pole
+            warnings.append(f"dt = {self.dt:g} s is long for this controller: its fastest closed-loop mode "
+                            f"has a time constant of {tau:.3g} s (dt |lambda| = {self.fastest_pole * self.dt:.3g} "
+                            f"> 0.5), so the run shows the sampling, not the design; use dt <= {0.2 * tau:.2g} s")
+        if self.record_every > 1:
+            every = self.record_every * self.dt
+            warnings.append(f"records thinned to every {_ordinal(self.record_every)} step ({every:.3g} s): settling "
+                            f"time, peaks and final values are taken on those samples")
+        return warnings
 
     def max_tilt(self, vehicle=0):
         """Largest angle (rad) between the body z axis and up over the records (quaternion model; else None).
