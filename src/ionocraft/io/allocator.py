@@ -9,8 +9,9 @@ chunk faulted in fresh zeroed pages for them again: a sweep chunk of
 6,240 designs (rank, ACAI, Gramian) took 64 ms, and 47 ms once freed memory
 is kept for reuse (one process evaluating chunks in turn, fresh processes
 alternating with and without); ``benchmarks/bench_sweep.py``'s engine rate
-with its worker server running went from 104,000 to 170,000 designs/s.  :func:`tune_allocator` sets the thresholds once per process:
-blocks up to :data:`MMAP_THRESHOLD_BYTES` come from the heap, and up to
+with its worker server running went from 104,000 to 170,000 designs/s.
+:func:`tune_allocator` sets the thresholds once per process: blocks up to
+:data:`MMAP_THRESHOLD_BYTES` come from the heap, and up to
 :data:`TRIM_THRESHOLD_BYTES` of its free top stay with the process.
 
 It is called where the process is ours and the work is of that kind: the

@@ -322,8 +322,7 @@ class SimulationResult(RichDisplay):
         """Yaw minus reference yaw, wrapped to (-pi, pi]: shape (N, R), or (R,) for one vehicle."""
         if vehicle is None:
             return self._yaw_errors(slice(None))
-        j = STATE_NAMES.index("yaw")
-        return _wrap(self.states[vehicle, :, j] - self.reference[vehicle, j])
+        return self._yaw_errors(slice(vehicle, vehicle + 1))[0]
 
     def _yaw_errors(self, vehicles):
         """:meth:`yaw_error` of the vehicles of a slice, shape (n, R)."""

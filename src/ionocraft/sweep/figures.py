@@ -278,12 +278,12 @@ def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30, units=N
         rank = _column(data, "controllability_rank", "metric")
         frac = per_cell(np.where(np.isfinite(rank), (rank >= n_states).astype(float), np.nan), np.mean)
         controllable_cell = frac >= 0.5
-    if "controllability_rank" in data and can_contour:
-        if np.nanmin(frac, initial=1.0) < 0.5 <= np.nanmax(frac, initial=0.0):
-            ax.contourf(xc, yc, np.ma.masked_invalid(frac), levels=[-0.01, 0.5], colors="none", hatches=["//"])
-            ax.contour(xc, yc, np.ma.masked_invalid(frac), levels=[0.5], colors="red", linestyles="--",
-                       linewidths=1.5)
-        handles.append(Line2D([], [], color="red", linestyle="--", label=f"rank < {n_states} (hatched //)"))
+        if can_contour:
+            if np.nanmin(frac, initial=1.0) < 0.5 <= np.nanmax(frac, initial=0.0):
+                ax.contourf(xc, yc, np.ma.masked_invalid(frac), levels=[-0.01, 0.5], colors="none", hatches=["//"])
+                ax.contour(xc, yc, np.ma.masked_invalid(frac), levels=[0.5], colors="red", linestyles="--",
+                           linewidths=1.5)
+            handles.append(Line2D([], [], color="red", linestyle="--", label=f"rank < {n_states} (hatched //)"))
     if "hover_feasible" in data and can_contour:
         feas = _column(data, "hover_feasible", "metric")
         frac = per_cell(feas, np.mean)
