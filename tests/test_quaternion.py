@@ -177,11 +177,9 @@ def test_a_batch_is_its_vehicles_flown_alone(ehdav):
 
 
 @pytest.mark.parametrize("kwargs, text", [
-    (dict(model="paper", controller="geometric"), "flies the quaternion model"),
-    (dict(model="quaternion", controller="mpc"), "not available in the quaternion model"),
-    (dict(model="quaternion", method="adaptive"), "fixed-step RK4"),
-    (dict(model="quaternion", hold="none"), "hold must be 'step'"),
     (dict(model="euler"), "unknown model 'euler'"),
+    (dict(model="quaternion", controller="geometric", method="adaptive"), "acts once per step"),
+    (dict(model="quaternion", controller="geometric", hold="none"), "hold must be 'step'"),
 ])
 def test_bad_combinations_get_one_line(ehdav, kwargs, text):
     with pytest.raises(ParameterError, match=text):
@@ -205,7 +203,7 @@ def test_cli_flip_writes_the_quaternion_columns(tmp_path, cli):
     header = out.read_text().splitlines()[1].split(",")
     assert header[-7:] == ["quaternion_w", "quaternion_x", "quaternion_y", "quaternion_z", "roll_rate_body_rad_per_s",
                            "pitch_rate_body_rad_per_s", "yaw_rate_body_rad_per_s"]
-    bad = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--controller", "geometric", "--csv",
-              str(tmp_path / "x.csv"))
+    bad = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--controller", "geometric", "--method",
+              "adaptive", "--csv", str(tmp_path / "x.csv"))
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.csv").exists()

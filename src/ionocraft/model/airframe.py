@@ -48,6 +48,9 @@ __all__ = [
     "quaternion_rate",
     "quaternion_from_euler",
     "euler_from_quaternion",
+    "rotation_entries",
+    "quaternion_rotation_entries",
+    "make_euler_from_quaternion",
 ]
 
 
@@ -209,10 +212,50 @@ def quaternion_rate(qw, qx, qy, qz, rate_x, rate_y, rate_z):
             0.5 * (qw * rate_z + qx * rate_y - qy * rate_x))
 
 
+def rotation_entries(cp, sp, cr, sr, cy, sy):
+    """The nine entries of ``R = Rz(yaw) Ry(pitch) Rx(roll)``, row by row (those of :func:`rotate_body_to_world`).
+
+    Parameters
+    ----------
+    cp, sp, cr, sr, cy, sy : float, array or expression
+        Cosine and sine of pitch, roll and yaw.
+
+    Returns
+    -------
+    tuple of 9
+        ``R[0, 0], R[0, 1], R[0, 2], R[1, 0], ..., R[2, 2]`` (column j is ``R e_j``).
+    """
+    return (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+            sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+            -sp, cp * sr, cp * cr)
+
+
+def quaternion_rotation_entries(qw, qx, qy, qz):
+    """The nine entries of the rotation of a unit quaternion, row by row (those of :func:`rotate_by_quaternion`).
+
+    Parameters
+    ----------
+    qw, qx, qy, qz : float, array or expression
+        Unit quaternion, body to world, scalar first.
+
+    Returns
+    -------
+    tuple of 9
+        ``R[0, 0], R[0, 1], ..., R[2, 2]``.
+    """
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz = qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    return (1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
+            2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
+            2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy))
+
+
 _FUNCTIONS = {"rotate_body_to_world": rotate_body_to_world, "body_rates": body_rates,
               "body_rate_coupling": body_rate_coupling, "euler_rates": euler_rates,
               "gyroscopic_torque": gyroscopic_torque, "rotate_by_quaternion": rotate_by_quaternion,
-              "quaternion_rate": quaternion_rate}
+              "quaternion_rate": quaternion_rate, "rotation_entries": rotation_entries,
+              "quaternion_rotation_entries": quaternion_rotation_entries}
 
 
 def make_kinematics(jit=None):
@@ -231,7 +274,7 @@ def make_kinematics(jit=None):
     dict
         Name (``rotate_body_to_world``, ``body_rates``, ``body_rate_coupling``,
         ``euler_rates``, ``gyroscopic_torque``, ``rotate_by_quaternion``,
-        ``quaternion_rate``) to function.
+        ``quaternion_rate``, ``rotation_entries``, ``quaternion_rotation_entries``) to function.
     """
     if jit is None:
         return dict(_FUNCTIONS)
@@ -288,6 +331,47 @@ def quaternion_from_euler(roll, pitch, yaw):
                      sy * cp * cr - cy * sp * sr], axis=-1)
 
 
+def make_euler_from_quaternion(sqrt, atan2, asin, select):
+    """The z-y-x Euler angles of a quaternion's components, with the given elementary functions.
+
+    The one source of the conversion: :func:`euler_from_quaternion` makes it
+    with NumPy's functions (arrays), the simulation kernel with ``math``'s
+    and a scalar ``select`` (compiled).
+
+    Parameters
+    ----------
+    sqrt, atan2, asin : callable
+        Elementwise square root, two-argument arc tangent and arc sine.
+    select : callable
+        ``select(condition, a, b)``: a where the condition holds, else b
+        (``numpy.where``, or a scalar ``a if condition else b``).
+
+    Returns
+    -------
+    callable
+        ``euler(qw, qx, qy, qz) -> (roll, pitch, yaw)`` (see :func:`euler_from_quaternion`).
+    """
+
+    def euler(qw, qx, qy, qz):
+        norm = sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        w, x, y, z = qw / norm, qx / norm, qy / norm, qz / norm
+        r20 = 2.0 * (x * z - w * y)                     # R[2, 0] = -sin(pitch)
+        sine = select(-r20 > 1.0, 1.0, select(-r20 < -1.0, -1.0, -r20))
+        pitch = asin(sine)
+        lock = select(r20 > 1.0 - 1e-12, True, r20 < -1.0 + 1e-12)
+        roll = atan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+        yaw = atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
+        # gimbal lock, pitch = +-pi/2: R[0, 1] = +-sin(roll -+ yaw), R[1, 1] = cos(roll -+ yaw); yaw := 0
+        up = select(r20 < 0, 1.0, -1.0)
+        locked_roll = atan2(up * 2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z))
+        return select(lock, locked_roll, roll), pitch, select(lock, 0.0, yaw)
+
+    return euler
+
+
+_euler_numpy = make_euler_from_quaternion(np.sqrt, np.arctan2, np.arcsin, np.where)
+
+
 def euler_from_quaternion(q):
     """z-y-x Euler angles (roll, pitch, yaw) of attitude quaternions, vectorized.
 
@@ -309,16 +393,6 @@ def euler_from_quaternion(q):
     [0.3, -0.2, 2.5]
     """
     q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     w, x, y, z = np.moveaxis(q, -1, 0)
-    r20 = 2.0 * (x * z - w * y)                     # R[2, 0] = -sin(pitch)
-    pitch = np.arcsin(np.clip(-r20, -1.0, 1.0))
-    lock = np.abs(r20) > 1.0 - 1e-12
-    roll = np.arctan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
-    yaw = np.arctan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
-    # gimbal lock, pitch = +-pi/2: R[0, 1] = +-sin(roll -+ yaw), R[1, 1] = cos(roll -+ yaw); yaw := 0
-    up = np.where(r20 < 0, 1.0, -1.0)
-    locked_roll = np.arctan2(up * 2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z))
-    roll = np.where(lock, locked_roll, roll)
-    yaw = np.where(lock, 0.0, yaw)
-    return roll, pitch, yaw
+    roll, pitch, yaw = _euler_numpy(w, x, y, z)
+    return np.asarray(roll, dtype=float), np.asarray(pitch, dtype=float), np.asarray(yaw, dtype=float)

@@ -53,7 +53,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..control.allocation import allocation_metric
-from ..control.geometric import geometric_controller
+from ..control.geometric import geometric_controller, geometric_thrust
 from ..control.law import FEATURE_ALLOCATE, PER_VEHICLE_FIELDS
 from ..control.law import controller as make_controller
 from ..control.lqr import INTEGRATED_STATES, batch_hover_lqr, hover_lqr, integral_hover_lqr, needs_full_state
@@ -76,7 +76,7 @@ from ..io.progress import (
     progress_bar,
 )
 from ..model.actuators import ActuatorModel, actuator_model
-from ..model.dynamics import SIMULATION_MODELS
+from ..model.dynamics import SIMULATION_MODELS, euler_state, quaternion_state
 from ..model.environment import Gust, air_velocity, wind_gust, wind_velocity
 from ..model.linearization import jacobians
 from ..model.states import (
@@ -92,7 +92,7 @@ from ..model.states import (
 from ..model.thruster import electrics_arrays
 from ..model.trim import hover_trim
 from ..model.vehicle import Vehicle
-from .quaternion import run_quaternion, tilt_angle
+from .quaternion import tilt_angle
 from .reference import Waypoints
 from .scenarios import DEFAULT_SETTLING, get_scenario, thrust_scenario
 from .thrust_input import ThrustInput
@@ -105,8 +105,6 @@ METHODS = ("rk4", "adaptive")
 CONTROLLERS = ("lqr", "lqr-allocation", "lqr-integral", "mpc", "geometric")
 ACTUATIONS = ("thrust", "voltage", "current")
 _HOLDS = {"step": 0, "none": 1}
-#: Conservative cost of the quaternion model's NumPy RK4 (s per step, and per vehicle-step).
-_QUATERNION_STEP_SECONDS, _QUATERNION_VEHICLE_SECONDS = 1.5e-3, 8e-5
 _MAX_RECORD_VALUES = 60_000_000      # float64 values kept in memory for the records (~480 MB)
 _SCHEDULE_BYTES = 64e6               # largest open-loop schedule table of one kernel chunk (bytes)
 
@@ -122,6 +120,7 @@ _SCHEDULE_ROW_SECONDS = 5e-6         # s per open-loop schedule row and distinct
 _STEP_CALL_SECONDS = 1e-4            # s per kernel call of a run stepped once per step (feedback in Python)
 _FUNCTION_FEEDBACK_SECONDS = 1e-4    # s per vehicle-step of a user's thrust function of the state (a guess)
 _MPC_STEP_SECONDS = 2e-3             # s per vehicle-step of the MPC, horizon 20 (measured 0.9 ms: bench_mpc.py)
+_GEOMETRIC_SECONDS = 2e-5            # s per vehicle-step of the geometric controller (NumPy, batched)
 _ADAPTIVE_PER_SIM_SECOND = 0.2       # s per vehicle and simulated second, no noise
 _ADAPTIVE_PER_NOISE_STEP = 0.02      # s per vehicle and noise step (the solver restarts at each)
 _ADAPTIVE_SCHEDULE_CALL = 3e-4       # s per open-loop schedule call (one per right-hand side)
@@ -963,11 +962,14 @@ class _Schedule:
             inp.n_thrusters = m
 
     def state_table(self, t, states):
-        """Rows (2, M, N) for one kernel step at time t (s) from the states (12, N): f(t, state) per vehicle.
+        """Rows (2, M, N) for one kernel step at time t (s) from the kernel's states: f(t, state) per vehicle.
 
-        The second row (the step's end, used only for the final record) repeats the first; the
-        next step's table replaces it.
+        `states` are (12, N) paper states or (13, N) quaternion-model states
+        (the function sees their paper states).  The second row (the step's
+        end, used only for the final record) repeats the first; the next
+        step's table replaces it.
         """
+        states = _paper_states(states)
         n = states.shape[1]
         out = np.empty((2, self.m, n))
         for i in range(n):
@@ -984,6 +986,43 @@ class _Schedule:
         else:
             for i, d in enumerate(self.column_design):
                 out[:, : self.vehicles[i].n_thrusters, i] = per[d]
+        return out
+
+
+def _paper_states(states):
+    """Paper states (12, N) of the kernel's states: (12, N) as they are, (13, N) quaternion-model states converted."""
+    return states if states.shape[0] == N_STATES else np.ascontiguousarray(euler_state(states.T).T)
+
+
+class _GeometricFeedback:
+    """The geometric controller (:mod:`ionocraft.control.geometric`) as the kernel's per-step thrust table.
+
+    Evaluated once per step from the kernel's states (any model: a paper
+    state becomes the quaternion state of the same pose), its thrust command
+    is the law's open-loop row (the law's gain is zero), so that the
+    allocator, the actuation, the actuator dynamics and the thrust mismatch
+    are the law's own.  In attitude mode while a maneuver is active.
+    """
+
+    breaks = ()
+
+    def __init__(self, ctrl, reference, maneuver, m):
+        self.ctrl = ctrl
+        self.reference = reference
+        self.maneuver = maneuver
+        self.m = m
+        self.width = reference.shape[0]
+        self.state_input = self          # evaluated per step from the state (the per-step path of _run_rk4)
+
+    def state_table(self, t, states):
+        """Rows (2, M, N) for one kernel step at time t (s) from the kernel's states (12 or 13, N)."""
+        x = states.T if states.shape[0] == len(QUATERNION_STATE_NAMES) else quaternion_state(states.T)
+        maneuver = self.maneuver
+        attitude = (maneuver.attitude(t, self.ctrl.mass, self.ctrl.gravity)
+                    if maneuver is not None and maneuver.active(t) else None)
+        out = np.zeros((2, self.m, x.shape[0]))
+        out[0] = geometric_thrust(self.ctrl, x, self.reference, attitude).T
+        out[1] = out[0]
         return out
 
 
@@ -1443,12 +1482,6 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     if model not in SIMULATION_MODELS:
         raise ParameterError(f"unknown model {model!r}; models are: {', '.join(SIMULATION_MODELS)}")
     quaternion = model == "quaternion"
-    if controller == "geometric" and not quaternion:
-        raise ParameterError("controller 'geometric' acts on the attitude as a rotation: it flies the quaternion "
-                             "model (--model quaternion)")
-    if quaternion:
-        _check_quaternion_options(method, hold, controller, controllers, waypoints, actuator, thrust, mpc_horizon)
-        hold = "step"
     if method not in METHODS:
         raise ParameterError(f"unknown method {method!r}; methods are: {', '.join(METHODS)}")
     if hold is not None and hold not in _HOLDS:
@@ -1502,8 +1535,16 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
                              f"--controller {scen.flown_by}")
     if controller != "lqr" and scen.controller != "lqr":
         raise ParameterError(f"scenario {scen.name!r} is open loop: controller {controller!r} does not apply")
-    if controller in ("lqr-integral", "mpc") and method != "rk4":
+    if controller in ("lqr-integral", "mpc", "geometric") and method != "rk4":
         raise ParameterError(f"controller {controller!r} acts once per step: use method 'rk4'")
+    if controller == "geometric":
+        if hold == "none":
+            raise ParameterError("controller 'geometric' is evaluated once per step: hold must be 'step' "
+                                 "(--hold step)")
+        hold = "step"
+        if controllers is not None or controllable_subsystem:
+            raise ParameterError("controller 'geometric' designs its own gains: controllers and "
+                                 "controllable_subsystem do not apply")
     if mpc_horizon is not None and controller != "mpc":
         raise ParameterError("mpc_horizon (--mpc-horizon) goes with controller 'mpc' (--controller mpc)")
     if mpc_horizon is not None and (isinstance(mpc_horizon, bool) or not isinstance(mpc_horizon, (int, np.integer))
@@ -1587,6 +1628,8 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         feedback = _MPC_STEP_SECONDS * (DEFAULT_HORIZON if mpc_horizon is None else int(mpc_horizon)) / 20
     elif thrust_input is not None and thrust_input.state_dependent:
         feedback = _FUNCTION_FEEDBACK_SECONDS
+    elif controller == "geometric":
+        feedback = _GEOMETRIC_SECONDS
     else:
         feedback = 0.0
     if thrust_input is not None and has_noise:
@@ -1594,8 +1637,6 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
                              "function of the state sees the true state): drop the sensor noise")
     nbytes, seconds = estimate_work(n, m, total, n_rec, method, hold, open_loop, width, has_noise, duration,
                                     feedback_seconds=feedback)
-    if quaternion:          # NumPy, not the compiled kernel (measured: 0.9 ms a step + 50 us a vehicle-step)
-        seconds = max(seconds, total * (_QUATERNION_STEP_SECONDS + _QUATERNION_VEHICLE_SECONDS * n))
     record_bytes = 8.0 * n * n_rec * (N_STATES + 2 * m)
     what = f"simulating {n:,} vehicle{'s' if n > 1 else ''} x {total:,} steps of {dt:g} s"
     avail = available_memory()
@@ -1624,6 +1665,7 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     if controller == "geometric":
         geometric = geometric_controller(vehicles)
         maneuver = scen.maneuver(geometric) if scen.maneuver is not None else None
+        setup["schedule"] = _GeometricFeedback(geometric, setup["x_ref"], maneuver, m)
     setup["wind"] = _winds(vehicles, wind, n)
     setup["gust"] = _gusts(vehicles, gust, n)
     if waypoints is not None:
@@ -1645,29 +1687,24 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     if controller == "mpc":
         if np.any(setup["noise"] != 0):
             raise ParameterError("controller 'mpc' sees the true state: sensor noise is not modelled for it")
-        mpcs = _mpc_bank(vehicles, setup, dt, Q, R, model, yaw_frame,
+        mpcs = _mpc_bank(vehicles, setup, dt, Q, R, "rigid_body" if quaternion else model, yaw_frame,
                          DEFAULT_HORIZON if mpc_horizon is None else mpc_horizon)
     rec_time = np.arange(n_rec) * record_every * dt
     out_x = np.full((n, n_rec, N_STATES), np.nan)
     out_ucmd = np.full((n, n_rec, m), np.nan)
     out_uapp = np.full((n, n_rec, m), np.nan)
     show = progress
-    out_attitude = None
-    if quaternion:
-        out_attitude = np.full((n, n_rec, 7), np.nan)
-        sat_count, sat_any, steps_done, stop_code = _run_quaternion(
-            setup, n, m, total, dt, seed, yaw_frame, actuation, record_every, geometric, maneuver,
-            out_x, out_ucmd, out_uapp, out_attitude, show, seconds)
-        run_time = steps_done * dt
-    elif method == "rk4":
+    # the quaternion model's own attitude states (quaternion, body rates), recorded beside the paper states
+    out_attitude = np.full((n, n_rec, 7), np.nan) if quaternion else None
+    if method == "rk4":
         sat_count, sat_any, steps_done, stop_code = _run_rk4(
             setup, n, m, total, dt, model, _HOLDS[hold], seed, yaw_frame, actuation, record_every,
-            limits_rad, out_x, out_ucmd, out_uapp, show, seconds)
+            limits_rad, out_x, out_ucmd, out_uapp, show, seconds, out_attitude)
         run_time = steps_done * dt
     else:
         sat_count, sat_any, run_time, stop_code = _run_adaptive(
             setup, n, m, total, dt, model, seed, yaw_frame, actuation, record_every, limits_rad,
-            out_x, out_ucmd, out_uapp, rtol, atol, show, seconds)
+            out_x, out_ucmd, out_uapp, rtol, atol, show, seconds, out_attitude)
     if waypoints is not None:
         setup["x_ref"] = np.tile(waypoints.states[-1], (n, 1))    # the run's target: the last waypoint
     limits = np.stack([setup["lo"], setup["hi"]], axis=-1)
@@ -1729,39 +1766,6 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         plant=setup["plant"], provenance=record, fastest_pole=setup["fastest_pole"], attitude=out_attitude)
 
 
-def _check_quaternion_options(method, hold, controller, controllers, waypoints, actuator, thrust, mpc_horizon):
-    """One line for what the quaternion model's runner does not do (yet), before any work."""
-    if method != "rk4":
-        raise ParameterError("the quaternion model is integrated by fixed-step RK4: use method 'rk4'")
-    if hold == "none":
-        raise ParameterError("the quaternion model holds the control over each step: hold must be 'step'")
-    if controller in ("lqr-integral", "mpc") or mpc_horizon is not None:
-        raise ParameterError(f"controller {controller!r} is not available in the quaternion model; use lqr, "
-                             "lqr-allocation or geometric")
-    if controller == "geometric" and controllers is not None:
-        raise ParameterError("controller 'geometric' designs its own gains: controllers does not apply")
-    if waypoints is not None:
-        raise ParameterError("waypoints are not available in the quaternion model yet; use --model rigid_body")
-    if actuator is not None:
-        raise ParameterError("actuator dynamics are not available in the quaternion model yet")
-    if thrust is not None and callable(thrust):
-        raise ParameterError("a thrust function is not available in the quaternion model; give a thrust table")
-
-
-def _run_quaternion(setup, n, m, total, dt, seed, yaw_frame, actuation, record_every, geometric, maneuver,
-                    out_x, out_ucmd, out_uapp, out_attitude, progress, expected):
-    from .kernel import law_function
-
-    ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, "rigid_body", dt)
-    law = law_function(allocate=bool(ctrl.features & FEATURE_ALLOCATE), actuation=actuation,
-                       noise=bool(ctrl.has_noise), work=n * total)
-    show = progress if progress is not None else expected > AUTO_SECONDS
-    return run_quaternion(ctrl, plant.params, np.moveaxis(plant.alloc, -1, 0), setup["wind"], setup["gust"],
-                          setup["x0"], total, dt, record_every, law, geometric=geometric, reference=setup["x_ref"],
-                          maneuver=maneuver, schedule=setup["schedule"], out_x=out_x, out_ucmd=out_ucmd,
-                          out_uapp=out_uapp, out_attitude=out_attitude, progress=show)
-
-
 #: Arrays of a run's setup that only the kernel layout reads: :func:`_kernel_layout` takes them out of the
 #: setup (the result keeps its own copies of what it reports: the plant dict, the reference, the limits),
 #: so that their vehicle-first copies do not stay beside the layout's during the run (about 1.2 kB per vehicle:
@@ -1813,16 +1817,22 @@ def _stage_times(a, b, dt, rows_per_step):
     return out
 
 
+def _kernel_state(x0, model):
+    """The kernel's initial states (rows, N) of paper states (N, 12): a copy, which the kernel advances in place."""
+    return np.array((quaternion_state(x0) if model == "quaternion" else x0).T, order="C")
+
+
 def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, record_every,
-             limits, out_x, out_ucmd, out_uapp, progress, expected):
+             limits, out_x, out_ucmd, out_uapp, progress, expected, out_attitude=None):
     from .kernel import EXACT_TRIG_EVERY, Records, simulate_kernel
 
     ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, model, dt)
     no_schedule = np.zeros((0, m, 1))
-    state = np.array(setup["x0"].T, order="C")        # a copy: the kernel advances it in place
+    state = _kernel_state(setup["x0"], model)
     out = Records(states=out_x, thrust_commanded=out_ucmd, thrust_applied=out_uapp,
                   saturated_steps=np.zeros((n, m), dtype=np.int64), saturated_any_steps=np.zeros(n, dtype=np.int64),
-                  steps_done=np.zeros(n, dtype=np.int64), stop_code=np.zeros(n, dtype=np.int64))
+                  steps_done=np.zeros(n, dtype=np.int64), stop_code=np.zeros(n, dtype=np.int64),
+                  attitude=np.zeros((n, 0, 7)) if out_attitude is None else out_attitude)
     show = progress if progress is not None else expected > AUTO_SECONDS
     schedule = setup["schedule"]
     # chunks (for the progress bar, and to bound the schedule tables) start at multiples of the
@@ -1831,10 +1841,16 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
     rows_per_step = 3 if hold == 1 else 1
     pitch_limit, roll_limit = limits
     state_input = None if schedule is None else schedule.state_input
+    waypoints = setup.get("waypoints")
     if state_input is not None:
         # a thrust function of the state: one kernel step at a time, its row from the step's starting state
         with progress_bar(total, "simulating", unit="step", show=show) as bar:
             for a in range(total + 1):
+                if waypoints is not None:
+                    ref = waypoints.reference_at(a * dt + _INSIDE * dt)
+                    ctrl.x_ref[:] = ref[:, None]
+                    if isinstance(schedule, _GeometricFeedback):
+                        schedule.reference = np.broadcast_to(ref, (n, N_STATES))
                 table = schedule.state_table(a * dt, state)
                 simulate_kernel(state, ctrl, table, plant, out, step0=a, n_steps=1 if a < total else 0,
                                 total_steps=total, dt=dt, hold=hold, record_every=record_every,
@@ -1846,7 +1862,6 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
         max_rows = _SCHEDULE_BYTES / (8 * m * schedule.width)
         chunk = min(chunk, max(EXACT_TRIG_EVERY, int(max_rows / rows_per_step) // EXACT_TRIG_EVERY * EXACT_TRIG_EVERY))
     chunk = max(int(chunk), 1)
-    waypoints = setup.get("waypoints")
     starts = set(range(0, total, chunk))
     if waypoints is not None:
         starts.update(waypoints.steps(dt, total))      # the reference changes between kernel calls
@@ -1863,15 +1878,25 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
 
 
 def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, record_every,
-                  limits, out_x, out_ucmd, out_uapp, rtol, atol, progress, expected):
-    """One solve_ivp over the whole horizon (restarted only when a vehicle diverges)."""
+                  limits, out_x, out_ucmd, out_uapp, rtol, atol, progress, expected, out_attitude=None):
+    """One solve_ivp over the whole horizon (restarted only when a vehicle diverges).
+
+    The quaternion model's states (13 per vehicle) are recorded as paper states in `out_x` and as
+    quaternion and body rates in `out_attitude`.
+    """
     from scipy.integrate import solve_ivp
 
     from .kernel import STOP_ATTITUDE, STOP_NONFINITE, adaptive_functions
 
+    quaternion = model == "quaternion"
+    ns = len(QUATERNION_STATE_NAMES) if quaternion else N_STATES
     ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, model)
     closed_loop_rhs, closed_loop_thrust = adaptive_functions(bool(ctrl.features & FEATURE_ALLOCATE), actuation,
-                                                             bool(ctrl.has_noise))
+                                                             bool(ctrl.has_noise), quaternion)
+
+    def paper(x):
+        """Paper states (..., 12) of the solver's states (..., ns)."""
+        return euler_state(x) if quaternion else x
     no_schedule = np.zeros((0, m, 1))
     schedule = setup["schedule"]
     stop_code = np.zeros(n, dtype=np.int64)
@@ -1908,10 +1933,10 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
 
     def margin(x):
         """Per vehicle: the smallest distance (rad) of |pitch|, |roll| below their limits."""
-        return np.min(bound[checked] - np.abs(x[:, [6, 8]][:, checked]), axis=1)
+        return np.min(bound[checked] - np.abs(paper(x)[:, [6, 8]][:, checked]), axis=1)
 
     active = np.arange(n)
-    x_start = setup["x0"].copy()
+    x_start = np.ascontiguousarray(_kernel_state(setup["x0"], model).T)
     t_start = 0.0
     with progress_bar(total, "simulating (adaptive)", unit="step", show=show) as bar:
         while active.size and t_start < t_end:
@@ -1921,10 +1946,10 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
             seg_hi = min(e for e in edges if e > t_start)
 
             def rhs(t, y, idx=idx, sub_ctrl=sub_ctrl, sub_plant=sub_plant, seg=(seg_lo, seg_hi)):
-                out = np.empty((N_STATES, idx.size))
+                out = np.empty((ns, idx.size))
                 at_t = sub_plant if not gusty else sub_plant._replace(
                     wind=np.ascontiguousarray(air_velocity(sub_plant.wind, sub_plant.gust, t)))
-                closed_loop_rhs(np.ascontiguousarray(y.reshape(idx.size, N_STATES).T), min(int(t / dt), total), 0,
+                closed_loop_rhs(np.ascontiguousarray(y.reshape(idx.size, ns).T), min(int(t / dt), total), 0,
                                 sub_ctrl, schedule_at(t, *seg), at_t, idx.astype(np.int64),
                                 out)
                 done = min(int(t / dt), total)
@@ -1933,7 +1958,7 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
                 return out.T.ravel()
 
             def attitude(t, y, idx=idx):
-                return float(np.min(margin(y.reshape(idx.size, N_STATES))))
+                return float(np.min(margin(y.reshape(idx.size, ns))))
 
             attitude.terminal = True
             slack = 1e-9 * record_every * dt
@@ -1941,13 +1966,17 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
             t_eval = np.unique(np.clip(np.append(rec_times[in_seg], seg_hi), t_start, seg_hi))
             sol = solve_ivp(rhs, (t_start, seg_hi), x_start[idx].ravel(), method="DOP853", t_eval=t_eval,
                             rtol=rtol, atol=atol, events=attitude if checked.any() else None)
-            ys = sol.y.T.reshape(-1, idx.size, N_STATES)
+            ys = sol.y.T.reshape(-1, idx.size, ns)
             rec_index = np.round(sol.t / (record_every * dt)).astype(int)
             is_record = np.abs(sol.t - rec_times[np.minimum(rec_index, rec_times.size - 1)]) <= slack
-            out_x[np.ix_(idx, rec_index[is_record])] = np.transpose(ys[is_record], (1, 0, 2))
+            out_x[np.ix_(idx, rec_index[is_record])] = np.transpose(paper(ys[is_record]), (1, 0, 2))
+            if quaternion:
+                att = np.array(ys[is_record][..., 6:13])
+                att[..., :4] /= np.linalg.norm(att[..., :4], axis=-1, keepdims=True)
+                out_attitude[np.ix_(idx, rec_index[is_record])] = np.transpose(att, (1, 0, 2))
             if sol.status == 1 and sol.t_events[0].size:
                 t_hit = float(sol.t_events[0][0])
-                x_hit = sol.y_events[0][0].reshape(idx.size, N_STATES)
+                x_hit = sol.y_events[0][0].reshape(idx.size, ns)
                 left = margin(x_hit)
                 bad = left <= 1e-9 * bound[checked].min()
                 if not bad.any():
@@ -1962,7 +1991,7 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
                 stop_code[idx] = STOP_NONFINITE
                 run_time[idx] = float(sol.t[-1]) if sol.t.size else t_start
                 break
-            x_start[idx] = sol.y[:, -1].reshape(idx.size, N_STATES)
+            x_start[idx] = sol.y[:, -1].reshape(idx.size, ns)
             t_start = seg_hi
         if total > bar.n:
             bar.update(total - bar.n)

@@ -89,6 +89,7 @@ from ..control.law import (
     make_law,
 )
 from ..io.cache import cache_path, package_sources, read_cached, write_cached
+from ..model.airframe import make_euler_from_quaternion, make_kinematics
 from ..model.dynamics import _make_models
 from ..model.environment import gust_factor
 
@@ -169,8 +170,13 @@ _gust_factor = _inline(gust_factor)
 #: those of the one-vehicle variant with the same options (:func:`adaptive_functions`)
 _law = _control = None
 
-#: The kernel's code of each dynamic model (a compile-time constant of a variant).
-MODEL_CODES = {"paper": 0, "rigid_body": 1}
+#: The kernel's code of each dynamic model (a compile-time constant of a variant).  ``paper`` and
+#: ``rigid_body`` carry the 12 paper states; ``quaternion`` carries 13 (:data:`STATE_ROWS`): position,
+#: velocity (world), the attitude quaternion (w, x, y, z, body to world) and the body rates, and the
+#: control law sees its paper state (:func:`_observe_quaternion`).
+MODEL_CODES = {"paper": 0, "rigid_body": 1, "quaternion": 2}
+#: Rows of the kernel's state per model code.
+STATE_ROWS = {0: 12, 1: 12, 2: 13}
 _ACTUATION_NAMES = {code: name for name, code in ACTUATION_CODES.items()}
 STOP_COMPLETED, STOP_NONFINITE, STOP_ATTITUDE = 0, 1, 2
 
@@ -181,11 +187,12 @@ STOP_COMPLETED, STOP_NONFINITE, STOP_ATTITUDE = 0, 1, 2
 #: added to the wind at each RK4 stage's time (:func:`ionocraft.model.environment.gust_factor`).
 Plant = namedtuple("Plant", ["model", "params", "alloc", "wind", "gust"])
 
-#: Outputs of :func:`simulate_kernel` (vehicle index first): recorded states (N, R, 12), commanded and
-#: applied thrust (N, R, M), steps with a limit acting per thruster (N, M) and on any thruster (N,),
-#: steps done (N,) and stop code (N,).
+#: Outputs of :func:`simulate_kernel` (vehicle index first): recorded paper states (N, R, 12), commanded
+#: and applied thrust (N, R, M), steps with a limit acting per thruster (N, M) and on any thruster (N,),
+#: steps done (N,), stop code (N,), and the ``quaternion`` model's recorded attitude (N, R, 7: quaternion
+#: w, x, y, z and body rates; (N, 0, 7) for the Euler models, which do not write it).
 Records = namedtuple("Records", ["states", "thrust_commanded", "thrust_applied", "saturated_steps",
-                                 "saturated_any_steps", "steps_done", "stop_code"])
+                                 "saturated_any_steps", "steps_done", "stop_code", "attitude"])
 
 #: Vehicles per block (the length of the vectorized loops).
 BLOCK = 64
@@ -279,8 +286,92 @@ def _make_derivative(rhs):
     return _inline(derivative)
 
 
+def _make_quaternion_derivative(rhs):
+    """``derivative(x, t, w, p, air, out, nb)`` of the ``quaternion`` model (13 rows; `t` unused).
+
+    `rhs` is the model's one source (:func:`ionocraft.model.dynamics._make_models`, ``quaternion``);
+    the drag acts on the airspeed, the position moves with the ground velocity
+    (as :func:`ionocraft.model.dynamics.quaternion_rhs`).
+    """
+
+    def derivative(x, t, w, p, air, out, nb):
+        for b in range(nb):
+            r = rhs(x[0, b], x[1, b], x[2, b], x[3, b] - air[0, b], x[4, b] - air[1, b], x[5, b] - air[2, b],
+                    x[6, b], x[7, b], x[8, b], x[9, b], x[10, b], x[11, b], x[12, b],
+                    w[0, b], w[1, b], w[2, b], w[3, b], w[4, b], w[5, b],
+                    p[0, b], p[1, b], p[2, b], p[3, b], p[4, b], p[5, b], p[6, b], p[7, b],
+                    p[8, b], p[9, b], p[10, b])
+            for j in range(3, 13):
+                out[j, b] = r[j]
+        for b in range(nb):
+            out[0, b] = x[3, b]
+            out[1, b] = x[4, b]
+            out[2, b] = x[5, b]
+
+    return _inline(derivative)
+
+
 #: derivative per model code (:data:`MODEL_CODES`)
-_DERIVATIVES = {code: _make_derivative(_scalar(_MODELS[f"{name}_trig"])) for name, code in MODEL_CODES.items()}
+_DERIVATIVES = {code: _make_derivative(_scalar(_MODELS[f"{name}_trig"])) for name, code in MODEL_CODES.items()
+                if name != "quaternion"}
+_DERIVATIVES[MODEL_CODES["quaternion"]] = _make_quaternion_derivative(_scalar(_MODELS["quaternion"]))
+_derivative_quaternion = _DERIVATIVES[MODEL_CODES["quaternion"]]
+
+
+@_scalar
+def _select(condition, a, b):
+    """a where the condition holds, else b (the scalar ``select`` of the Euler-angle conversion)."""
+    return a if condition else b
+
+
+#: z-y-x Euler angles of a quaternion's components (the one source, airframe.make_euler_from_quaternion)
+_euler_of_quaternion = _scalar(make_euler_from_quaternion(math.sqrt, math.atan2, math.asin, _select))
+_euler_rates = make_kinematics(_scalar)["euler_rates"]
+
+
+@_inline
+def _observe_quaternion(xq, xp, t, nb):
+    """The paper state xp (12, nb) and its angles' cos/sin t (6, nb) of quaternion-model states xq (13, nb).
+
+    What the control law sees: position and velocity, the z-y-x Euler angles of the quaternion
+    and their rates from the body rates (:func:`ionocraft.model.dynamics.euler_state`, here per
+    vehicle on floats; the rates are infinite at pitch = +-90 deg, where only the Euler angles are
+    singular).
+    """
+    for b in range(nb):
+        roll, pitch, yaw = _euler_of_quaternion(xq[6, b], xq[7, b], xq[8, b], xq[9, b])
+        cp = math.cos(pitch)
+        sp = math.sin(pitch)
+        cr = math.cos(roll)
+        sr = math.sin(roll)
+        pitch_dot, roll_dot, yaw_dot = _euler_rates(cp, sp, cr, sr, xq[10, b], xq[11, b], xq[12, b])
+        xp[0, b] = xq[0, b]
+        xp[1, b] = xq[3, b]
+        xp[2, b] = xq[1, b]
+        xp[3, b] = xq[4, b]
+        xp[4, b] = xq[2, b]
+        xp[5, b] = xq[5, b]
+        xp[6, b] = pitch
+        xp[7, b] = pitch_dot
+        xp[8, b] = roll
+        xp[9, b] = roll_dot
+        xp[10, b] = yaw
+        xp[11, b] = yaw_dot
+        t[0, b] = cp
+        t[1, b] = sp
+        t[2, b] = cr
+        t[3, b] = sr
+        t[4, b] = math.cos(yaw)
+        t[5, b] = math.sin(yaw)
+
+
+@_inline
+def _normalize_quaternion(x, nb):
+    """Rows 6..9 of quaternion-model states scaled to a unit quaternion (after each step)."""
+    for b in range(nb):
+        norm = math.sqrt(x[6, b] * x[6, b] + x[7, b] * x[7, b] + x[8, b] * x[8, b] + x[9, b] * x[9, b])
+        for j in range(6, 10):
+            x[j, b] = x[j, b] / norm
 
 
 _derivative_paper = _DERIVATIVES[MODEL_CODES["paper"]]
@@ -403,6 +494,10 @@ def _law_and_control(actuation, noise, allocate, integrate, lag):
 
 #: what a variant of the block loop calls: bound in each variant's own globals (see _make_block_runner)
 _variant_control = _variant_derivative = None
+#: the variant's state rows and whether its model is the quaternion one (compile-time constants of each
+#: variant's own globals; these are the defaults' values)
+_NS = 12
+_QUAT = False
 
 
 def _is_compiled(value):
@@ -486,6 +581,7 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
             m = ctrl.feed_forward.shape[0]
             # fields read once (a tuple field read inside a compiled loop counts references per iteration)
             out_x = out.states
+            out_att = out.attitude
             out_ucmd = out.thrust_commanded
             out_uapp = out.thrust_applied
             sat_count = out.saturated_steps
@@ -526,19 +622,21 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                 for b in range(nb):
                     air_t[j, b] = air[j, b]
             # explicit loops, not NumPy calls: each NumPy function is one more compilation on first use
-            x = np.empty((12, nb))
-            for j in range(12):
+            ns = _NS
+            x = np.empty((ns, nb))
+            for j in range(ns):
                 for b in range(nb):
                     x[j, b] = state[j, v0 + b]
             vid = np.empty(nb, dtype=np.int64)
             for b in range(nb):
                 vid[b] = v0 + b + vehicle_offset
-            x_prev = np.empty((12, nb))
-            xt = np.empty((12, nb))
+            x_prev = np.empty((ns, nb))
+            xt = np.empty((ns, nb))
+            xp = np.empty((12, nb))          # the paper state the law sees (quaternion model)
             t0 = np.empty((6, nb))
             t_prev = np.empty((6, nb))
             tt = np.empty((6, nb))
-            kk = np.empty((4, 12, nb))
+            kk = np.empty((4, ns, nb))
             err = np.empty((12, nb))
             u_cmd = np.empty((m, nb))
             u_app = np.empty((m, nb))
@@ -549,7 +647,9 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
             w = np.empty((6, nb))
             half = 0.5 * dt
             sixth = dt / 6.0
-            _trig(x, t0, nb)
+            if not _QUAT:
+                _trig(x, t0, nb)
+            checking = pitch_limit < math.inf or roll_limit < math.inf
             last = min(step0 + n_steps, total_steps)
             for k in range(step0, last + 1):
                 # RK4 stages; the control is evaluated at stage 0 (and held over the step)
@@ -566,21 +666,32 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                     else:
                         h = dt if stage == 3 else half
                         prev = kk[stage - 1]
-                        for j in range(12):
+                        for j in range(ns):
                             for b in range(nb):
                                 xt[j, b] = x[j, b] + h * prev[j, b]
-                        _trig_shifted(x, t0, xt, tt, nb)
+                        if not _QUAT:
+                            _trig_shifted(x, t0, xt, tt, nb)
                         sx = xt
                         st = tt
                     if stage == 0 or hold == 1:
-                        _variant_control(c, schedule, sx, st, k, s_row, vid, nb, al, err, u_cmd, u_app, lim, w)
+                        if _QUAT:
+                            _observe_quaternion(sx, xp, st, nb)
+                            _variant_control(c, schedule, xp, st, k, s_row, vid, nb, al, err, u_cmd, u_app, lim, w)
+                        else:
+                            _variant_control(c, schedule, sx, st, k, s_row, vid, nb, al, err, u_cmd, u_app, lim, w)
                     if stage == 0:
                         if k % record_every == 0:
                             r = k // record_every
                             for b in range(nb):
                                 if active[b]:
-                                    for j in range(12):
-                                        out_x[v0 + b, r, j] = x[j, b]
+                                    if _QUAT:
+                                        for j in range(12):
+                                            out_x[v0 + b, r, j] = xp[j, b]
+                                        for j in range(7):
+                                            out_att[v0 + b, r, j] = x[6 + j, b]
+                                    else:
+                                        for j in range(12):
+                                            out_x[v0 + b, r, j] = x[j, b]
                                     for j in range(m):
                                         out_ucmd[v0 + b, r, j] = u_cmd[j, b]
                                         out_uapp[v0 + b, r, j] = u_app[j, b]
@@ -604,11 +715,13 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                 k2 = kk[1]
                 k3 = kk[2]
                 k4 = kk[3]
-                for j in range(12):
+                for j in range(ns):
                     for b in range(nb):
                         x_prev[j, b] = x[j, b]
                         x[j, b] = x[j, b] + sixth * (k1[j, b] + 2.0 * k2[j, b] + 2.0 * k3[j, b] + k4[j, b])
-                if (k + 1) % EXACT_TRIG_EVERY == 0:
+                if _QUAT:
+                    _normalize_quaternion(x, nb)
+                elif (k + 1) % EXACT_TRIG_EVERY == 0:
                     _trig(x, t0, nb)
                 else:
                     for j in range(6):
@@ -621,30 +734,47 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                         continue
                     steps_done[v0 + b] = k + 1
                     finite = True
-                    for j in range(12):
+                    for j in range(ns):
                         if not math.isfinite(x[j, b]):
                             finite = False
                     code = 0
                     if not finite:
                         code = STOP_NONFINITE
+                    elif _QUAT:
+                        if checking:
+                            roll_b, pitch_b, _ = _euler_of_quaternion(x[6, b], x[7, b], x[8, b], x[9, b])
+                            if abs(pitch_b) > pitch_limit or abs(roll_b) > roll_limit:
+                                code = STOP_ATTITUDE
                     elif abs(x[6, b]) > pitch_limit or abs(x[8, b]) > roll_limit:
                         code = STOP_ATTITUDE
                     if code != 0:
                         stop_code[v0 + b] = code
                         active[b] = False
                         n_active -= 1
-                        for j in range(12):
+                        for j in range(ns):
                             state[j, v0 + b] = x_prev[j, b] if not finite else x[j, b]
-                            x[j, b] = xr[j, b]
-                        for j in range(6):
-                            t0[j, b] = 1.0 if j % 2 == 0 else 0.0
-                        t0[4, b] = math.cos(x[10, b])
-                        t0[5, b] = math.sin(x[10, b])
+                        if _QUAT:
+                            # parked at the reference position, level at the reference yaw, at rest
+                            for j in range(3):
+                                x[j, b] = xr[2 * j, b]
+                                x[3 + j, b] = 0.0
+                                x[10 + j, b] = 0.0
+                            x[6, b] = math.cos(0.5 * xr[10, b])
+                            x[7, b] = 0.0
+                            x[8, b] = 0.0
+                            x[9, b] = math.sin(0.5 * xr[10, b])
+                        else:
+                            for j in range(12):
+                                x[j, b] = xr[j, b]
+                            for j in range(6):
+                                t0[j, b] = 1.0 if j % 2 == 0 else 0.0
+                            t0[4, b] = math.cos(x[10, b])
+                            t0[5, b] = math.sin(x[10, b])
                 if n_active == 0:
                     break
             for b in range(nb):
                 if active[b]:
-                    for j in range(12):
+                    for j in range(ns):
                         state[j, v0 + b] = x[j, b]
             if fixed_nb != 1:
                 _write_back(c, ctrl, v0, nb)      # (one vehicle: c is the caller's controller itself)
@@ -657,7 +787,8 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
     # keys a closure by the pickles of its cells, and a compiled function pickles differently in every
     # process (the cache would never hit).  The cells left are the integers fixed_nb and block.
     # the block copy and write-back of this variant, with its own compile-time flags
-    helpers = {"_COPY_OPTIONS": bool(allocate or integrate or lag)}
+    helpers = {"_COPY_OPTIONS": bool(allocate or integrate or lag), "_NS": STATE_ROWS[model],
+               "_QUAT": model == MODEL_CODES["quaternion"]}
     helper_ns = dict(globals(), **helpers)
 
     def variant_of(fn):
@@ -719,8 +850,10 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
 
     Parameters
     ----------
-    state : numpy.ndarray, shape (12, N)
-        States (SI, paper order), vehicle index last; advanced in place.
+    state : numpy.ndarray, shape (12, N) or (13, N)
+        States (SI), vehicle index last, advanced in place: paper order, or
+        for the ``quaternion`` model (``plant.model`` 2) position, velocity,
+        quaternion (w, x, y, z) and body rates (:data:`STATE_ROWS`).
     ctrl : ionocraft.control.law.Controller
         The controller arrays (vehicle index last).
     schedule : numpy.ndarray, shape (S, M, 1 or N)
@@ -971,9 +1104,20 @@ def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
     u_cmd = np.empty((m, nb))
     u_app = np.empty((m, nb))
     lim = np.zeros((m, nb), dtype=np.int64)
-    _trig(states, t, nb)
-    _control(ctrl, schedule, states, t, step, s_row, vid, nb, plant.alloc, err, u_cmd, u_app, lim, w)
-    _derivative(plant.model, states, t, w, plant.params, plant.wind, out, nb)
+    if _ADAPTIVE_QUAT:
+        # the quaternion model (13 states): the law sees the paper state
+        xp = np.empty((12, nb))
+        _observe_quaternion(states, xp, t, nb)
+        _control(ctrl, schedule, xp, t, step, s_row, vid, nb, plant.alloc, err, u_cmd, u_app, lim, w)
+        _derivative_quaternion(states, t, w, plant.params, plant.wind, out, nb)
+    else:
+        _trig(states, t, nb)
+        _control(ctrl, schedule, states, t, step, s_row, vid, nb, plant.alloc, err, u_cmd, u_app, lim, w)
+        _derivative(plant.model, states, t, w, plant.params, plant.wind, out, nb)
+
+
+#: whether the adaptive pair is the quaternion model's (a compile-time constant of each pair's globals)
+_ADAPTIVE_QUAT = False
 
 
 #: the adaptive path's compiled (closed_loop_rhs, closed_loop_thrust), by (actuation, noise, allocate), made on
@@ -1001,7 +1145,7 @@ def _adaptive_pair(namespace, suffix):
     return tuple(made)
 
 
-def adaptive_functions(allocate=False, actuation="thrust", noise=False):
+def adaptive_functions(allocate=False, actuation="thrust", noise=False, quaternion=False):
     """``(closed_loop_rhs, closed_loop_thrust)`` for the adaptive path, with the allocator if `allocate`.
 
     Parameters
@@ -1013,60 +1157,20 @@ def adaptive_functions(allocate=False, actuation="thrust", noise=False):
         on first use.
     actuation : {'thrust', 'voltage', 'current'}, optional
     noise : bool, optional
+    quaternion : bool, optional
+        ``closed_loop_rhs`` of the ``quaternion`` model (13 states per
+        vehicle; ``closed_loop_thrust`` takes paper states either way).
 
     Returns
     -------
     tuple of numba dispatchers
     """
-    key = (actuation, bool(noise), bool(allocate))
+    key = (actuation, bool(noise), bool(allocate), bool(quaternion))
     if key not in _ADAPTIVE:
         # the law of the one-vehicle kernel variant with the same options: its compiled helpers are shared
         law, control = _law_and_control(actuation, noise, allocate, False, False)
-        namespace = dict(globals(), _law=law, _control=control)
+        namespace = dict(globals(), _law=law, _control=control, _ADAPTIVE_QUAT=bool(quaternion))
         _ADAPTIVE[key] = _adaptive_pair(namespace, f"_{actuation}{'_noise' if noise else ''}"
-                                                   f"{'_allocation' if allocate else ''}")
+                                                   f"{'_allocation' if allocate else ''}"
+                                                   f"{'_quaternion' if quaternion else ''}")
     return _ADAPTIVE[key]
-
-
-#: Vehicle-steps up to which :func:`law_function` interprets a law that is not compiled yet.
-LAW_INTERPRET_WORK = 20_000
-_INTERPRETED_LAWS = {}
-
-
-def law_function(allocate=False, actuation="thrust", noise=False, work=0):
-    """The control law at given states, ``closed_loop_thrust`` (see it), for a runner outside the kernel.
-
-    Compiled (with the allocator if `allocate`, see :func:`adaptive_functions`)
-    when it is compiled or in numba's cache already, or when the run's
-    `work` (vehicle-steps) exceeds :data:`LAW_INTERPRET_WORK`; otherwise the
-    same source interpreted by CPython (:func:`_rebuilt`: the same bits,
-    without the seconds of a first compilation).
-
-    Parameters
-    ----------
-    allocate : bool, optional
-    actuation : {'thrust', 'voltage', 'current'}, optional
-    noise : bool, optional
-    work : int, optional
-        Vehicle-steps of the run.
-
-    Returns
-    -------
-    callable
-    """
-    compiled = adaptive_functions(allocate, actuation, noise)[1]
-    if work > LAW_INTERPRET_WORK or compiled.signatures or _cached_any(compiled):
-        return compiled
-    key = (bool(allocate), actuation, bool(noise))
-    if key not in _INTERPRETED_LAWS:
-        _INTERPRETED_LAWS[key] = _rebuilt(compiled, None, {})
-    return _INTERPRETED_LAWS[key]
-
-
-def _cached_any(dispatcher):
-    """Whether numba's disk cache holds a compiled version of `dispatcher` (any signature)."""
-    try:
-        index = dispatcher._cache._cache_file._load_index()
-        return bool(index)
-    except Exception:                   # noqa: BLE001 - a hint only
-        return False
