@@ -426,6 +426,17 @@ EXPECT = {
     "--voltage-slew-rate 2e4 --json":
         (0, lambda r: r.json()["stop_reason"] == "completed" and abs(r.json()["max_abs_attitude"] - 0.19446) < 1e-4
          and r.json()["provenance"]["settings"]["actuator"][0]["voltage_slew_rate_V_per_s"] == 2e4),
+    "ionocraft simulate paper-ehdav --scenario roll-recovery --model quaternion --controller cascaded --json":
+        (0, lambda r: r.json()["target_reached"] and abs(r.json()["settling_time"] - 0.418) < 1e-9
+         and r.json()["provenance"]["settings"]["cascaded"]["k_rate_per_s"][0] > 0),
+    "ionocraft simulate paper-ehdav --scenario flip --model quaternion --controller cascaded --plot flip-cascaded.png "
+    "--json":
+        (0, lambda r: r.json()["target_reached"] and _png(r, "flip-cascaded.png")
+         and abs(np.degrees(r.json()["max_tilt"]) - 177.3) < 0.05 and abs(r.json()["settling_time"] - 0.407) < 1e-9),
+    "ionocraft simulate paper-ehdav --scenario flip --model quaternion --controller mpc --plot flip-mpc.png --json":
+        (0, lambda r: r.json()["target_reached"] and _png(r, "flip-mpc.png")
+         and abs(np.degrees(r.json()["max_tilt"]) - 177.4) < 0.05 and abs(r.json()["settling_time"] - 0.566) < 1e-9
+         and r.json()["provenance"]["settings"]["mpc"]["qp_solves"] == 1901),
     "ionocraft simulate paper-ehdav --scenario roll-recovery --model quaternion --controller geometric":
         (0, lambda r: "target reached: yes; settling time: 0.525 s" in r.out
          and "max tilt (body z from up) 120.0 deg" in r.out),

@@ -88,8 +88,6 @@ def test_mpc_flies_within_the_limits_and_reaches_the_target(weak):
 def test_bad_mpc_requests(weak, cli):
     with pytest.raises(ParameterError, match="use method 'rk4'"):
         simulate(weak, scenario="yaw-step", controller="mpc", method="adaptive")
-    with pytest.raises(ParameterError, match="sensor noise"):
-        simulate(weak, scenario="yaw-step", controller="mpc", sensor_noise_std=1e-4)
     with pytest.raises(ParameterError, match="horizon must be a whole number"):
         simulate(weak, scenario="yaw-step", controller="mpc", mpc_horizon=0)
     with pytest.raises(ParameterError, match=r"mpc_horizon \(--mpc-horizon\) goes with"):
@@ -116,14 +114,20 @@ def test_bad_mpc_requests(weak, cli):
               "--duration", "0.3", "--json")
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["provenance"]["settings"]["mpc"]["horizon"] == 5
-    res = cli("simulate", "paper-ehdav", "--scenario", "yaw-step", "--controller", "mpc", "--sensor-noise",
-              "all=1e-4")
-    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
     res = cli("simulate", "paper-ehdav", "--scenario", "yaw-step", "--mpc-horizon", "0")
     assert res.returncode == 2
     # one QP per vehicle and step is counted in the estimate: a long Monte Carlo asks for --yes first
     res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--controller", "mpc", "--n", "200")
     assert res.returncode == 2 and "pass --yes" in res.stderr and "min" in res.stderr
+
+
+def test_the_mpc_sees_the_sensor_noise_the_law_would(weak):
+    """Sensor noise reaches the MPC (the law's counter-based normals): a noisy run differs, and repeats itself."""
+    clean = simulate(weak, scenario="yaw-step", controller="mpc", mpc_horizon=5, duration=0.05)
+    noisy = [simulate(weak, scenario="yaw-step", controller="mpc", mpc_horizon=5, duration=0.05,
+                      sensor_noise_std=1e-3, seed=4) for _ in range(2)]
+    np.testing.assert_array_equal(noisy[0].states, noisy[1].states)
+    assert np.max(np.abs(noisy[0].thrust_commanded - clean.thrust_commanded)) > 1e-9
 
 
 def test_the_controller_comparison_script_runs(tmp_path, capsys):

@@ -189,7 +189,7 @@ def test_bad_combinations_get_one_line(ehdav, kwargs, text):
 def test_scenarios_say_what_they_need(ehdav):
     with pytest.raises(ParameterError, match="needs --model quaternion"):
         simulate(ehdav, "flip")
-    with pytest.raises(ParameterError, match="flown by the geometric controller"):
+    with pytest.raises(ParameterError, match="flown by a controller of attitude maneuvers .*--controller geometric"):
         simulate(ehdav, "flip", model="quaternion")
 
 

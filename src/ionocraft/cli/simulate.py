@@ -32,16 +32,11 @@ def add_arguments(parser):
                         help="hover-recovery, position-step, yaw-step (90 deg), bracket-yaw "
                              "(open-loop roll/pitch cycling, rigid_body model), roll-recovery (from 120 deg of "
                              "roll, quaternion model) or flip (a full pitch turn, quaternion model, --controller "
-                             "geometric); or fly --thrust-file")
-    parser.add_argument("--controller", choices=("lqr", "lqr-allocation", "lqr-integral", "mpc", "geometric"),
-                        default=None,
-                        help="lqr: the hover LQR, each command clipped to its thruster's limits (default); "
-                             "lqr-allocation: a command beyond the limits goes through the constrained allocator "
-                             "(the admissible thrusts closest to the LQR's wrench, thrust and roll/pitch before "
-                             "yaw); lqr-integral: the LQR with integral action on x, y, z, yaw (no steady offset); "
-                             "mpc: linear MPC at hover, thrust limits as hard constraints (OSQP; one QP per vehicle "
-                             "and step, about 1 ms each); geometric: the SO(3) controller of Lee et al. 2010 "
-                             "(--model quaternion; any attitude, through the allocator)")
+                             "geometric, cascaded or mpc); or fly --thrust-file")
+    from ..control import registry
+
+    parser.add_argument("--controller", choices=registry.names(), default=None,
+                        help=registry.choices_help() + " (each a module of ionocraft.control.controllers)")
     parser.add_argument("--mpc-horizon", type=positive_int, default=None, metavar="STEPS",
                         help="prediction horizon of --controller mpc (steps of --dt; default 20)")
     parser.add_argument("--thrust-file", metavar="FILE.csv",
@@ -357,7 +352,9 @@ def _print_text(result, s):
     hold = "" if s["method"] != "rk4" else (", control held over each step" if s["hold"] == "step"
                                              else ", control at every stage")
     ctrl = s["provenance"]["settings"].get("controller")
-    ctrl = f"{ctrl}, " if ctrl in ("lqr", "lqr-allocation", "lqr-integral", "mpc", "geometric") else ""
+    from ..control.registry import names
+
+    ctrl = f"{ctrl}, " if ctrl in names() else ""
     lines = [f"{s['vehicle']}: scenario {s['scenario']} ({ctrl}{s['model']} model, {s['method']}{hold}, "
              f"dt {s['dt']:g} s, {s['duration']:g} s)",
              *([f"  thrust: open loop from {thrust['source']} ({thrust['rows']} rows, {thrust['interpolation']} "

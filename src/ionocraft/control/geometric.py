@@ -55,7 +55,8 @@ from ..model.airframe import rotate_by_quaternion
 from ..model.trim import hover_trim
 
 __all__ = ["GeometricController", "geometric_controller", "geometric_wrench", "geometric_thrust",
-           "attitude_errors", "DEFAULT_DAMPING_RATIO", "POSITION_FRACTION"]
+           "attitude_errors", "desired_attitude", "rotation_of_quaternions", "cross", "DEFAULT_DAMPING_RATIO",
+           "POSITION_FRACTION"]
 
 #: Damping ratio of the attitude and position loops.
 DEFAULT_DAMPING_RATIO = 1.0
@@ -268,6 +269,51 @@ def attitude_errors(R, R_desired, rates, rates_desired=None):
     return e_R, e_w
 
 
+def desired_attitude(force, yaw, R):
+    """The attitude that points the body z axis along a desired force at a heading, (N, 3, 3).
+
+    ``R_d = [b2_d x b3_d, b2_d, b3_d]`` with ``b3_d = F / |F|`` (up for a zero
+    force) and ``b2_d`` normal to ``b3_d`` and to the heading
+    ``b1_d = (cos yaw, sin yaw, 0)``; where the heading lies along ``b3_d``
+    (a 90 deg tilt) the current attitude's ``b2`` is kept.
+
+    Parameters
+    ----------
+    force : array_like, shape (N, 3)
+        Desired force (N, world frame).
+    yaw : array_like, shape (N,)
+        Desired heading (rad).
+    R : array_like, shape (N, 3, 3)
+        The current attitudes (body to world).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 3, 3)
+    """
+    F = np.asarray(force, dtype=float)
+    R = np.asarray(R, dtype=float)
+    yaw = np.asarray(yaw, dtype=float)
+    size = np.linalg.norm(F, axis=1)
+    b3d = np.where(size[:, None] > 0, F / np.where(size > 0, size, 1.0)[:, None], [0.0, 0.0, 1.0])
+    b1d = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], axis=1)
+    b2 = _cross(b3d, b1d)
+    n2 = np.linalg.norm(b2, axis=1)
+    # heading along b3_d (a vertical desired thrust never is; a 90 deg one may): keep the current b2
+    b2 = np.where(n2[:, None] > 1e-9, b2 / np.where(n2 > 1e-9, n2, 1.0)[:, None], R[:, :, 1])
+    return np.stack([_cross(b2, b3d), b2, b3d], axis=2)
+
+
+def rotation_of_quaternions(q):
+    """Rotation matrices (N, 3, 3) of quaternions (N, 4) (scalar first; normalized here)."""
+    q = np.asarray(q, dtype=float)
+    return _rotation(q / np.linalg.norm(q, axis=1, keepdims=True))
+
+
+def cross(a, b):
+    """Row-wise cross products of (N, 3) arrays."""
+    return _cross(a, b)
+
+
 def geometric_wrench(ctrl, state, reference, attitude=None):
     """The controller's collective thrust (N) and body torque (N m), shape (N, 4).
 
@@ -299,15 +345,7 @@ def geometric_wrench(ctrl, state, reference, attitude=None):
         F = (-ctrl.k_position[:, None] * e_x - ctrl.k_velocity[:, None] * e_v + ctrl.damping[:, :3] * vel)
         F[:, 2] += ctrl.mass * ctrl.gravity
         f = np.einsum("ni,ni->n", F, b3)
-        size = np.linalg.norm(F, axis=1)
-        b3d = np.where(size[:, None] > 0, F / np.where(size > 0, size, 1.0)[:, None], [0.0, 0.0, 1.0])
-        yaw = ref[:, 10]
-        b1d = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], axis=1)
-        b2 = _cross(b3d, b1d)
-        n2 = np.linalg.norm(b2, axis=1)
-        # heading along b3_d (a vertical desired thrust never is; a 90 deg one may): keep the current b2
-        b2 = np.where(n2[:, None] > 1e-9, b2 / np.where(n2 > 1e-9, n2, 1.0)[:, None], R[:, :, 1])
-        Rd = np.stack([_cross(b2, b3d), b2, b3d], axis=2)
+        Rd = desired_attitude(F, ref[:, 10], R)
         w_d = np.zeros_like(w)
         w_d_dot = np.zeros_like(w)
     else:

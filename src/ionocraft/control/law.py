@@ -48,7 +48,7 @@ from ..model.states import N_STATES
 from ..model.thruster import make_supply_law
 from .allocation import make_allocator
 
-__all__ = ["ACTUATION_CODES", "LAW", "PER_VEHICLE_FIELDS", "Controller", "controller", "make_law"]
+__all__ = ["ACTUATION_CODES", "LAW", "PER_VEHICLE_FIELDS", "Controller", "controller", "make_law", "sensor_noise_array"]
 
 #: Actuation codes of :attr:`Controller.actuation`.
 ACTUATION_CODES = {"thrust": 0, "voltage": 1, "current": 2}
@@ -240,6 +240,48 @@ def _mix64(z):
     return z ^ (z >> np.uint64(31))
 
 
+def _make_sensor_noise(mix64, sqrt, log, cos):
+    """``sensor_noise(seed, vehicle, step, channel)`` with these functions (scalars, or NumPy's on arrays).
+
+    A standard normal from a counter-based hash of (seed, vehicle, step,
+    channel) (Box-Muller): the one source of the sensor noise, compiled into
+    the law (``math``) and evaluated on arrays by :func:`sensor_noise_array`.
+    """
+
+    def sensor_noise(seed, vehicle, step, channel):
+        """Standard normal from a counter-based hash of (seed, vehicle, step, channel) (Box-Muller)."""
+        h = mix64(seed ^ mix64(np.uint64(vehicle) * np.uint64(0x100000001B3)
+                               ^ mix64(np.uint64(step) * np.uint64(0x9E3779B1) + np.uint64(channel))))
+        h2 = mix64(h)
+        u1 = (np.float64(h >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+        u2 = (np.float64(h2 >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+        return sqrt(-2.0 * log(u1)) * cos(_TWO_PI * u2)
+
+    return sensor_noise
+
+
+_noise_numpy = _make_sensor_noise(_mix64, np.sqrt, np.log, np.cos)
+
+
+def sensor_noise_array(seed, vehicles, step, channels):
+    """The law's sensor noise (standard normals) of vehicles x channels at one step, shape (V, C).
+
+    The same numbers the compiled law draws for ``(seed, vehicle, step, channel)``
+    (to rounding of NumPy's ``log``/``cos`` against ``math``'s), for the
+    controllers evaluated outside it (:mod:`ionocraft.control.feedback`).
+
+    >>> z = sensor_noise_array(7, [0, 1], 3, range(12))
+    >>> with np.errstate(over="ignore"):                    # the hash's intended uint64 wrap-around
+    ...     one = LAW.sensor_noise(np.uint64(7), 1, 3, 4)
+    >>> z.shape, bool(abs(float(z[1, 4]) - one) < 1e-12)
+    ((2, 12), True)
+    """
+    v = np.asarray(vehicles, dtype=np.uint64)[:, None]
+    c = np.asarray(channels, dtype=np.uint64)[None, :]
+    with np.errstate(over="ignore"):
+        return np.asarray(_noise_numpy(np.uint64(int(seed) % 2**64), v, np.uint64(step), c), dtype=float)
+
+
 def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None, lag=None, scalar_jit=None):
     """Instantiate the control law, each function decorated with `jit` (e.g. ``numba.njit``).
 
@@ -317,15 +359,7 @@ def make_law(jit=None, actuation=None, noise=None, allocate=None, integrate=None
     corona_thrust = supply.corona_thrust
     corona_voltage = supply.corona_voltage
 
-    @scalar
-    def sensor_noise(seed, vehicle, step, channel):
-        """Standard normal from a counter-based hash of (seed, vehicle, step, channel) (Box-Muller)."""
-        h = mix64(seed ^ mix64(np.uint64(vehicle) * np.uint64(0x100000001B3)
-                               ^ mix64(np.uint64(step) * np.uint64(0x9E3779B1) + np.uint64(channel))))
-        h2 = mix64(h)
-        u1 = (np.float64(h >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
-        u2 = (np.float64(h2 >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
-        return math.sqrt(-2.0 * math.log(u1)) * math.cos(_TWO_PI * u2)
+    sensor_noise = scalar(_make_sensor_noise(mix64, math.sqrt, math.log, math.cos))
 
     # Each function reads the Controller's fields once, outside its loops (a field read inside a
     # compiled loop would count references per iteration).

@@ -44,6 +44,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.states import STATE_NAMES, input_names
 from .lqr import INTEGRATED_STATES, HoverLQR, hover_lqr, integral_hover_lqr
+from .registry import specs
 
 __all__ = ["LoopAnalysis", "LoopMargins", "loop_analysis", "loop_margins"]
 
@@ -409,5 +410,5 @@ def loop_analysis(vehicle, controller="lqr", model="paper", Q=None, R=None, desi
                         state_names=names)
 
 
-#: Controllers whose hover loop :func:`loop_analysis` knows.
-LOOP_CONTROLLERS = ("lqr", "lqr-allocation", "lqr-integral")
+#: Controllers whose hover loop :func:`loop_analysis` knows: the registry's compiled hover LQRs.
+LOOP_CONTROLLERS = tuple(s.name for s in specs() if s.law == "lqr")

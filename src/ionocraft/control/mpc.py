@@ -150,6 +150,13 @@ class HoverMPC:
         self.solves = self.iterations = self.inaccurate = self.unpolished = 0
         self.name = vehicle.name
 
+    def set_reference(self, reference):
+        """Move the hover reference (12 values, SI, paper order), e.g. to the next waypoint."""
+        ref = np.asarray(reference, dtype=float).reshape(-1)
+        if ref.size != N_STATES or not np.all(np.isfinite(ref)):
+            raise ParameterError(f"the MPC's reference must be {N_STATES} finite numbers (SI, paper order)")
+        self._law.x_ref[:, 0] = ref
+
     def error(self, state):
         """The state error the MPC sees (the control law's; 12 values)."""
         x = np.asarray(state, dtype=float).reshape(N_STATES, 1)

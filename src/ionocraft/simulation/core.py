@@ -53,11 +53,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..control.allocation import allocation_metric
-from ..control.geometric import geometric_controller, geometric_thrust
+from ..control.feedback import FeedbackContext
+from ..control.geometric import geometric_controller
 from ..control.law import FEATURE_ALLOCATE, PER_VEHICLE_FIELDS
 from ..control.law import controller as make_controller
 from ..control.lqr import INTEGRATED_STATES, batch_hover_lqr, hover_lqr, integral_hover_lqr, needs_full_state
-from ..control.mpc import DEFAULT_HORIZON, HoverMPC  # OSQP itself is imported by HoverMPC, for MPC runs
+from ..control.mpc import DEFAULT_HORIZON  # OSQP itself is imported by HoverMPC, for MPC runs
+from ..control.registry import get as controller_spec
+from ..control.registry import names as controller_names
+from ..control.registry import specs as controller_specs
 from ..errors import IonocraftError, ParameterError, UncontrollableError
 from ..io.display import RichDisplay
 from ..io.outputs import (
@@ -101,8 +105,9 @@ __all__ = ["simulate", "SimulationResult", "Uncertainty", "METHODS", "ACTUATIONS
            "VEHICLE_METRICS"]
 
 METHODS = ("rk4", "adaptive")
-#: Feedback controllers of the scenarios (``simulate(controller=...)``, ``--controller``).
-CONTROLLERS = ("lqr", "lqr-allocation", "lqr-integral", "mpc", "geometric")
+#: Feedback controllers of the scenarios (``simulate(controller=...)``, ``--controller``): the registry's
+#: (:mod:`ionocraft.control.registry`, one module each in :mod:`ionocraft.control.controllers`).
+CONTROLLERS = controller_names()
 ACTUATIONS = ("thrust", "voltage", "current")
 _HOLDS = {"step": 0, "none": 1}
 _MAX_RECORD_VALUES = 60_000_000      # float64 values kept in memory for the records (~480 MB)
@@ -119,8 +124,6 @@ _RK4_OVERHEAD = 0.05                 # s per call
 _SCHEDULE_ROW_SECONDS = 5e-6         # s per open-loop schedule row and distinct vehicle
 _STEP_CALL_SECONDS = 1e-4            # s per kernel call of a run stepped once per step (feedback in Python)
 _FUNCTION_FEEDBACK_SECONDS = 1e-4    # s per vehicle-step of a user's thrust function of the state (a guess)
-_MPC_STEP_SECONDS = 2e-3             # s per vehicle-step of the MPC, horizon 20 (measured 0.9 ms: bench_mpc.py)
-_GEOMETRIC_SECONDS = 2e-5            # s per vehicle-step of the geometric controller (NumPy, batched)
 _ADAPTIVE_PER_SIM_SECOND = 0.2       # s per vehicle and simulated second, no noise
 _ADAPTIVE_PER_NOISE_STEP = 0.02      # s per vehicle and noise step (the solver restarts at each)
 _ADAPTIVE_SCHEDULE_CALL = 3e-4       # s per open-loop schedule call (one per right-hand side)
@@ -994,38 +997,6 @@ def _paper_states(states):
     return states if states.shape[0] == N_STATES else np.ascontiguousarray(euler_state(states.T).T)
 
 
-class _GeometricFeedback:
-    """The geometric controller (:mod:`ionocraft.control.geometric`) as the kernel's per-step thrust table.
-
-    Evaluated once per step from the kernel's states (any model: a paper
-    state becomes the quaternion state of the same pose), its thrust command
-    is the law's open-loop row (the law's gain is zero), so that the
-    allocator, the actuation, the actuator dynamics and the thrust mismatch
-    are the law's own.  In attitude mode while a maneuver is active.
-    """
-
-    breaks = ()
-
-    def __init__(self, ctrl, reference, maneuver, m):
-        self.ctrl = ctrl
-        self.reference = reference
-        self.maneuver = maneuver
-        self.m = m
-        self.width = reference.shape[0]
-        self.state_input = self          # evaluated per step from the state (the per-step path of _run_rk4)
-
-    def state_table(self, t, states):
-        """Rows (2, M, N) for one kernel step at time t (s) from the kernel's states (12 or 13, N)."""
-        x = states.T if states.shape[0] == len(QUATERNION_STATE_NAMES) else quaternion_state(states.T)
-        maneuver = self.maneuver
-        attitude = (maneuver.attitude(t, self.ctrl.mass, self.ctrl.gravity)
-                    if maneuver is not None and maneuver.active(t) else None)
-        out = np.zeros((2, self.m, x.shape[0]))
-        out[0] = geometric_thrust(self.ctrl, x, self.reference, attitude).T
-        out[1] = out[0]
-        return out
-
-
 def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem, initial_state, reference,
            thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed, actuation,
            integral=False, design_lqr=True):
@@ -1166,20 +1137,6 @@ def _actuators(vehicles, given):
         if id(v) not in models:
             models[id(v)] = actuator_model(v)
     return [models[id(v)] for v in vehicles]
-
-
-def _mpc_bank(vehicles, setup, dt, Q, R, model, yaw_frame, horizon):
-    """One HoverMPC per simulated vehicle (its own warm start), flown through the per-step feedback path.
-
-    The LQR gains of `setup` are zeroed: the MPC's thrust is the whole command.
-    """
-    bank = [HoverMPC(v, horizon=horizon, dt=dt, Q=Q, R=R, model=model, reference=setup["x_ref"][i],
-                     yaw_frame=yaw_frame) for i, v in enumerate(vehicles)]
-    inp = ThrustInput.per_vehicle([c.thrust for c in bank], source=f"mpc (horizon {horizon} steps)")
-    setup["K"][:] = 0.0
-    setup["u_ff"][:] = 0.0
-    setup["schedule"] = _Schedule(thrust_scenario(inp, dt), vehicles, setup["m"])
-    return bank
 
 
 def _batched_lqrs(vehicles, model):
@@ -1329,6 +1286,44 @@ def _provenance(first, vehicles, scen, model, seed, settings):
 
 # --------------------------------------------------------------------------- API
 
+def _starts_rolled(scen, initial_state):
+    """Whether a run starts at |roll| >= 90 deg (the scenario's start, or the given initial states)."""
+    try:
+        x0 = np.asarray(scen.x0() if initial_state is None else initial_state, dtype=float)
+        return bool(np.any(np.abs(x0[..., 8]) >= math.pi / 2))
+    except (TypeError, ValueError, IndexError):
+        return False                    # a malformed initial state is refused, with its own line, later
+
+
+def _check_controller(spec, scen, method, hold, controllers, controllable_subsystem, mpc_horizon):
+    """One line for a controller that cannot fly this run (from its spec: :mod:`ionocraft.control.registry`)."""
+    name = spec.name
+    if scen.maneuver is not None and not spec.maneuvers:
+        fliers = ", ".join(s.name for s in controller_specs() if s.maneuvers)
+        raise ParameterError(f"scenario {scen.name!r} is an attitude maneuver, flown by a controller of attitude "
+                             f"maneuvers ({fliers}): add --controller {scen.flown_by or fliers.split(', ')[0]}")
+    if name != "lqr" and scen.controller != "lqr":
+        raise ParameterError(f"scenario {scen.name!r} is open loop: controller {name!r} does not apply")
+    if spec.sampled and method != "rk4":
+        raise ParameterError(f"controller {name!r} acts once per step (the right-hand side would jump at every "
+                             "step under an adaptive solver): use method 'rk4'")
+    if spec.hold_step and hold == "none":
+        raise ParameterError(f"controller {name!r} acts once per step: hold must be 'step' (--hold step)")
+    if spec.own_design and (controllers is not None or controllable_subsystem):
+        raise ParameterError(f"controller {name!r} designs its own gains: controllers and controllable_subsystem "
+                             "do not apply")
+    if spec.integral and controllable_subsystem:
+        raise ParameterError(f"controller {name!r} needs a controllable linearization: controllable_subsystem "
+                             "(--controllable-subsystem) does not apply")
+    if mpc_horizon is not None:
+        if "mpc_horizon" not in spec.options:
+            owners = [s.name for s in controller_specs() if "mpc_horizon" in s.options]
+            raise ParameterError(f"mpc_horizon (--mpc-horizon) goes with controller {owners[0]!r} "
+                                 f"(--controller {owners[0]})")
+        if isinstance(mpc_horizon, bool) or not isinstance(mpc_horizon, (int, np.integer)) or mpc_horizon < 1:
+            raise ParameterError(f"MPC horizon must be a whole number of steps >= 1, got {mpc_horizon!r}")
+
+
 def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", method="rk4",
              hold=None, n_vehicles=1, controllers=None, Q=None, R=None, controllable_subsystem=False,
              initial_state=None, reference=None, thrust_gain=None, mass_scale=None, inertia_scale=None,
@@ -1422,20 +1417,22 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     thrust_interpolation : {'previous', 'linear'}, optional
         Between the rows of a `thrust` array: hold the previous row
         (default, a zero-order hold) or interpolate linearly.
-    controller : {'lqr', 'lqr-allocation', 'lqr-integral'}, optional
-        How the feedback scenarios fly: ``'lqr'`` (default) clips each
-        thruster's LQR command to its limits; ``'lqr-allocation'`` sends a
-        command that leaves the limits through the constrained allocator of
-        :mod:`ionocraft.control.allocation` (the admissible thrusts closest
-        to the LQR's wrench, vertical force and roll/pitch torque before
-        yaw); inside the limits both fly the same numbers.
-        ``'lqr-integral'``: the LQR with integral action on x, y, z and yaw
-        (:func:`~ionocraft.control.lqr.integral_hover_lqr`; no steady offset
-        under thrust or mass errors; method ``'rk4'``), commands clipped.
-        ``'mpc'``: linear MPC at hover with the thrust limits as hard
-        constraints (:class:`~ionocraft.control.mpc.HoverMPC`, OSQP, one
-        warm-started QP per vehicle and step; method ``'rk4'``, control held
-        over each step, no sensor noise).
+    controller : str, optional
+        How the feedback scenarios fly, one of :data:`CONTROLLERS` (the
+        registry's: :mod:`ionocraft.control.registry`, one module each in
+        :mod:`ionocraft.control.controllers`, whose docstrings say what each
+        does).  ``'lqr'`` (default) clips each thruster's hover-LQR command
+        to its limits; ``'lqr-allocation'`` sends a command that leaves the
+        limits through the constrained allocator of
+        :mod:`ionocraft.control.allocation`; ``'lqr-integral'`` adds integral
+        action on x, y, z and yaw (method ``'rk4'``); ``'mpc'``: linear MPC at
+        hover with the thrust limits as hard constraints (OSQP, one
+        warm-started QP per vehicle and step); ``'geometric'``: the SO(3)
+        controller of Lee et al. 2010; ``'cascaded'``: the PX4/Betaflight
+        cascade (position P, velocity PI, attitude P on the quaternion error,
+        body-rate PI).  The last three act once per step (method ``'rk4'``,
+        hold ``'step'``), see the sensor noise, fly every model and the
+        attitude maneuvers (``flip``).
     mpc_horizon : int, optional
         Prediction steps of the MPC (default
         :data:`ionocraft.control.mpc.DEFAULT_HORIZON`).
@@ -1500,14 +1497,13 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
             waypoints = Waypoints.from_table(table[:, 0], table[:, 1:])
         if reference is not None:
             raise ParameterError("give a reference or waypoints, not both")
-        if thrust is not None or controller == "mpc" or method != "rk4":
-            raise ParameterError("waypoints move the reference of the LQR controllers: they need a feedback "
-                                 "scenario, a controller other than 'mpc' and method 'rk4'")
+        if thrust is not None or method != "rk4":
+            raise ParameterError("waypoints move the reference of the controller between steps: they need a "
+                                 "feedback scenario and method 'rk4'")
         reference = waypoints.states[0]
         if duration is None and waypoints.duration is not None:
             duration = waypoints.duration
-    if controller not in CONTROLLERS:
-        raise ParameterError(f"unknown controller {controller!r}; controllers are: {', '.join(CONTROLLERS)}")
+    spec = controller_spec(controller)          # unknown: one line naming the known ones
     thrust_input = None
     if thrust is not None:
         if scenario is not None:
@@ -1528,38 +1524,10 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         raise ParameterError("thrust_times goes with thrust (an array of thrust commands)")
     else:
         scen = get_scenario("hover-recovery" if scenario is None else scenario)
-    if scen.model is not None and scen.model != model:
-        raise ParameterError(f"scenario {scen.name!r} needs --model {scen.model}")
-    if scen.flown_by is not None and controller != scen.flown_by:
-        raise ParameterError(f"scenario {scen.name!r} is flown by the {scen.flown_by} controller: add "
-                             f"--controller {scen.flown_by}")
-    if controller != "lqr" and scen.controller != "lqr":
-        raise ParameterError(f"scenario {scen.name!r} is open loop: controller {controller!r} does not apply")
-    if controller in ("lqr-integral", "mpc", "geometric") and method != "rk4":
-        raise ParameterError(f"controller {controller!r} acts once per step: use method 'rk4'")
-    if controller == "geometric":
-        if hold == "none":
-            raise ParameterError("controller 'geometric' is evaluated once per step: hold must be 'step' "
-                                 "(--hold step)")
+    scen.check_model(model)
+    _check_controller(spec, scen, method, hold, controllers, controllable_subsystem, mpc_horizon)
+    if spec.hold_step:
         hold = "step"
-        if controllers is not None or controllable_subsystem:
-            raise ParameterError("controller 'geometric' designs its own gains: controllers and "
-                                 "controllable_subsystem do not apply")
-    if mpc_horizon is not None and controller != "mpc":
-        raise ParameterError("mpc_horizon (--mpc-horizon) goes with controller 'mpc' (--controller mpc)")
-    if mpc_horizon is not None and (isinstance(mpc_horizon, bool) or not isinstance(mpc_horizon, (int, np.integer))
-                                    or mpc_horizon < 1):
-        raise ParameterError(f"MPC horizon must be a whole number of steps >= 1, got {mpc_horizon!r}")
-    if controller == "mpc":
-        if hold == "none":
-            raise ParameterError("controller 'mpc' acts once per step: hold must be 'step' (--hold step)")
-        hold = "step"
-        if controllers is not None or controllable_subsystem:
-            raise ParameterError("controller 'mpc' designs its own QP: controllers and controllable_subsystem do "
-                                 "not apply")
-    if controller == "lqr-integral" and controllable_subsystem:
-        raise ParameterError("controller 'lqr-integral' needs a controllable linearization: "
-                             "controllable_subsystem (--controllable-subsystem) does not apply")
     open_loop = scen.controller != "lqr"
     first, n, listed = _vehicle_count(vehicle, n_vehicles)
     actuators = _actuators(listed if listed is not None else [first], actuator)
@@ -1599,6 +1567,10 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
             roll_limit = math.inf
         else:
             pitch_limit = roll_limit = math.pi / 2
+            # rigid_body: only pitch is singular, so a controller that flies any attitude, or a run that
+            # starts beyond 90 deg of roll (roll-recovery), is not stopped there
+            if model == "rigid_body" and (spec.needs_rotation or _starts_rolled(scen, initial_state)):
+                roll_limit = math.inf
     else:
         try:
             pitch_limit = roll_limit = float(attitude_limit)
@@ -1624,12 +1596,11 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         has_noise = bool(np.any(np.asarray(noise_given, dtype=float) != 0))
     except (TypeError, ValueError):
         raise ParameterError("sensor_noise_std must be numbers (SI, one per state or one for all)") from None
-    if controller == "mpc":
-        feedback = _MPC_STEP_SECONDS * (DEFAULT_HORIZON if mpc_horizon is None else int(mpc_horizon)) / 20
-    elif thrust_input is not None and thrust_input.state_dependent:
+    if thrust_input is not None and thrust_input.state_dependent:
         feedback = _FUNCTION_FEEDBACK_SECONDS
-    elif controller == "geometric":
-        feedback = _GEOMETRIC_SECONDS
+    elif spec.law == "feedback" and not open_loop:
+        feedback = spec.step_seconds * ((DEFAULT_HORIZON if mpc_horizon is None else int(mpc_horizon)) / 20
+                                        if "mpc_horizon" in spec.options else 1.0)
     else:
         feedback = 0.0
     if thrust_input is not None and has_noise:
@@ -1650,22 +1621,25 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         hint = "use fewer vehicles, a larger dt or a shorter duration"
     check_work(what, seconds=seconds, nbytes=nbytes, allow_long=allow_long, hint=hint)
     vehicles = listed if listed is not None else [first] * n
+    design_model = "rigid_body" if quaternion else model       # the linearizations' model
     try:
-        setup = _setup(vehicles, scen, "rigid_body" if quaternion else model, controllers, Q, R,
-                       controllable_subsystem, initial_state, reference, thrust_gain, mass_scale, inertia_scale,
-                       damping, sensor_noise_std, uncertainty, seed, actuation,
-                       integral=controller == "lqr-integral", design_lqr=controller != "geometric")
+        # a feedback controller designed on the hover linearization gets the LQR's poles for the run's checks
+        # (the step against the fastest pole) and the LQR's refusal of an uncontrollable one
+        setup = _setup(vehicles, scen, design_model, controllers, Q, R, controllable_subsystem, initial_state,
+                       reference, thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty,
+                       seed, actuation, integral=spec.integral,
+                       design_lqr=spec.law == "lqr" or spec.needs_linearization)
     except UncontrollableError as exc:
-        if controller != "mpc":
+        if spec.law == "lqr":
             raise
-        raise needs_full_state(first.name, exc, "the MPC") from None
-    if controller in ("lqr-allocation", "geometric"):
+        raise needs_full_state(first.name, exc, f"the {spec.name.upper()}") from None
+    if spec.law == "feedback":
+        setup["K"][:] = 0.0                 # the feedback's thrust is the whole command (the law's open-loop row)
+        setup["u_ff"][:] = 0.0
+    if spec.allocate and not open_loop:
         setup["alloc_H"] = allocation_metric(setup["alloc"])
-    geometric = maneuver = None
-    if controller == "geometric":
-        geometric = geometric_controller(vehicles)
-        maneuver = scen.maneuver(geometric) if scen.maneuver is not None else None
-        setup["schedule"] = _GeometricFeedback(geometric, setup["x_ref"], maneuver, m)
+    # an attitude maneuver's timing comes from the vehicles' torque margins (the geometric rule)
+    maneuver = scen.maneuver(geometric_controller(vehicles)) if scen.maneuver is not None else None
     setup["wind"] = _winds(vehicles, wind, n)
     setup["gust"] = _gusts(vehicles, gust, n)
     if waypoints is not None:
@@ -1683,12 +1657,13 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
             if a is not None:
                 factors[i] = np.array(a.step_factors(dt))[:, None]
         setup["actuator"] = factors
-    mpcs = None
-    if controller == "mpc":
-        if np.any(setup["noise"] != 0):
-            raise ParameterError("controller 'mpc' sees the true state: sensor noise is not modelled for it")
-        mpcs = _mpc_bank(vehicles, setup, dt, Q, R, "rigid_body" if quaternion else model, yaw_frame,
-                         DEFAULT_HORIZON if mpc_horizon is None else mpc_horizon)
+    feedback_ctrl = None
+    if spec.law == "feedback" and not open_loop:
+        context = FeedbackContext(vehicles=vehicles, reference=setup["x_ref"], dt=dt, m=m, model=design_model, Q=Q,
+                                  R=R, yaw_frame=yaw_frame, noise_std=setup["noise"], seed=seed, maneuver=maneuver,
+                                  options={} if mpc_horizon is None else {"mpc_horizon": mpc_horizon})
+        feedback_ctrl = spec.feedback_factory()(context)
+        setup["schedule"] = feedback_ctrl
     rec_time = np.arange(n_rec) * record_every * dt
     out_x = np.full((n, n_rec, N_STATES), np.nan)
     out_ucmd = np.full((n, n_rec, m), np.nan)
@@ -1741,16 +1716,11 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     if actuators is not None:
         distinct = {id(a): a for a in actuators if a is not None}
         settings["actuator"] = [a.to_dict() for a in distinct.values()]
-    if mpcs is not None:
-        settings["mpc"] = {"horizon": mpcs[0].horizon, "solver": "OSQP", "qp_solves": sum(c.solves for c in mpcs),
-                           "osqp_iterations": sum(c.iterations for c in mpcs),
-                           "inaccurate_solves": sum(c.inaccurate for c in mpcs),
-                           "unpolished_solves": sum(c.unpolished for c in mpcs)}
+    if feedback_ctrl is not None:
+        settings.update(feedback_ctrl.settings())
     if thrust_input is not None:
         settings["controller"] = "none (open-loop thrust)"
         settings["thrust"] = thrust_input.provenance()
-    if geometric is not None:
-        settings["geometric"] = geometric.to_dict()
     if maneuver is not None:
         settings["maneuver"] = {"kind": "flip (full turn about body pitch, minimum jerk)",
                                 "start_s": maneuver.start, "duration_s": maneuver.duration,
@@ -1849,12 +1819,12 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
                 if waypoints is not None:
                     ref = waypoints.reference_at(a * dt + _INSIDE * dt)
                     ctrl.x_ref[:] = ref[:, None]
-                    if isinstance(schedule, _GeometricFeedback):
+                    if hasattr(schedule, "reference"):      # a feedback controller's own reference
                         schedule.reference = np.broadcast_to(ref, (n, N_STATES))
                 table = schedule.state_table(a * dt, state)
                 simulate_kernel(state, ctrl, table, plant, out, step0=a, n_steps=1 if a < total else 0,
                                 total_steps=total, dt=dt, hold=hold, record_every=record_every,
-                                pitch_limit=pitch_limit, roll_limit=roll_limit)
+                                pitch_limit=pitch_limit, roll_limit=roll_limit, stepped=True)
                 if a < total:
                     bar.update(1)
         return out.saturated_steps, out.saturated_any_steps, out.steps_done, out.stop_code

@@ -845,7 +845,7 @@ def _runner(fixed_nb, model, actuation, noise, allocate=False, integrate=False, 
 
 
 def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,
-                    pitch_limit, roll_limit):
+                    pitch_limit, roll_limit, stepped=False):
     """Advance N vehicles by `n_steps` RK4 steps of `dt` from global step `step0`.
 
     Parameters
@@ -875,6 +875,11 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
         Records are written at global steps that are multiples of it (index
         step // record_every), including the final step `total_steps`
         (state and control there, no step taken).
+    stepped : bool, optional
+        The call is one of a run made step by step from step 0 to
+        `total_steps` (a controller evaluated outside the kernel between the
+        calls): a one-vehicle run then decides once, at step 0, whether the
+        whole run is interpreted instead of compiled (:func:`_interpret_instead`).
     pitch_limit, roll_limit : float
         A vehicle whose ``|pitch|`` or ``|roll|`` exceeds its limit (rad; ``math.inf``
         for none), or whose state becomes
@@ -895,7 +900,9 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
     single = _runner(1, *variant)
     if n == 1:
         whole = step0 == 0 and n_steps >= total_steps
-        if whole and _interpret_instead(variant, single, (0, 1, 0) + args, total_steps * (2 if hold == 1 else 1)):
+        if (whole or stepped) and _interpret_instead(variant, single, (0, 1, 0) + args,
+                                                     total_steps * (2 if hold == 1 else 1), first=step0 == 0,
+                                                     last=step0 >= total_steps if stepped else True):
             return
         with _compile_options():
             single(0, 1, 0, *args)
@@ -972,7 +979,7 @@ def _interpreted_log(variant):
     return path
 
 
-def _interpret_instead(variant, dispatcher, args, work):
+def _interpret_instead(variant, dispatcher, args, work, first=True, last=True):
     """Run a one-vehicle simulation by CPython instead of compiling for it, if that is sooner.
 
     The kernel is plain Python: the same functions run interpreted
@@ -983,18 +990,25 @@ def _interpret_instead(variant, dispatcher, args, work):
     variant on this machine (kept in the results cache, per numba cache
     folder) stay within :data:`INTERPRET_SECONDS`; after that the variant is
     compiled, once.  `work` is the run's steps (twice as many with the
-    control at every stage).  Returns whether the run was made.
+    control at every stage).  A run made in several calls (`first`: its
+    call at step 0, `last`: its final one) is decided at its first call and
+    its seconds counted at its last.  Returns whether the call was made.
     """
-    expected = work / INTERPRETED_STEPS_PER_SECOND
-    if expected > INTERPRET_SECONDS or _ready(dispatcher, args):
-        return False
-    path = _interpreted_log(variant)
-    if path is None:
-        return False                    # nowhere to count: compile, as without this rule
-    record = read_cached(path, valid=lambda r: float(r["seconds"]) >= 0.0)
-    spent = float(record["seconds"]) if record else 0.0
-    if spent + expected > INTERPRET_SECONDS:
-        return False
+    if first:
+        _RUNNING.pop(variant, None)
+        expected = work / INTERPRETED_STEPS_PER_SECOND
+        if expected > INTERPRET_SECONDS or _ready(dispatcher, args):
+            return False
+        path = _interpreted_log(variant)
+        if path is None:
+            return False                    # nowhere to count: compile, as without this rule
+        record = read_cached(path, valid=lambda r: float(r["seconds"]) >= 0.0)
+        spent = float(record["seconds"]) if record else 0.0
+        if spent + expected > INTERPRET_SECONDS:
+            return False
+        _RUNNING[variant] = [path, spent]
+    elif variant not in _RUNNING:
+        return False                        # this run compiled at its first call
     if variant not in _INTERPRETED:
         _INTERPRETED[variant] = _rebuilt(dispatcher, None, {})
     start = time.perf_counter()
@@ -1002,12 +1016,18 @@ def _interpret_instead(variant, dispatcher, args, work):
     # wrap-around, and inf/nan of a diverging vehicle (stopped by the kernel's own check)
     with np.errstate(all="ignore"):
         _INTERPRETED[variant](*args)
-    write_cached(path, {"seconds": spent + time.perf_counter() - start})
+    entry = _RUNNING[variant]
+    entry[1] += time.perf_counter() - start
+    if last:
+        write_cached(entry[0], {"seconds": entry[1]})
+        del _RUNNING[variant]
     return True
 
 
 #: the interpreted one-vehicle loops (:func:`_interpret_instead`), by variant
 _INTERPRETED = {}
+#: the runs made in several calls that are being interpreted: variant -> [log path, seconds so far]
+_RUNNING = {}
 
 
 def _ready(dispatcher, args):

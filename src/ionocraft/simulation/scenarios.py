@@ -137,8 +137,11 @@ class Scenario:
         For open-loop scenarios: ``schedule(vehicle, times_s) -> thrust (len(times), N)``.
     yaw_target : float or None
         The yaw (rad) the scenario is about, for ``max_abs_yaw_error``.
-    model : str or None
-        A model the scenario needs (for example ``'rigid_body'``), or None.
+    model : str, tuple of str, or None
+        The models that can fly the scenario (for example ``'rigid_body'``,
+        or ``('quaternion', 'rigid_body')``), or None for any.
+    model_reason : str
+        Why the other models cannot (the refusal's line).
     duration_for : callable or None
         ``duration_for(vehicle) -> seconds``, a vehicle-dependent default
         duration (used instead of `duration` when given).
@@ -172,7 +175,8 @@ class Scenario:
     controller: str = "lqr"
     schedule: object = None
     yaw_target: float | None = None
-    model: str | None = None
+    model: str | tuple | None = None
+    model_reason: str = ""
     duration_for: object = None
     dt: float = 1e-3
     dt_for: object = None
@@ -181,6 +185,17 @@ class Scenario:
     thrust_input: object = None
     flown_by: str | None = None
     maneuver: object = None
+
+    def models(self):
+        """The models that can fly it (None: any)."""
+        return None if self.model is None else ((self.model,) if isinstance(self.model, str) else tuple(self.model))
+
+    def check_model(self, model):
+        """Raise ParameterError (one line, with the reason) when `model` cannot fly this scenario."""
+        allowed = self.models()
+        if allowed is not None and model not in allowed:
+            why = f": {self.model_reason}" if self.model_reason else ""
+            raise ParameterError(f"scenario {self.name!r} needs --model {' or --model '.join(allowed)}{why}")
 
     def breaks(self, vehicle):
         """Times (s) where the open-loop schedule of a vehicle jumps (empty when none)."""
@@ -348,7 +363,8 @@ register_scenario(Scenario(
     controller="open-loop",
     schedule=_bracket_schedule,
     yaw_target=math.pi / 2,
-    model="rigid_body",
+    model=("rigid_body", "quaternion"),
+    model_reason="the paper model's decoupled small-angle equations turn no yaw from roll/pitch cycling",
     duration_for=_bracket_duration,
     dt_for=_bracket_dt,
     breaks_for=_bracket_breaks,
@@ -381,19 +397,21 @@ _LEVEL_AND_HOME = (SettlingBand(("x", "y", "z"), "each", 0.0, 5e-3, "position"),
 
 register_scenario(Scenario(
     name="roll-recovery",
-    description="recover level hover at the origin from a 120 degree roll at rest (quaternion model)",
+    description="recover level hover at the origin from a 120 degree roll at rest (quaternion or rigid_body model)",
     duration=2.0,
     initial_state={"roll": 2 * math.pi / 3},
-    model="quaternion",
+    model=("quaternion", "rigid_body"),
+    model_reason="the paper model's small-angle equations do not hold at 120 degrees of roll",
     duration_for=_recovery_time,
     settling=_LEVEL_AND_HOME,
 ))
 register_scenario(Scenario(
     name="flip",
     description="a full turn about the body pitch axis through pitch 90 degrees and inverted, then back to hover "
-                "at the origin (quaternion model, geometric controller)",
+                "at the origin (quaternion model; the geometric, cascaded or mpc controller)",
     duration=2.0,
     model="quaternion",
+    model_reason="a flip turns through pitch 90 degrees, where the Euler angles of the other models are singular",
     flown_by="geometric",
     maneuver=_flip,
     duration_for=_flip_duration,
