@@ -18,6 +18,8 @@ Baselines (all written here in plain NumPy/SciPy):
 * a straightforward numba RK4 of the same closed loop for one vehicle
   (arrays and NumPy expressions inside ``numba.njit``; kernel time only,
   while ours is timed as the whole ``simulate`` call);
+* for the quaternion model, the rigid_body model in the same run (N = 10,000,
+  same loop; target: rigid_body at most 1.3 times as fast);
 * for the constrained allocation (``controller="lqr-allocation"``), our own
   clipping LQR in the same run: N = 10,000 on the same hover recovery, and
   on a yaw step at thrust-to-weight 1.5 with 5 % thrust and mass errors,
@@ -263,6 +265,22 @@ def main(argv=None):
     agreement = float(np.abs(res_b.states[:, record] - x).max())
     print(f"agreement, ours vs NumPy RK4 after {np_steps} steps: max |dx| = {agreement:.2e}")
 
+    # ---------------------------------------------------------------- the three models of the one kernel
+    model_rates = {}
+    for model in ("rigid_body", "quaternion"):
+        def model_batch(model=model):
+            return simulate(vehicle, scen, duration=DURATION, dt=DT, controllers=ctrl, n_vehicles=N_BATCH,
+                            record_every=100, progress=False, model=model)
+
+        with prefer_batched():
+            simulate(vehicle, scen, duration=0.1, controllers=ctrl, n_vehicles=2, model=model)   # compile
+        t_model, _ = best_of(model_batch, 2)
+        model_rates[model] = N_BATCH * steps / t_model
+        print(f"ours, {model} model, batched N = {N_BATCH}: {model_rates[model]:,.0f} vehicle-steps/s "
+              f"({t_model:.2f} s)")
+    quaternion_ratio = model_rates["rigid_body"] / model_rates["quaternion"]
+    print(f"ratio rigid_body / quaternion, batched: {quaternion_ratio:.2f} (target <= 1.3)")
+
     # ---------------------------------------------------------------- constrained allocation
     def alloc_batch():
         return simulate(vehicle, scen, duration=DURATION, dt=DT, controllers=ctrl, n_vehicles=N_BATCH,
@@ -314,6 +332,9 @@ def main(argv=None):
         "allocation_saturating_vs_lqr": hard_ratio,
         "allocation_saturating_vehicle_steps_per_s": rates["lqr-allocation"],
         "allocation_target_met": bool(min(alloc_rate / batched, hard_ratio) >= 0.5),
+        "rigid_body_vehicle_steps_per_s": model_rates["rigid_body"],
+        "quaternion_vehicle_steps_per_s": model_rates["quaternion"],
+        "rigid_body_vs_quaternion": quaternion_ratio,
         "targets_met": {k: bool(figures_v >= v) for (k, v), figures_v in
                         zip(targets.items(), (single, batched))},
     }

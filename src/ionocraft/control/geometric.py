@@ -304,13 +304,31 @@ def desired_attitude(force, yaw, R):
 
 
 def rotation_of_quaternions(q):
-    """Rotation matrices (N, 3, 3) of quaternions (N, 4) (scalar first; normalized here)."""
+    """Rotation matrices (N, 3, 3) of quaternions (N, 4) (scalar first; normalized here).
+
+    Parameters
+    ----------
+    q : array_like, shape (N, 4)
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 3, 3)
+    """
     q = np.asarray(q, dtype=float)
     return _rotation(q / np.linalg.norm(q, axis=1, keepdims=True))
 
 
 def cross(a, b):
-    """Row-wise cross products of (N, 3) arrays."""
+    """Row-wise cross products of (N, 3) arrays.
+
+    Parameters
+    ----------
+    a, b : numpy.ndarray, shape (N, 3) (or broadcastable)
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 3)
+    """
     return _cross(a, b)
 
 

@@ -270,6 +270,20 @@ def sensor_noise_array(seed, vehicles, step, channels):
     (to rounding of NumPy's ``log``/``cos`` against ``math``'s), for the
     controllers evaluated outside it (:mod:`ionocraft.control.feedback`).
 
+    Parameters
+    ----------
+    seed : int
+    vehicles : array_like of int
+        Global vehicle indices.
+    step : int
+        Global step.
+    channels : array_like of int
+        State channels (paper order).
+
+    Returns
+    -------
+    numpy.ndarray, shape (len(vehicles), len(channels))
+
     >>> z = sensor_noise_array(7, [0, 1], 3, range(12))
     >>> with np.errstate(over="ignore"):                    # the hash's intended uint64 wrap-around
     ...     one = LAW.sensor_noise(np.uint64(7), 1, 3, 4)

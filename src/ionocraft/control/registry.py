@@ -39,6 +39,9 @@ import pkgutil
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+from ..errors import ParameterError
+from . import controllers
+
 __all__ = ["ControllerSpec", "names", "get", "specs", "choices_help", "markdown_table"]
 
 
@@ -130,8 +133,6 @@ def specs():
     """Every controller's :class:`ControllerSpec`, in listing order (discovered once)."""
     global _SPECS
     if _SPECS is None:
-        from . import controllers
-
         found = []
         for info in pkgutil.iter_modules(controllers.__path__):
             if not info.name.startswith("_"):
@@ -148,6 +149,17 @@ def specs():
 
 def read_spec(path, module):
     """The ``SPEC = ControllerSpec(...)`` of a controller module's source, without importing the module.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The module's file.
+    module : str
+        Its dotted name (kept in the spec: imported when a run flies it).
+
+    Returns
+    -------
+    ControllerSpec
 
     Raises
     ------
@@ -181,6 +193,14 @@ def names():
 def get(name):
     """The :class:`ControllerSpec` of `name`.
 
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    ControllerSpec
+
     Raises
     ------
     ionocraft.errors.ParameterError
@@ -189,8 +209,6 @@ def get(name):
     for spec in specs():
         if spec.name == name:
             return spec
-    from ..errors import ParameterError
-
     raise ParameterError(f"unknown controller {name!r}; controllers are: {', '.join(names())}")
 
 

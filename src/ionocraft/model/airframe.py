@@ -48,8 +48,6 @@ __all__ = [
     "quaternion_rate",
     "quaternion_from_euler",
     "euler_from_quaternion",
-    "rotation_entries",
-    "quaternion_rotation_entries",
     "make_euler_from_quaternion",
 ]
 
@@ -212,50 +210,10 @@ def quaternion_rate(qw, qx, qy, qz, rate_x, rate_y, rate_z):
             0.5 * (qw * rate_z + qx * rate_y - qy * rate_x))
 
 
-def rotation_entries(cp, sp, cr, sr, cy, sy):
-    """The nine entries of ``R = Rz(yaw) Ry(pitch) Rx(roll)``, row by row (those of :func:`rotate_body_to_world`).
-
-    Parameters
-    ----------
-    cp, sp, cr, sr, cy, sy : float, array or expression
-        Cosine and sine of pitch, roll and yaw.
-
-    Returns
-    -------
-    tuple of 9
-        ``R[0, 0], R[0, 1], R[0, 2], R[1, 0], ..., R[2, 2]`` (column j is ``R e_j``).
-    """
-    return (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
-            sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
-            -sp, cp * sr, cp * cr)
-
-
-def quaternion_rotation_entries(qw, qx, qy, qz):
-    """The nine entries of the rotation of a unit quaternion, row by row (those of :func:`rotate_by_quaternion`).
-
-    Parameters
-    ----------
-    qw, qx, qy, qz : float, array or expression
-        Unit quaternion, body to world, scalar first.
-
-    Returns
-    -------
-    tuple of 9
-        ``R[0, 0], R[0, 1], ..., R[2, 2]``.
-    """
-    xx, yy, zz = qx * qx, qy * qy, qz * qz
-    xy, xz, yz = qx * qy, qx * qz, qy * qz
-    wx, wy, wz = qw * qx, qw * qy, qw * qz
-    return (1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
-            2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
-            2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy))
-
-
 _FUNCTIONS = {"rotate_body_to_world": rotate_body_to_world, "body_rates": body_rates,
               "body_rate_coupling": body_rate_coupling, "euler_rates": euler_rates,
               "gyroscopic_torque": gyroscopic_torque, "rotate_by_quaternion": rotate_by_quaternion,
-              "quaternion_rate": quaternion_rate, "rotation_entries": rotation_entries,
-              "quaternion_rotation_entries": quaternion_rotation_entries}
+              "quaternion_rate": quaternion_rate}
 
 
 def make_kinematics(jit=None):
@@ -274,7 +232,7 @@ def make_kinematics(jit=None):
     dict
         Name (``rotate_body_to_world``, ``body_rates``, ``body_rate_coupling``,
         ``euler_rates``, ``gyroscopic_torque``, ``rotate_by_quaternion``,
-        ``quaternion_rate``, ``rotation_entries``, ``quaternion_rotation_entries``) to function.
+        ``quaternion_rate``) to function.
     """
     if jit is None:
         return dict(_FUNCTIONS)

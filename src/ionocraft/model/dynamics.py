@@ -68,6 +68,8 @@ __all__ = [
     "quaternion_state_derivative",
     "quaternion_rhs",
     "quaternion_state",
+    "parameter_matrix",
+    "PARAMETER_ROWS",
     "euler_state",
 ]
 
@@ -80,6 +82,50 @@ SIMULATION_MODELS = MODELS + ("quaternion",)
 PARAMETER_ARGS = ("mass", "inertia_x", "inertia_y", "inertia_z",
                   "damping_x", "damping_y", "damping_z",
                   "damping_roll", "damping_pitch", "damping_yaw", "gravity")
+
+
+def _parameter_groups():
+    """The rows of each parameter of :data:`PARAMETER_ARGS` by name: mass, inertia (3), damping (6), gravity."""
+    groups = {}
+    for i, arg in enumerate(PARAMETER_ARGS):
+        name = arg.split("_")[0]
+        start, stop = groups.get(name, (i, i))
+        groups[name] = (start, i + 1)
+    return {name: slice(a, b) for name, (a, b) in groups.items()}
+
+
+#: The plant-parameter rows (the simulation kernel's layout, :data:`PARAMETER_ARGS` order) of each
+#: parameter: ``mass`` 0, ``inertia`` 1-3, ``damping`` 4-9, ``gravity`` 10.
+PARAMETER_ROWS = _parameter_groups()
+
+
+def parameter_matrix(mass, inertia, damping, gravity):
+    """Per-vehicle plant parameters in :data:`PARAMETER_ARGS` order, shape (N, 11): the one layout.
+
+    Parameters
+    ----------
+    mass : array_like, shape (N,)
+        kg.
+    inertia : array_like, shape (N, 3)
+        kg m^2 about body x, y, z.
+    damping : array_like, shape (N, 6)
+        N s/m along x, y, z; N m s/rad about roll, pitch, yaw.
+    gravity : array_like, shape (N,)
+        m/s^2.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 11)
+
+    >>> parameter_matrix([1.0], [[1, 2, 3]], [[0] * 6], [9.81])[0, PARAMETER_ROWS["gravity"]].tolist()
+    [9.81]
+    """
+    mass = np.atleast_1d(np.asarray(mass, dtype=float))
+    out = np.zeros((mass.shape[0], len(PARAMETER_ARGS)))
+    for name, value in (("mass", mass), ("inertia", inertia), ("damping", damping), ("gravity", gravity)):
+        rows = PARAMETER_ROWS[name]
+        out[:, rows] = np.asarray(value, dtype=float).reshape(mass.shape[0], rows.stop - rows.start)
+    return out
 
 
 def _make_models(sin, cos, jit=None):

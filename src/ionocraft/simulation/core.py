@@ -80,7 +80,7 @@ from ..io.progress import (
     progress_bar,
 )
 from ..model.actuators import ActuatorModel, actuator_model
-from ..model.dynamics import SIMULATION_MODELS, euler_state, quaternion_state
+from ..model.dynamics import PARAMETER_ROWS, SIMULATION_MODELS, euler_state, parameter_matrix, quaternion_state
 from ..model.environment import Gust, air_velocity, wind_gust, wind_velocity
 from ..model.linearization import jacobians
 from ..model.states import (
@@ -1015,15 +1015,12 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
         inertia = inertia * _per_vehicle(inertia_scale, n, (3,), "inertia_scale")
     if np.any(mass <= 0) or np.any(inertia <= 0):
         raise ParameterError("mass and inertia errors made a plant mass or inertia <= 0; use smaller errors")
-    params = np.zeros((n, 11))
-    params[:, 0] = mass
-    params[:, 1:4] = inertia
-    params[:, 4:10] = [v.damping for v in vehicles]
+    plant_damping = np.array([v.damping for v in vehicles], dtype=float)
     if damping is not None:
-        params[:, 4:10] = _per_vehicle(damping, n, (6,), "damping")
-        if np.any(params[:, 4:10] < 0) or not np.all(np.isfinite(params[:, 4:10])):
+        plant_damping = _per_vehicle(damping, n, (6,), "damping")
+        if np.any(plant_damping < 0) or not np.all(np.isfinite(plant_damping)):
             raise ParameterError("damping coefficients must be finite and >= 0")
-    params[:, 10] = [v.gravity for v in vehicles]
+    params = parameter_matrix(mass, inertia, plant_damping, [v.gravity for v in vehicles])
     alloc = np.zeros((n, 6, m))
     lo = np.zeros((n, m))
     hi = np.zeros((n, m))
@@ -1081,8 +1078,10 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
         else:
             schedule.state_table(0.0, np.ascontiguousarray(x0.T))   # a function that fails, fails before the run
     act = _electrics(vehicles, actuation, m)
-    plant = {"mass": params[:, 0].copy(), "inertia": params[:, 1:4].copy(), "thrust_gain": gain.copy(),
-             "damping": params[:, 4:10].copy(), "sensor_noise_std": noise.copy()}
+    rows = PARAMETER_ROWS
+    plant = {"mass": params[:, rows["mass"]][:, 0].copy(), "inertia": params[:, rows["inertia"]].copy(),
+             "thrust_gain": gain.copy(), "damping": params[:, rows["damping"]].copy(),
+             "sensor_noise_std": noise.copy()}
     return dict(params=params, alloc=alloc, lo=lo, hi=hi, gain=gain, K=K, u_ff=u_ff, schedule=schedule,
                 noise=noise, x0=x0, x_ref=x_ref, act=act, m=m, plant=plant, fastest_pole=fastest,
                 K_integral=k_integral)

@@ -90,7 +90,7 @@ from ..control.law import (
 )
 from ..io.cache import cache_path, package_sources, read_cached, write_cached
 from ..model.airframe import make_euler_from_quaternion, make_kinematics
-from ..model.dynamics import _make_models
+from ..model.dynamics import PARAMETER_ARGS, _make_models
 from ..model.environment import gust_factor
 
 
@@ -165,6 +165,9 @@ def _scalar(fn):
 
 
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)
+# the derivatives below pass the plant's rows p[0] .. p[10] to the model in PARAMETER_ARGS order, the layout
+# of model.dynamics.parameter_matrix (the one place it is written)
+assert len(PARAMETER_ARGS) == 11
 _gust_factor = _inline(gust_factor)
 #: the law and the control that the adaptive path's functions call: bound in each pair's own globals to
 #: those of the one-vehicle variant with the same options (:func:`adaptive_functions`)

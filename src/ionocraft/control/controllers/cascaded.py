@@ -161,7 +161,17 @@ def cascaded_gains(vehicles, attitude_frequency=None, position_frequency=None):
 
 
 def make_feedback(context):
-    """The cascade of a run's vehicles (see :class:`CascadedFeedback`)."""
+    """The cascade of a run's vehicles (see :class:`CascadedFeedback`).
+
+    Parameters
+    ----------
+    context : ionocraft.control.feedback.FeedbackContext
+        The run's vehicles, references, step and options.
+
+    Returns
+    -------
+    ionocraft.control.feedback.StepFeedback
+    """
     return CascadedFeedback(context)
 
 

@@ -19,7 +19,17 @@ SPEC = ControllerSpec(
 
 
 def make_feedback(context):
-    """The geometric controller of a run's vehicles (see :class:`GeometricFeedback`)."""
+    """The geometric controller of a run's vehicles (see :class:`GeometricFeedback`).
+
+    Parameters
+    ----------
+    context : ionocraft.control.feedback.FeedbackContext
+        The run's vehicles, references, step and options.
+
+    Returns
+    -------
+    ionocraft.control.feedback.StepFeedback
+    """
     return GeometricFeedback(context)
 
 

@@ -32,7 +32,17 @@ SPEC = ControllerSpec(
 
 
 def make_feedback(context):
-    """The MPC bank of a run (see :class:`MPCFeedback`)."""
+    """The MPC bank of a run (see :class:`MPCFeedback`).
+
+    Parameters
+    ----------
+    context : ionocraft.control.feedback.FeedbackContext
+        The run's vehicles, references, step and options.
+
+    Returns
+    -------
+    ionocraft.control.feedback.StepFeedback
+    """
     return MPCFeedback(context)
 
 
