@@ -9,7 +9,10 @@ module sets ``TUNE_ALLOCATOR = True`` runs with
 :func:`ionocraft.io.allocator.tune_allocator` applied to the console
 script's process.  Every
 :class:`~ionocraft.errors.IonocraftError` (and an unreadable or unwritable
-file) becomes one line on stderr and exit code 2.
+file) becomes one line on stderr and exit code 2.  Every command runs with
+SIGTERM and SIGHUP handled as Ctrl-C (:mod:`ionocraft.io.signals`): the same
+line, and exit code 128 + the signal number (130 Ctrl-C, 143 SIGTERM, 129
+SIGHUP).
 """
 
 from __future__ import annotations
@@ -68,6 +71,7 @@ def main(argv=None):
     from ..errors import IonocraftError
     from ..io.allocator import tune_allocator
     from ..io.outputs import set_command
+    from ..io.signals import exit_status, handling
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -81,7 +85,8 @@ def main(argv=None):
         # left as it is
         tune_allocator()
     try:
-        return int(args._run(args) or 0)
+        with handling(lambda exc: f"ionocraft {args.command}: interrupted"):
+            return int(args._run(args) or 0)
     except IonocraftError as exc:
         print(f"ionocraft {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -94,9 +99,9 @@ def main(argv=None):
         where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
         print(f"ionocraft {args.command}: error:{where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:       # Ctrl-C, SIGTERM, SIGHUP (ionocraft.io.signals)
         print(f"ionocraft {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return exit_status(exc)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,7 +8,9 @@ The conventions of every ``ionocraft`` command are written here once
   fails, a vehicle that cannot hover in a command that still reports on it,
   a sweep with designs left to compute, a report with a section that hit an
   internal error); 2 for bad input or an infeasible request (one line on
-  stderr, nothing written); 130 when interrupted;
+  stderr, nothing written); 128 + the signal number when interrupted: 130
+  for Ctrl-C (SIGINT), 143 for SIGTERM, 129 for SIGHUP, each handled as
+  Ctrl-C (:mod:`ionocraft.io.signals`);
 * every output path is checked before any work starts (extension, folder
   creatable and writable); missing folders are created; files are written
   atomically and carry their provenance;
@@ -29,7 +31,8 @@ import sys
 __all__ = ["add_vehicle_arguments", "add_model_argument", "add_json_argument", "add_progress_arguments",
            "add_yes_argument", "add_tilt_parameter_argument", "load_from_args", "print_json", "atomic_write",
            "check_output", "check_figure", "positive_float", "nonnegative_float", "positive_int",
-           "EXIT_OK", "EXIT_NEGATIVE", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED", "CONVENTIONS"]
+           "EXIT_OK", "EXIT_NEGATIVE", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED", "CONVENTIONS",
+           "interrupted_status"]
 
 #: The command did its job (for a check: the answer is yes).
 EXIT_OK = 0
@@ -37,8 +40,15 @@ EXIT_OK = 0
 EXIT_NEGATIVE = 1
 #: Bad input or an infeasible request: one line on stderr, nothing written.
 EXIT_BAD_INPUT = 2
-#: Interrupted (Ctrl-C).
+#: Interrupted by Ctrl-C; SIGTERM and SIGHUP give 128 + their number (:func:`interrupted_status`).
 EXIT_INTERRUPTED = 130
+
+
+def interrupted_status(exc=None):
+    """Exit status of a command stopped by `exc`: 128 + its signal (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP)."""
+    from ..io.signals import exit_status
+
+    return exit_status(exc)
 
 #: The conventions of every command, printed by ``ionocraft --help``.
 CONVENTIONS = """\
@@ -55,7 +65,8 @@ conventions of every command:
                    be written, a vehicle that cannot hover where the command needs its
                    hover trim: analyze, simulate, lie), work too large: one line on
                    stderr, nothing written
-              130  interrupted
+              130  interrupted (Ctrl-C); 143 by SIGTERM, 129 by SIGHUP: handled as
+                   Ctrl-C (the same line: what is saved, how to resume)
   outputs       checked before any work; missing folders are created; written
                 atomically; every file says what produced it (command, vehicle file
                 hash, overrides, model, seed, version); figures in the format of their

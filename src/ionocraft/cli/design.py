@@ -19,11 +19,11 @@ EPILOG = ("objectives and constraints are sweep metric columns (ionocraft sweep 
 import sys
 
 from .common import (
-    EXIT_INTERRUPTED,
     add_json_argument,
     add_model_argument,
     add_vehicle_arguments,
     check_figure,
+    interrupted_status,
     load_from_args,
     print_json,
 )
@@ -122,29 +122,26 @@ def run(args):
 
         evaluator = EngineEvaluator(vehicle, model=args.model, out=args.out, resume=args.resume,
                                     overwrite=args.overwrite, workers=args.workers, scheduler=args.scheduler)
+    from ..io.signals import reporter
+
     try:
-        if len(objectives) == 1:
-            (objective, sense), = objectives
-            result = optimize_design(vehicle, bounds, objective, sense, args.constraint, model=args.model,
-                                     seed=args.seed, popsize=args.popsize, maxiter=args.maxiter,
-                                     spread=args.spread or None, quantile=args.quantile,
-                                     spread_samples=args.spread_samples, evaluator=evaluator)
-        else:
-            result = pareto_front(vehicle, bounds, objectives, args.constraint, model=args.model, seed=args.seed,
-                                  n_points=args.points, popsize=args.popsize, maxiter=args.maxiter,
-                                  evaluator=evaluator)
-    except KeyboardInterrupt:
+        with reporter(lambda exc: _interrupted_line(evaluator, args.out)):     # a stop in compiled code
+            if len(objectives) == 1:
+                (objective, sense), = objectives
+                result = optimize_design(vehicle, bounds, objective, sense, args.constraint, model=args.model,
+                                         seed=args.seed, popsize=args.popsize, maxiter=args.maxiter,
+                                         spread=args.spread or None, quantile=args.quantile,
+                                         spread_samples=args.spread_samples, evaluator=evaluator)
+            else:
+                result = pareto_front(vehicle, bounds, objectives, args.constraint, model=args.model,
+                                      seed=args.seed, n_points=args.points, popsize=args.popsize,
+                                      maxiter=args.maxiter, evaluator=evaluator)
+    except KeyboardInterrupt as exc:         # Ctrl-C, SIGTERM, SIGHUP
         if evaluator is None or evaluator.store is None:
             raise
         evaluator.close()
-        saved = len(evaluator.store.rows)
-        if saved == 0:
-            print("ionocraft design: interrupted before any design was evaluated; nothing was written",
-                  file=sys.stderr)
-        else:
-            print(f"ionocraft design: interrupted: {saved} evaluated designs are saved in {args.out}; run the same "
-                  "command with --resume to replay them and go on", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print(_interrupted_line(evaluator, args.out), file=sys.stderr)
+        return interrupted_status(exc)
     finally:
         if evaluator is not None:
             evaluator.close()
@@ -153,6 +150,17 @@ def run(args):
                        lambda written: _optimum_text(vehicle, result, written))
     return _finish(args, result, lambda path: _figures().plot_pareto(result, path),
                    lambda written: _front_text(vehicle, result, written))
+
+
+def _interrupted_line(evaluator, out):
+    """The one line of an interrupted optimization: what is saved, how to resume."""
+    if evaluator is None or evaluator.store is None:
+        return "ionocraft design: interrupted"
+    saved = len(evaluator.store.rows)
+    if saved == 0:
+        return "ionocraft design: interrupted before any design was evaluated; nothing was written"
+    return (f"ionocraft design: interrupted: {saved} evaluated designs are saved in {out}; run the same "
+            "command with --resume to replay them and go on")
 
 
 def _figures():

@@ -11,7 +11,6 @@ TUNE_ALLOCATOR = True
 import sys
 
 from .common import (
-    EXIT_INTERRUPTED,
     EXIT_NEGATIVE,
     add_json_argument,
     add_model_argument,
@@ -21,6 +20,7 @@ from .common import (
     check_figure,
     check_output,
     load_from_args,
+    interrupted_status,
     print_json,
 )
 
@@ -134,17 +134,16 @@ def run(args):
         print(f"sweep {vehicle.name}: {spec.describe()}")
         print(f"metrics: {', '.join(m.name for m in metrics)}")
         sys.stdout.flush()
+    from ..io.signals import reporter
+
     try:
-        result = run_sweep(vehicle, spec, metrics, args.out, resume=args.resume, overwrite=args.overwrite,
-                           workers=args.workers, scheduler=args.scheduler, chunk_size=args.chunk_size,
-                           model=args.model, progress=args.progress, allow_long=args.yes)
-    except SweepInterrupted as exc:
-        if exc.n_saved == 0 or exc.path is None:
-            print("ionocraft sweep: interrupted before any design was saved; nothing was written", file=sys.stderr)
-        else:
-            print(f"ionocraft sweep: interrupted: {exc.n_saved} of {exc.n_designs} designs are saved in "
-                  f"{exc.path}; run the same command with --resume to compute only the rest", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        with reporter(_interrupted_line):    # the line of a stop while compiled code runs (ionocraft.io.signals)
+            result = run_sweep(vehicle, spec, metrics, args.out, resume=args.resume, overwrite=args.overwrite,
+                               workers=args.workers, scheduler=args.scheduler, chunk_size=args.chunk_size,
+                               model=args.model, progress=args.progress, allow_long=args.yes)
+    except SweepInterrupted as exc:      # Ctrl-C, SIGTERM or SIGHUP
+        print(_interrupted_line(exc), file=sys.stderr)
+        return interrupted_status(exc)
     summary = result.to_dict()
     figure = None
     if args.plot and result.complete:
@@ -176,6 +175,14 @@ def run(args):
               file=sys.stderr)
         return EXIT_NEGATIVE
     return 0
+
+
+def _interrupted_line(exc):
+    """The one line of an interrupted sweep: what is saved, how to resume."""
+    if getattr(exc, "n_saved", 0) == 0 or getattr(exc, "path", None) is None:
+        return "ionocraft sweep: interrupted before any design was saved; nothing was written"
+    return (f"ionocraft sweep: interrupted: {exc.n_saved} of {exc.n_designs} designs are saved in "
+            f"{exc.path}; run the same command with --resume to compute only the rest")
 
 
 def _first_failure(result):

@@ -438,12 +438,15 @@ def atomic_write(path, write):
     except OSError as exc:
         raise OSError(exc.errno, exc.strerror or str(exc), path) from None
     os.close(fd)
+    from .signals import temporary
+
     try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)     # mkstemp creates 0600; give the usual permissions
-        os.replace(tmp, path)
+        with temporary(tmp):            # removed too if a signal stops the process meanwhile (io.signals)
+            write(tmp)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)     # mkstemp creates 0600; give the usual permissions
+            os.replace(tmp, path)
     except OSError as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)

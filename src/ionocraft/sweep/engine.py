@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import time
 from dataclasses import dataclass, field
 
@@ -57,6 +58,7 @@ from ..errors import ParameterError
 from ..io.display import RichDisplay
 from ..io.outputs import provenance
 from ..io.progress import check_work, progress_bar
+from ..io.signals import critical, on_hard_stop
 from ..model.dynamics import check_model
 from ..model.vehicle import Vehicle, load_vehicle
 from .executors import WorkerPool, dask_client_class, evaluate_chunk, pack_sweep, run_dask, run_pool
@@ -74,7 +76,7 @@ RESERVED_COLUMNS = ("design_id", "status")
 
 
 class SweepInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a sweep, raised after the finished chunks are saved.
+    """Ctrl-C (or SIGTERM, SIGHUP: :mod:`ionocraft.io.signals`) during a sweep, raised after the finished chunks are saved.
 
     Attributes
     ----------
@@ -85,11 +87,14 @@ class SweepInterrupted(KeyboardInterrupt):
     path : str or None
         Where the saved designs are: the output file (CSV), or its
         ``FILE.parquet.parts/`` folder (Parquet) until the sweep completes.
+    signum : int
+        The signal that stopped it (``signal.SIGINT`` for Ctrl-C).
     """
 
-    def __init__(self, n_saved, n_designs, path):
+    def __init__(self, n_saved, n_designs, path, signum=signal.SIGINT):
         super().__init__(f"interrupted: {n_saved} of {n_designs} designs saved")
         self.n_saved, self.n_designs, self.path = n_saved, n_designs, path
+        self.signum = int(signum)
 
 
 @dataclass(frozen=True, eq=False)
@@ -344,7 +349,8 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
 
     def handle(chunk):
         if store is not None:
-            store.write(chunk)
+            with critical():         # a stop requested meanwhile waits for the chunk's rows (ionocraft.io.signals)
+                store.write(chunk)
         else:
             memory.append(chunk)
         state["done"] += len(chunk["design_id"])
@@ -364,6 +370,15 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
         early = WorkerPool(payload, workers)
     lost, errors = [], []
     backend = "serial"
+
+    def interrupted(signum=signal.SIGINT):
+        where = None
+        if store is not None:
+            where = store.parts + os.sep if store.format == "parquet" and os.path.isdir(store.parts) else store.path
+        return SweepInterrupted(state["done"], spec.n_designs, where, signum)
+
+    hard_stop = on_hard_stop(interrupted)
+    hard_stop.__enter__()
     try:
         queue = missing
         # Probes, here and before anything is written: a warm-up chunk, then two chunks of different
@@ -437,16 +452,14 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
                         pool = None
                     # the probes ran here: so may the chunks done while the workers start
                     lost, errors = run_pool(payload, chunks, handle, nproc, local=bool(probes), pool=pool)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:        # Ctrl-C, SIGTERM, SIGHUP
         if store is not None:
             store.close()
         if state["bar"] is not None:
             state["bar"].close()
-        where = None
-        if store is not None:
-            where = store.parts + os.sep if store.format == "parquet" and os.path.isdir(store.parts) else store.path
-        raise SweepInterrupted(state["done"], spec.n_designs, where) from None
+        raise interrupted(getattr(exc, "signum", signal.SIGINT)) from None
     finally:
+        hard_stop.__exit__(None, None, None)
         if early is not None:           # started, then not used (a short or refused sweep)
             early.close(wait=False)
         if own_client is not None:

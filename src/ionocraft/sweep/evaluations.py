@@ -43,6 +43,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.outputs import check_output_path, provenance, provenance_difference
+from ..io.signals import critical
 from .engine import run_sweep
 from .executors import dask_client_class
 from .spec import SampleAxis, SweepSpec
@@ -175,6 +176,10 @@ class EvaluationStore:
         columns : dict of str to numpy.ndarray, shape (S,)
         ok : numpy.ndarray of bool, shape (S,)
         """
+        with critical():        # a stop requested meanwhile waits for the lines (ionocraft.io.signals)
+            self._append(names, values, columns, ok)
+
+    def _append(self, names, values, columns, ok):
         if self._fh is None:
             if self._fresh:
                 os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)   # missing folders

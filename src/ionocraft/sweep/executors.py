@@ -15,6 +15,17 @@ kernel's, BLAS's, OpenMP's), and forking a process with threads is unsafe.  The 
 starts with single-threaded BLAS (the pool uses the cores already), and a
 :class:`WorkerPool` asks for its workers from a background thread, so that
 this process can compute chunks while a cold server boots (about 0.3 s).
+
+Workers never outlive this process, however it ends (SIGKILL and the OOM
+killer included): each :class:`WorkerPool` holds the write end of a pipe
+whose read end every worker watches from a thread, and a worker whose pipe
+closes (this process is gone, or closed the pool) exits at once.  On Linux
+the workers also ask the kernel for SIGKILL when their own parent (the
+server) dies (``prctl(PR_SET_PDEATHSIG)``).  With no worker left the server
+exits by itself.  Workers ignore SIGINT, SIGTERM and SIGHUP: a stop is this
+process's to handle (:mod:`ionocraft.io.signals`), for the whole process
+group too (a closed terminal, systemd), and it saves the finished chunks
+first.
 """
 
 from __future__ import annotations
@@ -133,9 +144,56 @@ def evaluate_chunk(payload, ids):
     return {"design_id": ids, "values": values, "columns": columns, "status": status}
 
 
-def _init_worker(payload, threads=1, environ=None):
+#: Signals a worker ignores: a stop is the parent's to handle (it saves the finished chunks first).
+_PARENT_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+#: ``prctl`` option: the signal this process gets when its parent dies (linux/prctl.h).
+_PR_SET_PDEATHSIG = 1
+
+
+def _parent_death_signal():
+    """Linux: ask for SIGKILL when this process's parent dies; False where it cannot be asked."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):        # pragma: no cover
+        return False
+
+
+def _watch_lifeline(lifeline):
+    """Block until the pipe from the process that owns the pool closes, then end this worker at once."""
+    try:
+        while True:
+            lifeline.recv_bytes()
+    except (EOFError, OSError):
+        pass
+    os._exit(1)
+
+
+def _die_with_parent(lifeline, owner):
+    """Make this worker exit when the process that owns its pool (`owner`, a pid) is gone, however it ended.
+
+    Its parent is the forkserver (or `owner` itself where workers are
+    spawned): the kernel's parent-death signal covers the server's death
+    (asked only then: under ``spawn`` the parent is a thread of `owner`,
+    which may end before `owner` does); the pipe `lifeline`, whose only
+    write end `owner` holds, closes when `owner` dies or closes the pool.
+    """
+    parent = os.getppid()
+    if owner is not None and parent != owner and _parent_death_signal() and os.getppid() != parent:
+        os._exit(1)                    # the server died before the request took effect
+    if lifeline is not None:
+        threading.Thread(target=_watch_lifeline, args=(lifeline,), name="ionocraft-lifeline", daemon=True).start()
+
+
+def _init_worker(payload, threads=1, environ=None, lifeline=None, owner=None):
     global _POOL_PAYLOAD
-    signal.signal(signal.SIGINT, signal.SIG_IGN)    # Ctrl-C is the parent's to handle
+    for signum in _PARENT_SIGNALS:      # a stop is the parent's to handle (the process group's too)
+        signal.signal(signum, signal.SIG_IGN)
+    _die_with_parent(lifeline, owner)
     if environ is not None:
         # The forkserver was started once, with the environment of that moment: give the worker
         # the parent's environment of now, as a forked worker would have.
@@ -233,8 +291,13 @@ class WorkerPool:
         self.nproc = int(nproc)
         threads = max(1, (os.cpu_count() or 1) // self.nproc)
         start_pool_server()
-        self.executor = ProcessPoolExecutor(max_workers=self.nproc, mp_context=_pool_context(),
-                                            initializer=_init_worker, initargs=(payload, threads, dict(os.environ)))
+        ctx = _pool_context()
+        # the workers watch the read end; only this process holds the write end (closed with the pool, or
+        # by the kernel when this process dies): see _die_with_parent
+        self._lifeline, self._lifeline_w = ctx.Pipe(duplex=False)
+        self.executor = ProcessPoolExecutor(max_workers=self.nproc, mp_context=ctx, initializer=_init_worker,
+                                            initargs=(payload, threads, dict(os.environ), self._lifeline,
+                                                      os.getpid()))
         self._started = []
         self._thread = threading.Thread(target=self._start, name="ionocraft-pool-start", daemon=True)
         self._thread.start()
@@ -256,8 +319,18 @@ class WorkerPool:
         self._thread.join()
 
     def close(self, wait=True):
-        """Stop the workers (cancelling what they have not started)."""
+        """Stop the workers (cancelling what they have not started).
+
+        With ``wait=False`` (an interrupted sweep, an unused pool) the
+        workers end at once, in the middle of a chunk too; else once their
+        chunks are done.
+        """
         self.executor.shutdown(wait=wait, cancel_futures=True)
+        for end in (self._lifeline_w, self._lifeline):       # the workers still running exit now
+            try:
+                end.close()
+            except OSError:          # pragma: no cover
+                pass
 
 
 def run_pool(payload, chunks, handle, nproc, retries=2, local=False, pool=None):
