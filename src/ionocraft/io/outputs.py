@@ -40,6 +40,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import OutputPathError
+from .signals import temporary
 
 __all__ = [
     "provenance",
@@ -438,8 +439,6 @@ def atomic_write(path, write):
     except OSError as exc:
         raise OSError(exc.errno, exc.strerror or str(exc), path) from None
     os.close(fd)
-    from .signals import temporary
-
     try:
         with temporary(tmp):            # removed too if a signal stops the process meanwhile (io.signals)
             write(tmp)

@@ -1,0 +1,327 @@
+"""A run that is stopped leaves nothing behind (issue 33), in real subprocesses.
+
+* SIGINT, SIGTERM and SIGHUP to ``sweep`` and ``simulate``: the same one line
+  as Ctrl-C, exit 128 + the signal, stopped within a few seconds; the sweep's
+  file holds each saved design once and ``--resume`` completes it, computing
+  only the rest;
+* SIGKILL to a sweep running on worker processes: none of them is alive 5 s
+  later (they watch a pipe from their parent and, on Linux, ask for a
+  parent-death signal);
+* the same kill on a local Dask cluster (a scheduler and two workers started
+  here): no task of the dead client is left on it.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(not hasattr(signal, "SIGHUP") or sys.platform == "win32",
+                                 reason="POSIX signals")]
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+SIGNALS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
+#: Seconds a stopped command may take to exit (the promise is one second; a loaded CI machine gets slack).
+STOP_SECONDS = 3.0
+#: A sweep of about 4 s on two workers: enough chunks to be stopped in the middle.
+SWEEP = ["sweep", "paper-ehdav", "--grid", "alpha=-0.5:0.5:30", "--grid", "max_thrust=0.1e-3:0.6e-3:30",
+         "--metrics", "closed_loop", "--workers", "2", "--chunk-size", "30", "--no-progress"]
+N_DESIGNS = 900
+SAVED = re.compile(r"^ionocraft sweep: interrupted: (\d+) of (\d+) designs are saved in (.+); run the same "
+                   r"command with --resume to compute only the rest$")
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = SRC + os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else SRC
+    return env
+
+
+def _start(args, cwd):
+    """``python -m ionocraft ARGS`` in its own session (a signal to it reaches nothing of the test)."""
+    out = open(Path(cwd) / "stdout.txt", "w")
+    err = open(Path(cwd) / "stderr.txt", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "ionocraft", *args], cwd=cwd, stdout=out, stderr=err,
+                            env=_env(), start_new_session=True)
+    proc.files = (out, err)
+    return proc
+
+
+def _finish(proc, timeout=120):
+    try:
+        proc.wait(timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for fh in proc.files:
+            fh.close()
+    cwd = Path(proc.files[0].name).parent
+    return proc.returncode, (cwd / "stdout.txt").read_text(), (cwd / "stderr.txt").read_text()
+
+
+def _stop(proc, signum):
+    """Send `signum`; the exit status, stdout, stderr and the seconds it took to exit."""
+    t0 = time.monotonic()
+    os.kill(proc.pid, signum)
+    try:
+        proc.wait(30)
+    except subprocess.TimeoutExpired:
+        pass
+    took = time.monotonic() - t0
+    code, out, err = _finish(proc)
+    return code, out, err, took
+
+
+def _rows(path):
+    """Design ids in a sweep's CSV as it stands (a torn last line left out)."""
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError:
+        return []
+    if not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    lines = [line for line in text.splitlines() if line and not line.startswith("#")]
+    return [int(row[0]) for row in csv.reader(lines[1:])]
+
+
+def _wait_for(predicate, timeout, what, proc=None):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"the command ended (exit {proc.returncode}) before {what}")
+        time.sleep(0.05)
+    raise AssertionError(f"not within {timeout} s: {what}")
+
+
+def _sigint_default():
+    return signal.getsignal(signal.SIGINT) != signal.SIG_IGN
+
+
+# --------------------------------------------------------------------------- processes
+
+def _processes():
+    """pid -> (parent pid, start time) of every live process (zombies left out)."""
+    try:
+        import psutil
+    except ImportError:
+        psutil = None
+    if psutil is not None:
+        found = {}
+        for p in psutil.process_iter(["ppid", "create_time", "status"]):
+            if p.info["status"] != psutil.STATUS_ZOMBIE:
+                found[p.pid] = (p.info["ppid"], p.info["create_time"])
+        return found
+    found = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rfind(")") + 2:].split()
+        if fields[0] != "Z":
+            found[int(entry)] = (int(fields[1]), fields[19])
+    return found
+
+
+def _descendants(pid):
+    """The live descendants of `pid`: {pid: start time}."""
+    procs = _processes()
+    children = {}
+    for p, (ppid, _) in procs.items():
+        children.setdefault(ppid, []).append(p)
+    out, todo = {}, [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            out[child] = procs[child][1]
+            todo.append(child)
+    return out
+
+
+def _alive(known):
+    """Those of `known` ({pid: start time}) still running (the same processes: start times compared)."""
+    procs = _processes()
+    return {p: t for p, t in known.items() if p in procs and procs[p][1] == t}
+
+
+def _can_list_processes():
+    try:
+        import psutil  # noqa: F401
+    except ImportError:
+        return os.path.isdir("/proc")
+    return True
+
+
+needs_proc = pytest.mark.skipif(not _can_list_processes(), reason="needs psutil or /proc to list processes")
+
+
+# --------------------------------------------------------------------------- sweep
+
+@pytest.mark.parametrize("signum", SIGNALS, ids=lambda s: signal.Signals(s).name)
+def test_a_signal_stops_a_sweep_like_ctrl_c_and_resume_completes_it(tmp_path, signum):
+    if signum == signal.SIGINT and not _sigint_default():
+        pytest.skip("SIGINT is ignored by this test process (and so by its children)")
+    out = tmp_path / "designs.csv"
+    proc = _start([*SWEEP, "--out", str(out)], tmp_path)
+    # the probes are computed first (48 designs here): stop once the workers have saved chunks too
+    _wait_for(lambda: len(_rows(out)) >= 48 + 60, 90, "chunks from the workers are saved", proc)
+    workers = _descendants(proc.pid)
+    code, _, err, took = _stop(proc, signum)
+    assert code == 128 + signum, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    m = SAVED.match(lines[0])
+    assert m, err
+    assert int(m.group(2)) == N_DESIGNS and m.group(3) == str(out)
+    assert took < STOP_SECONDS, f"took {took:.2f} s to stop"
+    saved = _rows(out)
+    assert len(saved) == len(set(saved)) == int(m.group(1)), "each saved design once, as many as the line says"
+    assert out.read_text().endswith("\n"), "no half-written line"
+    _wait_for(lambda: not _alive(workers), 5, "the worker processes exit")
+
+    resumed = _start([*SWEEP, "--out", str(out), "--resume"], tmp_path)
+    code, text, err = _finish(resumed)
+    assert code == 0, err
+    m2 = re.search(r"wrote .*: (\d+) designs \((\d+) computed now, (\d+) already there", text)
+    assert m2, text
+    assert (int(m2.group(1)), int(m2.group(3))) == (N_DESIGNS, len(saved))
+    assert int(m2.group(2)) == N_DESIGNS - len(saved), "only the missing designs are computed"
+    assert _rows(out) == list(range(N_DESIGNS)), "every design exactly once"
+
+
+@needs_proc
+def test_the_workers_of_a_killed_sweep_exit_by_themselves(tmp_path):
+    out = tmp_path / "designs.csv"
+    proc = _start([*SWEEP, "--out", str(out)], tmp_path)
+    _wait_for(lambda: len(_rows(out)) >= 48 + 60, 90, "chunks from the workers are saved", proc)
+    family = _descendants(proc.pid)
+    # the forkserver, its two workers and the resource tracker
+    assert len(family) >= 3, family
+    os.kill(proc.pid, signal.SIGKILL)
+    _finish(proc)
+    t0 = time.monotonic()
+    _wait_for(lambda: not _alive(family), 5, f"the processes {sorted(_alive(family))} of the killed sweep exit")
+    gone = time.monotonic() - t0
+    assert gone < 5
+    saved = _rows(out)
+    assert len(saved) == len(set(saved)) >= 48
+
+
+# --------------------------------------------------------------------------- simulate
+
+#: About 25 s of simulation (2000 vehicles, 50 s), stopped after a few; records thinned to keep memory small.
+SIMULATE = ["simulate", "paper-ehdav", "--scenario", "position-step", "--duration", "50", "--n", "2000",
+            "--record-every", "100"]
+
+
+@pytest.mark.parametrize("signum, progress", [(signal.SIGINT, "--progress"), (signal.SIGTERM, "--no-progress"),
+                                              (signal.SIGHUP, "--progress")],
+                         ids=["SIGINT", "SIGTERM-in-one-kernel-call", "SIGHUP"])
+def test_a_signal_stops_a_simulation_like_ctrl_c(tmp_path, signum, progress):
+    """--no-progress runs the whole simulation in one compiled call: the watchdog stops it."""
+    if signum == signal.SIGINT and not _sigint_default():
+        pytest.skip("SIGINT is ignored by this test process (and so by its children)")
+    summary = tmp_path / "summary.csv"
+    proc = _start([*SIMULATE, progress, "--summary-csv", str(summary)], tmp_path)
+    err_file = tmp_path / "stderr.txt"
+    if progress == "--progress":
+        _wait_for(lambda: "simulating" in err_file.read_text(), 60, "the simulation runs", proc)
+    else:
+        time.sleep(4.0)                # the kernels are compiled or loaded from the cache, the run starts
+        assert proc.poll() is None
+    code, _, err, took = _stop(proc, signum)
+    assert code == 128 + signum, err
+    assert err.strip().splitlines()[-1] == "ionocraft simulate: interrupted", err
+    assert took < STOP_SECONDS, f"took {took:.2f} s to stop"
+    assert not summary.exists()
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".ionocraft-")], "no temporary file left"
+
+
+# --------------------------------------------------------------------------- dask
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """A scheduler and two single-threaded workers on 127.0.0.1, in their own processes: its address."""
+    pytest.importorskip("distributed")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    logs = open(tmp_path / "cluster.log", "w")
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                               "--port", str(port), "--dashboard-address", ":0", "--no-show"],
+                              stdout=logs, stderr=logs, env=_env(), start_new_session=True)]
+    try:
+        for _ in range(2):
+            procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address,
+                                           "--nthreads", "1", "--nworkers", "1", "--no-nanny",
+                                           "--dashboard-address", ":0", "--local-directory", str(tmp_path)],
+                                          stdout=logs, stderr=logs, env=_env(), start_new_session=True))
+        from distributed import Client
+
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        logs.close()
+
+
+def _cluster_tasks(client):
+    """(tasks the scheduler holds, tasks executing on the workers) of every client but `client`."""
+    def held(dask_scheduler):
+        return len(dask_scheduler.tasks)
+
+    def executing(dask_worker):
+        return len(getattr(dask_worker.state, "executing", ()) or ())
+
+    return client.run_on_scheduler(held), sum(client.run(executing).values())
+
+
+def test_a_killed_client_leaves_no_task_on_a_dask_cluster_and_another_resumes(tmp_path, dask_cluster):
+    from distributed import Client
+
+    out = tmp_path / "designs.csv"
+    args = ["sweep", "paper-ehdav", "--grid", "alpha=-0.5:0.5:30", "--grid", "max_thrust=0.1e-3:0.6e-3:30",
+            "--metrics", "closed_loop", "--chunk-size", "30", "--no-progress", "--scheduler", dask_cluster,
+            "--out", str(out)]
+    proc = _start(args, tmp_path)
+    with Client(dask_cluster, timeout="30s") as watcher:
+        _wait_for(lambda: len(_rows(out)) >= 48 + 60, 90, "chunks from the Dask workers are saved", proc)
+        assert sum(_cluster_tasks(watcher)) > 0
+        os.kill(proc.pid, signal.SIGKILL)
+        _finish(proc)
+        # the scheduler sees the client's connection close and releases its futures; a chunk already
+        # running ends (a chunk is well under a second)
+        _wait_for(lambda: _cluster_tasks(watcher) == (0, 0), 10, "no task of the dead client is left")
+    saved = _rows(out)
+    assert len(saved) == len(set(saved))
+    resumed = _start([*args, "--resume"], tmp_path)
+    code, text, err = _finish(resumed)
+    assert code == 0, err
+    assert _rows(out) == list(range(N_DESIGNS))
