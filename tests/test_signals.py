@@ -285,7 +285,7 @@ def dask_cluster(tmp_path):
             p.terminate()
         for p in procs:
             try:
-                p.wait(10)
+                p.wait(2)
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
@@ -304,24 +304,30 @@ def _cluster_tasks(client):
 
 
 def test_a_killed_client_leaves_no_task_on_a_dask_cluster_and_another_resumes(tmp_path, dask_cluster):
+    """A chunk of 8000 designs (about 6 s): the task running it when its client dies stops at its next batch."""
     from distributed import Client
 
     out = tmp_path / "designs.csv"
-    args = ["sweep", "paper-ehdav", "--grid", "alpha=-0.5:0.5:30", "--grid", "max_thrust=0.1e-3:0.6e-3:30",
-            "--metrics", "closed_loop", "--chunk-size", "30", "--no-progress", "--scheduler", dask_cluster,
-            "--out", str(out)]
-    proc = _start(args, tmp_path)
+    n_designs = 90 * 90
+    args = ["sweep", "paper-ehdav", "--grid", "alpha=-0.5:0.5:90", "--grid", "max_thrust=0.1e-3:0.6e-3:90",
+            "--metrics", "closed_loop", "--no-progress", "--scheduler", dask_cluster, "--out", str(out)]
+    proc = _start([*args, "--chunk-size", "8000"], tmp_path)
     with Client(dask_cluster, timeout="30s") as watcher:
-        _wait_for(lambda: len(_rows(out)) >= 48 + 60, 90, "chunks from the Dask workers are saved", proc)
-        assert sum(_cluster_tasks(watcher)) > 0
+        _wait_for(lambda: len(_rows(out)) >= 48 and _cluster_tasks(watcher)[1] >= 1, 90,
+                  "the probes are saved and a worker runs the big chunk", proc)
+        time.sleep(0.3)
+        assert _cluster_tasks(watcher)[1] >= 1
         os.kill(proc.pid, signal.SIGKILL)
         _finish(proc)
-        # the scheduler sees the client's connection close and releases its futures; a chunk already
-        # running ends (a chunk is well under a second)
-        _wait_for(lambda: _cluster_tasks(watcher) == (0, 0), 10, "no task of the dead client is left")
+        t0 = time.monotonic()
+        # the scheduler sees the client's connection close and releases its futures; the running task
+        # stops at its next batch of designs instead of going on for seconds
+        _wait_for(lambda: _cluster_tasks(watcher) == (0, 0), 3, "no task of the dead client is left")
+        print(f"no task left on the cluster {time.monotonic() - t0:.2f} s after the client was killed")
     saved = _rows(out)
-    assert len(saved) == len(set(saved))
-    resumed = _start([*args, "--resume"], tmp_path)
+    assert len(saved) == len(set(saved)) >= 48
+    resumed = _start([*args, "--chunk-size", "500", "--resume"], tmp_path)
     code, text, err = _finish(resumed)
     assert code == 0, err
-    assert _rows(out) == list(range(N_DESIGNS))
+    assert f"{n_designs - len(saved)} computed now, {len(saved)} already there" in text
+    assert _rows(out) == list(range(n_designs))

@@ -109,6 +109,7 @@ class _State:
         self.temporary = set()        # files removed at a hard stop
         self.watchdog = None
         self.wakeup = None            # (read fd, write fd)
+        self.unraisable_hook = None   # sys.unraisablehook before handling
 
 
 _STATE = _State()
@@ -185,6 +186,26 @@ def temporary(path):
     finally:
         with _STATE.lock:
             _STATE.temporary.discard(path)
+
+
+def _unraisable(unraisable):
+    """:data:`sys.unraisablehook` while handling: a stop raised where Python can only ignore it is asked again.
+
+    A signal handler runs in whatever Python code the main thread is in: a
+    ctypes callback (numba loading a compiled kernel from its cache), a
+    ``__del__``, a weakref callback.  The exception raised there is only
+    printed ("Exception ignored ..."), and the stop would be lost: the signal
+    is raised again instead, to be taken at the next line of ordinary code.
+    """
+    exc = unraisable.exc_value
+    s = _STATE
+    if isinstance(exc, KeyboardInterrupt) and s.active:
+        signum = getattr(exc, "signum", None) or signal.SIGINT
+        with s.lock:
+            s.received = None               # not a repeat: the same request, not taken yet
+        signal.raise_signal(signum)
+        return
+    (s.unraisable_hook or sys.__unraisablehook__)(unraisable)
 
 
 def _watch(read_fd):
@@ -299,6 +320,8 @@ def handling(line=None):
         s.active += 1
         if s.active == 1:
             s.received, s.pending = None, None
+            if previous:
+                s.unraisable_hook, sys.unraisablehook = sys.unraisablehook, _unraisable
     try:
         if line is not None:
             with reporter(line):
@@ -308,6 +331,8 @@ def handling(line=None):
     finally:
         with s.lock:
             s.active -= 1
+            if s.active == 0 and sys.unraisablehook is _unraisable:
+                sys.unraisablehook, s.unraisable_hook = s.unraisable_hook or sys.__unraisablehook__, None
         if started_wakeup:
             with contextlib.suppress(ValueError, OSError):
                 signal.set_wakeup_fd(old_wakeup if old_wakeup is not None else -1)

@@ -61,7 +61,15 @@ from ..io.progress import check_work, progress_bar
 from ..io.signals import critical, on_hard_stop
 from ..model.dynamics import check_model
 from ..model.vehicle import Vehicle, load_vehicle
-from .executors import WorkerPool, dask_client_class, evaluate_chunk, pack_sweep, run_dask, run_pool
+from .executors import (
+    WorkerPool,
+    dask_client_class,
+    evaluate_chunk,
+    join_chunks,
+    pack_sweep,
+    run_dask,
+    run_pool,
+)
 from .metrics import column_units, resolve_metrics
 from .spec import DEFAULT_METRICS
 from .storage import SweepError, SweepStore, read_results
@@ -486,12 +494,7 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
 
 def _joined(chunks):
     """Chunk results (:func:`~ionocraft.sweep.executors.evaluate_chunk`) as one."""
-    if len(chunks) == 1:
-        return chunks[0]
-    return {"design_id": np.concatenate([c["design_id"] for c in chunks]),
-            "values": np.concatenate([c["values"] for c in chunks]),
-            "columns": {k: np.concatenate([c["columns"][k] for c in chunks]) for k in chunks[0]["columns"]},
-            "status": [x for c in chunks for x in c["status"]]}
+    return join_chunks(chunks)
 
 
 def _assemble(chunks, schema):

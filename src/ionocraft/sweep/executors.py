@@ -413,8 +413,68 @@ def run_pool(payload, chunks, handle, nproc, retries=2, local=False, pool=None):
     return pending, errors[:5]
 
 
+#: Designs a Dask task evaluates between two checks that its client still wants the result.
+DASK_BATCH = 256
+
+
+class _Abandoned(Exception):
+    """A Dask task whose client is gone (or cancelled it): it stops between two batches."""
+
+
+def _dask_still_wanted():
+    """On a Dask worker: a function telling whether the running task is still wanted; None elsewhere."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+        key = worker.get_current_task()
+    except (ImportError, ValueError, AttributeError, KeyError):
+        return None
+
+    def wanted():
+        ts = worker.state.tasks.get(key)
+        return ts is not None and ts.state not in ("cancelled", "released", "forgotten")
+
+    return wanted
+
+
+def _dask_chunk(payload, ids):
+    """:func:`evaluate_chunk` on a Dask worker, in batches of :data:`DASK_BATCH` designs.
+
+    Between two batches the task checks that the scheduler still wants it:
+    when its client dies (or cancels it), the scheduler releases the task,
+    and it stops instead of computing the rest of its chunk for nobody.
+    """
+    ids = np.asarray(ids, dtype=np.int64)
+    wanted = _dask_still_wanted() if ids.size > DASK_BATCH else None
+    if wanted is None:
+        return evaluate_chunk(payload, ids)
+    parts = []
+    for a in range(0, ids.size, DASK_BATCH):
+        if parts and not wanted():
+            raise _Abandoned(f"designs {int(ids[a])}..: the client no longer wants this chunk")
+        parts.append(evaluate_chunk(payload, ids[a:a + DASK_BATCH]))
+    return join_chunks(parts)
+
+
+def join_chunks(chunks):
+    """Chunk results (:func:`evaluate_chunk`) as one, in the order given."""
+    if len(chunks) == 1:
+        return chunks[0]
+    return {"design_id": np.concatenate([c["design_id"] for c in chunks]),
+            "values": np.concatenate([c["values"] for c in chunks]),
+            "columns": {k: np.concatenate([c["columns"][k] for c in chunks]) for k in chunks[0]["columns"]},
+            "status": [x for c in chunks for x in c["status"]]}
+
+
 def run_dask(client, payload, chunks, handle, n_workers):
     """Run chunks on a Dask cluster, at most ``2 n_workers + 2`` in flight; a lost task is reported, not retried.
+
+    Nothing is left running on the cluster when this process stops: on
+    Ctrl-C (SIGTERM, SIGHUP) the futures are cancelled; when it dies
+    (SIGKILL), the scheduler releases the futures of the lost client, and a
+    task already running stops at its next batch (:func:`_dask_chunk`).
+    Another client's ``--resume`` then computes what is missing.
 
     Parameters
     ----------
@@ -445,7 +505,7 @@ def run_dask(client, payload, chunks, handle, n_workers):
 
     def submit():
         ids = queue.pop(0)
-        fut = client.submit(evaluate_chunk, data, ids, pure=False)
+        fut = client.submit(_dask_chunk, data, ids, pure=False)
         futures[fut] = ids
         return fut
 
