@@ -188,6 +188,7 @@ def test_a_signal_stops_a_sweep_like_ctrl_c_and_resume_completes_it(tmp_path, si
     assert m, err
     assert int(m.group(2)) == N_DESIGNS and m.group(3) == str(out)
     assert took < STOP_SECONDS, f"took {took:.2f} s to stop"
+    print(f"sweep stopped by {signal.Signals(signum).name} in {took:.2f} s")
     saved = _rows(out)
     assert len(saved) == len(set(saved)) == int(m.group(1)), "each saved design once, as many as the line says"
     assert out.read_text().endswith("\n"), "no half-written line"
@@ -217,6 +218,7 @@ def test_the_workers_of_a_killed_sweep_exit_by_themselves(tmp_path):
     _wait_for(lambda: not _alive(family), 5, f"the processes {sorted(_alive(family))} of the killed sweep exit")
     gone = time.monotonic() - t0
     assert gone < 5
+    print(f"{len(family)} processes of the killed sweep gone {gone:.2f} s after the SIGKILL")
     saved = _rows(out)
     assert len(saved) == len(set(saved)) >= 48
 
@@ -241,12 +243,13 @@ def test_a_signal_stops_a_simulation_like_ctrl_c(tmp_path, signum, progress):
     if progress == "--progress":
         _wait_for(lambda: "simulating" in err_file.read_text(), 60, "the simulation runs", proc)
     else:
-        time.sleep(4.0)                # the kernels are compiled or loaded from the cache, the run starts
+        time.sleep(3.0)                # the kernels are compiled or loaded from the cache, the run starts
         assert proc.poll() is None
     code, _, err, took = _stop(proc, signum)
     assert code == 128 + signum, err
     assert err.strip().splitlines()[-1] == "ionocraft simulate: interrupted", err
     assert took < STOP_SECONDS, f"took {took:.2f} s to stop"
+    print(f"simulate ({progress}) stopped by {signal.Signals(signum).name} in {took:.2f} s")
     assert not summary.exists()
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".ionocraft-")], "no temporary file left"
 

@@ -19,8 +19,8 @@ from .common import (
     add_yes_argument,
     check_figure,
     check_output,
-    load_from_args,
     interrupted_status,
+    load_from_args,
     print_json,
 )
 
