@@ -20,14 +20,13 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
-pytestmark = [pytest.mark.slow,
-              pytest.mark.skipif(not hasattr(signal, "SIGHUP") or sys.platform == "win32",
-                                 reason="POSIX signals")]
+pytestmark = pytest.mark.skipif(not hasattr(signal, "SIGHUP") or sys.platform == "win32", reason="POSIX signals")
 
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 SIGNALS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
@@ -169,8 +168,73 @@ def _can_list_processes():
 needs_proc = pytest.mark.skipif(not _can_list_processes(), reason="needs psutil or /proc to list processes")
 
 
+# --------------------------------------------------------------------------- in this process
+
+main_thread_only = pytest.mark.skipif(threading.current_thread() is not threading.main_thread(),
+                                      reason="signal handlers are set in the main thread only")
+
+
+@main_thread_only
+def test_sigterm_and_sighup_raise_an_interrupt_with_their_number_and_the_handlers_are_restored():
+    from ionocraft.io.signals import Interrupted, exit_status, handling
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGHUP)}
+    for signum, status in ((signal.SIGTERM, 143), (signal.SIGHUP, 129)):
+        with pytest.raises(KeyboardInterrupt) as info, handling():
+            os.kill(os.getpid(), signum)
+            time.sleep(1.0)              # the handler runs here, long before the watchdog's grace
+        assert isinstance(info.value, Interrupted) and info.value.signum == signum
+        assert exit_status(info.value) == status
+    assert {s: signal.getsignal(s) for s in before} == before
+    with handling():
+        pass
+    assert exit_status(KeyboardInterrupt()) == 130        # no signal taken: Ctrl-C
+
+
+@main_thread_only
+def test_a_stop_waits_for_the_end_of_a_critical_block_and_an_ignored_signal_stays_ignored():
+    from ionocraft.io.signals import Interrupted, critical, handling
+
+    done = []
+    with pytest.raises(Interrupted), handling():
+        with critical():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)
+            done.append("the block ran to its end")
+        done.append("not reached")
+    assert done == ["the block ran to its end"]
+    old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with handling():
+            os.kill(os.getpid(), signal.SIGHUP)      # nohup: still ignored
+            time.sleep(0.05)
+        assert signal.getsignal(signal.SIGHUP) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, old)
+
+
+@main_thread_only
+def test_a_stop_raised_inside_a_callback_is_not_lost():
+    """Python only prints an exception raised in a ctypes callback: the stop is asked again."""
+    import ctypes
+
+    from ionocraft.io.signals import Interrupted, handling
+
+    @ctypes.CFUNCTYPE(None)
+    def callback():
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(1000):            # the handler runs in here: its exception cannot leave a callback
+            time.sleep(0.001)
+
+    with pytest.raises(Interrupted) as info, handling():
+        callback()
+        time.sleep(1.0)
+    assert info.value.signum == signal.SIGTERM
+
+
 # --------------------------------------------------------------------------- sweep
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", SIGNALS, ids=lambda s: signal.Signals(s).name)
 def test_a_signal_stops_a_sweep_like_ctrl_c_and_resume_completes_it(tmp_path, signum):
     if signum == signal.SIGINT and not _sigint_default():
@@ -204,6 +268,7 @@ def test_a_signal_stops_a_sweep_like_ctrl_c_and_resume_completes_it(tmp_path, si
     assert _rows(out) == list(range(N_DESIGNS)), "every design exactly once"
 
 
+@pytest.mark.slow
 @needs_proc
 def test_the_workers_of_a_killed_sweep_exit_by_themselves(tmp_path):
     out = tmp_path / "designs.csv"
@@ -230,6 +295,7 @@ SIMULATE = ["simulate", "paper-ehdav", "--scenario", "position-step", "--duratio
             "--record-every", "100"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum, progress", [(signal.SIGINT, "--progress"), (signal.SIGTERM, "--no-progress"),
                                               (signal.SIGHUP, "--progress")],
                          ids=["SIGINT", "SIGTERM-in-one-kernel-call", "SIGHUP"])
@@ -306,6 +372,7 @@ def _cluster_tasks(client):
     return client.run_on_scheduler(held), sum(client.run(executing).values())
 
 
+@pytest.mark.slow
 def test_a_killed_client_leaves_no_task_on_a_dask_cluster_and_another_resumes(tmp_path, dask_cluster):
     """A chunk of 8000 designs (about 6 s): the task running it when its client dies stops at its next batch."""
     from distributed import Client

@@ -188,6 +188,11 @@ def temporary(path):
             _STATE.temporary.discard(path)
 
 
+def _signal_again(signum):
+    time.sleep(0.02)
+    os.kill(os.getpid(), signum)
+
+
 def _unraisable(unraisable):
     """:data:`sys.unraisablehook` while handling: a stop raised where Python can only ignore it is asked again.
 
@@ -203,7 +208,9 @@ def _unraisable(unraisable):
         signum = getattr(exc, "signum", None) or signal.SIGINT
         with s.lock:
             s.received = None               # not a repeat: the same request, not taken yet
-        signal.raise_signal(signum)
+        # from another thread, a moment later: raised here, the signal would be taken at once, inside this
+        # hook, and lost again
+        threading.Thread(target=_signal_again, args=(signum,), name="ionocraft-signal-again", daemon=True).start()
         return
     (s.unraisable_hook or sys.__unraisablehook__)(unraisable)
 
