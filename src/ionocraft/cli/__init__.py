@@ -71,7 +71,7 @@ def main(argv=None):
     from ..errors import IonocraftError
     from ..io.allocator import tune_allocator
     from ..io.outputs import set_command
-    from ..io.signals import exit_status, handling
+    from ..io.signals import exit_status, handling, report
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -85,7 +85,8 @@ def main(argv=None):
         # left as it is
         tune_allocator()
     try:
-        with handling(lambda exc: f"ionocraft {args.command}: interrupted"):
+        # the watchdog may end the process only when it is the console script's (argv None)
+        with handling(lambda exc: f"ionocraft {args.command}: interrupted", hard=argv is None):
             return int(args._run(args) or 0)
     except IonocraftError as exc:
         print(f"ionocraft {args.command}: error: {exc}", file=sys.stderr)
@@ -100,7 +101,7 @@ def main(argv=None):
         print(f"ionocraft {args.command}: error:{where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:       # Ctrl-C, SIGTERM, SIGHUP (ionocraft.io.signals)
-        print(f"ionocraft {args.command}: interrupted", file=sys.stderr)
+        report(f"ionocraft {args.command}: interrupted")
         return exit_status(exc)
 
 

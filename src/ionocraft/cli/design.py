@@ -16,7 +16,6 @@ EPILOG = ("objectives and constraints are sweep metric columns (ionocraft sweep 
           "exit status: 0 found, 2 bad input or no design that satisfies the constraints;\n"
           "conventions of every command: ionocraft --help")
 
-import sys
 
 from .common import (
     add_json_argument,
@@ -122,7 +121,7 @@ def run(args):
 
         evaluator = EngineEvaluator(vehicle, model=args.model, out=args.out, resume=args.resume,
                                     overwrite=args.overwrite, workers=args.workers, scheduler=args.scheduler)
-    from ..io.signals import reporter
+    from ..io.signals import report, reporter
 
     try:
         with reporter(lambda exc: _interrupted_line(evaluator, args.out)):     # a stop in compiled code
@@ -140,7 +139,7 @@ def run(args):
         if evaluator is None or evaluator.store is None:
             raise
         evaluator.close()
-        print(_interrupted_line(evaluator, args.out), file=sys.stderr)
+        report(_interrupted_line(evaluator, args.out))
         return interrupted_status(exc)
     finally:
         if evaluator is not None:

@@ -134,7 +134,7 @@ def run(args):
         print(f"sweep {vehicle.name}: {spec.describe()}")
         print(f"metrics: {', '.join(m.name for m in metrics)}")
         sys.stdout.flush()
-    from ..io.signals import reporter
+    from ..io.signals import report, reporter
 
     try:
         with reporter(_interrupted_line):    # the line of a stop while compiled code runs (ionocraft.io.signals)
@@ -142,7 +142,7 @@ def run(args):
                                workers=args.workers, scheduler=args.scheduler, chunk_size=args.chunk_size,
                                model=args.model, progress=args.progress, allow_long=args.yes)
     except SweepInterrupted as exc:      # Ctrl-C, SIGTERM or SIGHUP
-        print(_interrupted_line(exc), file=sys.stderr)
+        report(_interrupted_line(exc))
         return interrupted_status(exc)
     summary = result.to_dict()
     figure = None

@@ -16,15 +16,18 @@ Two guards keep the promise "stop within a second, nothing half-written":
   not be cut (a sweep's chunk appended to its file, a line of evaluations);
 * Python runs a signal handler only between two bytecodes of the main
   thread, and compiled code (a simulation kernel, a batched linear algebra
-  call) may hold it for much longer.  A watchdog thread learns of the
+  call) may hold it for much longer, or the main thread, having taken it,
+  may wait for threads that finish their compiled work first.  In the
+  console script (``handling(hard=True)``) a watchdog thread learns of the
   signal at once (:func:`signal.set_wakeup_fd`); if the main thread has not
-  taken it within :data:`GRACE` seconds and is not in a critical block, the
-  watchdog prints the command's line itself (:func:`reporter`, with the
-  exception :func:`on_hard_stop` makes, or the plain ``interrupted``),
-  removes the temporary files registered with :func:`temporary`, and ends
-  the process with the same exit status.  The files written so far are
-  complete (appends are critical blocks, whole files are written to a
-  temporary file and renamed).
+  taken it within :data:`GRACE` seconds, or the process has not ended
+  within :data:`DEADLINE` seconds, and no critical block is open, the
+  watchdog prints the command's line itself unless :func:`report` already
+  did (:func:`reporter`, with the exception :func:`on_hard_stop` makes, or
+  the plain ``interrupted``), removes the temporary files registered with
+  :func:`temporary`, and ends the process with the same exit status.  The
+  files written so far are complete (appends are critical blocks, whole
+  files are written to a temporary file and renamed).
 
 Worker processes of a sweep never outlive this process
 (:mod:`ionocraft.sweep.executors`).
@@ -44,13 +47,15 @@ import sys
 import threading
 import time
 
-__all__ = ["Interrupted", "handling", "critical", "exit_status", "on_hard_stop", "reporter", "temporary",
-           "STOP_SIGNALS", "GRACE"]
+__all__ = ["Interrupted", "handling", "critical", "exit_status", "on_hard_stop", "reporter", "report", "temporary",
+           "STOP_SIGNALS", "GRACE", "DEADLINE"]
 
 #: The signals handled as Ctrl-C (those that exist on this platform).
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 #: Seconds the main thread has to take a signal before the watchdog stops the process itself.
 GRACE = 0.5
+#: Seconds after a stop signal by which the process has ended: else the watchdog ends it.
+DEADLINE = 0.8
 #: Signals after the first one, within this many seconds, are taken as the same request to stop.
 REPEAT_SECONDS = 2.0
 
@@ -110,6 +115,8 @@ class _State:
         self.watchdog = None
         self.wakeup = None            # (read fd, write fd)
         self.unraisable_hook = None   # sys.unraisablehook before handling
+        self.installed = set()        # the signals whose handler is ours
+        self.reported = False         # the command printed its interrupted line (report)
 
 
 _STATE = _State()
@@ -228,25 +235,24 @@ def _watch(read_fd):
         if not data:
             return
         now = time.monotonic()
-        signums = [b for b in data if b in STOP_SIGNALS]
+        signums = [b for b in data if b in s.installed]
         # A signal read now arrived after `mark` (the previous read): the main thread took it if its handler
         # ran since then.
         since, mark = mark, now
         if not signums or s.active == 0:
             continue
         signum = signums[0]
-        deadline = now + GRACE
-        while s.taken_at < since and time.monotonic() < deadline:
+        while True:
+            elapsed = time.monotonic() - now
+            taken = s.taken_at >= since
+            if (not taken and elapsed >= GRACE) or elapsed >= DEADLINE:
+                # Not taken: the main thread is in compiled code.  Taken, and the process still runs: it waits
+                # for threads that finish their compiled work first.  Either way stop here, unless a write is
+                # going on (then its end raises the stop, and this waits for it).
+                with s.lock:
+                    if s.depth == 0:
+                        _stop_hard(s.received or signum)
             time.sleep(0.01)
-        if s.taken_at >= since:
-            continue
-        # The main thread is in compiled code: stop here, unless it is writing (then it takes the signal
-        # when the write ends).
-        while s.taken_at < since:
-            with s.lock:
-                if s.depth == 0 and s.active and s.taken_at < since:
-                    _stop_hard(s.received or signum)
-            time.sleep(0.02)
 
 
 def _stop_hard(signum):
@@ -268,10 +274,19 @@ def _stop_hard(signum):
     for path in list(s.temporary):
         with contextlib.suppress(OSError):
             os.unlink(path)
-    with contextlib.suppress(OSError):
-        prefix = "\n" if _is_tty(2) else ""
-        os.write(2, (prefix + line + "\n").encode(errors="replace"))
+    if not s.reported:
+        with contextlib.suppress(OSError):
+            prefix = "\n" if _is_tty(2) else ""
+            os.write(2, (prefix + line + "\n").encode(errors="replace"))
     os._exit(128 + int(signum))
+
+
+def report(line):
+    """Print the one line of an interrupted command on stderr (once: a hard stop after it prints nothing)."""
+    with _STATE.lock:
+        sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+        _STATE.reported = True
 
 
 def _is_tty(fd):
@@ -282,13 +297,19 @@ def _is_tty(fd):
 
 
 @contextlib.contextmanager
-def handling(line=None):
+def handling(line=None, hard=False):
     """Handle SIGINT, SIGTERM and SIGHUP as Ctrl-C while the block runs (main thread only; else a no-op).
 
     Parameters
     ----------
     line : callable, optional
         ``line(exc)``: the one line a hard stop prints (see :func:`reporter`).
+    hard : bool, optional
+        Let the watchdog end the process (only for a process that is one
+        command: the console script): if the main thread has not taken a
+        stop signal within :data:`GRACE` seconds, or the process has not
+        ended within :data:`DEADLINE` seconds of it, it prints the line
+        (unless :func:`report` did) and exits with 128 + the signal.
 
     Signals ignored when the block starts stay ignored; the previous
     handlers are restored when it ends.
@@ -309,9 +330,10 @@ def handling(line=None):
             continue                        # someone else's Ctrl-C handler (a notebook kernel): left as is
         previous[signum] = old
         signal.signal(signum, _handler)
+        s.installed.add(signum)
     old_wakeup = None
     started_wakeup = False
-    if s.active == 0 and previous:
+    if hard and s.active == 0 and previous:
         if s.wakeup is None:
             r, w = os.pipe()
             os.set_blocking(w, False)
@@ -321,12 +343,15 @@ def handling(line=None):
         try:
             old_wakeup = signal.set_wakeup_fd(s.wakeup[1], warn_on_full_buffer=False)
             started_wakeup = True
+            if old_wakeup != -1:          # someone else's (an asyncio loop in this thread): theirs, no watchdog
+                signal.set_wakeup_fd(old_wakeup)
+                started_wakeup = False
         except (ValueError, OSError):     # pragma: no cover
             pass
     with s.lock:
         s.active += 1
         if s.active == 1:
-            s.received, s.pending = None, None
+            s.received, s.pending, s.reported = None, None, False
             if previous:
                 s.unraisable_hook, sys.unraisablehook = sys.unraisablehook, _unraisable
     try:
@@ -342,7 +367,9 @@ def handling(line=None):
                 sys.unraisablehook, s.unraisable_hook = s.unraisable_hook or sys.__unraisablehook__, None
         if started_wakeup:
             with contextlib.suppress(ValueError, OSError):
-                signal.set_wakeup_fd(old_wakeup if old_wakeup is not None else -1)
+                signal.set_wakeup_fd(-1)
         for signum, old in previous.items():
             with contextlib.suppress(ValueError, OSError):
                 signal.signal(signum, old)
+            if s.active == 0:
+                s.installed.discard(signum)
