@@ -171,20 +171,37 @@ def _pushed(stack, item):
 def on_hard_stop(make):
     """Context manager: while it is open, a hard stop reports ``make()`` (an exception) instead of :class:`Interrupted`.
 
-    `make` is called from the watchdog thread while the main thread is busy;
-    it should only read counters (what is saved, where).
+    Parameters
+    ----------
+    make : callable
+        ``make()`` returns the exception the main thread would have raised
+        (for a sweep, its :class:`~ionocraft.sweep.engine.SweepInterrupted`:
+        what is saved, where).  It is called from the watchdog thread while
+        the main thread is busy, so it should only read counters.
     """
     return _pushed(_STATE.hard_stop, make)
 
 
 def reporter(line):
-    """Context manager: while it is open, a hard stop prints ``line(exc)`` (the command's one line)."""
+    """Context manager: while it is open, a hard stop prints ``line(exc)`` (the command's one line).
+
+    Parameters
+    ----------
+    line : callable
+        ``line(exc)`` -> str, `exc` being the exception of :func:`on_hard_stop`
+        (or an :class:`Interrupted`).
+    """
     return _pushed(_STATE.reporters, line)
 
 
 @contextlib.contextmanager
 def temporary(path):
-    """Context manager: `path` (a temporary file being written) is removed if the process is stopped hard."""
+    """Context manager: `path` (a temporary file being written) is removed if the process is stopped hard.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    """
     path = os.fspath(path)
     with _STATE.lock:
         _STATE.temporary.add(path)
@@ -282,7 +299,12 @@ def _stop_hard(signum):
 
 
 def report(line):
-    """Print the one line of an interrupted command on stderr (once: a hard stop after it prints nothing)."""
+    """Print the one line of an interrupted command on stderr (once: a hard stop after it prints nothing).
+
+    Parameters
+    ----------
+    line : str
+    """
     with _STATE.lock:
         sys.stderr.write(line + "\n")
         sys.stderr.flush()
