@@ -70,9 +70,17 @@ def _finish(proc, timeout=120):
 
 
 def _stop(proc, signum):
-    """Send `signum`; the exit status, stdout, stderr and the seconds it took to exit."""
+    """Send `signum`; the exit status, stdout, stderr and the seconds it took to exit.
+
+    SIGINT and SIGHUP go to the whole process group, as a terminal sends them (Ctrl-C, a closed
+    window), workers and their server included; SIGTERM to the command only, as ``kill`` and
+    ``timeout`` do.
+    """
     t0 = time.monotonic()
-    os.kill(proc.pid, signum)
+    if signum in (signal.SIGINT, signal.SIGHUP):
+        os.killpg(proc.pid, signum)
+    else:
+        os.kill(proc.pid, signum)
     try:
         proc.wait(30)
     except subprocess.TimeoutExpired:

@@ -234,12 +234,14 @@ def _pool_context():
     """A multiprocessing context that never forks this process (it may hold OpenMP threads).
 
     ``forkserver`` starts one clean server process (by exec) and forks the
-    workers from it; it imports only this module in advance.  ``spawn``
+    workers from it; it imports only this module (and ``_forkserver``, which
+    makes it ignore SIGTERM and SIGHUP) in advance.  ``spawn``
     where forkserver is not available.
     """
     try:
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload([__name__])
+        # this module, and one that makes the server ignore the process group's SIGTERM and SIGHUP
+        ctx.set_forkserver_preload([__name__, f"{__package__}._forkserver"])
     except ValueError:          # pragma: no cover - platforms without forkserver
         ctx = mp.get_context("spawn")
     return ctx
@@ -260,6 +262,12 @@ def start_pool_server():
     if ctx.get_start_method() != "forkserver":      # pragma: no cover
         return
     added = [k for k in _SERVER_ENVIRONMENT if k not in os.environ]
+    # The server and the resource tracker it starts are exec'd with this thread's signal mask: SIGHUP blocked
+    # there (a closed terminal signals the whole group) leaves the stop to this process, which saves the
+    # finished chunks; the tracker ignores SIGINT and SIGTERM itself, the server all three (_forkserver).
+    # Blocked here, a SIGHUP meanwhile is only delayed, not lost.
+    hup = [signal.SIGHUP] if hasattr(signal, "SIGHUP") and hasattr(signal, "pthread_sigmask") else []
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, hup) if hup else None
     try:
         for k in added:
             os.environ[k] = _SERVER_ENVIRONMENT[k]
@@ -267,6 +275,8 @@ def start_pool_server():
     finally:
         for k in added:
             os.environ.pop(k, None)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 class WorkerPool:
