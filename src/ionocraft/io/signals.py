@@ -32,8 +32,10 @@ Two guards keep the promise "stop within a second, nothing half-written":
 Worker processes of a sweep never outlive this process
 (:mod:`ionocraft.sweep.executors`).
 
->>> exit_status(Interrupted(15)), exit_status(KeyboardInterrupt())
-(143, 130)
+>>> exit_status(Interrupted(15)), exit_status(Interrupted(1)), exit_status(Interrupted(2))
+(143, 129, 130)
+>>> import pickle; pickle.loads(pickle.dumps(Interrupted(1))).signum
+1
 >>> with critical():
 ...     pass
 """
@@ -71,6 +73,9 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, signum=signal.SIGINT):
         self.signum = int(signum)
         super().__init__(f"interrupted by {_name(self.signum)}")
+
+    def __reduce__(self):
+        return (type(self), (self.signum,))
 
 
 def _name(signum):
