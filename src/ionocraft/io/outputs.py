@@ -40,6 +40,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import OutputPathError
+from .signals import temporary
 
 __all__ = [
     "provenance",
@@ -439,11 +440,12 @@ def atomic_write(path, write):
         raise OSError(exc.errno, exc.strerror or str(exc), path) from None
     os.close(fd)
     try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)     # mkstemp creates 0600; give the usual permissions
-        os.replace(tmp, path)
+        with temporary(tmp):            # removed too if a signal stops the process meanwhile (io.signals)
+            write(tmp)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)     # mkstemp creates 0600; give the usual permissions
+            os.replace(tmp, path)
     except OSError as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)

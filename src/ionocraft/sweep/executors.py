@@ -15,10 +15,22 @@ kernel's, BLAS's, OpenMP's), and forking a process with threads is unsafe.  The 
 starts with single-threaded BLAS (the pool uses the cores already), and a
 :class:`WorkerPool` asks for its workers from a background thread, so that
 this process can compute chunks while a cold server boots (about 0.3 s).
+
+Workers never outlive this process, however it ends (SIGKILL and the OOM
+killer included): each :class:`WorkerPool` holds the write end of a pipe
+whose read end every worker watches from a thread, and a worker whose pipe
+closes (this process is gone, or closed the pool) exits at once.  On Linux
+the workers also ask the kernel for SIGKILL when their own parent (the
+server) dies (``prctl(PR_SET_PDEATHSIG)``).  With no worker left the server
+exits by itself.  Workers ignore SIGINT, SIGTERM and SIGHUP: a stop is this
+process's to handle (:mod:`ionocraft.io.signals`), for the whole process
+group too (a closed terminal, systemd), and it saves the finished chunks
+first.
 """
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
 import os
 import pickle
@@ -133,9 +145,54 @@ def evaluate_chunk(payload, ids):
     return {"design_id": ids, "values": values, "columns": columns, "status": status}
 
 
-def _init_worker(payload, threads=1, environ=None):
+#: Signals a worker ignores: a stop is the parent's to handle (it saves the finished chunks first).
+_PARENT_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+#: ``prctl`` option: the signal this process gets when its parent dies (linux/prctl.h).
+_PR_SET_PDEATHSIG = 1
+
+
+def _parent_death_signal():
+    """Linux: ask for SIGKILL when this process's parent dies; False where it cannot be asked."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):        # pragma: no cover
+        return False
+
+
+def _watch_lifeline(lifeline):
+    """Block until the pipe from the process that owns the pool closes, then end this worker at once."""
+    try:
+        while True:
+            lifeline.recv_bytes()
+    except (EOFError, OSError):
+        pass
+    os._exit(1)
+
+
+def _die_with_parent(lifeline, owner):
+    """Make this worker exit when the process that owns its pool (`owner`, a pid) is gone, however it ended.
+
+    Its parent is the forkserver (or `owner` itself where workers are
+    spawned): the kernel's parent-death signal covers the server's death
+    (asked only then: under ``spawn`` the parent is a thread of `owner`,
+    which may end before `owner` does); the pipe `lifeline`, whose only
+    write end `owner` holds, closes when `owner` dies or closes the pool.
+    """
+    parent = os.getppid()
+    if owner is not None and parent != owner and _parent_death_signal() and os.getppid() != parent:
+        os._exit(1)                    # the server died before the request took effect
+    if lifeline is not None:
+        threading.Thread(target=_watch_lifeline, args=(lifeline,), name="ionocraft-lifeline", daemon=True).start()
+
+
+def _init_worker(payload, threads=1, environ=None, lifeline=None, owner=None):
     global _POOL_PAYLOAD
-    signal.signal(signal.SIGINT, signal.SIG_IGN)    # Ctrl-C is the parent's to handle
+    for signum in _PARENT_SIGNALS:      # a stop is the parent's to handle (the process group's too)
+        signal.signal(signum, signal.SIG_IGN)
+    _die_with_parent(lifeline, owner)
     if environ is not None:
         # The forkserver was started once, with the environment of that moment: give the worker
         # the parent's environment of now, as a forked worker would have.
@@ -177,12 +234,14 @@ def _pool_context():
     """A multiprocessing context that never forks this process (it may hold OpenMP threads).
 
     ``forkserver`` starts one clean server process (by exec) and forks the
-    workers from it; it imports only this module in advance.  ``spawn``
+    workers from it; it imports only this module (and ``_forkserver``, which
+    makes it ignore SIGTERM and SIGHUP) in advance.  ``spawn``
     where forkserver is not available.
     """
     try:
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload([__name__])
+        # this module, and one that makes the server ignore the process group's SIGTERM and SIGHUP
+        ctx.set_forkserver_preload([__name__, f"{__package__}._forkserver"])
     except ValueError:          # pragma: no cover - platforms without forkserver
         ctx = mp.get_context("spawn")
     return ctx
@@ -203,6 +262,12 @@ def start_pool_server():
     if ctx.get_start_method() != "forkserver":      # pragma: no cover
         return
     added = [k for k in _SERVER_ENVIRONMENT if k not in os.environ]
+    # The server and the resource tracker it starts are exec'd with this thread's signal mask: SIGHUP blocked
+    # there (a closed terminal signals the whole group) leaves the stop to this process, which saves the
+    # finished chunks; the tracker ignores SIGINT and SIGTERM itself, the server all three (_forkserver).
+    # Blocked here, a SIGHUP meanwhile is only delayed, not lost.
+    hup = [signal.SIGHUP] if hasattr(signal, "SIGHUP") and hasattr(signal, "pthread_sigmask") else []
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, hup) if hup else None
     try:
         for k in added:
             os.environ[k] = _SERVER_ENVIRONMENT[k]
@@ -210,6 +275,8 @@ def start_pool_server():
     finally:
         for k in added:
             os.environ.pop(k, None)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 class WorkerPool:
@@ -233,8 +300,13 @@ class WorkerPool:
         self.nproc = int(nproc)
         threads = max(1, (os.cpu_count() or 1) // self.nproc)
         start_pool_server()
-        self.executor = ProcessPoolExecutor(max_workers=self.nproc, mp_context=_pool_context(),
-                                            initializer=_init_worker, initargs=(payload, threads, dict(os.environ)))
+        ctx = _pool_context()
+        # the workers watch the read end; only this process holds the write end (closed with the pool, or
+        # by the kernel when this process dies): see _die_with_parent
+        self._lifeline, self._lifeline_w = ctx.Pipe(duplex=False)
+        self.executor = ProcessPoolExecutor(max_workers=self.nproc, mp_context=ctx, initializer=_init_worker,
+                                            initargs=(payload, threads, dict(os.environ), self._lifeline,
+                                                      os.getpid()))
         self._started = []
         self._thread = threading.Thread(target=self._start, name="ionocraft-pool-start", daemon=True)
         self._thread.start()
@@ -256,8 +328,18 @@ class WorkerPool:
         self._thread.join()
 
     def close(self, wait=True):
-        """Stop the workers (cancelling what they have not started)."""
+        """Stop the workers (cancelling what they have not started).
+
+        With ``wait=False`` (an interrupted sweep, an unused pool) the
+        workers end at once, in the middle of a chunk too; else once their
+        chunks are done.
+        """
         self.executor.shutdown(wait=wait, cancel_futures=True)
+        for end in (self._lifeline_w, self._lifeline):       # the workers still running exit now
+            try:
+                end.close()
+            except OSError:          # pragma: no cover
+                pass
 
 
 def run_pool(payload, chunks, handle, nproc, retries=2, local=False, pool=None):
@@ -341,8 +423,68 @@ def run_pool(payload, chunks, handle, nproc, retries=2, local=False, pool=None):
     return pending, errors[:5]
 
 
+#: Designs a Dask task evaluates between two checks that its client still wants the result.
+DASK_BATCH = 256
+
+
+class _Abandoned(Exception):
+    """A Dask task whose client is gone (or cancelled it): it stops between two batches."""
+
+
+def _dask_still_wanted():
+    """On a Dask worker: a function telling whether the running task is still wanted; None elsewhere."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+        key = worker.get_current_task()
+    except (ImportError, ValueError, AttributeError, KeyError):
+        return None
+
+    def wanted():
+        ts = worker.state.tasks.get(key)
+        return ts is not None and ts.state not in ("cancelled", "released", "forgotten")
+
+    return wanted
+
+
+def _dask_chunk(payload, ids):
+    """:func:`evaluate_chunk` on a Dask worker, in batches of :data:`DASK_BATCH` designs.
+
+    Between two batches the task checks that the scheduler still wants it:
+    when its client dies (or cancels it), the scheduler releases the task,
+    and it stops instead of computing the rest of its chunk for nobody.
+    """
+    ids = np.asarray(ids, dtype=np.int64)
+    wanted = _dask_still_wanted() if ids.size > DASK_BATCH else None
+    if wanted is None:
+        return evaluate_chunk(payload, ids)
+    parts = []
+    for a in range(0, ids.size, DASK_BATCH):
+        if parts and not wanted():
+            raise _Abandoned(f"designs {int(ids[a])}..: the client no longer wants this chunk")
+        parts.append(evaluate_chunk(payload, ids[a:a + DASK_BATCH]))
+    return join_chunks(parts)
+
+
+def join_chunks(chunks):
+    """Chunk results (:func:`evaluate_chunk`) as one, in the order given."""
+    if len(chunks) == 1:
+        return chunks[0]
+    return {"design_id": np.concatenate([c["design_id"] for c in chunks]),
+            "values": np.concatenate([c["values"] for c in chunks]),
+            "columns": {k: np.concatenate([c["columns"][k] for c in chunks]) for k in chunks[0]["columns"]},
+            "status": [x for c in chunks for x in c["status"]]}
+
+
 def run_dask(client, payload, chunks, handle, n_workers):
     """Run chunks on a Dask cluster, at most ``2 n_workers + 2`` in flight; a lost task is reported, not retried.
+
+    Nothing is left running on the cluster when this process stops: on
+    Ctrl-C (SIGTERM, SIGHUP) the futures are cancelled; when it dies
+    (SIGKILL), the scheduler releases the futures of the lost client, and a
+    task already running stops at its next batch (:func:`_dask_chunk`).
+    Another client's ``--resume`` then computes what is missing.
 
     Parameters
     ----------
@@ -373,7 +515,7 @@ def run_dask(client, payload, chunks, handle, n_workers):
 
     def submit():
         ids = queue.pop(0)
-        fut = client.submit(evaluate_chunk, data, ids, pure=False)
+        fut = client.submit(_dask_chunk, data, ids, pure=False)
         futures[fut] = ids
         return fut
 
