@@ -234,14 +234,14 @@ def _pool_context():
     """A multiprocessing context that never forks this process (it may hold OpenMP threads).
 
     ``forkserver`` starts one clean server process (by exec) and forks the
-    workers from it; it imports only this module (and ``_forkserver``, which
+    workers from it; it imports only this module (and ``forkserver_preload``, which
     makes it ignore SIGTERM and SIGHUP) in advance.  ``spawn``
     where forkserver is not available.
     """
     try:
         ctx = mp.get_context("forkserver")
         # this module, and one that makes the server ignore the process group's SIGTERM and SIGHUP
-        ctx.set_forkserver_preload([__name__, f"{__package__}._forkserver"])
+        ctx.set_forkserver_preload([__name__, f"{__package__}.forkserver_preload"])
     except ValueError:          # pragma: no cover - platforms without forkserver
         ctx = mp.get_context("spawn")
     return ctx
@@ -264,7 +264,7 @@ def start_pool_server():
     added = [k for k in _SERVER_ENVIRONMENT if k not in os.environ]
     # The server and the resource tracker it starts are exec'd with this thread's signal mask: SIGHUP blocked
     # there (a closed terminal signals the whole group) leaves the stop to this process, which saves the
-    # finished chunks; the tracker ignores SIGINT and SIGTERM itself, the server all three (_forkserver).
+    # finished chunks; the tracker ignores SIGINT and SIGTERM itself, the server all three (forkserver_preload).
     # Blocked here, a SIGHUP meanwhile is only delayed, not lost.
     hup = [signal.SIGHUP] if hasattr(signal, "SIGHUP") and hasattr(signal, "pthread_sigmask") else []
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, hup) if hup else None
