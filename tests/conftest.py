@@ -12,6 +12,19 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
+#: The integration tests (``pytest -m "not slow"`` leaves them out while you work; ``.ci/run`` runs them all):
+#: every documented command, the docs site, the notebooks, the package build, the signals in real
+#: subprocesses, the rendered reports and the cold/warm cache runs.
+SLOW_FILES = frozenset({"test_docs.py", "test_docs_site.py", "test_notebooks.py", "test_package.py",
+                        "test_signals.py", "test_report.py", "test_cache.py"})
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests of :data:`SLOW_FILES` ``slow`` (the others mark their own long tests)."""
+    for item in items:
+        if item.path.name in SLOW_FILES:
+            item.add_marker(pytest.mark.slow)
+
 
 @pytest.fixture(autouse=True, scope="session")
 def _compiled_kernel():

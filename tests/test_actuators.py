@@ -74,6 +74,7 @@ def test_a_lag_beyond_the_delay_margin_loses_the_hover_lqr(vehicle):
     assert np.array_equal(none.states, plain.states)                       # no dynamics: the same bits
 
 
+@pytest.mark.slow
 def test_controller_memory_survives_chunks_and_batches(vehicle):
     """Actuator states and integrals (lqr-integral) persist across progress chunks and blocks of vehicles:
     batched, chunked, and one vehicle alone give the same bits (one batched variant for both memories)."""

@@ -131,6 +131,7 @@ def test_allocation_alone_equals_in_a_batch():
         assert np.array_equal(one.states[0], many.states[i])
 
 
+@pytest.mark.slow
 def test_adaptive_method_allocates_too():
     v = _saturating()
     rk4 = simulate(v, scenario="yaw-step", duration=0.3, controller="lqr-allocation", hold="none", dt=2e-4)

@@ -33,6 +33,7 @@ def test_the_optimizer_finds_the_tilt_that_ionocraft_tilt_finds(thrust_to_weight
     assert best.provenance["settings"]["constraints"] == ["controllability_rank>=12"]
 
 
+@pytest.mark.slow
 def test_a_pareto_front_is_not_dominated_by_any_design_of_a_dense_grid():
     """ACAI against the hover power factor over alpha: every front point is non-dominated against 2001 designs
     evaluated directly, and the front trades one for the other monotonically."""

@@ -39,6 +39,7 @@ NOT_RUN = {
     'python3 -m venv .venv && . .venv/bin/activate && pip install -e ".[test]" && ionocraft paper':
         "the install of the quick start: .ci/run runs it on a clean checkout (test_readme checks the block)",
     "python -m pytest -q": "the test command itself (.ci/run)",
+    'python -m pytest -q -m "not slow"': "the test command itself, without the integration tests",
     "python -m build": "tests/test_package.py builds the wheel and sdist (without isolation, offline) and installs it",
     "ruff check src tests benchmarks examples docs": ".ci/run runs it before the suite",
     "python -m sphinx -W --keep-going -b html docs docs/_build/html":

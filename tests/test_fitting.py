@@ -384,6 +384,7 @@ def coverage(noise_kind, fit_noise="auto", sets=300):
     return np.mean(within, axis=0), good / sets
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("noise_kind", ["absolute", "relative"])
 def test_two_sigma_coverage_under_absolute_and_relative_noise(noise_kind):
     """300 data sets like examples/iv_example.csv: 2 uA absolute noise, or 1 % relative noise."""

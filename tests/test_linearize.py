@@ -193,6 +193,7 @@ def _jacobians_in_process(cache):
     return json.loads(out.stdout)
 
 
+@pytest.mark.slow
 def test_compiled_jacobians_are_kept_between_runs_and_give_the_same_bits(tmp_path):
     """The second process runs the stored SymPy-generated code without importing SymPy: identical A and B."""
     import json

@@ -629,6 +629,7 @@ def test_a_step_too_long_for_the_controller_is_said():
     assert any("is long for this controller" in w and "dt |lambda| = 1.65" in w for w in bad.summary()["warnings"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["yaw-step", "bracket-yaw"])
 def test_vehicles_one_by_one_equal_the_batched_kernel(monkeypatch, scenario):
     """A short run of many vehicles whose batched kernel is not compiled flies them one at a time
