@@ -54,6 +54,7 @@ OPTIONS = {
     "waypoints": dict(waypoints=[[0.0] + [0.0] * 12, [0.02, 0.01] + [0.0] * 11]),
     "Monte Carlo": dict(n_vehicles=2, thrust_gain=[[1.0] * 4, [1.02] * 4]),
     "record every": dict(record_every=4),
+    "excitation": dict(thrust=[[0.0] * 4, [2e-5, 0.0, 0.0, 0.0]], thrust_times=[0.0, 0.02]),
 }
 
 
@@ -107,6 +108,35 @@ def test_the_quaternion_stays_unit_and_the_attitude_limit_stops_a_run(ehdav):
     limited = simulate(ehdav, "roll-recovery", model="quaternion", controller="cascaded", duration=0.3,
                        attitude_limit=1.0)
     assert "roll" in limited.stop_reason[0] or "attitude" in limited.stop_reason[0]
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_a_thrust_table_with_a_scenario_is_the_controllers_excitation(ehdav, controller):
+    """The table's row is added to the controller's command: at the first step (same state) it is the difference."""
+    bump = np.array([[3e-5, 0.0, -1e-5, 0.0], [0.0, 0.0, 0.0, 0.0]])
+    plain = simulate(ehdav, "hover-recovery", model="quaternion", controller=controller, duration=0.01)
+    kicked = simulate(ehdav, "hover-recovery", model="quaternion", controller=controller, duration=0.01,
+                      thrust=bump, thrust_times=[0.0, 0.005])
+    np.testing.assert_allclose(kicked.thrust_commanded[0, 0] - plain.thrust_commanded[0, 0], bump[0], atol=1e-15)
+    assert kicked.provenance["settings"]["excitation"]["rows"] == 2
+    assert not np.allclose(kicked.states[0, -1], plain.states[0, -1])
+
+
+def test_a_batch_of_designs_flies_as_the_list_of_its_designs(ehdav):
+    """simulate() takes a BatchVehicles as it is (a sweep's): the same flight as its designs one by one."""
+    from ionocraft.model.vehicle import batch_vehicles
+
+    batch = batch_vehicles(ehdav, {"max_thrust": [4e-4, 5e-4, 6e-4], "alpha": [0.2, 0.3, 0.4]})
+    as_batch = simulate(batch, "hover-recovery", duration=0.2)
+    as_list = simulate([batch.vehicle(j) for j in range(3)], "hover-recovery", duration=0.2)
+    np.testing.assert_allclose(as_batch.states, as_list.states, rtol=0, atol=1e-10)
+    assert as_batch.provenance["settings"]["designs"] == as_list.provenance["settings"]["designs"]
+    assert as_batch.n_vehicles == 3 and as_batch.vehicle_names == [batch.name] * 3
+    cascaded = simulate(batch, "hover-recovery", duration=0.05, controller="cascaded", model="quaternion")
+    assert cascaded.stop_reason == ["completed"] * 3
+    bad = batch_vehicles(ehdav, {"alpha": [0.2, 2.0]})
+    with pytest.raises(ParameterError, match="design 1 of the batch is invalid"):
+        simulate(bad, "hover-recovery", duration=0.05)
 
 
 # --------------------------------------------------------------------------------------------- registry

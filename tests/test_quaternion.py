@@ -61,6 +61,19 @@ def test_quaternion_conversions_agree_with_scipy():
     np.testing.assert_allclose(back, np.stack([roll, pitch, yaw], axis=1), atol=1e-13)
 
 
+def test_the_kernels_arithmetic_atan2_is_within_2_ulp_of_the_math_librarys():
+    import math
+
+    from ionocraft.model.airframe import atan2_arithmetic
+
+    rng = np.random.default_rng(5)
+    ys = np.concatenate([rng.normal(size=20000), rng.uniform(-1e-8, 1e-8, 5000), [0.0, -0.0, 1.0, -1.0, 1e-300]])
+    xs = np.concatenate([rng.normal(size=20000), rng.uniform(-1, 1, 5000), [1.0, -1.0, 0.0, 0.0, -1.0]])
+    for y, x in zip(ys.tolist(), xs.tolist()):
+        ref = math.atan2(y, x)
+        assert abs(atan2_arithmetic(y, x) - ref) <= 2 * math.ulp(ref), (y, x)
+
+
 @pytest.mark.parametrize("pitch", [np.pi / 2, -np.pi / 2])
 def test_gimbal_lock_gives_the_same_rotation_with_yaw_zero(pitch):
     q = quaternion_from_euler(0.7, pitch, 0.3)

@@ -42,7 +42,9 @@ def add_arguments(parser):
     parser.add_argument("--thrust-file", metavar="FILE.csv",
                         help="fly open loop with these thrust commands instead of a scenario: CSV with columns "
                              "time_s, thrust_1_N ... thrust_M_N (each row held until the next; or the "
-                             "thrust_k_commanded_N columns of a --csv of one vehicle); starts at hover at the origin")
+                             "thrust_k_commanded_N columns of a --csv of one vehicle); starts at hover at the origin. "
+                             "With --scenario it is an excitation added to the controller's command (any "
+                             "--controller)")
     parser.add_argument("--thrust-interpolation", choices=("previous", "linear"), default="previous",
                         help="between the rows of --thrust-file: hold the previous row (default) or interpolate")
     parser.add_argument("--waypoints", metavar="FILE.csv",
@@ -198,13 +200,14 @@ def run(args):
     from ..simulation import Uncertainty, simulate
     from ..simulation.scenarios import get_scenario
 
-    if (args.scenario is None) == (args.thrust_file is None):
-        raise ParameterError("simulate needs --scenario NAME or --thrust-file FILE.csv (one of them); scenarios: "
-                             + ", ".join(_SCENARIOS))
-    if args.thrust_file is not None and (args.q or args.r is not None or args.controllable_subsystem
-                                         or args.controller is not None or args.mpc_horizon is not None):
-        raise ParameterError("--thrust-file flies open loop: --controller, --mpc-horizon, --q, --r and "
-                             "--controllable-subsystem do not apply")
+    if args.scenario is None and args.thrust_file is None:
+        raise ParameterError("simulate needs --scenario NAME or --thrust-file FILE.csv (with --scenario: an "
+                             "excitation added to its controller); scenarios: " + ", ".join(_SCENARIOS))
+    if args.thrust_file is not None and args.scenario is None and (
+            args.q or args.r is not None or args.controllable_subsystem or args.controller is not None
+            or args.mpc_horizon is not None):
+        raise ParameterError("--thrust-file alone flies open loop: --controller, --mpc-horizon, --q, --r and "
+                             "--controllable-subsystem need a --scenario (the thrust is then its excitation)")
     _check_outputs(args)
     vehicle = load_from_args(args)
     thrust = None
@@ -215,7 +218,7 @@ def run(args):
 
         thrust = read_thrust_file(args.thrust_file, vehicle.n_thrusters, args.thrust_interpolation)
         base_x0 = base_ref = np.zeros(12)
-    else:
+    if args.scenario is not None:
         scen = get_scenario(args.scenario)
         base_x0, base_ref = scen.x0(), scen.x_ref()
     actuator = None

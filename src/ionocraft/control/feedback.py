@@ -87,6 +87,8 @@ class StepFeedback:
     """
 
     breaks = ()
+    #: an open-loop thrust table added to the command (``table(times) -> (T, M, 1 or N)``), or None
+    excitation = None
 
     def __init__(self, context):
         self.context = context
@@ -107,6 +109,8 @@ class StepFeedback:
         quaternion, paper = self.measure(states, step)
         out = np.zeros((2, self.m, quaternion.shape[0]))
         out[0] = np.asarray(self.thrust(t, step, quaternion, paper)).T
+        if self.excitation is not None:
+            out[0] += self.excitation.table([t + 1e-9 * self.dt])[0]     # just inside the step, as the kernel's
         out[1] = out[0]
         return out
 

@@ -39,6 +39,7 @@ from ..errors import ParameterError, UncontrollableError
 from ..model.linearization import jacobians
 from ..model.states import N_STATES, STATE_NAMES, state_index
 from ..model.trim import hover_trim
+from ..model.vehicle import BatchVehicles
 from .law import LAW, controller
 from .riccati import batch_lqr_gain
 
@@ -289,8 +290,9 @@ def batch_hover_lqr(vehicles, thrust, A, B, model="paper"):
 
     Parameters
     ----------
-    vehicles : sequence of Vehicle
-        The n designs.
+    vehicles : sequence of Vehicle, or BatchVehicles
+        The n designs (a :class:`~ionocraft.model.vehicle.BatchVehicles` as
+        it is: its limits and weights are read as arrays).
     thrust : array_like, shape (n, N)
         Their hover thrusts (N).
     A, B : array_like, shapes (n, 12, 12) and (n, 12, N)
@@ -320,10 +322,12 @@ def batch_hover_lqr(vehicles, thrust, A, B, model="paper"):
     >>> bool(np.abs(ctrl.K - ref).max() <= 1e-9 * np.abs(ref).max())
     True
     """
-    vehicles = list(vehicles)
+    batch = vehicles if isinstance(vehicles, BatchVehicles) else None
+    if batch is None:
+        vehicles = list(vehicles)
     a, b = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
     thrust = np.asarray(thrust, dtype=float)
-    n = len(vehicles)
+    n = batch.n_designs if batch is not None else len(vehicles)
     if a.shape[:1] != (n,) or b.shape[:1] != (n,) or thrust.shape != (n, b.shape[-1]):
         raise ParameterError(f"batch_hover_lqr: {n} vehicles need thrust ({n}, N), A ({n}, 12, 12) and "
                              f"B ({n}, 12, N); got {thrust.shape}, {a.shape}, {b.shape}")
@@ -335,11 +339,14 @@ def batch_hover_lqr(vehicles, thrust, A, B, model="paper"):
         j = int(bad[0])
         ctrb = controllability(a[j], b[j], pbh=False)
         raise UncontrollableError(
-            f"{vehicles[j].name} (design {j}): the hover linearization is not controllable (rank {ctrb.rank} of 12; "
+            f"{batch.name if batch is not None else vehicles[j].name} (design {j}): the hover linearization is not controllable (rank {ctrb.rank} of 12; "
             f"uncontrollable: {', '.join(ctrb.uncontrollable_states)}); no LQR can stabilize it",
             uncontrollable_states=ctrb.uncontrollable_states)
-    limits = np.array([v.thrust_limits for v in vehicles])
-    weights = np.array([v.weight for v in vehicles])
+    if batch is not None:
+        limits, weights = batch.thrust_limits, batch.weight
+    else:
+        limits = np.array([v.thrust_limits for v in vehicles])
+        weights = np.array([v.weight for v in vehicles])
     r_diag = _bryson_input_weights(thrust, limits[..., 0], limits[..., 1], weights)
     r = r_diag[:, :, None] * np.eye(r_diag.shape[1])
     q = _bryson_state_weights()

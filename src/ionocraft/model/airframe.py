@@ -34,6 +34,8 @@ kinematics.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -49,6 +51,7 @@ __all__ = [
     "quaternion_from_euler",
     "euler_from_quaternion",
     "make_euler_from_quaternion",
+    "atan2_arithmetic",
 ]
 
 
@@ -289,17 +292,65 @@ def quaternion_from_euler(roll, pitch, yaw):
                      sy * cp * cr - cy * sp * sr], axis=-1)
 
 
-def make_euler_from_quaternion(sqrt, atan2, asin, select):
+#: Cephes' minimax coefficients of atan on [-0.42, 0.42] (``atan.c``, S. L. Moshier; peak relative error 1.8e-16).
+_ATAN_P = (-8.750608600031904122785e-1, -1.615753718733365076637e1, -7.500855792314704667340e1,
+           -1.228866684490136173410e2, -6.485021904942025371773e1)
+_ATAN_Q = (2.485846490142306297962e1, 1.650270098316988542046e2, 4.328810604912902668951e2,
+           4.853903996359136964868e2, 1.945506571482613964425e2)
+_PI_2_LO = 6.123233995736765886130e-17            # pi/2 - float(pi/2)
+
+
+def atan2_arithmetic(y, x):
+    """``atan2(y, x)`` (rad, in [-pi, pi]) by arithmetic only: Cephes' rational atan with range reduction.
+
+    No call of a math library, only comparisons, one division and a rational
+    function, so that a compiled loop over vehicles vectorizes it (the
+    simulation kernel's Euler angles of the quaternion model); within 2 ulp
+    of ``math.atan2`` for finite arguments (``tests/test_quaternion.py``).
+
+    Parameters
+    ----------
+    y, x : float
+
+    Returns
+    -------
+    float
+
+    >>> import math
+    >>> abs(atan2_arithmetic(-1.0, -2.0) - math.atan2(-1.0, -2.0)) < 1e-15
+    True
+    """
+    ay = abs(y)
+    ax = abs(x)
+    swap = ay > ax                                    # atan(ay/ax) = pi/2 - atan(ax/ay): the ratio in [0, 1]
+    num = ax if swap else ay
+    den = ay if swap else ax
+    r = num / den if den > 0.0 else 0.0
+    mid = r > 0.66                                    # atan(r) = pi/4 + atan((r - 1) / (r + 1))
+    u = (r - 1.0) / (r + 1.0) if mid else r
+    z = u * u
+    p = (((_ATAN_P[0] * z + _ATAN_P[1]) * z + _ATAN_P[2]) * z + _ATAN_P[3]) * z + _ATAN_P[4]
+    q = ((((z + _ATAN_Q[0]) * z + _ATAN_Q[1]) * z + _ATAN_Q[2]) * z + _ATAN_Q[3]) * z + _ATAN_Q[4]
+    a = u + u * z * p / q
+    a = a + 0.25 * math.pi + 0.5 * _PI_2_LO if mid else a
+    a = (0.5 * math.pi + _PI_2_LO) - a if swap else a
+    a = math.pi - a if x < 0.0 else a
+    return -a if (y < 0.0 or (y == 0.0 and math.copysign(1.0, y) < 0.0)) else a
+
+
+def make_euler_from_quaternion(sqrt, atan2, select):
     """The z-y-x Euler angles of a quaternion's components, with the given elementary functions.
 
     The one source of the conversion: :func:`euler_from_quaternion` makes it
     with NumPy's functions (arrays), the simulation kernel with ``math``'s
-    and a scalar ``select`` (compiled).
+    sqrt, :func:`atan2_arithmetic` and a scalar ``select`` (compiled).
+    Pitch is ``atan2(-R20, |(R00, R10)|)``, the same angle as
+    ``asin(-R20)`` but well conditioned near +-90 deg.
 
     Parameters
     ----------
-    sqrt, atan2, asin : callable
-        Elementwise square root, two-argument arc tangent and arc sine.
+    sqrt, atan2 : callable
+        Elementwise square root and two-argument arc tangent.
     select : callable
         ``select(condition, a, b)``: a where the condition holds, else b
         (``numpy.where``, or a scalar ``a if condition else b``).
@@ -313,21 +364,22 @@ def make_euler_from_quaternion(sqrt, atan2, asin, select):
     def euler(qw, qx, qy, qz):
         norm = sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         w, x, y, z = qw / norm, qx / norm, qy / norm, qz / norm
+        r00 = 1.0 - 2.0 * (y * y + z * z)
+        r10 = 2.0 * (x * y + w * z)
         r20 = 2.0 * (x * z - w * y)                     # R[2, 0] = -sin(pitch)
-        sine = select(-r20 > 1.0, 1.0, select(-r20 < -1.0, -1.0, -r20))
-        pitch = asin(sine)
+        pitch = atan2(-r20, sqrt(r00 * r00 + r10 * r10))
         lock = select(r20 > 1.0 - 1e-12, True, r20 < -1.0 + 1e-12)
-        roll = atan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
-        yaw = atan2(2.0 * (x * y + w * z), 1.0 - 2.0 * (y * y + z * z))
-        # gimbal lock, pitch = +-pi/2: R[0, 1] = +-sin(roll -+ yaw), R[1, 1] = cos(roll -+ yaw); yaw := 0
+        # roll = atan2(R21, R22); at the gimbal lock, pitch = +-pi/2, R[0, 1] = +-sin(roll -+ yaw) and
+        # R[1, 1] = cos(roll -+ yaw), and yaw := 0 (one arc tangent either way: its arguments are selected)
         up = select(r20 < 0, 1.0, -1.0)
-        locked_roll = atan2(up * 2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z))
-        return select(lock, locked_roll, roll), pitch, select(lock, 0.0, yaw)
+        roll = atan2(select(lock, up * 2.0 * (x * y - w * z), 2.0 * (y * z + w * x)),
+                     select(lock, 1.0 - 2.0 * (x * x + z * z), 1.0 - 2.0 * (x * x + y * y)))
+        return roll, pitch, select(lock, 0.0, atan2(r10, r00))
 
     return euler
 
 
-_euler_numpy = make_euler_from_quaternion(np.sqrt, np.arctan2, np.arcsin, np.where)
+_euler_numpy = make_euler_from_quaternion(np.sqrt, np.arctan2, np.where)
 
 
 def euler_from_quaternion(q):

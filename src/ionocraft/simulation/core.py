@@ -62,6 +62,7 @@ from ..io.progress import (
 from ..model.states import (
     N_STATES,
 )
+from ..model.vehicle import BatchVehicles
 from .options import (
     _HOLDS,
     ACTUATIONS,
@@ -74,7 +75,8 @@ from .options import (
 )
 from .result import VEHICLE_METRICS, SimulationResult
 from .runners import _run_adaptive, _run_rk4, _stop_text
-from .setup import _gusts, _setup, _winds
+from .scenarios import thrust_scenario
+from .setup import _gusts, _Schedule, _setup, _winds, designs_of
 
 __all__ = ["simulate", "run", "SimulationOptions", "resolve_options", "SimulationResult", "Uncertainty", "METHODS",
            "ACTUATIONS", "CONTROLLERS", "estimate_work", "VEHICLE_METRICS"]
@@ -96,7 +98,14 @@ def _digest(value):
 
 
 def _provenance(first, vehicles, scen, model, seed, settings):
-    if vehicles is not None:
+    if isinstance(vehicles, BatchVehicles):          # the designs' parameters, as a list of designs would give
+        params = [{"name": vehicles.name, "parameters": {k: float(x[j]) for k, x in vehicles.parameters.items()}}
+                  for j in range(vehicles.n_designs)]
+        if len({json.dumps(p, sort_keys=True) for p in params}) > 1:
+            text = json.dumps(params, sort_keys=True)
+            settings["designs"] = (params if len(params) <= 20 else
+                                   {"count": len(params), "sha256": hashlib.sha256(text.encode()).hexdigest()})
+    elif vehicles is not None:
         designs = {}
         for v in vehicles:
             designs.setdefault(id(v), v)
@@ -124,9 +133,12 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
 
     Parameters
     ----------
-    vehicle : Vehicle or list of Vehicle
-        One vehicle (repeated `n_vehicles` times, for Monte Carlo) or a list
-        of designs (one simulated vehicle each).
+    vehicle : Vehicle, list of Vehicle, or BatchVehicles
+        One vehicle (repeated `n_vehicles` times, for Monte Carlo), a list
+        of designs (one simulated vehicle each), or a batch of designs
+        (:class:`~ionocraft.model.vehicle.BatchVehicles`, e.g. a sweep's:
+        its arrays are flown as they are, and the default hover LQRs come
+        from one batched trim, linearization and Riccati solve).
     scenario : str or Scenario, optional
         Name of a registered scenario (default ``'hover-recovery'``, or none
         when `thrust` is given).
@@ -265,7 +277,17 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     HoverInfeasibleError
         The vehicle cannot hover.
     """
-    return run(resolve_options(vehicle, scenario=scenario, duration=duration, dt=dt, model=model, method=method, hold=hold, n_vehicles=n_vehicles, controllers=controllers, Q=Q, R=R, controllable_subsystem=controllable_subsystem, initial_state=initial_state, reference=reference, thrust_gain=thrust_gain, mass_scale=mass_scale, inertia_scale=inertia_scale, damping=damping, sensor_noise_std=sensor_noise_std, uncertainty=uncertainty, seed=seed, actuation=actuation, record_every=record_every, attitude_limit=attitude_limit, yaw_frame=yaw_frame, rtol=rtol, atol=atol, progress=progress, allow_long=allow_long, thrust=thrust, thrust_times=thrust_times, thrust_interpolation=thrust_interpolation, controller=controller, mpc_horizon=mpc_horizon, actuator=actuator, waypoints=waypoints, wind=wind, gust=gust))
+    return run(resolve_options(
+        vehicle,
+        scenario=scenario, duration=duration, dt=dt, model=model, method=method, hold=hold,
+        n_vehicles=n_vehicles, controllers=controllers, Q=Q, R=R, controllable_subsystem=controllable_subsystem,
+        initial_state=initial_state, reference=reference, thrust_gain=thrust_gain, mass_scale=mass_scale,
+        inertia_scale=inertia_scale, damping=damping, sensor_noise_std=sensor_noise_std,
+        uncertainty=uncertainty, seed=seed, actuation=actuation, record_every=record_every,
+        attitude_limit=attitude_limit, yaw_frame=yaw_frame, rtol=rtol, atol=atol, progress=progress,
+        allow_long=allow_long, thrust=thrust, thrust_times=thrust_times,
+        thrust_interpolation=thrust_interpolation, controller=controller, mpc_horizon=mpc_horizon,
+        actuator=actuator, waypoints=waypoints, wind=wind, gust=gust))
 
 
 def run(o):
@@ -313,9 +335,14 @@ def run(o):
     if o.spec.allocate and not o.open_loop:
         setup["alloc_H"] = allocation_metric(setup["alloc"])
     # an attitude maneuver's timing comes from the vehicles' torque margins (the geometric rule)
+    batch = vehicles if isinstance(vehicles, BatchVehicles) else None
+    # the vehicle files' [wind] tables: a batch's designs share the first design's
+    tables = [o.first] * o.n if batch is not None else vehicles
+    if batch is not None and (o.spec.law == "feedback" or o.scen.maneuver is not None or o.excitation is not None):
+        vehicles = designs_of(batch)           # these controllers and plans are made per design
     maneuver = o.scen.maneuver(geometric_controller(vehicles)) if o.scen.maneuver is not None else None
-    setup["wind"] = _winds(vehicles, o.wind, o.n)
-    setup["gust"] = _gusts(vehicles, o.gust, o.n)
+    setup["wind"] = _winds(tables, o.wind, o.n)
+    setup["gust"] = _gusts(tables, o.gust, o.n)
     if o.waypoints is not None:
         setup["waypoints"] = o.waypoints
     if o.actuators is not None:
@@ -336,6 +363,14 @@ def run(o):
                                   options={} if o.mpc_horizon is None else {"mpc_horizon": o.mpc_horizon})
         feedback_ctrl = o.spec.feedback_factory()(context)
         setup["schedule"] = feedback_ctrl
+    if o.excitation is not None:
+        # the thrust table added to the controller's command: the law adds its rows (the LQR controllers), a
+        # feedback controller adds them to its own command
+        excitation = _Schedule(thrust_scenario(o.excitation, o.dt), vehicles, o.m)
+        if feedback_ctrl is not None:
+            feedback_ctrl.excitation = excitation
+        else:
+            setup["schedule"] = excitation
     rec_time = np.arange(o.n_rec) * o.record_every * o.dt
     out_x = np.full((o.n, o.n_rec, N_STATES), np.nan)
     out_ucmd = np.full((o.n, o.n_rec, o.m), np.nan)
@@ -390,6 +425,8 @@ def run(o):
         settings["actuator"] = [a.to_dict() for a in distinct.values()]
     if feedback_ctrl is not None:
         settings.update(feedback_ctrl.settings())
+    if o.excitation is not None:
+        settings["excitation"] = o.excitation.provenance()
     if o.thrust_input is not None:
         settings["controller"] = "none (open-loop thrust)"
         settings["thrust"] = o.thrust_input.provenance()
@@ -403,6 +440,7 @@ def run(o):
         reference=setup["x_ref"], thrust_limits=limits, saturated_time=sat_count * o.dt,
         saturated_any_time=sat_any * o.dt, run_time=np.asarray(run_time, dtype=float), stop_reason=stop,
         scenario=o.scen.name, model=o.model, method=o.method, dt=o.dt,
-        vehicle_names=[v.name for v in vehicles], yaw_target=o.scen.yaw_target, initial_state=setup["x0"],
+        vehicle_names=[batch.name] * o.n if batch is not None and vehicles is batch else [v.name for v in vehicles],
+        yaw_target=o.scen.yaw_target, initial_state=setup["x0"],
         hold=o.hold if o.method == "rk4" else "continuous", record_every=o.record_every, settling=o.scen.settling,
         plant=setup["plant"], provenance=record, fastest_pole=setup["fastest_pole"], attitude=out_attitude)

@@ -26,7 +26,7 @@ from ..control.law import (
     Controller,
     make_law,
 )
-from ..model.airframe import make_euler_from_quaternion, make_kinematics
+from ..model.airframe import atan2_arithmetic, make_euler_from_quaternion, make_kinematics
 from ..model.dynamics import PARAMETER_ARGS, _make_models
 from ..model.environment import gust_factor
 from .jit import _inline, _named, _rebuilt, _scalar
@@ -195,7 +195,8 @@ def _select(condition, a, b):
 
 
 #: z-y-x Euler angles of a quaternion's components (the one source, airframe.make_euler_from_quaternion)
-_euler_of_quaternion = _scalar(make_euler_from_quaternion(math.sqrt, math.atan2, math.asin, _select))
+# (its arc tangents by arithmetic, atan2_arithmetic: the loop over vehicles vectorizes, 1.8x of math.atan2's rate)
+_euler_of_quaternion = _scalar(make_euler_from_quaternion(math.sqrt, _scalar(atan2_arithmetic), _select))
 _euler_rates = make_kinematics(_scalar)["euler_rates"]
 
 
@@ -204,44 +205,69 @@ def _observe_quaternion(xq, xp, t, nb):
     """The paper state xp (12, nb) and its angles' cos/sin t (6, nb) of quaternion-model states xq (13, nb).
 
     What the control law sees: position and velocity, the z-y-x Euler angles of the quaternion
-    and their rates from the body rates (:func:`ionocraft.model.dynamics.euler_state`, here per
-    vehicle on floats; the rates are infinite at pitch = +-90 deg, where only the Euler angles are
-    singular).
+    (the one conversion, :func:`ionocraft.model.airframe.make_euler_from_quaternion`) and their rates
+    from the body rates (as :func:`ionocraft.model.dynamics.euler_state`; infinite at pitch = +-90
+    deg, where only the Euler angles are singular).  The cosines and sines come from the rotation's
+    entries (``cos pitch = |(R00, R10)|``, ``R21, R22`` and ``R10, R00`` over it), in a loop with no
+    transcendental call that vectorizes, except within 1e-9 of the gimbal lock, where they are
+    taken of the angles.
     """
     for b in range(nb):
+        qw = xq[6, b]
+        qx = xq[7, b]
+        qy = xq[8, b]
+        qz = xq[9, b]
+        inv = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        w = qw * inv
+        x = qx * inv
+        y = qy * inv
+        z = qz * inv
+        r00 = 1.0 - 2.0 * (y * y + z * z)
+        r10 = 2.0 * (x * y + w * z)
+        r21 = 2.0 * (y * z + w * x)
+        r22 = 1.0 - 2.0 * (x * x + y * y)
+        cp = math.sqrt(r00 * r00 + r10 * r10)
+        sp = -2.0 * (x * z - w * y)
+        sp = 1.0 if sp > 1.0 else (-1.0 if sp < -1.0 else sp)
+        inv_cp = 1.0 / cp if cp > 1e-9 else 0.0
+        t[0, b] = cp
+        t[1, b] = sp
+        t[2, b] = r22 * inv_cp
+        t[3, b] = r21 * inv_cp
+        t[4, b] = r00 * inv_cp
+        t[5, b] = r10 * inv_cp
+    for b in range(nb):
         roll, pitch, yaw = _euler_of_quaternion(xq[6, b], xq[7, b], xq[8, b], xq[9, b])
-        cp = math.cos(pitch)
-        sp = math.sin(pitch)
-        cr = math.cos(roll)
-        sr = math.sin(roll)
-        pitch_dot, roll_dot, yaw_dot = _euler_rates(cp, sp, cr, sr, xq[10, b], xq[11, b], xq[12, b])
+        if not t[0, b] > 1e-9:               # at the gimbal lock: the angles' own cosines and sines
+            t[0, b] = math.cos(pitch)
+            t[2, b] = math.cos(roll)
+            t[3, b] = math.sin(roll)
+            t[4, b] = math.cos(yaw)
+            t[5, b] = math.sin(yaw)
+        xp[6, b] = pitch
+        xp[8, b] = roll
+        xp[10, b] = yaw
+    for b in range(nb):
+        pitch_dot, roll_dot, yaw_dot = _euler_rates(t[0, b], t[1, b], t[2, b], t[3, b], xq[10, b], xq[11, b],
+                                                    xq[12, b])
         xp[0, b] = xq[0, b]
         xp[1, b] = xq[3, b]
         xp[2, b] = xq[1, b]
         xp[3, b] = xq[4, b]
         xp[4, b] = xq[2, b]
         xp[5, b] = xq[5, b]
-        xp[6, b] = pitch
         xp[7, b] = pitch_dot
-        xp[8, b] = roll
         xp[9, b] = roll_dot
-        xp[10, b] = yaw
         xp[11, b] = yaw_dot
-        t[0, b] = cp
-        t[1, b] = sp
-        t[2, b] = cr
-        t[3, b] = sr
-        t[4, b] = math.cos(yaw)
-        t[5, b] = math.sin(yaw)
 
 
 @_inline
 def _normalize_quaternion(x, nb):
     """Rows 6..9 of quaternion-model states scaled to a unit quaternion (after each step)."""
     for b in range(nb):
-        norm = math.sqrt(x[6, b] * x[6, b] + x[7, b] * x[7, b] + x[8, b] * x[8, b] + x[9, b] * x[9, b])
+        inv = 1.0 / math.sqrt(x[6, b] * x[6, b] + x[7, b] * x[7, b] + x[8, b] * x[8, b] + x[9, b] * x[9, b])
         for j in range(6, 10):
-            x[j, b] = x[j, b] / norm
+            x[j, b] = x[j, b] * inv
 
 
 _derivative_paper = _DERIVATIVES[MODEL_CODES["paper"]]

@@ -25,7 +25,7 @@ from ..model.dynamics import SIMULATION_MODELS
 from ..model.states import (
     N_STATES,
 )
-from ..model.vehicle import Vehicle
+from ..model.vehicle import BatchVehicles, Vehicle
 from .reference import Waypoints
 from .scenarios import get_scenario, thrust_scenario
 from .thrust_input import ThrustInput
@@ -199,7 +199,18 @@ def _check_controller(spec, scen, method, hold, controllers, controllable_subsys
 
 
 def _vehicle_count(vehicle, n_vehicles):
-    """(first vehicle, number of simulated vehicles, vehicles or None), without building a list of copies."""
+    """(first vehicle, number of simulated vehicles, vehicles or None), without building a list of copies.
+
+    A :class:`~ionocraft.model.vehicle.BatchVehicles` is kept as it is (its designs are arrays; only the
+    first is made a Vehicle, for the scenario's defaults and the provenance).
+    """
+    if isinstance(vehicle, BatchVehicles):
+        bad = np.flatnonzero(~np.asarray(vehicle.valid, dtype=bool))
+        if bad.size:
+            raise ParameterError(f"design {int(bad[0])} of the batch is invalid: {vehicle.errors[int(bad[0])]}")
+        if vehicle.n_designs < 1 or n_vehicles not in (1, vehicle.n_designs):
+            raise ParameterError("with a batch of designs, n_vehicles must be 1 or the number of designs")
+        return vehicle.vehicle(0), vehicle.n_designs, vehicle
     if isinstance(vehicle, Vehicle):
         if isinstance(n_vehicles, bool) or int(n_vehicles) != n_vehicles or int(n_vehicles) < 1:
             raise ParameterError(f"n_vehicles must be >= 1, got {n_vehicles}")
@@ -233,7 +244,8 @@ class SimulationOptions:
     scenario's duration and step, the hold, the records, the waypoints'
     reference), then what the checks derived: ``scen`` (the Scenario),
     ``spec`` (the controller's :class:`~ionocraft.control.registry.ControllerSpec`),
-    ``thrust_input``, ``quaternion`` (the 13-state model), ``open_loop``,
+    ``thrust_input`` (an open-loop thrust), ``excitation`` (a thrust table added to the controller's
+    command: a thrust given with a feedback scenario), ``quaternion`` (the 13-state model), ``open_loop``,
     ``first`` (the first vehicle), ``n`` (vehicles), ``listed`` (the designs
     given as a list, or None), ``actuators``, ``total`` (steps), ``m``
     (thrusters), ``pitch_limit`` and ``roll_limit`` (rad), ``n_rec``
@@ -283,6 +295,7 @@ class SimulationOptions:
     quaternion: object
     spec: object
     thrust_input: object
+    excitation: object
     scen: object
     open_loop: object
     first: object
@@ -359,17 +372,26 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
             waypoints = Waypoints.from_table(table[:, 0], table[:, 1:])
         if reference is not None:
             raise ParameterError("give a reference or waypoints, not both")
-        if thrust is not None or method != "rk4":
+        if (thrust is not None and scenario is None) or method != "rk4":
             raise ParameterError("waypoints move the reference of the controller between steps: they need a "
                                  "feedback scenario and method 'rk4'")
         reference = waypoints.states[0]
         if duration is None and waypoints.duration is not None:
             duration = waypoints.duration
     spec = controller_spec(controller)          # unknown: one line naming the known ones
-    thrust_input = None
-    if thrust is not None:
-        if scenario is not None:
-            raise ParameterError("give a scenario or an open-loop thrust, not both")
+    thrust_input = excitation = None
+    if thrust is not None and scenario is not None:
+        # a feedback scenario with the thrust added to its controller's command: an excitation (system
+        # identification, disturbance tests), flown by every controller
+        excitation = ThrustInput.of(thrust, thrust_times, thrust_interpolation)
+        if excitation.state_dependent:
+            raise ParameterError("a thrust function of the state is a feedback of its own: an excitation added to "
+                                 "a scenario's controller is a table of thrusts (rows of time, thrusts)")
+        scen = get_scenario(scenario)
+        if scen.controller != "lqr":
+            raise ParameterError(f"scenario {scen.name!r} is open loop: an excitation thrust goes with a feedback "
+                                 "scenario (or fly the thrust alone, without a scenario)")
+    elif thrust is not None:
         if controllers is not None or Q is not None or R is not None or controller != "lqr":
             raise ParameterError("an open-loop thrust run has no controller: controller, controllers, Q and R do "
                                  "not apply")
@@ -392,7 +414,11 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
         hold = "step"
     open_loop = scen.controller != "lqr"
     first, n, listed = _vehicle_count(vehicle, n_vehicles)
-    actuators = _actuators(listed if listed is not None else [first], actuator)
+    batch = listed if isinstance(listed, BatchVehicles) else None
+    # a batch's designs come from one vehicle file: its [actuator] table is the first design's
+    actuators = _actuators(listed if listed is not None and batch is None else [first], actuator)
+    if batch is not None and len(actuators) == 1 and n > 1:
+        actuators = actuators * n
     if any(a is not None and a.active for a in actuators):
         if method != "rk4":
             raise ParameterError("actuator dynamics advance once per step: use method 'rk4'")
@@ -416,11 +442,13 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
         if duration_given:
             raise ParameterError(f"duration {duration} s is not a whole number of steps of {dt} s")
         total = int(math.ceil(steps))
-    m = max(v.n_thrusters for v in listed) if listed is not None else first.n_thrusters
-    if thrust_input is not None:
-        if listed is not None and len({v.n_thrusters for v in listed}) > 1:
-            raise ParameterError("an open-loop thrust table needs designs with the same number of thrusters")
-        thrust_input.check(m, dt, duration)
+    m = (batch.n_thrusters if batch is not None else
+         max(v.n_thrusters for v in listed) if listed is not None else first.n_thrusters)
+    for given in (thrust_input, excitation):
+        if given is not None:
+            if batch is None and listed is not None and len({v.n_thrusters for v in listed}) > 1:
+                raise ParameterError("a thrust table needs designs with the same number of thrusters")
+            given.check(m, dt, duration)
     if attitude_limit is None and quaternion:
         pitch_limit = roll_limit = math.inf        # no attitude is singular: only a non-finite state stops a run
     elif attitude_limit is None:
@@ -452,7 +480,8 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
                              f"would not be recorded; use {_record_step(total, record_every)} (or another divisor "
                              f"of {total:,})")
     n_rec = total // record_every + 1
-    width = 1 if listed is None else (1 if len({id(v) for v in listed}) == 1 else n)
+    width = (1 if listed is None or n == 1 else n if batch is not None
+             else (1 if len({id(v) for v in listed}) == 1 else n))
     noise_given = sensor_noise_std if sensor_noise_std is not None else (uncertainty or Uncertainty()).sensor_noise_std
     try:
         has_noise = bool(np.any(np.asarray(noise_given, dtype=float) != 0))
@@ -465,9 +494,6 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
                                         if "mpc_horizon" in spec.options else 1.0)
     else:
         feedback = 0.0
-    if thrust_input is not None and has_noise:
-        raise ParameterError("sensor noise acts through feedback, and an open-loop thrust run has none (a thrust "
-                             "function of the state sees the true state): drop the sensor noise")
     if thrust_input is not None and has_noise:
         raise ParameterError("sensor noise acts through feedback, and an open-loop thrust run has none (a thrust "
                              "function of the state sees the true state): drop the sensor noise")

@@ -8,15 +8,16 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..control.lqr import INTEGRATED_STATES, batch_hover_lqr, hover_lqr, integral_hover_lqr
-from ..errors import IonocraftError, ParameterError
+from ..errors import HoverInfeasibleError, IonocraftError, ParameterError
 from ..model.dynamics import PARAMETER_ROWS, euler_state, parameter_matrix
 from ..model.environment import Gust, wind_gust, wind_velocity
-from ..model.linearization import jacobians
+from ..model.linearization import batch_jacobians, jacobians
 from ..model.states import (
     N_STATES,
 )
 from ..model.thruster import electrics_arrays
-from ..model.trim import hover_trim
+from ..model.trim import batch_hover_trim, hover_trim
+from ..model.vehicle import BatchVehicles
 from .options import Uncertainty
 
 
@@ -27,6 +28,31 @@ def _per_vehicle(value, n, shape, name):
         return np.broadcast_to(arr, (n,) + shape).copy()
     except ValueError:
         raise ParameterError(f"{name} must broadcast to {(n,) + shape}, got shape {arr.shape}") from None
+
+
+def designs_of(vehicles):
+    """One :class:`~ionocraft.model.vehicle.Vehicle` per design: a list as it is, a BatchVehicles' designs made.
+
+    For the paths that need a design as an object (a feedback controller's own design, an open-loop plan,
+    the EHD supply's data); the LQR runs of a batch never call it.
+    """
+    if isinstance(vehicles, BatchVehicles):
+        return [vehicles.vehicle(j) for j in range(vehicles.n_designs)]
+    return vehicles
+
+
+def batch_hover_controllers(batch, model):
+    """The default hover LQRs of a BatchVehicles: one batched trim, linearization and Riccati solve.
+
+    Raises the first infeasible or uncontrollable design's error (named by its index).
+    """
+    trim = batch_hover_trim(batch)
+    bad = np.flatnonzero(~np.asarray(trim.feasible, dtype=bool))
+    if bad.size:
+        j = int(bad[0])
+        raise HoverInfeasibleError(f"{batch.name} (design {j}): {trim.errors[j] or 'cannot hover'}")
+    a, b = batch_jacobians(batch, trim.thrust, model)
+    return batch_hover_lqr(batch, trim.thrust, a, b, model=model)
 
 
 def _electrics(vehicles, actuation, m):
@@ -120,12 +146,16 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
            thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed, actuation,
            integral=False, design_lqr=True):
     """Per-vehicle arrays for the kernel (`design_lqr` False: a feedback scenario without the LQR, K = 0)."""
-    n = len(vehicles)
-    m = max(v.n_thrusters for v in vehicles)
+    batch = vehicles if isinstance(vehicles, BatchVehicles) else None
+    n = batch.n_designs if batch is not None else len(vehicles)
+    m = batch.n_thrusters if batch is not None else max(v.n_thrusters for v in vehicles)
     rng = np.random.default_rng(seed)
     unc = uncertainty or Uncertainty()
-    mass = np.array([v.mass for v in vehicles])
-    inertia = np.array([v.inertia for v in vehicles])
+    if batch is not None:              # the designs' arrays as they are: no per-design objects
+        mass, inertia = np.array(batch.mass, dtype=float), np.array(batch.inertia, dtype=float)
+    else:
+        mass = np.array([v.mass for v in vehicles])
+        inertia = np.array([v.inertia for v in vehicles])
     mass = mass * (1.0 + unc.mass_std * rng.standard_normal(n)) if unc.mass_std else mass
     inertia = inertia * (1.0 + unc.inertia_std * rng.standard_normal((n, 3))) if unc.inertia_std else inertia
     if mass_scale is not None:
@@ -134,18 +164,24 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
         inertia = inertia * _per_vehicle(inertia_scale, n, (3,), "inertia_scale")
     if np.any(mass <= 0) or np.any(inertia <= 0):
         raise ParameterError("mass and inertia errors made a plant mass or inertia <= 0; use smaller errors")
-    plant_damping = np.array([v.damping for v in vehicles], dtype=float)
+    plant_damping = (np.array(batch.damping, dtype=float) if batch is not None
+                     else np.array([v.damping for v in vehicles], dtype=float))
     if damping is not None:
         plant_damping = _per_vehicle(damping, n, (6,), "damping")
         if np.any(plant_damping < 0) or not np.all(np.isfinite(plant_damping)):
             raise ParameterError("damping coefficients must be finite and >= 0")
-    params = parameter_matrix(mass, inertia, plant_damping, [v.gravity for v in vehicles])
+    params = parameter_matrix(mass, inertia, plant_damping,
+                              batch.gravity if batch is not None else [v.gravity for v in vehicles])
     alloc = np.zeros((n, 6, m))
     lo = np.zeros((n, m))
     hi = np.zeros((n, m))
-    for i, v in enumerate(vehicles):
-        alloc[i, :, : v.n_thrusters] = v.allocation_matrix()
-        lo[i, : v.n_thrusters], hi[i, : v.n_thrusters] = v.thrust_limits.T
+    if batch is not None:
+        alloc[:] = batch.allocation_matrix()
+        lo[:], hi[:] = batch.min_thrust, batch.max_thrust
+    else:
+        for i, v in enumerate(vehicles):
+            alloc[i, :, : v.n_thrusters] = v.allocation_matrix()
+            lo[i, : v.n_thrusters], hi[i, : v.n_thrusters] = v.thrust_limits.T
     gain = np.ones((n, m))
     if unc.thrust_gain_std:
         gain = gain * (1.0 + unc.thrust_gain_std * rng.standard_normal((n, m)))
@@ -165,7 +201,15 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
     k_integral = np.zeros((n, m, len(INTEGRATED_STATES))) if integral else None
     if scenario.controller == "lqr" and not design_lqr:
         pass                            # the geometric controller: no LQR, the law allocates its command
+    elif scenario.controller == "lqr" and batch is not None and controllers is None and Q is None and R is None \
+            and not integral and not controllable_subsystem:
+        ctrls = batch_hover_controllers(batch, model)      # one batched trim, linearization and Riccati solve
+        for i, ctrl in enumerate(ctrls):
+            K[i], u_ff[i] = ctrl.K, ctrl.hover_thrust
+            fastest = max(fastest, float(np.max(np.abs(ctrl.closed_loop_eigenvalues))))
     elif scenario.controller == "lqr":
+        if batch is not None:
+            vehicles = designs_of(batch)   # designs one by one (integral action, weights, or given controllers)
         cache = {}
         if controllers is None and Q is None and R is None and not integral:
             cache = _batched_lqrs(vehicles, model)
@@ -191,12 +235,15 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
             if poles is not None and np.size(poles):
                 fastest = max(fastest, float(np.max(np.abs(poles))))
     else:
+        if batch is not None:
+            vehicles = designs_of(batch)   # an open-loop plan is made per design
         schedule = _Schedule(scenario, vehicles, m)
         if schedule.state_input is None:
             schedule.table([0.0])      # plan (and refuse a vehicle that cannot fly it) before the run
         else:
             schedule.state_table(0.0, np.ascontiguousarray(x0.T))   # a function that fails, fails before the run
-    act = _electrics(vehicles, actuation, m)
+    act = _electrics(designs_of(vehicles) if (batch is not None and actuation != "thrust") else vehicles,
+                     actuation, m) if actuation != "thrust" else np.zeros((n, 4, m))
     rows = PARAMETER_ROWS
     plant = {"mass": params[:, rows["mass"]][:, 0].copy(), "inertia": params[:, rows["inertia"]].copy(),
              "thrust_gain": gain.copy(), "damping": params[:, rows["damping"]].copy(),

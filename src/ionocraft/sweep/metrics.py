@@ -856,7 +856,7 @@ def _closed_loop(batch):
     thrust = batch.hover.thrust
     for start in range(0, ok.size, _SIM_BATCH):
         idx = ok[start:start + _SIM_BATCH]
-        vehicles = [batch.vehicle(int(j)) for j in idx]
+        vehicles = batch.vehicles.subset(idx)          # the designs as arrays: no per-design Vehicle objects
         # the hover LQRs of all designs in one batched Riccati solve, from the batch's trim and Jacobians
         controllers = batch_hover_lqr(vehicles, thrust[idx], a[idx], b[idx], model=batch.model)
         # each chunk is a short run: the kernel flies it one by one until the sweep has run long enough
