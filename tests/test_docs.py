@@ -427,6 +427,14 @@ EXPECT = {
     "--voltage-slew-rate 2e4 --json":
         (0, lambda r: r.json()["stop_reason"] == "completed" and abs(r.json()["max_abs_attitude"] - 0.19446) < 1e-4
          and r.json()["provenance"]["settings"]["actuator"][0]["voltage_slew_rate_V_per_s"] == 2e4),
+    "ionocraft simulate paper-ehdav --scenario position-step --reference x=0 --reference z=0 --model quaternion "
+    "--duration 1 --thrust-file examples/excitation-roll-doublet.csv --json":
+        (0, lambda r: r.json()["stop_reason"] == "completed" and abs(r.json()["max_abs_attitude"] - 1.1463e-3) < 1e-6
+         and r.json()["provenance"]["settings"]["excitation"]["rows"] == 7),
+    "ionocraft simulate paper-ehdav --scenario position-step --reference x=0 --reference z=0 --model quaternion "
+    "--controller cascaded --duration 1 --thrust-file examples/excitation-roll-doublet.csv --json":
+        (0, lambda r: r.json()["stop_reason"] == "completed" and abs(r.json()["max_abs_attitude"] - 2.1626e-3) < 1e-6
+         and r.json()["provenance"]["settings"]["cascaded"]["k_rate_per_s"][0] > 0),
     "ionocraft simulate paper-ehdav --scenario roll-recovery --model quaternion --controller cascaded --json":
         (0, lambda r: r.json()["target_reached"] and abs(r.json()["settling_time"] - 0.418) < 1e-9
          and r.json()["provenance"]["settings"]["cascaded"]["k_rate_per_s"][0] > 0),
