@@ -123,7 +123,8 @@ def test_monte_carlo_of_an_open_loop_table(vehicle):
     ({"thrust": lambda t, x: x[:4], "duration": 0.1, "method": "adaptive"}, "use method 'rk4'"),
     ({"thrust": lambda t: 1 / 0, "duration": 0.1}, "the thrust function failed at t = 0"),
     ({"thrust": lambda t: [0.0] * 4}, "needs a duration"),
-    ({"thrust": np.zeros((10, 4)), "scenario": "yaw-step"}, "not both"),
+    ({"thrust": lambda t, x: x[:4], "scenario": "yaw-step"}, "a feedback of its own"),
+    ({"thrust": np.zeros((10, 4)), "scenario": "bracket-yaw", "model": "rigid_body"}, "an excitation thrust goes"),
     ({"thrust": np.zeros((10, 4)), "Q": {"x": 1.0}}, "no controller"),
 ])
 def test_bad_thrust_is_refused(vehicle, kwargs, message):
@@ -192,9 +193,9 @@ def test_cli_initial_and_reference_override_the_scenario(cli):
 
 @pytest.mark.parametrize("args, message", [
     ([], "needs --scenario NAME or --thrust-file FILE.csv"),
-    (["--scenario", "yaw-step", "--thrust-file", "u.csv"], "one of them"),
+    (["--scenario", "bracket-yaw", "--model", "rigid_body", "--thrust-file", "u.csv"], "is open loop"),
     (["--thrust-file", "missing.csv"], "does not exist"),
-    (["--thrust-file", "u.csv", "--r", "1"], "do not apply"),
+    (["--thrust-file", "u.csv", "--r", "1"], "need a --scenario"),
     (["--thrust-file", "text.csv"], "line 3, column thrust_2_N: 'abc' is not a number"),
     (["--thrust-file", "short.csv"], "needs columns thrust_1_N, thrust_2_N, thrust_3_N, thrust_4_N"),
     (["--scenario", "yaw-step", "--initial", "rol=1"], "unknown state 'rol'"),
