@@ -17,8 +17,9 @@ Two forms of law exist:
   law (:mod:`ionocraft.control.law`), with or without integral action and
   the constrained allocator: the kernel compiles it, per variant;
 * ``law="feedback"``: a batched NumPy controller evaluated once per step from
-  every vehicle's state (the module's ``make_feedback(context)`` returns a
-  :class:`ionocraft.control.feedback.StepFeedback`);
+  every vehicle's state (the module's ``make_feedback``, called with a
+  :class:`~ionocraft.control.feedback.FeedbackContext`, returns a
+  :class:`ionocraft.control.feedback.StepFeedback`: usually the subclass itself);
   its thrust command is the compiled law's open-loop row (the law's gain is
   zero), so the allocator, the actuation, the actuator dynamics and the thrust
   mismatch are the law's own.

@@ -61,7 +61,7 @@ SPEC = ControllerSpec(
     summary="PX4/Betaflight cascade: position P, velocity PI with hover-thrust feed-forward, attitude P on the "
             "quaternion error, body-rate PI, the wrench through the allocator (any attitude, flips)")
 
-__all__ = ["CascadedGains", "cascaded_gains", "CascadedFeedback", "make_feedback", "INTEGRAL_FRACTION",
+__all__ = ["CascadedGains", "cascaded_gains", "CascadedFeedback", "INTEGRAL_FRACTION",
            "VELOCITY_INTEGRAL_LIMIT", "RATE_INTEGRAL_LIMIT"]
 
 #: Integral gain as a fraction of ``k w`` (k the loop's proportional gain, w its frequency).
@@ -160,19 +160,6 @@ def cascaded_gains(vehicles, attitude_frequency=None, position_frequency=None):
         attitude_frequency=w_r, position_frequency=w_p, wrench_inverse=base.wrench_inverse)
 
 
-def make_feedback(context):
-    """The cascade of a run's vehicles (see :class:`CascadedFeedback`).
-
-    Parameters
-    ----------
-    context : ionocraft.control.feedback.FeedbackContext
-        The run's vehicles, references, step and options.
-
-    Returns
-    -------
-    ionocraft.control.feedback.StepFeedback
-    """
-    return CascadedFeedback(context)
 
 
 class CascadedFeedback(StepFeedback):
@@ -239,3 +226,7 @@ def _clamped(integral, gain, limit):
     with np.errstate(divide="ignore", invalid="ignore"):
         bound = np.where(gain > 0, limit / np.where(gain > 0, gain, 1.0), 0.0)
     return np.clip(integral, -bound, bound)
+
+
+#: the spec's factory: ``make_feedback(context)`` (see :mod:`ionocraft.control.registry`)
+make_feedback = CascadedFeedback

@@ -18,19 +18,6 @@ SPEC = ControllerSpec(
     summary="the SO(3) controller of Lee et al. 2010 (any attitude, flips; through the allocator)")
 
 
-def make_feedback(context):
-    """The geometric controller of a run's vehicles (see :class:`GeometricFeedback`).
-
-    Parameters
-    ----------
-    context : ionocraft.control.feedback.FeedbackContext
-        The run's vehicles, references, step and options.
-
-    Returns
-    -------
-    ionocraft.control.feedback.StepFeedback
-    """
-    return GeometricFeedback(context)
 
 
 class GeometricFeedback(StepFeedback):
@@ -48,3 +35,7 @@ class GeometricFeedback(StepFeedback):
 
     def settings(self):
         return {"geometric": self.ctrl.to_dict()}
+
+
+#: the spec's factory: ``make_feedback(context)`` (see :mod:`ionocraft.control.registry`)
+make_feedback = GeometricFeedback

@@ -31,19 +31,6 @@ SPEC = ControllerSpec(
             "1 ms each)")
 
 
-def make_feedback(context):
-    """The MPC bank of a run (see :class:`MPCFeedback`).
-
-    Parameters
-    ----------
-    context : ionocraft.control.feedback.FeedbackContext
-        The run's vehicles, references, step and options.
-
-    Returns
-    -------
-    ionocraft.control.feedback.StepFeedback
-    """
-    return MPCFeedback(context)
 
 
 class MPCFeedback(StepFeedback):
@@ -117,3 +104,7 @@ def _quaternions(R):
 
     q = Rotation.from_matrix(R).as_quat()                    # x, y, z, w
     return q[:, [3, 0, 1, 2]]
+
+
+#: the spec's factory: ``make_feedback(context)`` (see :mod:`ionocraft.control.registry`)
+make_feedback = MPCFeedback
