@@ -407,6 +407,8 @@ EXPECT = {
         (0, lambda r: "battery_mass = 0.0001068736" in r.out and "hover_endurance = 23.330758" in r.out),
     "ionocraft analyze paper-ehdav --mat hover.mat":
         (0, lambda r: "wrote hover.mat" in r.out and r.file("hover.mat").stat().st_size > 0),
+    "ionocraft simulate paper-ehdav --scenario roll-recovery --model rigid_body --controller cascaded":
+        (0, lambda r: "(cascaded, rigid_body model" in r.out and "target reached: yes; settling time: 0.418 s" in r.out),
     "ionocraft simulate paper-ehdav --scenario flip --model quaternion --controller geometric":
         (0, lambda r: "(geometric, quaternion model" in r.out and "max tilt (body z from up) 177.3 deg" in r.out
          and "target reached: yes; settling time: 0.45 s" in r.out),
