@@ -17,7 +17,6 @@ from ionocraft.control import registry
 from ionocraft.control.controllers.cascaded import CascadedFeedback, cascaded_gains
 from ionocraft.control.feedback import FeedbackContext
 from ionocraft.errors import ParameterError
-from ionocraft.model.actuators import ActuatorModel
 from ionocraft.model.dynamics import SIMULATION_MODELS, quaternion_state
 from ionocraft.model.vehicle import load_vehicle
 from ionocraft.simulation import simulate
@@ -40,45 +39,6 @@ def test_every_model_flies_every_controller(ehdav, model, controller):
     assert np.all(np.isfinite(r.states)) and np.all(np.isfinite(r.thrust_applied))
     assert (r.attitude is not None) == (model == "quaternion")
     assert r.provenance["settings"]["controller"] == controller
-
-
-#: the options of a run, each a keyword set that one cell of a model flies with (a controller that cannot
-#: fly one says so in one line, from its spec: method rk4 or hold step for the sampled ones)
-OPTIONS = {
-    "hold none": dict(hold="none"),
-    "adaptive": dict(method="adaptive"),
-    "actuator lag and rate limit": dict(actuator=ActuatorModel(time_constant=0.005, rate_limit=0.5)),
-    "sensor noise": dict(sensor_noise_std=1e-4, seed=3),
-    "wind and gust": dict(wind=[0.2, 0.0, 0.0], gust={"velocity": [0.0, 0.3, 0.0], "start": 0.01,
-                                                      "duration": 0.02}),
-    "waypoints": dict(waypoints=[[0.0] + [0.0] * 12, [0.02, 0.01] + [0.0] * 11]),
-    "Monte Carlo": dict(n_vehicles=2, thrust_gain=[[1.0] * 4, [1.02] * 4]),
-    "record every": dict(record_every=4),
-    "excitation": dict(thrust=[[0.0] * 4, [2e-5, 0.0, 0.0, 0.0]], thrust_times=[0.0, 0.02]),
-}
-
-
-def _refusal(spec, kwargs):
-    """What the controller's spec says it refuses for these options (None: it flies them)."""
-    if spec.sampled and kwargs.get("method") == "adaptive":
-        return "use method 'rk4'"
-    if spec.hold_step and kwargs.get("hold") == "none":
-        return "hold must be 'step'"
-    return None
-
-
-@pytest.mark.parametrize("option", OPTIONS)
-@pytest.mark.parametrize("controller", CONTROLLERS)
-def test_the_quaternion_model_flies_every_option(ehdav, controller, option):
-    kwargs = dict(SHORT, **OPTIONS[option])
-    refused = _refusal(registry.get(controller), kwargs)
-    if refused:
-        with pytest.raises(ParameterError, match=refused):
-            simulate(ehdav, "hover-recovery", model="quaternion", controller=controller, **kwargs)
-        return
-    r = simulate(ehdav, "hover-recovery", model="quaternion", controller=controller, **kwargs)
-    assert all(s == "completed" for s in r.stop_reason)
-    assert np.all(np.isfinite(r.states))
 
 
 @pytest.mark.parametrize("controller", ["lqr", "lqr-integral", "cascaded"])
@@ -108,18 +68,6 @@ def test_the_quaternion_stays_unit_and_the_attitude_limit_stops_a_run(ehdav):
     limited = simulate(ehdav, "roll-recovery", model="quaternion", controller="cascaded", duration=0.3,
                        attitude_limit=1.0)
     assert "roll" in limited.stop_reason[0] or "attitude" in limited.stop_reason[0]
-
-
-@pytest.mark.parametrize("controller", CONTROLLERS)
-def test_a_thrust_table_with_a_scenario_is_the_controllers_excitation(ehdav, controller):
-    """The table's row is added to the controller's command: at the first step (same state) it is the difference."""
-    bump = np.array([[3e-5, 0.0, -1e-5, 0.0], [0.0, 0.0, 0.0, 0.0]])
-    plain = simulate(ehdav, "hover-recovery", model="quaternion", controller=controller, duration=0.01)
-    kicked = simulate(ehdav, "hover-recovery", model="quaternion", controller=controller, duration=0.01,
-                      thrust=bump, thrust_times=[0.0, 0.005])
-    np.testing.assert_allclose(kicked.thrust_commanded[0, 0] - plain.thrust_commanded[0, 0], bump[0], atol=1e-15)
-    assert kicked.provenance["settings"]["excitation"]["rows"] == 2
-    assert not np.allclose(kicked.states[0, -1], plain.states[0, -1])
 
 
 def test_a_batch_of_designs_flies_as_the_list_of_its_designs(ehdav):

@@ -145,7 +145,9 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
         The call is one of a run made step by step from step 0 to
         `total_steps` (a controller evaluated outside the kernel between the
         calls): a one-vehicle run then decides once, at step 0, whether the
-        whole run is interpreted instead of compiled (:func:`_interpret_instead`).
+        whole run is interpreted instead of compiled (:func:`_interpret_instead`),
+        and a run of many flies them one by one while the batched variant is
+        not compiled and the whole run is short (:data:`BATCH_COMPILE_WORK`).
     pitch_limit, roll_limit : float
         A vehicle whose ``|pitch|`` or ``|roll|`` exceeds its limit (rad; ``math.inf``
         for none), or whose state becomes
@@ -179,7 +181,8 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
     with _compile_options():
         # a run in one call (no progress chunks) that is too short to pay for compiling the batched
         # variant flies its vehicles one by one, unless the batched variant is compiled already
-        whole = step0 == 0 and n_steps >= total_steps
+        # (a run made step by step under a feedback outside the kernel counts as one run: its whole work)
+        whole = (step0 == 0 and n_steps >= total_steps) or stepped
         if (whole and not _PREFER_BATCHED and n * total_steps < BATCH_COMPILE_WORK
                 and _ONE_BY_ONE["seconds"] < BATCH_COMPILE_SECONDS and not _ready(batched, first)):
             _one_by_one(single, n, max(1, min(n, int(numba.config.NUMBA_NUM_THREADS))), args)
