@@ -30,6 +30,7 @@ first.
 
 from __future__ import annotations
 
+import concurrent.futures.process as _cf_process
 import ctypes
 import multiprocessing as mp
 import os
@@ -335,11 +336,29 @@ class WorkerPool:
         chunks are done.
         """
         self.executor.shutdown(wait=wait, cancel_futures=True)
+        if not wait:
+            _forget_exit_wakeup(self.executor)
         for end in (self._lifeline_w, self._lifeline):       # the workers still running exit now
             try:
                 end.close()
             except OSError:          # pragma: no cover
                 pass
+
+
+def _forget_exit_wakeup(executor):
+    """Keep Python's exit from waking a process pool that is closing by itself (a CPython 3.11 race).
+
+    At exit ``concurrent.futures.process._python_exit`` writes to each
+    pool's wake-up pipe without the pool's lock, while the pool's manager
+    thread, ending after ``shutdown(wait=False)``, may close that pipe: the
+    write then fails with EBADF and Python prints a traceback after the
+    interrupted sweep's one line (seen in 1 of 3 runs of the SIGHUP test).
+    A pool shut down without waiting needs no wake-up: its entry is dropped.
+    """
+    thread = getattr(executor, "_executor_manager_thread", None)
+    wakeups = getattr(_cf_process, "_threads_wakeups", None)
+    if thread is not None and hasattr(wakeups, "pop"):
+        wakeups.pop(thread, None)
 
 
 def run_pool(payload, chunks, handle, nproc, retries=2, local=False, pool=None):
