@@ -17,16 +17,18 @@ import numpy as np
 from .jit import _named, _rebuilt, _scalar
 from .loop import (
     _FORCEINLINE_MEMO,
-    _control,
     _derivative,
     _derivative_quaternion,
-    _law,
     _law_and_control,
     _observe_quaternion,
     _trig,
 )
 
 __all__ = ["adaptive_functions"]
+
+#: the law and the control that closed_loop_rhs and closed_loop_thrust call: bound in each pair's own globals
+#: to those of the one-vehicle variant with the same options (:func:`adaptive_functions`)
+_law = _control = None
 
 
 def closed_loop_thrust(states, step, s_row, ctrl, schedule, vid, out_cmd, out_app, out_limited):

@@ -88,10 +88,13 @@ from ..control.law import (
 )
 from ..io.cache import cache_path, package_sources, read_cached, write_cached
 from .adaptive import adaptive_functions
-from .jit import _TAG, _compile_options, _compiled_sources_tag, _CompiledCallersOnly, _rebuilt, _scalar
+
+# (_compiled_sources_tag, _CompiledCallersOnly, _scalar, _FORCEINLINE_MEMO: reached through this module, the
+# kernel's entry, by the tests and the tools)
+from .jit import _TAG, _compile_options, _compiled_sources_tag, _CompiledCallersOnly, _rebuilt, _scalar  # noqa: F401
 from .loop import (
     _ACTUATION_NAMES,
-    _FORCEINLINE_MEMO,
+    _FORCEINLINE_MEMO,  # noqa: F401
     BLOCK,
     EXACT_TRIG_EVERY,
     MODEL_CODES,
@@ -106,9 +109,6 @@ from .loop import (
 
 __all__ = ["simulate_kernel", "prefer_batched", "adaptive_functions", "Plant", "Records", "MODEL_CODES",
            "STATE_ROWS", "BLOCK", "EXACT_TRIG_EVERY", "STOP_COMPLETED", "STOP_NONFINITE", "STOP_ATTITUDE"]
-
-# the helpers the tests and the tools reach through this module (the entry of the kernel)
-_REEXPORTED = (_CompiledCallersOnly, _compiled_sources_tag, _scalar, _FORCEINLINE_MEMO, _runner)
 
 def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,
                     pitch_limit, roll_limit, stepped=False):

@@ -36,9 +36,6 @@ _MODELS = _make_models(math.sin, math.cos, jit=_inline)
 # of model.dynamics.parameter_matrix (the one place it is written)
 assert len(PARAMETER_ARGS) == 11
 _gust_factor = _inline(gust_factor)
-#: the law and the control that the adaptive path's functions call: bound in each pair's own globals to
-#: those of the one-vehicle variant with the same options (:func:`adaptive_functions`)
-_law = _control = None
 
 #: The kernel's code of each dynamic model (a compile-time constant of a variant).  ``paper`` and
 #: ``rigid_body`` carry the 12 paper states; ``quaternion`` carries 13 (:data:`STATE_ROWS`): position,
