@@ -189,6 +189,23 @@ def test_a_batch_is_its_vehicles_flown_alone(ehdav):
         np.testing.assert_array_equal(batch.attitude[i], one.attitude[0])
 
 
+def test_the_kernel_sees_the_gimbal_lock_as_numpy_does(ehdav):
+    """Vehicles exactly at pitch +-90 deg among others (one block): the kernel's angles of the quaternion are
+    those of euler_from_quaternion, the locked ones with yaw 0 (its fallback loop, apart from the vectorized one)."""
+    x0 = np.zeros((4, 12))
+    x0[:, 6] = [np.pi / 2, 0.3, -np.pi / 2, -0.2]         # pitch
+    x0[:, 8] = [0.7, 0.1, -0.4, 0.5]                       # roll
+    x0[:, 10] = [0.3, -0.6, 0.2, 1.0]                      # yaw
+    hover = np.tile(hover_trim(ehdav).thrust, (2, 1))
+    r = simulate(ehdav, thrust=hover, thrust_times=[0.0, 1.0], model="quaternion", duration=0.002, dt=1e-3,
+                 n_vehicles=4, initial_state=x0, record_every=1)
+    roll, pitch, yaw = euler_from_quaternion(r.attitude[:, 0, :4])
+    np.testing.assert_allclose(r.states[:, 0, 6], pitch, atol=1e-12)
+    np.testing.assert_allclose(r.states[:, 0, 8], roll, atol=1e-12)
+    np.testing.assert_allclose(r.states[:, 0, 10], yaw, atol=1e-12)
+    assert r.states[0, 0, 10] == 0.0 and r.states[2, 0, 10] == 0.0 and np.isfinite(r.states).all()
+
+
 @pytest.mark.parametrize("kwargs, text", [
     (dict(model="euler"), "unknown model 'euler'"),
     (dict(model="quaternion", controller="geometric", method="adaptive"), "acts once per step"),

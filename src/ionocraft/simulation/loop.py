@@ -233,17 +233,21 @@ def _observe_quaternion(xq, xp, t, nb):
         t[3, b] = r21 * inv_cp
         t[4, b] = r00 * inv_cp
         t[5, b] = r10 * inv_cp
+    locked = 0              # vehicles at the gimbal lock (a count, not a branch: the loop vectorizes)
     for b in range(nb):
         roll, pitch, yaw = _euler_of_quaternion(xq[6, b], xq[7, b], xq[8, b], xq[9, b])
-        if not t[0, b] > 1e-9:               # at the gimbal lock: the angles' own cosines and sines
-            t[0, b] = math.cos(pitch)
-            t[2, b] = math.cos(roll)
-            t[3, b] = math.sin(roll)
-            t[4, b] = math.cos(yaw)
-            t[5, b] = math.sin(yaw)
         xp[6, b] = pitch
         xp[8, b] = roll
         xp[10, b] = yaw
+        locked += 0 if t[0, b] > 1e-9 else 1
+    # (a loop of its own: a call of cos in the loop above, even one never taken, keeps it scalar: 1.2x)
+    for b in range(nb if locked > 0 else 0):
+        if not t[0, b] > 1e-9:               # at the gimbal lock: the angles' own cosines and sines
+            t[0, b] = math.cos(xp[6, b])
+            t[2, b] = math.cos(xp[8, b])
+            t[3, b] = math.sin(xp[8, b])
+            t[4, b] = math.cos(xp[10, b])
+            t[5, b] = math.sin(xp[10, b])
     for b in range(nb):
         pitch_dot, roll_dot, yaw_dot = _euler_rates(t[0, b], t[1, b], t[2, b], t[3, b], xq[10, b], xq[11, b],
                                                     xq[12, b])
