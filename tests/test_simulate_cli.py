@@ -71,8 +71,8 @@ def test_monte_carlo_run_wide_warnings_are_not_vehicle_0s(cli):
     lines = res.stderr.strip().splitlines()
     assert "warning: vehicle 0: yaw target not reached: final error 90.0 deg (band 1.8 deg)" in lines
     thinned = [line for line in lines if "records thinned" in line]
-    assert thinned == ["warning: records thinned to every 10th step (0.01 s): settling time, peaks and final values "
-                       "are taken on those samples"]
+    assert thinned == ["warning: records thinned to every 10th step (0.01 s): the series, files and figures hold "
+                       "those samples; settling time, peaks and final values are taken at every step"]
     d = json.loads(res.stdout)
     assert d["warnings"][-1] == thinned[0].removeprefix("warning: ")
 

@@ -605,6 +605,45 @@ def test_precomputed_controller_is_used():
     np.testing.assert_array_equal(a.states, b.states)
 
 
+def _same_metrics(a, b):
+    for key in a:
+        if a[key].dtype.kind == "f":
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+        else:
+            assert np.array_equal(a[key], b[key]), key
+
+
+@pytest.mark.parametrize("scenario, kwargs", [
+    ("hover-recovery", dict(n_vehicles=40, uncertainty=Uncertainty(thrust_gain_std=0.08, mass_std=0.05), seed=4)),
+    ("position-step", dict(n_vehicles=8, thrust_gain=np.linspace(0.9, 1.1, 32).reshape(8, 4))),
+    ("yaw-step", dict(method="adaptive", thrust_gain=[0.2, 1.0, 1.0, 1.0], duration=0.4)),
+    ("roll-recovery", dict(model="quaternion", controller="geometric", n_vehicles=3,
+                           thrust_gain=[[1.0] * 4, [1.05] * 4, [0.95] * 4])),
+])
+def test_metrics_are_taken_at_every_step_whatever_is_recorded(scenario, kwargs):
+    """Issue 28 item 2: the kernel's (and the adaptive path's) metrics of every step are those of records of
+    every step, bit for bit (the records' own route: step_metrics=None), and thinning the records changes
+    none of them (peaks between samples included); the quaternion model's largest tilt too."""
+    import dataclasses
+
+    kwargs = dict(dict(duration=0.7), **kwargs)
+    full = simulate(EHDAV, scenario, **kwargs)
+    on_records = dataclasses.replace(full, step_metrics=None)
+    _same_metrics(full.vehicle_metrics(), on_records.vehicle_metrics())
+    thin = simulate(EHDAV, scenario, record_every=35 if kwargs.get("method") != "adaptive" else 40, **kwargs)
+    _same_metrics(full.vehicle_metrics(), thin.vehicle_metrics())
+    np.testing.assert_array_equal(thin.saturated_time, full.saturated_time)
+    s_full, s_thin = full.summary(), thin.summary()
+    for key in ("max_abs_attitude", "max_abs_yaw_error", "settling_time", "target_reached", "max_tilt"):
+        assert s_thin.get(key) == s_full.get(key), key
+    if full.attitude is not None:
+        assert s_full["max_tilt"] == pytest.approx(on_records.max_tilt(0), rel=1e-12)
+    # the thinned records alone miss the attitude peaks of the Monte Carlo (by 12 mrad)
+    missed = (on_records.vehicle_metrics()["max_abs_attitude_rad"]
+              - dataclasses.replace(thin, step_metrics=None).vehicle_metrics()["max_abs_attitude_rad"])
+    assert missed.max() > 1e-3 if scenario == "hover-recovery" else missed.min() >= 0
+
+
 def test_thinned_records_keep_the_last_step_and_say_so():
     from ionocraft.errors import ParameterError as _PE
 

@@ -63,6 +63,7 @@ from ..model.states import (
     N_STATES,
 )
 from ..model.vehicle import BatchVehicles
+from .metrics import METRIC_ACC_INITIAL, metric_spec, step_metrics
 from .options import (
     _HOLDS,
     ACTUATIONS,
@@ -378,15 +379,19 @@ def run(o):
     show = o.progress
     # the quaternion model's own attitude states (quaternion, body rates), recorded beside the paper states
     out_attitude = np.full((o.n, o.n_rec, 7), np.nan) if o.quaternion else None
+    # the metrics measure against the run's target (a waypoint run's: its last waypoint) at every step
+    target = np.tile(o.waypoints.states[-1], (o.n, 1)) if o.waypoints is not None else setup["x_ref"]
+    setup["metric_spec"] = metric_spec(o.scen.settling, target, setup["x0"])
+    metric_acc = np.tile(np.array(METRIC_ACC_INITIAL), (o.n, 1))
     if o.method == "rk4":
         sat_count, sat_any, steps_done, stop_code = _run_rk4(
             setup, o.n, o.m, o.total, o.dt, o.model, _HOLDS[o.hold], o.seed, o.yaw_frame, o.actuation, o.record_every,
-            o.limits_rad, out_x, out_ucmd, out_uapp, show, seconds, out_attitude)
+            o.limits_rad, out_x, out_ucmd, out_uapp, show, seconds, out_attitude, metric_acc)
         run_time = steps_done * o.dt
     else:
         sat_count, sat_any, run_time, stop_code = _run_adaptive(
             setup, o.n, o.m, o.total, o.dt, o.model, o.seed, o.yaw_frame, o.actuation, o.record_every, o.limits_rad,
-            out_x, out_ucmd, out_uapp, o.rtol, o.atol, show, seconds, out_attitude)
+            out_x, out_ucmd, out_uapp, o.rtol, o.atol, show, seconds, out_attitude, metric_acc)
     if o.waypoints is not None:
         setup["x_ref"] = np.tile(o.waypoints.states[-1], (o.n, 1))    # the run's target: the last waypoint
     limits = np.stack([setup["lo"], setup["hi"]], axis=-1)
@@ -443,4 +448,5 @@ def run(o):
         vehicle_names=[batch.name] * o.n if batch is not None and vehicles is batch else [v.name for v in vehicles],
         yaw_target=o.scen.yaw_target, initial_state=setup["x0"],
         hold=o.hold if o.method == "rk4" else "continuous", record_every=o.record_every, settling=o.scen.settling,
-        plant=setup["plant"], provenance=record, fastest_pole=setup["fastest_pole"], attitude=out_attitude)
+        plant=setup["plant"], provenance=record, fastest_pole=setup["fastest_pole"], attitude=out_attitude,
+        step_metrics=step_metrics(metric_acc, stop_code == 0, o.dt))   # stop code 0: completed

@@ -97,6 +97,8 @@ from .loop import (
     _FORCEINLINE_MEMO,  # noqa: F401
     BLOCK,
     EXACT_TRIG_EVERY,
+    METRIC_ACC_INITIAL,
+    METRIC_ACC_ROWS,
     MODEL_CODES,
     STATE_ROWS,
     STOP_ATTITUDE,
@@ -108,6 +110,7 @@ from .loop import (
 )
 
 __all__ = ["simulate_kernel", "prefer_batched", "adaptive_functions", "Plant", "Records", "MODEL_CODES",
+           "METRIC_ACC_ROWS", "METRIC_ACC_INITIAL",
            "STATE_ROWS", "BLOCK", "EXACT_TRIG_EVERY", "STOP_COMPLETED", "STOP_NONFINITE", "STOP_ATTITUDE"]
 
 def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold, record_every,

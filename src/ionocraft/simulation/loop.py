@@ -30,12 +30,14 @@ from ..model.airframe import atan2_arithmetic, make_euler_from_quaternion, make_
 from ..model.dynamics import PARAMETER_ARGS, _make_models
 from ..model.environment import gust_factor
 from .jit import _inline, _named, _rebuilt, _scalar
+from .metrics import METRIC_ACC_INITIAL, METRIC_ACC_ROWS  # noqa: F401 (re-exported by kernel)
 
 _MODELS = _make_models(math.sin, math.cos, jit=_inline)
 # the derivatives below pass the plant's rows p[0] .. p[10] to the model in PARAMETER_ARGS order, the layout
 # of model.dynamics.parameter_matrix (the one place it is written)
 assert len(PARAMETER_ARGS) == 11
 _gust_factor = _inline(gust_factor)
+_TWO_PI = 2.0 * math.pi
 
 #: The kernel's code of each dynamic model (a compile-time constant of a variant).  ``paper`` and
 #: ``rigid_body`` carry the 12 paper states; ``quaternion`` carries 13 (:data:`STATE_ROWS`): position,
@@ -59,7 +61,13 @@ Plant = namedtuple("Plant", ["model", "params", "alloc", "wind", "gust"])
 #: steps done (N,), stop code (N,), and the ``quaternion`` model's recorded attitude (N, R, 7: quaternion
 #: w, x, y, z and body rates; (N, 0, 7) for the Euler models, which do not write it).
 Records = namedtuple("Records", ["states", "thrust_commanded", "thrust_applied", "saturated_steps",
-                                 "saturated_any_steps", "steps_done", "stop_code", "attitude"])
+                                 "saturated_any_steps", "steps_done", "stop_code", "attitude", "metric_spec",
+                                 "metric_acc"])
+# The last two: the per-vehicle metrics taken at every step, whatever is recorded.  ``metric_spec`` (N, S)
+# is what they measure (see :data:`METRIC_ACC_ROWS` and ionocraft.simulation.metrics.metric_spec): the
+# reference state (12), each state's settling band (12; inf: none), then per band on a norm of states its
+# membership (12, 0 or 1) and its band (1); ``metric_acc`` (N, 8) accumulates them in place.
+
 
 #: Vehicles per block (the length of the vectorized loops).
 BLOCK = 64
@@ -271,6 +279,55 @@ def _normalize_quaternion(x, nb):
             x[j, b] = x[j, b] * inv
 
 
+@_scalar
+def _wrapped(angle):
+    """An angle wrapped to [-pi, pi) as NumPy's ``(a + pi) % (2 pi) - pi`` gives it (the records' metrics), by
+    floor (which vectorizes): equal for |a| < 3 pi, where the floored difference is exact as fmod's."""
+    a = angle + math.pi
+    return (a - _TWO_PI * math.floor(a / _TWO_PI)) - math.pi
+
+
+@_inline
+def _accumulate_metrics(xs, spec, acc, active, k, nb):
+    """The metrics of :data:`METRIC_ACC_ROWS` at step k of the block's paper states xs (12, nb), in acc (8, nb).
+
+    `spec` (S, nb) is the block's ``Records.metric_spec`` (reference, bands).  Loops with no call but
+    floor and sqrt, so that they vectorize; inactive vehicles are left as they are.
+    """
+    n_norm = (spec.shape[0] - 24) // 13
+    for b in range(nb):
+        if active[b]:
+            e_yaw = abs(_wrapped(xs[10, b] - spec[10, b]))
+            attitude = max(abs(xs[6, b]), abs(xs[8, b]))
+            acc[0, b] = max(acc[0, b], attitude)
+            acc[1, b] = max(acc[1, b], e_yaw)
+            outside = 1 if e_yaw > spec[22, b] else 0
+            for j in range(10):
+                outside += 1 if abs(xs[j, b] - spec[j, b]) > spec[12 + j, b] else 0
+            outside += 1 if abs(xs[11, b] - spec[11, b]) > spec[23, b] else 0
+            ex = xs[0, b] - spec[0, b]
+            ey = xs[2, b] - spec[2, b]
+            ez = xs[4, b] - spec[4, b]
+            acc[3, b] = ex * ex + ey * ey + ez * ez
+            acc[4, b] = e_yaw
+            acc[7, b] = k
+            acc[5, b] = 1.0 if outside == 0 else 0.0
+            acc[2, b] = k if outside > 0 else acc[2, b]
+    for g in range(n_norm):
+        row = 24 + 13 * g
+        for b in range(nb):
+            if active[b]:
+                total = 0.0
+                for j in range(12):
+                    e = xs[j, b] - spec[j, b]
+                    if j == 10:
+                        e = _wrapped(e)
+                    total += spec[row + j, b] * e * e
+                if math.sqrt(total) > spec[row + 12, b]:
+                    acc[5, b] = 0.0
+                    acc[2, b] = k
+
+
 _derivative_paper = _DERIVATIVES[MODEL_CODES["paper"]]
 _derivative_rigid = _DERIVATIVES[MODEL_CODES["rigid_body"]]
 
@@ -456,6 +513,16 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                 al = _columns3(plant.alloc, v0, nb)
                 air = _columns2(plant.wind, v0, nb)
                 gu = _columns2(plant.gust, v0, nb)
+            spec_all = out.metric_spec
+            acc_all = out.metric_acc
+            spec = np.empty((spec_all.shape[1], nb))
+            for i in range(spec_all.shape[1]):
+                for b in range(nb):
+                    spec[i, b] = spec_all[v0 + b, i]
+            acc = np.empty((8, nb))
+            for i in range(8):
+                for b in range(nb):
+                    acc[i, b] = acc_all[v0 + b, i]
             gusty = False
             for b in range(nb):
                 if gu[4, b] > 0.0:
@@ -525,6 +592,18 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                         else:
                             _variant_control(c, schedule, sx, st, k, s_row, vid, nb, al, err, u_cmd, u_app, lim, w)
                     if stage == 0:
+                        if _QUAT:
+                            _accumulate_metrics(xp, spec, acc, active, k, nb)
+                            for b in range(nb):
+                                if active[b]:
+                                    qw = x[6, b]
+                                    qx = x[7, b]
+                                    qy = x[8, b]
+                                    qz = x[9, b]
+                                    cos_tilt = 1.0 - 2.0 * (qx * qx + qy * qy) / (qw * qw + qx * qx + qy * qy + qz * qz)
+                                    acc[6, b] = min(acc[6, b], cos_tilt)
+                        else:
+                            _accumulate_metrics(x, spec, acc, active, k, nb)
                         if k % record_every == 0:
                             r = k // record_every
                             for b in range(nb):
@@ -621,6 +700,9 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                 if active[b]:
                     for j in range(ns):
                         state[j, v0 + b] = x[j, b]
+            for i in range(8):
+                for b in range(nb):
+                    acc_all[v0 + b, i] = acc[i, b]
             if fixed_nb != 1:
                 _write_back(c, ctrl, v0, nb)      # (one vehicle: c is the caller's controller itself)
 

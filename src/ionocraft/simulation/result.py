@@ -34,6 +34,10 @@ def _wrap(angle):
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
+#: summary key -> its step metric (:attr:`SimulationResult.step_metrics`)
+_STEP_KEYS = {"final_position_error": "final_position_error_m", "max_abs_yaw_error": "max_abs_yaw_error_rad",
+              "final_abs_yaw_error": "final_abs_yaw_error_rad", "max_abs_attitude": "max_abs_attitude_rad"}
+
 #: Vehicles per chunk of :meth:`SimulationResult.vehicle_metrics` (arrays of chunk x records x 12).
 _METRICS_CHUNK = 32
 
@@ -104,6 +108,12 @@ class SimulationResult(RichDisplay):
         The ``quaternion`` model only: the attitude quaternion (w, x, y, z,
         body to world) and the body rates about x, y, z (rad/s) at each
         record (the Euler angles in `states` come from it).
+    step_metrics : dict or None
+        The metrics taken by the kernel at every step, whatever is recorded
+        (:func:`~ionocraft.simulation.metrics.step_metrics`): the peaks,
+        final values, settling time and target of :meth:`vehicle_metrics`
+        and :meth:`summary` come from it.  None (a result made otherwise):
+        they are taken on the records.
     """
 
     time: np.ndarray
@@ -131,6 +141,7 @@ class SimulationResult(RichDisplay):
     provenance: dict = field(default_factory=dict)
     fastest_pole: float = 0.0
     attitude: np.ndarray | None = None
+    step_metrics: dict | None = field(default=None, repr=False)
 
     def _display_title(self):
         what = f"{self.n_vehicles:,} vehicles" if self.n_vehicles > 1 else self.summary(0)["vehicle"]
@@ -293,6 +304,9 @@ class SimulationResult(RichDisplay):
         """
         if self.stop_reason[vehicle] != "completed":
             return None
+        if self.step_metrics is not None and tolerance is None:
+            settle = self.step_metrics["settling_time_s"][vehicle]
+            return float(settle) if np.isfinite(settle) else None
         return self._settled_after(self._inside(vehicle, tolerance))
 
     def _settled_after(self, inside):
@@ -365,6 +379,15 @@ class SimulationResult(RichDisplay):
         pos = [STATE_NAMES.index(s) for s in ("x", "y", "z")]
         pos_err = (float(np.linalg.norm(self.states[vehicle, last, pos] - self.reference[vehicle, pos]))
                    if last is not None else None)
+        figures = {"final_position_error": pos_err,
+                   "max_abs_yaw_error": float(yaw_err[fin].max()) if fin.any() else None,
+                   "final_abs_yaw_error": float(yaw_err[fin][-1]) if fin.any() else None,
+                   "max_abs_attitude": float(np.nanmax(att)) if np.isfinite(att).any() else None}
+        if self.step_metrics is not None:          # taken at every step, whatever is recorded
+            for key in figures:
+                value = self.step_metrics[_STEP_KEYS[key]][vehicle]
+                figures[key] = float(value) if np.isfinite(value) else None
+            reached = bool(self.step_metrics["target_reached"][vehicle])
         return {
             "vehicle": self.vehicle_names[vehicle],
             "scenario": self.scenario,
@@ -380,10 +403,7 @@ class SimulationResult(RichDisplay):
             "warnings": warnings,
             "final_state": self.final_state(vehicle),
             "reference": {n: float(v) for n, v in zip(STATE_NAMES, self.reference[vehicle])},
-            "final_position_error": pos_err,
-            "max_abs_yaw_error": float(yaw_err[fin].max()) if fin.any() else None,
-            "final_abs_yaw_error": float(yaw_err[fin][-1]) if fin.any() else None,
-            "max_abs_attitude": float(np.nanmax(att)) if np.isfinite(att).any() else None,
+            **figures,
             "saturated_fraction": float(self.saturated_any_time[vehicle] / max(self.run_time[vehicle], 1e-300)),
             "saturated_fraction_per_thruster": self.saturated_fraction[vehicle].tolist(),
             "saturated_time_per_thruster": self.saturated_time[vehicle].tolist(),
@@ -409,8 +429,13 @@ class SimulationResult(RichDisplay):
                             f"> 0.5), so the run shows the sampling, not the design; use dt <= {0.2 * tau:.2g} s")
         if self.record_every > 1:
             every = self.record_every * self.dt
-            warnings.append(f"records thinned to every {_ordinal(self.record_every)} step ({every:.3g} s): settling "
-                            f"time, peaks and final values are taken on those samples")
+            if self.step_metrics is not None:
+                warnings.append(f"records thinned to every {_ordinal(self.record_every)} step ({every:.3g} s): the "
+                                "series, files and figures hold those samples; settling time, peaks and final "
+                                "values are taken at every step")
+            else:
+                warnings.append(f"records thinned to every {_ordinal(self.record_every)} step ({every:.3g} s): "
+                                "settling time, peaks and final values are taken on those samples")
         return warnings
 
     def max_tilt(self, vehicle=0):
@@ -422,6 +447,9 @@ class SimulationResult(RichDisplay):
         """
         if self.attitude is None:
             return None
+        if self.step_metrics is not None:
+            tilt = self.step_metrics["max_tilt_rad"][vehicle]
+            return float(tilt) if np.isfinite(tilt) else None
         q = self.attitude[vehicle, :, :4]
         ok = np.all(np.isfinite(q), axis=1)
         return float(tilt_angle(q[ok]).max()) if ok.any() else None
@@ -446,7 +474,7 @@ class SimulationResult(RichDisplay):
         pos = [STATE_NAMES.index(s) for s in ("x", "y", "z")]
         pa = [STATE_NAMES.index("pitch"), STATE_NAMES.index("roll")]
         completed = np.array([r == "completed" for r in self.stop_reason], dtype=bool)
-        for lo in range(0, n, _METRICS_CHUNK):
+        for lo in range(0, n if self.step_metrics is None else 0, _METRICS_CHUNK):
             # vehicles lo .. hi-1 at once: the bands of :meth:`_bands` over a slice, the same arithmetic
             # (and the yaw errors of the slice only: those of 100,000 vehicles were 240 MB of temporaries)
             hi = min(n, lo + _METRICS_CHUNK)
@@ -471,6 +499,11 @@ class SimulationResult(RichDisplay):
             out["settling_time_s"][lo + done] = np.where(held[:, -1], settle, np.nan)
             # target_check: completed, and every band holds at the last (finite) sample
             reached[lo + done] = inside[done, last[done]]
+        if self.step_metrics is not None:          # the peaks, finals, settling and target of every step
+            for key in ("final_position_error_m", "max_abs_yaw_error_rad", "final_abs_yaw_error_rad",
+                        "max_abs_attitude_rad", "settling_time_s"):
+                out[key] = np.array(self.step_metrics[key], dtype=float)
+            reached = np.array(self.step_metrics["target_reached"], dtype=bool)
         out["saturated_fraction"] = self.saturated_any_time / np.maximum(self.run_time, 1e-300)
         out["target_reached"] = reached
         out["stop_reason"] = np.array(self.stop_reason)

@@ -100,8 +100,13 @@ def _kernel_state(x0, model):
 
 
 def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, record_every,
-             limits, out_x, out_ucmd, out_uapp, progress, expected, out_attitude=None):
-    from .kernel import EXACT_TRIG_EVERY, Records, simulate_kernel
+             limits, out_x, out_ucmd, out_uapp, progress, expected, out_attitude=None, metric_acc=None):
+    """The run in kernel calls (progress chunks, waypoints' segments, or step by step under a feedback).
+
+    `metric_acc` (N, 8) receives the metrics taken at every step (``Records.metric_acc``), measured
+    against ``setup["metric_spec"]``.
+    """
+    from .kernel import EXACT_TRIG_EVERY, METRIC_ACC_INITIAL, Records, simulate_kernel
 
     ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, model, dt)
     no_schedule = np.zeros((0, m, 1))
@@ -109,7 +114,9 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
     out = Records(states=out_x, thrust_commanded=out_ucmd, thrust_applied=out_uapp,
                   saturated_steps=np.zeros((n, m), dtype=np.int64), saturated_any_steps=np.zeros(n, dtype=np.int64),
                   steps_done=np.zeros(n, dtype=np.int64), stop_code=np.zeros(n, dtype=np.int64),
-                  attitude=np.zeros((n, 0, 7)) if out_attitude is None else out_attitude)
+                  attitude=np.zeros((n, 0, 7)) if out_attitude is None else out_attitude,
+                  metric_spec=setup["metric_spec"],
+                  metric_acc=np.tile(np.array(METRIC_ACC_INITIAL), (n, 1)) if metric_acc is None else metric_acc)
     show = progress if progress is not None else expected > AUTO_SECONDS
     schedule = setup["schedule"]
     # chunks (for the progress bar, and to bound the schedule tables) start at multiples of the
@@ -154,16 +161,24 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
     return out.saturated_steps, out.saturated_any_steps, out.steps_done, out.stop_code
 
 
+#: Steps of dt sampled from the adaptive method's dense output at once (arrays of steps x vehicles x states).
+_SAMPLE_STEPS = 256
+
+
 def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, record_every,
-                  limits, out_x, out_ucmd, out_uapp, rtol, atol, progress, expected, out_attitude=None):
+                  limits, out_x, out_ucmd, out_uapp, rtol, atol, progress, expected, out_attitude=None,
+                  metric_acc=None):
     """One solve_ivp over the whole horizon (restarted only when a vehicle diverges).
 
     The quaternion model's states (13 per vehicle) are recorded as paper states in `out_x` and as
-    quaternion and body rates in `out_attitude`.
+    quaternion and body rates in `out_attitude`.  The solver's dense output is sampled at every step
+    of dt, whatever is recorded: the metrics (into `metric_acc`, measured against
+    ``setup["metric_spec"]``) and the saturated steps are taken there.
     """
     from scipy.integrate import solve_ivp
 
     from .kernel import STOP_ATTITUDE, STOP_NONFINITE, adaptive_functions
+    from .metrics import accumulate_metrics
 
     quaternion = model == "quaternion"
     ns = len(QUATERNION_STATE_NAMES) if quaternion else N_STATES
@@ -215,6 +230,32 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
     active = np.arange(n)
     x_start = np.ascontiguousarray(_kernel_state(setup["x0"], model).T)
     t_start = 0.0
+    sat_count = np.zeros((n, m))
+    sat_any = np.zeros(n)
+    spec = setup["metric_spec"]
+    next_step = [0]                 # the first step of dt not yet sampled
+
+    def sample(sol, idx, sub_ctrl, t_hi):
+        """The dense output at every step of dt up to t_hi: metrics, and the limits acting (steps < total)."""
+        k_lo = next_step[0]
+        k_hi = min(total, int(math.floor(t_hi / dt * (1 + 1e-12) + 1e-9)))
+        for a in range(k_lo, k_hi + 1, _SAMPLE_STEPS):
+            ks = np.arange(a, min(a + _SAMPLE_STEPS, k_hi + 1))
+            ys = sol.sol(np.minimum(ks * dt, t_hi)).T.reshape(ks.size, idx.size, ns)
+            xs = paper(ys)
+            if metric_acc is not None:
+                sub = metric_acc[idx]
+                accumulate_metrics(sub, xs, ks, spec[idx], ys[..., 6:10] if quaternion else None)
+                metric_acc[idx] = sub
+            ucmd = np.empty((m, idx.size))
+            uapp = np.empty((m, idx.size))
+            for i, k in enumerate(ks[ks < total]):
+                lim = np.zeros((m, idx.size), dtype=np.int64)
+                closed_loop_thrust(np.ascontiguousarray(xs[i].T), int(k), 0, sub_ctrl, schedule_at(k * dt),
+                                   idx.astype(np.int64), ucmd, uapp, lim)
+                sat_count[idx] += lim.T
+                sat_any[idx] += lim.sum(axis=0) > 0
+        next_step[0] = k_hi + 1
     with progress_bar(total, "simulating (adaptive)", unit="step", show=show) as bar:
         while active.size and t_start < t_end:
             idx = active
@@ -242,7 +283,10 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
             in_seg = np.flatnonzero((rec_times >= t_start - slack) & (rec_times <= seg_hi + slack))
             t_eval = np.unique(np.clip(np.append(rec_times[in_seg], seg_hi), t_start, seg_hi))
             sol = solve_ivp(rhs, (t_start, seg_hi), x_start[idx].ravel(), method="DOP853", t_eval=t_eval,
-                            rtol=rtol, atol=atol, events=attitude if checked.any() else None)
+                            rtol=rtol, atol=atol, events=attitude if checked.any() else None, dense_output=True)
+            if sol.status >= 0:
+                t_reached = float(sol.t_events[0][0]) if sol.status == 1 and sol.t_events[0].size else seg_hi
+                sample(sol, idx, subset(idx)[0], t_reached)
             ys = sol.y.T.reshape(-1, idx.size, ns)
             rec_index = np.round(sol.t / (record_every * dt)).astype(int)
             is_record = np.abs(sol.t - rec_times[np.minimum(rec_index, rec_times.size - 1)]) <= slack
@@ -273,8 +317,6 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
         if total > bar.n:
             bar.update(total - bar.n)
     # Thrusts at the record times, from the recorded states (same law; schedule at the record time).
-    sat_count = np.zeros((n, m))
-    sat_any = np.zeros(n)
     for r, t in enumerate(rec_times):
         ids = np.where(np.all(np.isfinite(out_x[:, r]), axis=1))[0]
         if not ids.size:
@@ -287,7 +329,4 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
                            sub_ctrl, schedule_at(t), ids.astype(np.int64), ucmd, uapp, lim)
         out_ucmd[ids, r] = ucmd.T
         out_uapp[ids, r] = uapp.T
-        if r < len(rec_times) - 1:
-            sat_count[ids] += lim.T * record_every
-            sat_any[ids] += (lim.sum(axis=0) > 0) * record_every
     return sat_count, sat_any, run_time, stop_code
