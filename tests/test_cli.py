@@ -74,6 +74,46 @@ def test_bad_files_one_line(cli, tmp_path, content, pattern):
     assert len(res.stderr.strip().splitlines()) == 1 and pattern in res.stderr
 
 
+#: One run of each command that loads a vehicle, FILE standing for the vehicle file.
+_EVERY_VEHICLE_COMMAND = [
+    ["size", "FILE"], ["analyze", "FILE"], ["simulate", "FILE", "--scenario", "hover-recovery"],
+    ["sweep", "FILE", "--grid", "arm=0.2:0.3:2", "--out", "OUT.csv"], ["authority", "FILE"], ["tilt", "FILE"],
+    ["observe", "FILE", "--sensors", "gyro"], ["lie", "FILE"], ["report", "FILE", "--out", "OUT.html"],
+    ["design", "FILE", "--vary", "arm=0.2:0.3", "--maximize", "thrust_to_weight"],
+    ["presets", "FILE", "--export", "OUT.toml"],
+]
+
+
+def test_a_misspelt_key_in_a_vehicle_file_is_refused_by_every_command(cli, tmp_path, hexacopter_path):
+    """Issue 28 item 1: ``max_thust`` in one [[thruster]] of examples/hexacopter.toml was read as no limit."""
+    parts = hexacopter_path.read_text().split("[[thruster]]")
+    parts[2] = parts[2].replace("max_thrust = ", "max_thust = ")
+    path = tmp_path / "x.toml"
+    path.write_text("[[thruster]]".join(parts))
+    expected = (f"{str(path)!r}: thruster 2: unknown key 'max_thust' (did you mean 'max_thrust'?); allowed: "
+                "position, direction, reaction_torque, min_thrust, max_thrust, name, electrical, source, notes, "
+                "or your own keys starting with x_")
+    for args in _EVERY_VEHICLE_COMMAND:
+        args = [str(path) if a == "FILE" else str(tmp_path / a) if a.startswith("OUT") else a for a in args]
+        res = cli(*args)
+        assert res.returncode == 2 and res.stdout == "", (args, res.stderr)
+        assert res.stderr == f"ionocraft {args[0]}: error: {expected}\n", args
+        assert not list(tmp_path.glob("OUT*")), args
+
+
+def test_an_own_x_key_is_kept_and_changes_nothing(cli, tmp_path, hexacopter_path):
+    text = hexacopter_path.read_text()
+    path = tmp_path / "x.toml"
+    path.write_text(text.replace("[[thruster]]\n", '[[thruster]]\nx_motor = "2207"\nnotes = "spare"\n', 1)
+                    .replace("[parameters]\n", 'x_frame = "F450"\n\n[parameters]\n'))
+    ours, theirs = cli("size", path, "--json"), cli("size", hexacopter_path, "--json")
+    assert ours.returncode == theirs.returncode == 0, ours.stderr
+    ours, theirs = json.loads(ours.stdout), json.loads(theirs.stdout)
+    for data in (ours, theirs):
+        data.pop("provenance", None), data.pop("source")
+    assert ours == theirs
+
+
 def test_presets_command(cli):
     res = cli("presets")
     assert res.returncode == 0 and "paper-ehdav" in res.stdout

@@ -127,7 +127,8 @@ def test_bad_overrides(overrides, pattern):
     (lambda s: s.pop("thruster"), VehicleFileError, "at least one thruster"),
     (lambda s: s.pop("mass"), VehicleFileError, "no 'mass'"),
     (lambda s: s["thruster"][0].update(position="x"), VehicleFileError, "list of 3"),
-    (lambda s: s.update(damping={"x": 1, "w": 2}), VehicleFileError, "unknown damping key 'w'"),
+    (lambda s: s.update(damping={"x": 1, "w": 2}), VehicleFileError,
+     r"\[damping\]: unknown key 'w'; allowed: x, y, z, roll, pitch, yaw"),
     (lambda s: s.update(damping={"x": -1}), VehicleError, "damping x must be >= 0"),
     (lambda s: s["thruster"][0].update(max_thrust="open('x')"), VehicleFileError, "not plain arithmetic|unknown function"),
 ])
@@ -154,6 +155,96 @@ def test_parse_assignments():
     for bad in (["a"], ["=1"], ["a="]):
         with pytest.raises(ParameterError, match="NAME=VALUE"):
             parse_assignments(bad)
+
+
+# ----------------------------------------------------------------------------- unknown keys
+
+_ELECTRICAL = {"gap": 500e-6, "onset_voltage": 1640.0, "townsend_C": 5.2e-10, "max_voltage": 2100.0}
+
+
+def _misspelt(table, bad, value):
+    """A minimal spec (with a [[thruster]] 2) whose `table` holds the misspelt key `bad`."""
+    spec = minimal_spec()
+    spec["thruster"].append({"position": [-0.1, 0, 0], "direction": [0, 0, 1], "max_thrust": 10.0})
+    where = {"top level": spec, "thruster 2": spec["thruster"][1]}
+    if table == "parameter 'arm'":
+        spec["parameters"] = {"arm": {"value": 0.1, "unit": "m"}}
+        where[table] = spec["parameters"]["arm"]
+    elif table == "thruster 2 electrical":
+        spec["thruster"][1]["electrical"] = dict(_ELECTRICAL)
+        where[table] = spec["thruster"][1]["electrical"]
+    elif table.startswith("["):
+        key = table[1:-1]
+        spec[key] = dict(_ELECTRICAL) if key == "electrical" else {"source": "assumption"}
+        where[table] = spec[key]
+    where[table][bad] = value
+    return spec
+
+
+@pytest.mark.parametrize("table, bad, good", [
+    ("top level", "gravty", "gravity"),
+    ("thruster 2", "max_thust", "max_thrust"),
+    ("parameter 'arm'", "rnage", "range"),
+    ("[damping]", "rol", "roll"),
+    ("[electrical]", "onset_volage", "onset_voltage"),
+    ("thruster 2 electrical", "townsend_c", "townsend_C"),
+    ("[actuator]", "time_constnt", "time_constant"),
+    ("[wind]", "velocty", "velocity"),
+    ("[power]", "battery_energi", "battery_energy"),
+    ("thruster 2", "sorce", "source"),
+])
+def test_a_misspelt_key_in_any_table_is_refused_with_the_nearest_one(table, bad, good):
+    spec = _misspelt(table, bad, 1.0)
+    with pytest.raises(VehicleFileError) as info:
+        vehicle_from_spec(spec)
+    message = str(info.value)
+    assert message.startswith(f"{table}: unknown key {bad!r} (did you mean {good!r}?); allowed: "), message
+    assert "\n" not in message and good in message.split("allowed: ")[1]
+    assert message.endswith("source, notes, or your own keys starting with x_"), message
+
+
+def test_an_unknown_key_without_a_near_one_lists_the_allowed_keys():
+    with pytest.raises(VehicleFileError, match=r"^thruster 1: unknown key 'colour'; allowed: position, direction, "
+                                               r"reaction_torque, min_thrust, max_thrust, name, electrical, source, "
+                                               r"notes, or your own keys starting with x_$"):
+        vehicle_from_spec(minimal_spec(thruster=[{"position": [0, 0, 0], "direction": [0, 0, 1], "colour": 1}]))
+
+
+def test_own_x_keys_and_free_text_are_kept_and_ignored():
+    thruster = [{"position": [0.1, 0, 0], "direction": [0, 0, 1]}]       # max_thrust: the electrical limit
+    plain = vehicle_from_spec(minimal_spec(electrical=dict(_ELECTRICAL), damping={"x": 1e-3}, thruster=thruster))
+    spec = minimal_spec(x_airframe="A7", notes="bench unit 3", source="our lab",
+                        parameters={"arm": {"value": 0.1, "notes": "measured", "x_tolerance": 1e-3}},
+                        damping={"x": 1e-3, "notes": "fitted", "x_fit_rms": 0.1},
+                        electrical=dict(_ELECTRICAL, source="Drew 2018", notes="n", x_lot="B"),
+                        actuator={"time_constant": 0.01, "source": "assumption", "notes": "n", "x_esc": "v2"},
+                        wind={"velocity": [0.1, 0, 0], "source": "assumption", "x_site": "hall"},
+                        power={"battery_energy": 10.0, "source": "assumption", "notes": "n", "x_cell": "LiPo"},
+                        thruster=[dict(thruster[0])])
+    spec["thruster"][0].update(x_part_number="P-1", notes="spare", source="datasheet",
+                               electrical={"beta": 0.6, "notes": "n", "x_emitter": "wire"})
+    v = vehicle_from_spec(spec)
+    t = v.thrusters[0]
+    assert dict(t.extra) == {"x_part_number": "P-1", "notes": "spare", "source": "datasheet"}
+    assert v.spec["x_airframe"] == "A7" and v.spec["power"]["x_cell"] == "LiPo"
+    assert t.max_thrust < plain.thrusters[0].max_thrust        # beta 0.6 of its own electrical table, read
+    assert t.electrical.beta == 0.6 and t.electrical.gap == plain.thrusters[0].electrical.gap
+    np.testing.assert_array_equal(v.damping, plain.damping)
+    np.testing.assert_array_equal(v.allocation_matrix(), plain.allocation_matrix())
+    assert v.parameters["arm"].value == 0.1
+    from ionocraft.model.actuators import actuator_model
+    from ionocraft.model.environment import wind_velocity
+
+    assert actuator_model(v).time_constant == 0.01 and wind_velocity(v).tolist() == [0.1, 0.0, 0.0]
+    assert v.with_parameters(arm=0.2).spec["x_airframe"] == "A7"
+
+
+def test_every_vehicle_file_of_the_repository_loads():
+    """Presets and examples (examples/systems holds control-affine system files, not vehicles)."""
+    files = sorted((ROOT / "src" / "ionocraft" / "presets").glob("*.toml")) + sorted((ROOT / "examples").glob("*.toml"))
+    assert len(files) >= 8
+    for path in files:
+        assert load_vehicle(str(path)).n_thrusters >= 1
 
 
 def test_expression_evaluator_is_safe():

@@ -8,6 +8,8 @@
 - :mod:`~ionocraft.model.vehicle`: vehicle files (TOML) parsed and validated into arrays for n designs;
   a :class:`~ionocraft.model.vehicle.Vehicle` is the n = 1 view. Thrusters (position, direction, limits)
   give the allocation matrix.
+- :mod:`~ionocraft.model.schema`: the keys each table of a vehicle file may hold (the user's own ``x_...``
+  keys and ``source`` / ``notes`` in every table); any other key is refused on load, with the nearest one.
 - :mod:`~ionocraft.model.airframe`: rotation body -> world and Euler-rate kinematics (NumPy, SymPy and
   compiled backends from one source).
 - :mod:`~ionocraft.model.dynamics`: the paper's model and the rigid-body model, from one source.

@@ -11,6 +11,9 @@ table (every thruster alike):
     voltage_slew_rate = 2e5   # V/s: largest |dV/dt| of an EHD thruster's supply, optional
     source = "assumption"     # where the numbers come from (a reference, or the word assumption)
 
+Like every table of a vehicle file it may also hold ``notes`` and keys of
+the user's own, ``x_...`` (:mod:`ionocraft.model.schema`), which it ignores.
+
 The simulator (``simulate(actuator=...)``, ``--actuator-time-constant``,
 ``--thrust-rate-limit``) advances each thruster once per control step with
 the command held over the step: the exact solution of ``tau u' = c - u``,
@@ -37,6 +40,7 @@ import math
 from dataclasses import dataclass
 
 from ..errors import ParameterError, VehicleFileError
+from .schema import check_keys
 
 __all__ = ["ACTUATOR_KEYS", "ActuatorModel", "actuator_model", "sourced_table"]
 
@@ -139,7 +143,8 @@ def sourced_table(vehicle, name, keys):
     Raises
     ------
     VehicleFileError
-        Not a table, an unknown key, or no ``source``.
+        Not a table, an unknown key (other than ``notes`` and ``x_...``, see
+        :func:`ionocraft.model.schema.check_keys`), or no ``source``.
     """
     table = getattr(vehicle, "spec", {}).get(name)
     if table is None:
@@ -148,9 +153,7 @@ def sourced_table(vehicle, name, keys):
     if not isinstance(table, dict):
         raise VehicleFileError(f"{where} must be a table with keys "
                                + ", ".join(f"{k} ({u})" if u else k for k, u in keys.items()))
-    unknown = sorted(set(table) - set(keys))
-    if unknown:
-        raise VehicleFileError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(keys)}")
+    check_keys(table, keys, where)        # also when the vehicle was loaded (check_vehicle_keys)
     source = table.get("source")
     if not isinstance(source, str) or not source.strip():
         raise VehicleFileError(f"{where} needs a source: a reference, or the word \"assumption\"")

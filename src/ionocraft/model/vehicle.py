@@ -9,8 +9,11 @@ Everything the analysis needs about actuation follows from the 6 x N
 (N, N m; torque about the centre of mass).  The paper's quadcopter and EHDAV
 are presets of this model (``presets/*.toml``), not special code paths.
 
-Vehicle files are TOML; any number in them may be an expression of the
-vehicle's ``[parameters]`` (see :mod:`ionocraft.model.expressions`), so a preset
+Vehicle files are TOML; a key that a table does not know is refused on load
+(:func:`check_vehicle_keys`; the user's own ``x_...`` keys and ``source`` /
+``notes`` are allowed everywhere, :mod:`ionocraft.model.schema`).  Any number
+in them may be an expression of the vehicle's ``[parameters]`` (see
+:mod:`ionocraft.model.expressions`), so a preset
 can be re-evaluated with new parameter values (``--set alpha=0``) and can be
 turned into SymPy expressions of its parameters (:meth:`Vehicle.symbolic`).
 A parameter's own value may be an expression of other parameters (a derived
@@ -49,7 +52,10 @@ import numpy as np
 
 from ..errors import IonocraftError, ParameterError, VehicleError, VehicleFileError
 from ..io.outputs import jsonable
+from .actuators import ACTUATOR_KEYS
+from .environment import WIND_KEYS
 from .expressions import CONSTANTS, evaluate, evaluate_array, names_in
+from .schema import PARAMETER_KEYS, POWER_KEYS, THRUSTER_KEYS, TOP_LEVEL_KEYS, check_keys, is_extra_key
 from .states import DAMPING_NAMES
 from .thruster import (
     BETA_IDEAL,
@@ -78,6 +84,7 @@ __all__ = [
     "preset_path",
     "parse_assignments",
     "read_toml",
+    "check_vehicle_keys",
     "DEFAULT_GRAVITY",
     "INERTIA_RTOL",
     "inertia_triangle_violations",
@@ -94,8 +101,6 @@ DEFAULT_GRAVITY = 9.81
 INERTIA_RTOL = 0.02
 
 _TOP_KEYS_NUMERIC = ("mass", "gravity")
-_THRUSTER_KEYS = ("position", "direction", "reaction_torque", "min_thrust", "max_thrust", "name",
-                  "electrical")
 _IMPLICIT_UNITS = {"mass": "kg", "gravity": "m/s^2"}
 _IMPLICIT_SYMBOLS = {"mass": "m", "gravity": "g"}
 
@@ -176,8 +181,9 @@ class Thruster:
     name : str
         Label for tables and plots.
     extra : mapping
-        Keys of the thruster table this module does not interpret, kept for
-        other modules.
+        The thruster table's keys that the model does not read: the free-text
+        ``source`` and ``notes`` and the user's own keys ``x_...`` (any other
+        key is refused on load, see :mod:`ionocraft.model.schema`).
     electrical : ionocraft.model.thruster.ThrusterElectrics or None
         Gap, Townsend coefficients, loss factor, mobility and supply limit,
         from the vehicle's ``[electrical]`` table and/or this thruster's
@@ -504,7 +510,8 @@ def load_vehicle(vehicle, overrides=None):
     Raises
     ------
     VehicleFileError
-        Unknown preset, missing file, malformed TOML or schema error.
+        Unknown preset, missing file, malformed TOML, a key a table does not know
+        (:func:`check_vehicle_keys`) or another schema error.
     VehicleError
         Physically invalid data (mass <= 0, max_thrust < min_thrust, ...).
     ParameterError
@@ -748,10 +755,7 @@ def _damping_raw(spec):
         return list(raw)
     if not isinstance(raw, dict):
         raise VehicleFileError("damping must be a table with keys x, y, z, roll, pitch, yaw")
-    unknown = [k for k in raw if k not in DAMPING_NAMES]
-    if unknown:
-        raise VehicleFileError(f"unknown damping key {unknown[0]!r}; allowed: {', '.join(DAMPING_NAMES)}")
-    return [raw.get(k, 0.0) for k in DAMPING_NAMES]
+    return [raw.get(k, 0.0) for k in DAMPING_NAMES]       # its keys: checked by check_vehicle_keys
 
 
 def _thruster_tables(spec):
@@ -765,6 +769,55 @@ def _thruster_tables(spec):
             if key not in t:
                 raise VehicleFileError(f"thruster {i + 1} has no {key!r}")
     return tables
+
+
+#: The tables of a vehicle file other than ``[parameters]`` and ``[[thruster]]``, and their keys.
+_TABLE_KEYS = {"damping": DAMPING_NAMES, "electrical": ELECTRICAL_KEYS, "actuator": ACTUATOR_KEYS,
+               "wind": WIND_KEYS, "power": POWER_KEYS}
+
+
+def check_vehicle_keys(spec):
+    """Refuse a key that is not its table's in any table of a vehicle file (see :mod:`ionocraft.model.schema`).
+
+    Checked: the top level, each ``[parameters]`` entry written as a table,
+    ``[damping]``, ``[electrical]``, each ``[[thruster]]`` and its
+    ``electrical`` table, ``[actuator]``, ``[wind]`` and ``[power]``.  Every
+    table may also hold the free-text ``source`` and ``notes`` and the
+    user's own keys ``x_...``.  A table of the wrong type is left to the
+    code that reads it (its own message).
+
+    Parameters
+    ----------
+    spec : mapping
+        The parsed vehicle file.
+
+    Raises
+    ------
+    VehicleFileError
+        One line: the table, the unknown key, the nearest known key and the allowed keys.
+
+    >>> check_vehicle_keys({"mass": 1.0, "thruster": [{"position": [0, 0, 0], "max_thust": 1.0}]})
+    Traceback (most recent call last):
+    ...
+    ionocraft.errors.VehicleFileError: thruster 1: unknown key 'max_thust' (did you mean 'max_thrust'?); ...
+    """
+    check_keys(spec, TOP_LEVEL_KEYS, "top level")
+    table = spec.get("parameters")
+    if isinstance(table, dict):
+        for name, entry in table.items():
+            if isinstance(entry, dict):
+                check_keys(entry, PARAMETER_KEYS, f"parameter {name!r}")
+    for key, known in _TABLE_KEYS.items():
+        table = spec.get(key)
+        if isinstance(table, dict):
+            check_keys(table, known, f"[{key}]")
+    tables = spec.get("thruster")
+    if isinstance(tables, list):
+        for i, table in enumerate(tables):
+            if isinstance(table, dict):
+                check_keys(table, THRUSTER_KEYS, f"thruster {i + 1}")
+                if isinstance(table.get("electrical"), dict):
+                    check_keys(table["electrical"], ELECTRICAL_KEYS, f"thruster {i + 1} electrical")
 
 
 def vehicle_from_spec(spec, overrides=None, source=None):
@@ -793,6 +846,7 @@ def vehicle_from_spec(spec, overrides=None, source=None):
     """
     if not isinstance(spec, (dict, MappingProxyType)):
         raise VehicleFileError("a vehicle description must be a TOML table")
+    check_vehicle_keys(spec)
     params = _parse_parameters(spec)
     given = {}
     if overrides:
@@ -894,11 +948,8 @@ def _electrical_table(container, label, key):
     where = f"{label} " if label else ""
     if not isinstance(table, dict):
         raise VehicleFileError(f"{where}{key} must be a table ([electrical] or [thruster.electrical])")
-    unknown = [k for k in table if k not in ELECTRICAL_KEYS]
-    if unknown:
-        raise VehicleFileError(f"{where}electrical table: unknown key {unknown[0]!r}; allowed: "
-                               + ", ".join(f"{k} ({u})" for k, u in ELECTRICAL_KEYS.items()))
-    return table
+    # its keys are checked by check_vehicle_keys; its numbers are the others than source, notes, x_...
+    return {k: v for k, v in table.items() if not is_extra_key(k)}
 
 
 def _merged_electrical(table, label, shared):
@@ -979,7 +1030,7 @@ class BatchVehicles:
         Metadata (unit, range, expression) of every parameter.
     thruster_names : tuple of str
     thruster_extras : tuple of mapping
-        Keys of each thruster table that the model does not interpret.
+        Each thruster's :attr:`Thruster.extra` (``source``, ``notes``, ``x_...``).
     """
 
     base: object
@@ -1339,7 +1390,7 @@ def _designs(spec, params, given, follow, n, single, source=None, base=None):
         electrical=electrical, swept=frozenset(given), name=label, description=str(spec.get("description", "")),
         source=source, spec=spec, parameter_info=MappingProxyType(dict(params)),
         thruster_names=tuple(str(tb.get("name", f"thrust_{t + 1}")) for t, tb in enumerate(tables)),
-        thruster_extras=tuple(MappingProxyType({k: v for k, v in tb.items() if k not in _THRUSTER_KEYS})
+        thruster_extras=tuple(MappingProxyType({k: v for k, v in tb.items() if k not in THRUSTER_KEYS})
                               for tb in tables),
         **fields)
 

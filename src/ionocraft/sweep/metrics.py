@@ -47,6 +47,7 @@ from ..errors import IonocraftError, ParameterError
 from ..model.actuators import sourced_table
 from ..model.expressions import evaluate_array
 from ..model.linearization import batch_jacobians
+from ..model.schema import POWER_KEYS
 from ..model.thruster import current_for_thrust, voltage_for_thrust
 from ..model.trim import batch_hover_trim
 from ..model.vehicle import batch_vehicles, distinct_rows
@@ -787,10 +788,6 @@ def _compute_hover_power(batch):
     return MetricValues(out, errors)
 
 
-#: Keys of a vehicle file's ``[power]`` table (numbers or expressions of the parameters) and their units.
-POWER_KEYS = {"battery_energy": "J", "supply_efficiency": "-", "avionics_power": "W", "source": ""}
-
-
 @register_metric("hover_endurance", columns=("hover_endurance", "total_hover_power"), batched=True,
                  units={"hover_endurance": "s", "total_hover_power": "W"},
                  description="hover time (s) on the battery of the vehicle file's [power] table: battery_energy "
@@ -799,7 +796,7 @@ POWER_KEYS = {"battery_energy": "J", "supply_efficiency": "-", "avionics_power":
 def _hover_endurance(batch):
     out = {c: np.full(batch.n, np.nan) for c in ("hover_endurance", "total_hover_power")}
     bv = batch.vehicles
-    table = sourced_table(bv, "power", POWER_KEYS)
+    table = sourced_table(bv, "power", POWER_KEYS)        # its keys: ionocraft.model.schema
     errors = batch.hover_errors()
     if table is None or "battery_energy" not in table:
         return MetricValues(out, [err or f"{bv.name} has no [power] table with battery_energy (J), "
