@@ -114,6 +114,26 @@ def test_an_own_x_key_is_kept_and_changes_nothing(cli, tmp_path, hexacopter_path
     assert ours == theirs
 
 
+def test_a_parameter_set_twice_is_refused_by_every_command(cli, tmp_path, hexacopter_path):
+    """Issue 28 item 6: ``--set arm=0.2 --set arm=0.25`` flew arm = 0.25 without a word."""
+    for args in _EVERY_VEHICLE_COMMAND:
+        args = [str(hexacopter_path) if a == "FILE" else str(tmp_path / a) if a.startswith("OUT") else a
+                for a in args]
+        res = cli(*args, "--set", "kappa=0.01", "--set", "kappa = 0.02")
+        assert res.returncode == 2 and res.stdout == "", (args, res.stderr)
+        assert res.stderr == (f"ionocraft {args[0]}: error: --set kappa given twice (0.01, 0.02): "
+                              "give each parameter once\n"), args
+    res = cli("lie", "--system", hexacopter_path.parent / "systems" / "unicycle.toml", "--state", "heading=0",
+              "--state", "heading=1")
+    assert res.returncode == 2 and "--state heading given twice (0, 1): give each state once" in res.stderr
+    res = cli("sweep", hexacopter_path, "--grid", "arm=0.2:0.3:2", "--grid", "arm=0.25,0.3",
+              "--out", tmp_path / "s.csv")
+    assert res.returncode == 2 and res.stderr == ("ionocraft sweep: error: --grid arm given twice (0.2:0.3:2, "
+                                                  "0.25,0.3): give each parameter once\n")
+    res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--q", "roll=1", "--q", "roll=2")
+    assert res.returncode == 2 and "--q roll given twice (1, 2): give each state once" in res.stderr
+
+
 def test_presets_command(cli):
     res = cli("presets")
     assert res.returncode == 0 and "paper-ehdav" in res.stdout

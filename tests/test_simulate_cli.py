@@ -131,9 +131,26 @@ def test_progress_is_readable_in_a_log(cli):
     (["--scenario", "yaw-step", "--csv", "tests/conftest.py/x.csv"], "is a file, so the folder cannot be created"),
     (["--scenario", "bracket-yaw"], "needs --model rigid_body"),
     (["--scenario", "yaw-step", "--actuation", "voltage"], "electrical data"),
+    (["--scenario", "yaw-step", "--initial", "roll=0.1", "--initial", "roll=0.2"],
+     "--initial roll given twice (0.1, 0.2): give each state once"),
+    (["--scenario", "position-step", "--reference", "x=0", "--reference", "x=1"], "--reference x given twice"),
+    (["--scenario", "yaw-step", "--damping", "x=1e-5", "--damping", "x=2e-5"],
+     "--damping x given twice (1e-5, 2e-5): give each axis once"),
+    (["--scenario", "yaw-step", "--sensor-noise", "yaw=1e-3", "--sensor-noise", "yaw=1e-4"],
+     "--sensor-noise yaw given twice"),
 ])
 def test_bad_input_one_line(cli, args, pattern):
     res = cli("simulate", "paper-ehdav", *args)
     assert res.returncode == 2
     assert len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert pattern in res.stderr and "Traceback" not in res.stderr
+
+
+def test_sensor_noise_all_sets_the_states_not_named():
+    """``all=STD`` and a named state, in either order: the named one keeps its own (not the last one given)."""
+    from ionocraft.cli.simulate import _noise
+    from ionocraft.model.states import state_index
+
+    for items in (["all=1e-4", "yaw=1e-2"], ["yaw=1e-2", "all=1e-4"]):
+        noise = _noise(items)
+        assert noise[state_index("yaw")] == 1e-2 and noise[state_index("x")] == 1e-4

@@ -100,7 +100,9 @@ def test_spec_without_axes_is_one_design():
 
 
 @pytest.mark.parametrize("kwargs, pattern", [
-    (dict(grids=["alpha=0:1:3", "alpha=0,1"]), "'alpha' is given twice"),
+    (dict(grids=["alpha=0:1:3", "alpha=0,1"]), r"^--grid alpha given twice \(0:1:3, 0,1\): give each parameter once$"),
+    (dict(samples=["mass=uniform(1, 2)", "mass=normal(1, 0.1)"], n_samples=3),
+     r"--sample mass given twice \(uniform\(1, 2\), normal\(1, 0.1\)\)"),
     (dict(grids=["alpha=0:1:3"], samples=["alpha=uniform(0, 1)"], n_samples=3), "both gridded and sampled"),
     (dict(samples=["mass=uniform(1, 2)"]), "needs --samples N"),
     (dict(samples=["mass=uniform(1, 2)"], n_samples=0), "--samples must be a whole number >= 1"),

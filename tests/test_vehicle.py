@@ -157,6 +157,13 @@ def test_parse_assignments():
             parse_assignments(bad)
 
 
+def test_a_parameter_given_twice_is_refused():
+    with pytest.raises(ParameterError, match=r"^--set alpha given twice \(0.1, 0.2\): give each parameter once$"):
+        parse_assignments(["alpha=0.1", "mass=1e-4", "alpha = 0.2"])
+    with pytest.raises(ParameterError, match=r"^--state x given twice \(1, 1\): give each state once$"):
+        parse_assignments(["x=1", "x=1"], option="--state")       # the same value twice too: give it once
+
+
 # ----------------------------------------------------------------------------- unknown keys
 
 _ELECTRICAL = {"gap": 500e-6, "onset_voltage": 1640.0, "townsend_C": 5.2e-10, "max_voltage": 2100.0}

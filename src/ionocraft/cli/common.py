@@ -120,8 +120,8 @@ def add_vehicle_arguments(parser, optional=False):
     parser.add_argument("vehicle", metavar="VEHICLE", nargs="?" if optional else None,
                         help="preset name (see 'ionocraft presets') or path of a vehicle .toml file")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="NAME=VALUE",
-                        help="override a vehicle parameter (repeatable); VALUE is a number or an "
-                             "arithmetic expression such as 1e-6, pi/12 or 10*deg")
+                        help="override a vehicle parameter (repeatable, each parameter once); VALUE is a "
+                             "number or an arithmetic expression such as 1e-6, pi/12 or 10*deg")
 
 
 def add_model_argument(parser, simulation=False):

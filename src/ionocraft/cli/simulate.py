@@ -126,13 +126,12 @@ def add_arguments(parser):
 
 
 def _assignments(items, what):
+    """The ``NAME=VALUE`` items of option `what` as finite numbers >= 0 (each name once)."""
     from ..errors import ParameterError
+    from ..model.vehicle import parse_assignments
 
     out = {}
-    for item in items:
-        if "=" not in item:
-            raise ParameterError(f"{what} expects STATE=VALUE, got {item!r}")
-        name, value = (p.strip() for p in item.split("=", 1))
+    for name, value in parse_assignments(items, what).items():
         try:
             out[name] = float(value)
         except ValueError:
@@ -176,12 +175,9 @@ def _noise(items):
     values = _assignments(items, "--sensor-noise")
     if not values:
         return None
-    noise = np.zeros(N_STATES)
+    noise = np.full(N_STATES, values.pop("all", 0.0))     # all=STD first: a state given by name keeps its own
     for name, std in values.items():
-        if name == "all":
-            noise[:] = std
-        else:
-            noise[state_index(name)] = std
+        noise[state_index(name)] = std
     return noise
 
 

@@ -540,6 +540,11 @@ def load_vehicle(vehicle, overrides=None):
         raise VehicleError(f"{label}: {exc}") from None
 
 
+#: What the ``NAME`` of each command-line option parsed by :func:`parse_assignments` is.
+_ASSIGNED = {"--set": "parameter", "--state": "state", "--initial": "state", "--reference": "state",
+             "--q": "state", "--sensor-noise": "state", "--damping": "axis"}
+
+
 def parse_assignments(items, option="--set"):
     """Parse ``NAME=VALUE`` strings (from ``--set``, or the command-line `option` named) into a dict.
 
@@ -560,10 +565,15 @@ def parse_assignments(items, option="--set"):
     Raises
     ------
     ParameterError
-        For an item without ``=``, or with an empty name or value.
+        For an item without ``=``, with an empty name or value, or a name
+        given twice (the last value does not silently win).
 
     >>> parse_assignments(["alpha=0.2", "mass = 1e-4"])
     {'alpha': '0.2', 'mass': '1e-4'}
+    >>> parse_assignments(["alpha=0.1", "alpha=0.2"])
+    Traceback (most recent call last):
+    ...
+    ionocraft.errors.ParameterError: --set alpha given twice (0.1, 0.2): give each parameter once
     """
     out = {}
     for item in items or ():
@@ -573,6 +583,9 @@ def parse_assignments(items, option="--set"):
         name, value = name.strip(), value.strip()
         if not name or not value:
             raise ParameterError(f"{option} expects NAME=VALUE, got {item!r}")
+        if name in out:
+            noun = _ASSIGNED.get(option, "name")
+            raise ParameterError(f"{option} {name} given twice ({out[name]}, {value}): give each {noun} once")
         out[name] = value
     return out
 

@@ -156,6 +156,18 @@ class SampleAxis:
         return self.frozen().ppf(u)
 
 
+def _each_once(option, items):
+    """Refuse a parameter that two `option` strings give (the last would otherwise win, or both count)."""
+    given = {}
+    for text in items:
+        if not isinstance(text, str) or "=" not in text:
+            continue                  # malformed: its own message when parsed
+        name, rest = (part.strip() for part in text.split("=", 1))
+        if name in given:
+            raise SpecError(f"{option} {name} given twice ({given[name]}, {rest}): give each parameter once")
+        given[name] = rest
+
+
 def _split_name(text, option, form):
     if not isinstance(text, str) or "=" not in text:
         raise SpecError(f"{option} expects {form}, got {text!r}")
@@ -386,6 +398,8 @@ class SweepSpec:
         -------
         SweepSpec
         """
+        _each_once("--grid", grids)
+        _each_once("--sample", samples)
         return cls.build([parse_grid(g) for g in grids], [parse_sample(s) for s in samples],
                          n_samples=n_samples, seed=seed, sampling=sampling)
 
