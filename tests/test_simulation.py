@@ -809,3 +809,13 @@ def test_kernel_helpers_are_compiled_for_compiled_callers_only():
     kernel._runner(1, 0, "thrust", False).py_func       # made (not compiled) on first use
     made = [entry[2] for entry in kernel._FORCEINLINE_MEMO.values() if len(entry) == 3]
     assert made and all(isinstance(d, kernel._CompiledCallersOnly) for d in made)
+
+
+def test_a_run_that_shows_its_progress_says_first_what_it_estimates(capsys):
+    """Issue 28 item 2: a long run says its size and estimate before its setup (the controllers of a million
+    vehicles), not only once the progress bar starts."""
+    simulate(EHDAV, "hover-recovery", duration=0.01, n_vehicles=3, progress=True)
+    first = capsys.readouterr().err.splitlines()[0]
+    assert first.startswith("simulating 3 vehicles x 10 steps of 0.001 s: about ") and first.endswith("(estimate)")
+    simulate(EHDAV, "hover-recovery", duration=0.01, n_vehicles=3, progress=False)
+    assert capsys.readouterr().err == ""

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 
 import numpy as np
 
@@ -54,10 +55,12 @@ from ..io.outputs import (
     provenance,
 )
 from ..io.progress import (
+    AUTO_SECONDS,
     MEMORY_FRACTION,
     available_memory,
     check_work,
     format_bytes,
+    format_duration,
 )
 from ..model.states import (
     N_STATES,
@@ -317,6 +320,9 @@ def run(o):
     else:
         hint = "use fewer vehicles, a larger dt or a shorter duration"
     check_work(what, seconds=seconds, nbytes=nbytes, allow_long=o.allow_long, hint=hint)
+    if o.progress or (o.progress is None and seconds > AUTO_SECONDS):
+        # before the setup (the controllers of many vehicles take a while): what is coming and how long
+        print(f"{what}: about {format_duration(seconds)} (estimate)", file=sys.stderr, flush=True)
     vehicles = o.vehicles
     design_model = "rigid_body" if o.quaternion else o.model       # the linearizations' model
     try:
@@ -395,7 +401,9 @@ def run(o):
     if o.waypoints is not None:
         setup["x_ref"] = np.tile(o.waypoints.states[-1], (o.n, 1))    # the run's target: the last waypoint
     limits = np.stack([setup["lo"], setup["hi"]], axis=-1)
-    stop = [_stop_text(int(c), float(t), o.limits_rad, o.model) for c, t in zip(stop_code, run_time)]
+    texts = {}                          # (code, time) -> text: the completed vehicles of a Monte Carlo share one
+    stop = [texts[key] if key in texts else texts.setdefault(key, _stop_text(*key, o.limits_rad, o.model))
+            for key in zip(stop_code.tolist(), np.asarray(run_time, dtype=float).tolist())]
     unc = o.uncertainty or Uncertainty()
     settings = {
         "scenario": o.scen.name, "scenario_description": o.scen.description,

@@ -142,6 +142,14 @@ def _paper_states(states):
     return states if states.shape[0] == N_STATES else np.ascontiguousarray(euler_state(states.T).T)
 
 
+def _same_vehicles(vehicles):
+    """(vehicle, indices) per distinct vehicle object of a list, in order of first appearance."""
+    groups = {}
+    for i, v in enumerate(vehicles):
+        groups.setdefault(id(v), (v, []))[1].append(i)
+    return list(groups.values())
+
+
 def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem, initial_state, reference,
            thrust_gain, mass_scale, inertia_scale, damping, sensor_noise_std, uncertainty, seed, actuation,
            integral=False, design_lqr=True):
@@ -179,9 +187,9 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
         alloc[:] = batch.allocation_matrix()
         lo[:], hi[:] = batch.min_thrust, batch.max_thrust
     else:
-        for i, v in enumerate(vehicles):
-            alloc[i, :, : v.n_thrusters] = v.allocation_matrix()
-            lo[i, : v.n_thrusters], hi[i, : v.n_thrusters] = v.thrust_limits.T
+        for v, idx in _same_vehicles(vehicles):       # (a Monte Carlo: one vehicle, N times)
+            alloc[idx, :, : v.n_thrusters] = v.allocation_matrix()
+            lo[idx, : v.n_thrusters], hi[idx, : v.n_thrusters] = v.thrust_limits.T
     gain = np.ones((n, m))
     if unc.thrust_gain_std:
         gain = gain * (1.0 + unc.thrust_gain_std * rng.standard_normal((n, m)))
@@ -213,6 +221,7 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
         cache = {}
         if controllers is None and Q is None and R is None and not integral:
             cache = _batched_lqrs(vehicles, model)
+        pairs = {}                     # (vehicle, controller) -> its vehicles' indices
         for i, v in enumerate(vehicles):
             if controllers is not None:
                 ctrl = controllers[i] if isinstance(controllers, (list, tuple)) else controllers
@@ -227,10 +236,12 @@ def _setup(vehicles, scenario, model, controllers, Q, R, controllable_subsystem,
                         cache[id(v)] = hover_lqr(v, Q=Q, R=R, model=model,
                                                  controllable_subsystem=controllable_subsystem)
                 ctrl = cache[id(v)]
-            K[i, : v.n_thrusters] = ctrl.K
+            pairs.setdefault((id(v), id(ctrl)), (v, ctrl, []))[2].append(i)
+        for v, ctrl, idx in pairs.values():
+            K[idx, : v.n_thrusters] = ctrl.K
             if integral:
-                k_integral[i, : v.n_thrusters] = ctrl.K_integral
-            u_ff[i, : v.n_thrusters] = ctrl.hover_thrust
+                k_integral[idx, : v.n_thrusters] = ctrl.K_integral
+            u_ff[idx, : v.n_thrusters] = ctrl.hover_thrust
             poles = getattr(ctrl, "closed_loop_eigenvalues", None)
             if poles is not None and np.size(poles):
                 fastest = max(fastest, float(np.max(np.abs(poles))))
@@ -263,12 +274,9 @@ def _winds(vehicles, given, n):
         if not np.all(np.isfinite(out)):
             raise ParameterError("wind must be finite numbers (m/s, world frame x, y, z)")
         return out
-    cache = {}
     out = np.zeros((n, 3))
-    for i, v in enumerate(vehicles):
-        if id(v) not in cache:
-            cache[id(v)] = wind_velocity(v)
-        out[i] = cache[id(v)]
+    for v, idx in _same_vehicles(vehicles):
+        out[idx] = wind_velocity(v)
     return out
 
 
@@ -281,13 +289,10 @@ def _gusts(vehicles, given, n):
             raise ParameterError("gust must be an ionocraft.model.environment.Gust or a dict of velocity, start, "
                                  "duration")
         return np.tile(given.row(), (n, 1))
-    cache = {}
     out = np.zeros((n, 5))
-    for i, v in enumerate(vehicles):
-        if id(v) not in cache:
-            g = wind_gust(v)
-            cache[id(v)] = np.zeros(5) if g is None else g.row()
-        out[i] = cache[id(v)]
+    for v, idx in _same_vehicles(vehicles):
+        g = wind_gust(v)
+        out[idx] = np.zeros(5) if g is None else g.row()
     return out
 
 
