@@ -289,7 +289,8 @@ class SimulationResult(RichDisplay):
         ``position-step``: the position error (norm) within 2 % of the step
         size; ``hover-recovery``: each of x, y, z and pitch, roll, yaw
         within 2 % of its initial offset (floors 1 mm and 1 mrad).  Measured
-        on the recorded samples.
+        at every step (:attr:`step_metrics`, whatever is recorded); with
+        another `tolerance`, or without step metrics, on the recorded samples.
 
         Parameters
         ----------
