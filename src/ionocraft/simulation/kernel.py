@@ -193,11 +193,32 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
         if threads == 1:
             batched(0, 1, 0, *args)
             return
-        batched.compile(tuple(batched.typeof_pyval(a) for a in first))   # once, before the threads
-    # threads share the blocks (the compiled loop releases the GIL); blocks i, i + threads, ... each
-    with ThreadPoolExecutor(threads) as pool:
+        if not (stepped and step0 > 0):
+            batched.compile(tuple(batched.typeof_pyval(a) for a in first))   # once, before the threads
+    # threads share the blocks (the compiled loop releases the GIL); blocks i, i + threads, ... each.  A run
+    # made step by step keeps its threads from its first step to its last (a pool per step cost more than
+    # its step: 2,000 vehicles of the geometric controller, 1.1 s of 5.6 s waiting on thread starts)
+    pool = _stepped_pool(threads) if stepped else ThreadPoolExecutor(threads)
+    try:
         for job in [pool.submit(batched, i, threads, 0, *args) for i in range(threads)]:
             job.result()
+    finally:
+        if not stepped or step0 >= total_steps:
+            pool.shutdown(wait=True)
+            _STEPPED_POOL.clear()
+
+
+#: the thread pool of the run being made step by step (:func:`_stepped_pool`)
+_STEPPED_POOL = {}
+
+
+def _stepped_pool(threads):
+    """The thread pool of a run made step by step, made at its first call (shut down at its last)."""
+    if _STEPPED_POOL.get("threads") != threads:
+        if "pool" in _STEPPED_POOL:
+            _STEPPED_POOL["pool"].shutdown(wait=True)
+        _STEPPED_POOL.update(pool=ThreadPoolExecutor(threads), threads=threads)
+    return _STEPPED_POOL["pool"]
 
 
 #: Vehicle-steps of a run from which the batched variant is compiled when numba has not cached it yet
