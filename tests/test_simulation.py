@@ -819,3 +819,12 @@ def test_a_run_that_shows_its_progress_says_first_what_it_estimates(capsys):
     assert first.startswith("simulating 3 vehicles x 10 steps of 0.001 s: about ") and first.endswith("(estimate)")
     simulate(EHDAV, "hover-recovery", duration=0.01, n_vehicles=3, progress=False)
     assert capsys.readouterr().err == ""
+
+
+def test_simulate_and_resolve_options_take_the_same_keywords():
+    """simulate passes its keywords on as they are (locals()): the two signatures are one list."""
+    import inspect
+
+    from ionocraft.simulation.options import resolve_options
+
+    assert inspect.signature(simulate) == inspect.signature(resolve_options)

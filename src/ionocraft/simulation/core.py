@@ -281,17 +281,8 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
     HoverInfeasibleError
         The vehicle cannot hover.
     """
-    return run(resolve_options(
-        vehicle,
-        scenario=scenario, duration=duration, dt=dt, model=model, method=method, hold=hold,
-        n_vehicles=n_vehicles, controllers=controllers, Q=Q, R=R, controllable_subsystem=controllable_subsystem,
-        initial_state=initial_state, reference=reference, thrust_gain=thrust_gain, mass_scale=mass_scale,
-        inertia_scale=inertia_scale, damping=damping, sensor_noise_std=sensor_noise_std,
-        uncertainty=uncertainty, seed=seed, actuation=actuation, record_every=record_every,
-        attitude_limit=attitude_limit, yaw_frame=yaw_frame, rtol=rtol, atol=atol, progress=progress,
-        allow_long=allow_long, thrust=thrust, thrust_times=thrust_times,
-        thrust_interpolation=thrust_interpolation, controller=controller, mpc_horizon=mpc_horizon,
-        actuator=actuator, waypoints=waypoints, wind=wind, gust=gust))
+    # every keyword as given (one list: resolve_options has the same signature, tests/test_simulation.py)
+    return run(resolve_options(**locals()))
 
 
 def run(o):
