@@ -255,6 +255,19 @@ EXPECT = {
                                      and "hover power 771.3 mW" in r.out),
     "ionocraft authority examples/hexacopter-du2015.toml --failures 1":
         (0, lambda r: "0 of 6 failure cases stay positively controllable" in r.out),
+    # docs/faults.md: relaxed hover
+    "ionocraft relaxed-hover paper-ehdav --failed 1":
+        (0, lambda r: "spin -200.7 rad/s (-31.9 rev/s): axis (body) [-0.1511, -0.1511, +0.9769], thrusts [0, 0, "
+                      "0.0003361, 0.0003361] N" in r.out and "spin +200.7 rad/s" in r.out),
+    "ionocraft relaxed-hover paper-quadcopter --failed 1":
+        (1, lambda r: "no component along the spin axis" in r.out),
+    "ionocraft relaxed-hover paper-quadcopter --failed 1 --damping yaw=1e-4":
+        (1, lambda r: "asks thruster 2 for 0.1472 N, above its limit 0.1437 N (spin -9.981 rad/s)" in r.out),
+    "ionocraft relaxed-hover paper-quadcopter --failed 1 --damping yaw=1e-4 --set max_thrust=0.2":
+        (0, lambda r: "spin -9.981 rad/s" in r.out and "thrusts [0, 0.1472, 0, 0.1472] N" in r.out
+                      and "reduced attitude controllable" in r.out),
+    "ionocraft relaxed-hover paper-ehdav":
+        (0, lambda r: "level hover, one of a 1-parameter family" in r.out and "0.000172, 0.000172" in r.out),
     "ionocraft tilt paper-ehdav --plot tilt.png --json":
         (0, lambda r: abs(r.json()["best_alpha"] - 0.8536) < 5e-4 and r.file("tilt.png").exists()),
     "ionocraft lie paper-ehdav --set alpha=0 --model rigid_body":
