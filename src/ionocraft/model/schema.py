@@ -60,7 +60,20 @@ POWER_KEYS = MappingProxyType({"battery_energy": "J", "supply_efficiency": "-", 
 
 
 def is_extra_key(key):
-    """True for a key every table may hold: a free-text one or one of the user's own (``x_...``)."""
+    """True for a key every table may hold: a free-text one or one of the user's own (``x_...``).
+
+    Parameters
+    ----------
+    key : object
+        A key of a vehicle file's table.
+
+    Returns
+    -------
+    bool
+
+    >>> is_extra_key("x_batch"), is_extra_key("notes"), is_extra_key("max_thust")
+    (True, True, False)
+    """
     return key in FREE_TEXT_KEYS or (isinstance(key, str) and key.startswith(USER_KEY_PREFIX))
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..model.states import state_index
+
 __all__ = ["VEHICLE_METRICS", "METRIC_ACC_ROWS", "accumulate_metrics", "metric_spec", "step_metrics"]
 
 #: Per-vehicle metrics (:meth:`SimulationResult.vehicle_metrics`), name -> definition (units in the name).
@@ -56,8 +58,6 @@ def metric_spec(settling, reference, initial_state):
     -------
     numpy.ndarray, shape (N, 24 + 13 G), G the number of ``'norm'`` bands
     """
-    from ..model.states import state_index
-
     ref = np.asarray(reference, dtype=float)
     e0 = np.asarray(initial_state, dtype=float) - ref
     e0[:, 10] = (e0[:, 10] + np.pi) % (2 * np.pi) - np.pi

@@ -20,6 +20,7 @@ from ..model.states import (
     N_STATES,
     QUATERNION_STATE_NAMES,
 )
+from .metrics import accumulate_metrics
 from .options import _SCHEDULE_BYTES
 
 
@@ -178,7 +179,6 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
     from scipy.integrate import solve_ivp
 
     from .kernel import STOP_ATTITUDE, STOP_NONFINITE, adaptive_functions
-    from .metrics import accumulate_metrics
 
     quaternion = model == "quaternion"
     ns = len(QUATERNION_STATE_NAMES) if quaternion else N_STATES
