@@ -397,3 +397,53 @@ def test_the_allocator_keeps_freed_arrays_in_our_processes():
               "executors._init_worker(executors.pack_sweep(load_vehicle('paper-ehdav'), "
               "SweepSpec.from_strings(grids=['alpha=0:0.5:3']), resolve_metrics(['hover_feasible']), 'paper'))")
     assert probe(worker) == ["True"]
+
+
+def test_the_time_estimate_probes_a_spread_of_designs_whatever_the_grid_order(probe, monkeypatch):
+    """Issue 28 item 4: designs cost 2 ms where alpha > 0, nothing elsewhere.  The first designs of
+    the alpha-major order all have alpha = -0.5 (estimate ~0 s); a spread gives ~40 s either way."""
+    import time
+
+    import ionocraft.sweep.engine as engine
+
+    def costly(batch):
+        alpha = batch.parameters["alpha"]
+        time.sleep(2e-3 * int(np.sum(alpha > 0)))
+        return {"costly": alpha}
+
+    probe("costly", costly, batched=True)
+    estimates = {}
+
+    class Estimated(Exception):
+        pass
+
+    def capture(what, seconds=None, **kwargs):
+        if seconds is None:
+            return None
+        estimates[order] = seconds
+        raise Estimated
+
+    monkeypatch.setattr(engine, "check_work", capture)
+    grids = ["alpha=-0.5:0.5:200", "max_thrust=0.1e-3:0.6e-3:200"]
+    for order in ("alpha first", "max_thrust first"):
+        with pytest.raises(Estimated):
+            run_sweep("paper-ehdav", SweepSpec.from_strings(grids=grids), ["costly"], workers=1)
+        grids = grids[::-1]
+    expected = 2e-3 * 40_000 / 2
+    a, b = estimates.values()
+    assert abs(a - b) < 0.2 * max(a, b), estimates
+    assert 0.6 * expected < a < 1.6 * expected and 0.6 * expected < b < 1.6 * expected, estimates
+
+
+def test_probe_ids_are_a_spread_of_distinct_designs():
+    from ionocraft.sweep.engine import probe_ids
+
+    queue = np.arange(10, 100_010)
+    probes = probe_ids(queue, (16, 16, 128))
+    assert [p.size for p in probes] == [16, 16, 128]
+    ids = np.concatenate(probes)
+    assert np.unique(ids).size == 160 and np.isin(ids, queue).all()
+    for p in probes:        # every probe samples the whole queue
+        assert p.min() < queue[len(queue) // 4] and p.max() > queue[3 * len(queue) // 4]
+    assert [p.tolist() for p in probe_ids(queue, (16, 16, 128))] == [p.tolist() for p in probes]
+    assert [p.size for p in probe_ids(np.arange(40), (16, 16, 128))] == [16, 16]

@@ -75,7 +75,7 @@ from .spec import DEFAULT_METRICS
 from .storage import SweepError, SweepStore, read_results
 
 __all__ = ["run_sweep", "sweep_provenance", "SweepResult", "SweepInterrupted", "default_chunk_size",
-           "RESERVED_COLUMNS"]
+           "RESERVED_COLUMNS", "probe_ids"]
 
 #: Metrics computed when none are named.
 
@@ -258,6 +258,69 @@ def sweep_provenance(vehicle, spec, metrics, model, call=None):
 _PROBE = 16
 
 
+def probe_ids(queue, sizes, shape=None, seed=0):
+    """The design ids of the probe chunks that time a sweep: a spread over the whole grid.
+
+    Each probe is a Latin hypercube sample of the design grid `shape`
+    (seeded: the same every run): every axis is cut into as many equal
+    stretches as the probe has designs, and each stretch holds one design of
+    the probe.  So every probe samples each axis evenly, whatever the order
+    of the axes, and the estimate does not depend on the order of the grids.
+    Designs not in `queue` (done by an earlier run) or already probed are
+    replaced by designs drawn at random from the rest of the queue.  Probes
+    stop at the first one that would leave no design after it (as many as
+    fit, in order).
+
+    Parameters
+    ----------
+    queue : numpy.ndarray of int
+        Design ids still to compute.
+    sizes : sequence of int
+        Designs in each probe.
+    shape : tuple of int, optional
+        The design grid (design ids are its C-order flat indices); default
+        ``(max(queue) + 1,)``.
+    seed : int, optional
+        Seed of the draws.
+
+    Returns
+    -------
+    list of numpy.ndarray
+        Sorted design ids of each probe.
+
+    >>> [p.tolist() for p in probe_ids(np.arange(100), (2, 2), shape=(10, 10))]
+    [[10, 59], [39, 82]]
+    >>> probe_ids(np.arange(2), (2, 2))
+    []
+    """
+    queue = np.sort(np.asarray(queue, dtype=np.int64))
+    if shape is None:
+        shape = (int(queue[-1]) + 1 if queue.size else 0,)
+    rng = np.random.default_rng(seed)
+    used, left, out = set(), queue.size, []
+    for n in sizes:
+        if left <= n:
+            break
+        # one design in each of n equal stretches of every axis, the stretches matched at random
+        coords = [np.minimum(((rng.permutation(n) + rng.random(n)) * length / n).astype(np.int64), length - 1)
+                  for length in shape]
+        flat = np.ravel_multi_index(coords, shape) if len(shape) > 1 else coords[0]
+        at = np.minimum(np.searchsorted(queue, flat), queue.size - 1)
+        ids = []
+        for i in flat[queue[at] == flat].tolist():
+            if i not in used:
+                used.add(i)
+                ids.append(i)
+        while len(ids) < n:                 # fill from the rest of the queue
+            i = int(queue[rng.integers(queue.size)])
+            if i not in used:
+                used.add(i)
+                ids.append(i)
+        out.append(np.sort(np.array(ids, dtype=np.int64)))
+        left -= n
+    return out
+
+
 def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False, overwrite=False,
               workers=None, client=None, scheduler=None, chunk_size=None, model="paper", progress=False,
               allow_long=False):
@@ -392,15 +455,17 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
         # Probes, here and before anything is written: a warm-up chunk, then two chunks of different
         # sizes that give the cost per chunk and per design.  A sweep estimated far too long is refused
         # with nothing written, and the bar appears only for sweeps that take a while.
+        # The probed designs are a spread over the whole grid (a Latin hypercube each: probe_ids), not
+        # its first designs: a design's cost varies over the grid (an infeasible hover is not simulated),
+        # and the first designs would make the estimate depend on the order of the grids.
         probes, timings = [], []
         if chunk_size is None or chunk_size > _PROBE:
-            for n in (_PROBE, _PROBE, 8 * _PROBE):
-                if queue.size <= n:
-                    break
+            for ids in probe_ids(queue, (_PROBE, _PROBE, 8 * _PROBE), shape=(*spec.grid_shape, spec.n_samples)):
                 t0 = time.perf_counter()
-                probes.append(evaluate_chunk(payload, queue[:n]))
-                timings.append((n, time.perf_counter() - t0))
-                queue = queue[n:]
+                probes.append(evaluate_chunk(payload, ids))
+                timings.append((ids.size, time.perf_counter() - t0))
+            if probes:
+                queue = queue[~np.isin(queue, np.concatenate([p["design_id"] for p in probes]))]
         per_design = None
         if timings:
             n_last, t_last = timings[-1]
