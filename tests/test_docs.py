@@ -347,7 +347,7 @@ EXPECT = {
     "ionocraft lie paper-ehdav --set alpha=0 --model rigid_body --stlc":
         (0, lambda r: "controllable: no (not accessible: body_rate_z" in r.out),
     "ionocraft lie paper-ehdav --set alpha=0 --set J1=8e-10 --model rigid_body --stlc":
-        (0, lambda r: "controllable: yes (Sussmann's condition (theta = 0.75)" in r.out),
+        (0, lambda r: "controllable: yes (Sussmann's condition (theta = 1)" in r.out),
     # docs/observability.md
     "ionocraft observe paper-ehdav --sensors gyro,accelerometer":
         (1, lambda r: "rank 3 of 12 (NOT observable)" in r.out),

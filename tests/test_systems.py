@@ -91,13 +91,32 @@ def test_with_values_changes_parameters_and_point():
         car.with_values(parameters={"q": 1})
 
 
-def test_theta_search_is_what_decides_the_flat_vehicle_with_unequal_inertia(monkeypatch):
+def test_the_symmetrized_bad_brackets_are_zero_up_to_a_relative_tolerance(monkeypatch):
+    """Issue 28 item 7: the bad brackets [[f, g_i], g_i] of the flat vehicle with unequal inertias point
+    along x_dot / y_dot, opposite thrusters opposite: their sum over the input permutations is zero, up to a
+    rounding leftover of ~3.7e-4 against terms of 3.7e11-5.3e11.  An exact test rejected theta = 1."""
     vehicle = load_vehicle("paper-ehdav", {"alpha": 0.0, "J1": 8e-10})
     res = accessibility(vehicle, model="rigid_body", depth=4, stlc=True)
-    assert res.rank == 12 and res.stlc == "yes" and res.stlc_verdict.theta == pytest.approx(0.75)
-    monkeypatch.setattr(stlc_module, "_thetas", lambda degrees: [1.0])
-    res = accessibility(vehicle, model="rigid_body", depth=4, stlc=True)
-    assert res.stlc == "undecided" and "[[f, g1], g1]" in res.stlc_reason
+    assert res.rank == 12 and res.stlc == "yes" and res.stlc_verdict.theta == 1.0
+    sym = res.to_dict()["stlc_symmetrization"]
+    assert sym["tolerance"] == res.rtol and sym["theta"] == 1.0 and sym["n_zero"] == 4
+    assert sym["leftover_bracket"] == "[[f, g1], g1]" and 0 < sym["leftover_abs"] < 1e-2
+    assert 5e11 < sym["largest_term"] < 6e11 and sym["leftover"] < 1e-14
+    for theta in (0.5, 0.75):       # every theta of (0, 1] certifies it
+        monkeypatch.setattr(stlc_module, "_thetas", lambda degrees, theta=theta: [theta])
+        res = accessibility(vehicle, model="rigid_body", depth=4, stlc=True)
+        assert res.stlc == "yes" and res.stlc_verdict.theta == theta
+
+
+def test_a_symmetrized_bad_bracket_above_the_tolerance_is_not_zero():
+    """The tolerance is relative to the terms: a sum that does not cancel still fails Sussmann's test."""
+    x1, x2 = sp.symbols("x1 x2")
+    res = system_accessibility(control_affine_system([x1, x2], [0, x1**2], [[1, 0]]), depth=3, stlc=True)
+    assert res.stlc == "no"
+    x1, x2, x3 = sp.symbols("x1 x2 x3")
+    system = control_affine_system([x1, x2, x3], [0, x1**2 + x2**2, 0], [[1, 0, 0], [0, 1, 0]])
+    res = system_accessibility(system, depth=3, stlc=True)
+    assert res.stlc != "yes", res.stlc_reason
 
 
 @pytest.mark.parametrize("overrides, model, verdict, condition", [

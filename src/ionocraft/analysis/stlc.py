@@ -87,6 +87,17 @@ class StlcVerdict:
         The theta of Sussmann's condition that certified ``'yes'``.
     depth : int
         Largest bracket depth used.
+    symmetrization : dict or None
+        Sussmann's condition: how the symmetrized bad brackets were told
+        zero at the theta tried last (the one that certified ``'yes'``).  A
+        sum of terms that cancel is not exactly zero in floating point, so a
+        sum is zero when its largest entry is at most ``tolerance`` (the
+        rank tolerance) times the largest entry of its terms:
+        ``tolerance``, ``theta``, ``n_zero`` (bad brackets whose sum was told
+        zero), ``leftover`` (the largest such ratio, largest entry of a sum
+        over largest entry of its terms), ``leftover_bracket``,
+        ``leftover_abs`` and ``largest_term`` (row-scaled values of that
+        bracket).  None when Sussmann's condition was not reached.
     """
 
     verdict: str
@@ -95,10 +106,12 @@ class StlcVerdict:
     bracket: str | None
     theta: float | None
     depth: int
+    symmetrization: dict | None = None
 
     def to_dict(self):
         return {"stlc": self.verdict, "stlc_reason": self.reason, "stlc_condition": self.condition,
-                "stlc_bracket": self.bracket, "stlc_theta": self.theta}
+                "stlc_bracket": self.bracket, "stlc_theta": self.theta,
+                "stlc_symmetrization": self.symmetrization}
 
 
 def bracket_counts(word, n_inputs):
@@ -309,8 +322,8 @@ def stlc_verdict(*, n, n_inputs, brackets, trees, A, B, rows=None, rtol=1e-9, de
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float).reshape(n, n_inputs)
 
-    def verdict(answer, reason, condition, bracket=None, theta=None):
-        return StlcVerdict(answer, reason, condition, bracket, theta, int(depth))
+    def verdict(answer, reason, condition, bracket=None, theta=None, symmetrization=None):
+        return StlcVerdict(answer, reason, condition, bracket, theta, int(depth), symmetrization)
 
     if drift_at_point is not None and np.any(np.abs(np.asarray(drift_at_point) * rows) > rtol *
                                              max(1.0, float(np.abs(B * rows[:, None]).max(initial=0.0)))):
@@ -345,7 +358,10 @@ def stlc_verdict(*, n, n_inputs, brackets, trees, A, B, rows=None, rtol=1e-9, de
     degrees = [(counts[w][0], sum(counts[w][1:])) for w in live]
     perms = list(itertools.permutations(range(1, n_inputs + 1)))
     failure = None
+    symmetrization = None
     for theta in _thetas(degrees):
+        symmetrization = {"tolerance": float(rtol), "theta": float(theta), "n_zero": 0, "leftover": 0.0,
+                          "leftover_bracket": None, "leftover_abs": 0.0, "largest_term": 0.0}
         def deg(w):
             return theta * counts[w][0] + sum(counts[w][1:])
 
@@ -373,9 +389,18 @@ def stlc_verdict(*, n, n_inputs, brackets, trees, A, B, rows=None, rtol=1e-9, de
         for w in counts:
             if not is_bad(counts[w]) or len(w) == 1 or deg(w) > spanned_at + 1e-12:
                 continue
-            beta = sum(trees.value(_renamed(tree_of[w], {0: 0, **dict(zip(range(1, n_inputs + 1), p))}), n)
-                       for p in perms) * rows
-            if not np.any(np.abs(beta) > 0):
+            terms = [trees.value(_renamed(tree_of[w], {0: 0, **dict(zip(range(1, n_inputs + 1), p))}), n) * rows
+                     for p in perms]
+            beta = np.sum(terms, axis=0)
+            # zero up to the rounding of terms that cancel: relative to the largest term, not exactly
+            largest = max(float(np.abs(t).max(initial=0.0)) for t in terms)
+            left = float(np.abs(beta).max(initial=0.0))
+            if left <= rtol * largest:
+                symmetrization["n_zero"] += 1
+                ratio = left / largest if largest > 0 else 0.0
+                if symmetrization["leftover_bracket"] is None or ratio > symmetrization["leftover"]:
+                    symmetrization.update(leftover=ratio, leftover_bracket=text[w], leftover_abs=left,
+                                          largest_term=largest)
                 continue
             lower = [values[g] for g in good if deg(g) < deg(w) - 1e-12]
             if _distance(beta, _span(lower, n, rtol)) > rtol:
@@ -388,7 +413,8 @@ def stlc_verdict(*, n, n_inputs, brackets, trees, A, B, rows=None, rtol=1e-9, de
         if ok:
             return verdict("yes", f"Sussmann's condition (theta = {theta:.3g}): every bad bracket up to degree "
                            f"{spanned_at:.3g} is a combination of good brackets of lower degree, and the good "
-                           f"brackets span all {n} directions", "sussmann", theta=float(theta))
+                           f"brackets span all {n} directions", "sussmann", theta=float(theta),
+                           symmetrization=symmetrization)
     answer, reason, bracket = failure
-    return verdict(answer, reason, "depth", bracket=bracket)
+    return verdict(answer, reason, "depth", bracket=bracket, symmetrization=symmetrization)
 

@@ -320,6 +320,7 @@ class SystemAccessibilityResult:
     stlc_condition: str | None = None
     stlc_bracket: str | None = None
     stlc_theta: float | None = None
+    stlc_symmetrization: dict | None = None
 
     @property
     def n_states(self):
@@ -341,7 +342,7 @@ class SystemAccessibilityResult:
         if self.stlc is not None:
             out.update({"stlc": self.stlc, "stlc_reason": self.stlc_reason, "stlc_condition": self.stlc_condition,
                         "stlc_bracket": self.stlc_bracket, "stlc_theta": self.stlc_theta,
-                        "published_stlc": s.published_stlc})
+                        "stlc_symmetrization": self.stlc_symmetrization, "published_stlc": s.published_stlc})
         return out
 
     def summary(self):
@@ -456,7 +457,7 @@ def system_accessibility(system, depth=4, rtol=None, stlc=False):
     seconds = time.perf_counter() - start
     extra = {} if verdict is None else {"stlc": verdict.verdict, "stlc_reason": verdict.reason,
                                         "stlc_condition": verdict.condition, "stlc_bracket": verdict.bracket,
-                                        "stlc_theta": verdict.theta}
+                                        "stlc_theta": verdict.theta, "stlc_symmetrization": verdict.symmetrization}
     return SystemAccessibilityResult(system=system, rank=rank, depth=depth, rank_by_depth=rank_by_depth,
                                      new_directions=new_directions, missing_states=missing,
                                      n_brackets=len(basis), n_pruned=n_pruned, seconds=seconds, **extra)
