@@ -770,3 +770,28 @@ def test_kernel_helpers_are_compiled_for_compiled_callers_only():
     kernel._runner(1, 0, "thrust", False).py_func       # made (not compiled) on first use
     made = [entry[2] for entry in kernel._FORCEINLINE_MEMO.values() if len(entry) == 3]
     assert made and all(isinstance(d, kernel._CompiledCallersOnly) for d in made)
+
+
+def test_the_adaptive_estimate_counts_its_records_and_refuses_in_one_line(monkeypatch):
+    """Issue 28 item 4: the adaptive method evaluates the law once per record after the solve (~0.1 ms
+    each): --dt 1e-12 keeps 2.56 M records (minutes), which its estimate (the solve alone, ~1.5 s) missed."""
+    import ionocraft.io.progress as progress
+    import ionocraft.simulation.core as core
+    from ionocraft.errors import WorkTooLargeError
+    from ionocraft.simulation import estimate_work
+
+    _, rk4 = estimate_work(1, 4, 5_000_000_000_000, 2_560_001, method="rk4", duration=5.0)
+    _, adaptive = estimate_work(1, 4, 5_000_000_000_000, 2_560_001, method="adaptive", duration=5.0)
+    _, few = estimate_work(1, 4, 5_000, 5_001, method="adaptive", duration=5.0)
+    assert rk4 > 86400 and 300 < adaptive < 900 and few < 3.0
+    monkeypatch.setattr(progress, "LONG_SECONDS", 60.0)       # the refusal itself, before anything runs
+
+    def ran(*args, **kwargs):
+        raise AssertionError("ran without refusing")
+
+    monkeypatch.setattr(core, "_run_adaptive", ran)
+    with pytest.raises(WorkTooLargeError) as err:
+        simulate(EHDAV, "hover-recovery", method="adaptive", dt=1e-12)
+    text = str(err.value)
+    assert "\n" not in text and "is estimated to take" in text and "2,560,001 records" in text
+    assert "--record-every" in text and "--yes" in text

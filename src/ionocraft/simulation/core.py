@@ -70,6 +70,7 @@ from .options import (
     METHODS,
     SimulationOptions,
     Uncertainty,
+    adaptive_record_seconds,
     estimate_work,
     resolve_options,
 )
@@ -313,6 +314,9 @@ def run(o):
                     "(record_every, --record-every) or use fewer vehicles")
         else:
             hint = f"each vehicle needs about {format_bytes(nbytes / o.n)}: use fewer vehicles"
+    elif o.method == "adaptive" and adaptive_record_seconds(o.n, o.n_rec) > seconds / 2:
+        hint = (f"the adaptive method evaluates the law once per record after the solve ({o.n_rec:,} records): "
+                "record fewer samples (--record-every) or use a larger dt")
     else:
         hint = "use fewer vehicles, a larger dt or a shorter duration"
     check_work(what, seconds=seconds, nbytes=nbytes, allow_long=o.allow_long, hint=hint)

@@ -56,6 +56,10 @@ _ADAPTIVE_PER_SIM_SECOND = 0.2       # s per vehicle and simulated second, no no
 _ADAPTIVE_PER_NOISE_STEP = 0.02      # s per vehicle and noise step (the solver restarts at each)
 _ADAPTIVE_SCHEDULE_CALL = 3e-4       # s per open-loop schedule call (one per right-hand side)
 _ADAPTIVE_CALLS_PER_SIM_SECOND = 4e4  # right-hand sides per simulated second of an open-loop maneuver
+# The adaptive method's thrusts at the records: one law call per record in Python after the solve,
+# measured 0.05-0.1 ms a record (2.5 M records, the automatic thinning's most, took 2-4 min).
+_ADAPTIVE_PER_RECORD = 2e-4          # s per recorded sample
+_ADAPTIVE_PER_VEHICLE_RECORD = 1e-6  # s per vehicle and recorded sample
 
 
 
@@ -156,7 +160,17 @@ def estimate_work(n, m, total, n_rec, method="rk4", hold="step", open_loop=False
             seconds += n * total * _ADAPTIVE_PER_NOISE_STEP
         if open_loop:
             seconds += sim * _ADAPTIVE_CALLS_PER_SIM_SECOND * _ADAPTIVE_SCHEDULE_CALL * schedule_width
+        seconds += adaptive_record_seconds(n, n_rec)
     return nbytes, seconds
+
+
+def adaptive_record_seconds(n, n_rec):
+    """Estimated seconds of the adaptive method's thrusts at the records (a law call per record, after the solve).
+
+    >>> round(adaptive_record_seconds(1, 2_500_001))
+    503
+    """
+    return float(n_rec) * (_ADAPTIVE_PER_RECORD + float(n) * _ADAPTIVE_PER_VEHICLE_RECORD)
 
 
 

@@ -20,7 +20,7 @@ from ..model.states import (
     N_STATES,
     QUATERNION_STATE_NAMES,
 )
-from .options import _SCHEDULE_BYTES
+from .options import _SCHEDULE_BYTES, adaptive_record_seconds
 
 
 def _stop_text(code, t, limits, model="paper"):
@@ -275,19 +275,28 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
     # Thrusts at the record times, from the recorded states (same law; schedule at the record time).
     sat_count = np.zeros((n, m))
     sat_any = np.zeros(n)
-    for r, t in enumerate(rec_times):
-        ids = np.where(np.all(np.isfinite(out_x[:, r]), axis=1))[0]
-        if not ids.size:
-            continue
-        sub_ctrl, _ = subset(ids)
-        ucmd = np.empty((m, ids.size))
-        uapp = np.empty((m, ids.size))
-        lim = np.zeros((m, ids.size), dtype=np.int64)
-        closed_loop_thrust(np.ascontiguousarray(out_x[ids, r].T), min(int(round(t / dt)), total), 0,
-                           sub_ctrl, schedule_at(t), ids.astype(np.int64), ucmd, uapp, lim)
-        out_ucmd[ids, r] = ucmd.T
-        out_uapp[ids, r] = uapp.T
-        if r < len(rec_times) - 1:
-            sat_count[ids] += lim.T * record_every
-            sat_any[ids] += (lim.sum(axis=0) > 0) * record_every
+    finite = np.all(np.isfinite(out_x), axis=2)         # (vehicles, records)
+    every = np.arange(n)
+    whole = subset(every)[0]                            # the usual case: made once, not once per record
+    # a law call per record, in Python: the records' own bar when they take a while (estimate_work counts them)
+    show_records = progress if progress is not None else adaptive_record_seconds(n, rec_times.size) > AUTO_SECONDS
+    with progress_bar(rec_times.size, "thrusts at the records (adaptive)", unit="record", show=show_records) as bar:
+        for r, t in enumerate(rec_times):
+            if r % 1000 == 999:
+                bar.update(1000)
+            ids = every if finite[:, r].all() else np.flatnonzero(finite[:, r])
+            if not ids.size:
+                continue
+            sub_ctrl = whole if ids is every else subset(ids)[0]
+            ucmd = np.empty((m, ids.size))
+            uapp = np.empty((m, ids.size))
+            lim = np.zeros((m, ids.size), dtype=np.int64)
+            closed_loop_thrust(np.ascontiguousarray(out_x[ids, r].T), min(int(round(t / dt)), total), 0,
+                               sub_ctrl, schedule_at(t), ids.astype(np.int64), ucmd, uapp, lim)
+            out_ucmd[ids, r] = ucmd.T
+            out_uapp[ids, r] = uapp.T
+            if r < len(rec_times) - 1:
+                sat_count[ids] += lim.T * record_every
+                sat_any[ids] += (lim.sum(axis=0) > 0) * record_every
+        bar.update(rec_times.size - bar.n)
     return sat_count, sat_any, run_time, stop_code
