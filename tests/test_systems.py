@@ -78,9 +78,10 @@ def test_python_api_takes_sympy_expressions_and_the_point():
     moved = control_affine_system([x1, x2], [0, x1 ** 2], [[1, 0]], point={"x1": 0.5})
     res = system_accessibility(moved, depth=3, stlc=True)
     assert res.stlc == "undecided" and res.stlc_condition == "not_equilibrium"
-    # an uncontrollable linear system is not accessible: the rank says so, the verdict stays honest
+    # an uncontrollable linear system is not accessible: nothing moves x2, a definite no (issue 28 item 8)
     res = system_accessibility(control_affine_system([x1, x2], [0, 0], [[1, 0]]), depth=3, stlc=True)
-    assert res.rank == 1 and res.missing_states == ["x2"] and res.stlc == "undecided"
+    assert res.rank == 1 and res.missing_states == ["x2"] and res.stlc == "no"
+    assert res.stlc_condition == "not_accessible" and "nothing moves x2" in res.stlc_reason
 
 
 def test_with_values_changes_parameters_and_point():
@@ -137,6 +138,44 @@ def test_paper_vehicles(overrides, model, verdict, condition):
 def test_a_shallow_depth_is_undecided_not_wrong():
     res = system_accessibility(load_system(next(p for p in SYSTEMS if p.stem == "cube-drift")), depth=2, stlc=True)
     assert res.rank == 1 and res.stlc == "undecided"
+
+
+FROZEN_STATE = """name = "x1' = u, x2' = x1^3, x3' = 0"
+states = ["x1", "x2", "x3"]
+drift = ["0", "x1**3", "0"]
+inputs = [["1", "0", "0"]]
+"""
+
+
+def test_a_state_nothing_moves_is_a_definite_no(cli, tmp_path):
+    """Issue 28 item 8: x3' is zero in the drift and in every input field, so every bracket's x3 component
+    is zero: not accessible, not STLC (was "undecided: deeper brackets may add directions")."""
+    path = tmp_path / "frozen.toml"
+    path.write_text(FROZEN_STATE)
+    res = system_accessibility(load_system(path), depth=4, stlc=True)
+    assert (res.rank, res.stlc, res.stlc_condition) == (2, "no", "not_accessible")
+    assert "x3' is identically zero in the drift and in every input field" in res.stlc_reason
+    assert [(q.name, q.kind) for q in res.conserved] == [("x3", "conserved")]
+    r = cli("lie", "--system", path, "--stlc", "--json")
+    d = json.loads(r.stdout)
+    assert d["stlc"] == "no" and d["conserved"][0]["name"] == "x3" and d["accessible"] is False
+
+
+def test_first_integrals_and_autonomous_states_of_a_system_answer_no():
+    x1, x2, x3 = sp.symbols("x1 x2 x3")
+    # x1 + x3 is a first integral of the drift and of the input field
+    system = control_affine_system([x1, x2, x3], [-x3, x1**3, x3], [[1, 0, -1]])
+    res = system_accessibility(system, depth=4, stlc=True)
+    assert res.stlc == "no" and res.stlc_condition == "not_accessible"
+    (q,) = res.conserved
+    assert q.kind == "conserved" and q.expression == "x1 + x3" and "first integral" in res.stlc_reason
+    # no input moves (x2, x3), whose drift depends on them only: they evolve on their own
+    system = control_affine_system([x1, x2, x3], [x2, x3, -x2], [[1, 0, 0]])
+    res = system_accessibility(system, depth=3, stlc=True)
+    assert res.stlc == "no" and {(q.name, q.kind) for q in res.conserved} == {("x2", "autonomous"),
+                                                                              ("x3", "autonomous")}
+    # an accessible system has none, and the examples keep their answers (test_textbook_systems...)
+    assert system_accessibility(control_affine_system([x1, x2], [x2, 0], [[0, 1]]), stlc=True).conserved == []
 
 
 def test_cli_json_keys(cli, tmp_path):

@@ -28,7 +28,8 @@ sufficient (``"yes"``)
 
 necessary (``"no"``)
     1. not accessible: a quantity that no input changes is conserved (the
-       vehicles' structural invariants, :mod:`ionocraft.analysis.conserved`);
+       vehicles' structural invariants, :mod:`ionocraft.analysis.conserved`;
+       a system's, :func:`ionocraft.analysis.systems.system_invariants`);
     2. one input: ``[g, [f, g]](x0)`` must lie in ``S1 = span{ad_f^k
        g(x0)}`` (Sussmann 1983, "Lie brackets and local controllability: a
        sufficient condition for scalar-input systems", SIAM J. Control

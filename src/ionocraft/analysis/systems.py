@@ -52,7 +52,7 @@ from .lyndon import bracket_text, lyndon_brackets, lyndon_count
 from .stlc import BracketTrees, accept, stlc_verdict, word_tree
 
 __all__ = ["ControlAffineSystem", "control_affine_system", "load_system", "system_accessibility",
-           "SystemAccessibilityResult", "SYSTEM_KEYS", "MAX_DEPTH"]
+           "system_invariants", "SystemAccessibilityResult", "SYSTEM_KEYS", "MAX_DEPTH"]
 
 #: The keys a system file may have.
 SYSTEM_KEYS = ("name", "source", "states", "drift", "inputs", "point", "parameters", "published_stlc")
@@ -299,6 +299,113 @@ def load_system(path):
         raise ParameterError(f"system file {label}: {exc}") from None
 
 
+# --------------------------------------------------------------------------- invariants
+
+def system_invariants(system, n_points=8, seed=1):
+    """Functions of the state that no input changes and that evolve on their own (exact where it can be).
+
+    The system files' counterpart of the vehicles' search
+    (:func:`ionocraft.analysis.conserved.structural_invariants`):
+
+    * the largest family of states that no input field moves (their
+      components are identically zero in every ``g_i``) and whose drift
+      components depend on the family's states only: they evolve on their
+      own (``autonomous``), whatever the inputs; a state whose component is
+      identically zero in the drift too is ``conserved``.  Exact (SymPy:
+      zero expressions and free symbols).
+    * a linear first integral ``c . x`` common to every field (``c . f = 0``
+      and ``c . g_i = 0`` identically, its coefficients from the fields at
+      random states, then checked at others; relative tolerance 1e-9).
+
+    Either one is a direction no bracket reaches (its differential
+    annihilates every bracket of the fields it annihilates), so at an
+    equilibrium the system is not accessible, hence not STLC.
+
+    Parameters
+    ----------
+    system : ControlAffineSystem
+    n_points : int, optional
+        Random states of the linear search (and as many to check it).
+    seed : int, optional
+
+    Returns
+    -------
+    list of ConservedQuantity
+    """
+    from .conserved import ConservedQuantity, format_linear
+
+    sp = _sympy()
+    n = system.n_states
+    x = list(system.symbols)
+    fields = [list(system.drift)] + [list(g) for g in system.inputs]
+    zero = [[sp.simplify(fl[i]) == 0 for i in range(n)] for fl in fields]
+    family = {i for i in range(n) if all(z[i] for z in zero[1:])}
+    while True:
+        keep = {i for i in family if not (sp.simplify(fields[0][i]).free_symbols & {x[j] for j in range(n)
+                                                                                    if j not in family})}
+        if keep == family:
+            break
+        family = keep
+    out = []
+    for i in sorted(family):
+        name = system.states[i]
+        drift = sp.simplify(fields[0][i])
+        if zero[0][i]:
+            out.append(ConservedQuantity(
+                name=name, expression=name, kind="conserved", rate=f"d/dt {name} = 0",
+                reason=f"{name}' is identically zero in the drift and in every input field, so every bracket's "
+                       f"{name} component is zero too and nothing moves {name}",
+                covector={name: 1.0}, explains=[name], rate_terms={}))
+        else:
+            out.append(ConservedQuantity(
+                name=name, expression=name, kind="autonomous", rate=f"d/dt {name} = {drift}",
+                reason=f"no input field moves {name} and its drift depends only on "
+                       f"{', '.join(system.states[j] for j in sorted(family))}, so {name} evolves on its own",
+                covector={name: 1.0}, explains=[name]))
+    # linear first integrals common to all fields, outside the family's conserved states
+    rng = np.random.default_rng(seed)
+    exprs = [sp.lambdify(x, sp.Matrix(fl), "numpy") for fl in fields]
+    scale = np.maximum(np.abs(np.asarray(system.point, dtype=float)), 1.0)
+
+    def columns(count):
+        cols = []
+        for _ in range(count):
+            pt = np.asarray(system.point, dtype=float) + rng.uniform(-1, 1, n) * scale
+            with np.errstate(all="ignore"):
+                cols.extend(np.asarray(e(*pt), dtype=float).reshape(n) for e in exprs)
+        return np.array(cols).T          # n x (points * fields)
+
+    try:
+        fit, check = columns(n_points), columns(n_points)
+    except (TypeError, ValueError, ZeroDivisionError, OverflowError):
+        return out
+    if not (np.all(np.isfinite(fit)) and np.all(np.isfinite(check))):
+        return out
+    taken = [i for i, q in enumerate(out) if q.kind == "conserved"]
+    basis = np.eye(n)[:, [i for i in range(n) if i not in [system.states.index(out[k].name) for k in taken]]]
+    if basis.shape[1]:
+        reduced = basis.T @ fit
+        u, sv, _ = np.linalg.svd(reduced, full_matrices=True)
+        big = sv.max(initial=0.0)
+        null = u[:, int(np.sum(sv > 1e-9 * max(big, 1e-300))):] if big > 0 else u
+        for k in range(null.shape[1]):
+            c = basis @ null[:, k]
+            if np.count_nonzero(np.abs(c) > 1e-9) <= 1:
+                continue                # a single state: found exactly above
+            c = c / c[np.argmax(np.abs(c))]
+            size = np.abs(check).max(initial=0.0)
+            if np.abs(c @ check).max(initial=0.0) > 1e-9 * max(size, 1e-300):
+                continue
+            used = np.abs(c) > 1e-12
+            text = format_linear(list(c[used]), [system.states[i] for i in np.flatnonzero(used)])
+            out.append(ConservedQuantity(
+                name=f"first_integral_{k + 1}", expression=text, kind="conserved", rate="d/dt = 0",
+                reason=f"{text} is a first integral of every field (c . f = 0 and c . g_i = 0 at every state "
+                       "checked), so nothing changes it",
+                covector={system.states[i]: float(c[i]) for i in np.flatnonzero(used)}))
+    return out
+
+
 # --------------------------------------------------------------------------- accessibility and STLC
 
 @dataclass(frozen=True, eq=False)
@@ -321,6 +428,7 @@ class SystemAccessibilityResult:
     stlc_bracket: str | None = None
     stlc_theta: float | None = None
     stlc_symmetrization: dict | None = None
+    conserved: list = field(default_factory=list)
 
     @property
     def n_states(self):
@@ -338,7 +446,7 @@ class SystemAccessibilityResult:
                "n_states": self.n_states, "accessible": self.accessible, "missing_states": list(self.missing_states),
                "rank_by_depth": {str(k): v for k, v in self.rank_by_depth.items()},
                "brackets": self.new_directions, "n_brackets": self.n_brackets, "n_pruned": self.n_pruned,
-               "seconds": self.seconds}
+               "seconds": self.seconds, "conserved": [q.to_dict() for q in self.conserved]}
         if self.stlc is not None:
             out.update({"stlc": self.stlc, "stlc_reason": self.stlc_reason, "stlc_condition": self.stlc_condition,
                         "stlc_bracket": self.stlc_bracket, "stlc_theta": self.stlc_theta,
@@ -362,6 +470,10 @@ class SystemAccessibilityResult:
             lines.append(f"    {d['depth']}  {d['bracket']}  {value}")
         if self.missing_states:
             lines.append(f"  never reached (depth <= {self.depth}): {', '.join(self.missing_states)}")
+        if self.conserved:
+            lines.append("  structural invariants (no input changes them):")
+            for q in self.conserved:
+                lines.append("    " + q.describe())
         if self.stlc is not None:
             lines.append(f"  small-time locally controllable: {self.stlc} ({self.stlc_reason})")
             if s.published_stlc is not None:
@@ -447,17 +559,23 @@ def system_accessibility(system, depth=4, rtol=None, stlc=False):
         u, _, _ = np.linalg.svd(q, full_matrices=True) if rank else (np.eye(n), None, None)
         null = u[:, rank:]
         missing = [system.states[i] for i in range(n) if np.linalg.norm(null[i]) > 1e-8]
+    found = system_invariants(system) if rank < n else []
+    invariant = None
+    if found:
+        q = found[0]
+        invariant = q.reason
     verdict = None
     if stlc:
         A = np.array(system.drift.jacobian(x).subs(at).evalf(), dtype=float).reshape(n, n)
         B = np.column_stack([value(g) for g in system.inputs]) if m else np.zeros((n, 0))
         verdict = stlc_verdict(n=n, n_inputs=m, brackets=brackets, trees=trees, A=A, B=B, rtol=rtol, depth=depth,
                                accessibility_rank=rank, names=names, drift_identically_zero=drift_zero,
-                               drift_at_point=value(system.drift))
+                               drift_at_point=value(system.drift), invariant=invariant)
     seconds = time.perf_counter() - start
     extra = {} if verdict is None else {"stlc": verdict.verdict, "stlc_reason": verdict.reason,
                                         "stlc_condition": verdict.condition, "stlc_bracket": verdict.bracket,
                                         "stlc_theta": verdict.theta, "stlc_symmetrization": verdict.symmetrization}
     return SystemAccessibilityResult(system=system, rank=rank, depth=depth, rank_by_depth=rank_by_depth,
                                      new_directions=new_directions, missing_states=missing,
-                                     n_brackets=len(basis), n_pruned=n_pruned, seconds=seconds, **extra)
+                                     n_brackets=len(basis), n_pruned=n_pruned, seconds=seconds, conserved=found,
+                                     **extra)
