@@ -47,6 +47,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.expressions import CONSTANTS, FUNCTIONS, evaluate
 from ..model.vehicle import read_toml
+from .conserved import ConservedQuantity, format_linear
 from .lie import DEFAULT_RTOL
 from .lyndon import bracket_text, lyndon_brackets, lyndon_count
 from .stlc import BracketTrees, accept, stlc_verdict, word_tree
@@ -332,8 +333,6 @@ def system_invariants(system, n_points=8, seed=1):
     -------
     list of ConservedQuantity
     """
-    from .conserved import ConservedQuantity, format_linear
-
     sp = _sympy()
     n = system.n_states
     x = list(system.symbols)
