@@ -31,6 +31,23 @@ def test_analyze_json(cli, alpha, rank, lost):
     assert data["input_names"] == ["thrust_1", "thrust_2", "thrust_3", "thrust_4"]
 
 
+def test_analyze_is_a_report_and_a_check_with_check(cli):
+    """Issue 28 item 9: analyze exits 0 whatever the rank (scripts read its A, B); --check makes it a check."""
+    for alpha, status in (("0.3", 0), ("0", 1)):
+        assert cli("analyze", "paper-ehdav", "--set", f"alpha={alpha}").returncode == 0
+        res = cli("analyze", "paper-ehdav", "--set", f"alpha={alpha}", "--check", "--json")
+        assert res.returncode == status and json.loads(res.stdout)["controllability_rank"] == (12 if status == 0
+                                                                                               else 10)
+    res = cli("analyze", "--help")
+    assert res.returncode == 0 and "--check" in res.stdout and "exit status" in res.stdout
+
+
+def test_every_check_says_its_exit_status_in_its_help(cli):
+    for command in ("size", "authority", "tilt", "observe", "lie", "analyze", "fit-iv"):
+        res = cli(command, "--help")
+        assert res.returncode == 0 and "exit status" in res.stdout.lower(), command
+
+
 def test_analyze_hexacopter_text(cli, hexacopter_path):
     res = cli("analyze", hexacopter_path, "--model", "rigid_body")
     assert res.returncode == 0, res.stderr

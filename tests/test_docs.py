@@ -251,6 +251,7 @@ EXPECT = {
                                                      and "uncontrollable states: yaw, yaw_dot" in r.out
                                                      and "rank drops iff C = 0" in r.out),
     "ionocraft analyze examples/hexacopter.toml --model rigid_body": (0, lambda r: "Kalman rank 12 of 12" in r.out),
+    "ionocraft analyze paper-ehdav --set alpha=0 --check": (1, lambda r: "Kalman rank 10 of 12" in r.out),
     "ionocraft size berkeley-2018": (0, lambda r: "thrust-to-weight (sum of max thrust / weight): 4.564" in r.out
                                      and "hover power 771.3 mW" in r.out),
     "ionocraft authority examples/hexacopter-du2015.toml --failures 1":
@@ -258,7 +259,7 @@ EXPECT = {
     "ionocraft tilt paper-ehdav --plot tilt.png --json":
         (0, lambda r: abs(r.json()["best_alpha"] - 0.8536) < 5e-4 and r.file("tilt.png").exists()),
     "ionocraft lie paper-ehdav --set alpha=0 --model rigid_body":
-        (0, lambda r: "rank 11 of 12 (NOT accessible)" in r.out and "[[f, g1], [f, g2]]" in r.out),
+        (1, lambda r: "rank 11 of 12 (NOT accessible)" in r.out and "[[f, g1], [f, g2]]" in r.out),
     "ionocraft sweep paper-ehdav --grid alpha=-0.5:0.5:41 --grid max_thrust=0.1e-3:0.6e-3:26 --out tilt.parquet "
     "--plot tilt.png": (0, lambda r: _sweep(r, "tilt.parquet", 41 * 26, ["hover_feasible", "controllability_rank",
                                                                         "hover_power_factor"])
@@ -322,20 +323,20 @@ EXPECT = {
     "ionocraft tilt paper-ehdav --set max_thrust=0.3e-3 --range 0:80*deg:161 --json":
         (0, lambda r: abs(r.json()["best_alpha"] - 0.4593) < 5e-4 and abs(r.json()["best_acai"] - 1.47e-6) < 1e-8),
     # docs/nonlinear.md
-    "ionocraft lie paper-ehdav --set alpha=0": (0, lambda r: "rank 10 of 12 (NOT accessible)" in r.out),
+    "ionocraft lie paper-ehdav --set alpha=0": (1, lambda r: "rank 10 of 12 (NOT accessible)" in r.out),
     "ionocraft lie paper-ehdav --set alpha=0 --set J1=8e-10 --model rigid_body":
         (0, lambda r: "rank 12 of 12" in r.out),
     "ionocraft lie paper-ehdav --depth 3": (0, lambda r: "rank 12 of 12" in r.out),
     "ionocraft lie paper-ehdav --model rigid_body --depth 5 --json": (0, _lie_json(12, None, [])),
     "ionocraft lie paper-ehdav --set alpha=0 --model rigid_body --state roll=10*deg --state yaw_dot=1":
-        (0, lambda r: "at state roll=0.1745, yaw_dot=1" in r.out),
+        (1, lambda r: "at state roll=0.1745, yaw_dot=1" in r.out),
     "ionocraft lie paper-ehdav --set alpha=0 --json":
-        (0, lambda r: _lie_json(10, {"0": 3, "1": 6, "2": 8, "3": 10, "4": 10}, ["yaw", "yaw_dot"])(r)
+        (1, lambda r: _lie_json(10, {"0": 3, "1": 6, "2": 8, "3": 10, "4": 10}, ["yaw", "yaw_dot"])(r)
          and r.json()["n_brackets"] == 829 and r.json()["n_pruned"] == 760
          and abs(r.json()["rank_margin"]["smallest_accepted"] - 0.0016716) < 1e-6),
     "ionocraft lie paper-ehdav --depth 3 --json": (0, _lie_json(12, {"0": 4, "1": 8, "2": 10, "3": 12}, [])),
     "ionocraft lie --system examples/systems/square-drift.toml --stlc":
-        (0, lambda r: "rank 2 of 2 (accessible)" in r.out and "small-time locally controllable: no" in r.out),
+        (1, lambda r: "rank 2 of 2 (accessible)" in r.out and "small-time locally controllable: no" in r.out),
     "ionocraft lie --system examples/systems/cube-drift.toml --stlc --json":
         (0, lambda r: r.json()["stlc"] == "yes" and r.json()["stlc_condition"] == "sussmann"
          and r.json()["accessibility_rank"] == 2),
@@ -343,9 +344,9 @@ EXPECT = {
         (0, lambda r: "rank 4 of 4" in r.out and "controllable: yes (driftless" in r.out),
     "ionocraft lie paper-ehdav --stlc": (0, lambda r: "controllable: yes (the linearization is controllable" in r.out),
     "ionocraft lie paper-ehdav --set alpha=0 --stlc":
-        (0, lambda r: "controllable: no (not accessible: yaw" in r.out),
+        (1, lambda r: "controllable: no (not accessible: yaw" in r.out),
     "ionocraft lie paper-ehdav --set alpha=0 --model rigid_body --stlc":
-        (0, lambda r: "controllable: no (not accessible: body_rate_z" in r.out),
+        (1, lambda r: "controllable: no (not accessible: body_rate_z" in r.out),
     "ionocraft lie paper-ehdav --set alpha=0 --set J1=8e-10 --model rigid_body --stlc":
         (0, lambda r: "controllable: yes (Sussmann's condition (theta = 1)" in r.out),
     # docs/observability.md

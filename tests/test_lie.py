@@ -428,7 +428,7 @@ def test_paper_yaw_is_autonomous_in_simulation(flat):
                                                   ("rigid_body", 11, ["yaw_dot"])])
 def test_cli_lie_json(cli, model, rank, missing):
     res = cli("lie", "paper-ehdav", "--set", "alpha=0", "--model", model, "--json")
-    assert res.returncode == 0, res.stderr
+    assert res.returncode == 1, res.stderr         # a check whose answer is no: not accessible (JSON still on stdout)
     data = json.loads(res.stdout)
     assert data["accessibility_rank"] == rank and data["n_states"] == 12
     assert data["missing_states"] == missing
@@ -449,7 +449,7 @@ def test_cli_lie_text_and_state(cli):
 
 def test_cli_lie_depth_zero(cli):
     res = cli("lie", "paper-ehdav", "--set", "alpha=0", "--depth", "0", "--json")
-    assert res.returncode == 0, res.stderr
+    assert res.returncode == 1, res.stderr
     data = json.loads(res.stdout)
     assert data["depth"] == 0 and data["accessibility_rank"] == 3 and data["rank_by_depth"] == {"0": 3}
     assert [b["bracket"] for b in data["brackets"]] == ["g1", "g2", "g3"]
@@ -485,3 +485,21 @@ def test_bracket_count_is_estimated_before_any_work():
 
     with pytest.raises(WorkTooLargeError, match=r"Lie brackets of 17 fields up to depth 5 is estimated to take"):
         accessibility(vehicle_from_spec(many), depth=5)
+
+
+@pytest.mark.parametrize("args, status", [
+    (["paper-ehdav"], 0),                                                   # accessible
+    (["paper-ehdav", "--set", "alpha=0"], 1),                               # not accessible
+    (["paper-ehdav", "--stlc"], 0),                                         # STLC: yes
+    (["paper-ehdav", "--set", "alpha=0", "--model", "rigid_body", "--stlc"], 1),   # STLC: no
+    (["--system", "examples/systems/square-drift.toml", "--stlc"], 1),      # accessible, but STLC: no
+    (["--system", "examples/systems/cube-drift.toml", "--stlc", "--depth", "2"], 1),   # undecided
+    (["--system", "examples/systems/cube-drift.toml", "--stlc"], 0),
+])
+def test_lie_is_a_check_its_exit_status_is_the_answer(cli, args, status):
+    """Issue 28 item 9: lie exits 1 when the answer is not yes (as observe, size, authority), 0 when it is."""
+    res = cli("lie", *args)
+    assert res.returncode == status, res.stderr
+    assert res.stdout and not res.stderr.strip()
+    res = cli("lie", *args, "--json")
+    assert res.returncode == status and json.loads(res.stdout)["accessibility_rank"] > 0

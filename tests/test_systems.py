@@ -157,6 +157,7 @@ def test_a_state_nothing_moves_is_a_definite_no(cli, tmp_path):
     assert "x3' is identically zero in the drift and in every input field" in res.stlc_reason
     assert [(q.name, q.kind) for q in res.conserved] == [("x3", "conserved")]
     r = cli("lie", "--system", path, "--stlc", "--json")
+    assert r.returncode == 1, r.stderr
     d = json.loads(r.stdout)
     assert d["stlc"] == "no" and d["conserved"][0]["name"] == "x3" and d["accessible"] is False
 
@@ -181,7 +182,7 @@ def test_first_integrals_and_autonomous_states_of_a_system_answer_no():
 def test_cli_json_keys(cli, tmp_path):
     path = next(p for p in SYSTEMS if p.stem == "square-drift")
     r = cli("lie", "--system", path, "--stlc", "--depth", "3", "--json")
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 1, r.stderr      # a check: STLC no
     d = json.loads(r.stdout)
     for key in ("accessibility_rank", "n_states", "missing_states", "stlc", "stlc_reason", "depth"):
         assert key in d

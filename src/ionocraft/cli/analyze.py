@@ -6,7 +6,20 @@ COMMAND = "analyze"
 HELP = "hover trim, linearization and controllability of a vehicle"
 ORDER = 20
 
-from .common import add_json_argument, add_model_argument, add_vehicle_arguments, load_from_args, print_json
+EPILOG = ("exit status: analyze is a report (the trim, A, B and the rank, in --json and --mat for scripts):\n"
+          "0 whatever the rank; with --check it is a check of controllability at hover: 0 when the\n"
+          "linearization is controllable (Kalman rank n), 1 when it is not (the report is still printed);\n"
+          "2 bad input or a vehicle that cannot hover (no trim to linearize at); see ionocraft --help")
+
+from .common import (
+    EXIT_NEGATIVE,
+    EXIT_OK,
+    add_json_argument,
+    add_model_argument,
+    add_vehicle_arguments,
+    load_from_args,
+    print_json,
+)
 
 
 def add_arguments(parser):
@@ -21,6 +34,9 @@ def add_arguments(parser):
     parser.add_argument("--controllable-subsystem", action="store_true",
                         help="with --controller: if the linearization is uncontrollable, design on its "
                              "controllable part")
+    parser.add_argument("--check", action="store_true",
+                        help="a check: exit status 1 when the hover linearization is not controllable (without "
+                             "it analyze is a report and exits 0 whatever the rank)")
     parser.add_argument("--mat", default=None, metavar="FILE.mat",
                         help="also write A, B, the hover state and thrust, state and input names and units, the rank "
                              "and provenance as a MATLAB/Octave .mat file (scipy.io.savemat)")
@@ -64,4 +80,6 @@ def run(args):
             print(loops.text())
         if written:
             print(f"wrote {written}")
-    return 0
+    if args.check and not result.controllability.controllable:
+        return EXIT_NEGATIVE
+    return EXIT_OK

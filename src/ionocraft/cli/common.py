@@ -5,7 +5,8 @@ The conventions of every ``ionocraft`` command are written here once
 
 * exit status 0 when the command did its job (for a check, the answer is
   yes); 1 when it did its job and the answer is negative (a check that
-  fails, a vehicle that cannot hover in a command that still reports on it,
+  fails: size, authority, tilt, observe, lie, ``analyze --check``, fit-iv;
+  ``analyze`` alone is a report, a vehicle that cannot hover in a command that still reports on it,
   a sweep with designs left to compute, a report with a section that hit an
   internal error); 2 for bad input or an infeasible request (one line on
   stderr, nothing written); 128 + the signal number when interrupted: 130
@@ -55,11 +56,16 @@ CONVENTIONS = """\
 conventions of every command:
   exit status   0  done (for a check: the answer is yes)
                 1  done, and the answer is negative: a check that fails (size: cannot
-                   hover; authority: not positively controllable; fit-iv: poor fit), a
-                   vehicle that cannot hover in a command that still reports on it
-                   (size, authority, tilt, report), a sweep with designs left to compute
-                   or in which every design failed, a report with a section that hit an
-                   internal error
+                   hover; authority: not positively controllable; observe: a state not
+                   observable; lie: not accessible, or with --stlc not proved small-time
+                   locally controllable (no or undecided); analyze --check: the hover
+                   linearization is not controllable; fit-iv: poor fit), a vehicle that
+                   cannot hover in a command that still reports on it (size, authority,
+                   tilt, report), a sweep with designs left to compute or in which every
+                   design failed, a report with a section that hit an internal error;
+                   the report and --json are printed either way
+                   checks: size, authority, tilt, observe, lie, analyze --check, fit-iv;
+                   analyze without --check is a report (0 whatever the rank)
                 2  bad input or an infeasible request (unknown vehicle or parameter, a
                    value out of range, a missing or malformed file, an output that cannot
                    be written, a vehicle that cannot hover where the command needs its

@@ -10,6 +10,9 @@ COMMAND = "fit-iv"
 HELP = "fit Townsend's corona law I = C V (V - V0) (and the loss factor beta) to measured data"
 ORDER = 35
 
+EPILOG = ("exit status (a check): 0 for a good fit, 1 when the fit is computed (and printed) but judged poor\n"
+          "(fit_quality starts with 'poor'), 2 bad input; see ionocraft --help")
+
 from .common import EXIT_NEGATIVE, EXIT_OK, add_json_argument, check_figure, print_json
 
 

@@ -6,8 +6,15 @@ COMMAND = "lie"
 HELP = "nonlinear accessibility: Lie-bracket rank, directions never reached, conserved quantities"
 ORDER = 60
 
+EPILOG = ("exit status (a check): 0 when the answer is yes: accessible (the brackets span every direction) or,\n"
+          "with --stlc, small-time locally controllable; 1 when it is not: not accessible up to --depth, or\n"
+          "the STLC verdict is no or undecided (the report and --json are still printed, and say which);\n"
+          "2 bad input (a vehicle that cannot hover, a malformed system file); see ionocraft --help")
+
 from ..io.progress import progress_bar
 from .common import (
+    EXIT_NEGATIVE,
+    EXIT_OK,
     add_json_argument,
     add_model_argument,
     add_progress_arguments,
@@ -113,7 +120,18 @@ def run(args):
         print_json(result.to_dict())
     else:
         print(result.summary())
-    return 0
+    return check_status(result.accessible, result.stlc)
+
+
+def check_status(accessible, stlc=None):
+    """The exit status of ``lie``: 0 for a yes (accessible; with --stlc, STLC), 1 otherwise.
+
+    >>> check_status(True), check_status(False), check_status(True, "yes"), check_status(True, "undecided")
+    (0, 1, 0, 1)
+    """
+    if stlc is not None:
+        return EXIT_OK if stlc == "yes" else EXIT_NEGATIVE
+    return EXIT_OK if accessible else EXIT_NEGATIVE
 
 
 def _run_system(args):
@@ -137,4 +155,4 @@ def _run_system(args):
         print_json(result.to_dict())
     else:
         print(result.summary())
-    return 0
+    return check_status(result.accessible, result.stlc)
