@@ -361,9 +361,10 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
         Show a progress bar on stderr: True, False (default), or None to
         show it when the sweep is expected to take more than a few seconds.
     allow_long : bool, optional
-        Run a sweep estimated (from two small timed probe chunks) to take
-        longer than :data:`ionocraft.io.progress.LONG_SECONDS`; without it such
-        a sweep stops after the probes (which are saved) with the estimate.
+        Run a sweep estimated (from small timed probe chunks spread over the
+        whole grid, :func:`probe_ids`) to take longer than
+        :data:`ionocraft.io.progress.LONG_SECONDS`; without it such a sweep
+        stops after the probes with the estimate, nothing written.
 
     Returns
     -------
