@@ -828,3 +828,44 @@ def test_simulate_and_resolve_options_take_the_same_keywords():
     from ionocraft.simulation.options import resolve_options
 
     assert inspect.signature(simulate) == inspect.signature(resolve_options)
+
+
+def test_the_adaptive_estimate_counts_its_records_and_refuses_in_one_line(monkeypatch):
+    """Issue 28 item 4: the adaptive method evaluates the law once per record after the solve (~0.1 ms
+    each): --dt 1e-12 keeps 2.56 M records (minutes), which its estimate (the solve alone, ~1.5 s) missed."""
+    import ionocraft.io.progress as progress
+    import ionocraft.simulation.core as core
+    from ionocraft.errors import WorkTooLargeError
+    from ionocraft.simulation import estimate_work
+
+    _, rk4 = estimate_work(1, 4, 5_000_000_000_000, 2_560_001, method="rk4", duration=5.0)
+    _, adaptive = estimate_work(1, 4, 5_000_000_000_000, 2_560_001, method="adaptive", duration=5.0)
+    _, few = estimate_work(1, 4, 5_000, 5_001, method="adaptive", duration=5.0)
+    assert rk4 > 86400 and 300 < adaptive < 900 and few < 3.0
+    monkeypatch.setattr(progress, "LONG_SECONDS", 60.0)       # the refusal itself, before anything runs
+
+    def ran(*args, **kwargs):
+        raise AssertionError("ran without refusing")
+
+    monkeypatch.setattr(core, "_run_adaptive", ran)
+    with pytest.raises(WorkTooLargeError) as err:
+        simulate(EHDAV, "hover-recovery", method="adaptive", dt=1e-12)
+    text = str(err.value)
+    assert "\n" not in text and "is estimated to take" in text and "2,560,001 records" in text
+    assert "--record-every" in text and "--yes" in text
+
+
+def test_an_adaptive_run_of_too_many_steps_takes_its_metrics_on_the_records(monkeypatch):
+    """Beyond ADAPTIVE_EVERY_STEP_LIMIT steps of dt the adaptive method samples its records only (a law call
+    each): the metrics are the records' and the warning says so."""
+    import dataclasses
+
+    import ionocraft.simulation.runners as runners
+
+    monkeypatch.setattr(runners, "ADAPTIVE_EVERY_STEP_LIMIT", 10)
+    r = simulate(EHDAV, "hover-recovery", duration=0.2, method="adaptive", record_every=20)
+    assert r.step_metrics["every_steps"] == 20
+    on_records = dataclasses.replace(r, step_metrics=None).vehicle_metrics()
+    for key in ("max_abs_attitude_rad", "final_position_error_m", "max_abs_yaw_error_rad"):
+        np.testing.assert_array_equal(r.vehicle_metrics()[key], on_records[key])
+    assert any("taken on those samples" in w for w in r.run_warnings())

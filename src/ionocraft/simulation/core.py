@@ -74,6 +74,7 @@ from .options import (
     METHODS,
     SimulationOptions,
     Uncertainty,
+    adaptive_record_seconds,
     estimate_work,
     resolve_options,
 )
@@ -308,6 +309,9 @@ def run(o):
                     "(record_every, --record-every) or use fewer vehicles")
         else:
             hint = f"each vehicle needs about {format_bytes(nbytes / o.n)}: use fewer vehicles"
+    elif o.method == "adaptive" and adaptive_record_seconds(o.n, o.n_rec) > seconds / 2:
+        hint = (f"the adaptive method evaluates the law once per record after the solve ({o.n_rec:,} records): "
+                "record fewer samples (--record-every) or use a larger dt")
     else:
         hint = "use fewer vehicles, a larger dt or a shorter duration"
     check_work(what, seconds=seconds, nbytes=nbytes, allow_long=o.allow_long, hint=hint)
@@ -380,13 +384,14 @@ def run(o):
     target = np.tile(o.waypoints.states[-1], (o.n, 1)) if o.waypoints is not None else setup["x_ref"]
     setup["metric_spec"] = metric_spec(o.scen.settling, target, setup["x0"])
     metric_acc = np.tile(np.array(METRIC_ACC_INITIAL), (o.n, 1))
+    metric_stride = 1                   # steps of dt between the steps the metrics are taken at
     if o.method == "rk4":
         sat_count, sat_any, steps_done, stop_code = _run_rk4(
             setup, o.n, o.m, o.total, o.dt, o.model, _HOLDS[o.hold], o.seed, o.yaw_frame, o.actuation, o.record_every,
             o.limits_rad, out_x, out_ucmd, out_uapp, show, seconds, out_attitude, metric_acc)
         run_time = steps_done * o.dt
     else:
-        sat_count, sat_any, run_time, stop_code = _run_adaptive(
+        sat_count, sat_any, run_time, stop_code, metric_stride = _run_adaptive(
             setup, o.n, o.m, o.total, o.dt, o.model, o.seed, o.yaw_frame, o.actuation, o.record_every, o.limits_rad,
             out_x, out_ucmd, out_uapp, o.rtol, o.atol, show, seconds, out_attitude, metric_acc)
     if o.waypoints is not None:
@@ -448,4 +453,4 @@ def run(o):
         yaw_target=o.scen.yaw_target, initial_state=setup["x0"],
         hold=o.hold if o.method == "rk4" else "continuous", record_every=o.record_every, settling=o.scen.settling,
         plant=setup["plant"], provenance=record, fastest_pole=setup["fastest_pole"], attitude=out_attitude,
-        step_metrics=step_metrics(metric_acc, stop_code == 0, o.dt))   # stop code 0: completed
+        step_metrics=dict(step_metrics(metric_acc, stop_code == 0, o.dt, metric_stride), every_steps=metric_stride))   # stop code 0: completed

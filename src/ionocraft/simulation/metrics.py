@@ -75,7 +75,7 @@ def metric_spec(settling, reference, initial_state):
     return np.ascontiguousarray(np.column_stack([ref, each, *norms]))
 
 
-def step_metrics(acc, completed, dt):
+def step_metrics(acc, completed, dt, every=1):
     """The per-vehicle metrics of :data:`VEHICLE_METRICS` from the kernel's accumulators (every step).
 
     Parameters
@@ -86,6 +86,8 @@ def step_metrics(acc, completed, dt):
         Which vehicles flew the whole run.
     dt : float
         Step (s).
+    every : int, optional
+        Steps of dt between the steps the metrics were taken at (1: every step).
 
     Returns
     -------
@@ -101,7 +103,7 @@ def step_metrics(acc, completed, dt):
     inside = flew & (acc[:, 5] == 1.0) & np.asarray(completed, dtype=bool)
     last_out = acc[:, 2]
     # as on records of every step: the time of the step after the last one outside a band (0: never outside)
-    settle = np.where(last_out < 0, 0.0, (last_out + 1) * dt)
+    settle = np.where(last_out < 0, 0.0, (last_out + every) * dt)
     cos_tilt = acc[:, 6]
     return {
         "max_abs_attitude_rad": np.where(flew, acc[:, 0], np.nan),

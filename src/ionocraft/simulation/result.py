@@ -430,7 +430,7 @@ class SimulationResult(RichDisplay):
                             f"> 0.5), so the run shows the sampling, not the design; use dt <= {0.2 * tau:.2g} s")
         if self.record_every > 1:
             every = self.record_every * self.dt
-            if self.step_metrics is not None:
+            if self.step_metrics is not None and self.step_metrics.get("every_steps", 1) == 1:
                 warnings.append(f"records thinned to every {_ordinal(self.record_every)} step ({every:.3g} s): the "
                                 "series, files and figures hold those samples; settling time, peaks and final "
                                 "values are taken at every step")

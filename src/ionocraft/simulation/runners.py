@@ -21,7 +21,7 @@ from ..model.states import (
     QUATERNION_STATE_NAMES,
 )
 from .metrics import accumulate_metrics
-from .options import _SCHEDULE_BYTES
+from .options import _SCHEDULE_BYTES, ADAPTIVE_EVERY_STEP_LIMIT, adaptive_record_seconds
 
 
 def _stop_text(code, t, limits, model="paper"):
@@ -234,27 +234,37 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
     sat_any = np.zeros(n)
     spec = setup["metric_spec"]
     next_step = [0]                 # the first step of dt not yet sampled
+    # every step of dt (metrics, saturated steps), unless there are too many: then the records' steps
+    stride = 1 if total <= ADAPTIVE_EVERY_STEP_LIMIT else record_every
 
     def sample(sol, idx, sub_ctrl, t_hi):
         """The dense output at every step of dt up to t_hi: metrics, and the limits acting (steps < total)."""
-        k_lo = next_step[0]
+        k_lo = -(-next_step[0] // stride) * stride
         k_hi = min(total, int(math.floor(t_hi / dt * (1 + 1e-12) + 1e-9)))
-        for a in range(k_lo, k_hi + 1, _SAMPLE_STEPS):
-            ks = np.arange(a, min(a + _SAMPLE_STEPS, k_hi + 1))
+        for a in range(k_lo, k_hi + 1, _SAMPLE_STEPS * stride):
+            ks = np.arange(a, min(a + _SAMPLE_STEPS * stride, k_hi + 1), stride)
+            if not ks.size:
+                continue
             ys = sol.sol(np.minimum(ks * dt, t_hi)).T.reshape(ks.size, idx.size, ns)
             xs = paper(ys)
             if metric_acc is not None:
                 sub = metric_acc[idx]
                 accumulate_metrics(sub, xs, ks, spec[idx], ys[..., 6:10] if quaternion else None)
                 metric_acc[idx] = sub
+            if stride > 1:
+                continue                # the saturated steps come from the records then
             ucmd = np.empty((m, idx.size))
             uapp = np.empty((m, idx.size))
-            for i, k in enumerate(ks[ks < total]):
+            for i, k in enumerate(ks):
                 lim = np.zeros((m, idx.size), dtype=np.int64)
                 closed_loop_thrust(np.ascontiguousarray(xs[i].T), int(k), 0, sub_ctrl, schedule_at(k * dt),
                                    idx.astype(np.int64), ucmd, uapp, lim)
-                sat_count[idx] += lim.T
-                sat_any[idx] += lim.sum(axis=0) > 0
+                if k % record_every == 0:           # the records' thrusts too
+                    out_ucmd[idx, k // record_every] = ucmd.T
+                    out_uapp[idx, k // record_every] = uapp.T
+                if k < total:
+                    sat_count[idx] += lim.T
+                    sat_any[idx] += lim.sum(axis=0) > 0
         next_step[0] = k_hi + 1
     with progress_bar(total, "simulating (adaptive)", unit="step", show=show) as bar:
         while active.size and t_start < t_end:
@@ -316,17 +326,31 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
             t_start = seg_hi
         if total > bar.n:
             bar.update(total - bar.n)
-    # Thrusts at the record times, from the recorded states (same law; schedule at the record time).
-    for r, t in enumerate(rec_times):
-        ids = np.where(np.all(np.isfinite(out_x[:, r]), axis=1))[0]
-        if not ids.size:
-            continue
-        sub_ctrl, _ = subset(ids)
-        ucmd = np.empty((m, ids.size))
-        uapp = np.empty((m, ids.size))
-        lim = np.zeros((m, ids.size), dtype=np.int64)
-        closed_loop_thrust(np.ascontiguousarray(out_x[ids, r].T), min(int(round(t / dt)), total), 0,
-                           sub_ctrl, schedule_at(t), ids.astype(np.int64), ucmd, uapp, lim)
-        out_ucmd[ids, r] = ucmd.T
-        out_uapp[ids, r] = uapp.T
-    return sat_count, sat_any, run_time, stop_code
+    # Thrusts at the record times, from the recorded states (same law; schedule at the record time), when the
+    # steps were not all sampled (a run of more than ADAPTIVE_EVERY_STEP_LIMIT steps)
+    finite = np.all(np.isfinite(out_x), axis=2)         # (vehicles, records)
+    every = np.arange(n)
+    whole = subset(every)[0]                            # the usual case: made once, not once per record
+    # a law call per record, in Python: the records' own bar when they take a while (estimate_work counts them)
+    show_records = progress if progress is not None else adaptive_record_seconds(n, rec_times.size) > AUTO_SECONDS
+    with progress_bar(rec_times.size, "thrusts at the records (adaptive)", unit="record",
+                      show=show_records and stride > 1) as bar:
+        for r, t in enumerate(rec_times if stride > 1 else ()):
+            if r % 1000 == 999:
+                bar.update(1000)
+            ids = every if finite[:, r].all() else np.flatnonzero(finite[:, r])
+            if not ids.size:
+                continue
+            sub_ctrl = whole if ids is every else subset(ids)[0]
+            ucmd = np.empty((m, ids.size))
+            uapp = np.empty((m, ids.size))
+            lim = np.zeros((m, ids.size), dtype=np.int64)
+            closed_loop_thrust(np.ascontiguousarray(out_x[ids, r].T), min(int(round(t / dt)), total), 0,
+                               sub_ctrl, schedule_at(t), ids.astype(np.int64), ucmd, uapp, lim)
+            out_ucmd[ids, r] = ucmd.T
+            out_uapp[ids, r] = uapp.T
+            if r < len(rec_times) - 1 and stride > 1:        # a run too long to sample every step
+                sat_count[ids] += lim.T * record_every
+                sat_any[ids] += (lim.sum(axis=0) > 0) * record_every
+        bar.update(rec_times.size - bar.n)
+    return sat_count, sat_any, run_time, stop_code, stride
