@@ -93,12 +93,29 @@ class Uncertainty:
 def _record_step(total, needed):
     """The smallest divisor of `total` that is at least `needed`: records every so many steps, the last included.
 
-    >>> _record_step(5000, 167), _record_step(5000, 1), _record_step(4999, 2)
-    (200, 1, 4999)
+    >>> _record_step(5000, 167), _record_step(5000, 1), _record_step(4999, 2), _record_step(25 * 10**14, 833333334)
+    (200, 1, 4999, 976562500)
     """
     needed = max(1, int(needed))
-    if needed >= total or total > 10**14:
-        return max(total, 1) if needed >= total else needed
+    if needed >= total:
+        return max(total, 1)
+    if total > 10**14:
+        # too many steps to try every divisor: from its factors (trial division up to 1e6; the cofactor left
+        # is then 1 or prime when below 1e12), else the first divisor within a million above `needed`
+        factors, rest, p = {}, total, 2
+        while p <= 10**6 and p * p <= rest:
+            while rest % p == 0:
+                factors[p] = factors.get(p, 0) + 1
+                rest //= p
+            p += 1 if p == 2 else 2
+        if rest < 10**12:
+            if rest > 1:
+                factors[rest] = factors.get(rest, 0) + 1
+            divisors = [1]
+            for q, e in factors.items():
+                divisors = [d * q**i for d in divisors for i in range(e + 1)]
+            return min(d for d in divisors if d >= needed)
+        return next((d for d in range(needed, min(total, needed + 10**6)) if total % d == 0), total)
     best = total
     k = 1
     while k * k <= total:
