@@ -425,3 +425,21 @@ def test_batch_rank_of_repeated_systems_is_decided_once():
         module._nilpotent = original
     assert seen == [4]
     assert np.array_equal(got, batch_controllability_rank(a, b)[pick])
+
+
+def test_a_python_control_system_is_accepted_as_its_a_and_b():
+    """controllability(sys) on a python-control StateSpace (it raised TypeError): the result of (sys.A, sys.B),
+    named by the system's state labels; the other functions of (A, B) take it too."""
+    a, b = hover_ab("paper-ehdav", alpha=0.0)
+    sys = control.ss(a, b, np.eye(12), 0)
+    got, want = controllability(sys), controllability(a, b)
+    assert (got.rank, got.uncontrollable_states) == (want.rank, want.uncontrollable_states) == (10, ["yaw", "yaw_dot"])
+    np.testing.assert_array_equal(got.singular_values, want.singular_values)
+    assert controllability((a, b)).rank == 10
+    np.testing.assert_array_equal(kalman_matrix(sys), kalman_matrix(a, b))
+    assert kalman_decomposition(sys).rank == 10 and len(pbh_test(sys)) == len(pbh_test(a, b))
+    named = control.ss([[0, 0], [0, -1]], [[1], [0]], [[1, 0]], 0, states=["p", "q"])
+    assert controllability(named).uncontrollable_states == ["q"]
+    assert controllability(named, state_names=["u", "v"]).uncontrollable_states == ["v"]
+    with pytest.raises(ParameterError, match="one system with A and B"):
+        controllability(np.eye(2))

@@ -69,13 +69,15 @@ __all__ = [
 _EPS = np.finfo(float).eps
 
 
-def kalman_matrix(A, B):
+def kalman_matrix(A, B=None):
     """Kalman controllability matrix ``[B, AB, ..., A^(n-1) B]`` (eq. 22).
 
     Parameters
     ----------
-    A : array_like, shape (n, n)
-    B : array_like, shape (n, m)
+    A : array_like, shape (n, n), or a system
+        With `B` left out: a system with ``A`` and ``B`` (a python-control
+        ``StateSpace``), as :func:`controllability` takes.
+    B : array_like, shape (n, m), optional
 
     Returns
     -------
@@ -94,7 +96,30 @@ def kalman_matrix(A, B):
     return np.hstack(blocks)
 
 
-def _check_ab(A, B):
+def _system_ab(A, B):
+    """``(A, B, state labels or None)`` of the arguments: two arrays, or a system in A and B None.
+
+    The system is anything with ``A`` and ``B`` attributes (a python-control
+    ``StateSpace``, a :class:`~ionocraft.control.lqr.HoverLQR`, an
+    :class:`~ionocraft.analysis.summary.Analysis`) or an ``(A, B)`` pair; its
+    state labels (``state_labels`` of python-control) come along unless they
+    are python-control's defaults ``x[i]``.
+    """
+    if B is not None:
+        return A, B, None
+    if hasattr(A, "A") and hasattr(A, "B"):
+        labels = [str(s) for s in getattr(A, "state_labels", None) or ()]
+        if labels and all(s == f"x[{i}]" for i, s in enumerate(labels)):
+            labels = []
+        return A.A, A.B, labels or None
+    if isinstance(A, (tuple, list)) and len(A) == 2 and np.ndim(A[0]) == 2:
+        return A[0], A[1], None
+    raise ParameterError(f"give A and B (arrays), or one system with A and B (a python-control StateSpace); got "
+                         f"{type(A).__name__} and no B")
+
+
+def _check_ab(A, B=None):
+    A, B, _ = _system_ab(A, B)
     a = np.asarray(A, dtype=float)
     b = np.asarray(B, dtype=float)
     if a.ndim != 2 or a.shape[0] != a.shape[1]:
@@ -457,13 +482,19 @@ def _analysis(a, b, rtol, basis=True):
     return rank, z, kept, dropped, rows, a_s, b_s, tol, rtol
 
 
-def controllability(A, B, state_names=None, pbh=True, rtol=None):
+def controllability(A, B=None, state_names=None, pbh=True, rtol=None):
     """Decide controllability of ``dx/dt = A x + B u`` on the scaled system.
 
     Parameters
     ----------
-    A : array_like, shape (n, n)
-    B : array_like, shape (n, m)
+    A : array_like, shape (n, n), or a system
+        The state matrix; or, with `B` left out, a system that has ``A``
+        and ``B``: a python-control ``StateSpace`` (its state labels name
+        the states unless `state_names` is given or they are
+        python-control's default ``x[i]``), a hover LQR, an analysis, or a
+        pair ``(A, B)``.
+    B : array_like, shape (n, m), optional
+        The input matrix (not with a system).
     state_names : sequence of str, optional
         Names of the states; default the paper's 12 names when n = 12, else
         ``x1 ... xn``.
@@ -476,10 +507,30 @@ def controllability(A, B, state_names=None, pbh=True, rtol=None):
     Returns
     -------
     ControllabilityResult
+
+    Raises
+    ------
+    ParameterError
+        A not square, B of another number of rows, a non-finite entry, or
+        one argument that is not a system.
+
+    Examples
+    --------
+    Two arrays, or one python-control system (a double integrator, then
+    a second state that nothing moves):
+
+    >>> controllability([[0, 1], [0, 0]], [[0], [1]]).rank
+    2
+    >>> import control
+    >>> sys = control.ss([[0, 0], [0, -1]], [[1], [0]], [[1, 0]], 0, states=["p", "q"])
+    >>> result = controllability(sys)
+    >>> result.rank, result.uncontrollable_states
+    (1, ['q'])
     """
+    A, B, labels = _system_ab(A, B)
     a, b = _check_ab(A, B)
     n = a.shape[0]
-    names = _names(state_names, n)
+    names = _names(labels if state_names is None else state_names, n)
     *stacks, rtol = _analysis(a[None], b[None], rtol)
     rank, z, kept, dropped, rows, a_s, b_s, tol = (x[0] for x in stacks)
     rank = int(rank)
@@ -546,7 +597,7 @@ def _cluster_eigenvalues(a):
     return clusters
 
 
-def pbh_test(A, B, rtol=None):
+def pbh_test(A, B=None, rtol=None):
     """PBH rank test ``rank [A - lambda I, B] = n`` at each distinct eigenvalue of A.
 
     Eigenvalues are clustered (a nilpotent Jordan block's computed eigenvalues
@@ -555,8 +606,10 @@ def pbh_test(A, B, rtol=None):
 
     Parameters
     ----------
-    A : array_like, shape (n, n)
-    B : array_like, shape (n, m)
+    A : array_like, shape (n, n), or a system
+        With `B` left out: a system with ``A`` and ``B`` (a python-control
+        ``StateSpace``), as :func:`controllability` takes.
+    B : array_like, shape (n, m), optional
     rtol : float, optional
         Relative rank tolerance (default ``1000 n eps``).
 
@@ -621,13 +674,15 @@ class KalmanDecomposition:
         return np.linalg.eigvals(self.A_u) if self.A_u.size else np.zeros(0)
 
 
-def kalman_decomposition(A, B, rtol=None):
+def kalman_decomposition(A, B=None, rtol=None):
     """Kalman controllability decomposition with an orthogonal basis in scaled states.
 
     Parameters
     ----------
-    A : array_like, shape (n, n)
-    B : array_like, shape (n, m)
+    A : array_like, shape (n, n), or a system
+        With `B` left out: a system with ``A`` and ``B`` (a python-control
+        ``StateSpace``), as :func:`controllability` takes.
+    B : array_like, shape (n, m), optional
     rtol : float, optional
         Relative rank tolerance (default ``1000 n eps``).
 
