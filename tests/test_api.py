@@ -125,3 +125,42 @@ def test_lazy_top_level_exports():
 
     for name in ionocraft.__all__:
         assert getattr(ionocraft, name) is not None
+
+
+def test_the_results_and_vehicles_have_short_reprs():
+    """A Vehicle's repr was 2.7 kB (an analysis 9 kB): now one line under 200 characters that names the class,
+    the vehicle and the key numbers."""
+    import numpy as np
+
+    import ionocraft as ic
+    from ionocraft.analysis.authority import authority
+    from ionocraft.analysis.observability import observability
+    from ionocraft.analysis.sizing import size_vehicle
+    from ionocraft.control.loops import loop_analysis
+    from ionocraft.control.lqr import hover_lqr
+    from ionocraft.model.vehicle import batch_vehicles
+    from ionocraft.simulation import simulate
+
+    v = ic.load_vehicle("paper-ehdav", {"alpha": 0.4})
+    a, b = ic.jacobians(v)
+    want = {
+        "Vehicle('paper-ehdav', 4 thrusters, mass 6.7e-05 kg, overrides {'alpha': 0.4})": v,
+        "BatchVehicles('paper-ehdav', 5 designs, 4 thrusters, swept alpha)":
+            batch_vehicles(v, {"alpha": np.linspace(0, 1, 5)}),
+        "SimulationResult(paper-ehdav, hover-recovery, 3 vehicles x 101 records, lqr)":
+            simulate(v, "hover-recovery", n_vehicles=3, duration=0.1),
+        "HoverLQR(K 4 thrusters x 12 states, model paper, poles |s|": hover_lqr(v),
+        "LoopAnalysis('lqr', 'paper-ehdav', stable, 4 loops, phase margin >=": loop_analysis(v),
+        "Analysis('paper-ehdav', model paper, rank 12 of 12, controllable)": ic.analyze(v, symbolic=False),
+        "ControllabilityResult(rank 10 of 12, uncontrollable: yaw, yaw_dot": ic.controllability(
+            *ic.jacobians(ic.load_vehicle("paper-ehdav", {"alpha": 0}))),
+        "KalmanDecomposition(12 controllable of 12 states, 4 inputs)": ic.kalman_decomposition(a, b),
+        "HoverTrim(thrust [": ic.hover_trim(v),
+        "AuthorityResult('paper-ehdav', model paper, ACAI": authority(v),
+        "SizingReport('paper-ehdav', can hover": size_vehicle(v),
+        "ObservabilityResult('paper-ehdav', sensors gyro, rank": observability(v, ["gyro"]),
+    }
+    for start, obj in want.items():
+        text = repr(obj)
+        assert text.startswith(start) and len(text) < 200 and "\n" not in text, text
+    assert len(repr(authority(v).acai)) <= 200 and repr(authority(v).acai).startswith("ACAIResult(value=")

@@ -47,6 +47,7 @@ import numpy as np
 
 from ..errors import HoverInfeasibleError, ParameterError
 from ..io.display import RichDisplay
+from ..io.reprs import compact_repr, short_repr
 from ..model.expressions import evaluate
 from ..model.linearization import jacobians
 from ..model.states import STATE_NAMES, WRENCH_NAMES
@@ -158,6 +159,8 @@ class ACAIResult(RichDisplay):
     zonotope : Zonotope
         The attainable set in this space.
     """
+
+    __repr__ = compact_repr
 
     value: float
     relative_margin: float
@@ -532,6 +535,8 @@ class EigenvectorCheck:
         When it fails: such a v, as {state name: coefficient} (largest 1).
     """
 
+    __repr__ = compact_repr
+
     eigenvalue: float
     dimension: int
     relative_margin: float
@@ -560,6 +565,8 @@ class PositiveControllabilityResult:
         (failed thrusters) are dropped.
     rtol : float
     """
+
+    __repr__ = compact_repr
 
     controllable: bool
     rank: int
@@ -711,6 +718,14 @@ class AuthorityResult(RichDisplay):
     gramian : GramianResult or None
         Finite-horizon Gramian of the hover linearization (None if not asked).
     """
+
+    def __repr__(self):
+        """One line: vehicle, model, ACAI and its verdict, rank, positive controllability."""
+        return short_repr(self, repr(self.vehicle_name), f"model {self.model}",
+                          f"ACAI {self.acai.value:.4g} ({'positive' if self.acai.positive else 'not positive'})",
+                          f"rank {self.controllability_rank} of {self.n_states}",
+                          "positively controllable" if self.positively_controllable else "not positively controllable",
+                          "" if self.hover_feasible else "cannot hover")
 
     vehicle_name: str
     model: str
@@ -874,6 +889,8 @@ class FailureCase:
     positively_controllable : bool
     result : AuthorityResult
     """
+
+    __repr__ = compact_repr
 
     failed: tuple
     acai: float

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ParameterError
+from ..io.reprs import compact_repr
 from ..model.airframe import body_rates as _body_rates
 from ..model.dynamics import check_model
 from ..model.linearization import jacobians
@@ -131,6 +132,8 @@ class ConservedQuantity:
         When ``d/dt h`` is linear in the family: {name: coefficient} (plus
         ``'1'`` for a constant); ``{}`` when conserved; None otherwise.
     """
+
+    __repr__ = compact_repr
 
     name: str
     expression: str

@@ -109,6 +109,7 @@ import numpy as np
 from ..errors import IonocraftError, ParameterError
 from ..io.outputs import jsonable, save_figure
 from ..io.outputs import provenance as provenance_record
+from ..io.reprs import compact_repr
 from ..model.thruster import DEFAULT_MOBILITY
 
 __all__ = ["IVDataError", "IVData", "TownsendFit", "read_iv_csv", "fit_townsend", "plot_fit",
@@ -154,6 +155,8 @@ class IVData:
     source : str
         File name, for messages.
     """
+
+    __repr__ = compact_repr
 
     voltage: np.ndarray
     current: np.ndarray
@@ -416,6 +419,8 @@ class TownsendFit:
         ``"fit-iv"``): settings gap, mobility and noise, the data file and
         its SHA-256 when known.
     """
+
+    __repr__ = compact_repr
 
     townsend_C: float
     onset_voltage: float

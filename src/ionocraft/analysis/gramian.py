@@ -44,6 +44,7 @@ from functools import cached_property
 import numpy as np
 
 from ..errors import ParameterError
+from ..io.reprs import compact_repr
 from ..model.vehicle import distinct_rows
 from .linear_controllability import batch_cholesky
 
@@ -75,6 +76,8 @@ class GramianResult:
     state_scale : numpy.ndarray, shape (..., n)
         The diagonal scaling S used (W_scaled = S W S).
     """
+
+    __repr__ = compact_repr
 
     matrix: np.ndarray
     horizon: float

@@ -47,6 +47,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.display import RichDisplay
+from ..io.reprs import compact_repr, short_repr
 from ..model.states import STATE_NAMES
 from ..model.vehicle import distinct_rows
 
@@ -207,6 +208,8 @@ class PBHResult:
         True when the rank is n (the mode is controllable).
     """
 
+    __repr__ = compact_repr
+
     eigenvalue: complex
     multiplicity: int
     rank: int
@@ -265,6 +268,12 @@ class ControllabilityResult(RichDisplay):
     controllable_basis: np.ndarray
     pbh: list = field(default_factory=list)
     state_scale: np.ndarray | None = None
+
+    def __repr__(self):
+        """One line: rank, verdict, the states carrying the uncontrollable part (``summary()``: in full)."""
+        return short_repr(self, f"rank {self.rank} of {self.n_states}", "controllable" if self.controllable
+                          else "uncontrollable: " + ", ".join(self.uncontrollable_states),
+                          f"tolerance {self.tolerance:.3g}")
 
     def _display_title(self):
         return "linear controllability (Kalman rank)"
@@ -657,6 +666,11 @@ class KalmanDecomposition:
     B_bar: np.ndarray
     rank: int
 
+    def __repr__(self):
+        """One line: the controllable dimension of the state space."""
+        return short_repr(self, f"{self.rank} controllable of {self.T.shape[0]} states",
+                          f"{self.B_bar.shape[1]} inputs")
+
     @property
     def A_c(self):
         return self.A_bar[: self.rank, : self.rank]
@@ -907,6 +921,8 @@ class RankConditions:
     eigenvalues : list of sympy.Expr
         The eigenvalues of A at which the PBH test was done.
     """
+
+    __repr__ = compact_repr
 
     generic_rank_full: bool
     conditions: list

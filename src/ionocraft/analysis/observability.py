@@ -39,6 +39,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.display import RichDisplay
+from ..io.reprs import short_repr
 from ..model.linearization import jacobians
 from ..model.sensors import check_sensors, output_names, sensor_outputs
 from ..model.states import N_STATES, STATE_NAMES
@@ -87,6 +88,12 @@ class ObservabilityResult(RichDisplay):
     nonlinear_unobservable_states : list of str
     seconds : float
     """
+
+    def __repr__(self):
+        """One line: vehicle, sensors, rank and the unobservable states."""
+        verdict = "observable" if self.observable else "unobservable: " + ", ".join(self.unobservable_states)
+        return short_repr(self, repr(self.vehicle_name), "sensors " + ", ".join(self.sensors),
+                          f"rank {self.rank} of {self.n_states}", verdict)
 
     vehicle_name: str
     model: str

@@ -32,6 +32,7 @@ import numpy as np
 from ..errors import HoverInfeasibleError
 from ..io.display import RichDisplay
 from ..io.outputs import jsonable
+from ..io.reprs import short_repr
 from ..model.thruster import vehicle_electrics
 from ..model.trim import hover_trim
 from ..units import format_si
@@ -156,6 +157,10 @@ class SizingReport(RichDisplay):
     electrics : str
         ``known`` (every thruster), ``partial`` or ``unknown``.
     """
+
+    def __repr__(self):
+        """One line: vehicle and the verdict."""
+        return short_repr(self, repr(getattr(self.vehicle, "name", "?")), self.verdict)
 
     vehicle: object
     can_hover: bool

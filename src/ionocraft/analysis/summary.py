@@ -23,6 +23,7 @@ import numpy as np
 from ..io.cache import cached_json, package_sources, vehicle_key
 from ..io.display import RichDisplay
 from ..io.outputs import atomic_write, jsonable, provenance, provenance_json
+from ..io.reprs import short_repr
 from ..model.dynamics import check_model
 from ..model.linearization import jacobians, symbolic_linearization
 from ..model.states import STATE_NAMES, STATE_UNITS, input_names
@@ -59,6 +60,13 @@ class Analysis(RichDisplay):
     B: np.ndarray
     controllability: ControllabilityResult
     rank_condition: str | None = None
+
+    def __repr__(self):
+        """One line: vehicle, model, rank (``text()``: the full report)."""
+        c = self.controllability
+        return short_repr(self, repr(self.vehicle.name), f"model {self.model}",
+                          f"rank {c.rank} of {c.n_states}", "controllable" if c.controllable else
+                          "uncontrollable: " + ", ".join(c.uncontrollable_states))
 
     def _display_title(self):
         return f"analysis of {self.vehicle.name} (model {self.model})"

@@ -43,6 +43,7 @@ from ..errors import ParameterError
 from ..io.cache import cached_json, package_sources, vehicle_key
 from ..io.outputs import check_output_path, figure_formats, provenance, save_figure
 from ..io.progress import check_work, progress_bar
+from ..io.reprs import short_repr
 from ..model.expressions import evaluate
 from ..model.linearization import jacobians
 from ..model.vehicle import batch_vehicles
@@ -147,6 +148,13 @@ class TiltSweep:
         What produced the sweep (:func:`ionocraft.io.outputs.provenance`); the
         figure embeds it.
     """
+
+    def __repr__(self):
+        """One line: vehicle, the tilts swept, the best tilt."""
+        a = np.asarray(self.alpha)
+        span = f"{a.size} values of {self.parameter} {a.min():.3g} to {a.max():.3g}" if a.size else ""
+        best = "" if self.best_alpha is None else f"best {self.parameter} {self.best_alpha:.4g} (ACAI {self.best_acai:.4g})"
+        return short_repr(self, repr(self.vehicle_name), span, best)
 
     vehicle_name: str
     parameter: str

@@ -38,6 +38,7 @@ from itertools import combinations, product
 import numpy as np
 
 from ..errors import ParameterError, VehicleError
+from ..io.reprs import compact_repr
 from ..model.states import WRENCH_NAMES, WRENCH_UNITS
 from .linear_controllability import batch_cholesky
 
@@ -212,6 +213,8 @@ class Zonotope:
     units : tuple of str
         Unit of each coordinate.
     """
+
+    __repr__ = compact_repr
 
     center: np.ndarray
     generators: np.ndarray

@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
+from ..io.reprs import short_repr
 from ..model.states import STATE_NAMES, input_names
 from .lqr import INTEGRATED_STATES, HoverLQR, hover_lqr, integral_hover_lqr
 from .registry import specs
@@ -127,6 +128,13 @@ class LoopAnalysis:
     input_peak_sensitivity: float
     input_peak_frequency_rad_s: float
     state_names: tuple = STATE_NAMES
+
+    def __repr__(self):
+        """One line: controller, vehicle, stability, smallest phase margin, input sensitivity peak."""
+        pm = min((m.phase_margin_deg for m in self.margins), default=math.inf)
+        return short_repr(self, repr(self.controller), repr(self.vehicle), self.stability,
+                          f"{len(self.margins)} loops, phase margin >= {pm:.3g} deg" if self.stable else "",
+                          f"peak |S| {self.input_peak_sensitivity:.4g}" if self.stable else "")
 
     @property
     def stable(self):

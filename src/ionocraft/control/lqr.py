@@ -36,6 +36,7 @@ from ..analysis.linear_controllability import (
     kalman_decomposition,
 )
 from ..errors import ParameterError, UncontrollableError
+from ..io.reprs import short_repr
 from ..model.linearization import jacobians
 from ..model.states import N_STATES, STATE_NAMES, state_index
 from ..model.trim import hover_trim
@@ -110,6 +111,16 @@ class HoverLQR:
     model: str
     thrust_limits: np.ndarray = None
     K_integral: np.ndarray = None
+
+    def __repr__(self):
+        """One line: thrusters x states, model, integral action, closed-loop poles (``K``, ``Q``, ``R``: the
+        arrays)."""
+        poles = np.abs(np.asarray(self.closed_loop_eigenvalues))
+        m, n = np.shape(self.K)
+        extra = "integral action (x, y, z, yaw)" if self.K_integral is not None else ""
+        free = f"uncontrolled {', '.join(self.uncontrolled_states)}" if self.uncontrolled_states else ""
+        span = f"poles |s| {poles.min():.3g} to {poles.max():.3g} rad/s" if poles.size else ""
+        return short_repr(self, f"K {m} thrusters x {n} states", f"model {self.model}", extra, free, span)
 
     def augmented(self):
         """``(A, B, K)`` of the loop with the integrators (16 states: the 12, then the integrals of

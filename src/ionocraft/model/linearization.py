@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.cache import cache_path, package_sources, read_cached, write_cached
+from ..io.reprs import compact_repr
 from .dynamics import PARAMETER_ARGS, check_model, check_state, check_thrust, symbolic_derivative
 from .states import N_STATES, STATE_NAMES, input_names
 from .trim import hover_state, hover_trim
@@ -291,6 +292,8 @@ class SymbolicLinearization:
         (None for unbounded), for the rank-condition analysis.
     model : str
     """
+
+    __repr__ = compact_repr
 
     A: object
     B: object

@@ -28,6 +28,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import HoverInfeasibleError
+from ..io.reprs import compact_repr, short_repr
 from ..units import format_si
 from .states import N_STATES, YAW
 from .vehicle import distinct_rows
@@ -61,6 +62,12 @@ class HoverTrim:
         True when the allocation has no null space, so the trim is the only
         thrust vector that holds hover.
     """
+
+    def __repr__(self):
+        """One line: the hover thrusts, the smallest margin to a limit, unique or not."""
+        thrust = ", ".join(f"{u:.4g}" for u in self.thrust[:6]) + (", ..." if len(self.thrust) > 6 else "")
+        margin = f"margin {np.min(self.margin):.3g} N" if np.size(self.margin) else ""
+        return short_repr(self, f"thrust [{thrust}] N", margin, "unique" if self.unique else "not unique")
 
     thrust: np.ndarray
     state: np.ndarray
@@ -277,6 +284,8 @@ class BatchHoverTrim:
         :class:`~ionocraft.errors.HoverInfeasibleError`) or the design is
         invalid; None where feasible.
     """
+
+    __repr__ = compact_repr
 
     thrust: np.ndarray
     feasible: np.ndarray

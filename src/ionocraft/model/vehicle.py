@@ -52,6 +52,8 @@ import numpy as np
 
 from ..errors import IonocraftError, ParameterError, VehicleError, VehicleFileError
 from ..io.outputs import jsonable
+from ..io.reprs import compact_repr
+from ..io.reprs import short_repr as _short_repr
 from .actuators import ACTUATOR_KEYS
 from .environment import WIND_KEYS
 from .expressions import CONSTANTS, evaluate, evaluate_array, names_in
@@ -246,6 +248,17 @@ class Vehicle:
     source: str | None = None
     spec: MappingProxyType = field(default_factory=lambda: MappingProxyType({}), repr=False)
 
+    def __repr__(self):
+        """One line: name, thrusters, mass and the parameters that differ from the file's (``describe()``:
+        everything)."""
+        try:
+            overrides = vehicle_identity(self)["overrides"]
+        except Exception:            # a vehicle built by hand, without a file to compare with
+            overrides = {}
+        said = "" if not overrides else "overrides {" + ", ".join(
+            f"{k!r}: {v:.6g}" for k, v in overrides.items()) + "}"
+        return _short_repr(self, repr(self.name), f"{self.n_thrusters} thrusters", f"mass {self.mass:.3g} kg", said)
+
     @property
     def n_thrusters(self):
         """Number of thrusters N."""
@@ -409,6 +422,8 @@ class SymbolicVehicle:
         Parameter name to SymPy symbol.
     min_thrust, max_thrust : list of sympy.Expr
     """
+
+    __repr__ = compact_repr
 
     mass: object
     gravity: object
@@ -1068,6 +1083,13 @@ class BatchVehicles:
     parameter_info: MappingProxyType = field(default_factory=lambda: MappingProxyType({}), repr=False)
     thruster_names: tuple = ()
     thruster_extras: tuple = field(default=(), repr=False)
+
+    def __repr__(self):
+        """One line: name, designs (and how many are valid), thrusters, the swept parameters."""
+        n, valid = self.n_designs, int(np.count_nonzero(self.valid))
+        swept = f"swept {', '.join(sorted(self.swept))}" if self.swept else ""
+        return _short_repr(self, repr(self.name), f"{n} designs" + ("" if valid == n else f" ({valid} valid)"),
+                           f"{self.position.shape[1]} thrusters", swept)
 
     @property
     def n_designs(self):

@@ -24,6 +24,7 @@ import numpy as np
 from ..analysis.control_affine import control_affine_form
 from ..analysis.lie import lie_bracket, taylor_fields
 from ..errors import ParameterError
+from ..io.reprs import compact_repr
 from ..model.dynamics import check_model, model_function
 from ..model.states import N_STATES, STATE_NAMES
 
@@ -52,6 +53,8 @@ class ManeuverRun:
         Whether any thrust was clipped.
     model : str
     """
+
+    __repr__ = compact_repr
 
     t: np.ndarray
     states: np.ndarray
@@ -255,6 +258,8 @@ class BracketPrediction:
     bracket : numpy.ndarray, shape (12,)
         ``[[f, g_roll], [f, g_pitch]]`` at hover (per (N m s^2)^2).
     """
+
+    __repr__ = compact_repr
 
     displacement: np.ndarray
     yaw: float

@@ -39,6 +39,7 @@ from ..control.schedule import cycling_attitude, cycling_schedule, geometric_pha
 from ..errors import ParameterError
 from ..io.outputs import atomic_write, check_output_path, figure_formats, jsonable, provenance, save_figure
 from ..io.progress import progress_bar
+from ..io.reprs import compact_repr
 from ..model.states import N_STATES
 from ..model.vehicle import load_vehicle
 from .core import simulate
@@ -89,6 +90,8 @@ class YawSweep:
         Peak angles of the loop (rad).
     vehicle_name : str
     """
+
+    __repr__ = compact_repr
 
     amplitudes: np.ndarray
     frequencies: np.ndarray

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..io.display import RichDisplay
+from ..io.reprs import short_repr as _short_repr
 from ..model.states import (
     DAMPING_NAMES,
     DAMPING_UNITS,
@@ -142,6 +143,17 @@ class SimulationResult(RichDisplay):
     fastest_pole: float = 0.0
     attitude: np.ndarray | None = None
     step_metrics: dict | None = field(default=None, repr=False)
+
+    def __repr__(self):
+        """One line: vehicle(s), scenario, vehicles x records, controller, model when not the paper's."""
+        names = list(dict.fromkeys(self.vehicle_names))
+        who = names[0] if len(names) == 1 else f"{len(names)} vehicle files"
+        settings = self.provenance.get("settings", {}) if isinstance(self.provenance, dict) else {}
+        ctrl = settings.get("controller") or ("open loop" if self.fastest_pole == 0 else "")
+        n = self.n_vehicles
+        size = f"{n} vehicle{'s' if n != 1 else ''} x {len(self.time)} records"
+        return _short_repr(self, who, self.scenario or "thrust input", size, ctrl,
+                           "" if self.model == "paper" else f"model {self.model}")
 
     def _display_title(self):
         what = f"{self.n_vehicles:,} vehicles" if self.n_vehicles > 1 else self.summary(0)["vehicle"]

@@ -58,6 +58,7 @@ from ..errors import ParameterError
 from ..io.display import RichDisplay
 from ..io.outputs import provenance
 from ..io.progress import check_work, progress_bar
+from ..io.reprs import compact_repr
 from ..io.signals import critical, on_hard_stop
 from ..model.dynamics import check_model
 from ..model.vehicle import Vehicle, load_vehicle
@@ -134,6 +135,8 @@ class SweepResult(RichDisplay):
     provenance : dict
         What produced the output (see :mod:`ionocraft.io.outputs`).
     """
+
+    __repr__ = compact_repr
 
     path: str | None
     n_designs: int

@@ -39,6 +39,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.outputs import provenance
+from ..io.reprs import compact_repr
 from ..model.expressions import evaluate
 from ..model.vehicle import distinct_rows
 from .metrics import evaluate_designs, get_metric, metric_names, resolve_metrics
@@ -189,6 +190,8 @@ class DesignOptimum:
     provenance : dict
     """
 
+    __repr__ = compact_repr
+
     parameters: dict
     objective: str
     sense: str
@@ -227,6 +230,8 @@ class ParetoFront:
         Ordered by the second objective.
     provenance : dict
     """
+
+    __repr__ = compact_repr
 
     objectives: list
     points: list

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.outputs import provenance
+from ..io.reprs import compact_repr
 from .metrics import evaluate_designs, resolve_metrics
 from .spec import parse_sample
 
@@ -150,6 +151,8 @@ class RobustnessResult:
     spreads : list of str
     provenance : dict
     """
+
+    __repr__ = compact_repr
 
     n: int
     probability_hover: float

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.outputs import provenance
+from ..io.reprs import compact_repr
 from .engine import run_sweep
 from .optimize import DesignProblem
 from .spec import SampleAxis, SweepSpec, parse_sample
@@ -56,6 +57,8 @@ class SensitivityResult:
         The metric's mean and standard deviation over every design evaluated.
     provenance : dict
     """
+
+    __repr__ = compact_repr
 
     metric: str
     names: list
