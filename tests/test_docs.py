@@ -463,6 +463,13 @@ EXPECT = {
          and r.json()["reference"]["z"] == 0.05 and abs(r.json()["final_state"]["yaw"]) < 1e-6),
     "ionocraft analyze paper-ehdav --controller lqr --no-symbolic":
         (0, lambda r: r.out.count("95.0 deg       182 rad/s") == 4),
+    "ionocraft analyze paper-ehdav --controller lqr --no-symbolic --bode bode.png --json":
+        (0, lambda r: _png(r, "bode.png") and r.json()["closed_loop"]["bode"]["path"] == "bode.png"
+         and abs(r.json()["closed_loop"]["bode"]["peak_S"] - 1) < 1e-6
+         and r.json()["closed_loop"]["bode"]["peak_S_rad_s"] is None
+         and abs(r.json()["closed_loop"]["bode"]["peak_T"] - 1.23) < 0.005
+         and np.shape(r.json()["closed_loop"]["K"]) == (4, 12) and r.json()["closed_loop"]["K_units"][0] == "N/m"
+         and np.shape(r.json()["closed_loop"]["Q"]) == (12, 12)),
     "ionocraft simulate paper-ehdav --scenario yaw-step --set max_thrust=0.25e-3 --controller lqr-allocation "
     "--duration 2 --json":
         (0, lambda r: r.json()["target_reached"] and abs(r.json()["settling_time"] - 0.137) < 2e-3

@@ -127,3 +127,76 @@ def test_cli_analyze_controller(cli):
     res = cli("analyze", "paper-ehdav", "--set", "alpha=0", "--controller", "lqr-integral", "--no-symbolic")
     assert res.returncode == 2 and "integral action needs every state controllable" in res.stderr
     assert "--controllable-subsystem" not in res.stderr
+
+
+def test_analyze_controller_gives_the_gain_its_weights_and_poles_in_json_and_mat(cli, tmp_path):
+    """issue 28: K (thrusters by states, N per state unit), Q, R and the closed-loop poles in --json and --mat;
+    the keys that were there stay."""
+    from scipy.io import loadmat
+
+    from ionocraft.control.lqr import integral_hover_lqr
+
+    path = tmp_path / "loop.mat"
+    res = cli("analyze", "paper-ehdav", "--controller", "lqr", "--no-symbolic", "--json", "--mat", path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    loop = data["closed_loop"]
+    ctrl = hover_lqr(load_vehicle("paper-ehdav"))
+    assert {"controller", "stable", "stability", "closed_loop_poles", "slowest_pole_rad_s", "fastest_pole_rad_s",
+            "loops", "input_peak_sensitivity", "input_peak_frequency_rad_s"} <= set(loop)      # kept
+    assert {"A", "B", "controllability_rank", "mat"} <= set(data)
+    np.testing.assert_array_equal(loop["K"], ctrl.K)
+    np.testing.assert_array_equal(loop["Q"], ctrl.Q)
+    np.testing.assert_array_equal(loop["R"], ctrl.R)
+    assert loop["K_rows"] == ["thrust_1", "thrust_2", "thrust_3", "thrust_4"]
+    assert loop["K_columns"][:2] == ["x", "x_dot"] and len(loop["K_columns"]) == 12
+    assert loop["K_units"][:2] == ["N/m", "N/(m/s)"] and loop["K_units"][7] == "N/(rad/s)"
+    assert loop["R_units"] == "1/N^2" and loop["Q_units"][1] == "1/(m/s)^2"
+    assert loop["input_stability_margin"] == pytest.approx(1 / loop["input_peak_sensitivity"])
+    poles = np.array([p["real"] + 1j * p["imag"] for p in loop["closed_loop_poles"]])
+    np.testing.assert_allclose(np.sort_complex(poles), np.sort_complex(ctrl.closed_loop_eigenvalues), rtol=1e-9)
+    m = loadmat(str(path))
+    np.testing.assert_array_equal(m["K"], ctrl.K)
+    np.testing.assert_array_equal(m["Q"], ctrl.Q)
+    np.testing.assert_array_equal(m["R"], ctrl.R)
+    assert [str(c[0][0]) for c in m["K_rows"]] == loop["K_rows"]
+    assert [str(c[0][0]) for c in m["K_units"]] == loop["K_units"]
+    np.testing.assert_allclose(np.sort_complex(m["closed_loop_poles"].ravel()), np.sort_complex(poles), rtol=1e-12)
+    assert str(m["controller"][0]) == "lqr" and int(m["controllability_rank"][0, 0]) == 12     # the old ones too
+    res = cli("analyze", "paper-ehdav", "--controller", "lqr-integral", "--no-symbolic", "--json")
+    loop = json.loads(res.stdout)["closed_loop"]
+    ctrl = integral_hover_lqr(load_vehicle("paper-ehdav"))
+    np.testing.assert_array_equal(loop["K"], np.hstack([ctrl.K, ctrl.K_integral]))
+    assert loop["K_units"][-4:] == ["N/(m s)", "N/(m s)", "N/(m s)", "N/(rad s)"] and np.shape(loop["Q"]) == (16, 16)
+    res = cli("analyze", "paper-ehdav", "--controller", "lqr", "--no-symbolic")
+    assert "gain K of lqr (thrust deviation = -K state error; N per unit of each state" in res.stdout
+
+
+def test_analyze_bode_plots_s_and_t_at_the_plant_input(cli, tmp_path):
+    """--bode: singular values of S and T at the plant input (python-control on the hover loop); peak |S| agrees
+    with the loop analysis' input sensitivity peak, T = I - S."""
+    loops = loop_analysis(load_vehicle("paper-ehdav", {"alpha": "0.1"}), R=np.diag([1.0, 2.0, 1.0, 3.0]) * 1e8)
+    r = loops.sensitivity_response()
+    assert r["S"].shape == (4, 400) and np.all(np.diff(r["omega"]) > 0)
+    assert r["peak_S"] == pytest.approx(loops.input_peak_sensitivity, rel=1e-3) and r["peak_S"] > 1.1
+    w = r["omega"][[0, 150, 399]]
+    s = np.eye(4) - loops.K @ np.linalg.solve(1j * w[:, None, None] * np.eye(12) - (loops.A - loops.B @ loops.K),
+                                              loops.B)
+    np.testing.assert_allclose(r["S"][:, [0, 150, 399]].T, np.linalg.svd(s, compute_uv=False), rtol=1e-8, atol=1e-14)
+    np.testing.assert_allclose(r["T"][:, [0, 150, 399]].T, np.linalg.svd(np.eye(4) - s, compute_uv=False),
+                               rtol=1e-8, atol=1e-12)
+    path = tmp_path / "bode.png"
+    res = cli("analyze", "paper-ehdav", "--controller", "lqr", "--no-symbolic", "--bode", path, "--json")
+    assert res.returncode == 0, res.stderr
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bode = json.loads(res.stdout)["closed_loop"]["bode"]
+    assert bode["path"] == str(path) and bode["peak_S"] == pytest.approx(1.0, abs=1e-6)
+    assert bode["peak_S_rad_s"] is None and bode["peak_T"] > 1                     # Ms = 1 as w grows (R = r I)
+    res = cli("analyze", "paper-ehdav", "--controller", "lqr", "--no-symbolic", "--bode", path)
+    assert f"wrote {path}: singular values of S and T at the plant input (rad/s, dB); peak |S| = Ms = 1" in res.stdout
+    res = cli("analyze", "paper-ehdav", "--bode", tmp_path / "b.png")
+    assert res.returncode == 2 and "--bode goes with --controller" in res.stderr
+    fig = loops.sensitivity_figure(r)
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "frequency (rad/s)" and ax.get_ylabel() == "singular value (dB)"
+    assert any("Ms = " in t.get_text() for t in ax.get_legend().get_texts())

@@ -83,7 +83,7 @@ class Analysis(RichDisplay):
             rows.append(("rank condition", self.rank_condition, ""))
         return rows
 
-    def to_mat(self, path):
+    def to_mat(self, path, extra=None):
         """Write the hover linearization as a MATLAB/Octave ``.mat`` file (``scipy.io.savemat``, format 5).
 
         Variables: ``A`` (12 x 12), ``B`` (12 x N, per N of thrust), ``x_hover`` (12 x 1), ``u_hover`` (N x 1,
@@ -95,6 +95,10 @@ class Analysis(RichDisplay):
         Parameters
         ----------
         path : str or os.PathLike
+        extra : dict, optional
+            More variables (name to array, number or string), such as the
+            controller's gain of :meth:`~ionocraft.control.loops.LoopAnalysis.mat_variables`
+            (``analyze --controller --mat``); they may not replace the ones above.
         """
         from scipy.io import savemat
 
@@ -115,6 +119,10 @@ class Analysis(RichDisplay):
                 "controllability_rank": float(self.controllability.rank),
                 "uncontrollable_states": cells(self.controllability.uncontrollable_states),
                 "vehicle": v.name, "model": self.model, "provenance": provenance_json(record)}
+        for key, value in (extra or {}).items():
+            if key in data:
+                raise ValueError(f"to_mat: {key!r} is already written")
+            data[key] = value
 
         def write(tmp):
             with open(tmp, "wb") as fh:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 COMMAND = "analyze"
 HELP = "hover trim, linearization and controllability of a vehicle"
 ORDER = 20
@@ -16,14 +18,20 @@ def add_arguments(parser):
     parser.add_argument("--no-symbolic", dest="symbolic", action="store_false",
                         help="skip the symbolic rank condition (faster)")
     parser.add_argument("--controller", choices=("lqr", "lqr-allocation", "lqr-integral"),
-                        help="also the hover closed loop of this controller: poles, gain/phase/delay margins per "
-                             "thruster loop (broken at its input), peak sensitivity")
+                        help="also the hover closed loop of this controller: poles, gain K (N per state unit), Q "
+                             "and R, gain/phase/delay margins per thruster loop (broken at its input), peak "
+                             "sensitivity")
     parser.add_argument("--controllable-subsystem", action="store_true",
                         help="with --controller: if the linearization is uncontrollable, design on its "
                              "controllable part")
+    parser.add_argument("--bode", default=None, metavar="FILE.png",
+                        help="with --controller: plot the singular values of the sensitivity S and complementary "
+                             "sensitivity T at the plant input (loop broken at the thrust) against frequency "
+                             "(rad/s, dB), with peak |S| = Ms (any format matplotlib writes)")
     parser.add_argument("--mat", default=None, metavar="FILE.mat",
                         help="also write A, B, the hover state and thrust, state and input names and units, the rank "
-                             "and provenance as a MATLAB/Octave .mat file (scipy.io.savemat)")
+                             "and provenance as a MATLAB/Octave .mat file (scipy.io.savemat); with --controller "
+                             "also K (its K_rows, K_columns, K_units), Q, R and the closed-loop poles")
 
 
 def run(args):
@@ -32,13 +40,18 @@ def run(args):
 
     if args.controllable_subsystem and not args.controller:
         raise ParameterError("--controllable-subsystem goes with --controller (it designs the controller)")
+    if args.bode and not args.controller:
+        raise ParameterError("--bode goes with --controller (it plots that controller's loop)")
+    if args.bode:
+        from .common import check_figure
+
+        check_figure(args.bode, "--bode")
     if args.mat:
         from ..io.outputs import check_output_path
 
         check_output_path(args.mat, "--mat", formats=("mat",))
     vehicle = load_from_args(args)
     result = analyze(vehicle, model=args.model, symbolic=args.symbolic)
-    written = result.to_mat(args.mat) if args.mat else None
     loops = None
     if args.controller:
         from ..control.loops import loop_analysis
@@ -51,10 +64,25 @@ def run(args):
             raise ParameterError("--controllable-subsystem does not apply to lqr-integral (its integrals need "
                                  "every state controllable)")
         loops = loop_analysis(vehicle, args.controller, model=args.model, design=design)
+    bode = None
+    if args.bode:
+        from ..io.outputs import provenance
+
+        response = loops.sensitivity_response()
+        record = provenance("sensitivity", vehicle=vehicle, model=args.model,
+                            settings={"controller": args.controller, "loop": "broken at the plant input (thrust)"})
+        from ..io.outputs import save_figure
+
+        path = save_figure(loops.sensitivity_figure(response), args.bode, record, dpi=110, option="--bode")
+        bode = {"path": path, "peak_S": response["peak_S"], "peak_S_rad_s": response["peak_S_rad_s"],
+                "peak_T": response["peak_T"], "peak_T_rad_s": response["peak_T_rad_s"]}
+    written = result.to_mat(args.mat, extra=None if loops is None else loops.mat_variables()) if args.mat else None
     if args.json:
         data = result.to_dict()
         if loops is not None:
             data["closed_loop"] = loops.to_dict()
+            if bode is not None:
+                data["closed_loop"]["bode"] = bode
         if written:
             data["mat"] = written
         print_json(data)
@@ -62,6 +90,23 @@ def run(args):
         print(result.text())
         if loops is not None:
             print(loops.text())
+            print(_gain_text(loops))
+        if bode is not None:
+            at = ("as the frequency grows" if math.isinf(bode["peak_S_rad_s"]) else
+                  f"at {bode['peak_S_rad_s']:.3g} rad/s")
+            print(f"wrote {bode['path']}: singular values of S and T at the plant input (rad/s, dB); peak |S| = Ms = "
+                  f"{bode['peak_S']:.4g} {at} (stability margin 1/Ms = {1 / bode['peak_S']:.3g}), peak |T| = "
+                  f"{bode['peak_T']:.4g} at {bode['peak_T_rad_s']:.3g} rad/s")
         if written:
             print(f"wrote {written}")
     return 0
+
+
+def _gain_text(loops):
+    """The gain K as a table: thrusters by states, N per state unit."""
+    from ..analysis.summary import format_matrix
+
+    return (f"  gain K of {loops.controller} (thrust deviation = -K state error; N per unit of each state: N/m, "
+            "N/(m/s), N/rad, N/(rad/s)" + (", N/(m s), N/(rad s) for the integrals" if len(loops.state_names) > 12
+                                          else "") + "):\n"
+            + format_matrix(loops.K, loops.input_names, list(loops.state_names)))

@@ -43,7 +43,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..io.reprs import short_repr
-from ..model.states import STATE_NAMES, input_names
+from ..model.states import STATE_NAMES, STATE_UNITS, input_names
 from .lqr import INTEGRATED_STATES, HoverLQR, hover_lqr, integral_hover_lqr
 from .registry import specs
 
@@ -116,6 +116,9 @@ class LoopAnalysis:
         sensitivity ``(I + L)^{-1}``.
     input_peak_frequency_rad_s : float
     state_names : tuple of str
+    Q, R : numpy.ndarray or None
+        The LQR weights of the design (state weight in the order of
+        `state_names`, per unit squared; thrust weight per N^2).
     """
 
     controller: str
@@ -128,6 +131,8 @@ class LoopAnalysis:
     input_peak_sensitivity: float
     input_peak_frequency_rad_s: float
     state_names: tuple = STATE_NAMES
+    Q: np.ndarray | None = None
+    R: np.ndarray | None = None
 
     def __repr__(self):
         """One line: controller, vehicle, stability, smallest phase margin, input sensitivity peak."""
@@ -171,8 +176,175 @@ class LoopAnalysis:
         return control.ss(a, self.B, c, d, states=list(self.state_names),
                           inputs=[f"{n}_disturbance" for n in names], outputs=list(self.state_names) + names)
 
+    @property
+    def input_names(self):
+        """``thrust_1 ... thrust_M``: the rows of K."""
+        return input_names(self.B.shape[1])
+
+    @property
+    def state_units(self):
+        """Unit of each state of the loop (the integrals': the state's unit times s)."""
+        units = dict(zip(STATE_NAMES, STATE_UNITS))
+        units.update({f"integral_{n}": f"{units[n]} s" for n in INTEGRATED_STATES})
+        return [units.get(n, "-") for n in self.state_names]
+
+    @property
+    def gain_units(self):
+        """Unit of each column of K: N per unit of that state (``N/m``, ``N/(rad/s)``, ``N/(m s)`` ...)."""
+        return [f"N/{_group(u)}" for u in self.state_units]
+
+    def gain_dict(self):
+        """The gain, its weights and the closed-loop poles, JSON-ready (added to :meth:`to_dict`).
+
+        Keys ``K`` (M x n, thrust deviation per state error: ``du = -K dx``),
+        ``K_rows`` (thrusters), ``K_columns`` (states), ``K_units`` (per
+        column: N per state unit), ``Q`` (n x n), ``R`` (M x M), ``Q_units``
+        (per state: 1 / unit^2 on the diagonal) and ``R_units`` (``1/N^2``).
+        """
+        return {
+            "K": np.asarray(self.K, dtype=float).tolist(), "K_rows": self.input_names,
+            "K_columns": list(self.state_names), "K_units": self.gain_units,
+            "Q": None if self.Q is None else np.asarray(self.Q, dtype=float).tolist(),
+            "R": None if self.R is None else np.asarray(self.R, dtype=float).tolist(),
+            "Q_units": [f"1/{_group(u)}^2" for u in self.state_units],
+            "R_units": "1/N^2",
+        }
+
+    def mat_variables(self):
+        """Variables for a MATLAB ``.mat`` file: ``K``, ``K_rows``, ``K_columns``, ``K_units`` (cells),
+        ``Q``, ``R``, ``closed_loop_poles`` (complex column), ``controller``, ``input_peak_sensitivity``."""
+        def cells(items):
+            out = np.empty((len(items), 1), dtype=object)
+            for i, item in enumerate(items):
+                out[i, 0] = str(item)
+            return out
+
+        out = {"K": np.asarray(self.K, dtype=float), "K_rows": cells(self.input_names),
+               "K_columns": cells(self.state_names), "K_units": cells(self.gain_units),
+               "closed_loop_poles": np.asarray(self.closed_loop_poles, dtype=complex).reshape(-1, 1),
+               "controller": self.controller, "input_peak_sensitivity": float(self.input_peak_sensitivity)}
+        if self.Q is not None:
+            out["Q"] = np.asarray(self.Q, dtype=float)
+        if self.R is not None:
+            out["R"] = np.asarray(self.R, dtype=float)
+        return out
+
+    def sensitivity_response(self, omega=None):
+        """Singular values of the sensitivity S and complementary sensitivity T at the plant input.
+
+        The loop is broken at the thrust: ``L = K (sI - A)^-1 B`` (M x M),
+        ``S = (I + L)^-1`` and ``T = L (I + L)^-1 = I - S``, built as
+        python-control systems on the closed loop (``S = I - K (sI - A + B
+        K)^-1 B``, well conditioned where L is huge) and evaluated by
+        ``control.singular_values_response``.
+
+        Parameters
+        ----------
+        omega : array_like, optional
+            Frequencies (rad/s); default 400 points from a hundredth of the
+            slowest closed-loop pole to a hundred times the fastest.
+
+        Returns
+        -------
+        dict
+            ``omega`` (rad/s, (W,)), ``S`` and ``T`` (singular values, largest
+            first, (M, W)), ``peak_S`` (Ms: the largest singular value of S
+            on the grid) and ``peak_T`` (Mt), with their frequencies
+            ``peak_S_rad_s`` and ``peak_T_rad_s``.
+        """
+        import control
+
+        a_cl = self.A - self.B @ self.K
+        m = self.B.shape[1]
+        if omega is None:
+            mags = np.abs(self.closed_loop_poles)
+            mags = mags[mags > 0]
+            lo, hi = (mags.min(), mags.max()) if mags.size else (1.0, 1.0)
+            omega = np.logspace(math.log10(lo) - 2, math.log10(hi) + 2, 400)
+        omega = np.asarray(omega, dtype=float)
+        s_sys = control.ss(a_cl, self.B, -self.K, np.eye(m))
+        t_sys = control.ss(a_cl, self.B, self.K, np.zeros((m, m)))
+        s_sv = control.singular_values_response(s_sys, omega).magnitude[:, 0, :]
+        t_sv = control.singular_values_response(t_sys, omega).magnitude[:, 0, :]
+        ks, kt = int(np.argmax(s_sv[0])), int(np.argmax(t_sv[0]))
+
+        def where(k):          # a peak at the grid's end: the supremum as the frequency grows (S -> I)
+            return math.inf if k == len(omega) - 1 else float(omega[k])
+
+        return {"omega": omega, "S": s_sv, "T": t_sv, "peak_S": float(s_sv[0, ks]), "peak_S_rad_s": where(ks),
+                "peak_T": float(t_sv[0, kt]), "peak_T_rad_s": where(kt)}
+
+    def sensitivity_figure(self, response=None):
+        """The figure of :meth:`sensitivity_response`: singular values of S and T (dB) against frequency (rad/s).
+
+        Parameters
+        ----------
+        response : dict, optional
+            A :meth:`sensitivity_response` already computed.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        from matplotlib.figure import Figure
+
+        r = self.sensitivity_response() if response is None else response
+        w = r["omega"]
+
+        def db(x):
+            return 20.0 * np.log10(np.maximum(x, 1e-300))
+
+        fig = Figure(figsize=(8.5, 5.2), layout="constrained")
+        ax = fig.subplots()
+        m = r["S"].shape[0]
+        for i, (s, t) in enumerate(zip(r["S"], r["T"])):
+            first, last = i == 0, i == m - 1
+            if not (first or last):
+                continue
+            which = "largest" if first else "smallest"
+            ax.semilogx(w, db(s), color="C0", ls="-" if first else "--", label=f"S, {which} singular value")
+            ax.semilogx(w, db(t), color="C1", ls="-" if first else "--", label=f"T, {which} singular value")
+        ax.axhline(0.0, color="0.5", lw=0.8)
+
+        def at(freq):
+            return "as the frequency grows" if math.isinf(freq) else f"at {freq:.3g} rad/s"
+
+        for key, mark, color, name in (("S", "o", "C0", "peak |S| = Ms"), ("T", "s", "C1", "peak |T| = Mt")):
+            peak, freq = r[f"peak_{key}"], r[f"peak_{key}_rad_s"]
+            extra = f"; stability margin 1/Ms = {1 / peak:.3g}" if key == "S" else ""
+            ax.plot([w[-1] if math.isinf(freq) else freq], [db(peak)], mark, color=color,
+                    label=f"{name} = {peak:.4g} ({round(float(db(peak)), 2) + 0.0:+.2f} dB) {at(freq)}{extra}")
+        low = max(float(np.min(db(np.concatenate([r["S"][-1], r["T"][-1]])))), -120.0)
+        ax.set_ylim(low - 5, max(10.0, db(max(r["peak_S"], r["peak_T"])) + 5))
+        ax.set_xlabel("frequency (rad/s)")
+        ax.set_ylabel("singular value (dB)")
+        ax.set_title(f"{self.vehicle}, {self.controller}: sensitivity S and complementary sensitivity T\n"
+                     "at the plant input (loop broken at the thrust), hover linearization", fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+        return fig
+
+    def plot_sensitivity(self, path, provenance=None, dpi=110):
+        """Save :meth:`sensitivity_figure` (any format matplotlib writes; atomic, with provenance).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+        provenance : dict, optional
+            Record embedded in the file.
+        dpi : float, optional
+
+        Returns
+        -------
+        str
+            The path written.
+        """
+        from ..io.outputs import save_figure
+
+        return save_figure(self.sensitivity_figure(), path, provenance, dpi=dpi, option="--bode")
+
     def to_dict(self):
-        """JSON-ready summary."""
+        """JSON-ready summary (the ``closed_loop`` of ``analyze --controller --json``), with :meth:`gain_dict`."""
         poles = self.closed_loop_poles
         return {
             "controller": self.controller, "vehicle": self.vehicle, "stable": self.stable,
@@ -182,6 +354,9 @@ class LoopAnalysis:
             "loops": [m.to_dict() for m in self.margins],
             "input_peak_sensitivity": self.input_peak_sensitivity,
             "input_peak_frequency_rad_s": self.input_peak_frequency_rad_s,
+            "input_stability_margin": (1.0 / self.input_peak_sensitivity
+                                       if self.stable and self.input_peak_sensitivity > 0 else None),
+            **self.gain_dict(),
         }
 
     def text(self):
@@ -208,6 +383,11 @@ class LoopAnalysis:
                  f"at {self.input_peak_frequency_rad_s:.3g} rad/s")
         lines.append(f"  input sensitivity peak (all thrusters): {self.input_peak_sensitivity:.4g} {where}")
         return "\n".join(lines)
+
+
+def _group(unit):
+    """A unit in parentheses when it has a slash or a space (``m/s`` -> ``(m/s)``), to divide by it."""
+    return f"({unit})" if "/" in unit or " " in unit else unit
 
 
 def _grid(poles):
@@ -415,7 +595,7 @@ def loop_analysis(vehicle, controller="lqr", model="paper", Q=None, R=None, desi
         else STATE_NAMES
     return LoopAnalysis(controller=controller, vehicle=vehicle.name, A=a, B=b, K=k, closed_loop_poles=poles,
                         margins=margins, input_peak_sensitivity=float(peak), input_peak_frequency_rad_s=float(peak_w),
-                        state_names=names)
+                        state_names=names, Q=np.asarray(ctrl.Q, dtype=float), R=np.asarray(ctrl.R, dtype=float))
 
 
 #: Controllers whose hover loop :func:`loop_analysis` knows: the registry's compiled hover LQRs.
