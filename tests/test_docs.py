@@ -271,7 +271,12 @@ EXPECT = {
          and 'source = "set by --set alpha=0.4 (was 0.3;' in r.file("my-ehdav.toml").read_text()),
     "ionocraft presets paper-quadcopter --px4 quad.params":
         (0, lambda r: "\tCA_ROTOR_COUNT\t4\t6" in r.file("quad.params").read_text()
-         and "\tCA_ROTOR0_AZ\t-1\t9" in r.file("quad.params").read_text()),
+         and "\tCA_ROTOR0_AZ\t-1\t9" in r.file("quad.params").read_text()
+         and "spin: every rotor turns opposite to PX4's stock Quad X" in r.file("quad.params").read_text()),
+    "ionocraft presets paper-quadcopter --px4 quad-px4.params --px4-order px4":
+        (0, lambda r: "in PX4's Quad X order" in r.out and "our thruster 2 -> PX4 motor 3" in r.err
+         and "\tCA_ROTOR1_PX\t-0.0325269\t9" in r.file("quad-px4.params").read_text()
+         and "\tCA_ROTOR2_PY\t-0.0325269\t9" in r.file("quad-px4.params").read_text()),
     # README: simulation
     "ionocraft simulate paper-ehdav --scenario yaw-step --set alpha=0.3 --json":
         (0, lambda r: r.json()["stop_reason"] == "completed" and r.json()["target_reached"]

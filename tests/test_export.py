@@ -201,3 +201,55 @@ def test_plain_entries_of_the_parameters_table_number_or_expression(tmp_path):
     assert changed == {"spare": (pytest.approx(0.34), 0.5), "plain": (0.3, 0.4)}
     assert "spare = 0.5  # set by --set spare=0.5 (was arm + 0.06)" in text
     assert "plain = 0.4  # set by --set plain=0.4 (was 0.3)" in text
+
+
+def test_px4_quad_x_order_and_spin_are_said_and_px4s_order_is_offered(tmp_path, cli):
+    """paper-quadcopter's rotors are numbered front right, front left, rear left, rear right and spin as the
+    mirror of PX4's stock Quad X (1 front right CCW, 2 rear left CCW, 3 front left CW, 4 rear right CW): the file,
+    stderr and the JSON say so; --px4-order px4 renumbers (1 -> 1, 2 -> 3, 3 -> 2, 4 -> 4); the default output's
+    parameters are unchanged."""
+    from ionocraft.model.export import (
+        px4_effectiveness,
+        px4_parameters,
+        px4_params_text,
+        px4_quad_x_mapping,
+        read_px4_params,
+    )
+
+    quad = load_vehicle("paper-quadcopter")
+    mapping = px4_quad_x_mapping(quad)
+    assert mapping["quad_x"] and mapping["px4_motor"] == [1, 3, 2, 4] and mapping["spin"] == "mirrored"
+    assert not mapping["same_order"]
+    default, px4 = tmp_path / "q.params", tmp_path / "q-px4.params"
+    res = cli("presets", "paper-quadcopter", "--px4", default)
+    assert res.returncode == 0 and "note: PX4 Quad X: our thrusters: 1 front right, 2 front left" in res.stderr
+    assert "our thruster 2 -> PX4 motor 3" in res.stderr and "--set C=-0.0033913" in res.stderr
+    text = default.read_text()
+    assert "# PX4 Quad X: spin: every rotor turns opposite to PX4's stock Quad X" in text
+    ours = read_px4_params(default)
+    assert ours == {n: (v if k == 6 else float(f"{v:.9g}")) for n, v, k in px4_parameters(quad)}    # as before
+    assert [line for line in text.splitlines() if not line.startswith("#")] == [
+        line for line in px4_params_text(quad).splitlines() if not line.startswith("#")]
+    res = cli("presets", "paper-quadcopter", "--px4", px4, "--px4-order", "px4", "--json")
+    assert res.returncode == 0, res.stderr
+    report = json.loads(res.stdout)
+    assert report["px4_order"] == "px4" and report["px4_quad_x"]["px4_motor"] == [1, 3, 2, 4]
+    got = read_px4_params(px4)
+    for ours_n, motor in enumerate([1, 3, 2, 4]):
+        for field in ("PX", "PY", "PZ", "AX", "AY", "AZ", "CT", "KM"):
+            assert got[f"CA_ROTOR{motor - 1}_{field}"] == ours[f"CA_ROTOR{ours_n}_{field}"]
+    assert [np.sign(got[f"CA_ROTOR{i}_PX"]) for i in range(4)] == [1, -1, 1, -1]          # PX4's places
+    assert [np.sign(got[f"CA_ROTOR{i}_PY"]) for i in range(4)] == [1, -1, -1, 1]
+    assert [np.sign(got[f"CA_ROTOR{i}_KM"]) for i in range(4)] == [-1, -1, 1, 1]          # mirrored spin
+    np.testing.assert_allclose(px4_effectiveness(got)[:, [0, 2, 1, 3]], px4_effectiveness(ours), rtol=1e-7)
+    mirrored = px4_quad_x_mapping(load_vehicle("paper-quadcopter", {"C": -3.3913e-3}))
+    assert mirrored["spin"] == "px4"
+    path = tmp_path / "quadx.toml"
+    path.write_text(_PX4_QUAD_X)
+    stock = px4_quad_x_mapping(load_vehicle(str(path)))
+    assert stock["same_order"] and stock["spin"] == "px4"
+    assert px4_quad_x_mapping(load_vehicle("berkeley-2018"))["spin"] == "none"
+    res = cli("presets", "paper-ehdav", "--px4", tmp_path / "e.params", "--px4-order", "px4")
+    assert res.returncode == 2 and "needs a quad X" in res.stderr and not (tmp_path / "e.params").exists()
+    res = cli("presets", "paper-quadcopter", "--px4-order", "px4")
+    assert res.returncode == 2 and "--px4-order goes with --px4" in res.stderr

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from .common import add_vehicle_arguments
 
 COMMAND = "presets"
@@ -17,6 +19,10 @@ def add_arguments(parser):
     parser.add_argument("--px4", metavar="FILE.params",
                         help="write VEHICLE's PX4 control-allocation parameters (CA_ROTOR_COUNT, CA_ROTORn_PX/PY/PZ, "
                              "AX/AY/AZ, CT, KM in PX4's front-right-down frame) as a QGroundControl .params file")
+    parser.add_argument("--px4-order", choices=("ours", "px4"), default="ours",
+                        help="with --px4: the rotor numbering; 'ours' (default): PX4 ROTORn is our thruster n+1; "
+                             "'px4': a quad X renumbered to PX4's Quad X motor order (1 front right, 2 rear left, "
+                             "3 front left, 4 rear right), the mapping printed")
     parser.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -25,6 +31,8 @@ def run(args):
     from ..model.vehicle import available_presets, load_vehicle, parse_assignments
     from .common import check_output, print_json
 
+    if args.px4_order != "ours" and args.px4 is None:
+        raise ParameterError("--px4-order goes with --px4 FILE.params")
     if args.export is not None or args.px4 is not None or args.overrides:
         if not args.vehicle:
             raise ParameterError("--export, --px4 and --set need a preset name or a vehicle file: "
@@ -53,7 +61,7 @@ def run(args):
 
 def _export(args, load_vehicle, parse_assignments, check_output, print_json):
     from ..io.outputs import atomic_write, provenance
-    from ..model.export import export_vehicle_file, px4_params_text
+    from ..model.export import export_vehicle_file, px4_params_text, px4_quad_x_mapping
 
     check_output(args.export, "--export", formats=("toml",))
     check_output(args.px4, "--px4", formats=("params",))
@@ -64,7 +72,8 @@ def _export(args, load_vehicle, parse_assignments, check_output, print_json):
     said = []
     # both texts are made (and checked) before either file is written
     px4_text = None if args.px4 is None else px4_params_text(
-        vehicle, provenance("px4 parameters", vehicle=vehicle, settings={"overrides": overrides}))
+        vehicle, provenance("px4 parameters", vehicle=vehicle,
+                            settings={"overrides": overrides, "px4_order": args.px4_order}), order=args.px4_order)
     if args.export is not None:
         record = provenance("vehicle file", vehicle=vehicle, settings={"overrides": overrides})
         done = export_vehicle_file(base, args.export, overrides, record=record)
@@ -80,7 +89,13 @@ def _export(args, load_vehicle, parse_assignments, check_output, print_json):
 
         atomic_write(args.px4, write)
         report["px4"] = args.px4
-        said.append(f"wrote {args.px4}: PX4 control allocation of {vehicle.n_thrusters} rotors (FRD frame)")
+        mapping = px4_quad_x_mapping(vehicle)
+        report["px4_order"] = args.px4_order
+        report["px4_quad_x"] = mapping
+        said.append(f"wrote {args.px4}: PX4 control allocation of {vehicle.n_thrusters} rotors (FRD frame)"
+                    + (", in PX4's Quad X order" if args.px4_order == "px4" else ""))
+        for line in mapping["text"] if mapping["quad_x"] else ():
+            print(f"note: PX4 Quad X: {line}", file=sys.stderr)
     if args.json:
         print_json(report)
         return 0

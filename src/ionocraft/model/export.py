@@ -24,8 +24,8 @@ from ..errors import ParameterError, VehicleFileError
 from ..io.outputs import atomic_write, provenance, provenance_json
 from .vehicle import Vehicle, available_presets, load_vehicle, preset_path, vehicle_from_spec
 
-__all__ = ["vehicle_file_text", "export_vehicle_file", "px4_parameters", "px4_effectiveness", "px4_params_text",
-           "read_px4_params"]
+__all__ = ["vehicle_file_text", "export_vehicle_file", "px4_parameters", "px4_quad_x_mapping", "px4_effectiveness",
+           "px4_params_text", "read_px4_params", "PX4_QUAD_X", "PX4_ORDERS"]
 
 _HEADER = re.compile(r"^\s*\[")
 
@@ -260,7 +260,97 @@ _INT32, _REAL32 = 6, 9
 FLU_TO_FRD = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
 
 
-def px4_parameters(vehicle):
+#: PX4's stock Quad X (airframe 4001 and the airframe reference): motor k = ROTOR(k-1) sits at the signs
+#: (PX, PY) of PX4's front-right-down frame and spins as the sign of its KM says (+: counter-clockwise seen
+#: from above): 1 front right CCW, 2 rear left CCW, 3 front left CW, 4 rear right CW.
+PX4_QUAD_X = ((1, 1, 1), (-1, -1, 1), (1, -1, -1), (-1, 1, -1))
+_QUADRANT = {(1, 1): "front right", (-1, -1): "rear left", (1, -1): "front left", (-1, 1): "rear right"}
+#: The orders :func:`px4_parameters` writes the rotors in.
+PX4_ORDERS = ("ours", "px4")
+
+
+def px4_quad_x_mapping(vehicle):
+    """How a vehicle's thrusters compare with PX4's stock Quad X: motor order and spin.
+
+    PX4's Quad X numbers its motors 1 front right, 2 rear left, 3 front
+    left, 4 rear right (:data:`PX4_QUAD_X`), 1 and 2 turning
+    counter-clockwise seen from above, 3 and 4 clockwise.  A vehicle is a
+    quad X here when it has four upright thrusters, one in each quadrant
+    of the horizontal plane.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+
+    Returns
+    -------
+    dict
+        ``quad_x`` (bool); when True also ``px4_motor`` (PX4's motor number
+        of each of our thrusters, in our order), ``same_order`` (ours is
+        already PX4's), ``spin`` (``'px4'``: every rotor turns as PX4's
+        stock one at that place, ``'mirrored'``: every one the other way,
+        ``'none'``: no reaction torque (ion thrusters, spin irrelevant),
+        ``'mixed'``), and ``text``: what a user should know, in lines.
+
+    Examples
+    --------
+    >>> m = px4_quad_x_mapping(load_vehicle("paper-quadcopter"))
+    >>> m["px4_motor"], m["spin"]
+    ([1, 3, 2, 4], 'mirrored')
+    """
+    th = vehicle.thrusters
+    if len(th) != 4:
+        return {"quad_x": False, "text": [f"not a quad X ({len(th)} thrusters): no PX4 Quad X mapping"]}
+    motors, spins = [], []
+    for t in th:
+        x, y = float(t.position[0]), -float(t.position[1])                 # FRD
+        d = np.asarray(t.direction, dtype=float)
+        upright = d[2] > 0.9 * np.linalg.norm(d)
+        key = (int(np.sign(x)), int(np.sign(y)))
+        if not upright or key not in _QUADRANT:
+            return {"quad_x": False, "text": ["not a quad X (a thruster on an axis or not upright): no PX4 Quad X "
+                                              "mapping"]}
+        motors.append([k for k, (sx, sy, _) in enumerate(PX4_QUAD_X, 1) if (sx, sy) == key][0])
+        km = -float(t.reaction_torque)
+        spins.append(0 if km == 0 else (1 if np.sign(km) == PX4_QUAD_X[motors[-1] - 1][2] else -1))
+    if sorted(motors) != [1, 2, 3, 4]:
+        return {"quad_x": False, "text": ["not a quad X (two thrusters in one quadrant): no PX4 Quad X mapping"]}
+    spin = ("none" if all(s == 0 for s in spins) else "px4" if all(s == 1 for s in spins)
+            else "mirrored" if all(s == -1 for s in spins) else "mixed")
+    same = motors == [1, 2, 3, 4]
+    where = ", ".join(f"{n} {_QUADRANT[PX4_QUAD_X[k - 1][:2]]}" for n, k in enumerate(motors, 1))
+    text = ["PX4's Quad X numbers its motors 1 front right, 2 rear left, 3 front left, 4 rear right (1, 2 "
+            "counter-clockwise seen from above; 3, 4 clockwise)"]
+    if same:
+        text.append("our thrusters are in PX4's Quad X order")
+    else:
+        text.append(f"our thrusters: {where}; PX4 ROTORn is our thruster n+1 unless --px4-order px4, which "
+                    "writes them in PX4's order: " + ", ".join(f"our thruster {n} -> PX4 motor {k}"
+                                                               for n, k in enumerate(motors, 1)))
+    if spin == "mirrored":
+        text.append("spin: every rotor turns opposite to PX4's stock Quad X at its place (the mirror image); the KM "
+                    "written follow our rotors, so PX4 allocates right for props mounted our way; for PX4's stock "
+                    "props negate every reaction_torque" + _mirror_hint(vehicle))
+    elif spin == "mixed":
+        text.append("spin: some rotors turn as PX4's stock Quad X, some the other way; the KM written follow ours")
+    elif spin == "px4":
+        text.append("spin: every rotor turns as PX4's stock Quad X")
+    else:
+        text.append("spin: no reaction torque (KM = 0), so none to match")
+    return {"quad_x": True, "px4_motor": motors, "same_order": same, "spin": spin, "text": text}
+
+
+def _mirror_hint(vehicle):
+    """``' (here: --set C=...)'`` when one parameter sets every reaction torque's size, else ''."""
+    for name, p in vehicle.parameters.items():
+        value = float(p.value)
+        if value != 0 and all(abs(abs(float(t.reaction_torque)) - abs(value)) <= 1e-12 * abs(value)
+                              for t in vehicle.thrusters):
+            return f" (here: --set {name}={-value:.9g})"
+    return ""
+
+
+def px4_parameters(vehicle, order="ours"):
     """PX4's control-allocation parameters (``CA_*``) of a vehicle: rotor geometry in PX4's frame.
 
     PX4 (``control_allocator``, ``ActuatorEffectivenessRotors``) models
@@ -278,6 +368,11 @@ def px4_parameters(vehicle):
     Parameters
     ----------
     vehicle : Vehicle
+    order : {'ours', 'px4'}, optional
+        ``'ours'`` (default): PX4's ROTORn is our thruster n+1.  ``'px4'``:
+        a quad X's rotors renumbered to PX4's Quad X motor order
+        (:func:`px4_quad_x_mapping`); the geometry and KM of each rotor
+        are the same, only the numbering changes.
 
     Returns
     -------
@@ -287,8 +382,9 @@ def px4_parameters(vehicle):
     Raises
     ------
     ParameterError
-        More than :data:`PX4_MAX_ROTORS` thrusters, or a thruster without a
-        finite positive maximum thrust.
+        More than :data:`PX4_MAX_ROTORS` thrusters, a thruster without a
+        finite positive maximum thrust, an unknown `order`, or ``'px4'``
+        for a vehicle that is not a quad X.
 
     Examples
     --------
@@ -299,11 +395,13 @@ def px4_parameters(vehicle):
     n = vehicle.n_thrusters
     if n > PX4_MAX_ROTORS:
         raise ParameterError(f"PX4 allocates at most {PX4_MAX_ROTORS} rotors; this vehicle has {n} thrusters")
+    thrusters = _px4_ordered(vehicle, order)
     rows = [("CA_AIRFRAME", 0, _INT32), ("CA_ROTOR_COUNT", n, _INT32)]
     reversible = 0
-    for i, t in enumerate(vehicle.thrusters):
+    for i, (ours, t) in enumerate(thrusters):
         if not (math.isfinite(t.max_thrust) and t.max_thrust > 0):
-            raise ParameterError(f"thruster {i + 1}: PX4 needs a finite max_thrust > 0 (its CT), got {t.max_thrust}")
+            raise ParameterError(f"thruster {ours + 1}: PX4 needs a finite max_thrust > 0 (its CT), got "
+                                 f"{t.max_thrust}")
         p = [sum(FLU_TO_FRD[a][b] * float(t.position[b]) for b in range(3)) for a in range(3)]
         d = [float(x) for x in t.direction]
         norm = math.sqrt(sum(x * x for x in d))
@@ -317,6 +415,20 @@ def px4_parameters(vehicle):
             reversible |= 1 << i
     rows.append(("CA_R_REV", reversible, _INT32))
     return [(name, -0.0 + value if isinstance(value, float) else value, kind) for name, value, kind in rows]
+
+
+def _px4_ordered(vehicle, order):
+    """(our index, thruster) in the order PX4's rotors are written (see :func:`px4_parameters`)."""
+    if order not in PX4_ORDERS:
+        raise ParameterError(f"unknown PX4 rotor order {order!r}; known: {', '.join(PX4_ORDERS)}")
+    pairs = list(enumerate(vehicle.thrusters))
+    if order == "ours":
+        return pairs
+    mapping = px4_quad_x_mapping(vehicle)
+    if not mapping["quad_x"]:
+        raise ParameterError(f"--px4-order px4 needs a quad X (PX4's Quad X numbering): {vehicle.name} is "
+                             + mapping["text"][0])
+    return sorted(pairs, key=lambda p: mapping["px4_motor"][p[0]])
 
 
 def px4_effectiveness(parameters):
@@ -349,7 +461,7 @@ def px4_effectiveness(parameters):
     return out
 
 
-def px4_params_text(vehicle, record=None):
+def px4_params_text(vehicle, record=None, order="ours"):
     """A QGroundControl parameter file (tab-separated ``1 1 NAME VALUE TYPE``) of :func:`px4_parameters`.
 
     Lines starting with ``#`` (QGroundControl skips them) say what made it
@@ -361,22 +473,32 @@ def px4_params_text(vehicle, record=None):
     vehicle : Vehicle
     record : dict, optional
         Provenance record (:func:`ionocraft.io.outputs.provenance`).
+    order : {'ours', 'px4'}, optional
+        Rotor numbering (see :func:`px4_parameters`).  Comment lines say how
+        the rotors compare with PX4's stock Quad X (:func:`px4_quad_x_mapping`).
 
     Returns
     -------
     str
     """
+    mapping = px4_quad_x_mapping(vehicle)
+    numbering = "PX4 ROTORn is ionocraft thruster n+1"
+    if order == "px4":
+        numbering = "rotors in PX4's Quad X order: " + ", ".join(
+            f"PX4 ROTOR{k - 1} (motor {k}) is ionocraft thruster {n}" for n, k in
+            sorted(enumerate(mapping.get("px4_motor", []), 1), key=lambda p: p[1]))
     lines = [f"# PX4 control allocation of {vehicle.name} written by ionocraft "
              "(QGroundControl: Parameters > Tools > Load from file)",
              "# frame: ionocraft body x forward, y left, z up -> PX4 FRD: PX = x, PY = -y, PZ = -z; axis likewise;",
              "# KM = -(ionocraft reaction_torque): our positive reaction torque turns the body counter-clockwise "
              "seen from above, so its rotor spins clockwise, which PX4 writes KM < 0",
-             "# CT = max_thrust (N at full command: PX4's command is 0..1); PX4 ROTORn is ionocraft thruster n+1"]
+             f"# CT = max_thrust (N at full command: PX4's command is 0..1); {numbering}"]
+    lines += [f"# PX4 Quad X: {line}" for line in mapping["text"]]
     if record is not None:
         lines.append("# ionocraft provenance: " + provenance_json(record))
     lines.append("#")
     lines.append("# Vehicle-Id Component-Id Name Value Type")
-    for name, value, kind in px4_parameters(vehicle):
+    for name, value, kind in px4_parameters(vehicle, order):
         text = str(int(value)) if kind == _INT32 else f"{value:.9g}"
         lines.append(f"1\t1\t{name}\t{text}\t{kind}")
     return "\n".join(lines) + "\n"
