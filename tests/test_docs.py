@@ -266,6 +266,10 @@ EXPECT = {
     "ionocraft report paper-ehdav --out report/": (0, lambda r: _report(r, "report", _ALL_OK)),
     "ionocraft presets": (0, lambda r: all(n in r.out for n in ("paper-ehdav", "paper-quadcopter", "berkeley-2018",
                                                                 "uw-2020"))),
+    "ionocraft analyze paper-ehdav --set mass=70e-6":
+        (0, lambda r: "warning: --set mass: the inertia of paper-ehdav (J1, J2, J3) does not follow mass" in r.err
+         and "--set J1=5.851e-10 --set J2=5.851e-10 --set J3=1.149e-09)" in r.err
+         and "Kalman rank 12 of 12 (controllable)" in r.out),
     "ionocraft presets paper-ehdav --set alpha=0.4 --set mass=70e-6 --export my-ehdav.toml":
         (0, lambda r: "alpha = 0.4 (was 0.3), mass = 7e-05 (was 6.7e-05)" in r.out
          and 'source = "set by --set alpha=0.4 (was 0.3;' in r.file("my-ehdav.toml").read_text()),

@@ -522,3 +522,38 @@ def test_impossible_inertia_through_the_cli(tmp_path, cli):
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "not a rigid body's" in lines[0] and "J_z = 0.5" in lines[0]
+
+
+def test_preset_inertias_follow_mass_where_a_flat_plate_says_so_and_warn_where_not(cli, tmp_path):
+    """issue 28: berkeley-2018 and uw-2020 write their flat-plate inertia as expressions of mass and the
+    geometry, so --set mass/arm/length moves it; paper-ehdav keeps J1, J2, J3 as parameters of their own (the
+    paper's matrices print l cos(alpha) / J1: a derived J1 would print its expression) and paper-quadcopter has
+    the Crazyflie's measured numbers: there --set mass (or arm) warns, with the flat-plate scaling."""
+    import sympy
+
+    from ionocraft.model.linearization import symbolic_linearization
+
+    for name, scale, axis, factor in (("berkeley-2018", {"mass": 2.0, "arm": 3.0}, 2, 18.0),
+                                      ("uw-2020", {"mass": 2.0, "length": 1.5}, 1, 4.5)):
+        base = load_vehicle(name)
+        moved = load_vehicle(name, {k: base.parameters[k].value * f for k, f in scale.items()})
+        assert moved.inertia[axis] / base.inertia[axis] == pytest.approx(factor, rel=1e-12)    # m l^2
+        res = cli("analyze", name, "--set", f"mass={2 * base.mass!r}", "--no-symbolic")
+        assert res.returncode == 0 and "warning" not in res.stderr
+    ehdav = load_vehicle("paper-ehdav")
+    assert ehdav.inertia.tolist() == [5.6e-10, 5.6e-10, 1.1e-09]                  # the documented numbers, exactly
+    assert load_vehicle("paper-ehdav", {"mass": 70e-6}).inertia.tolist() == [5.6e-10, 5.6e-10, 1.1e-09]
+    b = symbolic_linearization(ehdav).B
+    assert sympy.Symbol("J1", positive=True) in b.free_symbols or "J1" in {str(s) for s in b.free_symbols}
+    res = cli("analyze", "paper-ehdav", "--set", "mass=70e-6", "--no-symbolic")
+    assert res.returncode == 0
+    assert ("warning: --set mass: the inertia of paper-ehdav (J1, J2, J3) does not follow mass; it keeps the file's "
+            "values unless set too") in res.stderr
+    assert "--set J1=5.851e-10 --set J2=5.851e-10 --set J3=1.149e-09" in res.stderr       # 5.6e-10 * 70 / 67
+    res = cli("analyze", "paper-quadcopter", "--set", "arm=0.04", "--no-symbolic")
+    assert "the inertia of paper-quadcopter (J1, J2, J3) does not follow arm" in res.stderr
+    for quiet in (["--set", "mass=70e-6", "--set", "J1=6e-10"], ["--set", "mass=6.7e-05"], ["--set", "alpha=0.2"]):
+        res = cli("analyze", "paper-ehdav", *quiet, "--no-symbolic")
+        assert res.returncode == 0 and "warning" not in res.stderr, quiet
+    res = cli("presets", "paper-ehdav", "--set", "mass=70e-6", "--set", "alpha=0.4", "--px4", tmp_path / "e.params")
+    assert "does not follow mass" in res.stderr                      # the presets --export / --px4 route too

@@ -29,7 +29,7 @@ import json
 import sys
 
 __all__ = ["add_vehicle_arguments", "add_model_argument", "add_json_argument", "add_progress_arguments",
-           "add_yes_argument", "add_tilt_parameter_argument", "load_from_args", "print_json", "atomic_write",
+           "add_yes_argument", "add_tilt_parameter_argument", "load_from_args", "inertia_warning", "warn_inertia", "print_json", "atomic_write",
            "check_output", "check_figure", "positive_float", "nonnegative_float", "positive_int",
            "EXIT_OK", "EXIT_NEGATIVE", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED", "CONVENTIONS",
            "interrupted_status"]
@@ -190,10 +190,91 @@ def add_json_argument(parser):
 
 
 def load_from_args(args):
-    """The vehicle named by ``args.vehicle`` with ``args.overrides`` applied."""
+    """The vehicle named by ``args.vehicle`` with ``args.overrides`` applied (and :func:`inertia_warning` said)."""
     from ..model.vehicle import load_vehicle, parse_assignments
 
-    return load_vehicle(args.vehicle, parse_assignments(args.overrides))
+    vehicle = load_vehicle(args.vehicle, parse_assignments(args.overrides))
+    warn_inertia(vehicle)
+    return vehicle
+
+
+def warn_inertia(vehicle):
+    """Print :func:`inertia_warning` of a vehicle on stderr, if it has one."""
+    text = inertia_warning(vehicle)
+    if text:
+        print(f"warning: {text}", file=sys.stderr)
+
+
+def inertia_warning(vehicle):
+    """A warning when ``--set`` changed the mass or the geometry and the file's inertia does not follow them.
+
+    A vehicle file's inertia follows the parameters its expressions name
+    (``berkeley-2018``, ``uw-2020``: ``mass*arm**2/12``).  Two presets give
+    theirs as parameters of their own instead: ``paper-ehdav``'s J1, J2, J3
+    (flat-plate numbers, kept as symbols so that the paper's matrices print
+    ``l cos(alpha) / J1``) and ``paper-quadcopter``'s (the Crazyflie's,
+    measured).  Setting their mass or arm leaves those inertias as they
+    were: this says so, with the flat-plate scaling ``J * (m / m0) * (l /
+    l0)^2`` to set them by, unless an inertia was set too.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+
+    Returns
+    -------
+    str or None
+    """
+    from ..model.expressions import names_in
+    from ..model.vehicle import vehicle_identity
+
+    try:
+        changed = vehicle_identity(vehicle)["overrides"]
+    except Exception:                   # a vehicle without a file: nothing to compare with
+        return None
+    if not changed:
+        return None
+    spec, params = vehicle.spec, vehicle.parameters
+
+    def deps(raw):
+        todo, seen = list(names_in(raw) & set(params)), set()
+        while todo:
+            name = todo.pop()
+            if name not in seen:
+                seen.add(name)
+                todo += list(names_in(params[name].expression) & set(params)) if params[name].expression else []
+        return seen
+
+    inertia = set().union(*(deps(x) for x in spec.get("inertia", ())))
+    shape = deps(spec.get("mass", "mass")) | {"mass"} & set(params)
+    for t in spec.get("thruster", ()):
+        shape |= set().union(*(deps(x) for x in t.get("position", ())))
+    moved = sorted((shape - inertia) & set(changed))
+    if not moved or inertia & set(changed):
+        return None
+    own = [n for n in sorted(inertia) if params[n].expression is None]
+    scale = 1.0
+    for n, power in (("mass", 1), ("arm", 2)):
+        base = _file_value(vehicle, n) if n in moved else None
+        if base:
+            scale *= (float(params[n].value) / base) ** power
+    hint = ""
+    if own and scale != 1.0:
+        hint = " (a flat plate's would scale as mass * arm^2: " + " ".join(
+            f"--set {n}={params[n].value * scale:.4g}" for n in own) + ")"
+    what = ", ".join(own) if own else "inertia"
+    return (f"--set {', '.join(moved)}: the inertia of {vehicle.name} ({what}) does not follow "
+            f"{' or '.join(moved)}; it keeps the file's values unless set too{hint}")
+
+
+def _file_value(vehicle, name):
+    """A parameter's value in the vehicle's file (before --set), or None."""
+    from ..model.vehicle import load_vehicle
+
+    try:
+        return float(load_vehicle(vehicle.source).parameters[name].value)
+    except Exception:
+        return None
 
 
 def print_json(obj):

@@ -62,12 +62,14 @@ def run(args):
 def _export(args, load_vehicle, parse_assignments, check_output, print_json):
     from ..io.outputs import atomic_write, provenance
     from ..model.export import export_vehicle_file, px4_params_text, px4_quad_x_mapping
+    from .common import warn_inertia
 
     check_output(args.export, "--export", formats=("toml",))
     check_output(args.px4, "--px4", formats=("params",))
     overrides = parse_assignments(args.overrides)
     base = load_vehicle(args.vehicle)
     vehicle = base.with_parameters(overrides) if overrides else base
+    warn_inertia(vehicle)
     report = {"base": args.vehicle}
     said = []
     # both texts are made (and checked) before either file is written
