@@ -280,12 +280,21 @@ EXPECT = {
     "ionocraft report paper-ehdav --out report/": (0, lambda r: _report(r, "report", _ALL_OK)),
     "ionocraft presets": (0, lambda r: all(n in r.out for n in ("paper-ehdav", "paper-quadcopter", "berkeley-2018",
                                                                 "uw-2020"))),
+    "ionocraft analyze paper-ehdav --set mass=70e-6":
+        (0, lambda r: "warning: --set mass: the inertia of paper-ehdav (J1, J2, J3) does not follow mass" in r.err
+         and "--set J1=5.851e-10 --set J2=5.851e-10 --set J3=1.149e-09)" in r.err
+         and "Kalman rank 12 of 12 (controllable)" in r.out),
     "ionocraft presets paper-ehdav --set alpha=0.4 --set mass=70e-6 --export my-ehdav.toml":
         (0, lambda r: "alpha = 0.4 (was 0.3), mass = 7e-05 (was 6.7e-05)" in r.out
          and 'source = "set by --set alpha=0.4 (was 0.3;' in r.file("my-ehdav.toml").read_text()),
     "ionocraft presets paper-quadcopter --px4 quad.params":
         (0, lambda r: "\tCA_ROTOR_COUNT\t4\t6" in r.file("quad.params").read_text()
-         and "\tCA_ROTOR0_AZ\t-1\t9" in r.file("quad.params").read_text()),
+         and "\tCA_ROTOR0_AZ\t-1\t9" in r.file("quad.params").read_text()
+         and "spin: every rotor turns opposite to PX4's stock Quad X" in r.file("quad.params").read_text()),
+    "ionocraft presets paper-quadcopter --px4 quad-px4.params --px4-order px4":
+        (0, lambda r: "in PX4's Quad X order" in r.out and "our thruster 2 -> PX4 motor 3" in r.err
+         and "\tCA_ROTOR1_PX\t-0.0325269\t9" in r.file("quad-px4.params").read_text()
+         and "\tCA_ROTOR2_PY\t-0.0325269\t9" in r.file("quad-px4.params").read_text()),
     # README: simulation
     "ionocraft simulate paper-ehdav --scenario yaw-step --set alpha=0.3 --json":
         (0, lambda r: r.json()["stop_reason"] == "completed" and r.json()["target_reached"]
@@ -477,6 +486,13 @@ EXPECT = {
          and r.json()["reference"]["z"] == 0.05 and abs(r.json()["final_state"]["yaw"]) < 1e-6),
     "ionocraft analyze paper-ehdav --controller lqr --no-symbolic":
         (0, lambda r: r.out.count("95.0 deg       182 rad/s") == 4),
+    "ionocraft analyze paper-ehdav --controller lqr --no-symbolic --bode bode.png --json":
+        (0, lambda r: _png(r, "bode.png") and r.json()["closed_loop"]["bode"]["path"] == "bode.png"
+         and abs(r.json()["closed_loop"]["bode"]["peak_S"] - 1) < 1e-6
+         and r.json()["closed_loop"]["bode"]["peak_S_rad_s"] is None
+         and abs(r.json()["closed_loop"]["bode"]["peak_T"] - 1.23) < 0.005
+         and np.shape(r.json()["closed_loop"]["K"]) == (4, 12) and r.json()["closed_loop"]["K_units"][0] == "N/m"
+         and np.shape(r.json()["closed_loop"]["Q"]) == (12, 12)),
     "ionocraft simulate paper-ehdav --scenario yaw-step --set max_thrust=0.25e-3 --controller lqr-allocation "
     "--duration 2 --json":
         (0, lambda r: r.json()["target_reached"] and abs(r.json()["settling_time"] - 0.137) < 2e-3

@@ -23,6 +23,7 @@ import numpy as np
 from ..io.cache import cached_json, package_sources, vehicle_key
 from ..io.display import RichDisplay
 from ..io.outputs import atomic_write, jsonable, provenance, provenance_json
+from ..io.reprs import short_repr
 from ..model.dynamics import check_model
 from ..model.linearization import jacobians, symbolic_linearization
 from ..model.states import STATE_NAMES, STATE_UNITS, input_names
@@ -60,6 +61,13 @@ class Analysis(RichDisplay):
     controllability: ControllabilityResult
     rank_condition: str | None = None
 
+    def __repr__(self):
+        """One line: vehicle, model, rank (``text()``: the full report)."""
+        c = self.controllability
+        return short_repr(self, repr(self.vehicle.name), f"model {self.model}",
+                          f"rank {c.rank} of {c.n_states}", "controllable" if c.controllable else
+                          "uncontrollable: " + ", ".join(c.uncontrollable_states))
+
     def _display_title(self):
         return f"analysis of {self.vehicle.name} (model {self.model})"
 
@@ -75,7 +83,7 @@ class Analysis(RichDisplay):
             rows.append(("rank condition", self.rank_condition, ""))
         return rows
 
-    def to_mat(self, path):
+    def to_mat(self, path, extra=None):
         """Write the hover linearization as a MATLAB/Octave ``.mat`` file (``scipy.io.savemat``, format 5).
 
         Variables: ``A`` (12 x 12), ``B`` (12 x N, per N of thrust), ``x_hover`` (12 x 1), ``u_hover`` (N x 1,
@@ -87,6 +95,10 @@ class Analysis(RichDisplay):
         Parameters
         ----------
         path : str or os.PathLike
+        extra : dict, optional
+            More variables (name to array, number or string), such as the
+            controller's gain of :meth:`~ionocraft.control.loops.LoopAnalysis.mat_variables`
+            (``analyze --controller --mat``); they may not replace the ones above.
         """
         from scipy.io import savemat
 
@@ -107,6 +119,10 @@ class Analysis(RichDisplay):
                 "controllability_rank": float(self.controllability.rank),
                 "uncontrollable_states": cells(self.controllability.uncontrollable_states),
                 "vehicle": v.name, "model": self.model, "provenance": provenance_json(record)}
+        for key, value in (extra or {}).items():
+            if key in data:
+                raise ValueError(f"to_mat: {key!r} is already written")
+            data[key] = value
 
         def write(tmp):
             with open(tmp, "wb") as fh:
