@@ -6,7 +6,7 @@ axis that stays vertical (Mueller and D'Andrea, "Stability and control of a
 quadrocopter despite the complete loss of one, two, or three propellers",
 ICRA 2014; "Relaxed hover solutions for multicopters", IJRR 2016).  With
 constant thrusts u (within their limits) and a constant body angular
-velocity w = r n (|n| = 1, body frame), the vehicle stays in place when
+velocity ``w = r n`` (``|n| = 1``, body frame), the vehicle stays in place when
 
 * the Euler equations are in equilibrium, ``tau(u) = w x J w + D w`` (J the
   principal inertias, D the rotational damping), and

@@ -19,10 +19,10 @@ VEHICLE_METRICS = {
     "saturated_fraction": "fraction of the simulated steps with at least one thruster command limited",
 }
 #: Rows of ``Records.metric_acc`` (per vehicle, over the steps it flew, state at the start of each step):
-#: largest |pitch| or |roll| (rad; -1: no step), largest |yaw error| (rad, wrapped; -1), the last step at
-#: which a settling band did not hold (-1: none), at the last step: the squared position error (m^2), the
-#: |yaw error| (rad) and whether every band held (1 or 0); the smallest cosine of the tilt (body z against
-#: up; quaternion model only, 2: none), and the last step (-1: none).
+#: the largest absolute pitch or roll (rad; -1: no step), the largest absolute yaw error (rad, wrapped; -1),
+#: the last step at which a settling band did not hold (-1: none), at the last step: the squared position
+#: error (m^2), the absolute yaw error (rad) and whether every band held (1 or 0); the smallest cosine of
+#: the tilt (body z against up; quaternion model only, 2: none), and the last step (-1: none).
 METRIC_ACC_ROWS = ("max_abs_attitude_rad", "max_abs_yaw_error_rad", "last_step_outside", "final_position_error_sq",
                    "final_abs_yaw_error_rad", "final_inside", "min_cos_tilt", "last_step")
 METRIC_ACC_INITIAL = (-1.0, -1.0, -1.0, np.nan, np.nan, 0.0, 2.0, -1.0)
