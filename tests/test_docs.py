@@ -256,6 +256,13 @@ EXPECT = {
                                      and "hover power 771.3 mW" in r.out),
     "ionocraft authority examples/hexacopter-du2015.toml --failures 1":
         (0, lambda r: "0 of 6 failure cases stay positively controllable" in r.out),
+    # docs/faults.md: faults in flight
+    "ionocraft simulate paper-ehdav --scenario hover-recovery --duration 1 --fault thruster=2,kind=off,at=0.5":
+        (0, lambda r: "stop reason: diverged: pitch or roll beyond 90 deg at t = 0.591 s" in r.out),
+    "ionocraft simulate paper-ehdav --scenario hover-recovery --duration 1 --n 50 --fault-file "
+    "examples/faults-arcing.toml --json":
+        (0, lambda r: r.json()["provenance"]["settings"]["faults"][0]["kind"] == "arcing"
+                      and r.json()["provenance"]["settings"]["fault_events"]["dropouts_per_vehicle"]["1"] > 0),
     # docs/faults.md: relaxed hover
     "ionocraft relaxed-hover paper-ehdav --failed 1":
         (0, lambda r: "spin -200.7 rad/s (-31.9 rev/s): axis (body) [-0.1511, -0.1511, +0.9769], thrusts [0, 0, "

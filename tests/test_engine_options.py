@@ -38,6 +38,8 @@ OPTIONS = {
     "Monte Carlo": dict(n_vehicles=2, thrust_gain=[[1.0] * 4, [1.02] * 4]),
     "record every": dict(record_every=4),
     "excitation": dict(thrust=[[0.0] * 4, [2e-5, 0.0, 0.0, 0.0]], thrust_times=[0.0, 0.02]),
+    "thruster faults": dict(faults=["thruster=1,kind=gain,at=0.01,value=0.9",
+                                    "thruster=2,kind=arcing,at=0.0,rate=100,duration=0.002"]),
 }
 
 

@@ -97,6 +97,13 @@ def add_arguments(parser):
     parser.add_argument("--wind", metavar="VX,VY,VZ", default=None,
                         help="steady wind velocity (m/s, world frame), acting through the drag (damping) terms, "
                              "instead of the vehicle file's [wind] table")
+    parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                        help="a thruster fault in flight, e.g. thruster=2,kind=off,at=0.5; kinds: off, stuck "
+                             "(value= thrust in N), gain (value= fraction left), arcing (rate= events/s, duration= "
+                             "s of each dropout, random per vehicle from --seed); until= ends it; repeatable; the "
+                             "controller does not know (docs/faults.md)")
+    parser.add_argument("--fault-file", default=None, metavar="FILE.toml",
+                        help="faults as [[fault]] tables of the same keys (with --fault: both apply)")
     parser.add_argument("--gust", metavar="VX,VY,VZ", default=None,
                         help="a 1-cosine gust with this peak velocity (m/s, world frame) on top of the wind, "
                              "from --gust-start for --gust-duration, instead of the vehicle file's [wind] gust")
@@ -241,6 +248,13 @@ def run(args):
                     duration=args.gust_duration)
     elif args.gust_start is not None or args.gust_duration is not None:
         raise ParameterError("--gust-start and --gust-duration go with --gust VX,VY,VZ")
+    faults = None
+    if args.fault or args.fault_file:
+        from ..model.faults import parse_fault, read_fault_file
+
+        faults = [parse_fault(text) for text in args.fault]
+        if args.fault_file:
+            faults += read_fault_file(args.fault_file)
     initial = _state_values(args.initial, "--initial", base_x0) if args.initial else None
     for item in args.reference:
         name = item.split("=", 1)[0].strip()
@@ -271,7 +285,7 @@ def run(args):
             damping[DAMPING_NAMES.index(name)] = value
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
                       controller=args.controller or "lqr", mpc_horizon=args.mpc_horizon, actuator=actuator,
-                      waypoints=waypoints, wind=wind, gust=gust,
+                      waypoints=waypoints, wind=wind, gust=gust, faults=faults,
                       duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,

@@ -68,11 +68,11 @@ def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
         # the quaternion model (13 states): the law sees the paper state
         xp = np.empty((12, nb))
         _observe_quaternion(states, xp, t, nb)
-        _control(ctrl, schedule, xp, t, step, s_row, vid, nb, plant.alloc, err, u_cmd, u_app, lim, w)
+        _control(ctrl, schedule, xp, t, step, s_row, vid, nb, plant.alloc, plant.fault, err, u_cmd, u_app, lim, w)
         _derivative_quaternion(states, t, w, plant.params, plant.wind, out, nb)
     else:
         _trig(states, t, nb)
-        _control(ctrl, schedule, states, t, step, s_row, vid, nb, plant.alloc, err, u_cmd, u_app, lim, w)
+        _control(ctrl, schedule, states, t, step, s_row, vid, nb, plant.alloc, plant.fault, err, u_cmd, u_app, lim, w)
         _derivative(plant.model, states, t, w, plant.params, plant.wind, out, nb)
 
 

@@ -133,7 +133,7 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
              attitude_limit=None, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
              allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous", controller="lqr",
-             mpc_horizon=None, actuator=None, waypoints=None, wind=None, gust=None):
+             mpc_horizon=None, actuator=None, waypoints=None, wind=None, gust=None, faults=None):
     """Simulate a scenario for one or many vehicles in closed loop.
 
     Parameters
@@ -265,6 +265,13 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         A 1-cosine gust (:class:`ionocraft.model.environment.Gust`: peak
         velocity m/s world, start, duration s) added to the wind at each RK4
         stage's time, instead of the vehicle files' ``[wind]`` gust.
+    faults : Fault, str, dict or a list of them, optional
+        Thruster faults in flight (:class:`ionocraft.model.faults.Fault`, or
+        ``"thruster=2,kind=off,at=0.5"``): a thruster off, stuck at a thrust,
+        weakened, or arcing (random dropouts, drawn per vehicle from the seed),
+        acting on the plant after the controller, which does not know of
+        them; they switch at step boundaries (method rk4).  The faults and
+        the arcing events drawn are in the provenance.
 
     Returns
     -------
@@ -347,6 +354,8 @@ def run(o):
     setup["gust"] = _gusts(tables, o.gust, o.n)
     if o.waypoints is not None:
         setup["waypoints"] = o.waypoints
+    if o.fault_changes:
+        setup["fault_changes"] = o.fault_changes
     if o.actuators is not None:
         per = o.actuators * o.n if len(o.actuators) == 1 else o.actuators
         factors = np.zeros((o.n, 4, o.m))
@@ -436,6 +445,15 @@ def run(o):
         settings.update(feedback_ctrl.settings())
     if o.excitation is not None:
         settings["excitation"] = o.excitation.provenance()
+    if o.faults:
+        settings["faults"] = [f.to_dict() for f in o.faults]
+        if o.fault_events:
+            # the arcing dropouts drawn: their count per vehicle and thruster, the times of the first vehicles'
+            shown = {f"vehicle {v} thruster {j}": [[round(a, 9), round(b, 9)] for a, b in ev]
+                     for (v, j), ev in sorted(o.fault_events.items()) if v < 10}
+            settings["fault_events"] = {"dropouts_per_vehicle": {
+                str(j): int(sum(len(ev) for (v, jj), ev in o.fault_events.items() if jj == j))
+                for j in sorted({jj for _, jj in o.fault_events})}, "first_vehicles": shown}
     if o.thrust_input is not None:
         settings["controller"] = "none (open-loop thrust)"
         settings["thrust"] = o.thrust_input.provenance()

@@ -352,7 +352,7 @@ def _vehicle(ctrl, plant, out, state, i):
 
     c = ctrl._replace(**{f: one(getattr(ctrl, f)) for f in PER_VEHICLE_FIELDS})
     p = plant._replace(params=one(plant.params), alloc=one(plant.alloc), wind=one(plant.wind),
-                       gust=one(plant.gust))
+                       gust=one(plant.gust), fault=one(plant.fault))
     o = Records(*(a[i:i + 1] for a in out))
     return c, p, o, np.ascontiguousarray(state[:, i:i + 1])
 

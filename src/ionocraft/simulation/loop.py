@@ -54,7 +54,9 @@ STOP_COMPLETED, STOP_NONFINITE, STOP_ATTITUDE = 0, 1, 2
 #: wind (3, N): the air's steady velocity (m/s, world frame), on which the drag (damping) terms act;
 #: gust (5, N): a 1-cosine gust's peak velocity x, y, z (m/s, world), start and duration (s; 0: none),
 #: added to the wind at each RK4 stage's time (:func:`ionocraft.model.environment.gust_factor`).
-Plant = namedtuple("Plant", ["model", "params", "alloc", "wind", "gust"])
+#: fault (2, M, N): per thruster the gain and the offset (N) of its thrust, ``gain x applied + offset``, after
+#: the controller (:mod:`ionocraft.model.faults`; 1 and 0 when healthy), set between kernel calls.
+Plant = namedtuple("Plant", ["model", "params", "alloc", "wind", "gust", "fault"])
 
 #: Outputs of :func:`simulate_kernel` (vehicle index first): recorded paper states (N, R, 12), commanded
 #: and applied thrust (N, R, M), steps with a limit acting per thruster (N, M) and on any thruster (N,),
@@ -342,7 +344,7 @@ def _derivative(model, x, t, w, p, air, out, nb):
 
 
 def _make_control(law):
-    """``control(c, schedule, x, t, step, s_row, vid, nb, alloc, err, u_cmd, u_app, lim, w)`` with the law `law`.
+    """``control(c, schedule, x, t, step, s_row, vid, nb, alloc, fault, err, u_cmd, u_app, lim, w)`` with the law.
 
     The control law (:mod:`ionocraft.control.law`) for every vehicle of the
     block, then the body wrench.  `c` is the block's
@@ -352,9 +354,12 @@ def _make_control(law):
     stream), `s_row` the row of the schedule table.
     """
 
-    def control(c, schedule, x, t, step, s_row, vid, nb, alloc, err, u_cmd, u_app, lim, w):
+    def control(c, schedule, x, t, step, s_row, vid, nb, alloc, fault, err, u_cmd, u_app, lim, w):
         law(c, schedule, x, t, step, s_row, vid, nb, err, u_cmd, u_app, lim)
         m = u_app.shape[0]
+        for j in range(m):                  # the plant's faults (a thruster off, stuck, weakened)
+            for b in range(nb):
+                u_app[j, b] = fault[0, j, b] * u_app[j, b] + fault[1, j, b]
         for r in range(6):
             for b in range(nb):
                 w[r, b] = 0.0
@@ -508,11 +513,13 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                 al = plant.alloc
                 air = plant.wind
                 gu = plant.gust
+                fa = plant.fault
             else:
                 p = _columns2(plant.params, v0, nb)
                 al = _columns3(plant.alloc, v0, nb)
                 air = _columns2(plant.wind, v0, nb)
                 gu = _columns2(plant.gust, v0, nb)
+                fa = _columns3(plant.fault, v0, nb)
             spec_all = out.metric_spec
             acc_all = out.metric_acc
             spec = np.empty((spec_all.shape[1], nb))
@@ -588,9 +595,9 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
                     if stage == 0 or hold == 1:
                         if _QUAT:
                             _observe_quaternion(sx, xp, st, nb)
-                            _variant_control(c, schedule, xp, st, k, s_row, vid, nb, al, err, u_cmd, u_app, lim, w)
+                            _variant_control(c, schedule, xp, st, k, s_row, vid, nb, al, fa, err, u_cmd, u_app, lim, w)
                         else:
-                            _variant_control(c, schedule, sx, st, k, s_row, vid, nb, al, err, u_cmd, u_app, lim, w)
+                            _variant_control(c, schedule, sx, st, k, s_row, vid, nb, al, fa, err, u_cmd, u_app, lim, w)
                     if stage == 0:
                         if _QUAT:
                             _accumulate_metrics(xp, spec, acc, active, k, nb)

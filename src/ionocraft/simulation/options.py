@@ -22,6 +22,7 @@ from ..control.registry import specs as controller_specs
 from ..errors import ParameterError
 from ..model.actuators import ActuatorModel, actuator_model
 from ..model.dynamics import SIMULATION_MODELS
+from ..model.faults import Fault, fault_changes, parse_fault
 from ..model.states import (
     N_STATES,
 )
@@ -327,6 +328,9 @@ class SimulationOptions:
     waypoints: object
     wind: object
     gust: object
+    faults: object
+    fault_changes: object
+    fault_events: object
     quaternion: object
     spec: object
     thrust_input: object
@@ -358,13 +362,39 @@ class SimulationOptions:
 _FIELDS = tuple(SimulationOptions.__dataclass_fields__)
 
 
+def _resolve_faults(faults, method, n, m, total, dt, seed):
+    """The faults as Fault objects, their changes by step and the arcing events drawn (None, [], {}: none)."""
+    if faults is None or (isinstance(faults, (list, tuple)) and not faults):
+        return None, [], {}
+    items = [faults] if isinstance(faults, (str, Fault, dict)) else list(faults)
+    out = []
+    for f in items:
+        if isinstance(f, Fault):
+            out.append(f)
+        elif isinstance(f, str):
+            out.append(parse_fault(f))
+        elif isinstance(f, dict):
+            try:
+                out.append(Fault(**f))
+            except TypeError:
+                raise ParameterError(f"a fault dict takes thruster, kind, at, until, value, rate, duration; got "
+                                     f"{sorted(f)}") from None
+        else:
+            raise ParameterError(f"faults must be Fault objects, dicts or 'thruster=2,kind=off,at=0.5' strings, "
+                                 f"got {type(f).__name__}")
+    if method != "rk4":
+        raise ParameterError("faults switch the plant between steps: fly them with method rk4 (--method rk4)")
+    changes, events = fault_changes(out, n, m, total, dt, seed)
+    return out, changes, events
+
+
 def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper", method="rk4",
              hold=None, n_vehicles=1, controllers=None, Q=None, R=None, controllable_subsystem=False,
              initial_state=None, reference=None, thrust_gain=None, mass_scale=None, inertia_scale=None,
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
              attitude_limit=None, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
              allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous", controller="lqr",
-             mpc_horizon=None, actuator=None, waypoints=None, wind=None, gust=None):
+             mpc_horizon=None, actuator=None, waypoints=None, wind=None, gust=None, faults=None):
     """Check every option of a run and resolve its defaults: the :class:`SimulationOptions` of :func:`simulate`.
 
     Parameters
@@ -373,7 +403,7 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
     controllable_subsystem, initial_state, reference, thrust_gain, mass_scale, inertia_scale : see simulate
     damping, sensor_noise_std, uncertainty, seed, actuation, record_every, attitude_limit : see simulate
     yaw_frame, rtol, atol, progress, allow_long, thrust, thrust_times, thrust_interpolation : see simulate
-    controller, mpc_horizon, actuator, waypoints, wind, gust : see simulate
+    controller, mpc_horizon, actuator, waypoints, wind, gust, faults : see simulate
         The keywords of :func:`ionocraft.simulation.simulate`, whose docstring
         says what each means.
 
@@ -534,5 +564,6 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
                              "function of the state sees the true state): drop the sensor noise")
     if waypoints is not None and scen.controller != "lqr":
         raise ParameterError(f"scenario {scen.name!r} is open loop: waypoints do not apply")
+    faults, fault_changes, fault_events = _resolve_faults(faults, method, n, m, total, dt, seed)
     values = locals()
     return SimulationOptions(**{name: values[name] for name in _FIELDS})

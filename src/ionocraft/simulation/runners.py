@@ -24,6 +24,13 @@ from .metrics import accumulate_metrics
 from .options import _SCHEDULE_BYTES, ADAPTIVE_EVERY_STEP_LIMIT, adaptive_record_seconds
 
 
+def _set_fault(plant, change):
+    """The plant's fault gains and offsets at a change of :func:`ionocraft.model.faults.fault_changes`."""
+    vehicles, thrusters, gains, offsets = change
+    plant.fault[0, thrusters, vehicles] = gains
+    plant.fault[1, thrusters, vehicles] = offsets
+
+
 def _stop_text(code, t, limits, model="paper"):
     """The stop reason in words; `limits` (pitch, roll) in rad."""
     from .kernel import STOP_ATTITUDE, STOP_NONFINITE
@@ -66,8 +73,11 @@ def _kernel_layout(setup, seed, yaw_frame, actuation, model, dt=0.0):
                            actuation=actuation, yaw_frame=yaw_frame, seed=seed,
                            allocation_metric=setup.get("alloc_H"), integral_gain=setup.get("K_integral"), dt=dt,
                            actuator=setup.get("actuator"))
+    n, m = setup["lo"].shape
+    fault = np.zeros((2, m, n))
+    fault[0] = 1.0                          # healthy: gain 1, offset 0 (the faults' changes set it per chunk)
     plant = Plant(model=MODEL_CODES[model], params=last(setup["params"]), alloc=last(setup["alloc"]),
-                  wind=last(setup["wind"]), gust=last(setup["gust"]))
+                  wind=last(setup["wind"]), gust=last(setup["gust"]), fault=fault)
     for key in _LAID_OUT:
         setup.pop(key, None)
     return ctrl, plant
@@ -127,10 +137,14 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
     pitch_limit, roll_limit = limits
     state_input = None if schedule is None else schedule.state_input
     waypoints = setup.get("waypoints")
+    # the faults' changes by step: the plant's gains and offsets switch between kernel calls
+    fault_at = {change[0]: change[1:] for change in setup.get("fault_changes", ())}
     if state_input is not None:
         # a thrust function of the state: one kernel step at a time, its row from the step's starting state
         with progress_bar(total, "simulating", unit="step", show=show) as bar:
             for a in range(total + 1):
+                if a in fault_at:
+                    _set_fault(plant, fault_at[a])
                 if waypoints is not None:
                     ref = waypoints.reference_at(a * dt + _INSIDE * dt)
                     ctrl.x_ref[:] = ref[:, None]
@@ -150,11 +164,14 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
     starts = set(range(0, total, chunk))
     if waypoints is not None:
         starts.update(waypoints.steps(dt, total))      # the reference changes between kernel calls
+    starts.update(a for a in fault_at if a < total)    # so does a fault
     starts = sorted(starts)
     with progress_bar(total, "simulating", unit="step", show=show) as bar:
         for a, b in zip(starts, starts[1:] + [total]):
             if waypoints is not None:
                 ctrl.x_ref[:] = waypoints.reference_at(a * dt + _INSIDE * dt)[:, None]
+            if a in fault_at:
+                _set_fault(plant, fault_at[a])
             table = no_schedule if schedule is None else schedule.table(_stage_times(a, b, dt, rows_per_step))
             simulate_kernel(state, ctrl, table, plant, out, step0=a, n_steps=b - a, total_steps=total, dt=dt,
                             hold=hold, record_every=record_every, pitch_limit=pitch_limit, roll_limit=roll_limit)
@@ -204,6 +221,7 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
                 plant._replace(params=np.ascontiguousarray(plant.params[:, idx]),
                                wind=np.ascontiguousarray(plant.wind[:, idx]),
                                gust=np.ascontiguousarray(plant.gust[:, idx]),
+                               fault=np.ascontiguousarray(plant.fault[..., idx]),
                                alloc=np.ascontiguousarray(plant.alloc[..., idx])))
 
     gusty = bool(np.any(plant.gust[4] > 0))
