@@ -35,12 +35,12 @@ FIGURES = [
      "hover-infeasible designs hatched, the best marked (docs/sweeps.md)."),
     ("yaw-step.png", "A closed-loop flight",
      "ionocraft simulate paper-ehdav --scenario yaw-step --plot yaw-step.png",
-     "States and thrusts of the paper's EHDAV under LQR for a yaw step, thrust limits drawn "
-     "(docs/control.md)."),
+     "States and thrusts of the paper's EHDAV under LQR for a yaw step, thrust limits drawn; the symmetric "
+     "thrusters' overlapping lines in distinct widths, the legend saying which overlap (docs/control.md)."),
     ("path.png", "The path in 3-D",
      "ionocraft simulate paper-ehdav --scenario position-step --path-plot path.png",
-     "The path of a position step in 3-D, from the start (o) to the reference (*), equal scale on the three "
-     "axes (docs/control.md)."),
+     "The path of a position step in 3-D beside its top view (x-y), from the start (o) to the end (X, drawn "
+     "over the reference *), equal scale on every axis (docs/control.md)."),
     ("iv.png", "Townsend's law fitted to I-V data",
      "ionocraft fit-iv examples/iv_example.csv --gap 500e-6 --plot iv.png",
      "Townsend's law fitted to corona current against voltage, I = C V (V - V0), and the thrust against the "

@@ -260,9 +260,9 @@ EXPECT = {
     "ionocraft lie paper-ehdav --set alpha=0 --model rigid_body":
         (0, lambda r: "rank 11 of 12 (NOT accessible)" in r.out and "[[f, g1], [f, g2]]" in r.out),
     "ionocraft sweep paper-ehdav --grid alpha=-0.5:0.5:41 --grid max_thrust=0.1e-3:0.6e-3:26 --out tilt.parquet "
-    "--plot tilt.png": (0, lambda r: _sweep(r, "tilt.parquet", 41 * 26, ["hover_feasible", "controllability_rank",
+    "--plot tilt-map.png": (0, lambda r: _sweep(r, "tilt.parquet", 41 * 26, ["hover_feasible", "controllability_rank",
                                                                         "hover_power_factor"])
-                        and r.file("tilt.png").exists()),
+                        and r.file("tilt-map.png").exists()),
     "ionocraft report paper-ehdav --out report/": (0, lambda r: _report(r, "report", _ALL_OK)),
     "ionocraft presets": (0, lambda r: all(n in r.out for n in ("paper-ehdav", "paper-quadcopter", "berkeley-2018",
                                                                 "uw-2020"))),

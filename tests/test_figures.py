@@ -117,11 +117,12 @@ def test_map_colour_scale_from_feasible_designs(acai_sweep, tmp_path):
     assert notes[0].startswith("infeasible (no hover or rank < 12)")
     best = notes[1]
     k = np.argmax(np.where(feasible, data["acai"], -np.inf))
-    assert best.startswith(f"best design: acai = {data['acai'][k] * 1e6:.3g} µN, µN m")
-    assert f"alpha = {math.degrees(data['alpha'][k]):.3g} deg" in best
-    assert f"max_thrust = {data['max_thrust'][k] * 1e3:.3g} mN" in best
-    star = [line for line in ax.get_lines() if line.get_marker() == "*"][0]
-    assert star.get_xdata()[0] == pytest.approx(data["alpha"][k]) and star.get_ydata()[0] == data["max_thrust"][k]
+    # the largest ACAI is a tie (the thrust limit binds at several tilts): the tied set is marked (issue 28)
+    assert best.startswith("best: ") and "tied cells" in best
+    assert f"acai = {data['acai'][k] * 1e6:.3g} µN, µN m" in best
+    tied = [line for line in ax.get_lines() if line.get_marker() == "o"][0]
+    assert any(x == pytest.approx(data["alpha"][k]) and y == data["max_thrust"][k]
+               for x, y in zip(tied.get_xdata(), tied.get_ydata()))
     # the boundaries' legend is unchanged
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["rank < 12 (hatched //)",
                                                                   "hover infeasible (hatched \\\\)"]
@@ -278,7 +279,7 @@ def test_gif_comment_and_frames(yaw_step, tmp_path):
     path = figures.animate(yaw_step, EHDAV, tmp_path / "a.gif", max_frames=30, provenance=record)
     with Image.open(path) as im:
         assert json.loads(im.info["comment"])["settings"] == {"scenario": "yaw-step"}
-        assert im.n_frames == 30 and im.size == (504, 504)
+        assert 10 < im.n_frames <= 30 and im.size == (504, 504)
         im.seek(1)
         first = np.asarray(im.convert("RGB"))
         im.seek(15)
@@ -382,11 +383,269 @@ def test_map_star_marks_the_best_controllable_design(tmp_path):
     run_sweep(EHDAV, spec, ["hover_feasible", "controllability_rank", "hover_power_factor"], out)
     data = read_results(out)
     fig = plot_map(data, "alpha", "max_thrust", "hover_power_factor", units=column_units(EHDAV))
-    star = [line for line in fig.axes[0].get_lines() if line.get_marker() == "*"][0]
+    # the best is a tie over max_thrust (issue 28): the tied set is marked, all of full rank
+    tied = [line for line in fig.axes[0].get_lines() if line.get_marker() == "o"][0]
     ok = (data["hover_feasible"] == 1) & (data["controllability_rank"] >= 12)
     best = np.min(data["hover_power_factor"][ok])
     assert np.min(data["hover_power_factor"][data["hover_feasible"] == 1]) < best        # the trap is there
-    at = ok & (data["hover_power_factor"] == best)
-    assert star.get_xdata()[0] in data["alpha"][at] and abs(star.get_xdata()[0]) > 0
+    at = ok & (np.abs(data["hover_power_factor"] - best) <= 1e-9 * best)
+    assert set(tied.get_xdata()) <= set(data["alpha"][at]) and np.all(np.abs(tied.get_xdata()) > 0)
     notes = [t.get_text() for t in fig.legends[0].get_texts()]
-    assert any(n.startswith("best design of rank 12: hover_power_factor") for n in notes)
+    assert any(n.startswith("best: ") and "tied cells of rank 12" in n for n in notes)
+
+
+# --------------------------------------------------------------------------- issue 28: figures that mislead
+
+@pytest.fixture(scope="module")
+def batch():
+    from ionocraft.simulation import Uncertainty, simulate
+
+    return simulate(EHDAV, "hover-recovery", duration=0.3, n_vehicles=12, seed=3, progress=False,
+                    uncertainty=Uncertainty(thrust_gain_std=0.1, mass_std=0.05))
+
+
+def test_monte_carlo_figure_draws_median_band_and_one_labelled_draw(batch):
+    """Item 1: N > 1 draws the median and 5-95 % band per panel, vehicle 0 as one draw, N in the title."""
+    from matplotlib.collections import PolyCollection
+
+    from ionocraft.simulation import figures
+
+    fig = figures.plot_time_series(batch)
+    title = fig._suptitle.get_text()
+    assert "N = 12 vehicles" in title and "reached the target" in title
+    for ax in fig.axes:
+        bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
+        assert len(bands) == len([ln for ln in ax.get_lines() if ln.get_label() and not ln.get_label().startswith("_")])
+        assert len(bands) >= 3
+    x = batch.state("x")
+    median_x = [ln for ln in fig.axes[0].get_lines() if ln.get_label() == "x"][0]
+    np.testing.assert_allclose(median_x.get_ydata(), np.median(x, axis=0))
+    assert any(np.array_equal(ln.get_ydata(), x[0]) for ln in fig.axes[0].get_lines())     # vehicle 0 drawn
+    keys = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "vehicle 0 (one draw)" in keys and "median" in keys and "5-95 % of the vehicles" in keys
+    one = figures.plot_time_series(batch, vehicle=2)
+    assert "vehicle 2 (one draw)" in [t.get_text() for t in one.legends[0].get_texts()]
+
+
+def test_supply_actuation_is_plotted_written_and_titled(tmp_path):
+    """Item 2: --actuation voltage/current: a supply panel, CSV columns, the actuation in the title."""
+    from ionocraft.model.thruster import electrics_arrays, voltage_drive
+    from ionocraft.simulation import simulate
+
+    berkeley = load_vehicle("berkeley-2018")
+    run = simulate(berkeley, "hover-recovery", duration=0.05, actuation="voltage", controllable_subsystem=True,
+                   progress=False)
+    name, unit, volts = run.supply_command(0)
+    e = electrics_arrays(berkeley)
+    want = voltage_drive(run.thrust_commanded[0], e.thrust_per_current, e.townsend_C, e.onset_voltage,
+                         e.max_voltage)[0]
+    np.testing.assert_allclose(volts, want)
+    assert (name, unit) == ("voltage", "V") and np.all((volts > 1000) & (volts <= e.max_voltage))
+    fig = run.plot(tmp_path / "v.png")
+    assert len(fig.axes) == 5 and fig.axes[4].get_ylabel().startswith("supply voltage (kV)")
+    assert "supply-voltage commands" in fig._suptitle.get_text()
+    assert [ln.get_label() for ln in fig.axes[4].get_lines()][:4] == [f"supply {k}" for k in range(1, 5)]
+    run.to_csv(tmp_path / "v.csv")
+    header = (tmp_path / "v.csv").read_text().splitlines()[1].split(",")
+    assert header[-4:] == [f"supply_{k}_voltage_V" for k in range(1, 5)]
+    data = np.loadtxt(tmp_path / "v.csv", delimiter=",", skiprows=2)
+    np.testing.assert_allclose(data[:, -4:], volts, rtol=1e-9)
+    current = simulate(berkeley, "hover-recovery", duration=0.05, actuation="current", controllable_subsystem=True,
+                       progress=False)
+    fig = current.plot()
+    assert fig.axes[4].get_ylabel().startswith("supply current (mA)")
+    assert "supply-current commands" in fig._suptitle.get_text()
+    plain = simulate(EHDAV, "hover-recovery", duration=0.05, progress=False)
+    assert plain.supply_command() is None and len(plain.plot().axes) == 4
+    assert "thrust commands" in plain.plot()._suptitle.get_text()
+
+
+def test_open_loop_doublet_is_visible():
+    """Item 3: a thrust doublet of 1 µN about 0.17 mN is drawn as the change from t = 0, scaled to it."""
+    from ionocraft.simulation import simulate
+    from ionocraft.simulation.thrust_input import read_thrust_file
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    thrust = read_thrust_file(root / "examples" / "thrust-roll-doublet.csv", 4, "previous")
+    run = simulate(EHDAV, thrust=thrust, model="rigid_body", duration=0.12, progress=False)
+    amplitude = float(np.max(np.abs(run.thrust_applied[0] - run.thrust_applied[0, 0])))
+    assert 0.5e-6 < amplitude < 2e-6
+    from ionocraft.simulation import figures
+
+    ax = figures.plot_time_series(run).axes[3]
+    lo, hi = ax.get_ylim()
+    assert ax.get_ylabel().startswith("thrust change\nfrom t = 0 (µN)")
+    assert -3 * amplitude * 1e6 < lo < 0 < hi < 3 * amplitude * 1e6          # the axis is the doublet's, in µN
+    assert "off the view" in ax.get_title(loc="left")
+
+
+def test_overlapping_thrust_lines_are_told_apart(yaw_step):
+    """Item 4: the yaw turn's symmetric thrusters (1 = 3, 2 = 4) get distinct widths and a legend note."""
+    from ionocraft.simulation import figures
+
+    fig = figures.plot_time_series(yaw_step)
+    ax = fig.axes[3]
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    assert lines["thrust_1 applied"].get_linewidth() > 2 * lines["thrust_3 applied"].get_linewidth()
+    assert lines["thrust_2 applied"].get_linewidth() > 2 * lines["thrust_4 applied"].get_linewidth()
+    notes = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "thrusters 1 and 3 overlap" in notes and "thrusters 2 and 4 overlap" in notes
+    assert "pitch and roll overlap" in [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+
+
+def test_result_plot_is_the_simulate_figure(yaw_step, tmp_path):
+    """Item 11: SimulationResult.plot() draws simulate --plot's figure, returns it, writes it on request, and
+    imports matplotlib only when called."""
+    import subprocess
+    import sys
+
+    from matplotlib.figure import Figure
+
+    from ionocraft.simulation import figures
+
+    fig = yaw_step.plot(tmp_path / "yaw.png")
+    assert isinstance(fig, Figure) and (tmp_path / "yaw.png").exists()
+    same = figures.plot_time_series(yaw_step)
+    assert [a.get_ylabel() for a in fig.axes] == [a.get_ylabel() for a in same.axes]
+    assert fig._suptitle.get_text() == same._suptitle.get_text()
+    assert fig.axes[3].get_xlim() == same.axes[3].get_xlim()
+    assert yaw_step.plot(time_window=None).axes[3].get_xlim()[1] >= 2.0
+    assert "Examples" in type(yaw_step).plot.__doc__
+    code = ("import sys, ionocraft.simulation.result as r; assert hasattr(r.SimulationResult, 'plot'); "
+            "print('matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_gif_plays_at_one_constant_rate_and_draws_the_path(yaw_step, tmp_path):
+    """Item 5: evenly spaced frame times, constant frame delays, the rate in the title, the path drawn."""
+    from ionocraft.simulation import figures
+
+    frames, rate, end = figures.playback_frames(yaw_step, max_frames=40)
+    step = np.diff(yaw_step.time[frames])
+    np.testing.assert_allclose(step, step[0], rtol=1e-9)
+    assert rate == pytest.approx(step[0] * 25) and len(frames) <= 40
+    assert end < 1.0                                  # the turn (~0.5 s) and a little after, not 2 s of rest
+    path = figures.animate(yaw_step, EHDAV, tmp_path / "a.gif", max_frames=40)
+    with Image.open(path) as im:
+        assert im.n_frames == len(frames)
+        delays = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            delays.append(im.info["duration"])
+    assert len(set(delays[:-1])) == 1                 # one rate throughout (the last frame held 1 s)
+
+
+def test_gif_title_states_the_rate(yaw_step, tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from ionocraft.simulation import figures
+
+    texts = []
+    original = Figure.text
+
+    def spy(self, *args, **kwargs):
+        artist = original(self, *args, **kwargs)
+        texts.append(artist)
+        return artist
+
+    monkeypatch.setattr(Figure, "text", spy)
+    figures.animate(yaw_step, EHDAV, tmp_path / "a.gif", max_frames=20)
+    shown = " ".join(t.get_text() for t in texts)
+    assert "x real time, constant" in shown and "magenta: path so far" in shown
+
+
+def test_path_plot_end_on_top_top_view_and_waypoints(tmp_path):
+    """Item 6: the end marker over the reference, a top view, the waypoints marked."""
+    from ionocraft.simulation import figures, simulate
+    from ionocraft.simulation.reference import read_waypoint_file
+
+    csv = tmp_path / "w.csv"
+    csv.write_text("time_s,x_m,y_m\n0,0,0\n0.3,0.02,0\n0.6,0.02,0.02\n")
+    run = simulate(EHDAV, "position-step", waypoints=read_waypoint_file(csv), duration=0.9, progress=False)
+    fig = figures.plot_path_3d(run)
+    ax3, top = fig.axes[0], fig.axes[1]
+    assert ax3.computed_zorder is False
+    marks = {c.get_paths()[0].vertices.shape: c for c in ax3.collections}
+    del marks
+    zorders = {}
+    for c in top.collections:
+        zorders.setdefault(tuple(np.round(c.get_offsets()[0], 9)), []).append(c.get_zorder())
+    end = [c for c in ax3.collections if c.get_zorder() == 8]
+    ref = [c for c in ax3.collections if c.get_zorder() == 7]
+    assert end and ref and end[0].get_zorder() > ref[0].get_zorder()
+    assert top.get_xlabel() == "x (mm)" and top.get_ylabel() == "y (mm)" and top.get_aspect() == 1.0
+    labels = [t.get_text() for t in top.get_legend().get_texts()]
+    assert "end (drawn on top)" in labels and "waypoints 1-3 (in order)" in labels
+    squares = [c for c in top.collections if len(c.get_offsets()) == 3]
+    np.testing.assert_allclose(squares[0].get_offsets(), [[0, 0], [0.02, 0], [0.02, 0.02]])
+
+
+def test_pareto_labels_clear_inside_and_with_units(tmp_path):
+    """Item 7: labels in deg and kV, none overlapping, all inside the axes."""
+    from types import SimpleNamespace as NS
+
+    from ionocraft.sweep.figures import plot_pareto
+
+    rows = [(6.3e-05, 1931.28, 5.9e-10, 0.7713), (0.515, 2029.7, 3.48e-06, 0.8948), (0.690, 2038.3, 3.97e-06, 1.018),
+            (0.804, 1977.5, 4.19e-06, 1.142), (0.887, 1989.2, 4.30e-06, 1.265), (0.952, 2061.7, 4.38e-06, 1.389),
+            (1.004, 2096.3, 4.43e-06, 1.512), (1.047, 2072.8, 4.47e-06, 1.636)]
+    points = [NS(parameters={"alpha": a, "max_voltage": v}, metrics={"acai": c, "hover_power": p})
+              for a, v, c, p in rows]
+    front = NS(objectives=[("acai", "max"), ("hover_power", "min")], points=points, provenance={})
+    fig = plot_pareto(front, tmp_path / "p.png", units=column_units(load_vehicle("berkeley-2018")))
+    ax = fig.axes[0]
+    texts = ax.texts
+    assert texts and all("deg" in t.get_text() and "kV" in t.get_text() for t in texts)
+    assert not any("e+0" in t.get_text() for t in texts)
+    renderer = fig.canvas.get_renderer()
+    fig.draw_without_rendering()
+    box = ax.get_window_extent(renderer)
+    boxes = [t.get_window_extent(renderer) for t in texts]
+    for k, b in enumerate(boxes):
+        assert box.x0 <= b.x0 and b.x1 <= box.x1 and box.y0 <= b.y0 and b.y1 <= box.y1
+        assert not any(b.overlaps(o) for o in boxes[k + 1:])
+    assert ax.get_xlabel() == "hover_power (less is better) (W)"
+
+
+def test_map_boundaries_follow_the_cells_and_ties_are_said(tmp_path):
+    """Item 8: the boundaries lie on cell edges; a tie of the best is marked as the tied set."""
+    from matplotlib.collections import LineCollection
+
+    from ionocraft.sweep import read_results
+
+    spec = SweepSpec.from_strings(grids=["alpha=-0.5:0.5:11", "max_thrust=0.1e-3:0.6e-3:6"])
+    out = tmp_path / "m.csv"
+    run_sweep(EHDAV, spec, ["hover_feasible", "controllability_rank", "hover_power_factor"], out)
+    data = read_results(out)
+    fig = plot_map(data, "alpha", "max_thrust", "hover_power_factor", units=column_units(EHDAV))
+    ax = fig.axes[0]
+    xc, yc = np.unique(data["alpha"]), np.unique(data["max_thrust"])
+    xe = np.r_[xc[0] - (xc[1] - xc[0]) / 2, (xc[1:] + xc[:-1]) / 2, xc[-1] + (xc[-1] - xc[-2]) / 2]
+    ye = np.r_[yc[0] - (yc[1] - yc[0]) / 2, (yc[1:] + yc[:-1]) / 2, yc[-1] + (yc[-1] - yc[-2]) / 2]
+    outlines = [c for c in ax.collections if isinstance(c, LineCollection)]
+    assert outlines
+    for c in outlines:
+        for seg in c.get_segments():
+            for px, py in seg:                        # every vertex is a cell corner
+                assert np.min(np.abs(xe - px)) < 1e-12 and np.min(np.abs(ye - py)) < 1e-15
+    notes = [t.get_text() for t in fig.legends[0].get_texts()]
+    tie = [n for n in notes if n.startswith("best: ")]
+    assert tie and "tied cells" in tie[0]
+    n_tied = int(tie[0].split()[1])
+    assert n_tied > 1 and not [ln for ln in ax.get_lines() if ln.get_marker() == "*"]
+    dots = [ln for ln in ax.get_lines() if ln.get_marker() == "o"]
+    assert len(dots[0].get_xdata()) == n_tied
+
+
+def test_readme_commands_write_distinct_files():
+    """Item 10: no two documented README commands write the same file (tilt.png was written twice)."""
+    import collections
+    import pathlib
+    import re
+
+    text = (pathlib.Path(__file__).resolve().parents[1] / "README.md").read_text()
+    files = re.findall(r"--(?:plot|path-plot|animate|csv|out|npz|summary-csv|mat) ([^\s`|]+)", text)
+    files = [f for f in files if not f.isupper() and not f.startswith(("FILE", "DIR"))]
+    twice = [f for f, n in collections.Counter(files).items() if n > 1]
+    assert not twice, twice

@@ -147,7 +147,8 @@ def run(args):
     if len(objectives) == 1:
         return _finish(args, result, lambda path: _figures().plot_design(result, vehicle, path, model=args.model),
                        lambda written: _optimum_text(vehicle, result, written))
-    return _finish(args, result, lambda path: _figures().plot_pareto(result, path),
+    return _finish(args, result,
+                   lambda path: _figures().plot_pareto(result, path, units=_figures().column_units(vehicle)),
                    lambda written: _front_text(vehicle, result, written))
 
 

@@ -389,6 +389,11 @@ def run(o):
     target = np.tile(o.waypoints.states[-1], (o.n, 1)) if o.waypoints is not None else setup["x_ref"]
     setup["metric_spec"] = metric_spec(o.scen.settling, target, setup["x0"])
     metric_acc = np.tile(np.array(METRIC_ACC_INITIAL), (o.n, 1))
+    # the supply law's arrays (the run lays them out for the kernel and drops them): the result converts its
+    # thrust commands into the supply's voltage or current with them; one row when every vehicle shares it
+    electrics = None
+    if o.actuation != "thrust":
+        electrics = setup["act"][:1].copy() if np.all(setup["act"] == setup["act"][:1]) else setup["act"].copy()
     if o.method == "rk4":
         sat_count, sat_any, steps_done, stop_code = _run_rk4(
             setup, o.n, o.m, o.total, o.dt, o.model, _HOLDS[o.hold], o.seed, o.yaw_frame, o.actuation, o.record_every,
@@ -457,4 +462,5 @@ def run(o):
         yaw_target=o.scen.yaw_target, initial_state=setup["x0"],
         hold=o.hold if o.method == "rk4" else "continuous", record_every=o.record_every, settling=o.scen.settling,
         plant=setup["plant"], provenance=record, fastest_pole=setup["fastest_pole"], attitude=out_attitude,
-        step_metrics=step_metrics(metric_acc, stop_code == 0, o.dt))   # stop code 0: completed
+        step_metrics=step_metrics(metric_acc, stop_code == 0, o.dt),   # stop code 0: completed
+        actuation=o.actuation, electrics=electrics)

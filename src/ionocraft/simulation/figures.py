@@ -108,8 +108,141 @@ def _active_until(t, channels):
     return end
 
 
+#: A batch's median and band are taken over at most this many vehicles (evenly spread over the batch).
+BAND_VEHICLES = 2000
+#: Two lines closer than this share of their axis's span are drawn as overlapping (distinct styles, a note).
+OVERLAP_SHARE = 3e-3
+#: The thrust axis shows the change from t = 0 when the thrusts move by less than this share of their limits.
+DEVIATION_SHARE = 0.05
+#: Styles of the lines of one overlapping group, in drawing order: a broad light line under narrower ones.
+_OVERLAP_STYLES = ({"lw": 4.0, "alpha": 0.45}, {"lw": 1.4}, {"lw": 1.6, "ls": (0, (1, 1.5))},
+                   {"lw": 0, "marker": "x", "markersize": 4})
+_ACTUATION_TEXT = {"thrust": "thrust commands", "voltage": "supply-voltage commands",
+                   "current": "supply-current commands"}
+
+
+def _overlap_groups(series, span):
+    """Groups (lists of indices, 2 or more) of the rows of `series` (K, R) that differ by <= OVERLAP_SHARE * span."""
+    k = len(series)
+    tol = OVERLAP_SHARE * span if span > 0 else 0.0
+    parent = list(range(k))
+
+    def root(a):
+        while parent[a] != a:
+            a = parent[a]
+        return a
+
+    for a in range(k):
+        for b in range(a + 1, k):
+            d = np.abs(np.asarray(series[a], dtype=float) - np.asarray(series[b], dtype=float))
+            d = d[np.isfinite(d)]
+            if d.size and float(d.max()) <= tol:
+                parent[root(b)] = root(a)
+    groups = {}
+    for a in range(k):
+        groups.setdefault(root(a), []).append(a)
+    return [g for g in groups.values() if len(g) > 1]
+
+
+def _and(items):
+    items = [str(v) for v in items]
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def _quantiles(values):
+    """5th, 50th and 95th percentiles over the vehicles (axis 0) of `values` (V, R), NaN where none is finite."""
+    import warnings
+
+    values = np.asarray(values, dtype=float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)       # all-NaN records (every vehicle stopped)
+        if np.isnan(values).any():
+            return np.nanpercentile(values, [5.0, 50.0, 95.0], axis=0)
+        return np.percentile(values, [5.0, 50.0, 95.0], axis=0)
+
+
+class _Panel:
+    """One axis of signals: one vehicle's, or a batch's median, 5-95 % band and one draw.
+
+    Signals are added first (:meth:`add`), then drawn together (:meth:`finish`), so that lines lying on top
+    of each other are found and drawn in distinct widths and styles (a broad light line under narrower
+    ones), and the legend says which overlap.
+    """
+
+    def __init__(self, ax, t, vehicle, pick):
+        self.ax, self.t, self.i, self.pick = ax, t, vehicle, pick
+        self.specs = []
+        self.shown = []                         # every drawn value (axis spans, the time window)
+        self.lines = []                         # the main line of each signal (median of a batch), in add order
+        self.groups = []
+
+    def add(self, get, color, label, scale=1.0, offset=0.0, style=None, name=None):
+        """`get(indices)` -> (len, R) SI values, drawn as ``scale * (value - offset)``; `name` in overlap notes."""
+        self.specs.append((get, color, label, scale, offset, dict(style or {}), name or label))
+
+    def finish(self, floor=0.0):
+        """Draw the signals; lines within :data:`OVERLAP_SHARE` of the span (at least `floor`) are overlapping."""
+        mains, extra = [], []
+        for get, _, _, scale, offset, _, _ in self.specs:
+            if self.pick is None:
+                mains.append(scale * (np.asarray(get([self.i]), dtype=float)[0] - offset))
+                extra.append(None)
+            else:
+                q = scale * (_quantiles(get(self.pick)) - offset)
+                one = scale * (np.asarray(get([self.i]), dtype=float)[0] - offset)
+                mains.append(q[1])
+                extra.append((q[0], q[2], one))
+        allv = np.concatenate([np.ravel(v) for v in mains]) if mains else np.zeros(0)
+        allv = allv[np.isfinite(allv)]
+        span = float(np.ptp(allv)) if allv.size else 0.0
+        self.groups = _overlap_groups(mains, max(span, floor)) if len(mains) > 1 else []
+        rank = {j: p for g in self.groups for p, j in enumerate(g)}
+        lines = {}
+        for k in sorted(range(len(self.specs)), key=lambda k: rank.get(k, 0)):
+            _, color, label, _, _, style, _ = self.specs[k]
+            if k in rank:
+                style = style | _OVERLAP_STYLES[min(rank[k], len(_OVERLAP_STYLES) - 1)]
+            if extra[k] is not None:
+                lo, hi, one = extra[k]
+                self.ax.fill_between(self.t, lo, hi, color=color, alpha=0.18, lw=0)
+                self.ax.plot(self.t, one, color=color, lw=0.8, ls=(0, (2, 1.5)), alpha=0.9)
+                self.shown.extend([lo, hi, one])
+            lines[k], = self.ax.plot(self.t, mains[k], color=color, label=label, **({"lw": 1.5} | style))
+            self.shown.append(mains[k])
+        self.lines = [lines[k] for k in range(len(self.specs))]
+
+    def values(self):
+        return np.concatenate([np.ravel(v) for v in self.shown]) if self.shown else np.zeros(0)
+
+    def legend(self, noun=None, extra=(), **kwargs):
+        """The legend: every signal, `extra` handles, and a note per overlapping group."""
+        from matplotlib.lines import Line2D
+
+        handles = list(self.lines) + list(extra)
+        for g in self.groups:
+            names = [self.specs[j][6] for j in g]
+            text = f"{noun} {_and(names)} overlap" if noun else f"{_and(names)} overlap"
+            handles.append(Line2D([], [], color="none", label=text))
+        kwargs.setdefault("ncol", min(4, len(handles)))
+        return self.ax.legend(handles=handles, loc="upper right", fontsize=9, **kwargs)
+
+
 def plot_time_series(result, path=None, vehicle=0, provenance=None, time_window="auto"):
-    """States and thrusts against time, with the reference and the thrust limits drawn.
+    """States, thrusts (and the supply) against time, with the reference and the limits drawn.
+
+    One vehicle's run; for a batch (N > 1: Monte Carlo) every panel shows
+    the **median** of the vehicles at each time (solid), their **5-95 %
+    band** (shaded) and vehicle `vehicle` as **one draw** (thin dashed),
+    and the title says N and how many completed and reached the target.
+    The title says how the thrusters were driven (thrust commands, or the
+    supply voltage or current); a supply-driven run gets a panel of the
+    supply voltage (or current) the control law commanded
+    (:meth:`~ionocraft.simulation.result.SimulationResult.supply_command`).
+    Thrusts that move by less than 5 % of their limits (an open-loop
+    doublet about hover) are shown as their change from t = 0, so the
+    motion is not a flat line between the limits.  Lines that lie on top of
+    each other (the symmetric thrusters of a yaw turn) are drawn in distinct
+    widths and styles, and the legend says which overlap.
 
     Parameters
     ----------
@@ -117,7 +250,8 @@ def plot_time_series(result, path=None, vehicle=0, provenance=None, time_window=
     path : str or os.PathLike, optional
         Write the figure there (any format matplotlib writes).
     vehicle : int, optional
-        Which simulated vehicle (default 0).
+        Which simulated vehicle (default 0): the run shown, or of a batch
+        the one draw drawn over its median and band.
     provenance : dict, optional
         Provenance record embedded in the file (default
         ``result.provenance`` when the result has one).
@@ -130,87 +264,176 @@ def plot_time_series(result, path=None, vehicle=0, provenance=None, time_window=
     Returns
     -------
     matplotlib.figure.Figure
+        Axes: position, attitude, rates, thrust and, for the ``voltage`` and
+        ``current`` actuations, the supply.
     """
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     _check(path)
     i = _check_vehicle(result, vehicle)
     t = result.time
+    n_vehicles = result.n_vehicles
+    pick = None
+    if n_vehicles > 1:
+        pick = (np.arange(n_vehicles) if n_vehicles <= BAND_VEHICLES
+                else np.unique(np.linspace(0, n_vehicles - 1, BAND_VEHICLES).round().astype(int)))
     x = result.states[i]
     ref = result.reference[i]
-    fig = _figure(figsize=(10, 8.5), layout="constrained")
-    axes = fig.subplots(4, 1, sharex=True)
-    pos = [x[:, STATE_NAMES.index(n)] for n in ("x", "y", "z")]
-    for name, style, values in zip(("x", "y", "z"), ("C0", "C1", "C2"), pos):
+    supply = result.supply_command(None if pick is not None else i) if hasattr(result, "supply_command") else None
+    n_axes = 5 if supply is not None else 4
+    fig = _figure(figsize=(10, 8.5 + (1.9 if supply is not None else 0) + (0.4 if pick is not None else 0)),
+                  layout="constrained")
+    axes = fig.subplots(n_axes, 1, sharex=True)
+    panels = [_Panel(ax, t, i, pick) for ax in axes]
+
+    def state(j):
+        return lambda rows: result.states[rows, :, j]
+
+    for name, style in zip(("x", "y", "z"), ("C0", "C1", "C2")):
         j = STATE_NAMES.index(name)
-        axes[0].plot(t, values, style, label=name)
+        panels[0].add(state(j), style, name)
         axes[0].axhline(ref[j], color=style, ls=":", lw=0.8)
-    shown = np.r_[np.ravel(pos), ref[[STATE_NAMES.index(n) for n in ("x", "y", "z")]]]
+    panels[0].finish(_POSITION_FLOOR)
+    shown = np.r_[panels[0].values(), ref[[STATE_NAMES.index(n) for n in ("x", "y", "z")]]]
     factor, unit = display_unit("m", shown)
     axes[0].set_ylabel(f"position ({unit})")
     scale_axis(axes[0].yaxis, factor)
     _min_span(axes[0], shown, _POSITION_FLOOR)
-    axes[0].legend(loc="upper right", ncol=3, fontsize=9)
-    att, att_ref = [], []
+    panels[0].legend()
+    att_ref = []
     for name, style in (("pitch", "C0"), ("roll", "C1"), ("yaw", "C2")):
         j = STATE_NAMES.index(name)
-        att.append(np.degrees(x[:, j]))
         att_ref.append(math.degrees(ref[j]))
-        axes[1].plot(t, att[-1], style, label=name)
+        panels[1].add(state(j), style, name, scale=180.0 / math.pi)
         axes[1].axhline(att_ref[-1], color=style, ls=":", lw=0.8)
     if result.attitude is not None:
         # the quaternion model: the tilt from upright (no singular attitude), and body rates, since the
         # Euler-angle rates are unbounded at pitch +-90 deg
-        tilt = np.degrees(tilt_angle(result.attitude[i, :, :4]))
-        att.append(tilt)
-        axes[1].plot(t, tilt, "k", lw=1.0, label="tilt")
+        panels[1].add(lambda rows: tilt_angle(result.attitude[rows, :, :4]), "k", "tilt", scale=180.0 / math.pi,
+                       style={"lw": 1.0})
+    panels[1].finish(_ANGLE_FLOOR)
     axes[1].set_ylabel("attitude (deg)")
-    _min_span(axes[1], np.r_[np.ravel(att), att_ref], _ANGLE_FLOOR)
-    axes[1].legend(loc="upper right", ncol=4 if result.attitude is not None else 3, fontsize=9)
-    rates = []
+    _min_span(axes[1], np.r_[panels[1].values(), att_ref], _ANGLE_FLOOR)
+    panels[1].legend()
     if result.attitude is not None:
         for k, (name, style) in enumerate((("roll_rate_body", "C1"), ("pitch_rate_body", "C0"),
                                            ("yaw_rate_body", "C2"))):
-            rates.append(result.attitude[i, :, 4 + k])
-            axes[2].plot(t, rates[-1], style, label=name)
+            panels[2].add(lambda rows, k=k: result.attitude[rows, :, 4 + k], style, name)
         axes[2].set_ylabel("body rates (rad/s)")
     else:
         for name, style in (("pitch_dot", "C0"), ("roll_dot", "C1"), ("yaw_dot", "C2")):
-            rates.append(x[:, STATE_NAMES.index(name)])
-            axes[2].plot(t, rates[-1], style, label=name)
+            panels[2].add(state(STATE_NAMES.index(name)), style, name)
         axes[2].set_ylabel("angular rates (rad/s)")
-    _min_span(axes[2], np.ravel(rates), _RATE_FLOOR)
-    axes[2].legend(loc="upper right", ncol=3, fontsize=9)
+    panels[2].finish(_RATE_FLOOR)
+    _min_span(axes[2], panels[2].values(), _RATE_FLOOR)
+    panels[2].legend()
+
+    # thrust: the applied thrusts (median of a batch) and, for one vehicle, the commands (thin dashed)
+    m = result.thrust_applied.shape[2]
     limits = result.thrust_limits[i]
     finite = limits[np.isfinite(limits)]
-    scale, unit = (1e3, "mN") if np.nanmax(np.abs(finite), initial=0) < 0.1 else (1.0, "N")
-    for j, name in enumerate(result.input_names):
+    applied_rows = (result.thrust_applied[i].T if pick is None else
+                    np.stack([_quantiles(result.thrust_applied[pick, :, j])[1] for j in range(m)]))
+    start = np.flatnonzero(np.all(np.isfinite(applied_rows), axis=0))
+    u0 = applied_rows[:, start[0]] if start.size else np.zeros(m)
+    moved = float(np.nanmax(np.abs(applied_rows - u0[:, None]), initial=0.0))
+    if pick is None:
+        cmd = result.thrust_commanded[i].T
+        moved = max(moved, float(np.nanmax(np.abs(cmd - cmd[:, start[0]][:, None]), initial=0.0))
+                    if start.size else 0.0)
+    limit_span = float(np.max(np.abs(finite), initial=0.0))
+    deviation = bool(limit_span > 0 and 0 < moved < DEVIATION_SHARE * limit_span)
+    offsets = u0 if deviation else np.zeros(m)
+    if deviation:
+        factor_t, unit_t = display_unit("N", [moved])
+    else:
+        factor_t, unit_t = display_unit("N", np.r_[finite, np.ravel(applied_rows)])
+    names = result.input_names
+    for j in range(m):
         color = f"C{j % 10}"
-        axes[3].plot(t, result.thrust_applied[i, :, j] * scale, color=color, label=f"{name} applied")
-        axes[3].plot(t, result.thrust_commanded[i, :, j] * scale, color=color, ls="--", lw=0.7)
-    for lo, hi in limits:
-        for value in (lo, hi):
-            if np.isfinite(value):
-                axes[3].axhline(value * scale, color="k", ls=":", lw=0.8)
-    axes[3].set_ylabel(f"thrust ({unit})\n(dashed: commanded)")
-    axes[3].set_xlabel("time (s)")
-    axes[3].legend(loc="upper right", ncol=min(4, len(result.input_names)), fontsize=9)
+        label = f"{names[j]} applied" if pick is None else names[j]
+        panels[3].add(lambda rows, j=j: result.thrust_applied[rows, :, j], color, label, scale=factor_t,
+                      offset=offsets[j], name=str(j + 1))
+        if pick is None:
+            axes[3].plot(t, (result.thrust_commanded[i, :, j] - offsets[j]) * factor_t, color=color, ls="--", lw=0.7)
+    panels[3].finish()
+    if not deviation:
+        for lo, hi in limits:
+            for value in (lo, hi):
+                if np.isfinite(value):
+                    axes[3].axhline(value * factor_t, color="k", ls=":", lw=0.8)
+    what = "thrust" if pick is None else "thrust applied"
+    if deviation:
+        lim_factor, lim_unit = display_unit("N", finite)
+        lim_text = ", ".join(f"{v * lim_factor:.3g}" for v in np.unique(finite)) + f" {lim_unit}"
+        axes[3].set_ylabel(f"{what} change\nfrom t = 0 ({unit_t})" + ("\n(dashed: commanded)" if pick is None else ""))
+        f0, s0 = display_unit("N", u0)
+        at0 = (f"each {u0[0] * f0:.4g} {s0}" if np.allclose(u0, u0[0], rtol=1e-9, atol=0) else
+               ", ".join(f"{v * f0:.4g}" for v in u0) + f" {s0}")
+        axes[3].set_title(f"thrust shown as its change from t = 0 ({at0} at t = 0): it moves by "
+                          f"{moved * factor_t:.3g} {unit_t}, against limits at {lim_text} (off the view)",
+                          fontsize=8, loc="left")
+    else:
+        axes[3].set_ylabel(f"{what} ({unit_t})" + ("\n(dashed: commanded)" if pick is None else ""))
+    panels[3].legend("thrusters")
+    if deviation:                  # room above the data for the legend
+        vals = panels[3].values()
+        vals = vals[np.isfinite(vals)]
+        lo_d, hi_d = float(vals.min()), float(vals.max())
+        pad = max(hi_d - lo_d, 1e-30)
+        axes[3].set_ylim(lo_d - 0.12 * pad, hi_d + 0.55 * pad)
+    axes[-1].set_xlabel("time (s)")
+
+    if supply is not None:
+        kind, unit_s, values = supply
+        el = np.asarray(result.electrics)
+        el = el[i] if el.shape[0] > 1 else el[0]
+        if kind == "voltage":
+            top = el[3]
+        else:
+            from ..model.thruster import corona_thrust
+
+            top = corona_thrust(el[3], el[1], el[2])
+        top = top[np.isfinite(top)]
+        factor_s, shown_s = display_unit(unit_s, np.r_[np.ravel(values if pick is None else values[pick]), top])
+        for j in range(m):
+            get = (lambda r, j=j: values[r, :, j]) if pick is not None else (lambda r, j=j: values[None, :, j])
+            panels[4].add(get, f"C{j % 10}", f"supply {j + 1}", scale=factor_s, name=str(j + 1))
+        panels[4].finish()
+        for value in np.unique(top):
+            axes[4].axhline(value * factor_s, color="k", ls=":", lw=0.8)
+        axes[4].set_ylabel(f"supply {kind} ({shown_s})\ncommanded")
+        limit = [Line2D([], [], color="k", ls=":", lw=0.8, label="supply limit (max_voltage)" if kind == "voltage"
+                        else "supply limit (current at max_voltage)")]
+        panels[4].legend("supplies", extra=limit if top.size else (), ncol=3)
+        axes[4].set_title(f"the supply {kind} each thrust command asks for (from the thrusters' electrics, as the "
+                          "control law converts it; not recorded by the kernel)", fontsize=8, loc="left")
+
     note = ""
     finite_t = t[np.all(np.isfinite(x), axis=1)]
+    if pick is not None:
+        alive = np.isfinite(result.states[pick][:, :, 0]).any(axis=0)
+        finite_t = t[alive]
     if time_window == "auto" and finite_t.size > 2:
         t0, t1 = float(t[0]), float(finite_t[-1])
-        channels = ([(p, _POSITION_FLOOR) for p in pos] + [(np.radians(a), 1e-5) for a in att]
-                    + [(r, _RATE_FLOOR) for r in rates]
-                    + [(result.thrust_applied[i, :, j], 1e-3 * max(float(np.max(np.abs(finite), initial=0)), 1e-12))
-                       for j in range(result.thrust_applied.shape[2])])
+        channels = ([(np.asarray(v), _POSITION_FLOOR) for v in panels[0].shown]
+                    + [(np.radians(v), 1e-5) for v in panels[1].shown]
+                    + [(np.asarray(v), _RATE_FLOOR) for v in panels[2].shown]
+                    + [(np.asarray(v) / factor_t, 1e-3 * max(limit_span, 1e-12)) for v in panels[3].shown])
+        if supply is not None:
+            channels += [(np.asarray(v), 1e-9 * max(float(np.nanmax(np.abs(v), initial=0.0)), 1e-300))
+                         for v in panels[4].shown]
         active = _active_until(t, channels)
         if active - t0 < 0.4 * (t1 - t0):
             right = min(t1, t0 + max(1.5 * (active - t0), 20 * float(result.dt)))
-            axes[3].set_xlim(t0, right)
+            axes[-1].set_xlim(t0, right)
             note = f"\nshown: t ≤ {right:.3g} s of {t1:.3g} s (steady afterwards)"
     elif time_window not in ("auto", None):
         lo_t, hi_t = (float(v) for v in time_window)
         if not hi_t > lo_t:
             raise ParameterError(f"time_window must be (start, stop) with stop > start, got {time_window!r}")
-        axes[3].set_xlim(lo_t, hi_t)
+        axes[-1].set_xlim(lo_t, hi_t)
         note = f"\nshown: {lo_t:.3g} s ≤ t ≤ {hi_t:.3g} s"
     # a gust's interval shaded on every axis (the run's distinct gusts, from its provenance)
     gusts = ((result.provenance or {}).get("settings") or {}).get("gust") or []
@@ -220,8 +443,27 @@ def plot_time_series(result, path=None, vehicle=0, provenance=None, time_window=
     if gusts:
         peaks = ", ".join(f"{math.hypot(*g['velocity_m_per_s']):.3g} m/s" for g in gusts)
         note += f"\nshaded: {gusts[0]['shape']} gust ({peaks} peak)"
-    fig.suptitle(f"{result.vehicle_names[i]}: {result.scenario} ({result.model}, {result.method}), "
-                 f"{result.stop_reason[i]}" + note, fontsize=11)
+    actuation = _ACTUATION_TEXT.get(getattr(result, "actuation", "thrust"), str(getattr(result, "actuation", "")))
+    head = f"{result.vehicle_names[i]}: {result.scenario} ({result.model}, {result.method}), {actuation}"
+    key = [Line2D([], [], color="0.3", ls=":", lw=0.8, label="reference, limits")]
+    if pick is None:
+        title = f"{head}, {result.stop_reason[i]}"
+    else:
+        completed = sum(1 for r in result.stop_reason if r == "completed")
+        reached = None
+        try:
+            reached = int(np.sum(result.vehicle_metrics()["target_reached"]))
+        except Exception:             # a result made by hand without metrics: the title goes without it
+            reached = None
+        title = (f"{head}\nN = {n_vehicles:,} vehicles: {completed:,} completed"
+                 + (f", {reached:,} reached the target" if reached is not None else "")
+                 + "; median and 5-95 % band of "
+                 + (f"{pick.size:,} of the {n_vehicles:,}" if pick.size < n_vehicles else "the vehicles"))
+        key = [Line2D([], [], color="0.3", lw=1.5, label="median"),
+               Patch(facecolor="0.3", alpha=0.18, label="5-95 % of the vehicles"),
+               Line2D([], [], color="0.3", lw=0.8, ls=(0, (2, 1.5)), label=f"vehicle {i} (one draw)")] + key
+    fig.legend(handles=key, loc="outside lower center", ncol=len(key), fontsize=9, frameon=False)
+    fig.suptitle(title + note, fontsize=11)
     _save(fig, path, _record(result, provenance))
     return fig
 
@@ -238,8 +480,27 @@ def _equal_box(points, floor=_POSITION_FLOOR):
     return 0.5 * (lo + hi), half
 
 
+def _waypoints(result):
+    """The run's waypoints (K, 3) in m from its provenance, or None."""
+    settings = (getattr(result, "provenance", None) or {}).get("settings") or {}
+    rows = (settings.get("waypoints") or {}).get("waypoints") or []
+    if not rows:
+        return None
+    start = result.initial_state[0] if result.initial_state is not None else np.zeros(len(STATE_NAMES))
+    out, last = [], [float(start[STATE_NAMES.index(n)]) for n in ("x", "y", "z")]
+    for row in rows:
+        last = [float(row.get(n, v)) for n, v in zip(("x", "y", "z"), last)]
+        out.append(list(last))
+    return np.array(out, dtype=float)
+
+
 def plot_path_3d(result, path=None, max_vehicles=50, provenance=None):
-    """3D path of the simulated vehicles (start ``o``, end ``x``, reference ``*``), equal scale on the three axes.
+    """3D path of the simulated vehicles beside its top view (x-y), equal scale on every axis.
+
+    Start ``o`` (green), end ``X`` (red, drawn on top of everything, so a
+    vehicle that ends on its reference still shows it), reference ``*``
+    (hollow, black) and, for a run with waypoints, the waypoints (numbered
+    squares) and the order they are flown in (thin dotted line).
 
     Parameters
     ----------
@@ -255,25 +516,61 @@ def plot_path_3d(result, path=None, max_vehicles=50, provenance=None):
     Returns
     -------
     matplotlib.figure.Figure
-        The three axes have the same span (the largest extent of the
-        paths), so a planar path looks planar.
+        ``fig.axes[0]`` the 3D view (the three axes have the same span, the
+        largest extent of the paths, so a planar path looks planar),
+        ``fig.axes[1]`` the top view (x-y, equal aspect).
     """
+    from matplotlib.lines import Line2D
+
     _check(path)
-    fig = _figure(figsize=(7, 6.4), layout="constrained")
-    ax = fig.add_subplot(projection="3d")
+    fig = _figure(figsize=(12.5, 6.8), layout="constrained")
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    top = fig.add_subplot(1, 2, 2)
+    ax.computed_zorder = False            # the zorder given below, not the depth sort (the end over the reference)
     ix, iy, iz = (STATE_NAMES.index(n) for n in ("x", "y", "z"))
     drawn = []
     n = min(result.n_vehicles, int(max_vehicles))
+    lw = 1.2 if result.n_vehicles == 1 else 0.6
+    start_style = dict(marker="o", s=22, color="C2", zorder=6)
+    end_style = dict(marker="X", s=70, color="C3", edgecolors="white", linewidths=0.8, zorder=8)
+    ref_style = dict(marker="*", s=190, facecolors="none", edgecolors="k", linewidths=1.3, zorder=7)
     for i in range(n):
         x = result.states[i]
         ok = np.all(np.isfinite(x), axis=1)
-        ax.plot(x[ok, ix], x[ok, iy], x[ok, iz], lw=1.2 if result.n_vehicles == 1 else 0.6)
+        ax.plot(x[ok, ix], x[ok, iy], x[ok, iz], lw=lw, color=f"C{i % 10}" if n > 1 else "C0", zorder=2)
+        top.plot(x[ok, ix], x[ok, iy], lw=lw, color=f"C{i % 10}" if n > 1 else "C0", zorder=2)
         if ok.any():
             drawn.append(x[ok][:, [ix, iy, iz]])
-            ax.scatter(*x[ok][0, [ix, iy, iz]], marker="o", s=18, color="C2", depthshade=False)
-            ax.scatter(*x[ok][-1, [ix, iy, iz]], marker="x", s=24, color="C3", depthshade=False)
+            p0, p1 = x[ok][0, [ix, iy, iz]], x[ok][-1, [ix, iy, iz]]
+            ax.scatter(*p0, depthshade=False, **start_style)
+            top.scatter(p0[0], p0[1], **start_style)
+            ax.scatter(*p1, depthshade=False, **end_style)
+            top.scatter(p1[0], p1[1], **end_style)
     ref = result.reference[0]
-    ax.scatter(ref[ix], ref[iy], ref[iz], marker="*", s=80, color="k", depthshade=False)
+    ax.scatter(ref[ix], ref[iy], ref[iz], depthshade=False, **ref_style)
+    top.scatter(ref[ix], ref[iy], **ref_style)
+    handles = [Line2D([], [], marker="o", color="C2", ls="none", label="start"),
+               Line2D([], [], marker="X", color="C3", markeredgecolor="white", markersize=9, ls="none",
+                      label="end (drawn on top)"),
+               Line2D([], [], marker="*", markerfacecolor="none", markeredgecolor="k", markersize=13, ls="none",
+                      label="reference (final target)")]
+    wp = _waypoints(result)
+    if wp is not None:
+        ax.plot(wp[:, 0], wp[:, 1], wp[:, 2], color="0.35", ls=":", lw=0.9, zorder=3)
+        ax.scatter(wp[:, 0], wp[:, 1], wp[:, 2], marker="s", s=36, facecolors="none", edgecolors="C4",
+                   linewidths=1.4, depthshade=False, zorder=5)
+        top.plot(wp[:, 0], wp[:, 1], color="0.35", ls=":", lw=0.9, zorder=3)
+        top.scatter(wp[:, 0], wp[:, 1], marker="s", s=44, facecolors="none", edgecolors="C4", linewidths=1.4,
+                    zorder=5)
+        seen = {}                           # waypoints at one place share a label: "1, 5, 6"
+        for k, p in enumerate(wp):
+            seen.setdefault(tuple(np.round(p[:2], 9)), []).append(str(k + 1))
+        for (px, py), numbers in seen.items():
+            top.annotate(", ".join(numbers), (px, py), xytext=(5, 5), textcoords="offset points", fontsize=8,
+                         color="C4")
+        handles.append(Line2D([], [], marker="s", markerfacecolor="none", markeredgecolor="C4", color="0.35",
+                              ls=":", label=f"waypoints 1-{len(wp)} (in order)"))
+        drawn.append(wp)
     centre, half = _equal_box(np.vstack(drawn + [ref[[ix, iy, iz]][None, :]]))
     factor, unit = display_unit("m", np.abs(centre) + half)
     for k, (axis, name) in enumerate(((ax.xaxis, "x"), (ax.yaxis, "y"), (ax.zaxis, "z"))):
@@ -281,10 +578,20 @@ def plot_path_3d(result, path=None, max_vehicles=50, provenance=None):
         getattr(ax, f"set_{name}label")(f"{name} ({unit})")
         scale_axis(axis, factor)
     ax.set_box_aspect((1, 1, 1))
+    top.set_xlim(centre[0] - half, centre[0] + half)
+    top.set_ylim(centre[1] - half, centre[1] + half)
+    top.set_aspect("equal")
+    top.set_xlabel(f"x ({unit})")
+    top.set_ylabel(f"y ({unit})")
+    scale_axis(top.xaxis, factor)
+    scale_axis(top.yaxis, factor)
+    top.grid(alpha=0.3)
+    top.set_title("top view (x-y), equal scale", fontsize=10)
+    top.legend(handles=handles, loc="best", fontsize=9, framealpha=0.85)
     n_more = result.n_vehicles - n
-    ax.set_title(f"{result.vehicle_names[0]}: {result.scenario}, {result.n_vehicles} vehicle(s)"
-                 + (f" ({n_more} not drawn)" if n_more > 0 else "")
-                 + "\no start, x end, * reference; equal scale on x, y, z", fontsize=10)
+    fig.suptitle(f"{result.vehicle_names[0]}: {result.scenario}, {result.n_vehicles} vehicle(s)"
+                 + (f" ({n_more} not drawn)" if n_more > 0 else ""), fontsize=11)
+    ax.set_title("3D view, equal scale on x, y, z", fontsize=10)
     _save(fig, path, _record(result, provenance))
     return fig
 
@@ -392,14 +699,90 @@ def frame_indices(result, vehicle=0, max_frames=200, idle_share=0.25, view=None,
     return ok[np.unique(np.r_[0, pick, ok.size - 1])]
 
 
+def _nice_up(value):
+    """The 1-2-5 number at or above `value` (> 0).
+
+    >>> _nice_up(0.1025), _nice_up(3.0), _nice_up(0.01)
+    (0.2, 5.0, 0.01)
+    """
+    exp = math.floor(math.log10(value))
+    for m in (1, 2, 5, 10):
+        if m * 10.0 ** exp >= value * (1 - 1e-12):
+            return float(m * 10.0 ** exp) if exp >= 0 else m / 10.0 ** -exp
+    return 10.0 ** (exp + 1)
+
+
+def playback_frames(result, vehicle=0, fps=25, max_frames=200):
+    """An animation's frames at one constant playback rate: (sample indices, rate, last time shown).
+
+    The frames cover the motion, as the time series does: up to 1.5 times the
+    last time a position, angle or thrust is more than 2 % of its range from
+    its final value (the whole run when the motion lasts past 40 % of it).
+    They are evenly spaced in time, ``rate / fps`` seconds of flight apart, a
+    whole number of record intervals, at the 1-2-5 rate (times real time)
+    that fits the window in at most `max_frames` frames (or the next whole
+    number of record intervals above it).
+
+    Parameters
+    ----------
+    result : SimulationResult
+    vehicle : int, optional
+    fps : int, optional
+        Frames per second of the animation (default 25).
+    max_frames : int, optional
+        At most this many frames (default 200).
+
+    Returns
+    -------
+    indices : numpy.ndarray of int
+        Increasing sample indices, evenly spaced, the first finite sample first.
+    rate : float
+        Seconds of flight per second of playback (0.1: ten times slower than real time).
+    end : float
+        Time (s) of the last frame.
+    """
+    i = _check_vehicle(result, vehicle)
+    x = result.states[i]
+    ok = np.flatnonzero(np.all(np.isfinite(x), axis=1))
+    if ok.size == 0:
+        raise ParameterError("nothing to animate: the run has no finite state")
+    fps = max(float(fps), 1e-9)
+    n_max = max(2, int(max_frames))
+    t = result.time
+    first, last = int(ok[0]), int(ok[-1])
+    t0, t1 = float(t[first]), float(t[last])
+    rec_dt = float(t[1] - t[0]) if t.size > 1 else float(result.dt)
+    if last == first or rec_dt <= 0:
+        return np.array([first]), 1.0, t0
+    ia = [STATE_NAMES.index(s) for s in ("x", "y", "z", "pitch", "roll", "yaw")]
+    lim = result.thrust_limits[i][np.isfinite(result.thrust_limits[i])]
+    channels = [(x[:, j], 1e-6) for j in ia] + [
+        (result.thrust_applied[i, :, j], 1e-3 * max(float(np.max(np.abs(lim), initial=0.0)), 1e-12))
+        for j in range(result.thrust_applied.shape[2])]
+    active = _active_until(t, channels)
+    end = t1
+    if active - t0 < 0.4 * (t1 - t0):
+        end = min(t1, t0 + max(1.5 * (active - t0), 20 * float(result.dt)))
+    rate = _nice_up(max((end - t0) / ((n_max - 1) / fps), 1e-300))
+    stride = max(1, math.ceil(rate / fps / rec_dt - 1e-9))            # records between frames
+    indices = np.arange(first, last + 1, stride)
+    indices = indices[t[indices] <= end + 1e-12 * max(abs(end), 1.0)]
+    while indices.size > n_max:                                        # a coarse record: the next stride
+        stride += 1
+        indices = np.arange(first, last + 1, stride)
+        indices = indices[t[indices] <= end + 1e-12 * max(abs(end), 1.0)]
+    return indices, stride * rec_dt * fps, float(t[indices[-1]])
+
+
 def animate(result, vehicle_model, path, vehicle=0, fps=25, max_frames=200, arm_scale=None, provenance=None,
-            idle_share=0.25, dpi=90, size=5.6):
+            dpi=90, size=5.6):
     """Write a GIF of one simulated vehicle: body, thrust vectors and path.
 
-    Frames are placed where things happen (:func:`frame_indices`: evenly in
-    the arc length of the visible motion, with a share `idle_share` evenly in
-    time), so a 0.1 s turn in a 6 s run is not three frames; each frame
-    prints its time and how fast it plays against real time.  The body is
+    The animation plays at **one constant rate** against real time, stated
+    in its title (:func:`playback_frames`: frames evenly spaced in time over
+    the motion, so a 0.1 s turn in a 6 s run is not three frames; the title
+    says when the steady rest is left out), each frame prints its time, and
+    the path flown so far is drawn (magenta, over the body).  The body is
     drawn at true scale unless that would make it smaller than a tenth of the
     view, when it is magnified by a round factor that the frame states.  The
     GIF's comment holds the provenance record.
@@ -424,8 +807,6 @@ def animate(result, vehicle_model, path, vehicle=0, fps=25, max_frames=200, arm_
     provenance : dict, optional
         Provenance record written as the GIF comment (default
         ``result.provenance`` when the result has one).
-    idle_share : float, optional
-        Share of the frames spaced evenly in time (default 0.25).
     dpi : float, optional
         Resolution (default 90: 504 x 504 pixels with the default `size`).
     size : float, optional
@@ -461,7 +842,9 @@ def animate(result, vehicle_model, path, vehicle=0, fps=25, max_frames=200, arm_
     limits = result.thrust_limits[i][:, 1]
     finite = limits[np.isfinite(limits)]
     fmax = float(finite.max()) if finite.size else float(np.nanmax(result.thrust_applied[i], initial=0.0))
-    frames = frame_indices(result, i, max_frames, idle_share, view=half, thrust_scale=fmax)
+    # a GIF's frame delays are whole centiseconds (browsers play shorter ones at 0.1 s): the rate is the played one
+    step_ms = max(20, 10 * int(round(100 / max(int(fps), 1))))
+    frames, rate, shown_end = playback_frames(result, i, 1000 / step_ms, max_frames)
 
     fig = _figure(figsize=(size, size), dpi=dpi)
     ax = fig.add_axes((0.04, 0.08, 0.9, 0.82), projection="3d")
@@ -472,28 +855,32 @@ def animate(result, vehicle_model, path, vehicle=0, fps=25, max_frames=200, arm_
         scale_axis(axis, factor)
         axis.set_tick_params(labelsize=7)
     ax.set_box_aspect((1, 1, 1))
-    fig.text(0.5, 0.985, f"{result.vehicle_names[i]}: {result.scenario} ({result.model})", ha="center",
-             va="top", fontsize=10)
+    t_end = float(result.time[ok[-1]])
+    shown = "" if shown_end >= t_end - 1e-12 * max(t_end, 1.0) else \
+        f"; t ≤ {shown_end:.3g} s of {t_end:.3g} s (steady afterwards)"
+    fig.text(0.5, 0.985, f"{result.vehicle_names[i]}: {result.scenario} ({result.model})\n"
+             f"playback {rate:.3g}x real time, constant{shown}", ha="center", va="top", fontsize=9)
     drawn = "body drawn to scale" if scale == 1 else f"body drawn x{scale:g} (not to scale)"
     fmax_text = f"{fmax * 1e3:.3g} mN" if fmax < 0.1 else f"{fmax:.3g} N"
-    fig.text(0.5, 0.015, f"{drawn}; arrows: thrust (one arm long = {fmax_text}); grey: path", ha="center",
-             va="bottom", fontsize=8)
-    clock = fig.text(0.5, 0.935, "", ha="center", va="top", fontsize=10, family="monospace")
-    trail, = ax.plot([], [], [], color="0.55", lw=0.9)
+    fig.text(0.5, 0.015, f"{drawn}; arrows: thrust (one arm long = {fmax_text}); magenta: path so far",
+             ha="center", va="bottom", fontsize=8)
+    clock = fig.text(0.5, 0.91, "", ha="center", va="top", fontsize=10, family="monospace")
     arm_lines = [ax.plot([], [], [], color="k", lw=2.2, solid_capstyle="round")[0] for _ in arms]
     arrows = [ax.plot([], [], [], color=f"C{j % 10}", lw=2.2)[0] for j in range(len(arms))]
-    dynamic = [trail, *arm_lines, *arrows]
+    trail, = ax.plot([], [], [], color="m", lw=1.8)          # drawn after the body: over it
+    here, = ax.plot([], [], [], color="m", marker="o", markersize=3.5, ls="none")
+    dynamic = [*arm_lines, *arrows, trail, here]
     for artist in (*dynamic, clock):
         artist.set_animated(True)
     canvas = fig.canvas
     canvas.draw()                                   # the static part (axes, panes, labels), once
     background = canvas.copy_from_bbox(fig.bbox)
     t_all = result.time
-    gap = np.gradient(t_all[frames]) if frames.size > 1 else np.zeros(1)
     images = []
     start = int(ok[0])
-    for n_frame, k in enumerate(frames):
+    for k in frames:
         trail.set_data_3d(pos[start:k + 1, 0], pos[start:k + 1, 1], pos[start:k + 1, 2])
+        here.set_data_3d(pos[k:k + 1, 0], pos[k:k + 1, 1], pos[k:k + 1, 2])
         rot = rotation_body_to_world(x[k, ip], x[k, ir], x[k, iw])
         p = pos[k]
         tips = p + scale * arms @ rot.T
@@ -503,9 +890,7 @@ def animate(result, vehicle_model, path, vehicle=0, fps=25, max_frames=200, arm_
             length = scale * body * thrust / fmax if (np.isfinite(thrust) and fmax > 0) else 0.0
             end = tip + length * (rot @ dirs[j])
             arrows[j].set_data_3d([tip[0], end[0]], [tip[1], end[1]], [tip[2], end[2]])
-        speed = gap[n_frame] * fps
-        pace = "" if n_frame == frames.size - 1 else f"  ({speed:.2g}x real time)"
-        clock.set_text(f"t = {t_all[k]:.3f} s{pace}")
+        clock.set_text(f"t = {t_all[k]:.3f} s")
         canvas.restore_region(background)
         for artist in dynamic:
             ax.draw_artist(artist)
@@ -517,7 +902,6 @@ def animate(result, vehicle_model, path, vehicle=0, fps=25, max_frames=200, arm_
     both.paste(images[-1], (0, images[0].height))
     palette = both.quantize(colors=255, method=Image.Quantize.MEDIANCUT)
     frames_p = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
-    step_ms = max(20, int(round(1000 / max(int(fps), 1))))
     durations = [step_ms] * (len(frames_p) - 1) + [1000]
     record = _record(result, provenance)
 

@@ -40,6 +40,13 @@ __all__ = ["to_csv", "to_summary_csv", "npz_members", "to_npz"]
 def to_csv(result, path, vehicle=None, progress=None):
     """Write the time series (time, states, commanded and applied thrusts) as CSV.
 
+    A run driven through the thrusters' supplies (``actuation='voltage'`` or
+    ``'current'``) adds the supply each command asked for,
+    ``supply_1_voltage_V ...`` or ``supply_1_current_A ...``
+    (:meth:`~ionocraft.simulation.result.SimulationResult.supply_command`:
+    computed from the recorded thrust commands with the thrusters' electrics,
+    as the control law converts them).
+
     The first line is the provenance comment (``# ionocraft provenance:
     {...}``; ``numpy.loadtxt`` skips it, pandas reads the file with
     ``read_csv(path, comment="#")``), the second the column names.
@@ -61,6 +68,10 @@ def to_csv(result, path, vehicle=None, progress=None):
     if result.attitude is not None:       # the quaternion model's own attitude states
         header += [n if not u else f"{n}_{u.replace('/', '_per_')}"
                    for n, u in zip(QUATERNION_STATE_NAMES[6:], QUATERNION_STATE_UNITS[6:])]
+    supply = result.supply_command(0) if result.n_vehicles else None
+    if supply is not None:
+        kind, unit = supply[0], supply[1]
+        header += [f"supply_{k + 1}_{kind}_{unit}" for k in range(len(names))]
     if vehicle is not None:
         if not 0 <= int(vehicle) < result.n_vehicles:
             raise ParameterError(f"vehicle index {vehicle} out of range (0..{result.n_vehicles - 1})")
@@ -83,6 +94,8 @@ def to_csv(result, path, vehicle=None, progress=None):
                     cols = [result.time, result.states[i], result.thrust_commanded[i], result.thrust_applied[i]]
                     if result.attitude is not None:
                         cols.append(result.attitude[i])
+                    if supply is not None:
+                        cols.append(result.supply_command(i)[2])
                     data = np.column_stack(cols)
                     if long:
                         fmt = ["%d"] + ["%.10g"] * data.shape[1]

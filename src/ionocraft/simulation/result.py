@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..io.display import RichDisplay
+from ..io.display import RichDisplay, _shown
 from ..model.states import (
     DAMPING_NAMES,
     DAMPING_UNITS,
@@ -114,6 +114,13 @@ class SimulationResult(RichDisplay):
         final values, settling time and target of :meth:`vehicle_metrics`
         and :meth:`summary` come from it.  None (a result made otherwise):
         they are taken on the records.
+    actuation : str
+        How the law drove the thrusters: ``'thrust'`` (thrust commands),
+        ``'voltage'`` or ``'current'`` (each thruster's supply).
+    electrics : numpy.ndarray, shape (N, 4, M) or (1, 4, M), or None
+        The supply law's arrays (one row when every vehicle shares them) of the ``voltage`` and ``current``
+        actuations (rows: ``beta d / mu`` in N/A, Townsend C in A/V^2, onset
+        voltage V0 and supply limit in V); see :meth:`supply_command`.
     """
 
     time: np.ndarray
@@ -142,6 +149,8 @@ class SimulationResult(RichDisplay):
     fastest_pole: float = 0.0
     attitude: np.ndarray | None = None
     step_metrics: dict | None = field(default=None, repr=False)
+    actuation: str = "thrust"
+    electrics: np.ndarray | None = field(default=None, repr=False)
 
     def _display_title(self):
         what = f"{self.n_vehicles:,} vehicles" if self.n_vehicles > 1 else self.summary(0)["vehicle"]
@@ -170,8 +179,12 @@ class SimulationResult(RichDisplay):
             if isinstance(value, dict) and "median" in value:
                 base = key.rsplit("_", 1)[0] if key.endswith(("_s", "_m", "_rad")) else key
                 label, unit = labels.get(base, (base.replace("_", " "), ""))
-                fmt = [("-" if value[q] is None else f"{value[q]:.4g}") for q in ("median", "p5", "p95")]
-                rows.append((f"{label}: median (5 - 95 %)", f"{fmt[0]} ({fmt[1]} - {fmt[2]})", unit))
+                known = [float(value[q]) for q in ("median", "p5", "p95") if value[q] is not None]
+                shown, shown_unit = _shown(known, unit) if known else (known, unit)
+                it = iter(shown)
+                fmt = [("-" if value[q] is None else (lambda v: v if isinstance(v, str) else f"{v:.4g}")(next(it)))
+                       for q in ("median", "p5", "p95")]
+                rows.append((f"{label}: median (5 - 95 %)", f"{fmt[0]} ({fmt[1]} - {fmt[2]})", shown_unit))
         return rows
 
     def _display_text(self):
@@ -588,6 +601,90 @@ class SimulationResult(RichDisplay):
         cols["target_reached"] = metrics["target_reached"]
         cols["stop_reason"] = metrics["stop_reason"]
         return cols
+
+    def supply_command(self, vehicle=None):
+        """The supply voltage (V) or current (A) the law commanded, or None for the thrust actuation.
+
+        The kernel records the thrust commands, not the supply's: this
+        sends the recorded commands through the law's own conversion
+        (:func:`~ionocraft.model.thruster.voltage_drive` or
+        :func:`~ionocraft.model.thruster.current_drive` with the vehicle's
+        thruster electrics, :attr:`electrics`), so it is the supply's target
+        at each record, limited to its range (with a voltage slew limit the
+        supply then ramps toward it).
+
+        Parameters
+        ----------
+        vehicle : int, optional
+            One vehicle (shape (R, M)); default every vehicle (N, R, M).
+
+        Returns
+        -------
+        tuple of (str, str, numpy.ndarray) or None
+            ``('voltage', 'V', values)`` or ``('current', 'A', values)``;
+            None when the run commanded thrust (or holds no electrics).
+
+        Examples
+        --------
+        >>> from ionocraft.model.vehicle import load_vehicle
+        >>> from ionocraft.simulation import simulate
+        >>> r = simulate(load_vehicle("berkeley-2018"), "hover-recovery", duration=0.01, actuation="voltage",
+        ...              controllable_subsystem=True, progress=False)
+        >>> name, unit, v = r.supply_command(0)
+        >>> name, unit, v.shape, bool(1800 < v[0, 0] < 2100)
+        ('voltage', 'V', (11, 4), True)
+        """
+        if self.actuation not in ("voltage", "current") or self.electrics is None:
+            return None
+        from ..model.thruster import current_drive, voltage_drive
+
+        which = slice(None) if vehicle is None else int(vehicle)
+        el = np.asarray(self.electrics)
+        el = el[which] if el.shape[0] > 1 else (el if vehicle is None else el[0])   # (N or 1, 4, M) or (4, M)
+        u = self.thrust_commanded[which]                     # (N, R, M) or (R, M)
+        rows = [el[..., k, :][..., None, :] for k in range(4)]   # each broadcast over the records
+        drive = voltage_drive if self.actuation == "voltage" else current_drive
+        with np.errstate(invalid="ignore"):
+            values = np.asarray(drive(u, *rows)[0], dtype=float)
+        values = np.where(np.isfinite(u), values, np.nan)
+        return (self.actuation, "V" if self.actuation == "voltage" else "A", values)
+
+    def plot(self, path=None, vehicle=0, time_window="auto", provenance=None):
+        """The figure of ``ionocraft simulate --plot``: states, thrusts (and supply) against time.
+
+        One vehicle's run, or for a batch (N > 1) the median and 5-95 %
+        band of the vehicles at each time with vehicle `vehicle` drawn as
+        one draw (:func:`ionocraft.simulation.figures.plot_time_series`).
+        matplotlib is imported here, not with the package.
+
+        Parameters
+        ----------
+        path : str or os.PathLike, optional
+            Also write the figure there (any format matplotlib writes, from
+            the extension, with the run's provenance embedded).
+        vehicle : int, optional
+            The vehicle drawn (default 0; of a batch, the one draw shown).
+        time_window : 'auto', None or (float, float), optional
+            Time range shown (see :func:`~ionocraft.simulation.figures.plot_time_series`).
+        provenance : dict, optional
+            Provenance record embedded in the file (default :attr:`provenance`).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+
+        Examples
+        --------
+        >>> from ionocraft.model.vehicle import load_vehicle
+        >>> from ionocraft.simulation import simulate
+        >>> r = simulate(load_vehicle("paper-ehdav"), "yaw-step", duration=0.2, progress=False)
+        >>> fig = r.plot()                      # or r.plot("yaw.png")
+        >>> [ax.get_ylabel() for ax in fig.axes][:2]
+        ['position (mm)', 'attitude (deg)']
+        """
+        from .figures import plot_time_series
+
+        return plot_time_series(self, path, vehicle=vehicle, provenance=provenance, time_window=time_window)
 
     def to_csv(self, path, vehicle=None, progress=None):
         """See :func:`ionocraft.simulation.outputs.to_csv` (this result's file output)."""

@@ -159,6 +159,44 @@ def _fmt_value(value, factor, shown):
     return text + (f" {shown}" if shown else "")
 
 
+def _edges(centres):
+    """Cell edges of `centres` as ``pcolormesh(shading="nearest")`` draws them: midway, the ends mirrored."""
+    c = np.asarray(centres, dtype=float)
+    if c.size == 1:
+        half = 0.5 * (abs(c[0]) if c[0] != 0 else 1.0)
+        return np.array([c[0] - half, c[0] + half])
+    mid = 0.5 * (c[1:] + c[:-1])
+    return np.r_[c[0] - (mid[0] - c[0]), mid, c[-1] + (c[-1] - mid[-1])]
+
+
+def _cell_outline(ax, xe, ye, mask, **style):
+    """Draw the outline of the cells where `mask` (ny, nx) is True along the cell edges (a LineCollection)."""
+    from matplotlib.collections import LineCollection
+
+    mask = np.asarray(mask, dtype=bool)
+    pad = np.pad(mask, 1, constant_values=False)
+    segs = []
+    # vertical edges: between columns j-1 and j of a row where the mask changes
+    change = pad[1:-1, 1:] != pad[1:-1, :-1]                   # (ny, nx + 1)
+    for iy, jx in zip(*np.nonzero(change)):
+        segs.append([(xe[jx], ye[iy]), (xe[jx], ye[iy + 1])])
+    change = pad[1:, 1:-1] != pad[:-1, 1:-1]                   # (ny + 1, nx)
+    for iy, jx in zip(*np.nonzero(change)):
+        segs.append([(xe[jx], ye[iy]), (xe[jx + 1], ye[iy])])
+    lines = LineCollection(segs, **style)
+    ax.add_collection(lines, autolim=False)
+    return lines
+
+
+def _hatch_cells(ax, xe, ye, mask, hatch, colour):
+    """Hatch the cells where `mask` is True (an unfilled pcolor on the same cell edges)."""
+    shape = np.asarray(mask).shape
+    coll = ax.pcolor(xe, ye, np.ma.masked_where(~np.asarray(mask, dtype=bool), np.zeros(shape)), facecolor="none",
+                     edgecolor=colour, linewidth=0.0, hatch=hatch)
+    coll.set_facecolor("none")
+    return coll
+
+
 # --------------------------------------------------------------------------- figures
 
 def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30, units=None, provenance=None, best="auto",
@@ -272,24 +310,26 @@ def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30, units=N
     bar = fig.colorbar(mesh, ax=ax, label=_label(metric, unit_m, per_cell_note))
     _scale_axis(bar.ax.yaxis, factor_m)
     handles = []
-    can_contour = xc.size >= 2 and yc.size >= 2
+    # the boundaries follow the cells drawn (their edges, as pcolormesh places them), not a contour between
+    # the cell centres, which cuts through the cells
+    xe, ye = _edges(xc), _edges(yc)
     controllable_cell = np.ones(shape, dtype=bool)
     if "controllability_rank" in data:
         rank = _column(data, "controllability_rank", "metric")
         frac = per_cell(np.where(np.isfinite(rank), (rank >= n_states).astype(float), np.nan), np.mean)
         controllable_cell = frac >= 0.5
-        if can_contour:
-            if np.nanmin(frac, initial=1.0) < 0.5 <= np.nanmax(frac, initial=0.0):
-                ax.contourf(xc, yc, np.ma.masked_invalid(frac), levels=[-0.01, 0.5], colors="none", hatches=["//"])
-                ax.contour(xc, yc, np.ma.masked_invalid(frac), levels=[0.5], colors="red", linestyles="--",
-                           linewidths=1.5)
-            handles.append(Line2D([], [], color="red", linestyle="--", label=f"rank < {n_states} (hatched //)"))
-    if "hover_feasible" in data and can_contour:
+        low = (frac < 0.5) & np.isfinite(frac)
+        if low.any():
+            _hatch_cells(ax, xe, ye, low, "//", "red")
+            _cell_outline(ax, xe, ye, low, colors="red", linestyles="--", linewidths=1.5)
+        handles.append(Line2D([], [], color="red", linestyle="--", label=f"rank < {n_states} (hatched //)"))
+    if "hover_feasible" in data:
         feas = _column(data, "hover_feasible", "metric")
         frac = per_cell(feas, np.mean)
-        if np.nanmin(frac, initial=1.0) < 0.5 <= np.nanmax(frac, initial=0.0):
-            ax.contourf(xc, yc, np.ma.masked_invalid(frac), levels=[-0.01, 0.5], colors="none", hatches=["\\\\"])
-            ax.contour(xc, yc, np.ma.masked_invalid(frac), levels=[0.5], colors="black", linewidths=1.5)
+        no_hover = (frac < 0.5) & np.isfinite(frac)
+        if no_hover.any():
+            _hatch_cells(ax, xe, ye, no_hover, "\\\\", "black")
+            _cell_outline(ax, xe, ye, no_hover, colors="black", linewidths=1.5)
         handles.append(Line2D([], [], color="black", label="hover infeasible (hatched \\\\)"))
     if handles:
         ax.legend(handles=handles, loc="upper right", fontsize="small", framealpha=0.85)
@@ -313,19 +353,37 @@ def plot_map(data, x, y, metric, path=None, n_states=_N_STATES, bins=30, units=N
         flat = np.where(candidates, grid, np.inf if direction == "min" else -np.inf).ravel()
         k = int(np.argmin(flat) if direction == "min" else np.argmax(flat))
         by, bx = divmod(k, xc.size)
-        ax.plot([xc[bx]], [yc[by]], marker="*", markersize=16, color="white", markeredgecolor="black",
-                markeredgewidth=1.2, linestyle="none", zorder=5)
+        value = grid[by, bx]
+        tied = candidates & (np.abs(grid - value) <= 1e-9 * max(abs(value), 1e-300))
         what = "best design" if counts.max() <= 1 else "best cell (median)"
         if only_controllable:
             what += f" of rank {n_states}"
-        value = grid[by, bx]
-        ties = int(np.sum(np.abs(grid[candidates] - value) <= 1e-9 * max(abs(value), 1e-300))) - 1
-        notes.append(Line2D([], [], marker="*", markersize=12, color="white", markeredgecolor="black",
-                            linestyle="none",
-                            label=f"{what}: {metric} = {_fmt_value(grid[by, bx], factor_m, unit_m)} at "
-                                  f"{x} = {_fmt_value(xc[bx], factor_x, unit_x)}, "
-                                  f"{y} = {_fmt_value(yc[by], factor_y, unit_y)}"
-                                  + (f" (and {ties} more cells as good)" if ties > 0 else "")))
+        shown_value = _fmt_value(value, factor_m, unit_m)
+        n_tied = int(tied.sum())
+        if n_tied == 1:
+            ax.plot([xc[bx]], [yc[by]], marker="*", markersize=16, color="white", markeredgecolor="black",
+                    markeredgewidth=1.2, linestyle="none", zorder=5)
+            notes.append(Line2D([], [], marker="*", markersize=12, color="white", markeredgecolor="black",
+                                linestyle="none",
+                                label=f"{what}: {metric} = {shown_value} at {x} = {_fmt_value(xc[bx], factor_x, unit_x)}, "
+                                      f"{y} = {_fmt_value(yc[by], factor_y, unit_y)}"))
+        else:
+            # a tie: no single best, so the whole tied set is marked (outlined, a dot on each cell)
+            ty, tx = np.nonzero(tied)
+            ax.plot(xc[tx], yc[ty], marker="o", markersize=3.5, color="white", markeredgecolor="black",
+                    markeredgewidth=0.6, linestyle="none", zorder=5)
+            _cell_outline(ax, xe, ye, tied, colors="white", linewidths=2.2, zorder=6)
+
+            def span(values, factor, unit):
+                lo, hi = float(np.min(values)), float(np.max(values))
+                return (_fmt_value(lo, factor, unit) if lo == hi else
+                        f"{_fmt_value(lo, factor, None)} to {_fmt_value(hi, factor, unit)}")
+
+            notes.append(Line2D([], [], marker="o", markersize=5, color="white", markeredgecolor="black",
+                                linestyle="-", linewidth=2.2,
+                                label=f"best: {n_tied} tied cells" + (f" of rank {n_states}" if only_controllable else "")
+                                      + f" (outlined, dotted), {metric} = {shown_value}\n"
+                                      f"{x} {span(xc[tx], factor_x, unit_x)}, {y} {span(yc[ty], factor_y, unit_y)}"))
     if notes:
         fig.legend(handles=notes, loc="outside lower center", fontsize="small", frameon=False, ncol=1)
     ax.set_xlabel(_label(x, unit_x))
@@ -554,13 +612,56 @@ def plot_design(optimum, vehicle, path, n_slice=201, model="paper"):
     return fig
 
 
-def plot_pareto(front, path):
+#: Places tried for a label, in order: (dx, dy) in points, horizontal and vertical alignment.
+_LABEL_PLACES = ((8, -8, "left", "top"), (-8, 8, "right", "bottom"), (8, 8, "left", "bottom"),
+                 (-8, -8, "right", "top"), (0, 12, "center", "bottom"), (0, -12, "center", "top"),
+                 (14, 0, "left", "center"), (-14, 0, "right", "center"))
+
+
+def _place_labels(fig, ax, points, texts, fontsize="x-small"):
+    """Annotate each point with its text at the first of :data:`_LABEL_PLACES` inside the axes and clear of
+    the labels placed before it; a label with no such place is left out.  Returns the number placed."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    if fig.canvas is None or not hasattr(fig.canvas, "get_renderer"):
+        FigureCanvasAgg(fig)
+    fig.draw_without_rendering()                 # the layout first: the axes' final box
+    renderer = fig.canvas.get_renderer()
+    box = ax.get_window_extent(renderer)
+    taken = []
+    for (px, py), text in zip(points, texts):
+        marker = ax.transData.transform((px, py))
+        for dx, dy, ha, va in _LABEL_PLACES:
+            ann = ax.annotate(text, (px, py), xytext=(dx, dy), textcoords="offset points", ha=ha, va=va,
+                              fontsize=fontsize, annotation_clip=False,
+                              bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
+            ann.set_in_layout(False)
+            ext = ann.get_window_extent(renderer)
+            inside = (ext.x0 >= box.x0 and ext.x1 <= box.x1 and ext.y0 >= box.y0 and ext.y1 <= box.y1)
+            clear = not any(ext.overlaps(o) for o in taken) and not ext.contains(*marker)
+            if inside and clear:
+                taken.append(ext)
+                break
+            ann.remove()
+    return len(taken)
+
+
+def plot_pareto(front, path, units=None):
     """A Pareto front: the second objective against the first, each design labelled with its parameters.
+
+    Labels give each varied parameter in a readable unit (``alpha 29.5 deg``,
+    ``max_voltage 1.93 kV``, from `units`) and are placed clear of each other
+    inside the axes; a label with no free place is left out, and the title
+    says how many are shown.
 
     Parameters
     ----------
     front : ParetoFront
     path : str or os.PathLike
+    units : mapping of str to str, optional
+        Unit of each parameter (the vehicle's:
+        :func:`~ionocraft.sweep.metrics.column_units`); without one, a value
+        is shown as it is.
 
     Returns
     -------
@@ -568,23 +669,38 @@ def plot_pareto(front, path):
     """
     _check_path(path)
     (f1, s1), (f2, s2) = front.objectives
-    units = metric_units()
+    all_units = dict(metric_units())
+    all_units.update(units or {})
     x = np.array([p.metrics[f2] for p in front.points])
     y = np.array([p.metrics[f1] for p in front.points])
     fig, ax = _new_figure()
-    fx, sx = _display_unit(units.get(f2), x)
-    fy, sy = _display_unit(units.get(f1), y)
+    fx, sx = _display_unit(all_units.get(f2), x)
+    fy, sy = _display_unit(all_units.get(f1), y)
     ax.plot(x, y, "C0o-", label="Pareto-optimal designs")
-    for p, a, b in zip(front.points, x, y):
-        ax.annotate(", ".join(f"{k} {v:.3g}" for k, v in p.parameters.items()), (a, b), fontsize="x-small",
-                    xytext=(4, -10), textcoords="offset points")
+    names = list(front.points[0].parameters) if front.points else []
+    shown_units = {n: _display_unit(all_units.get(n), [p.parameters[n] for p in front.points]) for n in names}
+
+    def text(p):
+        parts = []
+        for n in names:
+            factor, unit = shown_units[n]
+            parts.append(f"{n} {p.parameters[n] * factor:.3g}" + (f" {unit}" if unit else ""))
+        return "\n".join(parts)
+
     ax.set_xlabel(_label(f"{f2} ({'less' if s2 == 'min' else 'more'} is better)", sx))
     ax.set_ylabel(_label(f"{f1} ({'more' if s1 == 'max' else 'less'} is better)", sy))
     _scale_axis(ax.xaxis, fx)
     _scale_axis(ax.yaxis, fy)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize="small")
-    ax.set_title(f"{f1} against {f2}: {len(front.points)} non-dominated designs", fontsize="medium")
+    ax.legend(fontsize="small", loc="lower right")
+    # room around the front for the labels
+    ax.margins(x=0.12, y=0.12)
+    n = len(front.points)
+    title = f"{f1} against {f2}: {n} non-dominated designs"
+    ax.set_title(title, fontsize="medium")
+    placed = _place_labels(fig, ax, list(zip(x, y)), [text(p) for p in front.points])
+    if placed < n:
+        ax.set_title(title + f" ({placed} labelled: the others' labels would overlap)", fontsize="medium")
     _save(fig, path, front.provenance)
     return fig
 
