@@ -94,8 +94,30 @@ def test_simulation_and_sweep(vehicle, tmp_path):
     _, cells = _table(mc._repr_markdown_())
     assert cells["vehicles"][0] == "5" and cells["stop reasons"][0] == "completed: 5"
     med = np.median(mc.vehicle_metrics()["final_position_error_m"])
-    assert cells["final position error: median (5 - 95 %)"][0].startswith(f"{med:.4g} (")
-    assert cells["final position error: median (5 - 95 %)"][1] == "m"
+    cell = cells["final position error: median (5 - 95 %)"]
+    assert _si((cell[0].split(" (")[0], cell[1]), "m")[0] == pytest.approx(float(f"{med:.4g}"), rel=1e-3)
+    assert cell[1] in ("m", "mm", "µm")
     res = run_sweep(vehicle, SweepSpec.from_strings(grids=["alpha=0:0.5:6"]), out=tmp_path / "s.csv", workers=1)
     _, cells = _table(res._repr_markdown_())
     assert cells["designs computed"][0] == "6" and cells["file"][0].endswith("s.csv")
+
+
+def test_small_values_and_fractions_are_shown_sensibly(vehicle):
+    """Issue 28: a position error of 7e-17 m is not "0.068685 fm", a fraction is not "2 10^-3 fraction"."""
+    from ionocraft.io.display import markdown_table
+    from ionocraft.simulation import simulate
+
+    table = markdown_table([("final position error", 6.8685e-17, "m"), ("steps at a thrust limit", 0.002, "fraction"),
+                            ("offset", 4.2e-3, "m"), ("none", 0.0, "m")])
+    _, cells = _table("**t**\n\n" + table)
+    assert cells["final position error"] == ("6.9e-17", "m")
+    assert cells["steps at a thrust limit"] == ("0.2", "%")
+    assert cells["offset"] == ("4.2", "mm") and cells["none"] == ("0", "m")
+    run = simulate(vehicle, "yaw-step", progress=False)          # ends at rest: errors of 1e-17 m, 1e-14 deg
+    markdown = run._repr_markdown_()
+    assert " fm " not in markdown and "fraction" not in markdown and "10^" not in markdown and "10⁻" not in markdown
+    _, cells = _table(markdown)
+    assert cells["steps at a thrust limit"][1] == "%"
+    value, unit = cells["final position error"]
+    assert unit == "m" and float(value) < 1e-12 and len(value) <= 7          # "3.4e-17", not "0.034 fm"
+    assert cells["largest |pitch|, |roll|"][1] == "deg" and len(cells["largest |pitch|, |roll|"][0]) <= 7

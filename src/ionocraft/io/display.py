@@ -64,13 +64,38 @@ def format_value(value):
     return f"{number:.6g}"
 
 
+#: The smallest prefixed unit a table shows for a base unit; a smaller value is shown in the base unit with two
+#: digits (a position error of 6.9e-17 m is rounding, not "0.068685 fm").
+_SMALLEST_SHOWN = {"m": 1e-9}
+
+
 def _shown(value, unit):
     """(value, unit) in the unit a reader takes in at a glance (:func:`ionocraft.units.display_unit`):
-    mN instead of 0.00015 N, deg instead of rad; text and yes/no values as they are."""
+    mN instead of 0.00015 N, deg instead of rad, a fraction as a percentage; text and yes/no values as
+    they are.
+
+    >>> _shown(6.8685e-17, "m"), _shown(0.002, "fraction"), _shown(0.0042, "m"), _shown(9.9e-17, "rad")
+    (('6.9e-17', 'm'), (0.2, '%'), (4.2, 'mm'), ('5.7e-15', 'deg'))
+    """
     values = value if isinstance(value, (list, tuple)) else [value]
     if not unit or not values or not all(isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
                                          for v in values):
         return value, unit
+    if unit == "fraction":
+        scaled = [float(v) * 100.0 for v in values]
+        return (scaled if isinstance(value, (list, tuple)) else scaled[0]), "%"
+    if unit == "rad":
+        finite = [abs(float(v)) for v in values if math.isfinite(float(v))]
+        if 0.0 < max(finite, default=0.0) < 1e-9:      # rounding: two digits, not 5.67509e-15
+            texts = [f"{math.degrees(float(v)):.2g}" for v in values]
+            return (texts if isinstance(value, (list, tuple)) else texts[0]), "deg"
+    floor = _SMALLEST_SHOWN.get(unit)
+    if floor is not None:
+        finite = [abs(float(v)) for v in values if math.isfinite(float(v))]
+        top = max(finite, default=0.0)
+        if 0.0 < top < floor:          # below the smallest unit shown: the SI value, two digits
+            texts = [f"{float(v):.2g}" for v in values]
+            return (texts if isinstance(value, (list, tuple)) else texts[0]), unit
     factor, shown = display_unit(unit, [float(v) for v in values])
     if factor == 1.0:
         return value, shown
