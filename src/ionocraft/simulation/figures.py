@@ -280,7 +280,10 @@ def plot_time_series(result, path=None, vehicle=0, provenance=None, time_window=
                 else np.unique(np.linspace(0, n_vehicles - 1, BAND_VEHICLES).round().astype(int)))
     x = result.states[i]
     ref = result.reference[i]
-    supply = result.supply_command(None if pick is not None else i) if hasattr(result, "supply_command") else None
+    # the supply of the vehicles drawn only (a batch's band: its picked vehicles and the one draw)
+    drawn_vehicles = np.union1d(pick, [i]) if pick is not None else None
+    supply = (result.supply_command(drawn_vehicles if pick is not None else i)
+              if hasattr(result, "supply_command") else None)
     n_axes = 5 if supply is not None else 4
     fig = _figure(figsize=(10, 8.5 + (1.9 if supply is not None else 0) + (0.4 if pick is not None else 0)),
                   layout="constrained")
@@ -396,9 +399,10 @@ def plot_time_series(result, path=None, vehicle=0, provenance=None, time_window=
 
             top = corona_thrust(el[3], el[1], el[2])
         top = top[np.isfinite(top)]
-        factor_s, shown_s = display_unit(unit_s, np.r_[np.ravel(values if pick is None else values[pick]), top])
+        factor_s, shown_s = display_unit(unit_s, np.r_[np.ravel(values), top])
         for j in range(m):
-            get = (lambda r, j=j: values[r, :, j]) if pick is not None else (lambda r, j=j: values[None, :, j])
+            get = ((lambda r, j=j: values[np.searchsorted(drawn_vehicles, r), :, j]) if pick is not None
+                   else (lambda r, j=j: values[None, :, j]))
             panels[4].add(get, f"C{j % 10}", f"supply {j + 1}", scale=factor_s, name=str(j + 1))
         panels[4].finish()
         for value in np.unique(top):
@@ -532,7 +536,9 @@ def plot_path_3d(result, path=None, max_vehicles=50, provenance=None):
     n = min(result.n_vehicles, int(max_vehicles))
     lw = 1.2 if result.n_vehicles == 1 else 0.6
     start_style = dict(marker="o", s=22, color="C2", zorder=6)
-    end_style = dict(marker="X", s=70, color="C3", edgecolors="white", linewidths=0.8, zorder=8)
+    # one vehicle: a large end marker; a batch: small ones, so the (larger, hollow) reference shows around them
+    end_style = dict(marker="X", s=70 if n == 1 else 24, color="C3", edgecolors="white",
+                     linewidths=0.8 if n == 1 else 0.4, zorder=8)
     ref_style = dict(marker="*", s=190, facecolors="none", edgecolors="k", linewidths=1.3, zorder=7)
     for i in range(n):
         x = result.states[i]

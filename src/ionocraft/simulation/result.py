@@ -615,8 +615,9 @@ class SimulationResult(RichDisplay):
 
         Parameters
         ----------
-        vehicle : int, optional
-            One vehicle (shape (R, M)); default every vehicle (N, R, M).
+        vehicle : int or sequence of int, optional
+            One vehicle (shape (R, M)), or these vehicles (K, R, M); default
+            every vehicle (N, R, M).
 
         Returns
         -------
@@ -638,9 +639,10 @@ class SimulationResult(RichDisplay):
             return None
         from ..model.thruster import current_drive, voltage_drive
 
-        which = slice(None) if vehicle is None else int(vehicle)
+        one = vehicle is not None and np.ndim(vehicle) == 0
+        which = slice(None) if vehicle is None else (int(vehicle) if one else np.asarray(vehicle, dtype=int))
         el = np.asarray(self.electrics)
-        el = el[which] if el.shape[0] > 1 else (el if vehicle is None else el[0])   # (N or 1, 4, M) or (4, M)
+        el = el[which] if el.shape[0] > 1 else (el[0] if one else el)   # (N or 1, 4, M) or (4, M)
         u = self.thrust_commanded[which]                     # (N, R, M) or (R, M)
         rows = [el[..., k, :][..., None, :] for k in range(4)]   # each broadcast over the records
         drive = voltage_drive if self.actuation == "voltage" else current_drive
