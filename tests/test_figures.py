@@ -649,3 +649,15 @@ def test_readme_commands_write_distinct_files():
     files = [f for f in files if not f.isupper() and not f.startswith(("FILE", "DIR"))]
     twice = [f for f, n in collections.Counter(files).items() if n > 1]
     assert not twice, twice
+
+
+def test_overlap_groups_count_lines_that_part_only_briefly():
+    """Item 4: lines equal for most of the run hide each other there too: they are a group, with the share."""
+    from ionocraft.simulation.figures import _overlap_groups
+
+    t = np.linspace(0.0, 1.0, 101)
+    a = np.where(t < 0.05, 1.0, 0.0)
+    rows = [a, np.zeros_like(t), np.sin(2 * np.pi * t)]
+    groups = _overlap_groups(rows, 2.0)
+    assert [g for g, _ in groups] == [[0, 1]] and groups[0][1] == pytest.approx(96 / 101)
+    assert _overlap_groups([np.zeros(5), np.ones(5)], 1.0) == []

@@ -110,7 +110,7 @@ def _active_until(t, channels):
 
 #: A batch's median and band are taken over at most this many vehicles (evenly spread over the batch).
 BAND_VEHICLES = 2000
-#: Two lines closer than this share of their axis's span are drawn as overlapping (distinct styles, a note).
+#: Two lines closer than this share of their axis's span lie on each other (distinct styles, a note).
 OVERLAP_SHARE = 3e-3
 #: The thrust axis shows the change from t = 0 when the thrusts move by less than this share of their limits.
 DEVIATION_SHARE = 0.05
@@ -121,10 +121,22 @@ _ACTUATION_TEXT = {"thrust": "thrust commands", "voltage": "supply-voltage comma
                    "current": "supply-current commands"}
 
 
-def _overlap_groups(series, span):
-    """Groups (lists of indices, 2 or more) of the rows of `series` (K, R) that differ by <= OVERLAP_SHARE * span."""
+#: Two lines overlap when they are that close over at least this share of the records.
+OVERLAP_TIME_SHARE = 0.9
+
+
+def _overlap_groups(series, span, time_share=None):
+    """Groups of the rows of `series` (K, R) that lie on each other: (indices, share of the records).
+
+    Two rows overlap when they differ by <= OVERLAP_SHARE * span over at least OVERLAP_TIME_SHARE of their
+    finite records (symmetric thrusters that part only for a moment hide each other the rest of the run;
+    `time_share` instead of it); a group is a chain of overlapping rows, its share the records where all
+    of them are that close.
+    """
+    need = OVERLAP_TIME_SHARE if time_share is None else float(time_share)
     k = len(series)
     tol = OVERLAP_SHARE * span if span > 0 else 0.0
+    rows = [np.asarray(v, dtype=float) for v in series]
     parent = list(range(k))
 
     def root(a):
@@ -132,16 +144,21 @@ def _overlap_groups(series, span):
             a = parent[a]
         return a
 
+    def close_share(members):
+        stack = np.stack([rows[j] for j in members])
+        ok = np.all(np.isfinite(stack), axis=0)
+        if not ok.any():
+            return 0.0
+        return float(np.mean(np.ptp(stack[:, ok], axis=0) <= tol))
+
     for a in range(k):
         for b in range(a + 1, k):
-            d = np.abs(np.asarray(series[a], dtype=float) - np.asarray(series[b], dtype=float))
-            d = d[np.isfinite(d)]
-            if d.size and float(d.max()) <= tol:
+            if close_share([a, b]) >= need:
                 parent[root(b)] = root(a)
     groups = {}
     for a in range(k):
         groups.setdefault(root(a), []).append(a)
-    return [g for g in groups.values() if len(g) > 1]
+    return [(g, close_share(g)) for g in groups.values() if len(g) > 1]
 
 
 def _and(items):
@@ -175,6 +192,7 @@ class _Panel:
         self.shown = []                         # every drawn value (axis spans, the time window)
         self.lines = []                         # the main line of each signal (median of a batch), in add order
         self.groups = []
+        self.notes = []
 
     def add(self, get, color, label, scale=1.0, offset=0.0, style=None, name=None):
         """`get(indices)` -> (len, R) SI values, drawn as ``scale * (value - offset)``; `name` in overlap notes."""
@@ -195,13 +213,19 @@ class _Panel:
         allv = np.concatenate([np.ravel(v) for v in mains]) if mains else np.zeros(0)
         allv = allv[np.isfinite(allv)]
         span = float(np.ptp(allv)) if allv.size else 0.0
-        self.groups = _overlap_groups(mains, max(span, floor)) if len(mains) > 1 else []
-        rank = {j: p for g in self.groups for p, j in enumerate(g)}
+        # lines that lie on each other (nearly) all the time are drawn in distinct styles; the notes add the
+        # wider groups that do most of the time (they part for a while: there they are seen apart)
+        mostly = _overlap_groups(mains, max(span, floor)) if len(mains) > 1 else []
+        self.groups = _overlap_groups(mains, max(span, floor), 0.99) if mostly else []
+        self.notes = self.groups + [(g, share) for g, share in mostly if g not in [a for a, _ in self.groups]]
+        rank = {j: p for g, _ in self.groups for p, j in enumerate(g)}
         lines = {}
         for k in sorted(range(len(self.specs)), key=lambda k: rank.get(k, 0)):
             _, color, label, _, _, style, _ = self.specs[k]
             if k in rank:
                 style = style | _OVERLAP_STYLES[min(rank[k], len(_OVERLAP_STYLES) - 1)]
+                if "marker" in style:             # markers along the line, not at every record
+                    style["markevery"] = max(1, len(self.t) // 200)
             if extra[k] is not None:
                 lo, hi, one = extra[k]
                 self.ax.fill_between(self.t, lo, hi, color=color, alpha=0.18, lw=0)
@@ -219,9 +243,11 @@ class _Panel:
         from matplotlib.lines import Line2D
 
         handles = list(self.lines) + list(extra)
-        for g in self.groups:
+        for g, share in self.notes:
             names = [self.specs[j][6] for j in g]
             text = f"{noun} {_and(names)} overlap" if noun else f"{_and(names)} overlap"
+            if share < 0.995:
+                text += f" ({100 * share:.0f} % of the time)"
             handles.append(Line2D([], [], color="none", label=text))
         kwargs.setdefault("ncol", min(4, len(handles)))
         return self.ax.legend(handles=handles, loc="upper right", fontsize=9, **kwargs)
