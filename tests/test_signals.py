@@ -409,3 +409,84 @@ def test_a_killed_client_leaves_no_task_on_a_dask_cluster_and_another_resumes(tm
     assert code == 0, err
     assert f"{n_designs - len(saved)} computed now, {len(saved)} already there" in text
     assert _rows(out) == list(range(n_designs))
+
+
+# --------------------------------------------------------------------------- issue 28: a Ctrl-C nothing swallows
+
+def _lines(text):
+    """The lines of stderr but the progress bar's."""
+    return [line for line in text.replace("\r", "\n").splitlines() if line.strip() and not line.startswith("simulating")]
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_an_mpc_run_although_osqp_takes_sigint_during_its_solves(tmp_path):
+    """OSQP replaces the SIGINT handler while it solves (about 2/3 of an MPC run's time), ends the solve as
+    "interrupted" and prints "Solver interrupted": the run went on and wrote its CSV, exit 0 (issue 28)."""
+    if not _sigint_default():
+        pytest.skip("SIGINT is ignored by this test process (and so by its children)")
+    csv_path = tmp_path / "mpc.csv"
+    proc = _start(["simulate", "paper-ehdav", "--scenario", "yaw-step", "--controller", "mpc", "--duration", "30",
+                   "--progress", "--csv", str(csv_path)], tmp_path)
+    err_file = tmp_path / "stderr.txt"
+    _wait_for(lambda: "simulating" in err_file.read_text(), 60, "the simulation runs", proc)
+    time.sleep(1.0)                    # in the middle of the QPs (a run of about a minute)
+    code, out, err, took = _stop(proc, signal.SIGINT)
+    assert code == 130, err
+    assert _lines(err) == ["ionocraft simulate: interrupted"], err
+    assert out == "", "nothing on stdout (OSQP's 'Solver interrupted' left out)"
+    assert took < STOP_SECONDS, f"took {took:.2f} s to stop"
+    print(f"MPC run stopped by SIGINT in {took:.2f} s")
+    assert not csv_path.exists()
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".ionocraft-")], "no temporary file left"
+
+
+#: ``ionocraft ARGS`` as Python's ``main(ARGS)``: no watchdog ends the process, the main thread must take the stop
+IN_PYTHON = "import sys; from ionocraft.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how, progress", [("console", "--progress"), ("main", "--no-progress")],
+                         ids=["console-script-progress-chunks", "main-in-python-one-kernel-call"])
+def test_a_large_monte_carlo_stops_at_once(tmp_path, how, progress):
+    """The kernel runs in pieces of about 0.1 s, so the main thread takes the signal at once, also where no
+    watchdog would end the process for it (``main(argv)`` called from Python: the 13-37 s of issue 28).
+
+    60,000 vehicles for 20 s: in one kernel call (--no-progress) or in 50 progress chunks of a few seconds
+    each, stopped a few seconds into the kernel."""
+    if not _sigint_default():
+        pytest.skip("SIGINT is ignored by this test process (and so by its children)")
+    summary = tmp_path / "summary.csv"
+    args = ["simulate", "paper-ehdav", "--scenario", "hover-recovery", "--n", "60000", "--duration", "20",
+            "--record-every", "1000", progress, "--summary-csv", str(summary)]
+    if how == "console":
+        proc = _start(args, tmp_path)
+    else:
+        out = open(tmp_path / "stdout.txt", "w")
+        err = open(tmp_path / "stderr.txt", "w")
+        proc = subprocess.Popen([sys.executable, "-c", IN_PYTHON, *args], cwd=tmp_path, stdout=out, stderr=err,
+                                env=_env(), start_new_session=True)
+        proc.files = (out, err)
+    err_file = tmp_path / "stderr.txt"
+    if progress == "--progress":
+        _wait_for(lambda: "simulating" in err_file.read_text(), 60, "the simulation runs", proc)
+        time.sleep(1.0)
+    else:
+        time.sleep(7.0)                 # the setup of the vehicles (about 3 s here), then the kernel
+        assert proc.poll() is None
+    t0 = time.monotonic()
+    os.killpg(proc.pid, signal.SIGINT)
+    line_at = None
+    while proc.poll() is None and time.monotonic() - t0 < 60:
+        if line_at is None and "interrupted" in err_file.read_text():
+            line_at = time.monotonic() - t0
+        time.sleep(0.01)
+    code, _, err = _finish(proc)
+    took = time.monotonic() - t0
+    assert code == 130, err
+    assert _lines(err) == ["ionocraft simulate: interrupted"], err
+    # the watchdog of the console script would print the line 0.5-0.8 s after the signal: before it here
+    assert line_at is not None and line_at < 0.5, f"the line came {line_at} s after the signal"
+    assert took < STOP_SECONDS, f"took {took:.2f} s to stop"
+    print(f"Monte Carlo of 60,000 vehicles ({how}, {progress}): the line {line_at:.2f} s, the exit {took:.2f} s "
+          "after SIGINT")
+    assert not summary.exists()

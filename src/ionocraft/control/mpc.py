@@ -24,6 +24,15 @@ One :class:`HoverMPC` per simulated vehicle (its own warm start) evaluates
 ``controller="mpc"``; the kernel then applies the actuation as for any
 command.
 
+Ctrl-C during a solve: OSQP takes SIGINT for itself while it solves (its
+own handler, which ends the solve with the status "interrupted" and prints
+"Solver interrupted"), so the signal never reaches Python.  An interrupted
+solve gives the signal back (:func:`signal.raise_signal`): the handler in
+place answers it as it would have, a :class:`KeyboardInterrupt` by default,
+the stop of :mod:`ionocraft.io.signals` in the command line; OSQP's line is
+left out, and the interrupted iterate is never used (the QP is solved again
+if the signal is ignored).
+
 >>> from ionocraft.model.vehicle import load_vehicle
 >>> mpc = HoverMPC(load_vehicle("paper-ehdav"), horizon=10)
 >>> u = mpc.thrust(0.0, [0.01, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])
@@ -34,6 +43,8 @@ True
 from __future__ import annotations
 
 import math
+import signal
+import sys
 
 import numpy as np
 
@@ -142,6 +153,7 @@ class HoverMPC:
                            self._u, verbose=False, warm_starting=True, eps_abs=TOLERANCE, eps_rel=TOLERANCE,
                            polishing=True, max_iter=20000)
         self._solved = osqp.SolverStatus.OSQP_SOLVED
+        self._interrupted = osqp.SolverStatus.OSQP_SIGINT
         ref = np.zeros(N_STATES) if reference is None else np.asarray(reference, dtype=float).reshape(-1)
         if ref.shape != (N_STATES,) or not np.all(np.isfinite(ref)):
             raise ParameterError(f"the MPC's reference must be {N_STATES} finite numbers (SI, paper order)")
@@ -195,7 +207,7 @@ class HoverMPC:
         self._l[:self._n] = -e0
         self._u[:self._n] = -e0
         self._solver.update(l=self._l, u=self._u)
-        res = self._solver.solve(raise_error=False)      # a failure is judged below
+        res = self._solve()
         self.solves += 1
         self.iterations += int(res.info.iter)
         if res.info.status_val != self._solved:
@@ -207,3 +219,45 @@ class HoverMPC:
         start = (self.horizon + 1) * self._n
         du = np.clip(res.x[start:start + self._m] * self._scale, self.du_lo, self.du_hi)
         return self.hover_thrust + du
+
+    def _solve(self):
+        """OSQP's solve (a failure is judged by the caller); a Ctrl-C it took is given back to Python.
+
+        OSQP replaces the SIGINT handler while it solves and, on a Ctrl-C,
+        stops with the status "interrupted", prints "Solver interrupted"
+        (through ``sys.stdout``) and restores the handler: the signal is
+        raised again here, where Python's handler answers it (a
+        :class:`KeyboardInterrupt` by default).  If that handler lets the
+        program go on (an ignored SIGINT, a signal taken by another thread
+        first), the QP is solved again: an interrupted iterate is never used.
+        """
+        while True:
+            out = sys.stdout
+            sys.stdout = _Without(out, _OSQP_INTERRUPTED)
+            try:
+                res = self._solver.solve(raise_error=False)
+            finally:
+                sys.stdout = out
+            if res.info.status_val != self._interrupted:
+                return res
+            signal.raise_signal(signal.SIGINT)
+
+
+#: What OSQP prints when a Ctrl-C stops its solve (the command's own line says it instead).
+_OSQP_INTERRUPTED = "Solver interrupted\n"
+
+
+class _Without:
+    """A text stream that writes everything to `stream` but the one text `dropped` (OSQP's line)."""
+
+    def __init__(self, stream, dropped):
+        self._stream = stream
+        self._dropped = dropped
+
+    def write(self, text):
+        if text == self._dropped or self._stream is None:
+            return len(text)
+        return self._stream.write(text)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)

@@ -71,6 +71,7 @@ Numba is imported by these only.
 from __future__ import annotations
 
 import os
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
@@ -173,7 +174,7 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
                                                      last=step0 >= total_steps if stepped else True):
             return
         with _compile_options():
-            single(0, 1, 0, *args)
+            _in_pieces(single, 1, 1, 1, args)
         return
     threads = max(1, min(-(-n // BLOCK), int(numba.config.NUMBA_NUM_THREADS)))
     batched = _runner(0, *variant)
@@ -187,14 +188,87 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
                 and _ONE_BY_ONE["seconds"] < BATCH_COMPILE_SECONDS and not _ready(batched, first)):
             _one_by_one(single, n, max(1, min(n, int(numba.config.NUMBA_NUM_THREADS))), args)
             return
-        if threads == 1:
-            batched(0, 1, 0, *args)
-            return
         batched.compile(tuple(batched.typeof_pyval(a) for a in first))   # once, before the threads
-    # threads share the blocks (the compiled loop releases the GIL); blocks i, i + threads, ... each
-    with ThreadPoolExecutor(threads) as pool:
-        for job in [pool.submit(batched, i, threads, 0, *args) for i in range(threads)]:
-            job.result()
+    _in_pieces(batched, min(n, BLOCK), -(-n // BLOCK), threads, args)
+
+
+#: Seconds of compiled work in one call of the compiled loop (a *piece* of a kernel call: a group of
+#: blocks over a span of steps).  Python takes a pending Ctrl-C or stop signal only between two calls (the
+#: main thread runs the handler when its call returns, or at once while it waits for the threads, which
+#: then end their piece): a run of any size stops within about this time (issue 28: a 200,000-vehicle
+#: Monte Carlo went on for 13-37 s after Ctrl-C).  The pieces cost about 40 us of dispatch each.
+PIECE_SECONDS = 0.1
+#: Vehicle-steps per second of one thread assumed for the pieces of a variant's first call (a slow
+#: variant on a slow machine: the quaternion model, the control at every stage); then those measured.
+PIECE_RATE = 2.0e6
+#: vehicle-steps per second per thread measured by the last call of each (compiled loop, hold)
+_RATES = {}
+
+
+def _pieces(block, n_blocks, threads, step0, n_steps, total_steps, rate):
+    """How a kernel call is cut: the step spans [(a, b), ...] and the jobs (block groups) of each span.
+
+    A span is the whole call when one block's share of it (`block` vehicles) fits in
+    :data:`PIECE_SECONDS`; else spans end at global multiples of
+    :data:`EXACT_TRIG_EVERY` (where one call re-evaluates the cos/sin
+    exactly too: the same bits).  Job j of a span runs blocks j, j + jobs,
+    j + 2 jobs, ... (the compiled loop's `first` and `stride`): at least one
+    job per thread, each about :data:`PIECE_SECONDS` of work.
+    """
+    end = min(step0 + n_steps, total_steps)
+    budget = max(1.0, PIECE_SECONDS * rate)                 # vehicle-steps of a piece
+    steps = max(1, end - step0)
+    if block * steps > budget:
+        span = max(1, int(budget // (block * EXACT_TRIG_EVERY))) * EXACT_TRIG_EVERY
+        cuts = list(range((step0 // span + 1) * span, end, span))
+    else:
+        span, cuts = steps, []
+    edges = [step0, *cuts, end]
+    blocks_per_job = max(1, int(budget // (block * min(span, steps))))
+    jobs = min(n_blocks, max(threads, -(-n_blocks // blocks_per_job)))
+    return list(zip(edges, edges[1:])), jobs
+
+
+def _in_pieces(fn, block, n_blocks, threads, args):
+    """Run the compiled loop `fn` on `args` (:func:`simulate_kernel`'s) in pieces of about PIECE_SECONDS.
+
+    `n_blocks` blocks of up to `block` vehicles.
+    The spans of steps follow each other; the jobs of a span are shared by
+    `threads` threads (the compiled loop releases the GIL).  An exception in
+    the main thread (a Ctrl-C taken while it waits) cancels the jobs not
+    started; those running end their piece.
+    """
+    state, ctrl, schedule, plant, out, step0, n_steps, total_steps, dt, hold = args[:10]
+    key = (fn, int(hold))
+    spans, jobs = _pieces(block, n_blocks, threads, step0, n_steps, total_steps, _RATES.get(key, PIECE_RATE))
+    rows = 3 if hold == 1 else 1                            # schedule rows per step (see simulate_kernel)
+    start = time.perf_counter()
+    pool = ThreadPoolExecutor(threads) if threads > 1 and jobs > 1 else None
+    try:
+        for a, b in spans:
+            table = schedule if schedule.shape[0] == 0 or len(spans) == 1 else \
+                schedule[rows * (a - step0):rows * (b - step0) + 1]
+            part = (state, ctrl, table, plant, out, a, b - a) + args[7:]
+            if pool is None:
+                for j in range(jobs):
+                    fn(j, jobs, 0, *part)
+                continue
+            running = [pool.submit(fn, j, jobs, 0, *part) for j in range(jobs)]
+            try:
+                for job in running:
+                    job.result()
+            except BaseException:
+                for job in running:
+                    job.cancel()
+                raise
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True)
+    seconds = time.perf_counter() - start
+    work = state.shape[1] * (min(step0 + n_steps, total_steps) - step0)
+    if seconds > 0.05 and work > 0:
+        # (vehicles that stop early make a call look faster than it is: at most 4 times the first guess)
+        _RATES[key] = min(4.0 * PIECE_RATE, work / (seconds * min(threads, jobs)))
 
 
 #: Vehicle-steps of a run from which the batched variant is compiled when numba has not cached it yet
@@ -342,8 +416,12 @@ def _one_by_one(single, n, threads, args):
     state, ctrl, schedule, plant, out = args[:5]
     rest = args[5:]
 
+    stop = threading.Event()
+
     def fly(first):
         for i in range(first, n, threads):
+            if stop.is_set():               # the main thread was interrupted: the vehicle in flight is the last
+                return
             c, p, o, x = _vehicle(ctrl, plant, out, state, i)
             single(0, 1, i, x, c, schedule, p, o, *rest)
             state[:, i] = x[:, 0]
@@ -355,8 +433,11 @@ def _one_by_one(single, n, threads, args):
         fly(0)
     else:
         with ThreadPoolExecutor(threads) as pool:
-            for job in [pool.submit(fly, t) for t in range(threads)]:
-                job.result()
+            try:
+                for job in [pool.submit(fly, t) for t in range(threads)]:
+                    job.result()
+            finally:
+                stop.set()
     _ONE_BY_ONE["seconds"] += time.perf_counter() - start
 
 
