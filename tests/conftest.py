@@ -8,8 +8,19 @@ import subprocess
 import sys
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+# Property tests draw the same examples on every run and every machine (issue 28: the NUL character that
+# test_property_override_never_crashes found once on a fresh clone, and missed on other runs): a crash a
+# property test can find, it finds every time.  No example database either (a clone has none: a failure
+# replayed from one would pass elsewhere).  HYPOTHESIS_PROFILE=explore draws fresh examples, for a search.
+# (the cli fixture is a plain function, the same for every example: function-scoped but stateless)
+_QUIET = [HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
+settings.register_profile("repeatable", derandomize=True, database=None, deadline=None, suppress_health_check=_QUIET)
+settings.register_profile("explore", deadline=None, suppress_health_check=_QUIET)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 EXAMPLES = ROOT / "examples"
 
 #: The integration tests (``pytest -m "not slow"`` leaves them out while you work; ``.ci/run`` runs them all):

@@ -137,3 +137,93 @@ def test_bad_input_one_line(cli, args, pattern):
     assert res.returncode == 2
     assert len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert pattern in res.stderr and "Traceback" not in res.stderr
+
+
+# ----------------------------------------------------------------------------- fuzzed options (issue 28)
+
+from hypothesis import example, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+#: Texts a fuzzer gave the numeric options: out-of-range integers, denormals, non-numbers, NUL.
+ODD = ["-1", "0", "2**70", "1180591620717411303424", "18446744073709551616", "99999999999999999999999", "1e3",
+       "5e-324", "1e-300", "-0.0", "nan", "inf", "-inf", "1e300", "", " ", "0x10", "1_000", "\x00", "1\x00", "abc"]
+
+
+def _texts(numbers):
+    return st.sampled_from(ODD) | numbers.map(str) | st.text(max_size=6)
+
+
+#: Each numeric option of simulate and its draws; the valid ones are kept small (the run stays short).
+OPTIONS = {
+    "--seed": _texts(st.integers(-2**70, 2**70)),
+    "--n": _texts(st.integers(-3, 6)),
+    "--duration": _texts(st.floats(max_value=0.03)),
+    "--dt": _texts(st.floats(min_value=2e-3) | st.floats(max_value=0.0)),
+    "--record-every": _texts(st.integers(-3, 40) | st.integers(10**20, 10**30)),
+}
+
+
+@settings(max_examples=30)
+@given(st.sampled_from(sorted(OPTIONS)).flatmap(lambda o: st.tuples(st.just(o), OPTIONS[o])))
+@example(("--seed", "-1"))
+@example(("--seed", "1180591620717411303424"))
+@example(("--dt", "5e-324"))
+@example(("--duration", "1e300"))
+def test_property_numeric_options_answer_or_refuse_in_one_line(cli, option_value):
+    """``simulate`` with any text for a numeric option: exit 0/1, or 2 with one line; never a traceback."""
+    option, value = option_value
+    r = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--duration", "0.02", "--no-progress",
+                f"{option}={value}")
+    assert r.returncode in (0, 1, 2), r.stderr
+    if r.returncode == 2:
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("ionocraft"), r.stderr
+
+
+@settings(max_examples=20)
+@given(st.sampled_from(["analyze", "authority", "tilt", "size"]), st.sampled_from(["alpha", "mass", "arm"]),
+       st.sampled_from(["1e-310", "5e-324", "1e-300", "-1e-310", "1e300", "1e-30", "1e30", "0.1\x00", "0"])
+       | st.floats(allow_nan=False).map(repr))
+@example("analyze", "alpha", "1e-310")
+@example("authority", "alpha", "1e-310")
+@example("simulate", "mass", "1e-300")
+def test_property_extreme_parameters_answer_or_refuse_in_one_line(cli, command, name, value):
+    """Extreme magnitudes through --set: an answer (exit 0 or 1) or one line (exit 2), never NumPy's LinAlgError."""
+    extra = ["--scenario", "hover-recovery", "--duration", "0.02", "--no-progress"] if command == "simulate" else []
+    r = cli(command, "paper-ehdav", *extra, "--set", f"{name}={value}")
+    assert r.returncode in (0, 1, 2), r.stderr
+    if r.returncode == 2:
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"ionocraft {command}: error: "), r.stderr
+
+
+@pytest.mark.parametrize("command", [["simulate", "paper-ehdav", "--scenario", "hover-recovery"],
+                                     ["sweep", "paper-ehdav", "--grid", "alpha=0:0.5:2"],
+                                     ["design", "paper-ehdav", "--maximize", "acai"]])
+@pytest.mark.parametrize("seed", ["-1", str(2**70)])
+def test_every_seed_option_states_the_allowed_range(cli, command, seed):
+    r = cli(*command, f"--seed={seed}")
+    assert r.returncode == 2
+    assert r.stderr.strip() == (f"ionocraft {command[0]}: error: argument --seed: a seed must be a whole number from "
+                                f"0 to 2**64 - 1 (18446744073709551615), got '{seed}' (see ionocraft {command[0]} "
+                                "--help)")
+
+
+def test_the_api_checks_seeds_in_the_same_place():
+    from ionocraft.errors import SEED_MAX, ParameterError, check_seed
+    from ionocraft.model.vehicle import load_vehicle
+    from ionocraft.simulation import simulate
+
+    assert check_seed(SEED_MAX) == SEED_MAX
+    for bad in (-1, SEED_MAX + 1, 1.5, True, "3"):
+        with pytest.raises(ParameterError, match=r"seed must be a whole number from 0 to 2\*\*64 - 1"):
+            check_seed(bad)
+    with pytest.raises(ParameterError, match="seed must be a whole number"):
+        simulate(load_vehicle("paper-ehdav"), scenario="hover-recovery", duration=0.01, seed=2**70)
+
+
+def test_a_denormal_dt_is_refused_in_one_line(cli):
+    r = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--duration", "0.02", "--dt", "5e-324")
+    assert r.returncode == 2
+    assert r.stderr.strip() == ("ionocraft simulate: error: dt 4.94066e-324 s is too small for a duration of 0.02 s: "
+                                "inf steps, at most 2**53 can be counted; use dt >= 2.22e-18 s")

@@ -7,7 +7,7 @@ import pathlib
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from ionocraft.errors import IonocraftError, ParameterError, VehicleError, VehicleFileError
@@ -166,7 +166,12 @@ def test_expression_evaluator_is_safe():
 
 # ----------------------------------------------------------------------------- properties
 
-finite = st.floats(min_value=-10, max_value=10, allow_nan=False)
+# (magnitudes below 1e-30 are refused, ionocraft.model.vehicle.MAGNITUDES: such draws are taken as 0)
+def _no_tiny(x):
+    return 0.0 if abs(x) < 1e-30 else x
+
+
+finite = st.floats(min_value=-10, max_value=10, allow_nan=False).map(_no_tiny)
 positive = st.floats(min_value=1e-9, max_value=1e3, allow_nan=False)
 
 
@@ -176,10 +181,10 @@ def vehicle_specs(draw):
     thrusters = []
     for _ in range(n):
         direction = draw(st.lists(finite, min_size=3, max_size=3).filter(lambda d: np.linalg.norm(d) > 1e-3))
-        lo = draw(st.floats(0, 1))
+        lo = draw(st.floats(0, 1).map(_no_tiny))
         thrusters.append({"position": draw(st.lists(finite, min_size=3, max_size=3)), "direction": direction,
                           "reaction_torque": draw(finite), "min_thrust": lo,
-                          "max_thrust": lo + draw(st.floats(0, 10))})
+                          "max_thrust": _no_tiny(lo + draw(st.floats(0, 10).map(_no_tiny)))})
     jx, jy = draw(positive), draw(positive)
     jz = draw(st.floats(abs(jx - jy), jx + jy))        # a rigid body's: the triangle inequalities hold
     return {"name": "h", "mass": draw(positive), "inertia": [jx, jy, max(jz, 1e-12)], "thruster": thrusters}
@@ -202,14 +207,97 @@ def test_property_loading_roundtrip(spec):
     np.testing.assert_array_equal(w.allocation_matrix(), alloc)
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=12))
-def test_property_override_never_crashes(value):
+#: Values a fuzzer of vehicle files and options tried (issue 28): NUL characters, denormals, extreme magnitudes.
+FUZZED = ["0.1\x00", "\x00", "arm\x00", "alpha\x00*2", 1e-310, 5e-324, -1e-310, 1e-300, 1e300, "1e-310",
+          "2**-1074", "1e308*10", "nan", "-inf", "", " ", "()", "1/0", "0**-1", "9**9**9", True, None, [1.0]]
+#: Any value of a vehicle file or of --set: numbers of every magnitude, texts (NUL and control characters too).
+values = (st.floats(allow_nan=True, allow_infinity=True) | st.integers(-2**70, 2**70)
+          | st.text(alphabet=st.characters(codec="utf-8"), max_size=12) | st.sampled_from(FUZZED))
+
+
+def _loads_or_refuses(spec_or_name, overrides=None):
+    """The vehicle, or None for an IonocraftError (one line): nothing else may escape."""
     try:
-        v = load_vehicle("paper-ehdav", {"alpha": value})
-    except ParameterError:
+        if isinstance(spec_or_name, str):
+            return load_vehicle(spec_or_name, overrides)
+        return vehicle_from_spec(spec_or_name)
+    except IonocraftError as exc:
+        assert "\n" not in str(exc).strip(), str(exc)
+        return None
+
+
+@settings(max_examples=40)
+@given(st.sampled_from(["alpha", "mass", "arm", "J1", "J3", "max_thrust"]), values)
+@example("alpha", "0.1\x00")
+@example("alpha", 1e-310)
+@example("mass", 1e-300)
+def test_property_override_never_crashes(name, value):
+    v = _loads_or_refuses("paper-ehdav", {name: value})
+    if v is None:
         return
-    assert abs(v.parameters["alpha"].value) < math.pi / 2
+    got = v.parameters[name].value
+    assert math.isfinite(got) and (got == 0 or 1e-30 <= abs(got) <= 1e30)
+    if name == "alpha":
+        assert abs(got) < math.pi / 2
+
+
+def _set_field(spec, where, value):
+    """The spec with the field `where` (a path of keys and indices) replaced by `value`."""
+    import copy
+
+    spec = copy.deepcopy(spec)
+    node = spec
+    for key in where[:-1]:
+        node = node[key]
+    node[where[-1]] = value
+    return spec
+
+
+def _paper_spec():
+    from ionocraft.model.vehicle import preset_path, read_toml
+
+    return read_toml(preset_path("paper-ehdav"), "paper-ehdav")
+
+
+#: The fields of a vehicle file a fuzzer reaches: top-level numbers, vectors' entries, parameters, thrusters.
+FIELDS = [("mass",), ("gravity",), ("inertia", 0), ("inertia", 2), ("inertia",), ("damping", "roll"),
+          ("parameters", "alpha"), ("parameters", "alpha", "value"), ("parameters", "mass", "range", 0),
+          ("parameters", "arm"), ("thruster", 0, "position", 0), ("thruster", 0, "direction", 2),
+          ("thruster", 1, "max_thrust"), ("thruster", 2, "min_thrust"), ("thruster", 3, "reaction_torque"),
+          ("name",)]
+
+
+@settings(max_examples=60)
+@given(st.sampled_from(FIELDS), values)
+@example(("parameters", "arm"), "arm\x00")
+@example(("parameters", "alpha", "value"), 1e-310)
+@example(("mass",), 1e-300)
+@example(("thruster", 0, "position", 0), 5e-324)
+def test_property_vehicle_file_values_never_crash(where, value):
+    """Every value of a vehicle file (TOML gives numbers, strings, booleans, arrays) loads or is refused in one line."""
+    spec = _paper_spec()
+    try:
+        spec = _set_field(spec, where, value)
+    except (KeyError, IndexError, TypeError):       # this preset has no such field: nothing to fuzz
+        return
+    _loads_or_refuses(spec)
+
+
+@pytest.mark.parametrize("name, value, message", [
+    ("alpha", 1e-310, "parameter alpha = 1e-310 is too small for the numerics: give 0 or a magnitude between 1e-30 "
+                      "and 1e+30"),
+    ("mass", 1e-300, "parameter mass = 1e-300 is too small for the numerics"),
+    ("max_thrust", 1e31, "parameter max_thrust = 1e+31 is too large for the numerics"),
+    ("alpha", "0.1\x00", "parameter alpha: '0.1\\x00' is not a number"),
+])
+def test_extreme_magnitudes_and_nul_are_refused_in_one_line(name, value, message):
+    with pytest.raises(ParameterError) as info:
+        load_vehicle("paper-ehdav", {name: value})
+    assert message in str(info.value) and "\n" not in str(info.value)
+    assert load_vehicle("paper-ehdav", {"alpha": 0.0}).parameters["alpha"].value == 0.0      # 0 is allowed
+    spec = _set_field(_paper_spec(), ("thruster", 0, "position", 0), 1e-40)
+    with pytest.raises(VehicleError, match=r"thruster 1 position\[0\] = 1e-40 m is too small for the numerics"):
+        vehicle_from_spec(spec)
 
 
 # ----------------------------------------------------------------------------- derived parameters

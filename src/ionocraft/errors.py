@@ -5,6 +5,9 @@ vehicle that cannot hover, ...) raises a subclass of :class:`IonocraftError`.
 The command line turns these into one line on stderr and exit code 2; Python
 callers can catch them by type.  They also derive from :class:`ValueError`
 so that generic ``except ValueError`` code keeps working.
+
+:func:`check_seed` is the one check of a random seed (every ``--seed`` and
+every ``seed=`` of the API).
 """
 
 from __future__ import annotations
@@ -18,7 +21,34 @@ __all__ = [
     "UncontrollableError",
     "OutputPathError",
     "WorkTooLargeError",
+    "check_seed",
+    "SEED_MAX",
 ]
+
+#: The largest seed: seeds are whole numbers 0 .. 2**64 - 1 (the sensor noise hashes the seed's 64 bits;
+#: a larger one would give the noise of another seed).
+SEED_MAX = 2**64 - 1
+
+
+def check_seed(seed, what="seed"):
+    """`seed` as an int, or :class:`ParameterError`: a whole number from 0 to :data:`SEED_MAX`.
+
+    >>> check_seed(7)
+    7
+    >>> check_seed(-1)
+    Traceback (most recent call last):
+    ...
+    ionocraft.errors.ParameterError: seed must be a whole number from 0 to 2**64 - 1 (18446744073709551615), got -1
+    """
+    import operator
+
+    try:
+        value = None if isinstance(seed, bool) else operator.index(seed)
+    except TypeError:
+        value = None
+    if value is None or not 0 <= value <= SEED_MAX:
+        raise ParameterError(f"{what} must be a whole number from 0 to 2**64 - 1 ({SEED_MAX}), got {seed!r}")
+    return value
 
 
 class IonocraftError(ValueError):

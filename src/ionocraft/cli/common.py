@@ -30,7 +30,7 @@ import sys
 
 __all__ = ["add_vehicle_arguments", "add_model_argument", "add_json_argument", "add_progress_arguments",
            "add_yes_argument", "add_tilt_parameter_argument", "load_from_args", "print_json", "atomic_write",
-           "check_output", "check_figure", "positive_float", "nonnegative_float", "positive_int",
+           "check_output", "check_figure", "positive_float", "nonnegative_float", "positive_int", "seed",
            "EXIT_OK", "EXIT_NEGATIVE", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED", "CONVENTIONS",
            "interrupted_status"]
 
@@ -113,6 +113,22 @@ def positive_int(text):
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
     return value
+
+
+def seed(text):
+    """argparse type: a seed, a whole number from 0 to 2**64 - 1 (:func:`ionocraft.errors.check_seed`)."""
+    import argparse
+
+    from ..errors import ParameterError, check_seed
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    try:
+        return check_seed(value, "a seed")
+    except ParameterError as exc:
+        raise argparse.ArgumentTypeError(str(exc).replace(f"got {value!r}", f"got {text!r}")) from None
 
 
 def add_vehicle_arguments(parser, optional=False):

@@ -25,6 +25,7 @@ from .common import (
     interrupted_status,
     load_from_args,
     print_json,
+    seed,
 )
 
 
@@ -79,7 +80,7 @@ def add_arguments(parser):
                         help="with --spread alone: also the 5 %% and 50 %% quantiles of this metric column")
     parser.add_argument("--points", type=int, default=12, metavar="N",
                         help="levels of the second objective for a Pareto front (default 12)")
-    parser.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the optimizer (default 0)")
+    parser.add_argument("--seed", type=seed, default=0, metavar="S", help="seed of the optimizer (default 0)")
     parser.add_argument("--popsize", type=int, default=15, metavar="K",
                         help="population per varied parameter (default 15)")
     parser.add_argument("--maxiter", type=int, default=200, metavar="G", help="generations at most (default 200)")

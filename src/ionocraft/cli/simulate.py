@@ -17,6 +17,7 @@ from .common import (
     positive_float,
     positive_int,
     print_json,
+    seed,
 )
 
 COMMAND = "simulate"
@@ -71,7 +72,7 @@ def add_arguments(parser):
                              "open-loop schedule at the stage times (default for bracket-yaw)")
     parser.add_argument("--n", dest="n_vehicles", type=positive_int, default=1,
                         help="number of vehicles (Monte Carlo with the error options below)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random errors and sensor noise")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of the random errors and sensor noise")
     parser.add_argument("--thrust-gain-std", type=nonnegative_float, default=0.0,
                         help="relative std of each thruster's thrust mismatch gain")
     parser.add_argument("--mass-std", type=nonnegative_float, default=0.0, help="relative std of the plant mass")

@@ -22,6 +22,7 @@ from .common import (
     interrupted_status,
     load_from_args,
     print_json,
+    seed,
 )
 
 
@@ -38,7 +39,7 @@ def add_arguments(parser):
                              "truncnormal(mean, std, lo, hi) (bounded: a mass that stays positive) or "
                              "lognormal(median, sigma); each grid point is combined with the same --samples draws")
     parser.add_argument("--samples", type=int, default=None, metavar="N", help="number of Monte Carlo draws")
-    parser.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the draws (default 0)")
+    parser.add_argument("--seed", type=seed, default=0, metavar="S", help="seed of the draws (default 0)")
     parser.add_argument("--sampling", choices=("random", "lhs", "sobol", "saltelli"), default="random",
                         help="how the --samples draws are made: independent random draws (default), a Latin "
                              "hypercube, a scrambled Sobol sequence (N a power of 2), through each "

@@ -78,9 +78,12 @@ def _parse(text):
     """The AST of an expression (cached: vehicle files re-evaluate the same texts)."""
     if len(text) > 1000:
         raise ParameterError(f"expression too long ({len(text)} characters, at most 1000)")
+    if "\x00" in text:                 # (ast.parse raises ValueError for it on Python 3.11, not SyntaxError)
+        raise ParameterError(f"{text!r} contains a NUL character (\\x00): it is not a number or an arithmetic "
+                             "expression")
     try:
         return ast.parse(text.strip(), mode="eval")
-    except SyntaxError:
+    except (SyntaxError, ValueError):
         raise ParameterError(f"{text!r} is not a number or an arithmetic expression") from None
 
 

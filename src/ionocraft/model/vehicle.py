@@ -717,6 +717,28 @@ def _check_names(values, params):
         raise ParameterError(f"unknown parameter {unknown[0]!r}; this vehicle's parameters are: {valid}")
 
 
+#: The magnitudes (SI) a vehicle's numbers may have, 0 and an infinite max_thrust apart.  Outside them
+#: the analyses leave double precision: a tilt of 1e-310 rad (a denormal) or a mass of 1e-300 kg made
+#: the controllability staircase and the Riccati solvers fail to converge (NumPy's LinAlgError), and
+#: their squares and inverses overflow.  The vehicles modelled here are 1e-12 to 1e6 in every unit.
+MAGNITUDES = (1e-30, 1e30)
+
+
+def _outside_magnitudes(arr):
+    """Per value: nonzero and finite with a magnitude outside :data:`MAGNITUDES` (NaN and inf are not judged)."""
+    a = np.abs(np.asarray(arr, dtype=float))
+    with np.errstate(invalid="ignore"):
+        return (a > 0) & np.isfinite(a) & ((a < MAGNITUDES[0]) | (a > MAGNITUDES[1]))
+
+
+def _magnitude_message(what, value, unit=""):
+    unit = f" {unit}" if unit else ""
+    lo, hi = MAGNITUDES
+    size = "small" if abs(float(value)) < lo else "large"
+    return (f"{what} = {float(value):.6g}{unit} is too {size} for the numerics: give 0 or a magnitude between "
+            f"{lo:g} and {hi:g}{unit}")
+
+
 def _override_error(name, raw):
     return ParameterError(f"parameter {name}: {raw!r} is not a number; give a number "
                           "or an arithmetic expression such as 0.3, 1e-6, pi/12 or 10*deg")
@@ -1264,6 +1286,7 @@ def _designs(spec, params, given, follow, n, single, source=None, base=None):
             if p.upper is not None:
                 ok &= arr < p.upper
         fails.add(~ok, lambda i: ParameterError(p._range_message(float(arr[i]))))
+        fails.add(_outside_magnitudes(arr), lambda i: ParameterError(_magnitude_message(f"parameter {name}", arr[i])))
         names[name] = arr
         point[name] = float(arr[0]) if single else None
     names = {name: names[name] for name in params}     # file order
@@ -1289,6 +1312,15 @@ def _designs(spec, params, given, follow, n, single, source=None, base=None):
         fails.add(np.any(inertia_triangle_violations(inertia), axis=1), lambda i: _inertia_triangle_error(inertia[i]))
         for k, key in enumerate(DAMPING_NAMES):
             fails.add(damping[:, k] < 0, lambda i: VehicleError(f"damping {key} must be >= 0, got {damping[i, k]:.6g}"))
+
+    fails.add(_outside_magnitudes(mass), lambda i: VehicleError(_magnitude_message("mass", mass[i], "kg")))
+    fails.add(_outside_magnitudes(gravity), lambda i: VehicleError(_magnitude_message("gravity", gravity[i], "m/s^2")))
+    for k, axis in enumerate(("roll x", "pitch y", "yaw z")):
+        fails.add(_outside_magnitudes(inertia[:, k]), lambda i: VehicleError(
+            _magnitude_message(f"inertia about {axis}", inertia[i, k], "kg m^2")))
+    for k, key in enumerate(DAMPING_NAMES):
+        fails.add(_outside_magnitudes(damping[:, k]), lambda i: VehicleError(
+            _magnitude_message(f"damping {key}", damping[i, k])))
 
     shared_electrical = _electrical_table(spec, "", "electrical")
     tables = _thruster_tables(spec)
@@ -1318,6 +1350,13 @@ def _designs(spec, params, given, follow, n, single, source=None, base=None):
         with np.errstate(invalid="ignore"):
             fails.add(cap < lo[-1], lambda i: VehicleError(
                 f"{what}: max_thrust {cap[i]:.6g} N is below min_thrust {lo[-1][i]:.6g} N"))
+        for field_name, arr, unit in ((f"{what} min_thrust", lo[-1], "N"), (f"{what} max_thrust", cap, "N"),
+                                      (f"{what} reaction_torque", react[-1], "N m / N")):
+            fails.add(_outside_magnitudes(arr), lambda i, field_name=field_name, arr=arr, unit=unit: VehicleError(
+                _magnitude_message(field_name, arr[i], unit)))
+        for k in range(3):
+            fails.add(_outside_magnitudes(pos[-1][:, k]), lambda i, k=k: VehicleError(
+                _magnitude_message(f"{what} position[{k}]", pos[-1][i, k], "m")))
         hi.append(cap)
     fields = dict(mass=mass, gravity=gravity, inertia=inertia, damping=damping, position=np.stack(pos, axis=1),
                   direction=np.stack(dirn, axis=1), reaction_torque=np.stack(react, axis=1),

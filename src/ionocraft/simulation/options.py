@@ -19,7 +19,7 @@ from ..control.mpc import DEFAULT_HORIZON  # OSQP itself is imported by HoverMPC
 from ..control.registry import get as controller_spec
 from ..control.registry import names as controller_names
 from ..control.registry import specs as controller_specs
-from ..errors import ParameterError
+from ..errors import ParameterError, check_seed
 from ..model.actuators import ActuatorModel, actuator_model
 from ..model.dynamics import SIMULATION_MODELS
 from ..model.states import (
@@ -323,6 +323,10 @@ class SimulationOptions:
 _FIELDS = tuple(SimulationOptions.__dataclass_fields__)
 
 
+#: The most steps a run can count (the steps are counted exactly in a double up to here).
+_MAX_STEPS = 2.0 ** 53
+
+
 def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper", method="rk4",
              hold=None, n_vehicles=1, controllers=None, Q=None, R=None, controllable_subsystem=False,
              initial_state=None, reference=None, thrust_gain=None, mass_scale=None, inertia_scale=None,
@@ -353,6 +357,7 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
     """
     if model not in SIMULATION_MODELS:
         raise ParameterError(f"unknown model {model!r}; models are: {', '.join(SIMULATION_MODELS)}")
+    seed = check_seed(seed)
     quaternion = model == "quaternion"
     if method not in METHODS:
         raise ParameterError(f"unknown method {method!r}; methods are: {', '.join(METHODS)}")
@@ -437,7 +442,10 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
     if not (math.isfinite(dt) and 0 < dt <= duration):
         raise ParameterError(f"dt must be > 0 s and at most the duration, got {dt}")
     steps = duration / dt
-    total = int(round(steps)) if steps < 2 ** 62 else int(steps)
+    if not steps <= _MAX_STEPS:                 # (a denormal dt: inf steps)
+        raise ParameterError(f"dt {dt:g} s is too small for a duration of {duration:g} s: {steps:.3g} steps, at most "
+                             f"2**53 can be counted; use dt >= {duration / _MAX_STEPS:.3g} s")
+    total = int(round(steps))
     if abs(total * dt - duration) > 1e-9 * duration:
         if duration_given:
             raise ParameterError(f"duration {duration} s is not a whole number of steps of {dt} s")

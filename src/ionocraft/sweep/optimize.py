@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, check_seed
 from ..io.outputs import provenance
 from ..model.expressions import evaluate
 from ..model.vehicle import distinct_rows
@@ -375,6 +375,7 @@ def constraint_values(cols, ok, constraints, objective):
 def _solve(problem, objective, sense, constraints, seed, popsize, maxiter, tol, polish):
     from scipy.optimize import NonlinearConstraint, differential_evolution, minimize, minimize_scalar
 
+    seed = check_seed(seed)
     names = problem.names
     lo = np.array([problem.bounds[n][0] for n in names])
     hi = np.array([problem.bounds[n][1] for n in names])

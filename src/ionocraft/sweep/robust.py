@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, check_seed
 from ..io.outputs import provenance
 from .metrics import evaluate_designs, resolve_metrics
 from .spec import parse_sample
@@ -98,7 +98,7 @@ def perturbations(spreads, n, seed=0):
 
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2 or n & (n - 1):
         raise ParameterError(f"the number of spread samples must be a power of 2 >= 2, got {n!r}")
-    u = qmc.Sobol(d=len(spreads), scramble=True, seed=int(seed)).random(int(n))
+    u = qmc.Sobol(d=len(spreads), scramble=True, seed=check_seed(seed)).random(int(n))
     return np.stack([s.axis.ppf(u[:, j]) for j, s in enumerate(spreads)], axis=1)
 
 

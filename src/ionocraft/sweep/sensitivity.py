@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, check_seed
 from ..io.outputs import provenance
 from .engine import run_sweep
 from .optimize import DesignProblem
@@ -145,6 +145,7 @@ def sobol_sensitivity(vehicle, uncertain, metric, n=1024, seed=0, model="paper",
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 16 or n & (n - 1):
         raise ParameterError(f"the sample size must be a power of 2 >= 16, got {n!r}")
     d = len(axes)
+    seed = check_seed(seed)
     spec = SweepSpec.build(samples=axes, n_samples=int(n), seed=int(seed), sampling="saltelli")
     x = spec.draws
     if out is None and scheduler is None and workers is None:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, check_seed
 from ..io.progress import check_work
 from ..model.expressions import evaluate
 
@@ -417,8 +417,10 @@ class SweepSpec:
                 both = name in {g.name for g in grids} and name in {s.name for s in samples}
                 what = "both gridded and sampled" if both else "given twice"
                 raise SpecError(f"parameter {name!r} is {what}; each parameter may appear once")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise SpecError(f"--seed must be a whole number >= 0, got {seed!r}")
+        try:
+            seed = check_seed(seed, "--seed")
+        except ParameterError as exc:
+            raise SpecError(str(exc)) from None
         if samples:
             if n_samples is None:
                 raise SpecError("--sample needs --samples N (the number of draws)")
