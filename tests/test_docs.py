@@ -260,7 +260,7 @@ EXPECT = {
     "ionocraft simulate paper-ehdav --scenario hover-recovery --duration 1 --fault thruster=2,kind=off,at=0.5":
         (0, lambda r: "stop reason: diverged: pitch or roll beyond 90 deg at t = 0.591 s" in r.out),
     "ionocraft simulate paper-ehdav --scenario hover-recovery --duration 1 --n 50 --fault-file "
-    "examples/faults-arcing.toml --json":
+    "examples/faults/arcing.toml --json":
         (0, lambda r: r.json()["provenance"]["settings"]["faults"][0]["kind"] == "arcing"
                       and r.json()["provenance"]["settings"]["fault_events"]["dropouts_per_vehicle"]["1"] > 0),
     # docs/faults.md: relaxed hover

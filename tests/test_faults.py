@@ -72,7 +72,7 @@ def test_overlapping_faults_compose_in_the_order_they_start():
 
 
 def test_fault_files_and_specs(tmp_path):
-    assert read_fault_file("examples/faults-arcing.toml")[0] == Fault(1, "arcing", at=0.2, rate=5.0, duration=0.002)
+    assert read_fault_file("examples/faults/arcing.toml")[0] == Fault(1, "arcing", at=0.2, rate=5.0, duration=0.002)
     bad = tmp_path / "bad.toml"
     bad.write_text('[[fault]]\nthruster = 1\nkind = "off"\nat_s = 0.1\n')
     with pytest.raises(ParameterError, match="fault 1: unknown key 'at_s'"):
