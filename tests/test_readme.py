@@ -46,5 +46,6 @@ def test_the_readme_lists_every_public_error_class():
     from ionocraft import errors
 
     listed = README.split("Every error a user can cause raises", 1)[1].split("\n\n", 1)[0]
-    missing = [name for name in errors.__all__ if f"{name}`" not in listed]
+    classes = [name for name in errors.__all__ if isinstance(getattr(errors, name), type)]
+    missing = [name for name in classes if f"{name}`" not in listed]
     assert not missing, f"README's list of errors lacks {missing}"
