@@ -240,7 +240,7 @@ def _controllable(A, B):
     return bool(s.size and s[-1 if C.shape[1] >= n else 0] > 0 and np.sum(s > s[0] * 1e-9) >= n)
 
 
-def relaxed_hover(vehicle, failed=(), damping=None, starts=100, seed=0):
+def relaxed_hover(vehicle, failed=(), damping=None, starts=60, seed=0):
     """Every relaxed hover of a vehicle with thrusters lost (or unused).
 
     Parameters
@@ -252,7 +252,7 @@ def relaxed_hover(vehicle, failed=(), damping=None, starts=100, seed=0):
         Damping to use instead of the vehicle's (x, y, z in N s/m, roll, pitch, yaw in N m s/rad; only
         the rotational three act on a vehicle at rest).
     starts : int, optional
-        Starting points of the multistart search (default 100; thrusts
+        Starting points of the multistart search (default 60; thrusts
         uniform within their limits, capped at 2 m g, rates log-spaced
         around the vehicle's natural rates, both signs).
     seed : int, optional
@@ -318,7 +318,8 @@ def relaxed_hover(vehicle, failed=(), damping=None, starts=100, seed=0):
     beyond = []
     if not out:
         # a second search without the upper limits: solutions on a limit the first missed, or how far off they are
-        beyond = _search(residual, lo, np.full_like(hi, np.inf), cap, W, weight, natural, scales, starts, seed + 1)
+        beyond = _search(residual, lo, np.full_like(hi, np.inf), cap, W, weight, natural, scales,
+                         max(10, int(starts) // 4), seed + 1)
         out = described([z for z in beyond if np.all(z[:-1] <= hi)])
     out.sort(key=lambda s: (-s.margin_n, abs(s.rate_rad_s)))
     out = _families(out)
@@ -343,14 +344,14 @@ def _search(residual, lo, hi, cap, W, weight, natural, scales, starts, seed):
     found = []
     for i in range(max(int(starts), 1)):
         u0 = lo + (cap - lo) * rng.uniform(size=k)
-        r0 = 0.0 if i == 0 else float(rng.choice(scales)) * rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 2.0)
-        if i == 1:
+        r0 = 0.0 if i < 2 else float(rng.choice(scales)) * rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 2.0)
+        if i == 0:                      # the level hover's thrusts, not spinning: a healthy vehicle's answer
             u0 = np.clip(np.linalg.lstsq(W[:3], [0.0, 0.0, weight], rcond=None)[0], lo, cap)
         z0 = np.concatenate([np.clip(u0, lo, hi), [r0]])
         try:
             sol = least_squares(residual, z0, bounds=(np.append(lo, -np.inf), np.append(hi, np.inf)),
                                 x_scale=np.append(np.maximum(cap - lo, 1e-300), max(natural, 1e-300)),
-                                xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=100)
+                                xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=40)
         except (ValueError, np.linalg.LinAlgError):
             continue
         if np.all(np.isfinite(sol.x)) and np.max(np.abs(sol.fun)) <= RESIDUAL_TOLERANCE:

@@ -33,8 +33,8 @@ def add_arguments(parser):
     parser.add_argument("--damping", action="append", default=[], metavar="AXIS=VALUE",
                         help="damping instead of the vehicle's (roll, pitch, yaw in N m s/rad act on a vehicle "
                              "at rest; x, y, z in N s/m do not), e.g. yaw=1e-4; repeatable")
-    parser.add_argument("--starts", type=positive_int, default=100, metavar="N",
-                        help="starting points of the multistart search (default 100)")
+    parser.add_argument("--starts", type=positive_int, default=60, metavar="N",
+                        help="starting points of the multistart search (default 60)")
     parser.add_argument("--seed", type=positive_int, default=None, metavar="S",
                         help="seed of the starting points (default 0)")
     add_json_argument(parser)
