@@ -42,19 +42,12 @@ def add_arguments(parser):
 
 def run(args):
     from ..analysis.relaxed_hover import relaxed_hover
-    from ..errors import ParameterError
     from ..model.states import DAMPING_NAMES
-    from .simulate import _assignments
+    from .simulate import damping_overrides
 
     vehicle = load_from_args(args)
     failed = [i for group in args.failed for i in group]
-    damping = None
-    if args.damping:
-        damping = vehicle.damping.copy()
-        for name, value in _assignments(args.damping, "--damping").items():
-            if name not in DAMPING_NAMES:
-                raise ParameterError(f"--damping: unknown axis {name!r}; axes are {', '.join(DAMPING_NAMES)}")
-            damping[DAMPING_NAMES.index(name)] = value
+    damping = damping_overrides(vehicle, args.damping)
     result = relaxed_hover(vehicle, failed=failed, damping=damping, starts=args.starts,
                            seed=0 if args.seed is None else args.seed)
     if args.json:

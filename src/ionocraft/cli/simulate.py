@@ -133,6 +133,21 @@ def add_arguments(parser):
     add_json_argument(parser)
 
 
+def damping_overrides(vehicle, items):
+    """The vehicle's damping (6,) with the ``AXIS=VALUE`` items of ``--damping`` in, or None without items."""
+    from ..errors import ParameterError
+    from ..model.states import DAMPING_NAMES
+
+    if not items:
+        return None
+    damping = vehicle.damping.copy()
+    for name, value in _assignments(items, "--damping").items():
+        if name not in DAMPING_NAMES:
+            raise ParameterError(f"--damping: unknown axis {name!r}; axes are {', '.join(DAMPING_NAMES)}")
+        damping[DAMPING_NAMES.index(name)] = value
+    return damping
+
+
 def _assignments(items, what):
     """The ``NAME=VALUE`` items of option `what` as finite numbers >= 0 (each name once)."""
     from ..errors import ParameterError
@@ -275,15 +290,7 @@ def run(args):
         state_index(name)
     uncertainty = Uncertainty(thrust_gain_std=args.thrust_gain_std, mass_std=args.mass_std,
                               inertia_std=args.inertia_std)
-    damping = None
-    if args.damping:
-        from ..model.states import DAMPING_NAMES
-
-        damping = vehicle.damping.copy()
-        for name, value in _assignments(args.damping, "--damping").items():
-            if name not in DAMPING_NAMES:
-                raise ParameterError(f"--damping: unknown axis {name!r}; axes are {', '.join(DAMPING_NAMES)}")
-            damping[DAMPING_NAMES.index(name)] = value
+    damping = damping_overrides(vehicle, args.damping)
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
                       controller=args.controller or "lqr", mpc_horizon=args.mpc_horizon, actuator=actuator,
                       waypoints=waypoints, wind=wind, gust=gust, faults=faults,

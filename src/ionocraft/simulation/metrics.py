@@ -6,7 +6,7 @@ import numpy as np
 
 from ..model.states import state_index
 
-__all__ = ["VEHICLE_METRICS", "METRIC_ACC_ROWS", "accumulate_metrics", "metric_spec", "step_metrics"]
+__all__ = ["VEHICLE_METRICS", "METRIC_ACC_ROWS", "accumulate_metrics", "metric_spec", "step_metrics", "wrap_angle"]
 
 #: Per-vehicle metrics (:meth:`SimulationResult.vehicle_metrics`), name -> definition (units in the name).
 VEHICLE_METRICS = {
@@ -27,6 +27,24 @@ METRIC_ACC_ROWS = ("max_abs_attitude_rad", "max_abs_yaw_error_rad", "last_step_o
                    "final_abs_yaw_error_rad", "final_inside", "min_cos_tilt", "last_step")
 METRIC_ACC_INITIAL = (-1.0, -1.0, -1.0, np.nan, np.nan, 0.0, 2.0, -1.0)
 _STAT_COLUMNS = ("median", "p5", "p95", "max")
+
+
+def wrap_angle(angle):
+    """Angles (rad) wrapped to [-pi, pi): the yaw errors of the metrics (the kernel's ``_wrapped`` gives the same).
+
+    Parameters
+    ----------
+    angle : float or numpy.ndarray
+        Angles (rad).
+
+    Returns
+    -------
+    float or numpy.ndarray
+
+    >>> float(wrap_angle(3 * np.pi / 2))
+    -1.5707963267948966
+    """
+    return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
 def _statistics(values):
@@ -60,7 +78,7 @@ def metric_spec(settling, reference, initial_state):
     """
     ref = np.asarray(reference, dtype=float)
     e0 = np.asarray(initial_state, dtype=float) - ref
-    e0[:, 10] = (e0[:, 10] + np.pi) % (2 * np.pi) - np.pi
+    e0[:, 10] = wrap_angle(e0[:, 10])
     each = np.full(ref.shape, np.inf)
     norms = []
     for band in settling:
@@ -139,7 +157,7 @@ def accumulate_metrics(acc, states, steps, spec, quaternion=None):
         return
     ref = spec[:, :12]
     err = states - ref
-    err[..., 10] = (err[..., 10] + np.pi) % (2 * np.pi) - np.pi
+    err[..., 10] = wrap_angle(err[..., 10])
     yaw = np.abs(err[..., 10])
     outside = np.any(np.abs(err) > spec[:, 12:24], axis=-1)
     for g in range((spec.shape[1] - 24) // 13):

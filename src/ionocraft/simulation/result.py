@@ -20,7 +20,7 @@ from ..model.states import (
 )
 from ..model.thruster import current_drive, voltage_drive
 from .figures import plot_time_series
-from .metrics import VEHICLE_METRICS, _statistics
+from .metrics import VEHICLE_METRICS, _statistics, wrap_angle
 from .outputs import npz_members as _npz_members
 from .outputs import to_csv as _to_csv
 from .outputs import to_npz as _to_npz
@@ -33,8 +33,7 @@ __all__ = ["SimulationResult", "VEHICLE_METRICS"]
 
 
 
-def _wrap(angle):
-    return (angle + np.pi) % (2 * np.pi) - np.pi
+_wrap = wrap_angle
 
 
 #: summary key -> its step metric (:attr:`SimulationResult.step_metrics`)
