@@ -43,7 +43,7 @@ def test_analyze_is_a_report_and_a_check_with_check(cli):
 
 
 def test_every_check_says_its_exit_status_in_its_help(cli):
-    for command in ("size", "authority", "tilt", "observe", "lie", "analyze", "fit-iv"):
+    for command in ("size", "authority", "tilt", "observe", "lie", "analyze", "fit-iv", "relaxed-hover"):
         res = cli(command, "--help")
         assert res.returncode == 0 and "exit status" in res.stdout.lower(), command
 

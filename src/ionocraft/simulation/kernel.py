@@ -268,6 +268,8 @@ def _in_pieces(fn, block, n_blocks, threads, args, pool=None):
     key = (fn, int(hold))
     spans, jobs = _pieces(block, n_blocks, threads, step0, n_steps, total_steps, _RATES.get(key, PIECE_RATE))
     rows = 3 if hold == 1 else 1                            # schedule rows per step (see simulate_kernel)
+    # a call that compiles (or loads) the loop measures that, not the loop: its time is not a rate
+    compiled = bool(getattr(fn, "overloads", None))
     start = time.perf_counter()
     own = pool is None and threads > 1 and jobs > 1
     pool = ThreadPoolExecutor(threads) if own else (pool if jobs > 1 else None)
@@ -293,9 +295,10 @@ def _in_pieces(fn, block, n_blocks, threads, args, pool=None):
             pool.shutdown(wait=True)
     seconds = time.perf_counter() - start
     work = state.shape[1] * (min(step0 + n_steps, total_steps) - step0)
-    if seconds > 0.05 and work > 0:
-        # (vehicles that stop early make a call look faster than it is: at most 4 times the first guess)
-        _RATES[key] = min(4.0 * PIECE_RATE, work / (seconds * min(threads, jobs)))
+    if compiled and seconds > 0.05 and work > 0:
+        # (vehicles that stop early make a call look faster than it is: at most 4 times the first guess; a
+        # loaded machine slower, but not below a quarter of it: pieces of 10 ms cost their dispatch, 0.4 %)
+        _RATES[key] = min(4.0 * PIECE_RATE, max(0.25 * PIECE_RATE, work / (seconds * min(threads, jobs))))
 
 
 #: Vehicle-steps of a run from which the batched variant is compiled when numba has not cached it yet
