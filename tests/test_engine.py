@@ -99,7 +99,9 @@ def test_the_registry_is_what_the_cli_and_simulate_offer(cli):
         # the spec read from the module's source is the one the module defines (no second copy)
         module = importlib.import_module(spec.module)
         assert module.SPEC == dataclasses.replace(spec, module="")
-        assert (spec.law == "feedback") == (spec.feedback_factory() is not None)
+        assert (spec.law in ("feedback", "wrench")) == (spec.feedback_factory() is not None)
+        # a wrench law's module gives its compiled form too (kernel_law), the others' do not
+        assert (spec.law == "wrench") == (spec.kernel_law() is not None)
     with pytest.raises(ParameterError, match="unknown controller 'pid'; controllers are: lqr, "):
         registry.get("pid")
 

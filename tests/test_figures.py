@@ -258,25 +258,25 @@ def test_min_span_on_noise():
 
 
 def test_gif_frames_where_things_happen(yaw_step, tmp_path):
-    from ionocraft.simulation import figures
+    from ionocraft.simulation import animation
 
-    frames = figures.frame_indices(yaw_step, max_frames=100, view=0.016)
+    frames = animation.frame_indices(yaw_step, max_frames=100, view=0.016)
     t = yaw_step.time[frames]
     assert frames[0] == 0 and frames[-1] == yaw_step.time.size - 1
     assert np.all(np.diff(frames) > 0)
     assert np.mean(t < 0.1) > 0.4             # the turn (~0.1 s of 2 s) gets many frames ...
     assert np.mean(t > 0.5) > 0.1             # ... and the idle time some
-    even = figures.frame_indices(yaw_step, max_frames=100, idle_share=1.0)
+    even = animation.frame_indices(yaw_step, max_frames=100, idle_share=1.0)
     assert np.mean(yaw_step.time[even] < 0.1) < 0.1
     with pytest.raises(ParameterError, match="idle_share"):
-        figures.frame_indices(yaw_step, idle_share=2)
+        animation.frame_indices(yaw_step, idle_share=2)
 
 
 def test_gif_comment_and_frames(yaw_step, tmp_path):
-    from ionocraft.simulation import figures
+    from ionocraft.simulation import animation
 
     record = provenance("simulation", vehicle=EHDAV, settings={"scenario": "yaw-step"})
-    path = figures.animate(yaw_step, EHDAV, tmp_path / "a.gif", max_frames=30, provenance=record)
+    path = animation.animate(yaw_step, EHDAV, tmp_path / "a.gif", max_frames=30, provenance=record)
     with Image.open(path) as im:
         assert json.loads(im.info["comment"])["settings"] == {"scenario": "yaw-step"}
         assert 10 < im.n_frames <= 30 and im.size == (504, 504)
@@ -290,7 +290,7 @@ def test_gif_comment_and_frames(yaw_step, tmp_path):
 @pytest.mark.parametrize("span, body, expected", [(0.003, 0.01, 1.0), (0.1, 0.0325, 1.0), (2.0, 0.01, 50.0),
                                                   (0.5, 0.01, 10.0)])
 def test_body_drawn_at_true_scale_unless_tiny(span, body, expected):
-    from ionocraft.simulation.figures import _body_scale
+    from ionocraft.simulation.animation import _body_scale
 
     assert _body_scale(span, body) == expected
     assert _body_scale(span, body, 3.0) == 3.0
@@ -519,14 +519,14 @@ def test_result_plot_is_the_simulate_figure(yaw_step, tmp_path):
 
 def test_gif_plays_at_one_constant_rate_and_draws_the_path(yaw_step, tmp_path):
     """Item 5: evenly spaced frame times, constant frame delays, the rate in the title, the path drawn."""
-    from ionocraft.simulation import figures
+    from ionocraft.simulation import animation
 
-    frames, rate, end = figures.playback_frames(yaw_step, max_frames=40)
+    frames, rate, end = animation.playback_frames(yaw_step, max_frames=40)
     step = np.diff(yaw_step.time[frames])
     np.testing.assert_allclose(step, step[0], rtol=1e-9)
     assert rate == pytest.approx(step[0] * 25) and len(frames) <= 40
     assert end < 1.0                                  # the turn (~0.5 s) and a little after, not 2 s of rest
-    path = figures.animate(yaw_step, EHDAV, tmp_path / "a.gif", max_frames=40)
+    path = animation.animate(yaw_step, EHDAV, tmp_path / "a.gif", max_frames=40)
     with Image.open(path) as im:
         assert im.n_frames == len(frames)
         delays = []
@@ -539,7 +539,7 @@ def test_gif_plays_at_one_constant_rate_and_draws_the_path(yaw_step, tmp_path):
 def test_gif_title_states_the_rate(yaw_step, tmp_path, monkeypatch):
     from matplotlib.figure import Figure
 
-    from ionocraft.simulation import figures
+    from ionocraft.simulation import animation
 
     texts = []
     original = Figure.text
@@ -550,7 +550,7 @@ def test_gif_title_states_the_rate(yaw_step, tmp_path, monkeypatch):
         return artist
 
     monkeypatch.setattr(Figure, "text", spy)
-    figures.animate(yaw_step, EHDAV, tmp_path / "a.gif", max_frames=20)
+    animation.animate(yaw_step, EHDAV, tmp_path / "a.gif", max_frames=20)
     shown = " ".join(t.get_text() for t in texts)
     assert "x real time, constant" in shown and "magenta: path so far" in shown
 

@@ -311,7 +311,7 @@ def run(args):
         result.to_npz(args.npz)
         written.append(args.npz)
     if args.plot or args.path_plot or args.animate:
-        from ..simulation import figures
+        from ..simulation import animation, figures
 
         if args.plot:
             figures.plot_time_series(result, args.plot)
@@ -320,7 +320,7 @@ def run(args):
             figures.plot_path_3d(result, args.path_plot)
             written.append(args.path_plot)
         if args.animate:
-            figures.animate(result, vehicle, args.animate)
+            animation.animate(result, vehicle, args.animate)
             written.append(args.animate)
     summary = result.summary(0)
     if result.n_vehicles > 1:

@@ -77,8 +77,10 @@ Controller = namedtuple("Controller", [
 ])
 
 #: Bits of :attr:`Controller.features`: allocation (commands beyond the limits through the allocator),
-#: integral action, actuator dynamics.
-FEATURE_ALLOCATE, FEATURE_INTEGRATE, FEATURE_LAG = 1, 2, 4
+#: integral action, actuator dynamics, a compiled wrench law (:mod:`ionocraft.control.wrench`; its number in
+#: :func:`ionocraft.control.registry.wrench_laws`, from 1, in the bits from :data:`WRENCH_SHIFT` up).
+FEATURE_ALLOCATE, FEATURE_INTEGRATE, FEATURE_LAG, FEATURE_WRENCH = 1, 2, 4, 8
+WRENCH_SHIFT = 8
 
 #: The parts of :attr:`Controller.options`, in row order, and their rows per thruster count M (one
 #: array, not one field each: every field is unpacked in every compiled function that takes the
@@ -93,13 +95,34 @@ OPTION_PARTS = (
     ("lag_thrust", "M rows: delivered thrust at the end of the last step advanced (N), in place"),
     ("lag_applied", "M rows: delivered thrust applied over that step (its mean, N), in place"),
     ("lag_volt_step", "M rows: largest change of the EHD supply voltage in one step (V; inf: no slew limit)"),
+    ("wrench", "WRENCH_ROWS + 4 M rows, with a compiled wrench law only: its gains, plant data and memory "
+               "(ionocraft.control.wrench.GAIN_ROWS)"),
 )
 
 
-def option_rows(m):
-    """First row of each part of :attr:`Controller.options` for M thrusters, and the row count (a dict)."""
+#: Rows of the wrench part before its 4 M rows of the wrench inverse (laid out by
+#: :data:`ionocraft.control.wrench.GAIN_ROWS`).
+WRENCH_ROWS = 33
+
+
+def option_rows(m, wrench=False):
+    """First row of each part of :attr:`Controller.options` for M thrusters, and the row count (a dict).
+
+    Parameters
+    ----------
+    m : int
+        Thrusters.
+    wrench : bool, optional
+        With the part of a compiled wrench law (last; default none).
+
+    Returns
+    -------
+    dict
+        Part name to first row, and ``"total"``.
+    """
     sizes = {"alloc_H": m * m, "K_integral": 4 * m, "integral": 4, "lag_keep": m, "lag_average": m,
-             "lag_max_step": m, "lag_thrust": m, "lag_applied": m, "lag_volt_step": m}
+             "lag_max_step": m, "lag_thrust": m, "lag_applied": m, "lag_volt_step": m,
+             "wrench": WRENCH_ROWS + 4 * m if wrench else 0}
     rows, at = {}, 0
     for name, _ in OPTION_PARTS:
         rows[name] = at
@@ -124,10 +147,10 @@ def option_view(c, name):
     """
     m = c.feed_forward.shape[0]
     n = c.options.shape[1]
-    rows = option_rows(m)
+    rows = option_rows(m, wrench=bool(c.features & FEATURE_WRENCH))
     if c.options.shape[0] != rows["total"]:
         raise ValueError(f"this controller has no optional parts (features 0): no {name!r} in its options")
-    shapes = {"alloc_H": (m, m), "K_integral": (m, 4), "integral": (4,)}
+    shapes = {"alloc_H": (m, m), "K_integral": (m, 4), "integral": (4,), "wrench": (WRENCH_ROWS + 4 * m,)}
     shape = shapes.get(name, (m,))
     size = int(np.prod(shape))
     return c.options[rows[name]:rows[name] + size].reshape(shape + (n,))
@@ -143,7 +166,7 @@ INTEGRATED_ROWS = (0, 2, 4, 10)
 
 def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_gain=None, electrics=None,
                 noise_std=None, actuation="thrust", yaw_frame=True, seed=0, allocation_metric=None,
-                integral_gain=None, dt=0.0, actuator=None):
+                integral_gain=None, dt=0.0, actuator=None, wrench_gains=None, wrench_law=0):
     """A :class:`Controller` from per-vehicle arrays (one vehicle, or N with the vehicle index first).
 
     Parameters
@@ -184,6 +207,12 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         :meth:`ionocraft.model.actuators.ActuatorModel.step_factors` (three
         rows: no voltage slew limit).
         Default None: the delivered thrust is the command (after limits).
+    wrench_gains : array_like, shape ([N,] WRENCH_ROWS + 4 M), optional
+        A compiled wrench law's gains, plant data and memory
+        (:data:`ionocraft.control.wrench.GAIN_ROWS`); with `wrench_law`.
+    wrench_law : int, optional
+        The law's number (:func:`ionocraft.control.registry.wrench_laws`,
+        from 1); default 0: none.
 
     Returns
     -------
@@ -201,9 +230,11 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         return np.array(np.moveaxis(np.broadcast_to(arr, (n,) + shape), 0, -1), order="C")
 
     noise = last(noise_std, (N_STATES,), 0.0)
+    wrench = wrench_gains is not None and int(wrench_law) > 0
     features = ((FEATURE_ALLOCATE if allocation_metric is not None else 0)
                 | (FEATURE_INTEGRATE if integral_gain is not None else 0)
-                | (FEATURE_LAG if actuator is not None else 0))
+                | (FEATURE_LAG if actuator is not None else 0)
+                | ((FEATURE_WRENCH | (int(wrench_law) << WRENCH_SHIFT)) if wrench else 0))
     return Controller(
         x_ref=last(reference, (N_STATES,), 0.0), K=last(K, (m, N_STATES), 0.0),
         feed_forward=last(feed_forward, (m,), 0.0),
@@ -211,14 +242,21 @@ def controller(K, feed_forward, min_thrust, max_thrust, reference=None, thrust_g
         thrust_gain=last(thrust_gain, (m,), 1.0), electrics=last(electrics, (4, m), 0.0),
         noise_std=noise, actuation=ACTUATION_CODES[actuation], yaw_frame=bool(yaw_frame),
         has_noise=bool(np.any(noise != 0)), seed=np.uint64(int(seed) % 2**64),
-        options=_options(last, m, n, allocation_metric, integral_gain, actuator) if features else np.zeros((0, n)),
+        options=(_options(last, m, n, allocation_metric, integral_gain, actuator,
+                          wrench_gains if wrench else None) if features else np.zeros((0, n))),
         memory_step=np.full((2, n), -1, dtype=np.int64), integral_dt=float(dt), features=features)
 
 
-def _options(last, m, n, allocation_metric, integral_gain, actuator):
+def _options(last, m, n, allocation_metric, integral_gain, actuator, wrench_gains=None):
     """:attr:`Controller.options` (``last`` puts the vehicle axis last): the optional parts' rows."""
-    rows = option_rows(m)
-    out = np.zeros((rows["total"], n))
+    rows = option_rows(m, wrench=wrench_gains is not None)
+    if wrench_gains is not None:
+        size = WRENCH_ROWS + 4 * m
+        total = rows["total"]
+        out = np.zeros((total, n))
+        out[rows["wrench"]:] = last(wrench_gains, (size,), 0.0)
+    else:
+        out = np.zeros((rows["total"], n))
     out[rows["alloc_H"]:rows["alloc_H"] + m * m] = last(allocation_metric, (m, m), 0.0).reshape(m * m, n)
     out[rows["K_integral"]:rows["K_integral"] + 4 * m] = last(integral_gain, (m, 4), 0.0).reshape(4 * m, n)
     if actuator is not None and np.shape(actuator)[-2] == 3:       # no voltage slew limit given

@@ -11,7 +11,7 @@ it.  So the CLI's ``--controller`` choices and help, the docs' controller table,
 :func:`ionocraft.simulation.simulate`'s validation and the kernel's variant
 all come from these declarations, and a new controller is one new file.
 
-Two forms of law exist:
+Three forms of law exist:
 
 * ``law="lqr"``: the hover LQR ``u = u_ff - K e`` of the compiled control
   law (:mod:`ionocraft.control.law`), with or without integral action and
@@ -22,7 +22,13 @@ Two forms of law exist:
   :class:`ionocraft.control.feedback.StepFeedback`: usually the subclass itself);
   its thrust command is the compiled law's open-loop row (the law's gain is
   zero), so the allocator, the actuation, the actuator dynamics and the thrust
-  mismatch are the law's own.
+  mismatch are the law's own;
+* ``law="wrench"``: a law on the attitude as a rotation that gives a body
+  wrench, compiled into the kernel (the module's ``make_kernel_law`` and
+  ``kernel_gains``, :mod:`ionocraft.control.wrench`); its thrusts are the
+  compiled law's feed-forward row, so again the allocator, the actuation and
+  the actuator dynamics are the law's.  Its ``make_feedback`` is the same law
+  in NumPy, the reference the compiled one is tested against.
 
 The module imports nothing heavy: the CLI builds its parser from it.
 
@@ -43,7 +49,7 @@ from pathlib import Path
 from ..errors import ParameterError
 from . import controllers
 
-__all__ = ["ControllerSpec", "names", "get", "specs", "choices_help", "markdown_table"]
+__all__ = ["ControllerSpec", "names", "get", "specs", "choices_help", "markdown_table", "wrench_laws"]
 
 
 @dataclass(frozen=True)
@@ -58,8 +64,8 @@ class ControllerSpec:
         One line: what it does (the CLI's help, the docs' table).
     order : int
         Its place in listings.
-    law : {'lqr', 'feedback'}
-        The compiled hover LQR, or a per-step feedback (see the module).
+    law : {'lqr', 'feedback', 'wrench'}
+        The compiled hover LQR, a per-step feedback, or a compiled wrench law (see the module).
     integral : bool
         Needs an integrator state (LQR with integral action on x, y, z, yaw).
     allocate : bool
@@ -104,10 +110,19 @@ class ControllerSpec:
     module: str = ""
 
     def feedback_factory(self):
-        """The module's ``make_feedback`` (the module imported now), or None for the compiled LQR."""
-        if self.law != "feedback":
+        """The module's ``make_feedback`` (the module imported now), or None for the compiled LQR.
+
+        A wrench law's is its NumPy reference (per step)."""
+        if self.law not in ("feedback", "wrench"):
             return None
         return importlib.import_module(self.module).make_feedback
+
+    def kernel_law(self):
+        """The module's ``(make_kernel_law, kernel_gains)`` (imported now), for ``law="wrench"``; else None."""
+        if self.law != "wrench":
+            return None
+        module = importlib.import_module(self.module)
+        return module.make_kernel_law, module.kernel_gains
 
     def needs(self):
         """What it needs, in words (the docs' table)."""
@@ -189,6 +204,15 @@ def read_spec(path, module):
 def names():
     """The controllers' names, in listing order."""
     return tuple(s.name for s in specs())
+
+
+def wrench_laws():
+    """The names of the compiled wrench laws in listing order: law number k (from 1) is entry k - 1.
+
+    >>> wrench_laws()
+    ('geometric', 'cascaded')
+    """
+    return tuple(s.name for s in specs() if s.law == "wrench")
 
 
 def get(name):

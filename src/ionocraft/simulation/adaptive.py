@@ -128,7 +128,7 @@ def adaptive_functions(allocate=False, actuation="thrust", noise=False, quaterni
     key = (actuation, bool(noise), bool(allocate), bool(quaternion))
     if key not in _ADAPTIVE:
         # the law of the one-vehicle kernel variant with the same options: its compiled helpers are shared
-        law, control = _law_and_control(actuation, noise, allocate, False, False)
+        law, control, _ = _law_and_control(actuation, noise, allocate, False, False)
         namespace = dict(globals(), _law=law, _control=control, _ADAPTIVE_QUAT=bool(quaternion))
         _ADAPTIVE[key] = _adaptive_pair(namespace, f"_{actuation}{'_noise' if noise else ''}"
                                                    f"{'_allocation' if allocate else ''}"

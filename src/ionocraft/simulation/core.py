@@ -50,6 +50,8 @@ from ..control.allocation import allocation_metric
 from ..control.feedback import FeedbackContext
 from ..control.geometric import geometric_controller
 from ..control.lqr import needs_full_state
+from ..control.registry import wrench_laws
+from ..control.wrench import WrenchSchedule
 from ..errors import ParameterError, UncontrollableError
 from ..io.outputs import (
     provenance,
@@ -338,16 +340,17 @@ def run(o):
         if o.spec.law == "lqr":
             raise
         raise needs_full_state(o.first.name, exc, f"the {o.spec.name.upper()}") from None
-    if o.spec.law == "feedback":
-        setup["K"][:] = 0.0                 # the feedback's thrust is the whole command (the law's open-loop row)
-        setup["u_ff"][:] = 0.0
+    per_step = o.spec.law in ("feedback", "wrench")
+    if per_step:
+        setup["K"][:] = 0.0                 # the controller's thrust is the whole command (the law's open-loop or
+        setup["u_ff"][:] = 0.0              # feed-forward row)
     if o.spec.allocate and not o.open_loop:
         setup["alloc_H"] = allocation_metric(setup["alloc"])
     # an attitude maneuver's timing comes from the vehicles' torque margins (the geometric rule)
     batch = vehicles if isinstance(vehicles, BatchVehicles) else None
     # the vehicle files' [wind] tables: a batch's designs share the first design's
     tables = [o.first] * o.n if batch is not None else vehicles
-    if batch is not None and (o.spec.law == "feedback" or o.scen.maneuver is not None or o.excitation is not None):
+    if batch is not None and (per_step or o.scen.maneuver is not None or o.excitation is not None):
         vehicles = designs_of(batch)           # these controllers and plans are made per design
     maneuver = o.scen.maneuver(geometric_controller(vehicles)) if o.scen.maneuver is not None else None
     setup["wind"] = _winds(tables, o.wind, o.n)
@@ -368,16 +371,25 @@ def run(o):
                 factors[i] = np.array(a.step_factors(o.dt))[:, None]
         setup["actuator"] = factors
     feedback_ctrl = None
-    if o.spec.law == "feedback" and not o.open_loop:
+    wrench_settings = None
+    excitation = None if o.excitation is None else _Schedule(thrust_scenario(o.excitation, o.dt), vehicles, o.m)
+    if per_step and not o.open_loop:
         context = FeedbackContext(vehicles=vehicles, reference=setup["x_ref"], dt=o.dt, m=o.m, model=design_model, Q=o.Q,
                                   R=o.R, yaw_frame=o.yaw_frame, noise_std=setup["noise"], seed=o.seed, maneuver=maneuver,
                                   options={} if o.mpc_horizon is None else {"mpc_horizon": o.mpc_horizon})
-        feedback_ctrl = o.spec.feedback_factory()(context)
-        setup["schedule"] = feedback_ctrl
-    if o.excitation is not None:
-        # the thrust table added to the controller's command: the law adds its rows (the LQR controllers), a
-        # feedback controller adds them to its own command
-        excitation = _Schedule(thrust_scenario(o.excitation, o.dt), vehicles, o.m)
+        # a wrench law compiles into the kernel, unless a thrust function of the state is added to it (then
+        # its NumPy form flies, per step)
+        if o.spec.law == "wrench" and (excitation is None or excitation.state_input is None):
+            _, kernel_gains = o.spec.kernel_law()
+            setup["wrench_gains"], wrench_settings = kernel_gains(context)
+            setup["wrench_law"] = wrench_laws().index(o.spec.name) + 1
+            setup["schedule"] = WrenchSchedule(o.m, o.dt, maneuver, excitation, hold=o.hold)
+        else:
+            feedback_ctrl = o.spec.feedback_factory()(context)
+            setup["schedule"] = feedback_ctrl
+    if excitation is not None and "wrench_law" not in setup:
+        # the thrust table added to the controller's command: the law adds its rows (the LQR controllers and the
+        # wrench laws), a feedback controller adds them to its own command
         if feedback_ctrl is not None:
             feedback_ctrl.excitation = excitation
         else:
@@ -448,6 +460,8 @@ def run(o):
         settings["actuator"] = [a.to_dict() for a in distinct.values()]
     if feedback_ctrl is not None:
         settings.update(feedback_ctrl.settings())
+    if wrench_settings is not None:
+        settings.update(wrench_settings)
     if o.excitation is not None:
         settings["excitation"] = o.excitation.provenance()
     if o.faults:

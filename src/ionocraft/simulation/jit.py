@@ -100,6 +100,18 @@ def _scalar(fn):
         "no_cpython_wrapper": True, "no_cfunc_wrapper": True})
 
 
+def _called(fn):
+    """`fn` compiled as a function of its own that its compiled callers call (not inlined; no wrappers).
+
+    For large per-block work whose loops do not vectorize, called once per
+    block and control evaluation (the compiled wrench laws): numba's inlining
+    of their IR into a batched variant took 47 s of CPU to compile here, a
+    call costs nothing beside their work.  A :class:`_CompiledCallersOnly`.
+    """
+    return _CompiledCallersOnly(py_func=fn, locals={}, targetoptions={
+        "nopython": True, "boundscheck": None, "error_model": "numpy",
+        "no_cpython_wrapper": True, "no_cfunc_wrapper": True})
+
 
 def _is_compiled(value):
     return isinstance(value, numba.core.registry.CPUDispatcher)

@@ -85,6 +85,7 @@ from ..control.law import (
     FEATURE_ALLOCATE,
     FEATURE_INTEGRATE,
     FEATURE_LAG,
+    FEATURE_WRENCH,
     PER_VEHICLE_FIELDS,
 )
 from ..io.cache import cache_path, package_sources, read_cached, write_cached
@@ -168,7 +169,8 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
     n = state.shape[1]
     features = int(ctrl.features)
     variant = (int(plant.model), _ACTUATION_NAMES[int(ctrl.actuation)], bool(ctrl.has_noise),
-               bool(features & FEATURE_ALLOCATE), bool(features & FEATURE_INTEGRATE), bool(features & FEATURE_LAG))
+               bool(features & FEATURE_ALLOCATE), bool(features & FEATURE_INTEGRATE), bool(features & FEATURE_LAG),
+               bool(features & FEATURE_WRENCH))
     single = _runner(1, *variant)
     if n == 1:
         whole = step0 == 0 and n_steps >= total_steps

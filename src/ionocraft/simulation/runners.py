@@ -55,7 +55,8 @@ def _stop_text(code, t, limits, model="paper"):
 #: setup (the result keeps its own copies of what it reports: the plant dict, the reference, the limits),
 #: so that their vehicle-first copies do not stay beside the layout's during the run (about 1.2 kB per vehicle:
 #: 114 MB of the peak memory of 100,000 vehicles).
-_LAID_OUT = ("K", "u_ff", "gain", "act", "noise", "params", "alloc", "alloc_H", "K_integral", "actuator")
+_LAID_OUT = ("K", "u_ff", "gain", "act", "noise", "params", "alloc", "alloc_H", "K_integral", "actuator",
+             "wrench_gains")
 
 
 def _kernel_layout(setup, seed, yaw_frame, actuation, model, dt=0.0):
@@ -72,7 +73,8 @@ def _kernel_layout(setup, seed, yaw_frame, actuation, model, dt=0.0):
                            thrust_gain=setup["gain"], electrics=setup["act"], noise_std=setup["noise"],
                            actuation=actuation, yaw_frame=yaw_frame, seed=seed,
                            allocation_metric=setup.get("alloc_H"), integral_gain=setup.get("K_integral"), dt=dt,
-                           actuator=setup.get("actuator"))
+                           actuator=setup.get("actuator"), wrench_gains=setup.get("wrench_gains"),
+                           wrench_law=setup.get("wrench_law", 0))
     n, m = setup["lo"].shape
     fault = np.zeros((2, m, n))
     fault[0] = 1.0                          # healthy: gain 1, offset 0 (the faults' changes set it per chunk)

@@ -1,4 +1,4 @@
-"""``cascaded``: the cascaded attitude-rate controller of PX4 and Betaflight, batched, once per step.
+"""``cascaded``: the cascaded attitude-rate controller of PX4 and Betaflight, compiled.
 
 The structure of PX4's multicopter controllers (``mc_pos_control``,
 ``mc_att_control``, ``mc_rate_control``) and of Betaflight's, for any
@@ -37,6 +37,11 @@ damping ratio 1); likewise ``k_v = 2 w_p``, ``k_p = w_p / 2``.  The
 integral gains are :data:`INTEGRAL_FRACTION` of ``k w`` (slow against the
 loop: they remove offsets, not shape the response).
 
+The kernel compiles the law (:func:`make_kernel_law`, over the vehicles of
+a block, :mod:`ionocraft.control.wrench`; the integrators are rows of its
+options, advanced once per step); :class:`CascadedFeedback` is the same law
+in NumPy, once per step, the reference it is tested against.
+
 >>> import numpy as np
 >>> from ionocraft.model.vehicle import load_vehicle
 >>> g = cascaded_gains([load_vehicle("paper-ehdav")])
@@ -54,15 +59,16 @@ from scipy.spatial.transform import Rotation
 from ..feedback import StepFeedback
 from ..geometric import cross, desired_attitude, geometric_controller, rotation_of_quaternions
 from ..registry import ControllerSpec
+from ..wrench import WRENCH_ROWS, gain_rows, make_helpers
 
 SPEC = ControllerSpec(
-    name="cascaded", order=60, law="feedback", allocate=True, needs_linearization=False, needs_rotation=True,
+    name="cascaded", order=60, law="wrench", allocate=True, needs_linearization=False, needs_rotation=True,
     maneuvers=True, sampled=True, hold_step=True, own_design=True, step_seconds=6e-5,
     summary="PX4/Betaflight cascade: position P, velocity PI with hover-thrust feed-forward, attitude P on the "
             "quaternion error, body-rate PI, the wrench through the allocator (any attitude, flips)")
 
 __all__ = ["CascadedGains", "cascaded_gains", "CascadedFeedback", "INTEGRAL_FRACTION",
-           "VELOCITY_INTEGRAL_LIMIT", "RATE_INTEGRAL_LIMIT"]
+           "VELOCITY_INTEGRAL_LIMIT", "RATE_INTEGRAL_LIMIT", "kernel_gains", "make_kernel_law"]
 
 #: Integral gain as a fraction of ``k w`` (k the loop's proportional gain, w its frequency).
 INTEGRAL_FRACTION = 0.1
@@ -160,6 +166,157 @@ def cascaded_gains(vehicles, attitude_frequency=None, position_frequency=None):
         attitude_frequency=w_r, position_frequency=w_p, wrench_inverse=base.wrench_inverse)
 
 
+def _bound(gain, limit):
+    """The largest integral per component: ``|gain x integral| <= limit`` (0 where the gain is 0)."""
+    gain = np.asarray(gain, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(gain > 0, limit / np.where(gain > 0, gain, 1.0), 0.0)
+
+
+def kernel_gains(context):
+    """The law's rows of :attr:`ionocraft.control.law.Controller.options` and its settings for the provenance.
+
+    Parameters
+    ----------
+    context : ionocraft.control.feedback.FeedbackContext
+        The simulated vehicles (their nominal designs).
+
+    Returns
+    -------
+    rows : numpy.ndarray, shape (N, WRENCH_ROWS + 4 M)
+        :func:`ionocraft.control.wrench.gain_rows` (the integrals start at 0).
+    settings : dict
+    """
+    g = cascaded_gains(context.vehicles)
+    rows = gain_rows(g.wrench_inverse, mass=g.mass, gravity=g.gravity, inertia=g.inertia, damping=g.damping,
+                     k_position=g.k_position, k_velocity=g.k_velocity, k_velocity_integral=g.k_velocity_integral,
+                     k_attitude=g.k_attitude, k_rate=g.k_rate, k_rate_integral=g.k_rate_integral,
+                     velocity_integral_bound=_bound(g.k_velocity_integral, VELOCITY_INTEGRAL_LIMIT * g.gravity),
+                     rate_integral_bound=_bound(g.k_rate_integral, RATE_INTEGRAL_LIMIT * g.attitude_frequency ** 2))
+    return rows, {"cascaded": g.to_dict()}
+
+
+def make_kernel_law(jit, scalar):
+    """``law(c, schedule, row, step, vehicles, xm, nb)``: the cascade's thrusts, into ``c.feed_forward``.
+
+    Parameters
+    ----------
+    jit, scalar : callable
+        Decorators of the array function and of the scalar helpers (numba's inlining and njit).
+
+    Returns
+    -------
+    callable
+        As :func:`ionocraft.control.controllers.geometric.make_kernel_law`; the integrals
+        advance once per step (``c.memory_step`` row 0 holds the step they were last advanced at).
+    """
+    h = make_helpers(scalar)
+    rotation = h["rotation"]
+    desired_attitude = h["desired_attitude"]
+    quaternion_of = h["quaternion_of"]
+
+    @scalar
+    def clamp(value, bound):
+        return bound if value > bound else (-bound if value < -bound else value)
+
+    @jit
+    def law(c, schedule, row, step, vehicles, xm, nb):
+        opt = c.options
+        x_ref = c.x_ref
+        u = c.feed_forward
+        last = c.memory_step
+        dt = c.integral_dt
+        m = u.shape[0]
+        w0 = opt.shape[0] - WRENCH_ROWS - 4 * m
+        inv0 = w0 + WRENCH_ROWS
+        n_rows = schedule.shape[0]
+        r = row if row < n_rows else n_rows - 1
+        maneuvers = n_rows > 0 and schedule.shape[1] > m
+        per_vehicle = schedule.shape[2] > 1
+        for b in range(nb):
+            advance = last[0, b] != step
+            last[0, b] = step
+            mass = opt[w0, b]
+            gravity = opt[w0 + 1, b]
+            jx = opt[w0 + 2, b]
+            jy = opt[w0 + 3, b]
+            jz = opt[w0 + 4, b]
+            wx = xm[10, b]
+            wy = xm[11, b]
+            wz = xm[12, b]
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation(xm[6, b], xm[7, b], xm[8, b], xm[9, b])
+            col = vehicles[b] if per_vehicle else 0
+            if maneuvers and schedule[r, m, col] > 0.5:          # attitude mode: the maneuver's references
+                d00 = schedule[r, m + 1, col]
+                d01 = schedule[r, m + 2, col]
+                d02 = schedule[r, m + 3, col]
+                d10 = schedule[r, m + 4, col]
+                d11 = schedule[r, m + 5, col]
+                d12 = schedule[r, m + 6, col]
+                d20 = schedule[r, m + 7, col]
+                d21 = schedule[r, m + 8, col]
+                d22 = schedule[r, m + 9, col]
+                wdx = schedule[r, m + 10, col]
+                wdy = schedule[r, m + 11, col]
+                wdz = schedule[r, m + 12, col]
+                adx = schedule[r, m + 13, col]
+                ady = schedule[r, m + 14, col]
+                adz = schedule[r, m + 15, col]
+                f = schedule[r, m + 16, col] * mass * gravity
+            else:                                                 # position P, velocity PI
+                kp = opt[w0 + 11, b]
+                kv = opt[w0 + 12, b]
+                kvi = opt[w0 + 13, b]
+                bound = opt[w0 + 23, b]
+                ex = kp * (x_ref[0, b] - xm[0, b]) + x_ref[1, b] - xm[3, b]      # velocity errors (m/s)
+                ey = kp * (x_ref[2, b] - xm[1, b]) + x_ref[3, b] - xm[4, b]
+                ez = kp * (x_ref[4, b] - xm[2, b]) + x_ref[5, b] - xm[5, b]
+                if advance:
+                    opt[w0 + 27, b] = clamp(opt[w0 + 27, b] + dt * ex, bound)
+                    opt[w0 + 28, b] = clamp(opt[w0 + 28, b] + dt * ey, bound)
+                    opt[w0 + 29, b] = clamp(opt[w0 + 29, b] + dt * ez, bound)
+                fx = mass * (kv * ex + kvi * opt[w0 + 27, b]) + opt[w0 + 5, b] * xm[3, b]
+                fy = mass * (kv * ey + kvi * opt[w0 + 28, b]) + opt[w0 + 6, b] * xm[4, b]
+                fz = mass * (kv * ez + kvi * opt[w0 + 29, b]) + opt[w0 + 7, b] * xm[5, b] + mass * gravity
+                f = fx * r02 + fy * r12 + fz * r22
+                d00, d01, d02, d10, d11, d12, d20, d21, d22 = desired_attitude(fx, fy, fz, x_ref[10, b], r01, r11, r21)
+                wdx = wdy = wdz = adx = ady = adz = 0.0
+            # rel = R^T R_d, the desired attitude in the body frame, and its quaternion (the shorter way)
+            e00 = r00 * d00 + r10 * d10 + r20 * d20
+            e01 = r00 * d01 + r10 * d11 + r20 * d21
+            e02 = r00 * d02 + r10 * d12 + r20 * d22
+            e10 = r01 * d00 + r11 * d10 + r21 * d20
+            e11 = r01 * d01 + r11 * d11 + r21 * d21
+            e12 = r01 * d02 + r11 * d12 + r21 * d22
+            e20 = r02 * d00 + r12 * d10 + r22 * d20
+            e21 = r02 * d01 + r12 * d11 + r22 * d21
+            e22 = r02 * d02 + r12 * d12 + r22 * d22
+            qw, qx, qy, qz = quaternion_of(e00, e01, e02, e10, e11, e12, e20, e21, e22)
+            sign = -2.0 if qw < 0.0 else 2.0
+            bx = e00 * wdx + e01 * wdy + e02 * wdz                 # feed-forward rates in the body frame
+            by = e10 * wdx + e11 * wdy + e12 * wdz
+            bz = e20 * wdx + e21 * wdy + e22 * wdz
+            ax = e00 * adx + e01 * ady + e02 * adz
+            ay = e10 * adx + e11 * ady + e12 * adz
+            az = e20 * adx + e21 * ady + e22 * adz
+            ewx = opt[w0 + 14, b] * sign * qx + bx - wx            # rate errors (rad/s)
+            ewy = opt[w0 + 15, b] * sign * qy + by - wy
+            ewz = opt[w0 + 16, b] * sign * qz + bz - wz
+            if advance:
+                opt[w0 + 30, b] = clamp(opt[w0 + 30, b] + dt * ewx, opt[w0 + 24, b])
+                opt[w0 + 31, b] = clamp(opt[w0 + 31, b] + dt * ewy, opt[w0 + 25, b])
+                opt[w0 + 32, b] = clamp(opt[w0 + 32, b] + dt * ewz, opt[w0 + 26, b])
+            alx = opt[w0 + 17, b] * ewx + opt[w0 + 20, b] * opt[w0 + 30, b] + ax - (wy * bz - wz * by)
+            aly = opt[w0 + 18, b] * ewy + opt[w0 + 21, b] * opt[w0 + 31, b] + ay - (wz * bx - wx * bz)
+            alz = opt[w0 + 19, b] * ewz + opt[w0 + 22, b] * opt[w0 + 32, b] + az - (wx * by - wy * bx)
+            mx = jx * alx + (wy * jz * wz - wz * jy * wy) + opt[w0 + 8, b] * wx
+            my = jy * aly + (wz * jx * wx - wx * jz * wz) + opt[w0 + 9, b] * wy
+            mz = jz * alz + (wx * jy * wy - wy * jx * wx) + opt[w0 + 10, b] * wz
+            for j in range(m):
+                k0 = inv0 + 4 * j
+                u[j, b] = opt[k0, b] * f + opt[k0 + 1, b] * mx + opt[k0 + 2, b] * my + opt[k0 + 3, b] * mz
+
+    return law
 
 
 class CascadedFeedback(StepFeedback):
