@@ -40,7 +40,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["RelaxedHover", "RelaxedHoverSolution", "relaxed_hover", "reduced_attitude_linearization"]
+__all__ = ["RelaxedHover", "RelaxedHoverSolution", "relaxed_hover", "reduced_attitude_linearization", "plane_basis"]
 
 #: A candidate counts as a solution when its residuals (force over m g, torques over m g l) are below this.
 RESIDUAL_TOLERANCE = 1e-10
@@ -211,11 +211,7 @@ def reduced_attitude_linearization(W, inertia, damping, axis, rate):
     D = np.asarray(damping, dtype=float)
     n = np.asarray(axis, dtype=float)
     w = rate * n
-    # an orthonormal basis of the plane normal to n
-    helper = np.eye(3)[int(np.argmin(np.abs(n)))]
-    e1 = np.cross(n, helper)
-    e1 /= np.linalg.norm(e1)
-    E = np.column_stack([e1, np.cross(n, e1)])
+    E = plane_basis(n)
 
     def skew(v):
         return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
@@ -228,6 +224,26 @@ def reduced_attitude_linearization(W, inertia, damping, axis, rate):
     B = np.zeros((5, np.shape(W)[1]))
     B[2:] = np.asarray(W, dtype=float)[3:] / J[:, None]
     return A, B
+
+
+def plane_basis(axis):
+    """The orthonormal basis E (3, 2) of the plane normal to a unit axis that the reduced attitude's coordinates use.
+
+    Parameters
+    ----------
+    axis : array_like, shape (3,)
+        The unit spin axis n (body).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 2)
+        Columns e1 and n x e1.
+    """
+    n = np.asarray(axis, dtype=float)
+    helper = np.eye(3)[int(np.argmin(np.abs(n)))]
+    e1 = np.cross(n, helper)
+    e1 /= np.linalg.norm(e1)
+    return np.column_stack([e1, np.cross(n, e1)])
 
 
 def _controllable(A, B):

@@ -24,7 +24,7 @@ COMMAND = "simulate"
 HELP = "simulate a scenario (LQR at hover, thrust limits, Monte Carlo) and plot or export it"
 ORDER = 40
 
-_SCENARIOS = ("hover-recovery", "position-step", "yaw-step", "bracket-yaw", "roll-recovery", "flip")
+_SCENARIOS = ("hover-recovery", "position-step", "yaw-step", "bracket-yaw", "roll-recovery", "flip", "lose-thruster")
 
 
 def add_arguments(parser):
@@ -33,7 +33,9 @@ def add_arguments(parser):
                         help="hover-recovery, position-step, yaw-step (90 deg), bracket-yaw "
                              "(open-loop roll/pitch cycling, rigid_body model), roll-recovery (from 120 deg of "
                              "roll, quaternion model) or flip (a full pitch turn, quaternion model, --controller "
-                             "geometric, cascaded or mpc); or fly --thrust-file")
+                             "geometric, cascaded or mpc) or lose-thruster (thruster 1 off at 0.2 s, detected "
+                             "0.02 s later; --controller relaxed-hover spins, an LQR reconfigures; quaternion or "
+                             "rigid_body model); or fly --thrust-file")
     from ..control import registry
 
     parser.add_argument("--controller", choices=registry.names(), default=None,
@@ -102,9 +104,13 @@ def add_arguments(parser):
                         help="a thruster fault in flight, e.g. thruster=2,kind=off,at=0.5; kinds: off, stuck "
                              "(value= thrust in N), gain (value= fraction left), arcing (rate= events/s, duration= "
                              "s of each dropout, random per vehicle from --seed); until= ends it; repeatable; the "
-                             "controller does not know (docs/faults.md)")
+                             "controller does not know, unless --detect-delay (docs/faults.md)")
     parser.add_argument("--fault-file", default=None, metavar="FILE.toml",
                         help="faults as [[fault]] tables of the same keys (with --fault: both apply)")
+    parser.add_argument("--detect-delay", type=float, default=None, metavar="S",
+                        help="the controller learns S seconds after an off fault starts that the thruster is lost: "
+                             "the allocator drops it, the LQRs switch to the gain of the remaining thrusters, "
+                             "relaxed-hover to its spinning law (default: never, an unaware controller)")
     parser.add_argument("--gust", metavar="VX,VY,VZ", default=None,
                         help="a 1-cosine gust with this peak velocity (m/s, world frame) on top of the wind, "
                              "from --gust-start for --gust-duration, instead of the vehicle file's [wind] gust")
@@ -293,7 +299,7 @@ def run(args):
     damping = damping_overrides(vehicle, args.damping)
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
                       controller=args.controller or "lqr", mpc_horizon=args.mpc_horizon, actuator=actuator,
-                      waypoints=waypoints, wind=wind, gust=gust, faults=faults,
+                      waypoints=waypoints, wind=wind, gust=gust, faults=faults, detection_delay=args.detect_delay,
                       duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,

@@ -63,6 +63,11 @@ class FeedbackContext:
         An attitude maneuver (:class:`ionocraft.simulation.quaternion.FlipManeuver`).
     options : dict
         The controller's own options (its spec's ``options``), given values only.
+    failure_sets : tuple of tuple of int
+        The sets of lost thrusters (numbered from 1) the run's detection will announce
+        (:mod:`ionocraft.simulation.reconfigure`), for a controller that designs a law for each at setup.
+    damping : numpy.ndarray, shape (N, 6), or None
+        The plant's damping as the run flies it (the vehicle files', or the run's ``damping``).
     """
 
     vehicles: list
@@ -77,6 +82,8 @@ class FeedbackContext:
     seed: int = 0
     maneuver: object = None
     options: dict = field(default_factory=dict)
+    failure_sets: tuple = ()
+    damping: np.ndarray | None = None
 
 
 class StepFeedback:

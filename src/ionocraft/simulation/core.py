@@ -62,6 +62,7 @@ from ..io.progress import (
     format_bytes,
     format_duration,
 )
+from ..model.dynamics import PARAMETER_ROWS
 from ..model.states import (
     N_STATES,
 )
@@ -78,6 +79,7 @@ from .options import (
     estimate_work,
     resolve_options,
 )
+from .reconfigure import detection_provenance, reconfigured_gains
 from .result import VEHICLE_METRICS, SimulationResult
 from .runners import _run_adaptive, _run_rk4, _stop_text
 from .scenarios import thrust_scenario
@@ -133,7 +135,8 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
              attitude_limit=None, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
              allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous", controller="lqr",
-             mpc_horizon=None, actuator=None, waypoints=None, wind=None, gust=None, faults=None):
+             mpc_horizon=None, actuator=None, waypoints=None, wind=None, gust=None, faults=None,
+             detection_delay=None):
     """Simulate a scenario for one or many vehicles in closed loop.
 
     Parameters
@@ -272,6 +275,13 @@ def simulate(vehicle, scenario=None, duration=None, dt=None, model="paper", meth
         acting on the plant after the controller, which does not know of
         them; they switch at step boundaries (method rk4).  The faults and
         the arcing events drawn are in the provenance.
+    detection_delay : float, optional
+        Seconds after an ``off`` fault starts at which the controller knows
+        the thruster is lost (:mod:`ionocraft.simulation.reconfigure`): the
+        allocator drops it, the LQR-family laws switch to the gain designed
+        for the remaining thrusters, the ``relaxed-hover`` controller to its
+        spinning law.  Default None: no detection (an unaware controller).
+        The switches are in the provenance (``settings["detection"]``).
 
     Returns
     -------
@@ -356,6 +366,12 @@ def run(o):
         setup["waypoints"] = o.waypoints
     if o.fault_changes:
         setup["fault_changes"] = o.fault_changes
+    if o.detections:
+        if o.spec.law == "lqr":         # the gains of the remaining thrusters, per failure set, at setup
+            for d in o.detections:
+                d.gains = reconfigured_gains(designs_of(vehicles), d.failed, o.m, design_model, o.Q, o.R,
+                                             o.spec.integral)
+        setup["detections"] = o.detections
     if o.actuators is not None:
         per = o.actuators * o.n if len(o.actuators) == 1 else o.actuators
         factors = np.zeros((o.n, 4, o.m))
@@ -371,7 +387,9 @@ def run(o):
     if o.spec.law == "feedback" and not o.open_loop:
         context = FeedbackContext(vehicles=vehicles, reference=setup["x_ref"], dt=o.dt, m=o.m, model=design_model, Q=o.Q,
                                   R=o.R, yaw_frame=o.yaw_frame, noise_std=setup["noise"], seed=o.seed, maneuver=maneuver,
-                                  options={} if o.mpc_horizon is None else {"mpc_horizon": o.mpc_horizon})
+                                  options={} if o.mpc_horizon is None else {"mpc_horizon": o.mpc_horizon},
+                                  failure_sets=tuple(d.failed for d in o.detections),
+                                  damping=setup["params"][:, PARAMETER_ROWS["damping"]].copy())
         feedback_ctrl = o.spec.feedback_factory()(context)
         setup["schedule"] = feedback_ctrl
     if o.excitation is not None:
@@ -459,6 +477,8 @@ def run(o):
             settings["fault_events"] = {"dropouts_per_vehicle": {
                 str(j): int(sum(len(ev) for (v, jj), ev in o.fault_events.items() if jj == j))
                 for j in sorted({jj for _, jj in o.fault_events})}, "first_vehicles": shown}
+    if o.detection_delay is not None:
+        settings["detection"] = detection_provenance(o.detection_delay, o.detections, o.spec)
     if o.thrust_input is not None:
         settings["controller"] = "none (open-loop thrust)"
         settings["thrust"] = o.thrust_input.provenance()

@@ -27,6 +27,7 @@ from ..model.states import (
     N_STATES,
 )
 from ..model.vehicle import BatchVehicles, Vehicle
+from .reconfigure import detections as _detections
 from .reference import Waypoints
 from .scenarios import get_scenario, thrust_scenario
 from .thrust_input import ThrustInput
@@ -329,8 +330,10 @@ class SimulationOptions:
     wind: object
     gust: object
     faults: object
+    detection_delay: object
     fault_changes: object
     fault_events: object
+    detections: object
     quaternion: object
     spec: object
     thrust_input: object
@@ -398,7 +401,8 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
              damping=None, sensor_noise_std=None, uncertainty=None, seed=0, actuation="thrust", record_every=None,
              attitude_limit=None, yaw_frame=True, rtol=1e-10, atol=1e-12, progress=None,
              allow_long=False, thrust=None, thrust_times=None, thrust_interpolation="previous", controller="lqr",
-             mpc_horizon=None, actuator=None, waypoints=None, wind=None, gust=None, faults=None):
+             mpc_horizon=None, actuator=None, waypoints=None, wind=None, gust=None, faults=None,
+             detection_delay=None):
     """Check every option of a run and resolve its defaults: the :class:`SimulationOptions` of :func:`simulate`.
 
     Parameters
@@ -407,7 +411,7 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
     controllable_subsystem, initial_state, reference, thrust_gain, mass_scale, inertia_scale : see simulate
     damping, sensor_noise_std, uncertainty, seed, actuation, record_every, attitude_limit : see simulate
     yaw_frame, rtol, atol, progress, allow_long, thrust, thrust_times, thrust_interpolation : see simulate
-    controller, mpc_horizon, actuator, waypoints, wind, gust, faults : see simulate
+    controller, mpc_horizon, actuator, waypoints, wind, gust, faults, detection_delay : see simulate
         The keywords of :func:`ionocraft.simulation.simulate`, whose docstring
         says what each means.
 
@@ -572,6 +576,11 @@ def resolve_options(vehicle, scenario=None, duration=None, dt=None, model="paper
                              "function of the state sees the true state): drop the sensor noise")
     if waypoints is not None and scen.controller != "lqr":
         raise ParameterError(f"scenario {scen.name!r} is open loop: waypoints do not apply")
+    if faults is None and scen.faults:
+        faults = list(scen.faults)          # the scenario's own failure
+        if detection_delay is None:
+            detection_delay = scen.detection_delay
     faults, fault_changes, fault_events = _resolve_faults(faults, method, n, m, total, dt, seed)
+    detections = _detections(faults, detection_delay, total, dt)
     values = locals()
     return SimulationOptions(**{name: values[name] for name in _FIELDS})

@@ -22,6 +22,7 @@ from ..model.states import (
 )
 from .metrics import accumulate_metrics
 from .options import _SCHEDULE_BYTES, ADAPTIVE_EVERY_STEP_LIMIT, adaptive_record_seconds
+from .reconfigure import apply_detection
 
 
 def _set_fault(plant, change):
@@ -139,12 +140,16 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
     waypoints = setup.get("waypoints")
     # the faults' changes by step: the plant's gains and offsets switch between kernel calls
     fault_at = {change[0]: change[1:] for change in setup.get("fault_changes", ())}
+    # and the detections of lost thrusters: the controller switches between kernel calls too
+    detect_at = {d.step: d for d in setup.get("detections", ())}
     if state_input is not None:
         # a thrust function of the state: one kernel step at a time, its row from the step's starting state
         with progress_bar(total, "simulating", unit="step", show=show) as bar:
             for a in range(total + 1):
                 if a in fault_at:
                     _set_fault(plant, fault_at[a])
+                if a in detect_at:
+                    apply_detection(ctrl, schedule, detect_at[a], actuation)
                 if waypoints is not None:
                     ref = waypoints.reference_at(a * dt + _INSIDE * dt)
                     ctrl.x_ref[:] = ref[:, None]
@@ -164,7 +169,7 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
     starts = set(range(0, total, chunk))
     if waypoints is not None:
         starts.update(waypoints.steps(dt, total))      # the reference changes between kernel calls
-    starts.update(a for a in fault_at if a < total)    # so does a fault
+    starts.update(a for a in [*fault_at, *detect_at] if a < total)    # so does a fault, and its detection
     starts = sorted(starts)
     with progress_bar(total, "simulating", unit="step", show=show) as bar:
         for a, b in zip(starts, starts[1:] + [total]):
@@ -172,6 +177,8 @@ def _run_rk4(setup, n, m, total, dt, model, hold, seed, yaw_frame, actuation, re
                 ctrl.x_ref[:] = waypoints.reference_at(a * dt + _INSIDE * dt)[:, None]
             if a in fault_at:
                 _set_fault(plant, fault_at[a])
+            if a in detect_at:
+                apply_detection(ctrl, schedule, detect_at[a], actuation)
             table = no_schedule if schedule is None else schedule.table(_stage_times(a, b, dt, rows_per_step))
             simulate_kernel(state, ctrl, table, plant, out, step0=a, n_steps=b - a, total_steps=total, dt=dt,
                             hold=hold, record_every=record_every, pitch_limit=pitch_limit, roll_limit=roll_limit)

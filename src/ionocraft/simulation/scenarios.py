@@ -17,7 +17,7 @@ sample; the settling time is the first time after which every band holds
 until the end.
 
 >>> sorted(SCENARIOS)
-['bracket-yaw', 'flip', 'hover-recovery', 'position-step', 'roll-recovery', 'yaw-step']
+['bracket-yaw', 'flip', 'hover-recovery', 'lose-thruster', 'position-step', 'roll-recovery', 'yaw-step']
 >>> print(get_scenario("yaw-step").settling_text())
 yaw error within 2 % of the initial yaw error (floor 1 mrad)
 """
@@ -165,6 +165,10 @@ class Scenario:
     maneuver : callable or None
         ``maneuver(geometric_controller) -> FlipManeuver``: an attitude
         maneuver the geometric controller flies in its attitude mode.
+    faults : tuple of str
+        Thruster faults of the scenario (``"thruster=1,kind=off,at=0.2"``), flown when the run gives none.
+    detection_delay : float or None
+        The scenario's detection delay (s) of its faults (:mod:`ionocraft.simulation.reconfigure`).
     """
 
     name: str
@@ -185,6 +189,8 @@ class Scenario:
     thrust_input: object = None
     flown_by: str | None = None
     maneuver: object = None
+    faults: tuple = ()
+    detection_delay: float | None = None
 
     def models(self):
         """The models that can fly it (None: any)."""
@@ -416,4 +422,33 @@ register_scenario(Scenario(
     maneuver=_flip,
     duration_for=_flip_duration,
     settling=_LEVEL_AND_HOME,
+))
+
+
+# --------------------------------------------------------------------------- a lost thruster
+
+def _spin_dt(vehicle):
+    """A step of at most 0.02 / natural rate (``sqrt(m g l / J)``), rounded down to 1, 2 or 5 x 10^k s."""
+    alloc = np.asarray(vehicle.allocation_matrix(), dtype=float)
+    length = max(float(np.max(np.linalg.norm(alloc[3:], axis=0))), 1e-12)
+    natural = math.sqrt(vehicle.mass * vehicle.gravity * length / float(np.min(vehicle.inertia)))
+    limit = 0.02 / natural
+    k = math.floor(math.log10(limit))
+    return max(f * 10.0**k for f in (1, 2, 5) if f * 10.0**k <= limit * (1 + 1e-12))
+
+
+register_scenario(Scenario(
+    name="lose-thruster",
+    description="hover at the origin; thruster 1 goes off at 0.2 s and is detected 0.02 s later: the "
+                "relaxed-hover controller spins up and holds position, an LQR switches to the gain of the "
+                "remaining thrusters where they can hover level (quaternion or rigid_body model)",
+    duration=2.2,
+    model=("quaternion", "rigid_body"),
+    model_reason="a vehicle that has lost a thruster may only hover spinning (relaxed hover), and the paper "
+                 "model's small-angle equations have no gyroscopic torque",
+    dt_for=_spin_dt,
+    flown_by="relaxed-hover",
+    faults=("thruster=1,kind=off,at=0.2",),
+    detection_delay=0.02,
+    settling=(SettlingBand(("x", "y", "z"), "norm", 0.0, 0.05, "position"),),
 ))
