@@ -1,6 +1,9 @@
-"""Thruster faults in flight (issue 29, item 1): off, stuck, weakened, arcing; the controller does not know."""
+"""Thruster faults in flight (issue 29, item 1): off, stuck, weakened, arcing; the controller does not know,
+unless it detects a lost thruster (item 2: detection delay, reconfiguration)."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,6 +12,8 @@ from ionocraft.errors import ParameterError
 from ionocraft.model.faults import Fault, fault_changes, parse_fault, read_fault_file
 from ionocraft.model.vehicle import load_vehicle
 from ionocraft.simulation import simulate
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 EHDAV = load_vehicle("paper-ehdav")
 RUN = dict(duration=0.6, record_every=1)
@@ -94,5 +99,49 @@ def test_fault_files_and_specs(tmp_path):
 ])
 def test_bad_faults_get_one_line_and_exit_2(cli, spec, text):
     res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--duration", "1", "--fault", spec)
+    assert res.returncode == 2 and text in res.stderr and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+# ------------------------------------------------------------------ detection and reconfiguration (item 2)
+
+OCTO = load_vehicle(EXAMPLES / "octocopter.toml")
+LOSE_1 = dict(faults="thruster=1,kind=off,at=0.3", duration=2.0)
+
+
+def test_a_redundant_vehicle_holds_with_reconfiguration_and_drifts_without():
+    """The octocopter keeps a level hover without rotor 1: the reconfigured LQR (the gain of the other seven,
+    the allocator dropping rotor 1) holds the origin; the unaware one keeps an offset and turns in yaw."""
+    unaware = simulate(OCTO, "hover-recovery", **LOSE_1)
+    aware = simulate(OCTO, "hover-recovery", detection_delay=0.05, **LOSE_1)
+    for r in (unaware, aware):
+        assert r.stop_reason == ["completed"]
+    end = aware.states[0, -1]
+    assert np.linalg.norm(end[[0, 2, 4]]) < 1e-4 and abs(end[10]) < 0.02         # (yaw settles slowest)
+    off = unaware.states[0, -1]
+    assert np.linalg.norm(off[[0, 2, 4]]) > 0.02 and abs(off[10]) > 0.05
+    after = aware.time > 0.35
+    assert np.all(aware.thrust_commanded[0, after, 0] == 0.0)        # the allocator dropped it
+    switch = aware.provenance["settings"]["detection"]["switches"]
+    assert [(s["thrusters"], s["fault_s"], s["detected_s"]) for s in switch] == [([1], 0.3, 0.35)]
+    assert "hover LQR of the remaining thrusters" in switch[0]["controller"]
+    assert "detection" not in unaware.provenance["settings"]
+
+
+def test_a_vehicle_without_a_level_hover_has_no_reconfigured_lqr_and_is_told_of_the_spin(cli):
+    res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--duration", "1", "--fault",
+              "thruster=1,kind=off,at=0.5", "--detect-delay", "0.01")
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    assert "cannot hold a level hover" in res.stderr and "--controller relaxed-hover" in res.stderr
+
+
+@pytest.mark.parametrize("extra, text", [
+    (["--fault", "thruster=9,kind=off,at=0.5", "--detect-delay", "0.01"], "the vehicle has thrusters 1 to 4"),
+    (["--fault", "thruster=1,kind=off,at=0.5", "--detect-delay", "-0.1"], "must be a time >= 0"),
+    (["--detect-delay", "0.01"], "needs a fault of kind off"),
+    (["--fault", "thruster=1,kind=gain,value=0.5", "--detect-delay", "0.01"], "needs a fault of kind off"),
+])
+def test_bad_detections_get_one_line_and_exit_2(cli, extra, text):
+    res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--duration", "1", *extra)
     assert res.returncode == 2 and text in res.stderr and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1

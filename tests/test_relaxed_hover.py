@@ -152,3 +152,46 @@ def test_cli_json_text_and_exit_codes(cli):
         res = cli("relaxed-hover", "paper-ehdav", *bad)
         assert res.returncode == 2 and text in res.stderr and "Traceback" not in res.stderr
         assert len(res.stderr.strip().splitlines()) == 1
+
+
+# ------------------------------------------------------------------ flying it (item 4): fail level, spin, hold
+
+#: the lose-thruster scenario, shortened: thruster 1 off at 0.02 s, detected 2 ms later
+SPIN_RUN = dict(model="quaternion", controller="relaxed-hover", faults="thruster=1,kind=off,at=0.02",
+                detection_delay=0.002)
+
+
+def _spin_figures(r):
+    """(largest position error (m), final rate about the axis (rad/s), final tilt of the axis (deg))."""
+    axis = np.array(r.provenance["settings"]["relaxed_hover"]["designs"][0]["axis_body"])
+    q, w = r.attitude[0, -1, :4], r.attitude[0, -1, 4:]
+    qw, v = q[0], q[1:]
+    up = axis + 2 * qw * np.cross(v, axis) + 2 * np.cross(v, np.cross(v, axis))       # R n
+    tilt = np.degrees(np.arccos(np.clip(up[2] / np.linalg.norm(up), -1, 1)))
+    return float(np.max(np.linalg.norm(r.states[0][:, [0, 2, 4]], axis=1))), float(w @ axis), float(tilt)
+
+
+def test_the_ionocraft_loses_thruster_1_spins_up_and_holds_position():
+    r = simulate(EHDAV, "lose-thruster", duration=0.3, **SPIN_RUN)
+    assert r.stop_reason == ["completed"] and r.dt == 1e-4
+    drift, rate, tilt = _spin_figures(r)
+    assert drift < 0.012 and -205 < rate < -180 and tilt < 2.0
+    assert r.provenance["settings"]["relaxed_hover"]["switched"] == [
+        {"time_s": 0.022, "failed": [1], "law": "relaxed hover (spinning)"}]
+    assert np.all(r.thrust_applied[0, r.time > 0.021, 0] == 0.0)
+
+
+def test_the_quadcopter_loses_a_rotor_spins_against_its_yaw_damping_and_holds_position():
+    quad = QUAD.with_parameters(max_thrust=0.2)
+    r = simulate(quad, "lose-thruster", duration=1.4, damping=YAW_DAMPING, **SPIN_RUN)
+    assert r.stop_reason == ["completed"]
+    drift, rate, tilt = _spin_figures(r)
+    assert drift < 0.1 and abs(rate + 9.98) < 0.4
+    assert np.linalg.norm(r.states[0, -1, [0, 2, 4]]) < 0.04
+
+
+def test_the_spin_needs_a_model_with_the_gyroscopic_torque(cli):
+    res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--controller", "relaxed-hover",
+              "--fault", "thruster=1,kind=off,at=0.1", "--detect-delay", "0.002", "--duration", "0.2")
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    assert "gyroscopic torque" in res.stderr and "--model quaternion" in res.stderr

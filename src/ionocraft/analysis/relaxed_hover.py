@@ -287,6 +287,23 @@ def relaxed_hover(vehicle, failed=(), damping=None, starts=60, seed=0):
     failed = tuple(int(i) if isinstance(i, (int, np.integer)) or (isinstance(i, float) and i.is_integer()) else i
                    for i in failed)
     working, W, lo, hi = _parts(vehicle, failed)
+    D_given = np.asarray(vehicle.damping if damping is None else damping, dtype=float).reshape(-1)
+    key = (vehicle.name, float(vehicle.mass), float(vehicle.gravity), W.tobytes(), lo.tobytes(), hi.tobytes(),
+           np.asarray(vehicle.inertia, dtype=float).tobytes(), D_given.tobytes(), failed, int(starts), int(seed))
+    if key in _FOUND:                   # the same search again (a simulation's controller, a test): its answer
+        return _FOUND[key]
+    out = _relaxed_hover(vehicle, failed, working, W, lo, hi, damping, starts, seed)
+    if len(_FOUND) >= 32:
+        _FOUND.clear()
+    _FOUND[key] = out
+    return out
+
+
+#: The answers of :func:`relaxed_hover` by its inputs' numbers (the search takes a second or two).
+_FOUND = {}
+
+
+def _relaxed_hover(vehicle, failed, working, W, lo, hi, damping, starts, seed):
     if not working:
         raise ParameterError("every thruster failed: nothing can hover")
     J = np.asarray(vehicle.inertia, dtype=float)

@@ -34,7 +34,7 @@ def add_arguments(parser):
                              "(open-loop roll/pitch cycling, rigid_body model), roll-recovery (from 120 deg of "
                              "roll, quaternion model) or flip (a full pitch turn, quaternion model, --controller "
                              "geometric, cascaded or mpc) or lose-thruster (thruster 1 off at 0.2 s, detected "
-                             "0.02 s later; --controller relaxed-hover spins, an LQR reconfigures; quaternion or "
+                             "2 ms later; --controller relaxed-hover spins, an LQR reconfigures; quaternion or "
                              "rigid_body model); or fly --thrust-file")
     from ..control import registry
 
@@ -127,6 +127,9 @@ def add_arguments(parser):
                         help="record every K-th step (default 1, or what keeps the records under ~480 MB)")
     parser.add_argument("--plot", metavar="FILE", help="states and thrusts against time (.png, .pdf, .svg, ...)")
     parser.add_argument("--path-plot", metavar="FILE", help="3D path (.png, .pdf, .svg, ...)")
+    parser.add_argument("--spin-plot", metavar="FILE",
+                        help="a run that loses a thruster: position error, spin rate, thrusts and tilt of the spin "
+                             "axis against time (.png, .pdf, .svg, ...)")
     parser.add_argument("--animate", metavar="FILE.gif", help="animation of the vehicle (GIF)")
     parser.add_argument("--csv", metavar="FILE",
                         help="time series as CSV (several vehicles: long format, first column 'vehicle')")
@@ -214,6 +217,7 @@ def _check_outputs(args):
     """Check every output path before computing (extension, folder can be created and written)."""
     check_figure(args.plot, "--plot")
     check_figure(args.path_plot, "--path-plot")
+    check_figure(args.spin_plot, "--spin-plot")
     for option, path, ext in (("--animate", args.animate, "gif"), ("--csv", args.csv, "csv"),
                               ("--summary-csv", args.summary_csv, "csv"), ("--npz", args.npz, "npz")):
         check_output(path, option, (ext,))
@@ -316,6 +320,11 @@ def run(args):
     if args.npz:
         result.to_npz(args.npz)
         written.append(args.npz)
+    if args.spin_plot:
+        from ..simulation.spin_figure import plot_spin
+
+        plot_spin(result, args.spin_plot)
+        written.append(args.spin_plot)
     if args.plot or args.path_plot or args.animate:
         from ..simulation import figures
 

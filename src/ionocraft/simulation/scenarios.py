@@ -439,7 +439,7 @@ def _spin_dt(vehicle):
 
 register_scenario(Scenario(
     name="lose-thruster",
-    description="hover at the origin; thruster 1 goes off at 0.2 s and is detected 0.02 s later: the "
+    description="hover at the origin; thruster 1 goes off at 0.2 s and is detected 2 ms later: the "
                 "relaxed-hover controller spins up and holds position, an LQR switches to the gain of the "
                 "remaining thrusters where they can hover level (quaternion or rigid_body model)",
     duration=2.2,
@@ -449,6 +449,6 @@ register_scenario(Scenario(
     dt_for=_spin_dt,
     flown_by="relaxed-hover",
     faults=("thruster=1,kind=off,at=0.2",),
-    detection_delay=0.02,
+    detection_delay=0.002,
     settling=(SettlingBand(("x", "y", "z"), "norm", 0.0, 0.05, "position"),),
 ))

@@ -40,7 +40,6 @@ import numpy as np
 from ...analysis.relaxed_hover import plane_basis, reduced_attitude_linearization, relaxed_hover
 from ...errors import ParameterError
 from ..feedback import StepFeedback
-from ..geometric import rotation_of_quaternions
 from ..lqr import hover_lqr
 from ..registry import ControllerSpec
 from ..riccati import batch_lqr_gain
@@ -58,36 +57,44 @@ MAX_TILT = 0.3
 #: Position loop frequency as a fraction of the slowest closed-loop attitude pole's real part.
 POSITION_FRACTION = 0.1
 #: The most position loop frequency (rad/s).
-MAX_POSITION_FREQUENCY = 4.0
+MAX_POSITION_FREQUENCY = 2.5
 #: Bryson scales of the LQR: axis error (rad), rate error (fraction of |r|, plus the natural rate times
 #: RATE_NATURAL), height (m) and vertical speed (m/s).
 AXIS_SCALE, RATE_FRACTION, RATE_NATURAL, HEIGHT_SCALE, CLIMB_SCALE = 0.03, 0.1, 1.0, 0.01, 0.05
 #: Spin rates (evenly spaced from 0 to the relaxed hover's) the LQR is designed at; the gain is interpolated
 #: at the measured rate about the axis (gain scheduling through the spin-up).
 SCHEDULE_POINTS = 11
+#: Starting points of the relaxed-hover search (:func:`~ionocraft.analysis.relaxed_hover.relaxed_hover`).
+SEARCH_STARTS = 30
+#: The fraction of the spin rate from which the thrusts blend from the spin-up's into the relaxed hover's.
+BLEND_FROM = 0.5
 
 
 class SpinDesign:
-    """The spinning law of one failure set for N vehicles (arrays vehicle index first).
+    """The spinning law of one failure set for N vehicles (arrays vehicle index first; G scheduled points).
+
+    Point k of the schedule is the fraction ``k / (G - 1)`` of the relaxed hover's spin rate: its thrusts
+    blend the spin-up thrusts (level, the most torque about the axis: :func:`spin_up_thrust`) into the
+    relaxed hover's, its axis is their force's direction.
 
     Attributes
     ----------
     failed : tuple of int
         The lost thrusters (numbered from 1).
-    thrust : numpy.ndarray, shape (N, M)
-        Relaxed-hover thrusts ``u_bar`` (N).
+    thrust : numpy.ndarray, shape (N, G, M)
+        Thrusts (N) at each point (the last: the relaxed hover's).
     rate : numpy.ndarray, shape (N,)
-        Spin rate r (rad/s).
-    axis : numpy.ndarray, shape (N, 3)
-        Spin axis n (body).
-    basis : numpy.ndarray, shape (N, 3, 2)
+        The relaxed hover's spin rate r (rad/s).
+    axis : numpy.ndarray, shape (N, G, 3)
+        Spin axis n (body) at each point.
+    basis : numpy.ndarray, shape (N, G, 3, 2)
         E: the plane normal to n.
     K : numpy.ndarray, shape (N, G, M, 7)
-        Gains (N per unit of the seven states; zero rows for the lost thrusters) at G spin rates from 0 to r.
+        Gains (N per unit of the seven states; zero rows for the lost thrusters).
     position_frequency : numpy.ndarray, shape (N,)
         w_p (rad/s).
     poles : numpy.ndarray, shape (N, 7)
-        Closed-loop eigenvalues of the linearization (1/s).
+        Closed-loop eigenvalues of the linearization at the relaxed hover (1/s).
     controllable : list of bool
         The analysis's verdict on the reduced attitude (per vehicle).
     """
@@ -98,15 +105,48 @@ class SpinDesign:
 
     def to_dict(self):
         """The design of the first vehicle, for the provenance."""
-        return {"failed": list(self.failed), "thrust_n": self.thrust[0].tolist(),
-                "rate_rad_s": float(self.rate[0]), "axis_body": self.axis[0].tolist(),
+        return {"failed": list(self.failed), "thrust_n": self.thrust[0, -1].tolist(),
+                "spin_up_thrust_n": self.thrust[0, 0].tolist(),
+                "rate_rad_s": float(self.rate[0]), "axis_body": self.axis[0, -1].tolist(),
                 "position_frequency_rad_per_s": float(self.position_frequency[0]),
-                "slowest_attitude_pole_per_s": float(-np.max(self.poles[0].real)),
+                "slowest_pole_per_s": float(-np.max(self.poles[0].real)),
                 "reduced_attitude_controllable_by_analysis": bool(self.controllable[0])}
 
 
+def spin_up_thrust(W, lo, hi, weight, sign):
+    """Level thrusts that spin a vehicle up: force ``weight`` along body z, no roll or pitch torque, the most yaw
+    torque of the sign `sign` (a linear program; None when there are none within the limits).
+
+    Parameters
+    ----------
+    W : array_like, shape (6, k)
+        Allocation of the working thrusters.
+    lo, hi : array_like, shape (k,)
+        Their limits (N).
+    weight : float
+        m g (N).
+    sign : float
+        The sign of the yaw torque wanted.
+
+    Returns
+    -------
+    numpy.ndarray, shape (k,), or None
+    """
+    from scipy.optimize import linprog
+
+    W = np.asarray(W, dtype=float)
+    res = linprog(-float(np.sign(sign)) * W[5], A_eq=W[[0, 1, 2, 3, 4]], b_eq=[0.0, 0.0, weight, 0.0, 0.0],
+                  bounds=list(zip(lo, hi)), method="highs")
+    return res.x if res.status == 0 else None
+
+
+def _smooth(x):
+    x = min(max(x, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
 def spin_design(vehicles, failed, damping, model="rigid_body"):
-    """The spinning law of a failure set for vehicles (one relaxed hover and LQR per distinct vehicle, batched).
+    """The spinning law of a failure set for vehicles (one relaxed hover and schedule per distinct vehicle, batched).
 
     Parameters
     ----------
@@ -126,7 +166,7 @@ def spin_design(vehicles, failed, damping, model="rigid_body"):
     Raises
     ------
     ParameterError
-        The paper model, or no relaxed hover within the limits (the analysis's reason).
+        The paper model, no relaxed hover within the limits (the analysis's reason), or no stabilizing LQR.
     """
     if model == "paper":
         raise ParameterError("the relaxed hover spins, and the paper model's small-angle equations have no "
@@ -137,40 +177,55 @@ def spin_design(vehicles, failed, damping, model="rigid_body"):
     keys = {}
     for i, v in enumerate(vehicles):
         keys.setdefault((id(v), tuple(damping[i])), []).append(i)
-    fractions = np.linspace(0.0, 1.0, SCHEDULE_POINTS)
     G = SCHEDULE_POINTS
+    fractions = np.linspace(0.0, 1.0, G)
     A7 = np.zeros((len(keys), G, 7, 7))
     B7 = np.zeros((len(keys), G, 7, m))
     Qs, Rs, rows = [], [], []
-    thrust, rate, axis, basis = np.zeros((n, m)), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3, 2))
+    thrust, rate, axis, basis = np.zeros((n, G, m)), np.zeros(n), np.zeros((n, G, 3)), np.zeros((n, G, 3, 2))
     controllable = [False] * n
     for g, ((_, d), idx) in enumerate(keys.items()):
         v = vehicles[idx[0]]
-        res = relaxed_hover(v, failed=failed, damping=np.array(d))
+        res = relaxed_hover(v, failed=failed, damping=np.array(d), starts=SEARCH_STARTS)
         if not res.solutions:
             raise ParameterError(f"{v.name} without thruster {', '.join(map(str, failed))}: no relaxed hover to "
                                  f"fly ({res.reason}); see ionocraft relaxed-hover")
-        s = res.solutions[0]
         working = [j for j in range(v.n_thrusters) if j + 1 not in failed]
         W = np.asarray(v.allocation_matrix(), dtype=float)[:, working]
-        for k, f in enumerate(fractions):         # the linearization at a fraction of the spin rate (scheduled)
-            A5, B5 = reduced_attitude_linearization(W, v.inertia, np.asarray(d)[3:], s.axis_body,
-                                                    f * s.rate_rad_s)
+        lo, hi = np.asarray(v.thrust_limits, dtype=float)[working].T
+        weight = v.mass * v.gravity
+        # spin up level with the most torque about body z; fly the relaxed hover of that rate's sign
+        ups = {sg: spin_up_thrust(W, lo, hi, weight, sg) for sg in (1.0, -1.0)}
+        torque = {sg: (sg * float(W[5] @ u) if u is not None else -np.inf) for sg, u in ups.items()}
+        order = sorted(res.solutions, key=lambda sol: -torque[1.0 if sol.rate_rad_s >= 0 else -1.0])
+        s = order[0]
+        up = ups[1.0 if s.rate_rad_s >= 0 else -1.0]
+        relaxed = s.thrust[working]
+        up = relaxed if up is None else up
+        for k, f in enumerate(fractions):
+            b = _smooth((f - BLEND_FROM) / (1.0 - BLEND_FROM))
+            u = (1.0 - b) * up + b * relaxed
+            F = W[:3] @ u
+            nk = F / np.linalg.norm(F)
+            A5, B5 = reduced_attitude_linearization(W, v.inertia, np.asarray(d)[3:], nk, f * s.rate_rad_s)
             A7[g, k, :5, :5] = A5
             A7[g, k, 5, 6] = 1.0
             B7[g, k, :5, working] = B5.T
-            B7[g, k, 6, working] = s.axis_body @ W[:3] / v.mass
+            B7[g, k, 6, working] = nk @ W[:3] / v.mass
+            thrust[idx, k] = 0.0
+            for i in idx:
+                thrust[i, k, working] = u
+            axis[idx, k], basis[idx, k] = nk, plane_basis(nk)
         length = max(float(np.max(np.linalg.norm(W[3:], axis=0))), 1e-12)
-        natural = math.sqrt(v.mass * v.gravity * length / float(np.min(v.inertia)))
+        natural = math.sqrt(weight * length / float(np.min(v.inertia)))
         scale = np.array([AXIS_SCALE] * 2 + [RATE_FRACTION * abs(s.rate_rad_s) + RATE_NATURAL * natural] * 3
                          + [HEIGHT_SCALE, CLIMB_SCALE])
         Qs.append(np.diag(1.0 / scale**2))
         span = np.ones(m)
-        span[working] = np.maximum(np.asarray(v.thrust_limits, dtype=float)[working, 1], 1e-300)
+        span[working] = np.maximum(hi, 1e-300)
         Rs.append(np.diag(1.0 / span**2))
         rows.append(idx)
-        thrust[idx] = np.pad(s.thrust, (0, m - s.thrust.size))
-        rate[idx], axis[idx], basis[idx] = s.rate_rad_s, s.axis_body, plane_basis(s.axis_body)
+        rate[idx] = s.rate_rad_s
         for i in idx:
             controllable[i] = s.controllable
     Q = np.repeat(np.array(Qs), G, axis=0)
@@ -183,8 +238,8 @@ def spin_design(vehicles, failed, damping, model="rigid_body"):
             v = vehicles[rows[g][0]]
             raise ParameterError(f"{v.name} without thruster {', '.join(map(str, failed))}: the linearized reduced "
                                  "attitude about its relaxed hover is not stabilizable: no LQR")
-        # at slow rates without a solution (too few thrusters for the torques and the climb before the
-        # gyroscopic coupling helps): the gain of the slowest rate that has one
+        # slow rates without a solution (too few thrusters for the torques and the climb before the
+        # gyroscopic coupling helps) take the gain of the nearest rate that has one
         for k in range(G):
             if np.isnan(K7[g, k]).any():
                 K7[g, k] = K7[g, good[np.argmin(np.abs(good - k))]]
@@ -198,6 +253,20 @@ def spin_design(vehicles, failed, damping, model="rigid_body"):
         wp[idx] = min(POSITION_FRACTION * _axis_pole(a[:5, :5] - b[:5] @ k7[:, :5], Qs[g][:5, :5]),
                       MAX_POSITION_FREQUENCY)
     return SpinDesign(tuple(failed), thrust, rate, axis, basis, K, wp, poles, controllable)
+
+
+def _rotate_back(q, ax, ay, az):
+    """``R^T a`` (N, 3) for unit quaternions q (N, 4), scalar first, and world vectors a (components (N,))."""
+    qw, qx, qy, qz = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    norm = np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    qw, qx, qy, qz = qw / norm, -qx / norm, -qy / norm, -qz / norm       # the conjugate
+    # a + 2 qw (v x a) + 2 v x (v x a)
+    cx, cy, cz = qy * az - qz * ay, qz * ax - qx * az, qx * ay - qy * ax
+    out = np.empty((q.shape[0], 3))
+    out[:, 0] = ax + 2 * (qw * cx + qy * cz - qz * cy)
+    out[:, 1] = ay + 2 * (qw * cy + qz * cx - qx * cz)
+    out[:, 2] = az + 2 * (qw * cz + qx * cy - qy * cx)
+    return out
 
 
 def _axis_pole(closed, Q):
@@ -248,33 +317,44 @@ class RelaxedHoverFeedback(StepFeedback):
             return self.u_ff - np.einsum("nmk,nk->nm", self.K, e)
         return self._spin_thrust(quaternion_states)
 
+    def measure(self, states, step):
+        """The measured states; while spinning without sensor noise the quaternion states only (no Euler angles)."""
+        if self.spin is None or self.noise_std is not None or states.shape[0] != 13:
+            return super().measure(states, step)
+        return np.asarray(states, dtype=float).T, None
+
     def _spin_thrust(self, x):
         d = self.spin
         ref = self.reference
         wp = d.position_frequency
-        a = np.zeros((x.shape[0], 3))
-        a[:, 0] = -wp**2 * (x[:, 0] - ref[:, 0]) - 2 * wp * (x[:, 3] - ref[:, 1])
-        a[:, 1] = -wp**2 * (x[:, 1] - ref[:, 2]) - 2 * wp * (x[:, 4] - ref[:, 3])
-        horizontal = np.hypot(a[:, 0], a[:, 1])
-        cap = self.gravity * math.tan(MAX_TILT)
-        a[:, :2] *= (np.minimum(horizontal, cap) / np.maximum(horizontal, 1e-300))[:, None]
-        a[:, 2] = self.gravity
-        n_des = a / np.linalg.norm(a, axis=1, keepdims=True)
-        R = rotation_of_quaternions(x[:, 6:10])
-        h = np.einsum("nji,nj->ni", R, n_des)                   # R^T n_des
+        ax = -wp**2 * (x[:, 0] - ref[:, 0]) - 2 * wp * (x[:, 3] - ref[:, 1])
+        ay = -wp**2 * (x[:, 1] - ref[:, 2]) - 2 * wp * (x[:, 4] - ref[:, 3])
+        horizontal = np.hypot(ax, ay)
+        cut = np.minimum(horizontal, self.gravity * math.tan(MAX_TILT)) / np.maximum(horizontal, 1e-300)
+        ax, ay, az = ax * cut, ay * cut, self.gravity
+        size = np.sqrt(ax * ax + ay * ay + az * az)
+        h = _rotate_back(x[:, 6:10], ax / size, ay / size, az / size)      # R^T n_des, (N, 3)
+        w = x[:, 10:13]
+        # the schedule's point at the measured rate about the relaxed hover's axis (linear between points)
+        G = d.K.shape[1]
+        rows = np.arange(x.shape[0])
+        f = np.clip((w * d.axis[:, -1]).sum(axis=1) / d.rate, 0.0, 1.0) * (G - 1)
+        i0 = np.minimum(f.astype(np.int64), G - 2)
+        alpha = f - i0
+
+        def at(arr):
+            a0, a1 = arr[rows, i0], arr[rows, i0 + 1]
+            return a0 + alpha.reshape((-1,) + (1,) * (a0.ndim - 1)) * (a1 - a0)
+        axis = at(d.axis)
+        axis /= np.sqrt((axis * axis).sum(axis=1))[:, None]
         state = np.empty((x.shape[0], 7))
-        state[:, :2] = np.einsum("nij,ni->nj", d.basis, h)
-        state[:, 2:5] = x[:, 10:13] - d.rate[:, None] * d.axis
+        state[:, :2] = (at(d.basis) * h[:, :, None]).sum(axis=1)
+        # the rate about the axis follows the spin-up; its error counts from the relaxed hover's rate on
+        spin = np.where(f >= G - 1, d.rate, (w * axis).sum(axis=1))
+        state[:, 2:5] = w - spin[:, None] * axis
         state[:, 5] = x[:, 2] - ref[:, 4]
         state[:, 6] = x[:, 5] - ref[:, 5]
-        # the gain at the measured rate about the axis (interpolated between the designs' rates)
-        G = d.K.shape[1]
-        f = np.clip(np.einsum("ni,ni->n", x[:, 10:13], d.axis) / d.rate, 0.0, 1.0) * (G - 1)
-        i0 = np.minimum(f.astype(np.int64), G - 2)
-        alpha = (f - i0)[:, None, None]
-        rows = np.arange(x.shape[0])
-        K = (1.0 - alpha) * d.K[rows, i0] + alpha * d.K[rows, i0 + 1]
-        return d.thrust - np.einsum("nmk,nk->nm", K, state)
+        return at(d.thrust) - (at(d.K) * state[:, None, :]).sum(axis=2)
 
     def settings(self):
         return {"relaxed_hover": {"designs": [d.to_dict() for d in self.designs.values()],
