@@ -49,6 +49,13 @@ FIGURES = [
      "ionocraft design paper-ehdav --vary alpha=0:1.2 --maximize acai --constraint controllability_rank>=12 "
      "--plot design.png",
      "Slices of the objective through the optimum tilt and the optimizer's convergence (docs/design.md)."),
+    ("ehdav-spin.png", "Losing a thruster, spinning to stay",
+     "ionocraft simulate paper-ehdav --scenario lose-thruster --model quaternion --controller relaxed-hover "
+     "--duration 0.6 --spin-plot ehdav-spin.png",
+     "The paper's EHDAV loses thruster 1 in a level hover at 0.2 s; detected 2 ms later, the relaxed-hover "
+     "controller spins it up on thrusters 2 and 4 and settles into the relaxed hover on 3 and 4 (-200.7 rad/s "
+     "about an axis tilted 12.3 deg in the body, vertical in the world): position error, spin rate, thrusts and "
+     "the tilt of the axis against time (docs/faults.md)."),
 ]
 
 HERE = Path(__file__).resolve().parent

@@ -263,6 +263,23 @@ EXPECT = {
     "examples/faults/arcing.toml --json":
         (0, lambda r: r.json()["provenance"]["settings"]["faults"][0]["kind"] == "arcing"
                       and r.json()["provenance"]["settings"]["fault_events"]["dropouts_per_vehicle"]["1"] > 0),
+    # docs/faults.md: detection and reconfiguration, flying the relaxed hover
+    "ionocraft simulate examples/octocopter.toml --scenario lose-thruster --model rigid_body --fault "
+    "thruster=1,kind=off,at=0.2":
+        (0, lambda r: "target reached: NO" in r.out and "final 8.42 deg" in r.out),
+    "ionocraft simulate examples/octocopter.toml --scenario lose-thruster --model rigid_body --detect-delay 0.05 "
+    "--json":
+        (0, lambda r: r.json()["final_position_error"] < 3e-6
+                      and r.json()["provenance"]["settings"]["detection"]["switches"][0]["detected_s"] == 0.25),
+    "ionocraft simulate paper-ehdav --scenario lose-thruster --model rigid_body":
+        (2, lambda r: "cannot hold a level hover" in r.err and "--controller relaxed-hover" in r.err),
+    "ionocraft simulate paper-ehdav --scenario lose-thruster --model quaternion --controller relaxed-hover "
+    "--duration 0.6 --spin-plot ehdav-spin.png":
+        (0, lambda r: "stop reason: completed" in r.out and _png(r, "ehdav-spin.png")),
+    "ionocraft simulate paper-quadcopter --set max_thrust=0.2 --damping yaw=1e-4 --scenario lose-thruster "
+    "--model quaternion --controller relaxed-hover --spin-plot quad-spin.png --path-plot quad-path.png":
+        (0, lambda r: "target reached: yes; settling time: 1.188 s" in r.out and _png(r, "quad-spin.png")
+                      and _png(r, "quad-path.png")),
     # docs/faults.md: relaxed hover
     "ionocraft relaxed-hover paper-ehdav --failed 1":
         (0, lambda r: "spin -200.7 rad/s (-31.9 rev/s): axis (body) [-0.1511, -0.1511, +0.9769], thrusts [0, 0, "

@@ -88,7 +88,7 @@ def test_the_quadcopter_needs_yaw_damping_and_more_thrust_than_the_crazyflie_has
     short = relaxed_hover(QUAD, [1], damping=YAW_DAMPING, starts=20)
     assert not short.solutions and "above its limit 0.1437 N" in short.reason
     strong = load_vehicle("paper-quadcopter", {"max_thrust": 0.2})
-    (s,) = relaxed_hover(strong, [1], damping=YAW_DAMPING, starts=20).solutions
+    (s,) = relaxed_hover(strong, [1], damping=YAW_DAMPING, starts=30).solutions
     W = strong.allocation_matrix()
     half = strong.mass * strong.gravity / 2
     assert sorted(s.thrust.tolist()) == pytest.approx([0.0, 0.0, half, half], rel=1e-12, abs=1e-15)
