@@ -145,3 +145,14 @@ def test_bad_detections_get_one_line_and_exit_2(cli, extra, text):
     res = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--duration", "1", *extra)
     assert res.returncode == 2 and text in res.stderr and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_fault_file_may_give_the_detection_delay(tmp_path):
+    path = tmp_path / "lost.toml"
+    path.write_text('detection_delay = 0.05\n[[fault]]\nthruster = 1\nkind = "off"\nat = 0.2\n')
+    faults, delay = read_fault_file(path, with_delay=True)
+    assert faults == [Fault(1, "off", 0.2)] and delay == 0.05
+    assert read_fault_file(path) == faults
+    path.write_text('detection_delay = -1\n[[fault]]\nthruster = 1\nkind = "off"\n')
+    with pytest.raises(ParameterError, match="detection_delay must be a time >= 0"):
+        read_fault_file(path)

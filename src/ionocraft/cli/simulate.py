@@ -106,7 +106,8 @@ def add_arguments(parser):
                              "s of each dropout, random per vehicle from --seed); until= ends it; repeatable; the "
                              "controller does not know, unless --detect-delay (docs/faults.md)")
     parser.add_argument("--fault-file", default=None, metavar="FILE.toml",
-                        help="faults as [[fault]] tables of the same keys (with --fault: both apply)")
+                        help="faults as [[fault]] tables of the same keys (with --fault: both apply), and "
+                             "detection_delay = S (s) for --detect-delay")
     parser.add_argument("--detect-delay", type=float, default=None, metavar="S",
                         help="the controller learns S seconds after an off fault starts that the thruster is lost: "
                              "the allocator drops it, the LQRs switch to the gain of the remaining thrusters, "
@@ -275,12 +276,16 @@ def run(args):
     elif args.gust_start is not None or args.gust_duration is not None:
         raise ParameterError("--gust-start and --gust-duration go with --gust VX,VY,VZ")
     faults = None
+    detect_delay = args.detect_delay
     if args.fault or args.fault_file:
         from ..model.faults import parse_fault, read_fault_file
 
         faults = [parse_fault(text) for text in args.fault]
         if args.fault_file:
-            faults += read_fault_file(args.fault_file)
+            in_file, file_delay = read_fault_file(args.fault_file, with_delay=True)
+            faults += in_file
+            if args.detect_delay is None:
+                detect_delay = file_delay
     initial = _state_values(args.initial, "--initial", base_x0) if args.initial else None
     for item in args.reference:
         name = item.split("=", 1)[0].strip()
@@ -303,7 +308,7 @@ def run(args):
     damping = damping_overrides(vehicle, args.damping)
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
                       controller=args.controller or "lqr", mpc_horizon=args.mpc_horizon, actuator=actuator,
-                      waypoints=waypoints, wind=wind, gust=gust, faults=faults, detection_delay=args.detect_delay,
+                      waypoints=waypoints, wind=wind, gust=gust, faults=faults, detection_delay=detect_delay,
                       duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,

@@ -145,16 +145,21 @@ def _fault_of(fields, where):
     return Fault(**out)
 
 
-def read_fault_file(path):
+def read_fault_file(path, with_delay=False):
     """The faults of a TOML file of ``[[fault]]`` tables (keys as :func:`parse_fault`'s).
+
+    A top-level ``detection_delay = S`` (s) says when the controller learns of a lost thruster
+    (``simulate(detection_delay=...)``, ``--detect-delay``, which overrides it).
 
     Parameters
     ----------
     path : str or path-like
+    with_delay : bool, optional
+        Also return the file's detection delay (None without one).
 
     Returns
     -------
-    list of Fault
+    list of Fault, or (list of Fault, float or None) with `with_delay`
 
     Raises
     ------
@@ -171,9 +176,14 @@ def read_fault_file(path):
     tables = spec.get("fault")
     if not isinstance(tables, list) or not tables or not all(isinstance(t, dict) for t in tables):
         raise ParameterError(f"fault file {str(path)!r} needs [[fault]] tables (keys: {', '.join(_KEYS)})")
-    unknown = sorted(set(spec) - {"fault", "source", "notes"})
+    unknown = sorted(set(spec) - {"fault", "source", "notes", "detection_delay"})
     if unknown:
-        raise ParameterError(f"fault file {str(path)!r}: unknown key {unknown[0]!r}; allowed: fault, source, notes")
+        raise ParameterError(f"fault file {str(path)!r}: unknown key {unknown[0]!r}; allowed: fault, "
+                             "detection_delay, source, notes")
+    delay = spec.get("detection_delay")
+    if delay is not None and (isinstance(delay, bool) or not isinstance(delay, (int, float))
+                              or not (math.isfinite(delay) and delay >= 0)):
+        raise ParameterError(f"fault file {str(path)!r}: detection_delay must be a time >= 0 (s), got {delay!r}")
     out = []
     for i, table in enumerate(tables, 1):
         bad = sorted(set(table) - set(_KEYS))
@@ -181,7 +191,7 @@ def read_fault_file(path):
             raise ParameterError(f"fault file {str(path)!r}: fault {i}: unknown key {bad[0]!r}; keys: "
                                  f"{', '.join(_KEYS)}")
         out.append(_fault_of(table, f"fault file {str(path)!r}: fault {i}"))
-    return out
+    return (out, None if delay is None else float(delay)) if with_delay else out
 
 
 def _arcing_events(fault, vehicle, seed, t_end):
