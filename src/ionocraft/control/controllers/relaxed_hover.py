@@ -102,6 +102,9 @@ class SpinDesign:
     def __init__(self, failed, thrust, rate, axis, basis, K, position_frequency, poles, controllable):
         self.failed, self.thrust, self.rate, self.axis, self.basis = failed, thrust, rate, axis, basis
         self.K, self.position_frequency, self.poles, self.controllable = K, position_frequency, poles, controllable
+        n, G, m = thrust.shape
+        #: (N, G, M + 3 + 6 + 7 M): thrusts, axis, basis and gain of each point, side by side (one interpolation)
+        self.table = np.concatenate([thrust, axis, basis.reshape(n, G, 6), K.reshape(n, G, 7 * m)], axis=2)
 
     def to_dict(self):
         """The design of the first vehicle, for the provenance."""
@@ -335,26 +338,25 @@ class RelaxedHoverFeedback(StepFeedback):
         size = np.sqrt(ax * ax + ay * ay + az * az)
         h = _rotate_back(x[:, 6:10], ax / size, ay / size, az / size)      # R^T n_des, (N, 3)
         w = x[:, 10:13]
-        # the schedule's point at the measured rate about the relaxed hover's axis (linear between points)
+        # the schedule's point at the measured rate about the relaxed hover's axis (linear between points):
+        # one table of thrusts, axis, basis and gain per point, interpolated at once
         G = d.K.shape[1]
-        rows = np.arange(x.shape[0])
-        f = np.clip((w * d.axis[:, -1]).sum(axis=1) / d.rate, 0.0, 1.0) * (G - 1)
+        m = d.thrust.shape[2]
+        f = np.minimum(np.maximum((w * d.axis[:, -1]).sum(axis=1) / d.rate, 0.0), 1.0) * (G - 1)
         i0 = np.minimum(f.astype(np.int64), G - 2)
-        alpha = f - i0
-
-        def at(arr):
-            a0, a1 = arr[rows, i0], arr[rows, i0 + 1]
-            return a0 + alpha.reshape((-1,) + (1,) * (a0.ndim - 1)) * (a1 - a0)
-        axis = at(d.axis)
-        axis /= np.sqrt((axis * axis).sum(axis=1))[:, None]
+        rows = np.arange(x.shape[0])
+        a0 = d.table[rows, i0]
+        row = a0 + (f - i0)[:, None] * (d.table[rows, i0 + 1] - a0)
+        axis = row[:, m:m + 3]
+        axis = axis / np.sqrt((axis * axis).sum(axis=1))[:, None]
         state = np.empty((x.shape[0], 7))
-        state[:, :2] = (at(d.basis) * h[:, :, None]).sum(axis=1)
+        state[:, :2] = (row[:, m + 3:m + 9].reshape(-1, 3, 2) * h[:, :, None]).sum(axis=1)
         # the rate about the axis follows the spin-up; its error counts from the relaxed hover's rate on
         spin = np.where(f >= G - 1, d.rate, (w * axis).sum(axis=1))
         state[:, 2:5] = w - spin[:, None] * axis
         state[:, 5] = x[:, 2] - ref[:, 4]
         state[:, 6] = x[:, 5] - ref[:, 5]
-        return at(d.thrust) - (at(d.K) * state[:, None, :]).sum(axis=2)
+        return row[:, :m] - (row[:, m + 9:].reshape(-1, m, 7) * state[:, None, :]).sum(axis=2)
 
     def settings(self):
         return {"relaxed_hover": {"designs": [d.to_dict() for d in self.designs.values()],
