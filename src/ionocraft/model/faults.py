@@ -1,8 +1,8 @@
 """Thruster faults in flight: a thruster off, stuck, weakened, or arcing, from a given time.
 
 A fault acts on the plant, after the controller: the thrust a thruster
-applies becomes ``gain x applied + offset`` (the controller does not know;
-reconfiguration is a later issue).  Kinds:
+applies becomes ``gain x applied + offset`` (the controller does not know,
+unless it detects a lost one: :mod:`ionocraft.simulation.reconfigure`).  Kinds:
 
 * ``off``: no thrust from ``at`` on (gain 0);
 * ``stuck``: the thrust stays at ``value`` N from ``at`` on (gain 0, offset value);
