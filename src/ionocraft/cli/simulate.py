@@ -24,7 +24,7 @@ COMMAND = "simulate"
 HELP = "simulate a scenario (LQR at hover, thrust limits, Monte Carlo) and plot or export it"
 ORDER = 40
 
-_SCENARIOS = ("hover-recovery", "position-step", "yaw-step", "bracket-yaw", "roll-recovery", "flip")
+_SCENARIOS = ("hover-recovery", "position-step", "yaw-step", "bracket-yaw", "roll-recovery", "flip", "lose-thruster")
 
 
 def add_arguments(parser):
@@ -33,7 +33,9 @@ def add_arguments(parser):
                         help="hover-recovery, position-step, yaw-step (90 deg), bracket-yaw "
                              "(open-loop roll/pitch cycling, rigid_body model), roll-recovery (from 120 deg of "
                              "roll, quaternion model) or flip (a full pitch turn, quaternion model, --controller "
-                             "geometric, cascaded or mpc); or fly --thrust-file")
+                             "geometric, cascaded or mpc) or lose-thruster (thruster 1 off at 0.2 s, detected "
+                             "2 ms later; --controller relaxed-hover spins, an LQR reconfigures; quaternion or "
+                             "rigid_body model); or fly --thrust-file")
     from ..control import registry
 
     parser.add_argument("--controller", choices=registry.names(), default=None,
@@ -102,9 +104,14 @@ def add_arguments(parser):
                         help="a thruster fault in flight, e.g. thruster=2,kind=off,at=0.5; kinds: off, stuck "
                              "(value= thrust in N), gain (value= fraction left), arcing (rate= events/s, duration= "
                              "s of each dropout, random per vehicle from --seed); until= ends it; repeatable; the "
-                             "controller does not know (docs/faults.md)")
+                             "controller does not know, unless --detect-delay (docs/faults.md)")
     parser.add_argument("--fault-file", default=None, metavar="FILE.toml",
-                        help="faults as [[fault]] tables of the same keys (with --fault: both apply)")
+                        help="faults as [[fault]] tables of the same keys (with --fault: both apply), and "
+                             "detection_delay = S (s) for --detect-delay")
+    parser.add_argument("--detect-delay", type=float, default=None, metavar="S",
+                        help="the controller learns S seconds after an off fault starts that the thruster is lost: "
+                             "the allocator drops it, the LQRs switch to the gain of the remaining thrusters, "
+                             "relaxed-hover to its spinning law (default: never, an unaware controller)")
     parser.add_argument("--gust", metavar="VX,VY,VZ", default=None,
                         help="a 1-cosine gust with this peak velocity (m/s, world frame) on top of the wind, "
                              "from --gust-start for --gust-duration, instead of the vehicle file's [wind] gust")
@@ -121,6 +128,9 @@ def add_arguments(parser):
                         help="record every K-th step (default 1, or what keeps the records under ~480 MB)")
     parser.add_argument("--plot", metavar="FILE", help="states and thrusts against time (.png, .pdf, .svg, ...)")
     parser.add_argument("--path-plot", metavar="FILE", help="3D path (.png, .pdf, .svg, ...)")
+    parser.add_argument("--spin-plot", metavar="FILE",
+                        help="a run that loses a thruster: position error, spin rate, thrusts and tilt of the spin "
+                             "axis against time (.png, .pdf, .svg, ...)")
     parser.add_argument("--animate", metavar="FILE.gif", help="animation of the vehicle (GIF)")
     parser.add_argument("--csv", metavar="FILE",
                         help="time series as CSV (several vehicles: long format, first column 'vehicle')")
@@ -208,6 +218,7 @@ def _check_outputs(args):
     """Check every output path before computing (extension, folder can be created and written)."""
     check_figure(args.plot, "--plot")
     check_figure(args.path_plot, "--path-plot")
+    check_figure(args.spin_plot, "--spin-plot")
     for option, path, ext in (("--animate", args.animate, "gif"), ("--csv", args.csv, "csv"),
                               ("--summary-csv", args.summary_csv, "csv"), ("--npz", args.npz, "npz")):
         check_output(path, option, (ext,))
@@ -265,12 +276,16 @@ def run(args):
     elif args.gust_start is not None or args.gust_duration is not None:
         raise ParameterError("--gust-start and --gust-duration go with --gust VX,VY,VZ")
     faults = None
+    detect_delay = args.detect_delay
     if args.fault or args.fault_file:
         from ..model.faults import parse_fault, read_fault_file
 
         faults = [parse_fault(text) for text in args.fault]
         if args.fault_file:
-            faults += read_fault_file(args.fault_file)
+            in_file, file_delay = read_fault_file(args.fault_file, with_delay=True)
+            faults += in_file
+            if args.detect_delay is None:
+                detect_delay = file_delay
     initial = _state_values(args.initial, "--initial", base_x0) if args.initial else None
     for item in args.reference:
         name = item.split("=", 1)[0].strip()
@@ -293,7 +308,7 @@ def run(args):
     damping = damping_overrides(vehicle, args.damping)
     result = simulate(vehicle, scenario=args.scenario, thrust=thrust, initial_state=initial, reference=reference,
                       controller=args.controller or "lqr", mpc_horizon=args.mpc_horizon, actuator=actuator,
-                      waypoints=waypoints, wind=wind, gust=gust, faults=faults,
+                      waypoints=waypoints, wind=wind, gust=gust, faults=faults, detection_delay=detect_delay,
                       duration=args.duration, dt=args.dt, model=args.model,
                       method=args.method, hold=args.hold, n_vehicles=args.n_vehicles, Q=q or None,
                       R=args.r, controllable_subsystem=args.controllable_subsystem, damping=damping,
@@ -310,6 +325,11 @@ def run(args):
     if args.npz:
         result.to_npz(args.npz)
         written.append(args.npz)
+    if args.spin_plot:
+        from ..simulation.spin_figure import plot_spin
+
+        plot_spin(result, args.spin_plot)
+        written.append(args.spin_plot)
     if args.plot or args.path_plot or args.animate:
         from ..simulation import animation, figures
 
