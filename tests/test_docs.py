@@ -55,6 +55,15 @@ NOT_RUN = {
     "ionocraft design berkeley-2018 --vary alpha=0:60*deg --vary max_voltage=1800:2100 --maximize acai --minimize "
     "hover_power --constraint \"controllability_rank>=12\" --points 8 --plot pareto.png":
         "about 30 s of optimizations; tests/test_design.py checks a Pareto front against a dense grid",
+    'ionocraft design paper-ehdav --set max_thrust=0.34e-3 --vary alpha=0:1.2 --maximize acai --constraint '
+    '"one_failure_margin>=0"':
+        "about 20 s of optimization; tests/test_survival.py checks the margin's sign change at the tilt it finds",
+    'ionocraft design paper-ehdav --vary alpha=0:1.2 --maximize acai --constraint "survival_half_max_error<=0.05"':
+        "about 15 s of simulated generations; tests/test_survival.py checks the 0.05 m at the tilt it finds",
+    "ionocraft survival berkeley-2018 --fault thruster=all,kind=arcing,rate=5,duration=0.02 --rates 1,2,5,10,20 "
+    "--controller lqr,lqr-allocation,geometric,cascaded --controllable-subsystem --n 200 --duration 2":
+        "the survival table: minutes of Monte Carlo (20 runs of 200 vehicles, two controllers stepped in NumPy); "
+        "its cell at 5 per second under lqr is the next command, run here",
     "python examples/compare_controllers.py --n 1000 --mpc-n 50 --plot controllers.png":
         "a Monte Carlo of about 5 minutes; tests/test_mpc.py runs the script on a few vehicles",
 }
@@ -263,6 +272,13 @@ EXPECT = {
     "examples/faults/arcing.toml --json":
         (0, lambda r: r.json()["provenance"]["settings"]["faults"][0]["kind"] == "arcing"
                       and r.json()["provenance"]["settings"]["fault_events"]["dropouts_per_vehicle"]["1"] > 0),
+    # docs/faults.md: surviving a lost thruster
+    "ionocraft sweep paper-ehdav --grid alpha=0:1.2:7 --metrics one_failure --out survive.csv":
+        (0, lambda r: _one_failure_table(r.file("survive.csv"))),
+    "ionocraft survival berkeley-2018 --fault thruster=all,kind=arcing,rate=5,duration=0.02 --controllable-subsystem "
+    "--n 200 --json":
+        (0, lambda r: r.json()["survival_rate"] == 0.995 and r.json()["results"][0]["stopped"] == 1
+         and len(r.json()["results"][0]["faults"]) == 4 and r.json()["provenance"]["kind"] == "survival"),
     # docs/faults.md: relaxed hover
     "ionocraft relaxed-hover paper-ehdav --failed 1":
         (0, lambda r: "spin -200.7 rad/s (-31.9 rev/s): axis (body) [-0.1511, -0.1511, +0.9769], thrusts [0, 0, "
@@ -539,6 +555,19 @@ EXPECT = {
     "ionocraft fit-iv examples/iv_example.csv --gap 500e-6 --plot iv.png":
         (0, lambda r: _png(r, "iv.png") and "fit quality: good" in r.out),
 }
+
+def _one_failure_table(path):
+    """docs/faults.md's table of the one_failure sweep: every tilt survives, margins (mN) and spins as printed."""
+    from ionocraft.sweep.storage import read_results
+
+    data = read_results(path)
+    margin = np.round(np.asarray(data["one_failure_margin"], dtype=float) * 1e3, 4).tolist()
+    spin = np.round(np.asarray(data["one_failure_spin"], dtype=float), 1).tolist()
+    return (margin == [0.1714, 0.1681, 0.1581, 0.1416, 0.1187, 0.0911, 0.063]
+            and spin == [0.0, 246.3, 173.3, 140.6, 120.9, 107.8, 99.1]
+            and np.all(np.asarray(data["survives_one_failure"], dtype=float) == 1)
+            and np.asarray(data["one_failure_controllable"], dtype=float).tolist() == [0, 0, 0, 1, 1, 1, 1])
+
 
 def _distinct(commands):
     """Each distinct command once (a command the README and a topic page both show runs once, as a fresh clone

@@ -91,6 +91,14 @@ def run(args):
                                                                            for _ in controllers], rows)]}
         if len(rows) == 1:
             out["survival_rate"] = rows[0].rate
+        from ..io.outputs import provenance
+
+        out["provenance"] = provenance("survival", vehicle=vehicle, model=args.model, seed=args.seed,
+                                       settings={"faults": rows[0].faults, "rates": rates, "controllers": controllers,
+                                                 "bound_m": args.bound, "duration_s": args.duration,
+                                                 "n_vehicles": args.n_vehicles,
+                                                 "controllable_subsystem": args.controllable_subsystem},
+                                       inputs={"fault_file": args.fault_file} if args.fault_file else None)
         print_json(out)
         return 0
     print(f"{vehicle.name}: survival (position within {args.bound:g} m for {args.duration:g} s) of "

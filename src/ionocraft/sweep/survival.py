@@ -48,12 +48,12 @@ from ..analysis.linear_controllability import batch_controllability_rank
 from ..control import registry
 from ..errors import ParameterError
 from ..model.faults import Fault, parse_fault
-from ..simulation import simulate
+from ..simulation import Scenario, SettlingBand, simulate
 from .registry import MetricValues, register_metric
 
 __all__ = ["SURVIVAL_BOUND", "SURVIVAL_AT", "SURVIVAL_HOLD", "SURVIVAL_CONTROLLER", "SurvivalRate",
            "expand_faults", "failure_survival", "register_survival_metric", "survival_rate", "survival_table",
-           "position_errors"]
+           "position_errors", "hold_scenario"]
 
 #: Default bound (m) on the distance from the hover point.
 SURVIVAL_BOUND = 0.5
@@ -65,8 +65,8 @@ SURVIVAL_HOLD = 1.0
 SURVIVAL_CONTROLLER = "lqr"
 #: Designs per simulate call of the simulated metric (records of every step: ~10 MB per 100 designs and s).
 _SIM_BATCH = 200
-#: The hover the runs start from and hold: level, at rest at the origin (the scenario's reference).
-_SCENARIO = "hover-recovery"
+#: Vehicle-records a survival run keeps at most (the error statistics; the bound is checked at every step).
+_MAX_RECORDS = 1_000_000
 
 
 def position_errors(result):
@@ -75,7 +75,6 @@ def position_errors(result):
     Parameters
     ----------
     result : SimulationResult
-        A run recorded at every step (``record_every=1``) for a bound checked at every step.
 
     Returns
     -------
@@ -86,6 +85,39 @@ def position_errors(result):
         err = np.sqrt(np.nanmax(np.sum(p * p, axis=2), axis=1))
     done = np.array([s == "completed" for s in result.stop_reason], dtype=bool)
     return np.where(done, err, np.nan)
+
+
+def hold_scenario(bound):
+    """The scenario of a survival run: a level hover at the origin, held; its band is the position bound.
+
+    The kernel checks the band at every step, whatever is recorded: a vehicle
+    survives when it never leaves it and completes the run (its settling
+    time is 0).
+
+    Parameters
+    ----------
+    bound : float
+        Largest distance (m) from the hover point.
+
+    Returns
+    -------
+    Scenario
+    """
+    if not (isinstance(bound, (int, float)) and not isinstance(bound, bool) and math.isfinite(bound) and bound > 0):
+        raise ParameterError(f"the survival bound must be a distance > 0 (m), got {bound!r}")
+    return Scenario(name="survival-hold", description=f"hold a level hover at the origin within {bound:g} m",
+                    duration=2.0, settling=(SettlingBand(("x", "y", "z"), "norm", 0.0, float(bound), "position"),))
+
+
+def _fly(vehicles, bound, duration, n_vehicles=1, **options):
+    """(held (N,), largest distance over the records (N,), result) of a survival run."""
+    dt = options.get("dt") or 1e-3
+    count = getattr(vehicles, "n_designs", None) or n_vehicles
+    every = max(1, math.ceil(count * duration / dt / _MAX_RECORDS))
+    res = simulate(vehicles, hold_scenario(bound), duration=duration, n_vehicles=n_vehicles, record_every=every,
+                   progress=False, **options)
+    held = res.step_metrics["settling_time_s"] == 0.0          # never outside the band, and completed
+    return np.asarray(held, dtype=bool), position_errors(res), res
 
 
 def _controller_keywords(controller, controllable_subsystem):
@@ -130,22 +162,20 @@ def failure_survival(vehicles, bound=SURVIVAL_BOUND, at=SURVIVAL_AT, hold=SURVIV
         largest distance (m; NaN: the run stopped); ``worst_error`` (n,);
         ``worst`` (n,): the thruster whose loss gives it (from 1).
     """
-    if not (math.isfinite(bound) and bound > 0):
-        raise ParameterError(f"survival bound must be a distance > 0 (m), got {bound}")
+    hold_scenario(bound)
     if not (math.isfinite(hold) and hold > 0):
         raise ParameterError(f"survival hold must be a time > 0 (s), got {hold}")
     m = vehicles.n_thrusters
     n = getattr(vehicles, "n_designs", 1)
     error = np.full((n, m), np.nan)
     options = dict(simulate_options or {})
+    held = np.ones(n, dtype=bool)
     for j in range(m):
-        res = simulate(vehicles, _SCENARIO, duration=at + hold, initial_state=np.zeros(12), model=model,
-                       faults=[Fault(j + 1, kind, at=at, value=value)], record_every=1, progress=False,
-                       controller=controller, **options)
-        error[:, j] = position_errors(res)
+        ok, error[:, j], _ = _fly(vehicles, bound, at + hold, model=model, controller=controller,
+                                  faults=[Fault(j + 1, kind, at=at, value=value)], **options)
+        held &= ok
     filled = np.where(np.isnan(error), np.inf, error)
     worst = np.argmax(filled, axis=1)
-    held = np.all(filled <= bound, axis=1)
     return {"held": held, "error": error, "worst_error": error[np.arange(n), worst], "worst": worst + 1}
 
 
@@ -273,7 +303,8 @@ class SurvivalRate:
     controller : str
     faults : list of dict
     error_m : dict
-        Median, 95th percentile and largest distance from the hover point of the vehicles that completed.
+        Median, 95th percentile and largest distance (m) from the hover point of the vehicles that completed,
+        over the records (every step up to a million vehicle-steps, then every k-th step).
     dropouts : int
         Arcing dropouts drawn over all vehicles.
     """
@@ -329,14 +360,10 @@ def survival_rate(vehicle, faults, n_vehicles=200, duration=2.0, bound=SURVIVAL_
     -------
     SurvivalRate
     """
-    if not (isinstance(bound, (int, float)) and math.isfinite(bound) and bound > 0):
-        raise ParameterError(f"--bound must be a distance > 0 (m), got {bound}")
     faults = expand_faults(faults, vehicle.n_thrusters)
-    res = simulate(vehicle, _SCENARIO, duration=duration, initial_state=np.zeros(12), n_vehicles=n_vehicles,
-                   faults=faults, seed=seed, model=model, record_every=1, progress=False,
-                   **_controller_keywords(controller, controllable_subsystem), **simulate_options)
-    err = position_errors(res)
-    survived = int(np.sum(err <= bound))
+    held, err, res = _fly(vehicle, bound, duration, n_vehicles=n_vehicles, faults=faults, seed=seed, model=model,
+                          **_controller_keywords(controller, controllable_subsystem), **simulate_options)
+    survived = int(np.sum(held))
     done = err[np.isfinite(err)]
     stats = ({"median": float(np.median(done)), "p95": float(np.percentile(done, 95)), "max": float(done.max())}
              if done.size else {"median": None, "p95": None, "max": None})
