@@ -58,6 +58,9 @@ NOT_RUN = {
     'ionocraft design paper-ehdav --set max_thrust=0.34e-3 --vary alpha=0:1.2 --maximize acai --constraint '
     '"one_failure_margin>=0"':
         "about 20 s of optimization; tests/test_survival.py checks the margin's sign change at the tilt it finds",
+    "ionocraft design examples/hexacopter.toml --vary max_thrust=2.5:8 --minimize thrust_to_weight --constraint "
+    "survives_one_failure":
+        "about 18 s of optimization; tests/test_survival.py checks that the hexacopter survives from m g / 4 on",
     'ionocraft design paper-ehdav --vary alpha=0:1.2 --maximize acai --constraint "survival_half_max_error<=0.05"':
         "about 15 s of simulated generations; tests/test_survival.py checks the 0.05 m at the tilt it finds",
     "ionocraft survival berkeley-2018 --fault thruster=all,kind=arcing,rate=5,duration=0.02 --rates 1,2,5,10,20 "

@@ -87,3 +87,18 @@ def test_bad_survival_input_gets_one_line_and_exit_2(cli, args, text):
     res = cli("survival", "paper-ehdav", "--n", "2", "--duration", "0.2", *args)
     assert res.returncode == 2 and text in res.stderr and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_hexacopter_survives_from_a_quarter_of_its_weight_per_rotor_and_batches_do_not_matter():
+    """Without a rotor the hexacopter hovers level on four (the opposite one stopped, m g / 4 each); the metric
+    of a design is the same bits alone as in a batch (docs/faults.md: a constraint on a knife's edge)."""
+    hexa = load_vehicle("examples/hexacopter.toml")
+    quarter = hexa.mass * hexa.gravity / 4
+    x = np.array([[quarter - 1e-6], [quarter + 1e-6], [6.0]])
+    cols, status = compute_metrics(DesignBatch(hexa, ["max_thrust"], x), resolve_metrics(["one_failure"]))
+    assert status == ["ok"] * 3 and cols["survives_one_failure"].tolist() == [0, 1, 1]
+    assert np.all(cols["one_failure_spin"] == 0.0)
+    np.testing.assert_allclose(cols["one_failure_margin"], x[:, 0] - quarter, rtol=0, atol=1e-8)
+    alone = [compute_metrics(DesignBatch(hexa, ["max_thrust"], x[[i]]), resolve_metrics(["one_failure"]))[0]
+             for i in range(3)]
+    np.testing.assert_array_equal([a["one_failure_margin"][0] for a in alone], cols["one_failure_margin"])

@@ -43,8 +43,10 @@ __all__ = ["FailureHover", "single_failure_hover", "single_failure_hover_of", "D
 DEFAULT_STARTS = 12
 #: Levenberg-Marquardt iterations at most per start.
 MAX_ITERATIONS = 40
-#: A headroom above -this x the weight counts as within the limits (rounding of a thrust put on its limit).
-WITHIN = 1e-12
+#: A headroom above -this x the weight counts as within the limits: the accuracy of a solution's thrusts (its
+#: residuals are below RESIDUAL_TOLERANCE, scaled by m g), e.g. a family's best member with the rotor opposite a
+#: lost one at zero and the others at m g / 4 (a hexacopter), found to 1e-11 m g.
+WITHIN = 1e-9
 
 
 @dataclass(frozen=True)
@@ -63,7 +65,7 @@ class FailureHover:
     controllable : numpy.ndarray of bool, shape (n, M)
         Whether its linearized reduced attitude (2 + 3 states) is controllable from the working thrusters.
     survives : numpy.ndarray of bool, shape (n,)
-        A relaxed hover within the limits for every single failure.
+        A relaxed hover within the limits for every single failure (a headroom >= -:data:`WITHIN` m g).
     margin : numpy.ndarray, shape (n,)
         The smallest headroom over the failures (N; NaN where a failure has no solution at all).
     worst : numpy.ndarray of int, shape (n,)
@@ -85,11 +87,11 @@ class FailureHover:
 def _residuals(z, Wf, Wt, J, D, weight, length):
     """Scaled residuals (R, 4) of the relaxed-hover equations at z = (thrusts, rate), rows of problems."""
     u, r = z[:, :-1], z[:, -1]
-    F = np.einsum("rik,rk->ri", Wf, u)
+    F = np.sum(Wf * u[:, None, :], axis=2)        # (sums, not einsum: the same bits in any batch)
     size = np.sqrt(np.sum(F * F, axis=1))
     n = np.where(size[:, None] > 0, F / np.where(size > 0, size, 1.0)[:, None], np.array([0.0, 0.0, 1.0]))
     w = r[:, None] * n
-    torque = np.einsum("rik,rk->ri", Wt, u) - np.cross(w, J * w) - D * w
+    torque = np.sum(Wt * u[:, None, :], axis=2) - np.cross(w, J * w) - D * w
     return np.column_stack([(size - weight) / weight, torque / (weight * length)[:, None]])
 
 
@@ -114,9 +116,9 @@ def _solve(z, lower, scale, args):
             e = np.zeros_like(zl)
             e[:, j] = h[idx, j]
             jac[:, :, j] = (_residuals(zl + e, *sub) - _residuals(zl - e, *sub)) / (2e-7)
-        jtj = np.einsum("rij,rik->rjk", jac, jac)
-        g = np.einsum("rij,ri->rj", jac, fl)
-        diag = np.einsum("rjj->rj", jtj)
+        jtj = np.sum(jac[:, :, :, None] * jac[:, :, None, :], axis=1)
+        g = np.sum(jac * fl[:, :, None], axis=1)
+        diag = np.diagonal(jtj, axis1=1, axis2=2)
         system = jtj + lam[idx, None, None] * (diag[:, :, None] * eye + 1e-12 * eye)
         try:
             step = -np.linalg.solve(system, g[..., None])[..., 0] * scale[idx]
@@ -211,11 +213,12 @@ def single_failure_hover(allocation, thrust_limits, inertia, damping, weight, st
     cap = np.maximum(np.minimum(hi, 2.0 * wp[:, None]), lo + wp[:, None])
     # the starts: the level hover's thrusts (no spin), then thrusts uniform in [lo, cap] with spins
     # log-uniform over 0.01 to 10 natural rates (and damping's rate), both signs
-    u0 = lo[:, None, :] + (cap - lo)[:, None, :] * rng.uniform(size=(P, S, k))
-    level = np.einsum("pki,i->pk", np.linalg.pinv(Wk[:, :3]), np.array([0.0, 0.0, 1.0])) * wp[:, None]
+    # (the same unit draws for every problem: a design's answer does not depend on the batch it is in)
+    u0 = lo[:, None, :] + (cap - lo)[:, None, :] * rng.uniform(size=(S, k))[None]
+    level = np.linalg.pinv(Wk[:, :3])[:, :, 2] * wp[:, None]
     u0[:, 0] = np.clip(level, lo, cap)
-    factor = 10.0 ** rng.uniform(-2.0, 1.0, size=(P, S)) * rng.choice([-1.0, 1.0], size=(P, S))
-    r0 = natural[:, None] * factor
+    factor = 10.0 ** rng.uniform(-2.0, 1.0, size=S) * rng.choice([-1.0, 1.0], size=S)
+    r0 = natural[:, None] * factor[None, :]
     r0[:, :2] = 0.0
     damped = np.max(Dp, axis=1) > 0
     if damped.any() and S > 4:
@@ -245,7 +248,7 @@ def single_failure_hover(allocation, thrust_limits, inertia, damping, weight, st
     np.put_along_axis(full, work[np.flatnonzero(found) % M], zb[:, :-1], axis=1)
     thrust[found] = full
     if found.any():
-        F = np.einsum("rik,rk->ri", Wk[found, :3], zb[:, :-1])
+        F = np.sum(Wk[found, :3] * zb[:, None, :-1], axis=2)
         axis = F / np.linalg.norm(F, axis=1, keepdims=True)
         controllable[found] = _controllable(Wk[found, 3:], Jp[found], Dp[found], axis, zb[:, -1])
     headroom, rate = headroom.reshape(n, M), rate.reshape(n, M)
