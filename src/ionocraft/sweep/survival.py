@@ -238,7 +238,7 @@ def register_survival_metric(name="survival", bound=SURVIVAL_BOUND, at=SURVIVAL_
                  description="a relaxed hover (hover in place spinning) for the loss of any one thruster, within "
                              "the thrust limits; margin (N): the worst failure's headroom below the upper limits "
                              "(negative: short by that much); the worst thruster; the largest spin rate; whether "
-                             "every reduced attitude is controllable (batched multistart, ~300 designs/s)")
+                             "every reduced attitude is controllable (a batched multistart: 50-200 designs/s)")
 def _one_failure(batch):
     bv = batch.vehicles
     limits = np.stack([bv.min_thrust, bv.max_thrust], axis=-1)
