@@ -200,6 +200,8 @@ def register_survival_metric(name="survival", bound=SURVIVAL_BOUND, at=SURVIVAL_
     """
     registry.get(controller)            # an unknown controller: one line now, not per design
     held_col, err_col, worst_col = f"{name}_held", f"{name}_max_error", f"{name}_worst"
+    what = {"off": "lost", "gain": f"left with {value:g} of its thrust",
+            "stuck": f"stuck at {value:g} N"}.get(kind, kind)
 
     def metric(batch):
         errors = batch.hover_errors()
@@ -223,10 +225,10 @@ def register_survival_metric(name="survival", bound=SURVIVAL_BOUND, at=SURVIVAL_
 
     register_metric(name, columns={held_col: "bool", err_col: "float", worst_col: "int"}, batched=True,
                     units={held_col: "", err_col: "m", worst_col: ""}, replace=replace,
-                    description=(f"each thruster lost ({kind}) in turn at {at:g} s in a level hover under "
-                                 f"{controller}: position within {bound:g} m for {hold:g} s after ({held_col}), "
-                                 f"the largest distance (m, empty: a run stopped) and the thruster it is "
-                                 "lost (one simulate call of all designs per thruster)"))(metric)
+                    description=(f"each thruster {what} in turn at {at:g} s in a level hover under {controller}: "
+                                 f"position within {bound:g} m for {hold:g} s after ({held_col}), the largest "
+                                 "distance (m, empty: a run stopped) and the thruster whose fault gives it (one "
+                                 "simulate call of all designs per thruster)"))(metric)
     return metric
 
 
