@@ -586,7 +586,7 @@ def _one_failure_table(path):
     return (margin == [0.1714, 0.1681, 0.1581, 0.1416, 0.1187, 0.0911, 0.063]
             and spin == [0.0, 246.3, 173.3, 140.6, 120.9, 107.8, 99.1]
             and np.all(np.asarray(data["survives_one_failure"], dtype=float) == 1)
-            and np.asarray(data["one_failure_controllable"], dtype=float).tolist() == [0, 0, 0, 1, 1, 1, 1])
+            and np.asarray(data["one_failure_controllable"], dtype=float).tolist() == [0, 1, 1, 1, 1, 1, 1])
 
 
 def _distinct(commands):

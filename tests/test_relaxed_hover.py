@@ -47,7 +47,7 @@ def test_the_ionocraft_without_thruster_1_spins_on_two_thrusters(ehdav_lost_1):
         assert s.thrust[2] == pytest.approx(s.thrust[3], rel=1e-9)
         force = EHDAV.allocation_matrix()[:3] @ s.thrust
         np.testing.assert_allclose(force, EHDAV.mass * EHDAV.gravity * s.axis_body, rtol=1e-12, atol=1e-18)
-        assert s.margin_n == 0.0 and not s.controllable
+        assert s.margin_n == 0.0 and s.controllable      # PBH; the raw Kalman matrix has no rank (see below)
 
 
 def test_substituted_into_the_rigid_body_equations_it_is_an_equilibrium(ehdav_lost_1):
@@ -125,7 +125,10 @@ def test_the_reduced_attitude_linearization_matches_finite_differences(ehdav_los
     np.testing.assert_allclose(B, B_fd, rtol=1e-6, atol=1e-6 * np.abs(B).max())
     import control
 
-    C = control.ctrb(A, B)                                  # python-control's Kalman matrix: the same verdict
+    # python-control's Kalman matrix of the system in scaled time (t' = |A| t) and units (B to unit size): the
+    # same verdict as the PBH test (the raw Kalman matrix of a fast spin spans 24 orders of magnitude)
+    w = np.linalg.norm(A, 2)
+    C = control.ctrb(A / w, B / np.linalg.norm(B, 2))
     rank = np.linalg.matrix_rank(C, tol=1e-9 * np.linalg.norm(C, 2))
     assert (rank == 5) == s.controllable
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .relaxed_hover import RESIDUAL_TOLERANCE
+from .relaxed_hover import RESIDUAL_TOLERANCE, reduced_attitude_controllable, reduced_attitude_linearization
 
 __all__ = ["FailureHover", "single_failure_hover", "single_failure_hover_of", "DEFAULT_STARTS"]
 
@@ -135,32 +135,10 @@ def _solve(z, lower, scale, args):
 
 
 def _controllable(Wt, J, D, n, r):
-    """Rank test of the reduced attitude's linearization (:func:`reduced_attitude_linearization`), batched."""
-    R, _, k = Wt.shape
-    w = r[:, None] * n
-    helper = np.eye(3)[np.argmin(np.abs(n), axis=1)]
-    e1 = np.cross(n, helper)
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    E = np.stack([e1, np.cross(n, e1)], axis=2)                     # (R, 3, 2)
-
-    def skew(v):
-        out = np.zeros(v.shape[:-1] + (3, 3))
-        out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-        out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
-        return out
-
-    Et = np.swapaxes(E, 1, 2)
-    A = np.zeros((R, 5, 5))
-    A[:, :2, :2] = Et @ (-skew(w)) @ E
-    A[:, :2, 2:] = Et @ skew(n)
-    A[:, 2:, 2:] = (skew(J * w) - skew(w) * J[:, None, :] - D[:, :, None] * np.eye(3)) / J[:, :, None]
-    B = np.zeros((R, 5, k))
-    B[:, 2:] = Wt / J[:, :, None]
-    blocks = [B]
-    for _ in range(4):
-        blocks.append(A @ blocks[-1])
-    s = np.linalg.svd(np.concatenate(blocks, axis=2), compute_uv=False)
-    return np.sum(s > np.maximum(s[:, :1], 1e-300) * 1e-9, axis=1) >= 5
+    """The PBH test of the reduced attitude's linearization, batched (Wt: the working thrusters' torque rows)."""
+    W = np.concatenate([np.zeros(Wt.shape[:-2] + (3, Wt.shape[-1])), Wt], axis=-2)
+    A, B = reduced_attitude_linearization(W, J, D, n, r)
+    return reduced_attitude_controllable(A, B)
 
 
 def single_failure_hover(allocation, thrust_limits, inertia, damping, weight, starts=DEFAULT_STARTS, seed=0):

@@ -40,7 +40,8 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["RelaxedHover", "RelaxedHoverSolution", "relaxed_hover", "reduced_attitude_linearization", "plane_basis"]
+__all__ = ["RelaxedHover", "RelaxedHoverSolution", "relaxed_hover", "reduced_attitude_linearization", "plane_basis",
+           "reduced_attitude_controllable", "PBH_TOLERANCE"]
 
 #: A candidate counts as a solution when its residuals (force over m g, torques over m g l) are below this.
 RESIDUAL_TOLERANCE = 1e-10
@@ -186,7 +187,7 @@ def _residual_parts(W, J, D, weight):
 
 
 def reduced_attitude_linearization(W, inertia, damping, axis, rate):
-    """The linearized reduced attitude about a relaxed hover: (A (5, 5), B (5, k)).
+    """The linearized reduced attitude about a relaxed hover: (A (..., 5, 5), B (..., 5, k)), batched.
 
     States: the world's up direction in body axes, zeta = R^T e_z, in two
     coordinates of the plane normal to the axis n (zeta' = zeta x w), and the
@@ -194,66 +195,108 @@ def reduced_attitude_linearization(W, inertia, damping, axis, rate):
 
     Parameters
     ----------
-    W : array_like, shape (6, k)
+    W : array_like, shape (..., 6, k)
         Allocation of the working thrusters (force, torque; body axes).
-    inertia, damping : array_like, shape (3,)
+    inertia, damping : array_like, shape (..., 3)
         Principal inertias (kg m^2) and rotational damping (N m s/rad).
-    axis : array_like, shape (3,)
+    axis : array_like, shape (..., 3)
         The spin axis n (body, unit).
-    rate : float
+    rate : float or array_like, shape (...)
         r (rad/s).
 
     Returns
     -------
     A, B : numpy.ndarray
+        Leading axes those of the arguments (none for one relaxed hover).
     """
     J = np.asarray(inertia, dtype=float)
     D = np.asarray(damping, dtype=float)
     n = np.asarray(axis, dtype=float)
-    w = rate * n
+    W = np.asarray(W, dtype=float)
+    w = np.asarray(rate, dtype=float)[..., None] * n
     E = plane_basis(n)
-
-    def skew(v):
-        return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
+    Et = np.swapaxes(E, -1, -2)
+    eye = np.eye(3)
     # d zeta = E a: a' = E^T (E a x w + n x d w); J d w' = W_tau d u - (d w x J w + w x J d w) - D d w
-    A = np.zeros((5, 5))
-    A[:2, :2] = E.T @ (-skew(w)) @ E
-    A[:2, 2:] = E.T @ skew(n)
-    A[2:, 2:] = (skew(J * w) - skew(w) @ np.diag(J) - np.diag(D)) / J[:, None]
-    B = np.zeros((5, np.shape(W)[1]))
-    B[2:] = np.asarray(W, dtype=float)[3:] / J[:, None]
+    lead = np.broadcast_shapes(J.shape[:-1], D.shape[:-1], n.shape[:-1], w.shape[:-1], W.shape[:-2])
+    A = np.zeros(lead + (5, 5))
+    A[..., :2, :2] = Et @ (-_skew(w)) @ E
+    A[..., :2, 2:] = Et @ _skew(n)
+    A[..., 2:, 2:] = (_skew(J * w) - _skew(w) * J[..., None, :] - D[..., :, None] * eye) / J[..., :, None]
+    B = np.zeros(lead + (5, W.shape[-1]))
+    B[..., 2:, :] = W[..., 3:, :] / J[..., :, None]
     return A, B
 
 
+def _skew(v):
+    """The cross-product matrices (..., 3, 3) of vectors (..., 3)."""
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return out
+
+
 def plane_basis(axis):
-    """The orthonormal basis E (3, 2) of the plane normal to a unit axis that the reduced attitude's coordinates use.
+    """The orthonormal basis E (..., 3, 2) of the plane normal to a unit axis that the reduced attitude uses.
 
     Parameters
     ----------
-    axis : array_like, shape (3,)
+    axis : array_like, shape (..., 3)
         The unit spin axis n (body).
 
     Returns
     -------
-    numpy.ndarray, shape (3, 2)
+    numpy.ndarray, shape (..., 3, 2)
         Columns e1 and n x e1.
     """
     n = np.asarray(axis, dtype=float)
-    helper = np.eye(3)[int(np.argmin(np.abs(n)))]
+    helper = np.eye(3)[np.argmin(np.abs(n), axis=-1)]
     e1 = np.cross(n, helper)
-    e1 /= np.linalg.norm(e1)
-    return np.column_stack([e1, np.cross(n, e1)])
+    e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
+    return np.stack([e1, np.cross(n, e1)], axis=-1)
 
 
-def _controllable(A, B):
-    n = A.shape[0]
-    blocks = [B]
-    for _ in range(n - 1):
-        blocks.append(A @ blocks[-1])
-    C = np.hstack(blocks)
-    s = np.linalg.svd(C, compute_uv=False)
-    return bool(s.size and s[-1 if C.shape[1] >= n else 0] > 0 and np.sum(s > s[0] * 1e-9) >= n)
+#: Relative size (to the largest singular value) below which a PBH matrix ``[lambda I - A, B]`` has lost rank.
+PBH_TOLERANCE = 1e-8
+
+
+def reduced_attitude_controllable(A, B):
+    """Whether linearizations (A, B) are controllable, by the PBH test on a scaled B, batched.
+
+    ``[lambda I - A, B]`` must have full row rank at every eigenvalue of A.
+    B is scaled to the size of A first (its column space is what counts):
+    a spin of 200 rad/s gives A entries of 200 and B entries of 1e6 per
+    newton, whose Kalman matrix ``[B, AB, ..., A^4 B]`` spans 24 orders of
+    magnitude and has no meaningful rank in floating point.
+
+    Parameters
+    ----------
+    A : array_like, shape (..., n, n)
+    B : array_like, shape (..., n, k)
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (...)
+
+    >>> bool(reduced_attitude_controllable(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])))
+    True
+    >>> bool(reduced_attitude_controllable(np.eye(2), np.array([[1.0], [1.0]])))
+    False
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n = A.shape[-1]
+    size_a = np.linalg.norm(A, axis=(-2, -1))
+    size_b = np.linalg.norm(B, axis=(-2, -1))
+    scale = np.where(size_b > 0, np.maximum(size_a, 1.0) / np.where(size_b > 0, size_b, 1.0), 0.0)
+    Bs = B * scale[..., None, None]
+    lam = np.linalg.eigvals(A)                                       # (..., n)
+    eye = np.eye(n)
+    M = np.concatenate([np.broadcast_to(lam[..., :, None, None] * eye - A[..., None, :, :], lam.shape + (n, n)),
+                        np.broadcast_to(Bs[..., None, :, :].astype(complex), lam.shape + Bs.shape[-2:])], axis=-1)
+    sv = np.linalg.svd(M, compute_uv=False)                          # (..., n, n)
+    ok = sv[..., n - 1] > PBH_TOLERANCE * np.maximum(sv[..., 0], 1e-300)
+    return np.all(ok, axis=-1) & (size_b > 0)
 
 
 def relaxed_hover(vehicle, failed=(), damping=None, starts=60, seed=0):
@@ -342,7 +385,7 @@ def _relaxed_hover(vehicle, failed, working, W, lo, hi, damping, starts, seed):
             margin = float(np.min(np.minimum(u - lo, hi - u)))
             out.append(RelaxedHoverSolution(
                 thrust=thrust, rate_rad_s=r, axis_body=n, angular_velocity_body=r * n, margin_n=margin,
-                family_dimension=int(family), controllable=_controllable(A, B),
+                family_dimension=int(family), controllable=bool(reduced_attitude_controllable(A, B)),
                 open_loop_eigenvalues=np.linalg.eigvals(A),
                 residual=float(np.max(np.abs(residual(np.append(u, r)))))))
         return out
