@@ -23,7 +23,10 @@ Baselines (all written here in plain NumPy/SciPy):
 * for the constrained allocation (``controller="lqr-allocation"``), our own
   clipping LQR in the same run: N = 10,000 on the same hover recovery, and
   on a yaw step at thrust-to-weight 1.5 with 5 % thrust and mass errors,
-  where the commands leave the limits (target: >= 50 % of the LQR's rate).
+  where the commands leave the limits (target: >= 50 % of the LQR's rate);
+* for the compiled wrench laws (``geometric``, ``cascaded``), their own NumPy
+  forms (once per step outside the kernel, the tests' reference) and the
+  lqr-allocation law in the same run: quaternion model, N = 2,000.
 
 ``--memory`` runs ``ionocraft simulate`` of N = 100,000 vehicles for 10 s
 (hover recovery, 5 % mass spread, records every 100 steps) as a process
@@ -281,6 +284,38 @@ def main(argv=None):
     quaternion_ratio = model_rates["rigid_body"] / model_rates["quaternion"]
     print(f"ratio rigid_body / quaternion, batched: {quaternion_ratio:.2f} (target <= 1.3)")
 
+    # ---------------------------------------------------------------- the compiled wrench laws, against their NumPy
+    # forms (once per step outside the kernel) in the same run, quaternion model, 2,000 vehicles
+    import dataclasses
+
+    from ionocraft.control import registry
+
+    n_wrench = 2_000
+    wrench_rates = {}
+    for name in ("lqr-allocation", *registry.wrench_laws()):
+        for form in (("compiled", "numpy") if name in registry.wrench_laws() else ("compiled",)):
+            seconds = 2.0 if form == "compiled" else (0.1 if args.quick else 0.3)
+            saved = registry.specs()
+            if form == "numpy":
+                registry._SPECS = tuple(dataclasses.replace(sp, law="feedback") if sp.name == name else sp
+                                        for sp in saved)
+            try:
+                def wrench_batch(name=name, seconds=seconds):
+                    return simulate(vehicle, scen, duration=seconds, dt=DT, n_vehicles=n_wrench, record_every=100,
+                                    progress=False, model="quaternion", controller=name)
+
+                with prefer_batched():
+                    simulate(vehicle, scen, duration=0.1, n_vehicles=2, model="quaternion", controller=name)
+                t_w, _ = best_of(wrench_batch, 2 if form == "compiled" else 1)
+            finally:
+                registry._SPECS = saved
+            wrench_rates[name, form] = n_wrench * round(seconds / DT) / t_w
+            print(f"ours, {name} ({form}), quaternion model, N = {n_wrench}: "
+                  f"{wrench_rates[name, form]:,.0f} vehicle-steps/s ({t_w:.2f} s for {seconds} s)")
+    for name in registry.wrench_laws():
+        print(f"ratio {name} compiled / its NumPy form: {wrench_rates[name, 'compiled'] / wrench_rates[name, 'numpy']:.1f}; "
+              f"/ lqr-allocation: {wrench_rates[name, 'compiled'] / wrench_rates['lqr-allocation', 'compiled']:.2f}")
+
     # ---------------------------------------------------------------- constrained allocation
     def alloc_batch():
         return simulate(vehicle, scen, duration=DURATION, dt=DT, controllers=ctrl, n_vehicles=N_BATCH,
@@ -335,6 +370,10 @@ def main(argv=None):
         "rigid_body_vehicle_steps_per_s": model_rates["rigid_body"],
         "quaternion_vehicle_steps_per_s": model_rates["quaternion"],
         "rigid_body_vs_quaternion": quaternion_ratio,
+        **{f"{name}_compiled_vs_numpy": wrench_rates[name, "compiled"] / wrench_rates[name, "numpy"]
+           for name in registry.wrench_laws()},
+        **{f"{name}_vs_lqr_allocation": wrench_rates[name, "compiled"] / wrench_rates["lqr-allocation", "compiled"]
+           for name in registry.wrench_laws()},
         "targets_met": {k: bool(figures_v >= v) for (k, v), figures_v in
                         zip(targets.items(), (single, batched))},
     }
