@@ -208,7 +208,7 @@ def test_the_kernel_sees_the_gimbal_lock_as_numpy_does(ehdav):
 
 @pytest.mark.parametrize("kwargs, text", [
     (dict(model="euler"), "unknown model 'euler'"),
-    (dict(model="quaternion", controller="geometric", method="adaptive"), "acts once per step"),
+    (dict(model="quaternion", controller="cascaded", method="adaptive"), "acts once per step"),
     (dict(model="quaternion", controller="cascaded", hold="none"), "hold must be 'step'"),
 ])
 def test_bad_combinations_get_one_line(ehdav, kwargs, text):

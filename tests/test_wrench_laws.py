@@ -155,3 +155,14 @@ def test_the_measured_state_is_step_feedbacks(quaternion_model, ehdav):
                                             noise_std=noise, seed=5))
     expect, _ = feedback.measure(x.T, 7)
     np.testing.assert_allclose(xm.T, expect, rtol=1e-12, atol=1e-14)
+
+
+def test_geometric_flies_the_adaptive_solver(ehdav):
+    """geometric has no state of its own: the adaptive solver evaluates its compiled law at the solver's states, and
+    agrees with RK4 at a fine step with the law at every stage."""
+    adaptive = simulate(ehdav, scenario="hover-recovery", controller="geometric", model="rigid_body", duration=0.1,
+                        method="adaptive")
+    fine = simulate(ehdav, scenario="hover-recovery", controller="geometric", model="rigid_body", duration=0.1,
+                    hold="none", dt=2e-5)
+    assert adaptive.provenance["settings"]["hold"] == "continuous"
+    np.testing.assert_allclose(np.asarray(adaptive.states)[0, -1], np.asarray(fine.states)[0, -1], atol=1e-10)

@@ -316,6 +316,9 @@ class WrenchSchedule:
         self.excitation = excitation
         self.width = 1 if excitation is None else excitation.width
         self.breaks = [] if excitation is None else list(excitation.breaks)
+        if maneuver is not None and hasattr(maneuver, "start"):
+            # the maneuver's references start and end there (an adaptive solver's segments end there)
+            self.breaks = sorted({*self.breaks, float(maneuver.start), float(maneuver.start + maneuver.duration)})
 
     def table(self, times):
         """The rows (T, M [+ MANEUVER_ROWS], V) at the times (s).

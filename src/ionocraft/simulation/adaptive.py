@@ -17,11 +17,13 @@ import numpy as np
 from .jit import _named, _rebuilt, _scalar
 from .loop import (
     _FORCEINLINE_MEMO,
+    MODEL_CODES,
     _derivative,
     _derivative_quaternion,
     _law_and_control,
     _observe_quaternion,
     _trig,
+    _wrench_step,
 )
 
 __all__ = ["adaptive_functions"]
@@ -41,6 +43,10 @@ def closed_loop_thrust(states, step, s_row, ctrl, schedule, vid, out_cmd, out_ap
     nb = states.shape[1]
     t = np.empty((6, nb))
     err = np.empty((12, nb))
+    if _ADAPTIVE_WRENCH:
+        # a compiled wrench law: its thrusts become the law's feed-forward row (from the paper states here)
+        xm = np.empty((13, nb))
+        _wrench_paper(ctrl, schedule, states, step, s_row, vid, nb, xm)
     _trig(states, t, nb)
     _law(ctrl, schedule, states, t, step, s_row, vid, nb, err, out_cmd, out_app, out_limited)
 
@@ -64,6 +70,9 @@ def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
     u_cmd = np.empty((m, nb))
     u_app = np.empty((m, nb))
     lim = np.zeros((m, nb), dtype=np.int64)
+    if _ADAPTIVE_WRENCH:
+        xm = np.empty((13, nb))
+        _wrench(ctrl, schedule, states, step, s_row, vid, nb, xm)
     if _ADAPTIVE_QUAT:
         # the quaternion model (13 states): the law sees the paper state
         xp = np.empty((12, nb))
@@ -76,8 +85,11 @@ def closed_loop_rhs(states, step, s_row, ctrl, schedule, plant, vid, out):
         _derivative(plant.model, states, t, w, plant.params, plant.wind, out, nb)
 
 
-#: whether the adaptive pair is the quaternion model's (a compile-time constant of each pair's globals)
+#: whether the adaptive pair is the quaternion model's, and whether it flies a compiled wrench law (compile-time
+#: constants of each pair's globals), and the wrench law's steps (of the model's states, of paper states)
 _ADAPTIVE_QUAT = False
+_ADAPTIVE_WRENCH = False
+_wrench = _wrench_paper = None
 
 
 #: the adaptive path's compiled (closed_loop_rhs, closed_loop_thrust), by (actuation, noise, allocate), made on
@@ -105,7 +117,7 @@ def _adaptive_pair(namespace, suffix):
     return tuple(made)
 
 
-def adaptive_functions(allocate=False, actuation="thrust", noise=False, quaternion=False):
+def adaptive_functions(allocate=False, actuation="thrust", noise=False, quaternion=False, wrench=False):
     """``(closed_loop_rhs, closed_loop_thrust)`` for the adaptive path, with the allocator if `allocate`.
 
     Parameters
@@ -120,18 +132,28 @@ def adaptive_functions(allocate=False, actuation="thrust", noise=False, quaterni
     quaternion : bool, optional
         ``closed_loop_rhs`` of the ``quaternion`` model (13 states per
         vehicle; ``closed_loop_thrust`` takes paper states either way).
+    wrench : bool, optional
+        A compiled wrench law (:mod:`ionocraft.control.wrench`, chosen at run
+        time by the controller's features) gives the command, evaluated at
+        the solver's states (a law with no state of its own: ``geometric``).
 
     Returns
     -------
     tuple of numba dispatchers
     """
-    key = (actuation, bool(noise), bool(allocate), bool(quaternion))
+    key = (actuation, bool(noise), bool(allocate), bool(quaternion), bool(wrench))
     if key not in _ADAPTIVE:
         # the law of the one-vehicle kernel variant with the same options: its compiled helpers are shared
-        law, control, _ = _law_and_control(actuation, noise, allocate, False, False)
-        namespace = dict(globals(), _law=law, _control=control, _ADAPTIVE_QUAT=bool(quaternion))
+        law, control, made = _law_and_control(actuation, noise, allocate, False, False)
+        namespace = dict(globals(), _law=law, _control=control, _ADAPTIVE_QUAT=bool(quaternion),
+                         _ADAPTIVE_WRENCH=bool(wrench))
+        if wrench:
+            model = MODEL_CODES["quaternion" if quaternion else "rigid_body"]
+            namespace.update(_wrench=_wrench_step(model, noise, made.sensor_noise),
+                             _wrench_paper=_wrench_step(MODEL_CODES["rigid_body"], noise, made.sensor_noise))
         _ADAPTIVE[key] = _adaptive_pair(namespace, f"_{actuation}{'_noise' if noise else ''}"
                                                    f"{'_allocation' if allocate else ''}"
-                                                   f"{'_quaternion' if quaternion else ''}")
+                                                   f"{'_quaternion' if quaternion else ''}"
+                                                   f"{'_wrench' if wrench else ''}")
     return _ADAPTIVE[key]
 

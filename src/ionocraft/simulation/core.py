@@ -401,7 +401,8 @@ def run(o):
             _, kernel_gains = o.spec.kernel_law()
             setup["wrench_gains"], wrench_settings = kernel_gains(context)
             setup["wrench_law"] = wrench_laws().index(o.spec.name) + 1
-            setup["schedule"] = WrenchSchedule(o.m, o.dt, maneuver, excitation, hold=o.hold)
+            setup["schedule"] = WrenchSchedule(o.m, o.dt, maneuver, excitation,
+                                               hold=o.hold if o.method == "rk4" else "none")
         else:
             feedback_ctrl = o.spec.feedback_factory()(context)
             setup["schedule"] = feedback_ctrl

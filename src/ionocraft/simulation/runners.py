@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from ..control.law import FEATURE_ALLOCATE, PER_VEHICLE_FIELDS
+from ..control.law import FEATURE_ALLOCATE, FEATURE_WRENCH, PER_VEHICLE_FIELDS
 from ..control.law import controller as make_controller
 from ..io.progress import (
     AUTO_SECONDS,
@@ -210,7 +210,8 @@ def _run_adaptive(setup, n, m, total, dt, model, seed, yaw_frame, actuation, rec
     ns = len(QUATERNION_STATE_NAMES) if quaternion else N_STATES
     ctrl, plant = _kernel_layout(setup, seed, yaw_frame, actuation, model)
     closed_loop_rhs, closed_loop_thrust = adaptive_functions(bool(ctrl.features & FEATURE_ALLOCATE), actuation,
-                                                             bool(ctrl.has_noise), quaternion)
+                                                             bool(ctrl.has_noise), quaternion,
+                                                             wrench=bool(ctrl.features & FEATURE_WRENCH))
 
     def paper(x):
         """Paper states (..., 12) of the solver's states (..., ns)."""

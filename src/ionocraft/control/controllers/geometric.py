@@ -20,7 +20,7 @@ from ..wrench import WRENCH_ROWS, gain_rows, make_helpers
 
 SPEC = ControllerSpec(
     name="geometric", order=50, law="wrench", allocate=True, needs_linearization=False, needs_rotation=True,
-    maneuvers=True, sampled=True, own_design=True, step_seconds=2e-5,
+    maneuvers=True, own_design=True, step_seconds=2e-5,
     summary="the SO(3) controller of Lee et al. 2010 (any attitude, flips; through the allocator)")
 
 
