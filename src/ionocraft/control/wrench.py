@@ -205,8 +205,9 @@ def make_measure(jit, scalar, sensor_noise, quaternion_model, noise):
         The law's ``sensor_noise(seed, vehicle, step, channel)`` (:func:`ionocraft.control.law.make_law`).
     quaternion_model : bool
         The kernel's states `x` are ``quaternion``-model states (13 rows), else paper states (12 rows).
-    noise : bool
-        Sensor noise is drawn (``c.noise_std``, paper channels, as :class:`ionocraft.control.feedback.StepFeedback`).
+    noise : bool or None
+        Sensor noise is drawn (``c.noise_std``, paper channels, as :class:`ionocraft.control.feedback.StepFeedback`);
+        None: as ``c.has_noise`` says, at run time.
 
     Returns
     -------
@@ -227,13 +228,16 @@ def make_measure(jit, scalar, sensor_noise, quaternion_model, noise):
         return (cy * cp * cr + sy * sp * sr, cy * cp * sr - sy * sp * cr, cy * sp * cr + sy * cp * sr,
                 sy * cp * cr - cy * sp * sr)
 
+    fixed_noise = -1 if noise is None else int(bool(noise))
+
     @jit
     def measure(c, x, step, vehicles, nb, xm):
         noise_std = c.noise_std
         seed = c.seed
+        drawing = fixed_noise == 1 or (fixed_noise < 0 and c.has_noise)
         z = np.zeros(12)
         for b in range(nb):
-            if noise:
+            if drawing:
                 for j in range(12):
                     s = noise_std[j, b]
                     z[j] = s * sensor_noise(seed, vehicles[b], step, j) if s != 0.0 else 0.0
@@ -245,7 +249,7 @@ def make_measure(jit, scalar, sensor_noise, quaternion_model, noise):
                 qx = x[7, b]
                 qy = x[8, b]
                 qz = x[9, b]
-                if noise:
+                if drawing:
                     dw, dx, dy, dz = quaternion_of_euler(z[8], z[6], z[10])     # a small rotation, body frame
                     xm[6, b] = qw * dw - qx * dx - qy * dy - qz * dz
                     xm[7, b] = qw * dx + qx * dw + qy * dz - qz * dy

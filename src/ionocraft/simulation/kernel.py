@@ -171,10 +171,11 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
     variant = (int(plant.model), _ACTUATION_NAMES[int(ctrl.actuation)], bool(ctrl.has_noise),
                bool(features & FEATURE_ALLOCATE), bool(features & FEATURE_INTEGRATE), bool(features & FEATURE_LAG),
                bool(features & FEATURE_WRENCH))
-    single = _runner(1, *variant)
+    single_variant = _single_variant(variant)
+    single = _runner(1, *single_variant)
     if n == 1:
         whole = step0 == 0 and n_steps >= total_steps
-        if (whole or stepped) and _interpret_instead(variant, single, (0, 1, 0) + args,
+        if (whole or stepped) and _interpret_instead(single_variant, single, (0, 1, 0) + args,
                                                      total_steps * (2 if hold == 1 else 1), first=step0 == 0,
                                                      last=step0 >= total_steps if stepped else True):
             return
@@ -204,6 +205,21 @@ def simulate_kernel(state, ctrl, schedule, plant, out, step0, n_steps, total_ste
         if stepped and step0 >= total_steps and _STEPPED_POOL:
             _STEPPED_POOL["pool"].shutdown(wait=True)
             _STEPPED_POOL.clear()
+
+
+def _single_variant(variant):
+    """The one-vehicle variant that flies `variant` (model, actuation, noise, allocate, integrate, lag, wrench).
+
+    The plain LQR with the thrust actuation (the default, and the one-vehicle benchmark) has a variant of its
+    own; every other option set flies the model's *general* variant, which reads the options from the
+    controller at run time (:func:`ionocraft.simulation.loop._runner` with actuation None): one compilation
+    per model serves them all (the test suite compiled 22 one-vehicle variants of 12-17 s of CPU each), for
+    a one-vehicle rate a little below a variant of its own.
+    """
+    model, actuation, noise, allocate, integrate, lag, wrench = variant
+    if actuation == "thrust" and not (noise or allocate or integrate or lag or wrench):
+        return variant
+    return (model, None, None, None, None, None, None)
 
 
 #: the thread pool of the run being made step by step (:func:`_stepped_pool`)

@@ -21,7 +21,7 @@ import numba
 import numpy as np
 
 from ..control import registry
-from ..control.law import WRENCH_SHIFT, Controller, make_law
+from ..control.law import FEATURE_WRENCH, WRENCH_SHIFT, Controller, make_law
 from ..control.wrench import make_measure
 from .jit import _called, _inline, _named, _rebuilt, _scalar
 from .phases import (  # noqa: F401 (the block loop's globals; re-exported to the kernel and the adaptive path)
@@ -121,11 +121,14 @@ _LAWS = {}
 
 
 def _law_and_control(actuation, noise, allocate, integrate, lag):
-    """The law (:func:`ionocraft.control.law.make_law`) with these options fixed, and its control (cached)."""
-    key = (actuation, bool(noise), bool(allocate), bool(integrate), bool(lag))
+    """The law (:func:`ionocraft.control.law.make_law`) with these options fixed, and its control (cached).
+
+    An option given as None is read from the Controller at run time (the general variants).
+    """
+    key = (actuation, *(None if v is None else bool(v) for v in (noise, allocate, integrate, lag)))
     if key not in _LAWS:
-        made = make_law(jit=_inline, scalar_jit=_scalar, actuation=actuation, noise=bool(noise),
-                        allocate=bool(allocate), integrate=bool(integrate), lag=bool(lag))
+        made = make_law(jit=_inline, scalar_jit=_scalar, actuation=key[0], noise=key[1], allocate=key[2],
+                        integrate=key[3], lag=key[4])
         _LAWS[key] = (made.control, _make_control(made.control), made)
     return _LAWS[key]
 
@@ -143,15 +146,16 @@ def _wrench_step(model, noise, sensor_noise):
     into the block controller's feed-forward row (the compiled law's gain is zero).  Every wrench law is
     in the one variant (a branch on the number): one compilation per model serves them all.
     """
-    key = (int(model), bool(noise))
+    key = (int(model), None if noise is None else bool(noise))
     if key not in _WRENCH_STEPS:
         laws = [registry.get(name).kernel_law()[0](_called, _scalar) for name in registry.wrench_laws()]
-        measure = make_measure(_called, _scalar, sensor_noise, model == MODEL_CODES["quaternion"], bool(noise))
+        measure = make_measure(_called, _scalar, sensor_noise, model == MODEL_CODES["quaternion"], key[1])
         dispatch = _law_chain(laws, 1)
 
         def step(c, schedule, x, k, row, vehicles, nb, xm):
-            measure(c, x, k, vehicles, nb, xm)
-            dispatch(c.features >> WRENCH_SHIFT, c, schedule, row, k, vehicles, xm, nb)
+            if (c.features & FEATURE_WRENCH) != 0:           # (always, but in a general variant)
+                measure(c, x, k, vehicles, nb, xm)
+                dispatch(c.features >> WRENCH_SHIFT, c, schedule, row, k, vehicles, xm, nb)
 
         _WRENCH_STEPS[key] = _called(step)
     return _WRENCH_STEPS[key]
@@ -194,10 +198,14 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
     the actuation, the noise and the allocation are compile-time constants too, so a variant
     compiles only the code it runs (the first simulation after install
     compiles one variant, not all of them).  `wrench`: a compiled wrench law gives the thrust
-    command (:func:`_wrench_step`; the law chosen at run time).
+    command (:func:`_wrench_step`; the law chosen at run time).  `actuation` None makes the model's
+    *general* variant: the actuation, noise, allocation, integral action, actuator dynamics and a
+    wrench law all read from the Controller at run time (the one-vehicle runs with options,
+    :func:`ionocraft.simulation.kernel._single_variant`).
     One source for all variants.
     """
-    key = (actuation, bool(noise), bool(allocate), bool(integrate), bool(lag))
+    general = actuation is None
+    key = (actuation, noise, allocate, integrate, lag)
     block = fixed_nb if fixed_nb > 0 else BLOCK
 
     def run_blocks(first, stride, vehicle_offset, state, ctrl, schedule, plant, out, step0, n_steps, total_steps,
@@ -445,15 +453,16 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
 
     model_name = {v: k for k, v in MODEL_CODES.items()}[model]
     # a name per variant: numba's cache keeps one index file per name
-    name = (f"run_blocks_{fixed_nb or 'n'}_{model_name}_{actuation}{'_noise' if noise else ''}"
+    name = (f"run_blocks_{fixed_nb or 'n'}_{model_name}_any" if general else
+            f"run_blocks_{fixed_nb or 'n'}_{model_name}_{actuation}{'_noise' if noise else ''}"
             f"{'_allocation' if allocate else ''}{'_integral' if integrate else ''}{'_lag' if lag else ''}"
             f"{'_wrench' if wrench else ''}")
     # The variant's law and model are globals of its own namespace, not closure cells: numba's cache
     # keys a closure by the pickles of its cells, and a compiled function pickles differently in every
     # process (the cache would never hit).  The cells left are the integers fixed_nb and block.
     # the block copy and write-back of this variant, with its own compile-time flags
-    helpers = {"_COPY_OPTIONS": bool(allocate or integrate or lag or wrench), "_NS": STATE_ROWS[model],
-               "_QUAT": model == MODEL_CODES["quaternion"], "_WRENCH": bool(wrench)}
+    helpers = {"_COPY_OPTIONS": general or bool(allocate or integrate or lag or wrench), "_NS": STATE_ROWS[model],
+               "_QUAT": model == MODEL_CODES["quaternion"], "_WRENCH": general or bool(wrench)}
     helper_ns = dict(globals(), **helpers)
 
     def variant_of(fn):
@@ -462,7 +471,7 @@ def _make_block_runner(fixed_nb, model, actuation, noise, allocate=False, integr
         return _inline(copy)
 
     made = _law_and_control(*key)
-    wrench_step = _wrench_step(model, noise, made[2].sensor_noise) if wrench else None
+    wrench_step = _wrench_step(model, noise, made[2].sensor_noise) if (wrench or general) else None
     namespace = dict(globals(), _variant_control=made[1], _variant_derivative=_DERIVATIVES[model],
                      _variant_wrench=wrench_step,
                      _block_controller=variant_of(_block_controller), _write_back=variant_of(_write_back), **helpers)
@@ -486,8 +495,14 @@ _FORCEINLINE_MEMO = {}
 
 
 def _runner(fixed_nb, model, actuation, noise, allocate=False, integrate=False, lag=False, wrench=False):
-    """The compiled block loop of a variant (made on first use; see :func:`_make_block_runner`)."""
-    key = (fixed_nb, int(model), actuation, bool(noise), bool(allocate), bool(integrate), bool(lag), bool(wrench))
+    """The compiled block loop of a variant (made on first use; see :func:`_make_block_runner`).
+
+    `actuation` None: the general variant of the model, every option read from the Controller at run time.
+    """
+    if actuation is None:
+        key = (fixed_nb, int(model), None, None, None, None, None, None)
+    else:
+        key = (fixed_nb, int(model), actuation, bool(noise), bool(allocate), bool(integrate), bool(lag), bool(wrench))
     if key not in _RUNNERS:
         _RUNNERS[key] = _make_block_runner(*key)
     return _RUNNERS[key]
