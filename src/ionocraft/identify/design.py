@@ -185,6 +185,11 @@ def design_input(vehicle, estimate, duration, *, dt=1e-3, attitude_bound=0.1, mo
     sol = minimize(cost, start, method="Nelder-Mead", options={"maxfev": int(max_evaluations), "xatol": 0.05})
     cycles, amp, u = candidate(sol.x)
     value, states = _fisher(vehicle, est, t, u, model, sig)
+    flown = float(np.max(np.abs(states[:, [6, 8]])))
+    if flown > attitude_bound:              # the tilt's couplings: scale the sines into the bound
+        amp = amp * attitude_bound / flown * 0.999
+        u, _ = _thrust(vehicle, t, cycles, amp, phases)
+        value, states = _fisher(vehicle, est, t, u, model, sig)
     record = provenance("thrust input", vehicle=vehicle, model=model, seed=seed, settings={
         "estimate": names, "duration": duration, "dt": dt, "attitude_bound_rad": attitude_bound,
         "design": "D-optimal (max log det S^T S), windowed sines per axis, Nelder-Mead over the cycles",

@@ -186,7 +186,7 @@ def identifiability(sensitivity, names, rtol=IDENTIFIABLE_RTOL):
     for k in np.flatnonzero(rel < rtol):
         v = vt[k] / norms[live]          # back to the parameters' own scales
         v = v / np.max(np.abs(v))
-        moved = [j for j in np.argsort(-np.abs(v)) if abs(v[j]) > 0.05]
+        moved = [j for j in range(len(v)) if abs(v[j]) > 0.05]          # in the order the names were given
         who = [names[live[j]] for j in moved]
         if len(moved) >= 2:
             a, b = who[0], who[1]
