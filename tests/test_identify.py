@@ -44,8 +44,8 @@ def _schedule(vehicle, duration, cycles=(2.0, 3.0, 2.5), amp=0.05):
 
 def test_coverage_of_the_2_sigma_intervals_over_200_seeded_repetitions(tilted):
     """Every estimated parameter within its 2-sigma interval in about 95 % of 200 noisy logs (batched fits)."""
-    names = ["alpha", "inertia_roll", "inertia_pitch", "inertia_yaw"]
-    truth = np.array([0.23, 6.0e-10, 5.2e-10, 1.2e-9])
+    names = ["inertia_roll", "inertia_pitch", "inertia_yaw", "gain_1"]
+    truth = np.array([6.0e-10, 5.2e-10, 1.2e-9, 1.03])
     t, u = _schedule(tilted, 0.3)
     est = estimands(tilted, names)
     clean, ok = replay(tilted, est, truth[None], np.zeros(12), log_from_arrays(t, np.zeros((t.size, 1)), ["x"], u))

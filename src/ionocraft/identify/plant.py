@@ -139,7 +139,7 @@ def estimands(vehicle, names, x0=None):
     return out
 
 
-def plants(vehicle, est, theta, x0):
+def plants(vehicle, est, theta, x0, share=False):
     """The simulated plants of K parameter vectors.
 
     Parameters
@@ -150,6 +150,9 @@ def plants(vehicle, est, theta, x0):
         One row of estimated values per plant.
     x0 : array_like, shape (12,) or (K, 12)
         Initial states (the estimated ``initial_...`` replace their entries).
+    share : bool, optional
+        Plants of one design share one Vehicle object (a Monte Carlo run: one schedule for all); default
+        each plant its own object (a schedule per plant: offsets, shooting segments).
 
     Returns
     -------
@@ -200,7 +203,7 @@ def plants(vehicle, est, theta, x0):
     for j in range(k):
         key = theta[j, design_cols].tobytes()
         if key in made:
-            vehicles.append(replace(made[key]))
+            vehicles.append(made[key] if share else replace(made[key]))
         else:
             made[key] = batch.vehicle(j)
             vehicles.append(made[key])
@@ -240,12 +243,14 @@ def replay(vehicle, est, theta, x0, log, model="paper", start=None, steps=None, 
     """
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     k = theta.shape[0]
-    p = plants(vehicle, est, theta, x0)
+    start = np.zeros(k, dtype=int) if start is None else np.asarray(start, dtype=int)
+    # one schedule for all (the Monte Carlo path of simulate) unless the vehicles need their own
+    own = bool(np.any(start != 0)) or any(e.kind == "offset" for e in est)
+    p = plants(vehicle, est, theta, x0, share=not own)
     dt_log = log.dt
     steps = log.n_samples - 1 if steps is None else int(steps)
-    start = np.zeros(k, dtype=int) if start is None else np.asarray(start, dtype=int)
     t0 = log.time[start]
-    index = {id(v): i for i, v in enumerate(p["vehicles"])}
+    index = {id(v): i for i, v in reversed(list(enumerate(p["vehicles"])))}     # shared: the first's
     times_log, thrust, offset = log.time, log.thrust, p["offset"]
 
     def schedule(v, times):
