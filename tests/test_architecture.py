@@ -26,7 +26,7 @@ LAYERS = {
     "analysis": 2,
     "control": 3,
     "simulation": 4,
-    "sweep": 5, "report": 5,
+    "sweep": 5, "report": 5, "identify": 5,
     "cli": 6,
 }
 #: parts of one layer that may import each other (the base is one layer in four files)

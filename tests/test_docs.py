@@ -52,6 +52,7 @@ NOT_RUN = {
     "python benchmarks/bench_cli.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_stlc.py": "a benchmark (timing), run by hand: see docs",
     "python benchmarks/bench_mpc.py": "a benchmark (timing), run by hand: see docs",
+    "python benchmarks/bench_identify.py": "a benchmark (timing), run by hand: see docs/identify.md",
     "ionocraft design berkeley-2018 --vary alpha=0:60*deg --vary max_voltage=1800:2100 --maximize acai --minimize "
     "hover_power --constraint \"controllability_rank>=12\" --points 8 --plot pareto.png":
         "about 30 s of optimizations; tests/test_design.py checks a Pareto front against a dense grid",
@@ -538,6 +539,23 @@ EXPECT = {
          and "V0 = 1640.24 +- 1.22 V" in r.out and "beta = k mu / d = 0.60189 +- 0.0018" in r.out),
     "ionocraft fit-iv examples/iv_example.csv --gap 500e-6 --plot iv.png":
         (0, lambda r: _png(r, "iv.png") and "fit quality: good" in r.out),
+    # docs/identify.md (the shown output lines are compared too)
+    "ionocraft identify berkeley-2018 --set alpha=0.2 --design-input --estimate alpha,inertia_roll,inertia_pitch,"
+    "inertia_yaw,damping_roll,damping_yaw --duration 2 --out thrust-design.csv":
+        (0, lambda r: r.file("thrust-design.csv").read_text().count("\n") == 2003),
+    "ionocraft simulate berkeley-2018 --set alpha=0.2 --thrust-file examples/identify/thrust-design.csv":
+        (0, lambda r: "open-loop thrust" in r.out or "completed" in r.out),
+    "ionocraft identify berkeley-2018 examples/identify/flight.csv --set alpha=0.2 --estimate alpha,inertia_roll,"
+    "inertia_pitch,inertia_yaw,damping_roll,damping_yaw --validate examples/identify/heldout.csv --plot identify.png "
+    "--out identified.toml":
+        (0, lambda r: _png(r, "identify.png") and "weighted rms residual 0.954" in r.out
+         and "alpha                 0.249991    6.44e-06         [0.249976, 0.250005]  rad" in r.out
+         and "inertia_yaw        1.24971e-09    3.73e-13   [1.24896e-09, 1.25042e-09]  kg m^2" in r.out
+         and "held-out log examples/identify/heldout.csv: fit % x 99.8" in r.out
+         and "roll 97.3, roll_dot 97.5, yaw 94.9, yaw_dot 93.2" in r.out
+         and "identified by ionocraft identify" in r.file("identified.toml").read_text()),
+    "ionocraft identify berkeley-2018 --bench examples/iv_example.csv":
+        (0, lambda r: "V0 = 1640.24 +- 1.22 V" in r.out),
 }
 
 def _distinct(commands):

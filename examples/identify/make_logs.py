@@ -43,7 +43,7 @@ def doublets(path):
     v = load_vehicle("berkeley-2018", {"alpha": 0.2})
     t = np.arange(1501) * 1e-3
     hover = v.weight / 4 / np.cos(0.2)
-    d = 0.01 * hover * (((t > 0.1) & (t < 0.2)).astype(float) - ((t >= 0.2) & (t < 0.3))
+    d = 0.003 * hover * (((t > 0.1) & (t < 0.2)).astype(float) - ((t >= 0.2) & (t < 0.3))
                         + ((t > 0.5) & (t < 0.6)) - ((t >= 0.6) & (t < 0.7)))
     late = np.roll(d, 800)                           # the same doublets again at 0.9 s, about roll
     u = (hover + np.column_stack([d, -d, d, -d]) + 0.5 * np.column_stack([d, d, -d, -d])

@@ -130,22 +130,36 @@ def equation_error(vehicle, log, est, model="paper"):
     start = np.array([e.start for e in est])
     free = [i for i, e in enumerate(est) if e.kind != "initial"]
 
-    def residual(z):
-        theta = start.copy()
-        theta[free] = start[free] + z * np.array([est[i].scale for i in free])
+    scales = np.array([est[i].scale for i in free])
+
+    def derivative_residuals(zs):
+        """Residuals of K parameter rows (K, samples x 6): one batched plant, one vectorized right-hand side."""
+        theta = np.tile(start, (len(zs), 1))
+        theta[:, free] = start[free] + zs * scales
         try:
-            p = plants(vehicle, est, theta[None], x0)
+            p = plants(vehicle, est, theta, x0, share=True)
         except ParameterError:
-            return np.full(x.shape[0] * len(rates), 1e6)
-        lo, hi = p["limits"][0, :, 0], p["limits"][0, :, 1]
-        applied = p["gain"][0] * np.clip(log.thrust + p["offset"][0], lo, hi)
-        wrench = applied @ p["alloc"][0].T
-        f = state_derivative(x, wrench, p["mass"][0], p["inertia"][0], p["damping"][0], p["gravity"][0], model)
-        return ((xd[:, rates] - f[:, rates]) / scale).ravel()
+            return np.full((len(zs), x.shape[0] * len(rates)), 1e6)
+        lo, hi = p["limits"][:, None, :, 0], p["limits"][:, None, :, 1]
+        applied = p["gain"][:, None] * np.clip(log.thrust[None] + p["offset"][:, None], lo, hi)
+        wrench = np.einsum("kti,kji->ktj", applied, p["alloc"])
+        f = state_derivative(x[None], wrench, p["mass"][:, None], p["inertia"][:, None], p["damping"][:, None],
+                             p["gravity"][:, None], model)
+        return ((xd[None][..., rates] - f[..., rates]) / scale).reshape(len(zs), -1)
+
+    def residual(z):
+        return derivative_residuals(z[None])[0]
+
+    def jacobian(z, h=1e-6):
+        rows = derivative_residuals(np.vstack([z, z + h * np.eye(len(z))]))
+        return ((rows[1:] - rows[0]) / h).T
 
     if not free:
         return start
-    sol = least_squares(residual, np.zeros(len(free)), method="trf", x_scale=1.0, diff_step=1e-6)
+    lb = (np.array([est[i].lower for i in free]) - start[free]) / scales
+    ub = (np.array([est[i].upper for i in free]) - start[free]) / scales
+    z0 = np.clip(np.zeros(len(free)), lb + 1e-9, ub - 1e-9)
+    sol = least_squares(residual, z0, jac=jacobian, method="trf", x_scale=1.0, bounds=(lb, ub), max_nfev=8)
     out = start.copy()
     out[free] = start[free] + sol.x * np.array([est[i].scale for i in free])
     return out
@@ -559,7 +573,7 @@ def identify(vehicle, log, estimate, *, model="paper", mapping=None, segments=No
         interval = _bootstrap(r, jz[:, keep], keep, prob, theta, n_out, bootstrap, seed, interval)
     record = provenance("identification", vehicle=vehicle, model=model, seed=seed, settings={
         "estimate": names, "log": log.provenance(), "segments": prob.s, "bootstrap": int(bootstrap),
-        "sub_steps": int(sub), "method": "output error (scipy.optimize.least_squares, trf), Jacobian of one "
+        "sub_steps": int(sub), "method": "output error (scipy.optimize.least_squares, Levenberg-Marquardt), Jacobian of one "
         "batched simulation per evaluation; start: " + ("equation error (Savitzky-Golay)" if theta_ee is not None
                                                         else "the vehicle file")},
         call="ionocraft.identify.identify")
