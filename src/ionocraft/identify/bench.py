@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..analysis.fitting import read_iv_csv
+from ..analysis.fitting import fit_townsend, read_iv_csv
 from ..errors import ParameterError
 from ..model.thruster import DEFAULT_MOBILITY
 
@@ -39,8 +39,6 @@ def fit_thrust_stand(path, gap=None, mobility=DEFAULT_MOBILITY):
         ``k_N_per_A``, ``k_std_error``, ``beta`` and ``beta_std_error`` (with a gap), ``townsend`` (the
         fit-iv fit's dict), ``text``.
     """
-    from ..analysis.fitting import fit_townsend
-
     data = read_iv_csv(path)
     if data.thrust is None:
         raise ParameterError(f"{data.source}: thrust-stand data needs a thrust column (N)")

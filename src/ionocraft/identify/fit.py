@@ -1,8 +1,8 @@
 """Grey-box identification of a vehicle from a flight log: equation error, then output error.
 
 Stage 1, the equation error (:func:`equation_error`): the log's states
-smoothed and differentiated by a Savitzky-Golay filter
-(``scipy.signal.savgol_filter``), and the model's right-hand side
+smoothed and differentiated by a Savitzky-Golay filter (:func:`savgol`,
+the filter of ``scipy.signal.savgol_filter``), and the model's right-hand side
 (:func:`ionocraft.model.dynamics.state_derivative`, the one model) fitted to
 the derivatives by least squares.  It needs every state in the log and is
 biased by noise, so it only gives the start.
@@ -41,8 +41,8 @@ from ..model.states import N_STATES, STATE_NAMES
 from .log import FlightLog, outputs_of, read_log
 from .plant import estimands, plants, replay
 
-__all__ = ["identify", "IdentifyResult", "equation_error", "noise_levels", "identifiability", "IDENTIFIABLE_RTOL",
-           "SEGMENT_SECONDS"]
+__all__ = ["identify", "IdentifyResult", "equation_error", "noise_levels", "identifiability", "savgol",
+           "IDENTIFIABLE_RTOL", "SEGMENT_SECONDS"]
 
 #: Singular value / largest below which a parameter direction is not identified by the log.
 IDENTIFIABLE_RTOL = 1e-6
@@ -52,6 +52,54 @@ SEGMENT_SECONDS = 0.25
 _STATE_SCALE = np.array([1e-3, 1e-2] * 3 + [1e-2, 0.1] * 3)
 #: The weighted residual of a run that diverged or left the bounds (a step there is refused).
 _PENALTY = 1e8
+
+
+def savgol(y, window, order=3, deriv=0, delta=1.0):
+    """Savitzky-Golay smoothing (or derivative) along axis 0, as ``scipy.signal.savgol_filter`` (mode 'interp').
+
+    The same filter, computed with NumPy: a least-squares polynomial of `order` over each `window` rows
+    (odd), evaluated at its centre; the first and last half-windows from the polynomial of the first and
+    last full window.  (``scipy.signal`` costs 1-2 s to import; the two agree to 1e-14 of the signal's size on
+    random walks, values and first derivatives.)
+
+    Parameters
+    ----------
+    y : array_like, shape (K, ...)
+    window : int
+        Odd, > order, <= K.
+    order : int, optional
+    deriv : int, optional
+        0: the smoothed values; 1: the first derivative (per `delta`).
+    delta : float, optional
+        Row spacing (for derivatives).
+
+    Returns
+    -------
+    numpy.ndarray, the shape of `y`
+    """
+    y = np.asarray(y, dtype=float)
+    half = window // 2
+    k = np.arange(-half, half + 1, dtype=float)
+    vander = k[:, None] ** np.arange(order + 1)
+    fit = np.linalg.pinv(vander)                              # (order + 1, window): row j gives coefficient j
+    factor = math.factorial(deriv) / delta ** deriv
+    weights = fit[deriv] * factor
+    flat = y.reshape(y.shape[0], -1)
+    out = np.empty_like(flat)
+    windows = np.lib.stride_tricks.sliding_window_view(flat, window, axis=0)    # (K - w + 1, C, w)
+    out[half: flat.shape[0] - half] = windows @ weights
+    for rows, block in ((np.arange(half), flat[:window]), (np.arange(window - half, window), flat[-window:])):
+        coef = fit @ block                                    # the edge window's polynomial (order + 1, C)
+        pos = (rows - half).astype(float)
+        basis = np.zeros((rows.size, order + 1))
+        for j in range(deriv, order + 1):
+            basis[:, j] = math.factorial(j) / math.factorial(j - deriv) * pos ** (j - deriv)
+        values = basis @ coef / delta ** deriv
+        if rows[0] == 0:
+            out[:half] = values
+        else:
+            out[flat.shape[0] - half:] = values
+    return out.reshape(y.shape)
 
 
 def _window(n, dt, seconds=0.02):
@@ -70,13 +118,11 @@ def noise_levels(log):
     -------
     numpy.ndarray, shape (P,)
     """
-    from scipy.signal import savgol_filter
-
     y = log.outputs
     w = _window(log.n_samples, log.dt)
     if w < 5:
         return np.maximum(np.std(y, axis=0), 1e-12)
-    rough = y - savgol_filter(y, w, 3, axis=0)
+    rough = y - savgol(y, w, 3)
     # the smoother keeps 4 of w degrees of freedom per window: the residual's std underestimates sigma
     sigma = np.std(rough, axis=0) * math.sqrt(w / (w - 4))
     span = np.ptp(y, axis=0)
@@ -85,13 +131,11 @@ def noise_levels(log):
 
 def _initial_guess(log):
     """The states at t = 0 of the smoothed log (zeros for the states it does not measure)."""
-    from scipy.signal import savgol_filter
-
     x0 = np.zeros(N_STATES)
     w = _window(log.n_samples, log.dt)
     for j, name in enumerate(log.names):
         if name in STATE_NAMES:
-            x0[STATE_NAMES.index(name)] = (savgol_filter(log.outputs[:, j], w, 3)[0] if w >= 5
+            x0[STATE_NAMES.index(name)] = (savgol(log.outputs[:, j], w, 3)[0] if w >= 5
                                            else log.outputs[0, j])
     return x0
 
@@ -114,7 +158,6 @@ def equation_error(vehicle, log, est, model="paper"):
         The estimates; None when the log does not measure every state.
     """
     from scipy.optimize import least_squares
-    from scipy.signal import savgol_filter
 
     if not all(n in log.names for n in STATE_NAMES):
         return None
@@ -122,8 +165,8 @@ def equation_error(vehicle, log, est, model="paper"):
     w = _window(log.n_samples, log.dt)
     if w < 5:
         return None
-    x = savgol_filter(log.outputs[:, order], w, 3, axis=0)
-    xd = savgol_filter(log.outputs[:, order], w, 3, deriv=1, delta=log.dt, axis=0)
+    x = savgol(log.outputs[:, order], w, 3)
+    xd = savgol(log.outputs[:, order], w, 3, deriv=1, delta=log.dt)
     rates = [1, 3, 5, 7, 9, 11]
     scale = np.std(xd[:, rates], axis=0) + 1e-12
     x0 = _initial_guess(log)
@@ -516,12 +559,10 @@ def identify(vehicle, log, estimate, *, model="paper", mapping=None, segments=No
     if prob.s > 1:
         guess = np.zeros((log.n_samples, N_STATES))
         guess[:] = x0
-        from scipy.signal import savgol_filter
-
         w = _window(log.n_samples, log.dt)
         for j, n in enumerate(log.names):
             if n in STATE_NAMES:
-                guess[:, STATE_NAMES.index(n)] = savgol_filter(log.outputs[:, j], w, 3) if w >= 5 else log.outputs[:, j]
+                guess[:, STATE_NAMES.index(n)] = savgol(log.outputs[:, j], w, 3) if w >= 5 else log.outputs[:, j]
     z0 = prob.z_start(prob.theta0, guess)
     if theta_ee is not None and np.all(np.isfinite(theta_ee)):
         z_ee = prob.z_start(theta_ee, guess)

@@ -94,8 +94,8 @@ def plot_replay(check, path, title=""):
         axes[k // cols][k % cols].axis("off")
     axes[0][0].legend(fontsize=7)
     fig.suptitle(title or f"replay against {check['log']}", fontsize=9)
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format=str(path).rsplit(".", 1)[-1]))
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.06, top=0.92, wspace=0.3, hspace=0.35)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=90, format=str(path).rsplit(".", 1)[-1]))
     plt.close(fig)
 
 
