@@ -549,10 +549,11 @@ EXPECT = {
     "inertia_pitch,inertia_yaw,damping_roll,damping_yaw --validate examples/identify/heldout.csv --plot identify.png "
     "--out identified.toml":
         (0, lambda r: _png(r, "identify.png") and "weighted rms residual 0.954" in r.out
-         and "alpha                 0.249991    6.44e-06         [0.249976, 0.250005]  rad" in r.out
-         and "inertia_yaw        1.24971e-09    3.73e-13   [1.24896e-09, 1.25042e-09]  kg m^2" in r.out
+         and "alpha                 0.249991    6.45e-06         [0.249976, 0.250005]  rad" in r.out
+         and "inertia_yaw        1.07978e-09    2.79e-13   [1.07921e-09, 1.08031e-09]  kg m^2" in r.out
          and "held-out log examples/identify/heldout.csv: fit % x 99.8" in r.out
-         and "roll 97.3, roll_dot 97.5, yaw 94.9, yaw_dot 93.2" in r.out
+         and "roll 97.3, roll_dot 97.5, yaw 95.6, yaw_dot 94.1" in r.out
+         and "inertia = [6.00208382" in r.file("identified.toml").read_text()
          and "identified by ionocraft identify" in r.file("identified.toml").read_text()),
     "ionocraft identify berkeley-2018 --bench examples/iv_example.csv":
         (0, lambda r: "V0 = 1640.24 +- 1.22 V" in r.out),

@@ -1,7 +1,7 @@
 """Make the synthetic flight logs of docs/identify.md: a hidden "real" berkeley-2018 flown open loop.
 
 The real vehicle differs from the file: tilt alpha 0.25 rad (the file, as built: 0.2), inertias 6.0e-10,
-5.2e-10, 1.25e-9 kg m^2 (the file's flat plate: 5.58e-10, 5.58e-10, 1.12e-9), roll damping 1e-12 and yaw
+5.2e-10, 1.08e-9 kg m^2 (the file's flat plate: 5.58e-10, 5.58e-10, 1.12e-9), roll damping 1e-12 and yaw
 damping 2e-12 N m s/rad (the file: 0); its mass is the file's 67 mg (weighed).  It flies the designed input
 (``flight.csv``, from ``thrust-design.csv``) and a held-out doublet input (``heldout.csv``); every state column
 of ``simulate --csv`` gets Gaussian sensor noise (seeded): 0.1 mm, 1 mm/s, 1 mrad, 10 mrad/s.
@@ -20,7 +20,7 @@ from ionocraft.simulation import simulate
 from ionocraft.simulation.thrust_input import read_thrust_file
 
 HERE = pathlib.Path(__file__).resolve().parent
-TRUTH = {"alpha": 0.25, "inertia": [6.0e-10, 5.2e-10, 1.25e-9], "damping_roll": 1e-12, "damping_yaw": 2e-12}
+TRUTH = {"alpha": 0.25, "inertia": [6.0e-10, 5.2e-10, 1.08e-9], "damping_roll": 1e-12, "damping_yaw": 2e-12}
 NOISE = np.array([1e-4, 1e-3] * 3 + [1e-3, 1e-2] * 3)
 
 

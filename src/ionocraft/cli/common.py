@@ -61,13 +61,14 @@ conventions of every command:
                    observable; lie: not accessible, or with --stlc not proved small-time
                    locally controllable (no or undecided); analyze --check: the hover
                    linearization is not controllable; fit-iv: poor fit; relaxed-hover: no
-                   relaxed hover), a vehicle that
+                   relaxed hover; identify: the log cannot separate named parameters), a
+                   vehicle that
                    cannot hover in a command that still reports on it (size, authority,
                    tilt, report), a sweep with designs left to compute or in which every
                    design failed, a report with a section that hit an internal error;
                    the report and --json are printed either way
                    checks: size, authority, tilt, observe, lie, analyze --check, fit-iv,
-                   relaxed-hover;
+                   relaxed-hover, identify;
                    analyze without --check is a report (0 whatever the rank)
                 2  bad input or an infeasible request (unknown vehicle or parameter, a
                    value out of range, a missing or malformed file, an output that cannot

@@ -7,20 +7,26 @@ y|)``, as MATLAB's ``compare``) and the NRMSE (RMS error / range).
 :func:`plot_replay` draws measured against replayed, with units on the axes.
 :func:`write_vehicle_file` writes the identified vehicle in the
 ``presets --export`` form: the file's own parameters in place, each with a
-``source`` that says how it was estimated and its uncertainty; the estimates
-that are not parameters of the file (inertias, gains, offsets, damping, yaw
-coupling, initial states) as ``x_identified_...`` entries with theirs.
+``source`` that says how it was estimated and its uncertainty; the identified
+inertia (the top-level ``inertia``, now numbers) and damping terms (the
+``[damping]`` table) with the same in a comment; the estimates that are not
+numbers of a vehicle file (gains, offsets, yaw coupling, initial states) as
+``x_identified_...`` entries.  The text is read back and must give the
+identified inertia and damping.
 """
 
 from __future__ import annotations
 
 import re
+import tomllib
 
 import numpy as np
 
 from ..errors import ParameterError
 from ..io.outputs import atomic_write, provenance_json
 from ..model.export import vehicle_file_text
+from ..model.states import DAMPING_NAMES
+from ..model.vehicle import vehicle_from_spec
 from .fit import IdentifyResult, _initial_guess, _load
 from .log import _KIND, _SI, outputs_of
 from .plant import replay
@@ -118,6 +124,50 @@ def source_text(result, i):
             f"(1 sigma){iv}")
 
 
+def _set_plant_lines(lines, result):
+    """The identified inertia (the top-level ``inertia``) and damping (the ``[damping]`` table) in the text."""
+    est = {e.name: (i, e) for i, e in enumerate(result.est)}
+    axes = [n for n in ("inertia_roll", "inertia_pitch", "inertia_yaw") if n in est]
+    if axes:
+        values = result.plant["inertia"][0]
+        note = "; ".join(source_text(result, est[n][0]) for n in axes)
+        for k, line in enumerate(lines):
+            if re.match(r"^inertia\s*=", line):
+                lines[k] = (f"inertia = [{', '.join(repr(float(v)) for v in values)}]   # kg m^2 roll x, pitch y, "
+                            f"yaw z: {note}\n")
+                break
+        else:
+            lines.insert(0, f"inertia = [{', '.join(repr(float(v)) for v in values)}]   # {note}\n")
+    terms = [e for e in result.est if e.kind == "damping"]
+    if not terms:
+        return
+    damping = result.plant["damping"][0]
+    section = None
+    placed = set()
+    for k, line in enumerate(lines):
+        m = re.match(r"^\s*\[\[?\s*([A-Za-z0-9_.\-]+)", line)
+        if m:
+            section = m.group(1)
+            continue
+        if section != "damping":
+            continue
+        for e in terms:
+            if re.match(rf"^\s*{DAMPING_NAMES[e.index]}\s*=", line):
+                lines[k] = (f"{DAMPING_NAMES[e.index]} = {float(damping[e.index])!r}   # "
+                            f"{source_text(result, est[e.name][0])}\n")
+                placed.add(e.index)
+    missing = [e for e in terms if e.index not in placed]
+    if missing:
+        if not any(re.match(r"^\s*\[damping\]", line) for line in lines):
+            lines.append("\n[damping]\n")
+            lines += [f"{n} = {float(damping[j])!r}\n" for j, n in enumerate(DAMPING_NAMES)
+                      if j not in {e.index for e in missing}]
+        at = next(k for k, line in enumerate(lines) if re.match(r"^\s*\[damping\]", line)) + 1
+        for e in missing:
+            lines.insert(at, f"{DAMPING_NAMES[e.index]} = {float(damping[e.index])!r}   # "
+                             f"{source_text(result, est[e.name][0])}\n")
+
+
 def write_vehicle_file(result, path, record=None):
     """Write the identified vehicle (see the module docstring).
 
@@ -146,18 +196,26 @@ def write_vehicle_file(result, path, record=None):
             if re.match(rf"^\s*{re.escape(e.name)}\s*=\s*\{{", line):
                 lines[k] = re.sub(r'source = "(?:[^"\\]|\\.)*"', f'source = "{src}"', line, count=1)
                 break
+    _set_plant_lines(lines, result)
     extra = []
     for i, e in enumerate(result.est):
-        if e.kind != "parameter":
+        if e.kind not in ("parameter", "inertia", "damping"):
             extra.append(f'x_identified_{e.name} = {{ value = {float(result.estimate[i])!r}, unit = "{e.unit}", '
                          f'source = "{source_text(result, i)}" }}\n')
     first_table = next((k for k, line in enumerate(lines) if line.lstrip().startswith("[")), len(lines))
     if extra:
-        note = ("# the estimates below are not parameters of this file: the plant flown with them is the\n"
-                "# identification's; set them in the file's expressions to make them the vehicle's\n")
+        note = ("# estimates that are not numbers of a vehicle file (gains, offsets, yaw coupling, initial\n"
+                "# states): the plant the identification flew; recorded here with how they were found\n")
         lines[first_table:first_table] = [note, *extra, "\n"]
+    text = "".join(lines)
+    check = vehicle_from_spec(tomllib.loads(text), None, source=result.start_vehicle.source)
+    plant = result.plant
+    if not (np.allclose(check.inertia, plant["inertia"][0], rtol=1e-12, atol=0)
+            and np.allclose(check.damping, plant["damping"][0], rtol=1e-12, atol=0)):
+        raise ParameterError("the identified vehicle file does not give back the identified inertia and damping; "
+                             "nothing written")
     rec = record or result.provenance
-    out = f"# ionocraft provenance: {provenance_json(rec)}\n" + "".join(lines)
+    out = f"# ionocraft provenance: {provenance_json(rec)}\n" + text
 
     def write(tmp):
         with open(tmp, "w", encoding="utf-8") as fh:
