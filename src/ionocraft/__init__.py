@@ -133,4 +133,13 @@ def lazy_exports(package, where, names):
     return __getattr__, __dir__
 
 
-__getattr__, __dir__ = lazy_exports(__name__, _WHERE, __all__)
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE, __all__ + ["identify"])
+_lazy_getattr = __getattr__
+
+
+def __getattr__(name):
+    """The lazy names, and ``identify``: the identification package, itself callable
+    (``ionocraft.identify(vehicle, log, estimate=[...])`` is :func:`ionocraft.identify.fit.identify`)."""
+    if name == "identify":
+        return importlib.import_module(f"{__name__}.identify")
+    return _lazy_getattr(name)

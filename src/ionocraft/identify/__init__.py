@@ -1,5 +1,8 @@
 """System identification: from flight logs (and thrust-stand data) back to the vehicle file.
 
+The package is callable: ``ionocraft.identify(vehicle, log, estimate=[...])``
+is :func:`ionocraft.identify.fit.identify`.
+
 :func:`identify` fits vehicle parameters, inertias, thrust gains and offsets,
 damping and initial states to a flight log (:mod:`~ionocraft.identify.log`)
 by an equation-error start and an output-error fit through the one simulation
@@ -12,6 +15,9 @@ D-optimal thrust input; :mod:`~ionocraft.identify.bench` fits thrust-stand data.
 
 from __future__ import annotations
 
+import sys
+import types
+
 from .. import lazy_exports
 
 _WHERE = {
@@ -21,3 +27,13 @@ _WHERE = {
 }
 __all__ = sorted(_WHERE)
 __getattr__, __dir__ = lazy_exports(__name__, _WHERE, __all__)
+
+
+class _CallablePackage(types.ModuleType):
+    """This package, callable: ``ionocraft.identify(vehicle, log, estimate=[...])`` runs :func:`identify`."""
+
+    def __call__(self, *args, **kwargs):
+        return self.__getattr__("identify")(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallablePackage
