@@ -549,10 +549,16 @@ def identify(vehicle, log, estimate, *, model="paper", mapping=None, segments=No
                              f"more samples than parameters")
     sigma = noise_levels(log)
     theta_ee = equation_error(vehicle, log, est, model) if equation_error_start else None
+    probe = _Problem(vehicle, log, est, x0, model, 1, sigma, sub)
+    theta_start = probe.theta0
+    r_start = probe.residual(probe.z_start(theta_start))
+    if theta_ee is not None and np.all(np.isfinite(theta_ee)):
+        r_ee = probe.residual(probe.z_start(theta_ee))
+        if np.sum(r_ee ** 2) < np.sum(r_start ** 2):
+            theta_start, r_start = theta_ee, r_ee
     if segments is None:
-        probe = _Problem(vehicle, log, est, x0, model, 1, sigma, sub)
-        r = probe.residual(probe.z_start(probe.theta0))
-        diverged = bool(np.all(r == _PENALTY)) or not np.all(np.isfinite(r))
+        # a single run from the start that diverges (non-finite, or out of the bounds): multiple shooting
+        diverged = bool(np.all(r_start == _PENALTY)) or not np.all(np.isfinite(r_start))
         segments = max(2, int(round(log.duration / SEGMENT_SECONDS))) if diverged else 1
     prob = _Problem(vehicle, log, est, x0, model, segments, sigma, sub)
     guess = None
@@ -563,12 +569,7 @@ def identify(vehicle, log, estimate, *, model="paper", mapping=None, segments=No
         for j, n in enumerate(log.names):
             if n in STATE_NAMES:
                 guess[:, STATE_NAMES.index(n)] = savgol(log.outputs[:, j], w, 3) if w >= 5 else log.outputs[:, j]
-    z0 = prob.z_start(prob.theta0, guess)
-    if theta_ee is not None and np.all(np.isfinite(theta_ee)):
-        z_ee = prob.z_start(theta_ee, guess)
-        r_start, r_ee = prob.residual(z0), prob.residual(z_ee)
-        if np.sum(r_ee ** 2) < np.sum(r_start ** 2):
-            z0 = z_ee
+    z0 = prob.z_start(theta_start, guess)
     lb = np.full(prob.n_z, -np.inf)
     ub = np.full(prob.n_z, np.inf)
     for i, e in enumerate(est):
