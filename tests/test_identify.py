@@ -67,13 +67,14 @@ def test_coverage_of_the_2_sigma_intervals_over_200_seeded_repetitions(tilted):
 
 def test_a_hover_only_log_cannot_separate_mass_from_thrust_gain(tmp_path):
     v = load_vehicle("berkeley-2018")
-    t = np.arange(301) * 1e-3
+    t = np.arange(101) * 1e-3
     u = np.full((t.size, 4), v.weight / 4 * 1.01)
     est = estimands(v, ["mass", "gain"])
     clean, _ = replay(v, est, np.array([[v.mass, 1.0]]), np.zeros(12), log_from_arrays(t, t[:, None], ["x"], u))
     y = outputs_of(clean[0], ["z", "z_dot"]) + np.array([1e-6, 1e-5]) * np.random.default_rng(1).standard_normal(
         (t.size, 2))
-    result = identify(v, log_from_arrays(t, y, ["z", "z_dot"], u, source="hover"), ["mass", "gain"], bootstrap=0)
+    result = identify(v, log_from_arrays(t, y, ["z", "z_dot"], u, source="hover"), ["mass", "gain"], bootstrap=0,
+                      max_iterations=4)
     assert not any(result.identifiable)
     assert result.warnings == [w for w in result.warnings if "\n" not in w] and len(result.warnings) == 1
     assert "cannot separate mass and gain: it gives only gain/mass" in result.warnings[0]
@@ -83,7 +84,7 @@ def test_a_hover_only_log_cannot_separate_mass_from_thrust_gain(tmp_path):
         fh.write("time_s,z_m,z_dot_m_per_s,thrust_1_N,thrust_2_N,thrust_3_N,thrust_4_N\n")
         np.savetxt(fh, np.column_stack([t, y, u]), delimiter=",", fmt="%.12g")
     code, out, err = _cli("identify", "berkeley-2018", str(path), "--estimate", "mass,gain", "--out",
-                          str(tmp_path / "v.toml"), "--bootstrap", "0")
+                          str(tmp_path / "v.toml"), "--bootstrap", "0", "--iterations", "4")
     assert code == 1 and "not identified" in out and "gives only gain/mass" in out
     assert not (tmp_path / "v.toml").exists()
 

@@ -46,6 +46,9 @@ def add_arguments(parser):
     parser.add_argument("--bootstrap", type=int, default=200, metavar="N",
                         help="block-bootstrap replicates for the 95%% intervals (default 200; 0: none)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the bootstrap and of the input design")
+    parser.add_argument("--iterations", type=int, default=30, metavar="N",
+                        help="evaluations of the output-error fit at most (default 30; each Jacobian is one "
+                             "batched simulation)")
     parser.add_argument("--validate", metavar="LOG2.csv", action="append", default=[],
                         help="a held-out log to replay the identified vehicle against (repeatable)")
     parser.add_argument("--plot", metavar="FILE.png", help="figure of measured against replayed outputs")
@@ -89,8 +92,10 @@ def run(args):
 
     log = read_log(args.log, vehicle.n_thrusters, args.mapping)
     held = [read_log(p, vehicle.n_thrusters, args.mapping) for p in args.validate]
+    if args.iterations < 1:
+        raise ParameterError(f"--iterations must be >= 1, got {args.iterations}")
     result = identify(vehicle, log, names, model=args.model, segments=args.segments, bootstrap=args.bootstrap,
-                      seed=args.seed)
+                      seed=args.seed, max_iterations=args.iterations)
     good = all(result.identifiable)
     checks = [validate(result)] + [validate(result, h) for h in held] if good else []
     if args.plot and checks:
