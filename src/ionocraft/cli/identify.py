@@ -141,7 +141,8 @@ def _design(args, vehicle, names):
                     "rows": int(design.time.size), "provenance": design.provenance})
         return EXIT_OK
     print(design.text())
-    print(f"thrust file: {args.out} (fly it: ionocraft simulate {args.vehicle} --thrust-file {args.out})")
+    sets = "".join(f" --set {item}" for item in args.overrides)
+    print(f"thrust file: {args.out} (fly it: ionocraft simulate {args.vehicle}{sets} --thrust-file {args.out})")
     return EXIT_OK
 
 

@@ -449,8 +449,6 @@ class _Problem:
     def jacobian(self, z, h=1e-6):
         """(residual, Jacobian) from one batched simulation of every segment and perturbation."""
         self.counts["jacobians"] += 1
-        theta = self.theta(z)
-        x0s = self.seg_x0(z, theta)
         cols = [np.zeros(self.n_z)] + [np.eye(self.n_z)[i] * h for i in range(self.n_z)]
         thetas, xs, starts, which = [], [], [], []
         for c, dz in enumerate(cols):
@@ -484,7 +482,6 @@ class _Problem:
                     pert[g] = states[row]
             jac[:, c - 1] = (self._residual_of(pert, np.ones(self.s, bool)) - r0) / h
         self._cache = {z.tobytes(): (r0, jac)}
-        del x0s
         return r0, jac
 
 
