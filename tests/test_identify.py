@@ -149,7 +149,7 @@ def test_identify_with_multiple_shooting_recovers_the_truth(tilted):
     y = outputs_of(clean[0], measured) + NOISE[[6, 7, 8, 9]] * np.random.default_rng(3).standard_normal(
         (t.size, 4))
     result = identify(tilted, log_from_arrays(t, y, measured, u), names, segments=2, bootstrap=100)
-    assert result.segments == 2 and all(result.identifiable)
+    assert result.segments == 2 and result.polished and all(result.identifiable)
     assert np.all(np.abs(result.estimate - truth) < 4 * result.std_error)
     assert np.all((result.interval[:, 0] < result.estimate) & (result.estimate < result.interval[:, 1]))
 

@@ -50,6 +50,8 @@ IDENTIFIABLE_RTOL = 1e-6
 SEGMENT_SECONDS = 0.25
 #: Typical size of each state (SI), the scale of the shooting states and of the jumps between segments.
 _STATE_SCALE = np.array([1e-3, 1e-2] * 3 + [1e-2, 0.1] * 3)
+#: Weight of a jump between shooting segments, per state scale (the jumps must close at the optimum).
+_JUMP_WEIGHT = 1e3
 #: The weighted residual of a run that diverged or left the bounds (a step there is refused).
 _PENALTY = 1e8
 
@@ -286,6 +288,9 @@ class IdentifyResult:
         RMS of the weighted residual at the optimum (about 1 when the model fits to the noise).
     segments : int
         Shooting segments (1: single shooting).
+    polished : bool
+        True when a multiple-shooting fit was finished by a single run over the whole log (the estimate and
+        errors are then that run's).
     evaluations : dict
         Residual and Jacobian evaluations (each Jacobian is one batched simulation).
     vehicle : Vehicle
@@ -311,6 +316,7 @@ class IdentifyResult:
     rms_weighted: float
     segments: int
     evaluations: dict
+    polished: bool = False
     vehicle: object = None
     start_vehicle: object = None
     plant: dict = field(default_factory=dict, repr=False)
@@ -345,14 +351,15 @@ class IdentifyResult:
         return {"parameters": params, "identifiable": bool(all(self.identifiable)), "warnings": self.warnings,
                 "combinations": self.combinations, "singular_values": self.singular_values.tolist(),
                 "noise_std": dict(zip(self.log.names, self.sigma.tolist())),
-                "rms_weighted_residual": self.rms_weighted, "segments": self.segments,
+                "rms_weighted_residual": self.rms_weighted, "segments": self.segments, "polished": self.polished,
                 "evaluations": self.evaluations, "provenance": self.provenance}
 
     def text(self):
         """The table of estimates as text."""
         lines = [f"log: {self.log.source} ({self.log.n_samples} samples, {self.log.duration:g} s, outputs "
                  f"{', '.join(self.log.names)})",
-                 f"output-error fit: {self.segments} segment{'s' if self.segments > 1 else ''}, "
+                 f"output-error fit: {self.segments} segment{'s' if self.segments > 1 else ''}"
+                f"{', then one run over the whole log' if self.polished else ''}, "
                  f"{self.evaluations['jacobians']} batched Jacobians, weighted rms residual "
                  f"{self.rms_weighted:.3f}",
                  f"{'parameter':<16} {'estimate':>13} {'std error':>11} {'95% interval (bootstrap)':>28}  unit"]
@@ -421,7 +428,7 @@ class _Problem:
             parts.append(((ysim - self.log.outputs[a: a + n + (g == self.s - 1)]) / self.sigma).ravel())
         for g in range(self.s - 1):
             jump = (states[g, self.lengths[g]] - states[g + 1, 0]) / _STATE_SCALE
-            parts.append(jump * 10.0)
+            parts.append(jump * _JUMP_WEIGHT)
         return np.concatenate(parts)
 
     def n_outputs(self):
@@ -585,6 +592,25 @@ def identify(vehicle, log, estimate, *, model="paper", mapping=None, segments=No
     # matrix); a step out of the bounds or into a diverged run is a penalty residual, so it is refused
     sol = least_squares(fun, z0, jac=jac, method="lm", x_scale="jac", max_nfev=max_iterations, xtol=1e-10,
                         ftol=1e-10, gtol=1e-10)
+    shot = prob.s
+    polished = False
+    if prob.s > 1:
+        # the segments brought the estimate into the basin: finish with one run over the whole log when it
+        # no longer diverges (the estimate, and its errors, of the log as one flight)
+        single = _Problem(vehicle, log, est, x0, model, 1, sigma, sub)
+        theta_ms = prob.theta(sol.x)
+        z1 = single.z_start(theta_ms)
+        z1[single.p:] = sol.x[prob.p: prob.p + N_STATES]
+        r1 = single.residual(z1)
+        if not np.all(r1 == _PENALTY):
+            sol1 = least_squares(single.residual, z1, jac=lambda z: (single._cache.get(z.tobytes()) or
+                                                                       single.jacobian(z))[1],
+                                 method="lm", x_scale="jac", max_nfev=max_iterations, xtol=1e-10, ftol=1e-10,
+                                 gtol=1e-10)
+            single.counts["jacobians"] += prob.counts["jacobians"]
+            single.counts["residuals"] += prob.counts["residuals"]
+            single.counts["simulated_vehicles"] += prob.counts["simulated_vehicles"]
+            prob, sol, polished = single, sol1, True
     r, jz = prob.jacobian(sol.x)
     theta = prob.theta(sol.x)
     n_out = prob.n_outputs()
@@ -611,7 +637,7 @@ def identify(vehicle, log, estimate, *, model="paper", mapping=None, segments=No
     if bootstrap and keep:
         interval = _bootstrap(r, jz[:, keep], keep, prob, theta, n_out, bootstrap, seed, interval)
     record = provenance("identification", vehicle=vehicle, model=model, seed=seed, settings={
-        "estimate": names, "log": log.provenance(), "segments": prob.s, "bootstrap": int(bootstrap),
+        "estimate": names, "log": log.provenance(), "segments": shot, "polished_by_one_run": polished, "bootstrap": int(bootstrap),
         "sub_steps": int(sub), "method": "output error (scipy.optimize.least_squares, Levenberg-Marquardt), Jacobian of one "
         "batched simulation per evaluation; start: " + ("equation error (Savitzky-Golay)" if theta_ee is not None
                                                         else "the vehicle file")},
@@ -622,7 +648,8 @@ def identify(vehicle, log, estimate, *, model="paper", mapping=None, segments=No
     return IdentifyResult(
         names=names, units=[e.unit for e in est], estimate=theta, start=prob.theta0, std_error=se, interval=interval,
         equation_error=theta_ee, identifiable=ok, combinations=combos, singular_values=singular, sigma=sigma,
-        rms_weighted=float(np.sqrt(np.mean(r[:n_out] ** 2))), segments=prob.s, evaluations=dict(prob.counts),
+        rms_weighted=float(np.sqrt(np.mean(r[:n_out] ** 2))), segments=shot, evaluations=dict(prob.counts),
+        polished=polished,
         vehicle=out_vehicle, start_vehicle=vehicle, plant=plant, est=est, x0=prob.seg_x0(sol.x, theta)[0], log=log, model=model,
         provenance=record)
 
