@@ -47,7 +47,7 @@ class InputDesign:
     log_det : float
         log det of the Fisher information of the scaled parameters.
     max_attitude : float
-        Largest |roll| or |pitch| of the nominal vehicle on the schedule (rad).
+        Largest absolute roll or pitch of the nominal vehicle on the schedule (rad).
     provenance : dict
     """
 
@@ -140,7 +140,7 @@ def design_input(vehicle, estimate, duration, *, dt=1e-3, attitude_bound=0.1, mo
     dt : float, optional
         Row spacing (s) of the schedule.
     attitude_bound : float, optional
-        Largest |roll|, |pitch| (and yaw) amplitude (rad).
+        Largest roll, pitch (and yaw) amplitude, in absolute value (rad).
     model : str, optional
     sigma : array_like, shape (12,), optional
         Noise std per state (default :data:`DEFAULT_SIGMA`).
