@@ -82,7 +82,16 @@ def to_csv(result, path, vehicle=None, progress=None):
     if long:
         header = ["vehicle"] + header
     rows = len(which) * result.time.size
-    expected = rows * len(header) * 6e-7
+    fast = rows * len(header) >= COMPILED_CSV_VALUES
+    expected = rows * len(header) * (SECONDS_PER_VALUE_COMPILED if fast else SECONDS_PER_VALUE_SAVETXT)
+
+    def block(i):
+        cols = [result.time, result.states[i], result.thrust_commanded[i], result.thrust_applied[i]]
+        if result.attitude is not None:
+            cols.append(result.attitude[i])
+        if supply is not None:
+            cols.append(result.supply_command(i)[2])
+        return np.column_stack(cols)
 
     def write(tmp):
         with open(tmp, "w", encoding="utf-8", newline="") as fh:
@@ -90,13 +99,11 @@ def to_csv(result, path, vehicle=None, progress=None):
             fh.write(",".join(header) + "\n")
             with progress_bar(len(which), "writing CSV", unit="vehicle", show=progress,
                               expected_seconds=expected) as bar:
+                if fast:
+                    _write_compiled(fh, which, block, long, result.time.size, bar)
+                    return
                 for i in which:
-                    cols = [result.time, result.states[i], result.thrust_commanded[i], result.thrust_applied[i]]
-                    if result.attitude is not None:
-                        cols.append(result.attitude[i])
-                    if supply is not None:
-                        cols.append(result.supply_command(i)[2])
-                    data = np.column_stack(cols)
+                    data = block(i)
                     if long:
                         fmt = ["%d"] + ["%.10g"] * data.shape[1]
                         data = np.column_stack([np.full(result.time.size, i), data])
@@ -106,6 +113,32 @@ def to_csv(result, path, vehicle=None, progress=None):
                     bar.update(1)
 
     atomic_write(path, write)
+
+
+#: Values of a CSV from which :func:`to_csv` formats with the compiled writer
+#: (:func:`ionocraft.io.csv_text.format_block`: the same bytes, about 6 times numpy.savetxt's rate per core,
+#: on every core; below, savetxt: no compiled code to load or, the first time, to compile)
+COMPILED_CSV_VALUES = 2_000_000
+#: Seconds per value written, for the progress estimate: numpy.savetxt; the compiled writer
+SECONDS_PER_VALUE_SAVETXT = 1.5e-7
+SECONDS_PER_VALUE_COMPILED = 2.5e-8
+#: Rows formatted and written at once by the compiled writer (about 20 MB of text)
+_CSV_ROWS = 100_000
+
+
+def _write_compiled(fh, which, block, long, n_rows, bar):
+    """The vehicles' rows by the compiled formatter, some vehicles at a time (`block(i)`: vehicle i's columns)."""
+    from ..io.csv_text import format_block
+
+    group = max(1, _CSV_ROWS // max(1, n_rows))
+    fh.flush()                          # the text written so far, then bytes
+    for g in range(0, len(which), group):
+        part = which[g:g + group]
+        data = np.concatenate([block(i) for i in part]) if len(part) > 1 else block(part[0])
+        index = np.repeat(np.asarray(part, dtype=np.int64), n_rows) if long else None
+        format_block(data, index=index, out=fh.buffer)
+        bar.update(len(part))
+
 
 def to_summary_csv(result, path):
     """Write one row per vehicle (sampled plant parameters and metrics) as CSV, provenance first.
