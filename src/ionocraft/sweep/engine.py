@@ -75,7 +75,7 @@ from .metrics import column_units, resolve_metrics
 from .spec import DEFAULT_METRICS
 from .storage import SweepError, SweepStore, read_results
 
-__all__ = ["run_sweep", "sweep_provenance", "SweepResult", "SweepInterrupted", "default_chunk_size",
+__all__ = ["run_sweep", "sweep_provenance", "SweepResult", "SweepInterrupted", "default_chunk_size", "dask_chunk_size",
            "RESERVED_COLUMNS", "probe_ids"]
 
 #: Metrics computed when none are named.
@@ -205,6 +205,49 @@ def default_chunk_size(n_designs, n_workers):
     4
     """
     return int(max(1, min(10_000, math.ceil(n_designs / (8 * max(1, n_workers))))))
+
+
+#: Seconds of a worker's work that a Dask task aims at (:func:`dask_chunk_size`): the scheduler's cost per
+#: task (about 50 ms of a worker's time on a loaded 2-core machine, docs/scale.md) stays a few percent of it.
+DASK_TASK_SECONDS = 1.0
+#: Largest Dask chunk (designs): a worker evaluates it in batches (executors.DASK_BATCH), and its result
+#: (about 110 bytes a design for the analysis metrics) travels to the client in one message.
+DASK_CHUNK_MAX = 100_000
+
+
+def dask_chunk_size(n_designs, n_workers, per_design=None):
+    """Chunk size on a Dask cluster: about :data:`DASK_TASK_SECONDS` of a worker's work, four chunks per worker at least.
+
+    A Dask task costs the scheduler and the worker a round trip (about
+    50 ms of a worker's time here under load, a few ms idle), where a local
+    pool's task costs a pipe write: the chunks are larger than
+    :func:`default_chunk_size`'s, as long as every worker still gets four
+    (so the last chunks do not leave workers idle), and never smaller than
+    it.
+
+    Parameters
+    ----------
+    n_designs : int
+        Designs to compute.
+    n_workers : int
+        Workers of the cluster.
+    per_design : float, optional
+        Seconds of one design (the engine's probe chunks); default: the
+        size that gives every worker four chunks.
+
+    Returns
+    -------
+    int
+
+    >>> dask_chunk_size(100_000, 2, 1.5e-5)
+    12500
+    >>> dask_chunk_size(10**9, 100, 1.5e-5)
+    66667
+    """
+    base = default_chunk_size(n_designs, n_workers)
+    most = max(base, math.ceil(n_designs / (4 * max(1, n_workers))))
+    want = most if not per_design or per_design <= 0 else math.ceil(DASK_TASK_SECONDS / per_design)
+    return int(min(DASK_CHUNK_MAX, max(base, min(most, want))))
 
 
 def _schema(spec, metrics):
@@ -357,7 +400,7 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
     scheduler : str, optional
         Address of a Dask scheduler to connect to (instead of `client`).
     chunk_size : int, optional
-        Designs per chunk (default :func:`default_chunk_size`).
+        Designs per chunk (default :func:`default_chunk_size`; on a Dask cluster :func:`dask_chunk_size`).
     model : {'paper', 'rigid_body'}, optional
         Dynamic model of the linearization-based metrics.
     progress : bool or None, optional
@@ -482,7 +525,8 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
                 parallel = max(1, len(client.scheduler_info().get("workers", {})))
             else:
                 parallel = max(1, min(n_workers, os.cpu_count() or 1))
-            size = chunk_size or default_chunk_size(queue.size, parallel)
+            size = chunk_size or (dask_chunk_size(queue.size, parallel, per_design) if client is not None
+                                  else default_chunk_size(queue.size, parallel))
             estimate = (per_design * queue.size + per_chunk * math.ceil(queue.size / size)) / parallel
             check_work(f"this sweep ({queue.size:,} designs at about {1e3 * per_design:.2g} ms each on "
                        f"{parallel} worker{'s' if parallel > 1 else ''})", seconds=estimate,
@@ -495,7 +539,7 @@ def run_sweep(vehicle, spec, metrics=DEFAULT_METRICS, out=None, *, resume=False,
         if queue.size:
             if client is not None:
                 nw = max(1, len(client.scheduler_info().get("workers", {})))
-                size = chunk_size or default_chunk_size(queue.size, nw)
+                size = chunk_size or dask_chunk_size(queue.size, nw, per_design)
                 backend = f"dask ({client.scheduler.address})"
                 lost, errors = run_dask(client, payload, _chunks(queue, size), handle, nw)
             else:

@@ -442,8 +442,11 @@ def run_pool(payload, chunks, handle, nproc, retries=2, local=False, pool=None):
     return pending, errors[:5]
 
 
-#: Designs a Dask task evaluates between two checks that its client still wants the result.
-DASK_BATCH = 256
+#: Designs a Dask task evaluates between two checks that its client still wants the result (each batch
+#: is one batched evaluation: batches of 256 made a chunk of 6,250 designs 1.9 times as slow as one
+#: evaluation of it; per design, batches of 8,192 cost 0.9-1.1 times those of 16,384 and 0.7 times
+#: those of 2,048; a batch is about 0.15 s of a worker's time, the longest a stopped client's task goes on).
+DASK_BATCH = 8192
 
 
 class _Abandoned(Exception):
@@ -467,6 +470,23 @@ def _dask_still_wanted():
     return wanted
 
 
+_DASK_WORKER = {"prepared": False}
+
+
+def _prepare_dask_worker():
+    """A Dask worker's process, at its first sweep chunk: the allocator kept for reuse, as the pool's workers.
+
+    The batched analysis makes and frees many arrays of 0.1-10 MB per chunk
+    (:mod:`ionocraft.io.allocator`); Dask's nanny even starts its workers with
+    ``MALLOC_TRIM_THRESHOLD_=65536``, which returns freed memory at once.  A
+    process that evaluates sweep chunks is one of the engine's workers, so its
+    allocator is tuned as theirs are (the pool's in :func:`_init_worker`).
+    """
+    if not _DASK_WORKER["prepared"]:
+        _DASK_WORKER["prepared"] = True
+        tune_allocator()
+
+
 def _dask_chunk(payload, ids):
     """:func:`evaluate_chunk` on a Dask worker, in batches of :data:`DASK_BATCH` designs.
 
@@ -474,6 +494,7 @@ def _dask_chunk(payload, ids):
     when its client dies (or cancels it), the scheduler releases the task,
     and it stops instead of computing the rest of its chunk for nobody.
     """
+    _prepare_dask_worker()
     ids = np.asarray(ids, dtype=np.int64)
     wanted = _dask_still_wanted() if ids.size > DASK_BATCH else None
     if wanted is None:
@@ -538,6 +559,8 @@ def run_dask(client, payload, chunks, handle, n_workers):
         futures[fut] = ids
         return fut
 
+    # (as_completed(with_results=True) gathers concurrently: distributed 2026.11 then failed an assertion in
+    # its reads of a 100,000-design sweep and hung; each result is asked for as its task ends instead)
     ac = as_completed([submit() for _ in range(min(limit, len(queue)))])
     lost, errors = [], []
     try:
