@@ -49,6 +49,8 @@ NOT_RUN = {
     "python benchmarks/bench_simulate.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_simulate.py --memory": "a benchmark (a minute of 100,000 vehicles), run by hand",
     "python benchmarks/bench_sweep.py": "a benchmark (minutes of timing), run by hand: see docs",
+    "python benchmarks/bench_cluster.py": "a benchmark (minutes of timing, starts a local Dask cluster), run by hand: "
+                                         "see docs/scale.md",
     "python benchmarks/bench_cli.py": "a benchmark (minutes of timing), run by hand: see docs",
     "python benchmarks/bench_stlc.py": "a benchmark (timing), run by hand: see docs",
     "python benchmarks/bench_mpc.py": "a benchmark (timing), run by hand: see docs",

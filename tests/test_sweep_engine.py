@@ -447,3 +447,26 @@ def test_probe_ids_are_a_spread_of_distinct_designs():
         assert p.min() < queue[len(queue) // 4] and p.max() > queue[3 * len(queue) // 4]
     assert [p.tolist() for p in probe_ids(queue, (16, 16, 128))] == [p.tolist() for p in probes]
     assert [p.size for p in probe_ids(np.arange(40), (16, 16, 128))] == [16, 16]
+
+
+def test_a_dask_task_in_batches_equals_one_evaluation(monkeypatch):
+    """A Dask task evaluates its chunk in DASK_BATCH batches (checking between them that it is still wanted),
+    with the allocator tuned once per worker process: the same rows as one evaluation of the chunk."""
+    from ionocraft.sweep import executors
+
+    spec = _spec(n_samples=4)
+    payload = executors.pack_sweep(load_vehicle("paper-ehdav"), spec, resolve_metrics(METRICS), "paper")
+    ids = np.arange(spec.n_designs)
+    checks = []
+    monkeypatch.setattr(executors, "DASK_BATCH", 7)
+    monkeypatch.setattr(executors, "_dask_still_wanted", lambda: (lambda: checks.append(1) or True))
+    tuned = []
+    monkeypatch.setattr(executors, "tune_allocator", lambda: tuned.append(1))
+    monkeypatch.setattr(executors, "_DASK_WORKER", {"prepared": False})
+    whole = executors.evaluate_chunk(payload, ids)
+    parts = executors._dask_chunk(payload, ids)
+    executors._dask_chunk(payload, ids[:3])
+    assert len(checks) == -(-ids.size // 7) - 1 and tuned == [1]
+    assert np.array_equal(parts["design_id"], whole["design_id"]) and parts["status"] == whole["status"]
+    for k, v in whole["columns"].items():
+        assert np.array_equal(parts["columns"][k], v, equal_nan=True)
