@@ -10,7 +10,10 @@
 * :func:`_rebuilt`: a function's whole call tree from its one source under
   another compilation (or none: the interpreted kernel);
 * the process's LLVM options (:data:`LLVM_MEMORY_CHECKS`) and the
-  optimization level (:data:`KERNEL_OPT`).
+  optimization level (:data:`KERNEL_OPT`);
+* :func:`_load_cached_without_refresh`: numba's cache loads a compiled
+  function without first importing every lowering registry (0.4-0.5 s of
+  a cached ``ionocraft simulate``).
 
 The math they compile is :mod:`ionocraft.simulation.loop`; the choice of
 what to compile when is :mod:`ionocraft.simulation.kernel`.
@@ -26,6 +29,8 @@ from pathlib import Path
 
 import llvmlite.binding
 import numba
+from numba.core import caching
+from numba.core.runtime import rtsys
 
 from ..io.cache import package_sources
 
@@ -175,3 +180,41 @@ def _compile_options():
         numba.config.OPT = old
 
 
+
+
+def _load_cached_without_refresh():
+    """Make numba's cache load compiled code without refreshing the target context first (once per process).
+
+    numba's ``Cache.load_overload`` calls ``target_context.refresh()`` before
+    it reads a cached function: that imports and installs every lowering
+    registry (``numba.np.npyimpl``, ``arraymath``, which imports
+    ``scipy.linalg`` to check for BLAS, ``linalg``, ...), which lowering (a
+    compilation) needs and loading machine code does not.  A cached
+    ``ionocraft simulate --n 10000 --duration 2`` spent 0.4-0.5 s of its
+    2.2-3.2 s there (issue 31 item 4, whole processes alternated).  The
+    loaded code needs only numba's runtime (NRT), initialized here as
+    ``refresh`` would; a compilation refreshes the contexts itself
+    (``CompilerBase``), so code compiled later in the process is unchanged.
+    Where numba's cache has not this shape (another numba version) nothing
+    is changed.  Returns whether the loader is in place.
+    """
+    cache = caching.Cache
+    if getattr(cache.load_overload, "_without_refresh", False):
+        return True
+    if not (callable(getattr(cache, "_load_overload", None))
+            and callable(getattr(cache, "_guard_against_spurious_io_errors", None))):
+        return False
+
+    def load_overload(self, sig, target_context):
+        rtsys.initialize(target_context)
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
+        return None                     # the guard swallowed an I/O error: not cached (as numba's)
+
+    load_overload._without_refresh = True
+    load_overload.__doc__ = cache.load_overload.__doc__
+    cache.load_overload = load_overload
+    return True
+
+
+_load_cached_without_refresh()
