@@ -210,21 +210,21 @@ def _format_rows(index, data, buf, pow10, marks):
     return pos, n_marks
 
 
-def _text(index, data):
-    """The CSV text (bytes) of one block: compiled, then the marked values by Python's ``%.10g``."""
-    rows, cols = data.shape
-    buf = np.empty(rows * (cols * MAX_WIDTH + 21) + 1, dtype=np.uint8)
-    marks = np.empty((rows * cols, 3), dtype=np.int64) if rows * cols else np.empty((0, 3), dtype=np.int64)
+def _text(index, data, buf, marks):
+    """The CSV text of one block as parts (views into `buf`, and the marked values by Python's ``%.10g``).
+
+    `buf` and `marks` are the piece's scratch (reused: the parts are valid until the next piece in them).
+    """
     end, n_marks = _format_rows(index, data, buf, _POW10, marks)
     if not n_marks:
-        return buf[:end].tobytes()
+        return [buf[:end]]
     parts, prev = [], 0
     for r, c, at in marks[:n_marks].tolist():
-        parts.append(buf[prev:at].tobytes())
+        parts.append(buf[prev:at])
         parts.append(("%.10g" % float(data[r, c])).encode())
         prev = at + MAX_WIDTH - 1
-    parts.append(buf[prev:end].tobytes())
-    return b"".join(parts)
+    parts.append(buf[prev:end])
+    return parts
 
 
 def format_block(data, index=None, out=None, threads=None, rows_per_piece=20_000):
@@ -237,8 +237,9 @@ def format_block(data, index=None, out=None, threads=None, rows_per_piece=20_000
     index : array_like of int, shape (rows,), optional
         A first column written as ``'%d'`` (savetxt's ``fmt=["%d", "%.10g", ...]``).
     out : binary file, optional
-        Write the text there, piece by piece in order (a piece's text is
-        dropped once written), instead of returning it.
+        Write the text there, piece by piece in order, instead of returning
+        it (each thread formats into one buffer of its own, reused from
+        piece to piece: no fresh pages to fault in, a few MB of memory).
     threads : int, optional
         Pieces formatted at once (the compiled loop releases the GIL); default
         the processors this process may use, at most 4.
@@ -253,35 +254,38 @@ def format_block(data, index=None, out=None, threads=None, rows_per_piece=20_000
     data = np.ascontiguousarray(data, dtype=np.float64)
     if data.ndim != 2:
         raise ValueError("format_block expects a 2-D array")
-    rows = data.shape[0]
+    rows, cols = data.shape
     idx = (np.zeros(0, dtype=np.int64) if index is None
            else np.ascontiguousarray(index, dtype=np.int64).reshape(-1))
     if index is not None and idx.shape[0] != rows:
         raise ValueError("index needs one value per row")
-    step = max(1, int(rows_per_piece))
-    starts = list(range(0, rows, step)) or [0]
+    step = max(1, min(int(rows_per_piece), rows))
+    starts = list(range(0, rows, step))
+    threads = max(1, min(threads or min(4, _cores()), len(starts) or 1))
+    scratch = [(np.empty(step * (cols * MAX_WIDTH + 21) + 1, dtype=np.uint8),
+                np.empty((step * cols, 3), dtype=np.int64)) for _ in range(threads)]
 
-    def piece(a):
+    def piece(k, a):
         b = min(rows, a + step)
-        return _text(idx[a:b] if index is not None else idx, data[a:b])
+        return _text(idx[a:b] if index is not None else idx, data[a:b], *scratch[k])
 
-    threads = threads or min(4, _cores())
-    if threads <= 1 or len(starts) == 1:
-        texts = map(piece, starts)
-        return _deliver(texts, out)
-    with ThreadPoolExecutor(threads) as pool:
-        return _deliver(pool.map(piece, starts), out)
-
-
-def _deliver(texts, out):
-    """The pieces joined, or written to `out` in order (then the byte count)."""
-    if out is None:
-        return b"".join(texts)
-    written = 0
-    for text in texts:
-        out.write(text)
-        written += len(text)
-    return written
+    texts, written = [], 0
+    pool = ThreadPoolExecutor(threads) if threads > 1 else None
+    try:
+        for w in range(0, len(starts), threads):     # a wave: one piece per thread, then written in order
+            wave = starts[w:w + threads]
+            done = list(pool.map(piece, range(len(wave)), wave)) if pool else [piece(0, wave[0])]
+            for parts in done:
+                for part in parts:
+                    if out is None:
+                        texts.append(bytes(part))
+                    else:
+                        out.write(part)
+                        written += len(part)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    return b"".join(texts) if out is None else written
 
 
 def _cores():
