@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 
 import numpy as np
@@ -9,7 +10,7 @@ import numpy as np
 import ionocraft.simulation.outputs as outputs
 from ionocraft.io.csv_text import format_block
 from ionocraft.model.vehicle import load_vehicle
-from ionocraft.simulation import Uncertainty, simulate
+from ionocraft.simulation import simulate
 
 EDGES = [0.0, -0.0, np.nan, -np.nan, np.inf, -np.inf, 1e-5, 1e-4, 9.9999999995e-5, 9.999999999e-5, 0.5, 1.5, 2.5,
          1e10, 9999999999.5, 9999999999.4, 12345678905.0, 12345678915.0, 1.0000000005, 1e22, 1e23, 1e-22, 1e-23,
@@ -48,15 +49,18 @@ def test_format_block_is_savetxt_to_the_byte():
 
 
 def test_to_csv_compiled_equals_savetxt(tmp_path, monkeypatch):
-    """A run's CSV (long format of 3 vehicles) is the same file from either writer."""
-    r = simulate(load_vehicle("paper-ehdav"), scenario="hover-recovery", duration=0.05, n_vehicles=3,
-                 uncertainty=Uncertainty(thrust_gain_std=0.05), progress=False)
-    files = {}
-    for limit in (0, 10**18):
-        monkeypatch.setattr(outputs, "COMPILED_CSV_VALUES", limit)
-        path = tmp_path / f"{limit}.csv"
-        r.to_csv(path)
-        files[limit] = path.read_bytes()
-        r.to_csv(tmp_path / f"one-{limit}.csv", vehicle=1)
-    assert files[0] == files[10**18]
-    assert (tmp_path / "one-0.csv").read_bytes() == (tmp_path / f"one-{10**18}.csv").read_bytes()
+    """A run's CSV (one vehicle, and the long format of three) is the same file from either writer."""
+    one = simulate(load_vehicle("paper-ehdav"), scenario="hover-recovery", duration=0.05, progress=False)
+    # three vehicles from one run (no batched kernel to compile here): scaled copies of its records
+    scale = np.array([1.0, -1.5, 1e-7])[:, None, None]
+    three = dataclasses.replace(one, states=one.states * scale, thrust_commanded=one.thrust_commanded * scale,
+                                thrust_applied=one.thrust_applied * scale)
+    for name, result in (("one", one), ("three", three)):
+        files = []
+        for limit in (0, 10**18):
+            monkeypatch.setattr(outputs, "COMPILED_CSV_VALUES", limit)
+            path = tmp_path / f"{name}-{limit}.csv"
+            result.to_csv(path)
+            files.append(path.read_bytes())
+        assert files[0] == files[1]
+    assert files[0].count(b"\n") == 2 + 3 * one.time.size and b"\nvehicle,time_s," in files[0]
