@@ -233,7 +233,7 @@ def test_cli_flip_writes_the_quaternion_columns(tmp_path, cli):
     header = out.read_text().splitlines()[1].split(",")
     assert header[-7:] == ["quaternion_w", "quaternion_x", "quaternion_y", "quaternion_z", "roll_rate_body_rad_per_s",
                            "pitch_rate_body_rad_per_s", "yaw_rate_body_rad_per_s"]
-    bad = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--controller", "geometric", "--method",
+    bad = cli("simulate", "paper-ehdav", "--scenario", "hover-recovery", "--controller", "cascaded", "--method",
               "adaptive", "--csv", str(tmp_path / "x.csv"))
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.csv").exists()

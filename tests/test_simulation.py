@@ -563,17 +563,17 @@ def test_npz_stores_incompressible_members_raw_and_loads_them(tmp_path):
 
 
 def test_figures(tmp_path):
-    from ionocraft.simulation import figures
+    from ionocraft.simulation import animation, figures
 
     res = simulate(EHDAV, "yaw-step", duration=0.5)
     figures.plot_time_series(res, tmp_path / "ts.png")
     figures.plot_path_3d(res, tmp_path / "path.png")
-    figures.animate(res, EHDAV, tmp_path / "anim.gif", max_frames=8)
+    animation.animate(res, EHDAV, tmp_path / "anim.gif", max_frames=8)
     for name in ("ts.png", "path.png", "anim.gif"):
         assert (tmp_path / name).stat().st_size > 1000
     assert (tmp_path / "anim.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
     with pytest.raises(ParameterError, match=".gif"):
-        figures.animate(res, EHDAV, tmp_path / "anim.mp4")
+        animation.animate(res, EHDAV, tmp_path / "anim.mp4")
 
 
 @pytest.mark.parametrize("kwargs, pattern", [

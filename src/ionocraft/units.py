@@ -14,7 +14,7 @@ import re
 
 import numpy as np
 
-__all__ = ["format_si", "display_unit", "axis_label", "scale_axis"]
+__all__ = ["format_si", "display_unit", "axis_label", "scale_axis", "ordinal"]
 
 _PREFIXES = [(1e9, "G"), (1e6, "M"), (1e3, "k"), (1.0, ""), (1e-3, "m"), (1e-6, "u"), (1e-9, "n"),
              (1e-12, "p")]
@@ -184,3 +184,21 @@ def scale_axis(axis, factor):
 
     axis.set_major_locator(_Scaled())
     axis.set_major_formatter(FuncFormatter(fmt))
+
+
+def ordinal(k):
+    """``2nd``, ``3rd``, ``11th``, ``21st``.
+
+    Parameters
+    ----------
+    k : int
+
+    Returns
+    -------
+    str
+
+    >>> [ordinal(k) for k in (1, 2, 3, 4, 11, 12, 13, 21, 40)]
+    ['1st', '2nd', '3rd', '4th', '11th', '12th', '13th', '21st', '40th']
+    """
+    suffix = "th" if 10 <= k % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(k % 10, "th")
+    return f"{k}{suffix}"

@@ -118,7 +118,7 @@ def _adaptive_pair(namespace, suffix):
 
 
 def adaptive_functions(allocate=False, actuation="thrust", noise=False, quaternion=False, wrench=False):
-    """``(closed_loop_rhs, closed_loop_thrust)`` for the adaptive path, with the allocator if `allocate`.
+    """``(closed_loop_rhs, closed_loop_thrust)`` for the adaptive path (one compiled pair per model).
 
     Parameters
     ----------
@@ -141,19 +141,18 @@ def adaptive_functions(allocate=False, actuation="thrust", noise=False, quaterni
     -------
     tuple of numba dispatchers
     """
-    key = (actuation, bool(noise), bool(allocate), bool(quaternion), bool(wrench))
+    # One pair per model, the actuation, the noise, the allocation and a wrench law read from the controller
+    # at run time (the law's general form): an adaptive run spends its time in the solver's Python, not in
+    # these branches, and the pairs compiled per option set were 8 compilations of the test suite.  The
+    # arguments say what the run flies (the checks of the caller), not what is compiled.
+    key = bool(quaternion)
     if key not in _ADAPTIVE:
-        # the law of the one-vehicle kernel variant with the same options: its compiled helpers are shared
-        law, control, made = _law_and_control(actuation, noise, allocate, False, False)
+        law, control, made = _law_and_control(None, None, None, False, False)
+        model = MODEL_CODES["quaternion" if quaternion else "rigid_body"]
         namespace = dict(globals(), _law=law, _control=control, _ADAPTIVE_QUAT=bool(quaternion),
-                         _ADAPTIVE_WRENCH=bool(wrench))
-        if wrench:
-            model = MODEL_CODES["quaternion" if quaternion else "rigid_body"]
-            namespace.update(_wrench=_wrench_step(model, noise, made.sensor_noise),
-                             _wrench_paper=_wrench_step(MODEL_CODES["rigid_body"], noise, made.sensor_noise))
-        _ADAPTIVE[key] = _adaptive_pair(namespace, f"_{actuation}{'_noise' if noise else ''}"
-                                                   f"{'_allocation' if allocate else ''}"
-                                                   f"{'_quaternion' if quaternion else ''}"
-                                                   f"{'_wrench' if wrench else ''}")
+                         _ADAPTIVE_WRENCH=True,
+                         _wrench=_wrench_step(model, None, made.sensor_noise),
+                         _wrench_paper=_wrench_step(MODEL_CODES["rigid_body"], None, made.sensor_noise))
+        _ADAPTIVE[key] = _adaptive_pair(namespace, "_any" + ("_quaternion" if quaternion else ""))
     return _ADAPTIVE[key]
 

@@ -14,7 +14,11 @@ constants, so a run compiles only the code it executes (the first
 ``ionocraft simulate`` after install would compile one variant in about 5 s; one
 function with every branch took 7.5 s, and the Monte Carlo path's numba
 ``prange`` loop another 10 s).  Variants are made on first use
-(:func:`_runner`) and cached by numba like the rest.  A short run of many
+(:func:`_runner`) and cached by numba like the rest.  One vehicle with any
+option beyond the plain LQR's (allocation, integral action, lag, noise, a
+voltage or current actuation, a wrench law) flies its model's *general*
+variant, which reads them at run time (:func:`_single_variant`): one
+compilation per model instead of one per option set.  A short run of many
 vehicles whose batched variant is not compiled yet flies them one by one
 through the one-vehicle variant (:data:`BATCH_COMPILE_WORK`,
 :data:`BATCH_COMPILE_SECONDS`, :func:`prefer_batched`): the same bits,

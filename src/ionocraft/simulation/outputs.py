@@ -32,9 +32,10 @@ from ..model.states import (
     STATE_NAMES,
     STATE_UNITS,
 )
+from ..model.thruster import current_drive, voltage_drive
 from .metrics import _STAT_COLUMNS, VEHICLE_METRICS
 
-__all__ = ["to_csv", "to_summary_csv", "npz_members", "to_npz"]
+__all__ = ["to_csv", "to_summary_csv", "npz_members", "to_npz", "supply_command"]
 
 
 def to_csv(result, path, vehicle=None, progress=None):
@@ -282,3 +283,36 @@ def _write_npz(path, members, compresslevel=1):
 
 
 # --------------------------------------------------------------------------- setup
+
+
+def supply_command(actuation, electrics, thrust_commanded, vehicle=None):
+    """The supply voltage (V) or current (A) of recorded thrust commands (:meth:`SimulationResult.supply_command`).
+
+    Parameters
+    ----------
+    actuation : str
+        The run's actuation (``thrust``, ``voltage``, ``current``).
+    electrics : array_like, shape (N or 1, 4, M), or None
+        The thrusters' electrics of the law (:attr:`SimulationResult.electrics`).
+    thrust_commanded : numpy.ndarray, shape (N, R, M)
+        The recorded commands (N).
+    vehicle : int or sequence of int, optional
+        One vehicle, some, or every vehicle (default).
+
+    Returns
+    -------
+    tuple of (str, str, numpy.ndarray) or None
+    """
+    if actuation not in ("voltage", "current") or electrics is None:
+        return None
+    one = vehicle is not None and np.ndim(vehicle) == 0
+    which = slice(None) if vehicle is None else (int(vehicle) if one else np.asarray(vehicle, dtype=int))
+    el = np.asarray(electrics)
+    el = el[which] if el.shape[0] > 1 else (el[0] if one else el)   # (N or 1, 4, M) or (4, M)
+    u = thrust_commanded[which]                          # (N, R, M) or (R, M)
+    rows = [el[..., k, :][..., None, :] for k in range(4)]   # each broadcast over the records
+    drive = voltage_drive if actuation == "voltage" else current_drive
+    with np.errstate(invalid="ignore"):
+        values = np.asarray(drive(u, *rows)[0], dtype=float)
+    values = np.where(np.isfinite(u), values, np.nan)
+    return (actuation, "V" if actuation == "voltage" else "A", values)

@@ -18,10 +18,11 @@ from ..model.states import (
     STATE_UNITS,
     input_names,
 )
-from ..model.thruster import current_drive, voltage_drive
+from ..units import ordinal as _ordinal
 from .figures import plot_time_series
 from .metrics import VEHICLE_METRICS, _statistics, wrap_angle
 from .outputs import npz_members as _npz_members
+from .outputs import supply_command as _supply_command
 from .outputs import to_csv as _to_csv
 from .outputs import to_npz as _to_npz
 from .outputs import to_summary_csv as _to_summary_csv
@@ -29,9 +30,6 @@ from .quaternion import tilt_angle
 from .scenarios import DEFAULT_SETTLING
 
 __all__ = ["SimulationResult", "VEHICLE_METRICS"]
-
-
-
 
 _wrap = wrap_angle
 
@@ -42,16 +40,6 @@ _STEP_KEYS = {"final_position_error": "final_position_error_m", "max_abs_yaw_err
 
 #: Vehicles per chunk of :meth:`SimulationResult.vehicle_metrics` (arrays of chunk x records x 12).
 _METRICS_CHUNK = 32
-
-
-def _ordinal(k):
-    """``2nd``, ``3rd``, ``11th``, ``21st``.
-
-    >>> [_ordinal(k) for k in (1, 2, 3, 4, 11, 12, 13, 21, 40)]
-    ['1st', '2nd', '3rd', '4th', '11th', '12th', '13th', '21st', '40th']
-    """
-    suffix = "th" if 10 <= k % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(k % 10, "th")
-    return f"{k}{suffix}"
 
 
 def _format_error(value, angle):
@@ -648,19 +636,7 @@ class SimulationResult(RichDisplay):
         >>> name, unit, v.shape, bool(1800 < v[0, 0] < 2100)
         ('voltage', 'V', (11, 4), True)
         """
-        if self.actuation not in ("voltage", "current") or self.electrics is None:
-            return None
-        one = vehicle is not None and np.ndim(vehicle) == 0
-        which = slice(None) if vehicle is None else (int(vehicle) if one else np.asarray(vehicle, dtype=int))
-        el = np.asarray(self.electrics)
-        el = el[which] if el.shape[0] > 1 else (el[0] if one else el)   # (N or 1, 4, M) or (4, M)
-        u = self.thrust_commanded[which]                     # (N, R, M) or (R, M)
-        rows = [el[..., k, :][..., None, :] for k in range(4)]   # each broadcast over the records
-        drive = voltage_drive if self.actuation == "voltage" else current_drive
-        with np.errstate(invalid="ignore"):
-            values = np.asarray(drive(u, *rows)[0], dtype=float)
-        values = np.where(np.isfinite(u), values, np.nan)
-        return (self.actuation, "V" if self.actuation == "voltage" else "A", values)
+        return _supply_command(self.actuation, self.electrics, self.thrust_commanded, vehicle)
 
     def plot(self, path=None, vehicle=0, time_window="auto", provenance=None):
         """The figure of ``ionocraft simulate --plot``: states, thrusts (and supply) against time.
