@@ -459,6 +459,7 @@ def test_a_dask_task_in_batches_equals_one_evaluation(monkeypatch):
     ids = np.arange(spec.n_designs)
     checks = []
     monkeypatch.setattr(executors, "DASK_BATCH", 7)
+    monkeypatch.setattr(executors, "DASK_FIRST_BATCH", 7)
     monkeypatch.setattr(executors, "_dask_still_wanted", lambda: (lambda: checks.append(1) or True))
     tuned = []
     monkeypatch.setattr(executors, "tune_allocator", lambda: tuned.append(1))

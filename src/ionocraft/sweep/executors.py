@@ -38,6 +38,7 @@ import pickle
 import signal
 import sys
 import threading
+import time
 import uuid
 from collections.abc import Mapping
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -447,6 +448,12 @@ def run_pool(payload, chunks, handle, nproc, retries=2, local=False, pool=None):
 #: evaluation of it; per design, batches of 8,192 cost 0.9-1.1 times those of 16,384 and 0.7 times
 #: those of 2,048; a batch is about 0.15 s of a worker's time, the longest a stopped client's task goes on).
 DASK_BATCH = 8192
+#: Seconds of a worker's time a batch aims at, and the first batch's size (designs) that measures the rate:
+#: a metric that costs a thousand times more per design (``closed_loop``: a simulation each) is cut into
+#: batches of the same seconds, not of the same designs (a batch of 8,192 such designs went on 6 s after
+#: its client was killed).
+DASK_BATCH_SECONDS = 0.15
+DASK_FIRST_BATCH = 256
 
 
 class _Abandoned(Exception):
@@ -496,14 +503,21 @@ def _dask_chunk(payload, ids):
     """
     _prepare_dask_worker()
     ids = np.asarray(ids, dtype=np.int64)
-    wanted = _dask_still_wanted() if ids.size > DASK_BATCH else None
+    wanted = _dask_still_wanted() if ids.size > DASK_FIRST_BATCH else None
     if wanted is None:
         return evaluate_chunk(payload, ids)
     parts = []
-    for a in range(0, ids.size, DASK_BATCH):
+    a, size = 0, DASK_FIRST_BATCH
+    while a < ids.size:
         if parts and not wanted():
             raise _Abandoned(f"designs {int(ids[a])}..: the client no longer wants this chunk")
-        parts.append(evaluate_chunk(payload, ids[a:a + DASK_BATCH]))
+        start = time.perf_counter()
+        parts.append(evaluate_chunk(payload, ids[a:a + size]))
+        seconds = time.perf_counter() - start
+        a += size
+        # the next batch: about DASK_BATCH_SECONDS at the rate this one measured, at most DASK_BATCH designs
+        per_design = seconds / max(1, parts[-1]["design_id"].size)
+        size = int(min(DASK_BATCH, max(64, DASK_BATCH_SECONDS / per_design if per_design > 0 else DASK_BATCH)))
     return join_chunks(parts)
 
 

@@ -58,7 +58,7 @@ MAX_TILT = 0.3
 POSITION_FRACTION = 0.1
 #: The most position loop frequency (rad/s).
 MAX_POSITION_FREQUENCY = 2.5
-#: Bryson scales of the LQR: axis error (rad), rate error (fraction of |r|, plus the natural rate times
+#: Bryson scales of the LQR: axis error (rad), rate error (fraction of ``|r|``, plus the natural rate times
 #: RATE_NATURAL), height (m) and vertical speed (m/s).
 AXIS_SCALE, RATE_FRACTION, RATE_NATURAL, HEIGHT_SCALE, CLIMB_SCALE = 0.03, 0.1, 1.0, 0.01, 0.05
 #: Spin rates (evenly spaced from 0 to the relaxed hover's) the LQR is designed at; the gain is interpolated
