@@ -113,7 +113,11 @@ def make_helpers(scalar):
         along the force at the heading; where the heading lies along it, the
         current attitude's body y axis ``(r01, r11, r21)`` is kept);
         ``quaternion_of(m00, ..., m22)``: the unit quaternion ``(w, x, y, z)``
-        of a rotation matrix (Shepperd's method, as SciPy's ``from_matrix``).
+        of a rotation matrix (Shepperd's method, as SciPy's ``from_matrix``);
+        ``maneuver_at(schedule, r, m, col)``: a maneuver's 16 references of a
+        schedule row; ``relative(r.., d..)``: the 9 entries of ``R^T R_d``;
+        ``thrusts(opt, w0, m, f, mx, my, mz, u, b)``: the wrench's least-norm
+        thrusts into ``u[:, b]``.
 
     >>> h = make_helpers(lambda f: f)
     >>> [round(c, 12) for c in h["rotation"](1.0, 0.0, 0.0, 0.0)]
@@ -191,7 +195,36 @@ def make_helpers(scalar):
         inv = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
         return w * inv, x * inv, y * inv, z * inv
 
-    return {"rotation": rotation, "desired_attitude": desired_attitude, "quaternion_of": quaternion_of}
+    @scalar
+    def maneuver_at(schedule, r, m, col):
+        """The maneuver's references of schedule row r (:data:`MANEUVER_ROWS` after the M thrust rows):
+        R_d (9, row by row), Omega_d (3), Omega_d' (3), f / (m g)."""
+        a = m + 1
+        return (schedule[r, a, col], schedule[r, a + 1, col], schedule[r, a + 2, col], schedule[r, a + 3, col],
+                schedule[r, a + 4, col], schedule[r, a + 5, col], schedule[r, a + 6, col], schedule[r, a + 7, col],
+                schedule[r, a + 8, col], schedule[r, a + 9, col], schedule[r, a + 10, col],
+                schedule[r, a + 11, col], schedule[r, a + 12, col], schedule[r, a + 13, col],
+                schedule[r, a + 14, col], schedule[r, a + 15, col])
+
+    @scalar
+    def relative(r00, r01, r02, r10, r11, r12, r20, r21, r22, d00, d01, d02, d10, d11, d12, d20, d21, d22):
+        """The 9 entries of R^T R_d (the desired attitude in the body frame), row by row."""
+        return (r00 * d00 + r10 * d10 + r20 * d20, r00 * d01 + r10 * d11 + r20 * d21,
+                r00 * d02 + r10 * d12 + r20 * d22, r01 * d00 + r11 * d10 + r21 * d20,
+                r01 * d01 + r11 * d11 + r21 * d21, r01 * d02 + r11 * d12 + r21 * d22,
+                r02 * d00 + r12 * d10 + r22 * d20, r02 * d01 + r12 * d11 + r22 * d21,
+                r02 * d02 + r12 * d12 + r22 * d22)
+
+    @scalar
+    def thrusts(opt, w0, m, f, mx, my, mz, u, b):
+        """u[:, b] = the least-norm thrusts of the wrench (f, M) (the inverse's rows of the wrench part)."""
+        inv0 = w0 + WRENCH_ROWS
+        for j in range(m):
+            k0 = inv0 + 4 * j
+            u[j, b] = opt[k0, b] * f + opt[k0 + 1, b] * mx + opt[k0 + 2, b] * my + opt[k0 + 3, b] * mz
+
+    return {"rotation": rotation, "desired_attitude": desired_attitude, "quaternion_of": quaternion_of,
+            "maneuver_at": maneuver_at, "relative": relative, "thrusts": thrusts}
 
 
 def make_measure(jit, scalar, sensor_noise, quaternion_model, noise):

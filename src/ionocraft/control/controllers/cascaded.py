@@ -213,6 +213,7 @@ def make_kernel_law(jit, scalar):
     h = make_helpers(scalar)
     rotation = h["rotation"]
     desired_attitude = h["desired_attitude"]
+    maneuver_at, relative, thrusts = h["maneuver_at"], h["relative"], h["thrusts"]
     quaternion_of = h["quaternion_of"]
 
     @scalar
@@ -228,7 +229,6 @@ def make_kernel_law(jit, scalar):
         dt = c.integral_dt
         m = u.shape[0]
         w0 = opt.shape[0] - WRENCH_ROWS - 4 * m
-        inv0 = w0 + WRENCH_ROWS
         n_rows = schedule.shape[0]
         r = row if row < n_rows else n_rows - 1
         maneuvers = n_rows > 0 and schedule.shape[1] > m
@@ -247,22 +247,9 @@ def make_kernel_law(jit, scalar):
             r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation(xm[6, b], xm[7, b], xm[8, b], xm[9, b])
             col = vehicles[b] if per_vehicle else 0
             if maneuvers and schedule[r, m, col] > 0.5:          # attitude mode: the maneuver's references
-                d00 = schedule[r, m + 1, col]
-                d01 = schedule[r, m + 2, col]
-                d02 = schedule[r, m + 3, col]
-                d10 = schedule[r, m + 4, col]
-                d11 = schedule[r, m + 5, col]
-                d12 = schedule[r, m + 6, col]
-                d20 = schedule[r, m + 7, col]
-                d21 = schedule[r, m + 8, col]
-                d22 = schedule[r, m + 9, col]
-                wdx = schedule[r, m + 10, col]
-                wdy = schedule[r, m + 11, col]
-                wdz = schedule[r, m + 12, col]
-                adx = schedule[r, m + 13, col]
-                ady = schedule[r, m + 14, col]
-                adz = schedule[r, m + 15, col]
-                f = schedule[r, m + 16, col] * mass * gravity
+                (d00, d01, d02, d10, d11, d12, d20, d21, d22, wdx, wdy, wdz, adx, ady, adz,
+                 f) = maneuver_at(schedule, r, m, col)
+                f *= mass * gravity
             else:                                                 # position P, velocity PI
                 kp = opt[w0 + 11, b]
                 kv = opt[w0 + 12, b]
@@ -282,15 +269,8 @@ def make_kernel_law(jit, scalar):
                 d00, d01, d02, d10, d11, d12, d20, d21, d22 = desired_attitude(fx, fy, fz, x_ref[10, b], r01, r11, r21)
                 wdx = wdy = wdz = adx = ady = adz = 0.0
             # rel = R^T R_d, the desired attitude in the body frame, and its quaternion (the shorter way)
-            e00 = r00 * d00 + r10 * d10 + r20 * d20
-            e01 = r00 * d01 + r10 * d11 + r20 * d21
-            e02 = r00 * d02 + r10 * d12 + r20 * d22
-            e10 = r01 * d00 + r11 * d10 + r21 * d20
-            e11 = r01 * d01 + r11 * d11 + r21 * d21
-            e12 = r01 * d02 + r11 * d12 + r21 * d22
-            e20 = r02 * d00 + r12 * d10 + r22 * d20
-            e21 = r02 * d01 + r12 * d11 + r22 * d21
-            e22 = r02 * d02 + r12 * d12 + r22 * d22
+            e00, e01, e02, e10, e11, e12, e20, e21, e22 = relative(r00, r01, r02, r10, r11, r12, r20, r21, r22,
+                                                                   d00, d01, d02, d10, d11, d12, d20, d21, d22)
             qw, qx, qy, qz = quaternion_of(e00, e01, e02, e10, e11, e12, e20, e21, e22)
             sign = -2.0 if qw < 0.0 else 2.0
             bx = e00 * wdx + e01 * wdy + e02 * wdz                 # feed-forward rates in the body frame
@@ -312,9 +292,7 @@ def make_kernel_law(jit, scalar):
             mx = jx * alx + (wy * jz * wz - wz * jy * wy) + opt[w0 + 8, b] * wx
             my = jy * aly + (wz * jx * wx - wx * jz * wz) + opt[w0 + 9, b] * wy
             mz = jz * alz + (wx * jy * wy - wy * jx * wx) + opt[w0 + 10, b] * wz
-            for j in range(m):
-                k0 = inv0 + 4 * j
-                u[j, b] = opt[k0, b] * f + opt[k0 + 1, b] * mx + opt[k0 + 2, b] * my + opt[k0 + 3, b] * mz
+            thrusts(opt, w0, m, f, mx, my, mz, u, b)
 
     return law
 

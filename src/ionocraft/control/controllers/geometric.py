@@ -65,6 +65,7 @@ def make_kernel_law(jit, scalar):
     h = make_helpers(scalar)
     rotation = h["rotation"]
     desired_attitude = h["desired_attitude"]
+    maneuver_at, relative, thrusts = h["maneuver_at"], h["relative"], h["thrusts"]
 
     @jit
     def law(c, schedule, row, step, vehicles, xm, nb):
@@ -73,7 +74,6 @@ def make_kernel_law(jit, scalar):
         u = c.feed_forward
         m = u.shape[0]
         w0 = opt.shape[0] - WRENCH_ROWS - 4 * m
-        inv0 = w0 + WRENCH_ROWS
         n_rows = schedule.shape[0]
         r = row if row < n_rows else n_rows - 1
         maneuvers = n_rows > 0 and schedule.shape[1] > m
@@ -90,22 +90,9 @@ def make_kernel_law(jit, scalar):
             r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation(xm[6, b], xm[7, b], xm[8, b], xm[9, b])
             col = vehicles[b] if per_vehicle else 0
             if maneuvers and schedule[r, m, col] > 0.5:          # attitude mode: the maneuver's references
-                d00 = schedule[r, m + 1, col]
-                d01 = schedule[r, m + 2, col]
-                d02 = schedule[r, m + 3, col]
-                d10 = schedule[r, m + 4, col]
-                d11 = schedule[r, m + 5, col]
-                d12 = schedule[r, m + 6, col]
-                d20 = schedule[r, m + 7, col]
-                d21 = schedule[r, m + 8, col]
-                d22 = schedule[r, m + 9, col]
-                wdx = schedule[r, m + 10, col]
-                wdy = schedule[r, m + 11, col]
-                wdz = schedule[r, m + 12, col]
-                adx = schedule[r, m + 13, col]
-                ady = schedule[r, m + 14, col]
-                adz = schedule[r, m + 15, col]
-                f = schedule[r, m + 16, col] * mass * gravity
+                (d00, d01, d02, d10, d11, d12, d20, d21, d22, wdx, wdy, wdz, adx, ady, adz,
+                 f) = maneuver_at(schedule, r, m, col)
+                f *= mass * gravity
             else:                                                 # position mode
                 vx = xm[3, b]
                 vy = xm[4, b]
@@ -119,15 +106,8 @@ def make_kernel_law(jit, scalar):
                 d00, d01, d02, d10, d11, d12, d20, d21, d22 = desired_attitude(fx, fy, fz, x_ref[10, b], r01, r11, r21)
                 wdx = wdy = wdz = adx = ady = adz = 0.0
             # rel = R^T R_d
-            e00 = r00 * d00 + r10 * d10 + r20 * d20
-            e01 = r00 * d01 + r10 * d11 + r20 * d21
-            e02 = r00 * d02 + r10 * d12 + r20 * d22
-            e10 = r01 * d00 + r11 * d10 + r21 * d20
-            e11 = r01 * d01 + r11 * d11 + r21 * d21
-            e12 = r01 * d02 + r11 * d12 + r21 * d22
-            e20 = r02 * d00 + r12 * d10 + r22 * d20
-            e21 = r02 * d01 + r12 * d11 + r22 * d21
-            e22 = r02 * d02 + r12 * d12 + r22 * d22
+            e00, e01, e02, e10, e11, e12, e20, e21, e22 = relative(r00, r01, r02, r10, r11, r12, r20, r21, r22,
+                                                                   d00, d01, d02, d10, d11, d12, d20, d21, d22)
             erx = 0.5 * (e12 - e21)
             ery = 0.5 * (e20 - e02)
             erz = 0.5 * (e01 - e10)
@@ -143,9 +123,7 @@ def make_kernel_law(jit, scalar):
                   + opt[w0 + 9, b] * wy + jy * (ay - (wz * bx - wx * bz)))
             mz = (-opt[w0 + 16, b] * erz - opt[w0 + 19, b] * (wz - bz) + (wx * jy * wy - wy * jx * wx)
                   + opt[w0 + 10, b] * wz + jz * (az - (wx * by - wy * bx)))
-            for j in range(m):
-                k0 = inv0 + 4 * j
-                u[j, b] = opt[k0, b] * f + opt[k0 + 1, b] * mx + opt[k0 + 2, b] * my + opt[k0 + 3, b] * mz
+            thrusts(opt, w0, m, f, mx, my, mz, u, b)
 
     return law
 
