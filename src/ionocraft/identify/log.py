@@ -34,6 +34,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..model.states import STATE_NAMES
+from ..simulation.thrust_input import data_lines
 
 __all__ = ["FlightLog", "read_log", "OUTPUT_NAMES", "UNITS", "outputs_of", "log_from_arrays"]
 
@@ -235,13 +236,7 @@ def read_log(path, n_thrusters, mapping=None):
         or non-finite value, a column of unknown unit, missing thrust columns.
     """
     name = os.fspath(path)
-    if not os.path.isfile(name):
-        raise ParameterError(f"log {name!r} does not exist")
-    try:
-        with open(name, encoding="utf-8", newline="") as fh:
-            numbered = [(k, line) for k, line in enumerate(fh, 1) if line.strip() and not line.lstrip().startswith("#")]
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"cannot read log {name!r}: {exc}") from None
+    numbered = data_lines(name, "log")
     if not numbered:
         raise ParameterError(f"log {name!r} is empty: it needs a header (time_s, outputs, thrust_1_N ...) and rows")
     rows = list(csv.reader(line for _, line in numbered))

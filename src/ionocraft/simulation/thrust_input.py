@@ -39,7 +39,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["INTERPOLATIONS", "ThrustInput", "read_thrust_file"]
+__all__ = ["INTERPOLATIONS", "ThrustInput", "read_thrust_file", "data_lines"]
 
 #: How a table is read between its rows.
 INTERPOLATIONS = ("previous", "linear")
@@ -389,6 +389,35 @@ def read_thrust_file(path, n_thrusters, interpolation="previous"):
 
 
 
+def data_lines(path, what):
+    """The numbered lines of a text data file that are neither blank nor comments (``#``), read as UTF-8.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    what : str
+        What the file is, for the messages ("thrust file", "log").
+
+    Returns
+    -------
+    list of (int, str)
+        Line number (from 1) and line.
+
+    Raises
+    ------
+    ParameterError
+        No such file, or one that cannot be read as text.
+    """
+    name = os.fspath(path)
+    if not os.path.isfile(name):
+        raise ParameterError(f"{what} {name!r} does not exist")
+    try:
+        with open(name, encoding="utf-8", newline="") as fh:
+            return [(k, line) for k, line in enumerate(fh, 1) if line.strip() and not line.lstrip().startswith("#")]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"cannot read {what} {name!r}: {exc}") from None
+
+
 def read_timed_csv(path, what, columns, expected_header):
     """The rows of a CSV with a ``time_s`` column (from 0, strictly increasing) and the columns `columns` picks.
 
@@ -413,13 +442,7 @@ def read_timed_csv(path, what, columns, expected_header):
     names : list of str
     """
     name = os.fspath(path)
-    if not os.path.isfile(name):
-        raise ParameterError(f"{what} {name!r} does not exist")
-    try:
-        with open(name, encoding="utf-8", newline="") as fh:
-            numbered = [(k, line) for k, line in enumerate(fh, 1) if line.strip() and not line.lstrip().startswith("#")]
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"cannot read {what} {name!r}: {exc}") from None
+    numbered = data_lines(name, what)
     lines = [line for _, line in numbered]
     if not lines:
         raise ParameterError(f"{what} {name!r} is empty: it needs a header ({expected_header}) and rows")
