@@ -168,6 +168,7 @@ def test_help_imports_nothing_heavy():
     assert out.stdout.strip() == "", f"heavy modules imported at parser build: {out.stdout}"
 
 
+@pytest.mark.slow
 def test_the_console_script_itself(cli_process, tmp_path):
     """Through a real process: help states the conventions, bad input is one line, a good run writes its file."""
     res = cli_process("--help")

@@ -81,6 +81,7 @@ def test_parsing_and_bad_input():
             call()
 
 
+@pytest.mark.slow
 def test_cli_design(tmp_path, cli):
     out = tmp_path / "best.png"
     res = cli("design", "paper-ehdav", "--vary", "alpha=0:1.2", "--maximize", "acai", "--constraint",

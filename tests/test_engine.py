@@ -149,7 +149,7 @@ def test_cascaded_integrators_remove_the_offset_of_a_thrust_error(ehdav):
     assert r.provenance["settings"]["cascaded"]["k_velocity_integral_per_s2"] > 0
 
 
-@pytest.mark.parametrize("controller", ["cascaded", "mpc"])
+@pytest.mark.parametrize("controller", ["cascaded", pytest.param("mpc", marks=pytest.mark.slow)])
 def test_attitude_maneuvers_fly_with_every_maneuver_controller(ehdav, controller):
     r = simulate(ehdav, "flip", model="quaternion", controller=controller)
     s = r.summary()

@@ -49,6 +49,7 @@ def test_recovers_within_three_sigma(seed):
     assert fit.n_above_onset == np.count_nonzero(VOLTS > fit.onset_voltage)
 
 
+@pytest.mark.slow
 def test_reported_uncertainty_is_calibrated():
     """Over 200 seeds the 1-sigma and 2-sigma intervals cover about 68 % and 95 %."""
     z = []
@@ -65,6 +66,7 @@ def test_reported_uncertainty_is_calibrated():
     assert np.all((within2 > 0.90) & (within2 < 0.99)), within2
 
 
+@pytest.mark.slow
 def test_covariance_matches_monte_carlo_spread():
     # an independent route to the uncertainty: the scatter of the estimates over noise draws
     estimates, stds = [], []

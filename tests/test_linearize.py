@@ -214,6 +214,7 @@ def test_compiled_jacobians_are_kept_between_runs_and_give_the_same_bits(tmp_pat
     assert fourth["sympy"] and fourth["jacobians"] == first["jacobians"]
 
 
+@pytest.mark.slow
 def test_compiled_jacobians_work_without_a_writable_cache(tmp_path):
     blocked = tmp_path / "file"
     blocked.write_text("a file where the cache folder should be")

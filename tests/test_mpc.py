@@ -130,6 +130,7 @@ def test_the_mpc_sees_the_sensor_noise_the_law_would(weak):
     assert np.max(np.abs(noisy[0].thrust_commanded - clean.thrust_commanded)) > 1e-9
 
 
+@pytest.mark.slow
 def test_the_controller_comparison_script_runs(tmp_path, capsys):
     """examples/compare_controllers.py (the Monte Carlo table of docs/control.md), on a few vehicles."""
     import runpy

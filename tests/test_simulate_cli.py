@@ -27,6 +27,7 @@ def test_yaw_step_alpha_zero_refused_then_subsystem(cli):
     assert abs(data["final_state"]["yaw"]) < 1e-9 and data["final_abs_yaw_error"] > 1.5
 
 
+@pytest.mark.slow
 def test_files_written(cli, tmp_path):
     import numpy as np
 

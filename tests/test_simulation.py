@@ -284,6 +284,7 @@ def test_bracket_yaw_turns_90_degrees_and_ends_at_rest(alpha):
         assert s["settling_time"] == pytest.approx(plan.duration, abs=0.02)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("alpha", [0.0, 0.3])
 def test_bracket_yaw_rk4_converges_to_adaptive_at_fourth_order(alpha):
     """RK4 with the schedule at the stage times against solve_ivp (rtol 1e-12): error / 16 per halving."""

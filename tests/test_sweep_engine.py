@@ -281,6 +281,7 @@ def _die_once(batch):
     return {"probe": batch.parameters["alpha"] * 10}
 
 
+@pytest.mark.slow
 def test_process_pool_equals_serial_and_survives_a_killed_worker(tmp_path, probe, monkeypatch):
     monkeypatch.setenv("IONOCRAFT_TEST_MARKER", str(tmp_path / "died"))
     probe("probe", _die_once, batched=True)
