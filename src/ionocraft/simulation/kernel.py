@@ -64,12 +64,15 @@ up to :data:`SMALL_ANGLE`; larger increments fall back to ``math``.
 No fast-math: the vectorized and scalar paths round identically, so a
 vehicle simulated alone or in a batch gives the same numbers.
 
-The kernel is four modules: :mod:`~ionocraft.simulation.loop` (the math:
-the block loop, the models, the law, the variants), :mod:`~ionocraft.simulation.adaptive`
+The kernel is five modules: :mod:`~ionocraft.simulation.loop` (the block
+loop and its variants), :mod:`~ionocraft.simulation.phases` (each step's
+phases: trigonometry, the models' derivatives, the quaternion's
+observation, the metrics, the control), :mod:`~ionocraft.simulation.adaptive`
 (the adaptive path's right-hand side), :mod:`~ionocraft.simulation.jit`
 (how they are compiled) and this one (the entry, :func:`simulate_kernel`, and
 the policy of what to compile when: one by one, batched, interpreted).
-Numba is imported by these only.
+Numba is imported by these (``phases`` through ``jit``) and by
+:mod:`ionocraft.io.csv_text` (the compiled CSV formatter) only.
 """
 
 from __future__ import annotations
