@@ -172,3 +172,42 @@ def test_thrust_stand_fit_joins_fit_iv():
     code, out, err = _cli("identify", "berkeley-2018", "--bench", str(EXAMPLES / "iv_example.csv"))
     assert code == 0 and "k = beta d / mu = 1.50476 +- 0.0048 N/A" in out and "beta = k mu / d = 0.6019" in out
     assert "V0 = 1640.24 +- 1.22 V" in out
+
+
+@pytest.mark.parametrize("supply", ["voltage", "current"])
+def test_a_log_of_supply_commands_is_read_as_the_thrust_they_give(tmp_path, supply):
+    """voltage_k_kV / current_k_uA columns instead of thrust: the vehicle's Townsend law (k C V (V - V0)) or k I
+    gives the thrust; the same log as with the thrust columns, to rounding."""
+    from pathlib import Path
+
+    from ionocraft.model.thruster import corona_voltage, electrics_arrays
+
+    vehicle = load_vehicle("berkeley-2018")
+    e = electrics_arrays(vehicle, require=True)
+    src = Path(__file__).resolve().parents[1] / "examples" / "identify" / "flight.csv"
+    lines = [line for line in src.read_text().splitlines() if not line.startswith("#")]
+    header = lines[0].split(",")
+    cols = [j for j, h in enumerate(header) if h.startswith("thrust_")]
+    rows = [line.split(",") for line in lines[1:]]
+    for i, j in enumerate(cols):
+        k = float(e.thrust_per_current[i])
+        header[j] = f"{supply}_{i + 1}_{'kV' if supply == 'voltage' else 'uA'}"
+        for r in rows:
+            f = float(r[j])
+            value = (corona_voltage(f, float(e.townsend_C[i]), float(e.onset_voltage[i]), k) / 1e3
+                     if supply == "voltage" else f / k * 1e6)
+            r[j] = repr(float(value))
+    log = tmp_path / "supply.csv"
+    log.write_text("\n".join([",".join(header)] + [",".join(r) for r in rows]) + "\n")
+    thrust = read_log(src, 4).thrust
+    read = read_log(log, 4, electrics=e)
+    np.testing.assert_allclose(read.thrust, thrust, rtol=1e-12, atol=1e-18)
+    with pytest.raises(ParameterError, match="no \\[electrical\\] data"):
+        read_log(log, 4)
+    both = tmp_path / "both.csv"
+    both.write_text(src.read_text().replace("thrust_4_commanded_N", "thrust_4_commanded_N,voltage_1_V", 1))
+    text = both.read_text().splitlines()
+    text = [t if t.startswith(("#", "time_s")) else t + ",2000" for t in text]
+    both.write_text("\n".join(text) + "\n")
+    with pytest.raises(ParameterError, match="command twice"):
+        read_log(both, 4, electrics=e)

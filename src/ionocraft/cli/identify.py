@@ -89,9 +89,11 @@ def run(args):
     from ..identify.fit import identify
     from ..identify.log import read_log
     from ..identify.validate import plot_replay, validate, write_vehicle_file
+    from ..model.thruster import electrics_arrays
 
-    log = read_log(args.log, vehicle.n_thrusters, args.mapping)
-    held = [read_log(p, vehicle.n_thrusters, args.mapping) for p in args.validate]
+    electrics = electrics_arrays(vehicle)
+    log = read_log(args.log, vehicle.n_thrusters, args.mapping, electrics=electrics)
+    held = [read_log(p, vehicle.n_thrusters, args.mapping, electrics=electrics) for p in args.validate]
     if args.iterations < 1:
         raise ParameterError(f"--iterations must be >= 1, got {args.iterations}")
     result = identify(vehicle, log, names, model=args.model, segments=args.segments, bootstrap=args.bootstrap,

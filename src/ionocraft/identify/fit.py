@@ -38,6 +38,7 @@ from ..errors import ParameterError
 from ..io.outputs import provenance
 from ..model.dynamics import state_derivative
 from ..model.states import N_STATES, STATE_NAMES
+from ..model.thruster import electrics_arrays
 from .log import FlightLog, outputs_of, read_log
 from .plant import estimands, plants, replay
 
@@ -498,7 +499,7 @@ def _load(vehicle, log, mapping):
             raise ParameterError(f"the log has {log.thrust.shape[1]} thrust columns but the vehicle "
                                  f"{vehicle.n_thrusters} thrusters")
         return log
-    return read_log(log, vehicle.n_thrusters, mapping)
+    return read_log(log, vehicle.n_thrusters, mapping, electrics=electrics_arrays(vehicle))
 
 
 def identify(vehicle, log, estimate, *, model="paper", mapping=None, segments=None, bootstrap=200, seed=0,

@@ -6,7 +6,12 @@ measured states by the names and units ``ionocraft simulate --csv`` writes
 in other units of the same quantity: ``pitch_deg``, ``yaw_dot_deg_per_s``,
 ``z_mm``, ``z_cm``), gyro body rates (``roll_rate_body_rad_per_s``, ...) and
 the thrust commands by the ``--thrust-file`` convention (``thrust_1_N`` ...,
-or ``thrust_1_commanded_N`` ... as ``simulate --csv`` writes; ``_mN`` too).
+or ``thrust_1_commanded_N`` ... as ``simulate --csv`` writes; ``_mN`` too),
+or the supply's commands of an EHD thruster instead of its thrust:
+``voltage_1_V`` (``_kV``), the thrust then the vehicle's Townsend law
+``k C V (V - V0)``, or ``current_1_A`` (``_mA``, ``_uA``), the thrust
+``k I`` (``k = beta d / mu``; both from the vehicle's ``[electrical]``
+data, taken as known: ``identify --bench`` fits them on a thrust stand).
 Other columns are ignored; a column that names an output or a thrust with a
 unit that is not known is refused.
 
@@ -34,6 +39,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..model.states import STATE_NAMES
+from ..model.thruster import corona_thrust
 from ..simulation.thrust_input import data_lines
 
 __all__ = ["FlightLog", "read_log", "OUTPUT_NAMES", "UNITS", "outputs_of", "log_from_arrays"]
@@ -49,8 +55,12 @@ UNITS = {
     "angle": {"rad": 1.0, "deg": math.pi / 180, "mrad": 1e-3},
     "rate": {"rad/s": 1.0, "deg/s": math.pi / 180, "mrad/s": 1e-3},
     "thrust": {"N": 1.0, "mN": 1e-3, "uN": 1e-6},
+    "voltage": {"V": 1.0, "kV": 1e3},
+    "current": {"A": 1.0, "mA": 1e-3, "uA": 1e-6},
 }
-_SI = {"length": "m", "speed": "m/s", "angle": "rad", "rate": "rad/s", "thrust": "N"}
+_SI = {"length": "m", "speed": "m/s", "angle": "rad", "rate": "rad/s", "thrust": "N", "voltage": "V", "current": "A"}
+#: The command columns a thruster's command may come in (its thrust, or its supply's voltage or current).
+_COMMANDS = ("thrust", "voltage", "current")
 
 
 @dataclass
@@ -165,7 +175,8 @@ def _by_suffix(column, n_thrusters, source):
             if name in ("x", "y", "z", "pitch", "roll", "yaw") and rest.startswith(("dot", "rate")):
                 continue                       # x_dot_..., roll_rate_body_...: a longer name
             return name, _unit_factor(_KIND[name], rest.replace("_per_", "/"), column, source)
-    if column.startswith("thrust_"):
+    kind = column.split("_")[0]
+    if kind in _COMMANDS:
         parts = column.split("_")
         if len(parts) >= 3 and parts[1].isdigit():
             k = int(parts[1])
@@ -175,10 +186,10 @@ def _by_suffix(column, n_thrusters, source):
             if rest[0] == "commanded":
                 rest = rest[1:]
             if not rest:
-                raise ParameterError(f"log {source!r} column {column!r}: no unit; name it thrust_{k}_N")
+                raise ParameterError(f"log {source!r} column {column!r}: no unit; name it {kind}_{k}_{_SI[kind]}")
             if not 1 <= k <= n_thrusters:
                 raise ParameterError(f"log {source!r} column {column!r}: the vehicle has {n_thrusters} thrusters")
-            return f"thrust_{k}", _unit_factor("thrust", "_".join(rest), column, source)
+            return f"{kind}_{k}", _unit_factor(kind, "_".join(rest), column, source)
     return None
 
 
@@ -213,7 +224,7 @@ def _read_mapping(path, n_thrusters):
     return out
 
 
-def read_log(path, n_thrusters, mapping=None):
+def read_log(path, n_thrusters, mapping=None, electrics=None):
     """Read a flight log (see the module docstring).
 
     Parameters
@@ -224,6 +235,9 @@ def read_log(path, n_thrusters, mapping=None):
         Thrusters of the vehicle (M): the log needs a command column for each.
     mapping : str or os.PathLike, optional
         A TOML mapping file for columns of other names or units.
+    electrics : ElectricsArrays, optional
+        The vehicle's thruster electrics (:func:`ionocraft.model.thruster.electrics_arrays`), which turn
+        supply commands (``voltage_k_V``, ``current_k_A``) into thrust; needed only for those.
 
     Returns
     -------
@@ -264,10 +278,27 @@ def read_log(path, n_thrusters, mapping=None):
     if dup:
         raise ParameterError(f"log {name!r}: more than one column gives {dup[0]}")
     thrusts = [f"thrust_{k}" for k in range(1, n_thrusters + 1)]
-    lacking = [t for t in thrusts if t not in targets]
+    # each thruster's command: its thrust, else its supply's voltage or current (one of them)
+    command = {}
+    for k in range(1, n_thrusters + 1):
+        given = [f"{c}_{k}" for c in _COMMANDS if f"{c}_{k}" in targets]
+        if len(given) > 1:
+            raise ParameterError(f"log {name!r} gives thruster {k}'s command twice ({', '.join(given)}): keep one")
+        if given:
+            command[k] = given[0]
+    lacking = [t for k, t in enumerate(thrusts, 1) if k not in command]
     if lacking:
         raise ParameterError(f"log {name!r} needs a thrust command column per thruster (thrust_k_N, the "
-                             f"--thrust-file convention); it lacks {', '.join(t + '_N' for t in lacking)}")
+                             f"--thrust-file convention, or the supply's voltage_k_V or current_k_A); it lacks "
+                             f"{', '.join(t + '_N' for t in lacking)}")
+    supplied = [k for k, c in command.items() if not c.startswith("thrust")]
+    if supplied:
+        defined = None if electrics is None else np.asarray(electrics.defined, dtype=bool)
+        if defined is None or not all(defined[k - 1] for k in supplied):
+            k = next(k for k in supplied if defined is None or not defined[k - 1])
+            raise ParameterError(f"log {name!r} commands thruster {k} by its supply ({command[k]}), and the "
+                                 "vehicle has no [electrical] data for it (gap, onset_voltage, townsend_C) to "
+                                 "turn that into thrust: add it, or log the thrust commands")
     outs = [o for o in OUTPUT_NAMES if o in targets]
     if not outs:
         raise ParameterError(f"log {name!r} measures no output (columns such as pitch_rad, x_m, "
@@ -292,10 +323,23 @@ def read_log(path, n_thrusters, mapping=None):
     factor = dict(picked.values())
     t = data[:, ti]
     y = np.column_stack([data[:, where[o]] * factor[o] for o in outs])
-    u = np.column_stack([data[:, where[o]] * factor[o] for o in thrusts])
+    u = np.column_stack([_thrust_of(data[:, where[command[k]]] * factor[command[k]], command[k], k, electrics)
+                         for k in range(1, n_thrusters + 1)])
     _check_rows(t, np.column_stack([y, u]), name, lambda i: f"line {line_of[i]}" if i < len(line_of) else "")
     columns = {header[j]: o for j, (o, _) in picked.items()}
     return FlightLog(time=t - t[0], outputs=y, names=tuple(outs), thrust=u, source=name, columns=columns)
+
+
+def _thrust_of(values, command, k, electrics):
+    """Thruster k's thrust (N) of its command column in SI: thrust as is, a voltage by Townsend's law, a current."""
+    if command.startswith("thrust"):
+        return values
+    j = k - 1
+    per_current = float(electrics.thrust_per_current[j])
+    if command.startswith("current"):
+        return per_current * np.maximum(values, 0.0)
+    return corona_thrust(np.abs(values), float(electrics.townsend_C[j]), float(electrics.onset_voltage[j]),
+                         per_current)
 
 
 def outputs_of(states, names):
