@@ -116,6 +116,7 @@ def make_helpers(scalar):
         of a rotation matrix (Shepperd's method, as SciPy's ``from_matrix``);
         ``maneuver_at(schedule, r, m, col)``: a maneuver's 16 references of a
         schedule row; ``relative(r.., d..)``: the 9 entries of ``R^T R_d``;
+        ``times(e.., vx, vy, vz)``: that matrix times a vector;
         ``thrusts(opt, w0, m, f, mx, my, mz, u, b)``: the wrench's least-norm
         thrusts into ``u[:, b]``.
 
@@ -216,6 +217,11 @@ def make_helpers(scalar):
                 r02 * d02 + r12 * d12 + r22 * d22)
 
     @scalar
+    def times(e00, e01, e02, e10, e11, e12, e20, e21, e22, vx, vy, vz):
+        """The product of a 3 x 3 matrix (row by row) and a vector (a world vector in the body frame by R^T R_d)."""
+        return (e00 * vx + e01 * vy + e02 * vz, e10 * vx + e11 * vy + e12 * vz, e20 * vx + e21 * vy + e22 * vz)
+
+    @scalar
     def thrusts(opt, w0, m, f, mx, my, mz, u, b):
         """u[:, b] = the least-norm thrusts of the wrench (f, M) (the inverse's rows of the wrench part)."""
         inv0 = w0 + WRENCH_ROWS
@@ -224,7 +230,7 @@ def make_helpers(scalar):
             u[j, b] = opt[k0, b] * f + opt[k0 + 1, b] * mx + opt[k0 + 2, b] * my + opt[k0 + 3, b] * mz
 
     return {"rotation": rotation, "desired_attitude": desired_attitude, "quaternion_of": quaternion_of,
-            "maneuver_at": maneuver_at, "relative": relative, "thrusts": thrusts}
+            "maneuver_at": maneuver_at, "relative": relative, "times": times, "thrusts": thrusts}
 
 
 def make_measure(jit, scalar, sensor_noise, quaternion_model, noise):

@@ -213,7 +213,7 @@ def make_kernel_law(jit, scalar):
     h = make_helpers(scalar)
     rotation = h["rotation"]
     desired_attitude = h["desired_attitude"]
-    maneuver_at, relative, thrusts = h["maneuver_at"], h["relative"], h["thrusts"]
+    maneuver_at, relative, times, thrusts = h["maneuver_at"], h["relative"], h["times"], h["thrusts"]
     quaternion_of = h["quaternion_of"]
 
     @scalar
@@ -273,12 +273,8 @@ def make_kernel_law(jit, scalar):
                                                                    d00, d01, d02, d10, d11, d12, d20, d21, d22)
             qw, qx, qy, qz = quaternion_of(e00, e01, e02, e10, e11, e12, e20, e21, e22)
             sign = -2.0 if qw < 0.0 else 2.0
-            bx = e00 * wdx + e01 * wdy + e02 * wdz                 # feed-forward rates in the body frame
-            by = e10 * wdx + e11 * wdy + e12 * wdz
-            bz = e20 * wdx + e21 * wdy + e22 * wdz
-            ax = e00 * adx + e01 * ady + e02 * adz
-            ay = e10 * adx + e11 * ady + e12 * adz
-            az = e20 * adx + e21 * ady + e22 * adz
+            bx, by, bz = times(e00, e01, e02, e10, e11, e12, e20, e21, e22, wdx, wdy, wdz)   # feed-forward rates in the body frame
+            ax, ay, az = times(e00, e01, e02, e10, e11, e12, e20, e21, e22, adx, ady, adz)
             ewx = opt[w0 + 14, b] * sign * qx + bx - wx            # rate errors (rad/s)
             ewy = opt[w0 + 15, b] * sign * qy + by - wy
             ewz = opt[w0 + 16, b] * sign * qz + bz - wz
@@ -357,9 +353,7 @@ class CascadedFeedback(StepFeedback):
 def _clamped(integral, gain, limit):
     """The integral with ``|gain x integral| <= limit`` per component (anti-windup)."""
     gain = np.asarray(gain, dtype=float)
-    gain = gain[:, None] if gain.ndim == 1 else gain
-    with np.errstate(divide="ignore", invalid="ignore"):
-        bound = np.where(gain > 0, limit / np.where(gain > 0, gain, 1.0), 0.0)
+    bound = _bound(gain[:, None] if gain.ndim == 1 else gain, limit)
     return np.clip(integral, -bound, bound)
 
 

@@ -65,7 +65,7 @@ def make_kernel_law(jit, scalar):
     h = make_helpers(scalar)
     rotation = h["rotation"]
     desired_attitude = h["desired_attitude"]
-    maneuver_at, relative, thrusts = h["maneuver_at"], h["relative"], h["thrusts"]
+    maneuver_at, relative, times, thrusts = h["maneuver_at"], h["relative"], h["times"], h["thrusts"]
 
     @jit
     def law(c, schedule, row, step, vehicles, xm, nb):
@@ -111,12 +111,8 @@ def make_kernel_law(jit, scalar):
             erx = 0.5 * (e12 - e21)
             ery = 0.5 * (e20 - e02)
             erz = 0.5 * (e01 - e10)
-            bx = e00 * wdx + e01 * wdy + e02 * wdz                 # desired rates in the body frame
-            by = e10 * wdx + e11 * wdy + e12 * wdz
-            bz = e20 * wdx + e21 * wdy + e22 * wdz
-            ax = e00 * adx + e01 * ady + e02 * adz
-            ay = e10 * adx + e11 * ady + e12 * adz
-            az = e20 * adx + e21 * ady + e22 * adz
+            bx, by, bz = times(e00, e01, e02, e10, e11, e12, e20, e21, e22, wdx, wdy, wdz)   # desired rates in the body frame
+            ax, ay, az = times(e00, e01, e02, e10, e11, e12, e20, e21, e22, adx, ady, adz)
             mx = (-opt[w0 + 14, b] * erx - opt[w0 + 17, b] * (wx - bx) + (wy * jz * wz - wz * jy * wy)
                   + opt[w0 + 8, b] * wx + jx * (ax - (wy * bz - wz * by)))
             my = (-opt[w0 + 15, b] * ery - opt[w0 + 18, b] * (wy - by) + (wz * jx * wx - wx * jz * wz)
